@@ -1,0 +1,77 @@
+//! Frame Jacobians: the tip, any link frame, any point fixed in a link.
+//!
+//! ```text
+//! J = [ J_v ]  rows 0–2: linear velocity of the point p, base frame
+//!     [ J_ω ]  rows 3–5: angular velocity, base frame
+//! column k (k ≤ body):  J_v,k = v_k + ω_k × p,  J_ω,k = ω_k   with S_k = (ω_k, v_k)
+//! column k (k > body):  0
+//! ```
+//! (revolute: ω_k = z_k, v_k + ω_k × p = z_k × (p − o_k); prismatic: (z_k, 0)).
+
+use nalgebra::{DVector, Matrix6xX, Vector3};
+
+use crate::kinematics::{forward_kinematics, frame_pose};
+use crate::spatial::Motion;
+use crate::{Data, Model};
+
+/// Jacobian of the point `p_in_base` rigidly attached to `body` (None: the
+/// base, an all-zero Jacobian), from the motion subspaces of forward
+/// kinematics. Writes `out` (6×n).
+pub fn point_jacobian(
+    motion_subspace: &[Motion],
+    body: Option<usize>,
+    p_in_base: &Vector3<f64>,
+    out: &mut Matrix6xX<f64>,
+) {
+    let last = body.map_or(0, |b| b + 1);
+    for (k, s) in motion_subspace.iter().enumerate() {
+        let mut col = out.column_mut(k);
+        if k < last {
+            let v = s.velocity_at(p_in_base);
+            col[0] = v.x;
+            col[1] = v.y;
+            col[2] = v.z;
+            col[3] = s.angular.x;
+            col[4] = s.angular.y;
+            col[5] = s.angular.z;
+        } else {
+            col.fill(0.0);
+        }
+    }
+}
+
+/// Tip Jacobian into `data.jacobian`, after forward kinematics.
+pub fn compute_tip_jacobian(model: &Model, data: &mut Data) {
+    let p = data.base_from_tip.translation.vector;
+    point_jacobian(
+        &data.motion_subspace,
+        Some(model.nv() - 1),
+        &p,
+        &mut data.jacobian,
+    );
+}
+
+/// Forward kinematics then the tip Jacobian, into `data.jacobian`.
+pub fn tip_jacobian(model: &Model, data: &mut Data, q: &DVector<f64>) {
+    forward_kinematics(model, data, q);
+    compute_tip_jacobian(model, data);
+}
+
+/// Jacobian of a model frame's origin, or of a point given in that frame,
+/// after forward kinematics. Writes `out` (6×n).
+pub fn frame_jacobian(
+    model: &Model,
+    data: &Data,
+    frame: usize,
+    point_in_frame: &Vector3<f64>,
+    out: &mut Matrix6xX<f64>,
+) {
+    let base_from_frame = frame_pose(model, data, frame);
+    let p = base_from_frame * nalgebra::Point3::from(*point_in_frame);
+    point_jacobian(
+        &data.motion_subspace,
+        model.frames[frame].body,
+        &p.coords,
+        out,
+    );
+}

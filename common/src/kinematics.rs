@@ -1,0 +1,70 @@
+//! Forward kinematics of every body frame, the tip and any link frame.
+//!
+//! ```text
+//! base_from_body_i = base_from_body_{i−1} · parent_from_joint_i · motion_i(q_i)
+//! S_i (revolute)  = (z_i, p_i × z_i),  z_i = R_i axis_i, p_i = body origin
+//! S_i (prismatic) = (0, z_i)
+//! ```
+//! S_i is the joint's motion subspace in base coordinates at the base origin
+//! [Featherstone 2008, §4.4 and table 4.1].
+
+use nalgebra::{DVector, IsometryMatrix3, Rotation3, Translation3, Vector3};
+
+use crate::model::JointKind;
+use crate::spatial::Motion;
+use crate::{Data, Model};
+
+/// The joint's own motion: rotation about or translation along its axis.
+#[inline]
+pub fn joint_motion(model: &Model, joint: usize, q: f64) -> IsometryMatrix3<f64> {
+    let j = &model.joints[joint];
+    match j.kind {
+        JointKind::Prismatic => IsometryMatrix3::from_parts(
+            Translation3::from(j.axis.into_inner() * q),
+            Rotation3::identity(),
+        ),
+        _ => IsometryMatrix3::from_parts(
+            Translation3::identity(),
+            Rotation3::from_axis_angle(&j.axis, q),
+        ),
+    }
+}
+
+/// Poses of every body and of the tip, and the joint motion subspaces.
+/// Results: `data.base_from_body`, `data.base_from_tip`, `data.motion_subspace`.
+pub fn forward_kinematics(model: &Model, data: &mut Data, q: &DVector<f64>) {
+    debug_assert_eq!(q.len(), model.nv());
+    let mut base_from_parent = IsometryMatrix3::identity();
+    for (i, joint) in model.joints.iter().enumerate() {
+        let base_from_joint = base_from_parent * joint.parent_from_joint;
+        let base_from_body = base_from_joint * joint_motion(model, i, q[i]);
+        let z = base_from_body.rotation * joint.axis.into_inner();
+        data.motion_subspace[i] = match joint.kind {
+            JointKind::Prismatic => Motion::new(Vector3::zeros(), z),
+            _ => Motion::new(z, base_from_body.translation.vector.cross(&z)),
+        };
+        data.base_from_body[i] = base_from_body;
+        base_from_parent = base_from_body;
+    }
+    data.base_from_tip = base_from_parent * model.body_from_tip;
+}
+
+/// Pose of a model frame (see [`Model::frame_index`]) after [`forward_kinematics`].
+pub fn frame_pose(model: &Model, data: &Data, frame: usize) -> IsometryMatrix3<f64> {
+    let f = &model.frames[frame];
+    match f.body {
+        Some(b) => data.base_from_body[b] * f.body_from_frame,
+        None => f.body_from_frame,
+    }
+}
+
+/// Recomputes each body's spatial inertia in base coordinates
+/// (`data.body_inertia`), after [`forward_kinematics`].
+pub fn update_body_inertias(model: &Model, data: &mut Data) {
+    for (i, body) in model.bodies.iter().enumerate() {
+        let x = &data.base_from_body[i];
+        data.body_inertia[i] = body
+            .inertia
+            .transformed(x.rotation.matrix(), &x.translation.vector);
+    }
+}

@@ -1,0 +1,59 @@
+//! Manipulability measures of a 6×n Jacobian (report eq. 2.20–2.21)
+//! [Yoshikawa 1985; Chiu 1988, "Task compatibility of manipulator postures"].
+//!
+//! ```text
+//! w   = √det(J Jᵀ)                          Yoshikawa's manipulability
+//! α_u = (uᵀ J Jᵀ u)^(−1/2)                  force transmission ratio along unit u
+//! β_u = (uᵀ (J Jᵀ)⁻¹ u)^(−1/2)              velocity transmission ratio along unit u
+//! ```
+//! α_u is the force the tip exerts along u per unit joint-torque norm
+//! (mechanical advantage); β_u the tip speed along u per unit joint-speed
+//! norm. Weighted forms (report's J_m = W_f^−½ J W_r^½, J_v = W_x^½ J W_e^−½)
+//! are obtained by passing the weighted Jacobian.
+
+use nalgebra::{Matrix6, Matrix6xX, Vector6};
+
+/// J Jᵀ of a 6×n Jacobian, without allocating.
+pub fn jjt(jacobian: &Matrix6xX<f64>) -> Matrix6<f64> {
+    let mut out = Matrix6::zeros();
+    for i in 0..6 {
+        for j in i..6 {
+            let v = jacobian.row(i).dot(&jacobian.row(j));
+            out[(i, j)] = v;
+            out[(j, i)] = v;
+        }
+    }
+    out
+}
+
+/// Yoshikawa's manipulability w = √det(J Jᵀ) (0 at a singularity or when n < 6).
+pub fn yoshikawa(jacobian: &Matrix6xX<f64>) -> f64 {
+    jjt(jacobian).determinant().max(0.0).sqrt()
+}
+
+/// Force transmission ratio α along the unit direction `u` (∞ if Jᵀu = 0).
+pub fn force_transmission_ratio(jacobian: &Matrix6xX<f64>, u: &Vector6<f64>) -> f64 {
+    let s = u.dot(&(jjt(jacobian) * u));
+    if s > 0.0 {
+        1.0 / s.sqrt()
+    } else {
+        f64::INFINITY
+    }
+}
+
+/// Velocity transmission ratio β along the unit direction `u` (0 at a
+/// singularity that blocks u).
+pub fn velocity_transmission_ratio(jacobian: &Matrix6xX<f64>, u: &Vector6<f64>) -> f64 {
+    match jjt(jacobian).cholesky() {
+        Some(c) => {
+            let z = c.solve(u);
+            let s = u.dot(&z);
+            if s > 0.0 {
+                1.0 / s.sqrt()
+            } else {
+                0.0
+            }
+        }
+        None => 0.0,
+    }
+}

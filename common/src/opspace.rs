@@ -1,0 +1,167 @@
+//! Operational-space quantities at the tip (report §2, eq. 2.2–2.15, with the
+//! errata of DESIGN.md §5 items 1, 2 and 4) [Khatib 1987].
+//!
+//! ```text
+//! Λ⁻¹ = J M⁻¹ Jᵀ                     (2.2, M_x⁻¹)
+//! J̄   = M⁻¹ Jᵀ Λ                      (2.13)  dynamically consistent inverse
+//! N   = I − Jᵀ J̄ᵀ                    (2.11, errata 4) torque null-space projector
+//! μ   = Λ (J M⁻¹ C q̇ − J̇ q̇) = J̄ᵀ C q̇ − Λ J̇ q̇   (2.2, C_x ẋ, errata 1)
+//! p   = J̄ᵀ g
+//! ```
+//! so that Λ ẍ + μ + p + F_ext = J̄ᵀ τ for the tip (report eq. 2.9 with gravity).
+//!
+//! **Regularisation near singularities.** Λ⁻¹ = V diag(λ_i) Vᵀ is inverted
+//! eigenvalue by eigenvalue as
+//! ```text
+//! λ_i ≥ λ_t:  1/λ_i          λ_i < λ_t:  λ_i / λ_t²
+//! ```
+//! which is the exact inverse away from singularities, continuous at λ_t,
+//! bounded (‖Λ‖ ≤ 1/λ_t) and goes to zero in a singular direction, so that no
+//! task force is commanded along a direction the arm cannot move in. This is
+//! damped least squares λ/(λ² + μ²) with μ² = λ_t² − λ² below the threshold.
+//! `data.lambda_regularised` tells whether it acted. λ_t is in the units of
+//! Λ⁻¹ (1/kg for the linear rows, 1/(kg·m²) for the angular ones); the
+//! default 1e−4 allows up to 10 t of apparent mass before it acts.
+
+use nalgebra::{DMatrix, DVector, Matrix6, SymmetricEigen, Vector6};
+
+use crate::bias_acceleration::point_bias_acceleration;
+use crate::crba::crba_pass;
+use crate::jacobian::compute_tip_jacobian;
+use crate::kinematics::{forward_kinematics, update_body_inertias};
+use crate::rnea::rnea_pass;
+use crate::{Data, Model};
+
+/// Settings of the operational-space computation.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct OpSpaceSettings {
+    /// Eigenvalue threshold λ_t of Λ⁻¹ below which Λ is regularised; default 1e−4.
+    pub lambda_threshold: f64,
+}
+
+impl Default for OpSpaceSettings {
+    fn default() -> Self {
+        Self {
+            lambda_threshold: 1e-4,
+        }
+    }
+}
+
+/// Factors `data.mass_matrix` (Cholesky) into the preallocated factor buffer.
+/// Returns false if M is not positive definite (a bug or a corrupt model).
+pub(crate) fn factor_mass_matrix(data: &mut Data) -> bool {
+    let mut buffer = std::mem::replace(&mut data.cholesky, DMatrix::zeros(0, 0));
+    buffer.copy_from(&data.mass_matrix);
+    match nalgebra::Cholesky::new(buffer) {
+        Some(chol) => {
+            data.cholesky = chol.unpack_dirty();
+            true
+        }
+        None => {
+            data.cholesky = DMatrix::zeros(data.nv(), data.nv());
+            false
+        }
+    }
+}
+
+/// Solves M x = b in place for `data.qdd` (b on entry), with the factor of
+/// [`factor_mass_matrix`].
+pub(crate) fn solve_mass_matrix_in_place(data: &mut Data) {
+    data.cholesky
+        .solve_lower_triangular_unchecked_mut(&mut data.qdd);
+    data.cholesky
+        .ad_solve_lower_triangular_unchecked_mut(&mut data.qdd);
+}
+
+/// Λ from Λ⁻¹ with the bounded regularisation described in the module docs.
+/// Returns (Λ, whether the regularisation acted).
+pub fn regularised_inverse(lambda_inv: &Matrix6<f64>, threshold: f64) -> (Matrix6<f64>, bool) {
+    let eig = SymmetricEigen::new(*lambda_inv);
+    let mut regularised = false;
+    let mut d = Vector6::zeros();
+    for i in 0..6 {
+        let l = eig.eigenvalues[i];
+        d[i] = if l >= threshold {
+            1.0 / l
+        } else {
+            regularised = true;
+            l.max(0.0) / (threshold * threshold)
+        };
+    }
+    let v = eig.eigenvectors;
+    (v * Matrix6::from_diagonal(&d) * v.transpose(), regularised)
+}
+
+/// Everything a task-space controller needs at the tip, in one pass:
+/// M, g, C q̇, h, J, J̇ q̇, Λ⁻¹, Λ, M⁻¹Jᵀ, J̄, N, μ, p and σ_min(J).
+pub fn operational_space(
+    model: &Model,
+    data: &mut Data,
+    q: &DVector<f64>,
+    qd: &DVector<f64>,
+    settings: &OpSpaceSettings,
+) {
+    let n = model.nv();
+    forward_kinematics(model, data, q);
+    update_body_inertias(model, data);
+    crba_pass(model, data);
+    compute_tip_jacobian(model, data);
+    // Gravity first, then C q̇ with q̈ = 0 and no gravity: that pass also
+    // leaves the accelerations from which J̇q̇ follows.
+    rnea_pass(model, data, None, None, true);
+    data.gravity_torque.copy_from(&data.tau);
+    rnea_pass(model, data, Some(qd), None, false);
+    data.coriolis_torque.copy_from(&data.tau);
+    data.nonlinear_effects.copy_from(&data.coriolis_torque);
+    data.nonlinear_effects += &data.gravity_torque;
+    let p_tip = data.base_from_tip.translation.vector;
+    data.bias_acceleration = point_bias_acceleration(data, n - 1, &p_tip);
+
+    if !factor_mass_matrix(data) {
+        // Not reachable for a validated model; keep the outputs finite and inert.
+        data.lambda.fill(0.0);
+        data.jbar.fill(0.0);
+        data.nullspace.fill_with_identity();
+        data.opspace_coriolis.fill(0.0);
+        data.opspace_gravity.fill(0.0);
+        return;
+    }
+    // M⁻¹ Jᵀ by two triangular solves on the transposed Jacobian.
+    data.jacobian.transpose_to(&mut data.jacobian_t);
+    data.minv_jt.copy_from(&data.jacobian_t);
+    data.cholesky
+        .solve_lower_triangular_unchecked_mut(&mut data.minv_jt);
+    data.cholesky
+        .ad_solve_lower_triangular_unchecked_mut(&mut data.minv_jt);
+    data.jacobian.mul_to(&data.minv_jt, &mut data.lambda_inv);
+    // Symmetrise against round-off before the eigen-decomposition.
+    let li = data.lambda_inv;
+    data.lambda_inv = 0.5 * (li + li.transpose());
+    let (lambda, regularised) = regularised_inverse(&data.lambda_inv, settings.lambda_threshold);
+    data.lambda = lambda;
+    data.lambda_regularised = regularised;
+    data.minv_jt.mul_to(&data.lambda, &mut data.jbar);
+    // N = I − Jᵀ J̄ᵀ
+    for i in 0..n {
+        for j in 0..n {
+            let mut s = if i == j { 1.0 } else { 0.0 };
+            for k in 0..6 {
+                s -= data.jacobian[(k, i)] * data.jbar[(j, k)];
+            }
+            data.nullspace[(i, j)] = s;
+        }
+    }
+    // μ = J̄ᵀ C q̇ − Λ J̇ q̇,  p = J̄ᵀ g
+    data.opspace_coriolis =
+        data.jbar.tr_mul(&data.coriolis_torque) - data.lambda * data.bias_acceleration;
+    data.opspace_gravity = data.jbar.tr_mul(&data.gravity_torque);
+    data.jacobian_sigma_min = sigma_min_from_transpose(&data.jacobian_t);
+}
+
+/// Smallest singular value of J given Jᵀ (n×6): √ of the smallest eigenvalue
+/// of J Jᵀ (zero when n < 6).
+pub fn sigma_min_from_transpose(jacobian_t: &nalgebra::MatrixXx6<f64>) -> f64 {
+    let jjt: Matrix6<f64> = jacobian_t.tr_mul(jacobian_t);
+    let e = SymmetricEigen::new(jjt).eigenvalues;
+    e.min().max(0.0).sqrt()
+}
