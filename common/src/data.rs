@@ -66,7 +66,7 @@ pub struct Data {
     pub opspace_coriolis: Vector6<f64>,
     /// Operational-space gravity force p = J̄ᵀ g.
     pub opspace_gravity: Vector6<f64>,
-    /// Smallest singular value of J.
+    /// Smallest singular value of J (NaN when not requested, see `OpSpaceSettings::sigma_min`).
     pub jacobian_sigma_min: f64,
     /// Whether Λ was regularised on the last call (an eigenvalue of Λ⁻¹ below the threshold).
     pub lambda_regularised: bool,

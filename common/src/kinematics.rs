@@ -10,8 +10,8 @@
 
 use nalgebra::{DVector, IsometryMatrix3, Rotation3, Translation3, Vector3};
 
-use crate::model::JointKind;
-use crate::spatial::Motion;
+use crate::model::{AxisKind, JointKind};
+use crate::spatial::{Inertia, Motion};
 use crate::{Data, Model};
 
 /// The joint's own motion: rotation about or translation along its axis.
@@ -30,6 +30,38 @@ pub fn joint_motion(model: &Model, joint: usize, q: f64) -> IsometryMatrix3<f64>
     }
 }
 
+/// `base_from_joint · motion(q)` without a general 3×3 product when the
+/// axis is a coordinate axis (only two rotation columns change).
+#[inline]
+fn apply_joint_motion(
+    model: &Model,
+    joint: usize,
+    base_from_joint: &IsometryMatrix3<f64>,
+    q: f64,
+) -> IsometryMatrix3<f64> {
+    let j = &model.joints[joint];
+    if j.kind == JointKind::Prismatic {
+        return base_from_joint * joint_motion(model, joint, q);
+    }
+    let (a, b) = match j.axis_kind {
+        AxisKind::X => (1, 2),
+        AxisKind::Y => (2, 0),
+        AxisKind::Z => (0, 1),
+        AxisKind::General => return base_from_joint * joint_motion(model, joint, q),
+    };
+    // R·Rk(θ): column a → c·a + s·b, column b → −s·a + c·b (k, a, b cyclic).
+    let (s, c) = (j.axis_sign * q).sin_cos();
+    let mut r = *base_from_joint.rotation.matrix();
+    let col_a = r.column(a).into_owned();
+    let col_b = r.column(b).into_owned();
+    r.set_column(a, &(col_a * c + col_b * s));
+    r.set_column(b, &(col_b * c - col_a * s));
+    IsometryMatrix3::from_parts(
+        base_from_joint.translation,
+        Rotation3::from_matrix_unchecked(r),
+    )
+}
+
 /// Poses of every body and of the tip, and the joint motion subspaces.
 /// Results: `data.base_from_body`, `data.base_from_tip`, `data.motion_subspace`.
 pub fn forward_kinematics(model: &Model, data: &mut Data, q: &DVector<f64>) {
@@ -37,7 +69,7 @@ pub fn forward_kinematics(model: &Model, data: &mut Data, q: &DVector<f64>) {
     let mut base_from_parent = IsometryMatrix3::identity();
     for (i, joint) in model.joints.iter().enumerate() {
         let base_from_joint = base_from_parent * joint.parent_from_joint;
-        let base_from_body = base_from_joint * joint_motion(model, i, q[i]);
+        let base_from_body = apply_joint_motion(model, i, &base_from_joint, q[i]);
         let z = base_from_body.rotation * joint.axis.into_inner();
         data.motion_subspace[i] = match joint.kind {
             JointKind::Prismatic => Motion::new(Vector3::zeros(), z),
@@ -63,8 +95,9 @@ pub fn frame_pose(model: &Model, data: &Data, frame: usize) -> IsometryMatrix3<f
 pub fn update_body_inertias(model: &Model, data: &mut Data) {
     for (i, body) in model.bodies.iter().enumerate() {
         let x = &data.base_from_body[i];
-        data.body_inertia[i] = body
-            .inertia
-            .transformed(x.rotation.matrix(), &x.translation.vector);
+        let r = x.rotation.matrix();
+        let com = r * body.com + x.translation.vector;
+        let i_com = r * body.inertia_about_com * r.transpose();
+        data.body_inertia[i] = Inertia::from_com(body.inertia.mass, &com, &i_com);
     }
 }

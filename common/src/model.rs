@@ -58,6 +58,20 @@ pub struct JointLimits {
     pub effort: f64,
 }
 
+/// The joint axis, classified once so forward kinematics can use the
+/// cheap rotation about a coordinate axis.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum AxisKind {
+    /// ±x: rotation R·Rx(±q).
+    X,
+    /// ±y.
+    Y,
+    /// ±z.
+    Z,
+    /// Any other unit axis (Rodrigues' formula).
+    General,
+}
+
 /// One movable joint of the chain and the body it moves.
 #[derive(Clone, Debug)]
 pub struct Joint {
@@ -66,6 +80,10 @@ pub struct Joint {
     pub kind: JointKind,
     /// Unit axis in the joint (= child body) frame.
     pub axis: Unit<Vector3<f64>>,
+    /// Whether the axis is ±x, ±y, ±z or general.
+    pub axis_kind: AxisKind,
+    /// +1 or −1: the sign of the axis along its coordinate axis (1 for general axes).
+    pub axis_sign: f64,
     /// Placement of the joint frame at q = 0 in the parent body's frame
     /// (the base frame for the first joint), fixed joints merged in.
     pub parent_from_joint: IsometryMatrix3<f64>,
@@ -83,6 +101,10 @@ pub struct Joint {
 pub struct Body {
     /// Spatial inertia about the body frame origin, in the body frame.
     pub inertia: Inertia,
+    /// Centre of mass in the body frame (m).
+    pub com: Vector3<f64>,
+    /// Rotational inertia about the centre of mass, body frame (kg·m²).
+    pub inertia_about_com: nalgebra::Matrix3<f64>,
     /// Mass of links merged in from off-chain subtrees (kg), for reporting.
     pub payload_mass: f64,
 }

@@ -37,12 +37,18 @@ use crate::{Data, Model};
 pub struct OpSpaceSettings {
     /// Eigenvalue threshold λ_t of Λ⁻¹ below which Λ is regularised; default 1e−4.
     pub lambda_threshold: f64,
+    /// Whether to compute σ_min(J) into `data.jacobian_sigma_min` (a 6×6
+    /// symmetric eigen-decomposition, about 1.5 µs here); default true.
+    /// A 1 kHz controller can turn it off and compute it at the viewer's rate
+    /// with [`sigma_min_from_transpose`]; it is then NaN.
+    pub sigma_min: bool,
 }
 
 impl Default for OpSpaceSettings {
     fn default() -> Self {
         Self {
             lambda_threshold: 1e-4,
+            sigma_min: true,
         }
     }
 }
@@ -75,7 +81,26 @@ pub(crate) fn solve_mass_matrix_in_place(data: &mut Data) {
 
 /// Λ from Λ⁻¹ with the bounded regularisation described in the module docs.
 /// Returns (Λ, whether the regularisation acted).
+///
+/// Fast path: a Cholesky inverse, accepted when trace(Λ) ≤ 1/λ_t, which
+/// proves every eigenvalue of Λ⁻¹ is ≥ λ_t (λ_max(Λ) ≤ trace(Λ)), so the
+/// regularised inverse equals the exact one there. Otherwise the
+/// eigen-decomposition decides. Both paths give the same Λ where they overlap.
 pub fn regularised_inverse(lambda_inv: &Matrix6<f64>, threshold: f64) -> (Matrix6<f64>, bool) {
+    if let Some(chol) = lambda_inv.cholesky() {
+        let inverse = chol.inverse();
+        if inverse.trace() * threshold <= 1.0 {
+            return (inverse, false);
+        }
+    }
+    regularised_inverse_by_eigen(lambda_inv, threshold)
+}
+
+/// The eigen-decomposition path of [`regularised_inverse`].
+pub fn regularised_inverse_by_eigen(
+    lambda_inv: &Matrix6<f64>,
+    threshold: f64,
+) -> (Matrix6<f64>, bool) {
     let eig = SymmetricEigen::new(*lambda_inv);
     let mut regularised = false;
     let mut d = Vector6::zeros();
@@ -155,13 +180,16 @@ pub fn operational_space(
     data.opspace_coriolis =
         data.jbar.tr_mul(&data.coriolis_torque) - data.lambda * data.bias_acceleration;
     data.opspace_gravity = data.jbar.tr_mul(&data.gravity_torque);
-    data.jacobian_sigma_min = sigma_min_from_transpose(&data.jacobian_t);
+    data.jacobian_sigma_min = if settings.sigma_min {
+        sigma_min_from_transpose(&data.jacobian_t)
+    } else {
+        f64::NAN
+    };
 }
 
 /// Smallest singular value of J given Jᵀ (n×6): √ of the smallest eigenvalue
-/// of J Jᵀ (zero when n < 6).
+/// of J Jᵀ by a symmetric eigen-decomposition (zero when n < 6).
 pub fn sigma_min_from_transpose(jacobian_t: &nalgebra::MatrixXx6<f64>) -> f64 {
     let jjt: Matrix6<f64> = jacobian_t.tr_mul(jacobian_t);
-    let e = SymmetricEigen::new(jjt).eigenvalues;
-    e.min().max(0.0).sqrt()
+    jjt.symmetric_eigenvalues().min().max(0.0).sqrt()
 }

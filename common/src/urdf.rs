@@ -16,7 +16,9 @@ use nalgebra::{
     Vector3,
 };
 
-use crate::model::{Body, Frame, Geometry, Joint, JointKind, JointLimits, Model, Payload, Visual};
+use crate::model::{
+    AxisKind, Body, Frame, Geometry, Joint, JointKind, JointLimits, Model, Payload, Visual,
+};
 use crate::spatial::Inertia;
 use crate::ModelError;
 
@@ -420,10 +422,13 @@ fn build(
                         j.name
                     ));
                 }
+                let (axis_kind, axis_sign) = classify_axis(&axis);
                 joints.push(Joint {
                     name: j.name.clone(),
                     kind,
                     axis,
+                    axis_kind,
+                    axis_sign,
                     parent_from_joint: placement,
                     limits,
                     damping,
@@ -432,6 +437,8 @@ fn build(
                 });
                 bodies.push(Body {
                     inertia: Inertia::ZERO,
+                    com: Vector3::zeros(),
+                    inertia_about_com: Matrix3::zeros(),
                     payload_mass: 0.0,
                 });
                 current_body = Some(bodies.len() - 1);
@@ -515,6 +522,10 @@ fn build(
         }
     }
 
+    for b in bodies.iter_mut() {
+        b.com = b.inertia.com();
+        b.inertia_about_com = b.inertia.rotational_about_com();
+    }
     // Moving bodies must have mass and a physical inertia.
     for (j, b) in joints.iter().zip(&bodies) {
         if b.inertia.mass <= 0.0 {
@@ -554,6 +565,20 @@ fn build(
         visuals,
         warnings,
     })
+}
+
+fn classify_axis(axis: &Unit<Vector3<f64>>) -> (AxisKind, f64) {
+    let a = axis.into_inner();
+    for (k, kind) in [AxisKind::X, AxisKind::Y, AxisKind::Z]
+        .into_iter()
+        .enumerate()
+    {
+        let others: f64 = (0..3).filter(|&i| i != k).map(|i| a[i].abs()).sum();
+        if others == 0.0 {
+            return (kind, a[k].signum());
+        }
+    }
+    (AxisKind::General, 1.0)
 }
 
 fn parse_axis(j: &urdf_rs::Joint) -> Result<Unit<Vector3<f64>>, ModelError> {

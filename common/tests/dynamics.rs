@@ -234,7 +234,12 @@ fn sigma_min_matches_svd() {
         } else {
             svd.singular_values.min()
         };
-        assert!((data.jacobian_sigma_min - expected).abs() < 1e-7, "{name}");
+        assert!(
+            (data.jacobian_sigma_min - expected).abs() < 1e-7,
+            "{name}: {} vs {expected} ({})",
+            data.jacobian_sigma_min,
+            svd.singular_values
+        );
     });
 }
 
