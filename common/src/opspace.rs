@@ -158,14 +158,31 @@ pub fn operational_space(
         .solve_lower_triangular_unchecked_mut(&mut data.minv_jt);
     data.cholesky
         .ad_solve_lower_triangular_unchecked_mut(&mut data.minv_jt);
-    data.jacobian.mul_to(&data.minv_jt, &mut data.lambda_inv);
+    // Λ⁻¹ = J (M⁻¹Jᵀ). (nalgebra's mul_to allocates for mixed fixed/dynamic shapes.)
+    for r in 0..6 {
+        for c in 0..6 {
+            let mut acc = 0.0;
+            for k in 0..n {
+                acc += data.jacobian[(r, k)] * data.minv_jt[(k, c)];
+            }
+            data.lambda_inv[(r, c)] = acc;
+        }
+    }
     // Symmetrise against round-off before the eigen-decomposition.
     let li = data.lambda_inv;
     data.lambda_inv = 0.5 * (li + li.transpose());
     let (lambda, regularised) = regularised_inverse(&data.lambda_inv, settings.lambda_threshold);
     data.lambda = lambda;
     data.lambda_regularised = regularised;
-    data.minv_jt.mul_to(&data.lambda, &mut data.jbar);
+    for r in 0..n {
+        for c in 0..6 {
+            let mut acc = 0.0;
+            for k in 0..6 {
+                acc += data.minv_jt[(r, k)] * data.lambda[(k, c)];
+            }
+            data.jbar[(r, c)] = acc;
+        }
+    }
     // N = I − Jᵀ J̄ᵀ
     for i in 0..n {
         for j in 0..n {

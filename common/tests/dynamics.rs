@@ -206,7 +206,8 @@ fn operational_space_identities() {
         // Λ Λ⁻¹ = I and Λ against a direct inverse of J M⁻¹ Jᵀ.
         let direct = (&j * &minv * j.transpose()).try_inverse().unwrap();
         let dmat = DMatrix::from_iterator(6, 6, data.lambda.iter().copied());
-        assert!((&dmat - &direct).amax() < 1e-6 * direct.amax(), "{name}: Λ");
+        let scale = direct.amax();
+        assert!((dmat - direct).amax() < 1e-6 * scale, "{name}: Λ");
         // Task-space dynamics: Λ ẍ + μ + p = J̄ᵀ τ for a random τ.
         let mut r = rng(3);
         let tau = random_vector(&mut r, n, 5.0);

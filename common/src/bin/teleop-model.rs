@@ -179,6 +179,9 @@ fn inspect(model: &Model) -> Result<()> {
     Ok(())
 }
 
+/// (q, q̇, q̈) of one input line.
+type JointState = (DVector<f64>, DVector<f64>, DVector<f64>);
+
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct EvalInput {
@@ -218,16 +221,15 @@ fn eval(model: &Model) -> Result<()> {
         if line.trim().is_empty() {
             continue;
         }
-        let parsed: Result<(DVector<f64>, DVector<f64>, DVector<f64>), String> =
-            serde_json::from_str::<EvalInput>(&line)
-                .map_err(|e| format!("not a joint-state object: {e}"))
-                .and_then(|i| {
-                    Ok((
-                        vector("q", Some(i.q), n)?,
-                        vector("qd", i.qd, n)?,
-                        vector("qdd", i.qdd, n)?,
-                    ))
-                });
+        let parsed: Result<JointState, String> = serde_json::from_str::<EvalInput>(&line)
+            .map_err(|e| format!("not a joint-state object: {e}"))
+            .and_then(|i| {
+                Ok((
+                    vector("q", Some(i.q), n)?,
+                    vector("qd", i.qd, n)?,
+                    vector("qdd", i.qdd, n)?,
+                ))
+            });
         let value = match parsed {
             Err(e) => serde_json::json!({"line": line_no, "error": e}),
             Ok((q, qd, qdd)) => {
