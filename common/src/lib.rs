@@ -36,6 +36,7 @@
 //! ```
 
 pub mod aba;
+pub mod arm_io;
 pub mod bias_acceleration;
 pub mod coriolis;
 pub mod crba;

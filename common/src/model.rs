@@ -120,6 +120,8 @@ pub struct Frame {
     pub body_from_frame: IsometryMatrix3<f64>,
     /// Whether the link lies on the base→tip chain (false for payload links).
     pub on_chain: bool,
+    /// The link's own inertia, in the link's frame (zero for massless links).
+    pub inertia: Inertia,
 }
 
 /// A link that is carried as payload (off the chain) and where it went.

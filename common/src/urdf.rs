@@ -381,6 +381,7 @@ fn build(
         body: None,
         body_from_frame: IsometryMatrix3::identity(),
         on_chain: true,
+        inertia: Inertia::ZERO,
     });
 
     let mut current_body: Option<usize> = None;
@@ -451,6 +452,7 @@ fn build(
             body: current_body,
             body_from_frame: body_from_link,
             on_chain: true,
+            inertia: Inertia::ZERO,
         });
     }
     if joints.is_empty() {
@@ -501,6 +503,7 @@ fn build(
                     body,
                     body_from_frame: placement,
                     on_chain: false,
+                    inertia: Inertia::ZERO,
                 });
                 if let Some(b) = body {
                     let inertia = link_inertia(link)?;
@@ -550,6 +553,10 @@ fn build(
         _ => unreachable!("the tip follows the last movable joint"),
     };
 
+    for f in frames.iter_mut() {
+        let link = &robot.links[tree.link_index[f.name.as_str()]];
+        f.inertia = link_inertia(link)?;
+    }
     let visuals = collect_visuals(robot, &frames, mesh_root, &mut warnings)?;
 
     Ok(Model {

@@ -1,0 +1,361 @@
+//! A simulated arm for any [`Model`]: forward dynamics integrated at a fixed
+//! physics step under the control step, torque saturation, joint friction,
+//! joint-limit springs, contact with the environment at the tool, a wrist
+//! force/torque sensor, and an external wrench (the operator's hand on a
+//! master handle, or a test probe).
+//!
+//! ```text
+//! τ = sat(τ_cmd) − B q̇ − F_c tanh(q̇ / v_c) + τ_limit(q, q̇) + J_toolᵀ W_tool
+//! q̈ = ABA(q, q̇, τ)        (report eq. 2.1 with F_s = W_tool the wrench on the tool)
+//! q̇ ← q̇ + h q̈,  q ← q + h q̇   semi-implicit (symplectic) Euler, h = physics step
+//! ```
+//! Integrator: semi-implicit Euler, one forward-dynamics evaluation per
+//! step. It is symplectic (an undamped oscillation neither gains nor loses
+//! energy on average, so a passive environment stays passive in simulation),
+//! stable for stiff contact while ω h < 2, and its state change per step is
+//! a single evaluation of the contact law, which keeps contact events crisp.
+//! The default step, 0.25 ms (4 kHz), gives ω h = 0.25 for a 1 kg tool on a
+//! 10⁴ N/m wall; joint-limit springs are sized per joint so that ω h ≤ 0.16.
+
+use std::sync::Arc;
+
+use nalgebra::{DVector, Matrix6xX, Vector3};
+use rand::{rngs::StdRng, SeedableRng};
+use serde::{Deserialize, Serialize};
+
+use teleop_common::arm_io::{ArmFault, ArmIo, JointState, WristWrench};
+use teleop_common::spatial::Force;
+use teleop_common::{
+    aba::aba,
+    crba::crba,
+    jacobian::point_jacobian,
+    kinematics::{forward_kinematics, frame_pose},
+};
+use teleop_common::{Data, Model, Twist, Wrench};
+
+use crate::environment::{Contact, Environment};
+use crate::ft_sensor::{FtSensor, FtSensorSettings};
+
+/// Settings of a simulated arm. Units SI; defaults in brackets.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SimArmSettings {
+    /// Physics step (s) [0.00025].
+    pub physics_dt: f64,
+    /// Viscous joint friction per joint (N·m·s/rad); empty: the URDF's damping.
+    pub viscous_friction: Vec<f64>,
+    /// Coulomb joint friction per joint (N·m); empty: the URDF's friction.
+    pub coulomb_friction: Vec<f64>,
+    /// Speed that smooths Coulomb friction, tanh(q̇ / v) (rad/s) [0.01].
+    pub coulomb_smoothing: f64,
+    /// Natural frequency of the joint-limit springs (Hz) [100].
+    pub limit_frequency_hz: f64,
+    /// Damping ratio of the joint-limit springs [0.7].
+    pub limit_damping_ratio: f64,
+    /// Link whose origin is the tool centre [the model's tip].
+    pub tool_frame: Option<String>,
+    /// Radius of the spherical tool tip that touches the environment (m) [0.015].
+    pub tool_radius: f64,
+    /// Wrist F/T sensor; None for an arm without one [None].
+    pub sensor: Option<FtSensorSettings>,
+    /// Seed of the sensor noise [0].
+    pub seed: u64,
+}
+
+impl Default for SimArmSettings {
+    fn default() -> Self {
+        Self {
+            physics_dt: 2.5e-4,
+            viscous_friction: Vec::new(),
+            coulomb_friction: Vec::new(),
+            coulomb_smoothing: 0.01,
+            limit_frequency_hz: 100.0,
+            limit_damping_ratio: 0.7,
+            tool_frame: None,
+            tool_radius: 0.015,
+            sensor: None,
+            seed: 0,
+        }
+    }
+}
+
+/// A simulated arm.
+#[derive(Debug)]
+pub struct SimArm {
+    pub model: Arc<Model>,
+    pub settings: SimArmSettings,
+    pub environment: Environment,
+    data: Data,
+    /// Joint positions and velocities.
+    pub state: JointState,
+    /// Simulated time (s).
+    pub time: f64,
+    command: DVector<f64>,
+    applied: DVector<f64>,
+    tau: DVector<f64>,
+    viscous: DVector<f64>,
+    coulomb: DVector<f64>,
+    limit_stiffness: DVector<f64>,
+    limit_damping: DVector<f64>,
+    tool_frame: usize,
+    tool_jacobian: Matrix6xX<f64>,
+    /// External wrench on the tool centre, base frame (hand, probe, test).
+    pub external_wrench: Wrench,
+    /// Contact at the last physics step.
+    pub contact: Contact,
+    sensor: Option<FtSensor>,
+    reading: Option<Wrench>,
+    rng: StdRng,
+}
+
+impl SimArm {
+    /// A simulated arm at configuration `q0`, at rest.
+    pub fn new(
+        model: Arc<Model>,
+        settings: SimArmSettings,
+        environment: Environment,
+        q0: &DVector<f64>,
+    ) -> Result<Self, String> {
+        let n = model.nv();
+        validate(&settings, n)?;
+        environment.validate()?;
+        if q0.len() != n || !q0.iter().all(|x| x.is_finite()) {
+            return Err(format!(
+                "initial configuration must have {n} finite entries"
+            ));
+        }
+        let tool_frame = match &settings.tool_frame {
+            Some(name) => model
+                .frame_index(name)
+                .ok_or_else(|| format!("tool_frame {name:?} is not a link of the model"))?,
+            None => model
+                .frame_index(&model.tip_link)
+                .expect("the tip is a frame"),
+        };
+        let per_joint = |v: &Vec<f64>, urdf: &dyn Fn(usize) -> f64| {
+            DVector::from_fn(n, |i, _| if v.is_empty() { urdf(i) } else { v[i] })
+        };
+        let viscous = per_joint(&settings.viscous_friction, &|i| model.joints[i].damping);
+        let coulomb = per_joint(&settings.coulomb_friction, &|i| model.joints[i].friction);
+        // Limit springs sized on each joint's own inertia at q0.
+        let mut data = Data::new(&model);
+        let m = crba(&model, &mut data, q0).clone();
+        let w = 2.0 * std::f64::consts::PI * settings.limit_frequency_hz;
+        let limit_stiffness = DVector::from_fn(n, |i, _| m[(i, i)] * w * w);
+        let limit_damping =
+            DVector::from_fn(n, |i, _| 2.0 * settings.limit_damping_ratio * m[(i, i)] * w);
+        let sensor = match &settings.sensor {
+            Some(s) => Some(FtSensor::new(&model, s.clone())?),
+            None => None,
+        };
+        Ok(Self {
+            rng: StdRng::seed_from_u64(settings.seed),
+            data,
+            state: JointState {
+                q: q0.clone(),
+                qd: DVector::zeros(n),
+            },
+            time: 0.0,
+            command: DVector::zeros(n),
+            applied: DVector::zeros(n),
+            tau: DVector::zeros(n),
+            viscous,
+            coulomb,
+            limit_stiffness,
+            limit_damping,
+            tool_frame,
+            tool_jacobian: Matrix6xX::zeros(n),
+            external_wrench: Wrench::default(),
+            contact: Contact::default(),
+            sensor,
+            reading: None,
+            settings,
+            environment,
+            model,
+        })
+    }
+
+    /// Advances the simulation by `duration` (a whole number of physics steps).
+    pub fn step(&mut self, duration: f64) {
+        let h = self.settings.physics_dt;
+        let steps = (duration / h).round().max(1.0) as usize;
+        for _ in 0..steps {
+            self.physics_step(h);
+        }
+    }
+
+    fn physics_step(&mut self, h: f64) {
+        let model = &*self.model;
+        let n = model.nv();
+        let (q, qd) = (&mut self.state.q, &mut self.state.qd);
+        // Tool pose, velocity and contact.
+        forward_kinematics(model, &mut self.data, q);
+        let base_from_tool = frame_pose(model, &self.data, self.tool_frame);
+        let p = base_from_tool.translation.vector;
+        point_jacobian(
+            &self.data.motion_subspace,
+            model.frames[self.tool_frame].body,
+            &p,
+            &mut self.tool_jacobian,
+        );
+        let twist = &self.tool_jacobian * &*qd;
+        let v = Vector3::new(twist[0], twist[1], twist[2]);
+        self.contact = self.environment.contact(&p, &v, self.settings.tool_radius);
+        let w = Wrench::new(
+            self.contact.wrench_at_tool.force + self.external_wrench.force,
+            self.contact.wrench_at_tool.torque + self.external_wrench.torque,
+        );
+        // Joint torques.
+        for i in 0..n {
+            let limits = model.joints[i].limits;
+            let sat = limits.effort;
+            let cmd = self.command[i].clamp(-sat, sat);
+            self.applied[i] = cmd;
+            let mut t = cmd
+                - self.viscous[i] * qd[i]
+                - self.coulomb[i] * (qd[i] / self.settings.coulomb_smoothing).tanh();
+            if q[i] < limits.lower {
+                t += self.limit_stiffness[i] * (limits.lower - q[i])
+                    - self.limit_damping[i] * qd[i].min(0.0);
+            } else if q[i] > limits.upper {
+                t += self.limit_stiffness[i] * (limits.upper - q[i])
+                    - self.limit_damping[i] * qd[i].max(0.0);
+            }
+            let col = self.tool_jacobian.column(i);
+            t += col[0] * w.force.x
+                + col[1] * w.force.y
+                + col[2] * w.force.z
+                + col[3] * w.torque.x
+                + col[4] * w.torque.y
+                + col[5] * w.torque.z;
+            self.tau[i] = t;
+        }
+        aba(model, &mut self.data, q, qd, &self.tau);
+        // Sensor from the same state.
+        if let Some(sensor) = &mut self.sensor {
+            let last = n - 1;
+            let env = Force {
+                angular: w.torque + p.cross(&w.force),
+                linear: w.force,
+            };
+            let ideal = sensor.ideal(
+                &self.data.base_from_body[last],
+                &self.data.velocity[last],
+                &self.data.acceleration[last],
+                &env,
+            );
+            self.reading = Some(sensor.sample(&ideal, h, &mut self.rng));
+        }
+        // Semi-implicit Euler.
+        for i in 0..n {
+            qd[i] += h * self.data.qdd[i];
+            q[i] += h * qd[i];
+        }
+        self.time += h;
+    }
+
+    /// Torques actually applied at the last step (after saturation).
+    pub fn applied_torques(&self) -> &DVector<f64> {
+        &self.applied
+    }
+
+    /// Pose of the tool centre in the base frame (forward kinematics of the current state).
+    pub fn tool_pose(&mut self) -> nalgebra::IsometryMatrix3<f64> {
+        forward_kinematics(&self.model, &mut self.data, &self.state.q);
+        frame_pose(&self.model, &self.data, self.tool_frame)
+    }
+
+    /// Twist of the tool centre in the base frame.
+    pub fn tool_twist(&mut self) -> Twist {
+        let x = self.tool_pose();
+        point_jacobian(
+            &self.data.motion_subspace,
+            self.model.frames[self.tool_frame].body,
+            &x.translation.vector,
+            &mut self.tool_jacobian,
+        );
+        Twist::from_vector(&(&self.tool_jacobian * &self.state.qd))
+    }
+
+    /// Index of the tool frame in `model.frames`.
+    pub fn tool_frame(&self) -> usize {
+        self.tool_frame
+    }
+
+    /// Puts the arm at `q` with velocity `qd` (tests and scenario starts).
+    pub fn reset(&mut self, q: &DVector<f64>, qd: &DVector<f64>) {
+        self.state.q.copy_from(q);
+        self.state.qd.copy_from(qd);
+    }
+}
+
+fn validate(s: &SimArmSettings, n: usize) -> Result<(), String> {
+    let positive = |v: f64| v.is_finite() && v > 0.0;
+    if !(positive(s.physics_dt) && s.physics_dt <= 0.01) {
+        return Err(format!(
+            "physics_dt must be in (0, 0.01] s, got {}",
+            s.physics_dt
+        ));
+    }
+    for (name, v) in [
+        ("viscous_friction", &s.viscous_friction),
+        ("coulomb_friction", &s.coulomb_friction),
+    ] {
+        if !(v.is_empty() || v.len() == n) {
+            return Err(format!(
+                "{name} must be empty or have {n} entries, got {}",
+                v.len()
+            ));
+        }
+        if !v.iter().all(|x| x.is_finite() && *x >= 0.0) {
+            return Err(format!("{name} entries must be finite and ≥ 0"));
+        }
+    }
+    if !positive(s.coulomb_smoothing) {
+        return Err("coulomb_smoothing must be > 0 rad/s".into());
+    }
+    if !positive(s.limit_frequency_hz)
+        || !(s.limit_damping_ratio.is_finite() && s.limit_damping_ratio >= 0.0)
+    {
+        return Err("limit_frequency_hz must be > 0 and limit_damping_ratio ≥ 0".into());
+    }
+    if !(s.tool_radius.is_finite() && s.tool_radius >= 0.0) {
+        return Err("tool_radius must be ≥ 0 m".into());
+    }
+    if let Some(sensor) = &s.sensor {
+        FtSensor::validate(sensor)?;
+    }
+    Ok(())
+}
+
+impl ArmIo for SimArm {
+    fn dof(&self) -> usize {
+        self.model.nv()
+    }
+
+    fn read_state(&mut self, state: &mut JointState) -> Result<(), ArmFault> {
+        state.q.copy_from(&self.state.q);
+        state.qd.copy_from(&self.state.qd);
+        Ok(())
+    }
+
+    fn read_wrist_wrench(&mut self) -> Option<WristWrench> {
+        self.reading.map(|w| WristWrench {
+            wrench_in_sensor: w,
+        })
+    }
+
+    fn write_torques(&mut self, tau: &DVector<f64>) -> Result<(), ArmFault> {
+        if tau.len() != self.command.len() {
+            return Err(ArmFault::DofMismatch {
+                expected: self.command.len(),
+                found: tau.len(),
+            });
+        }
+        if !tau.iter().all(|t| t.is_finite()) {
+            return Err(ArmFault::NonFiniteCommand);
+        }
+        self.command.copy_from(tau);
+        Ok(())
+    }
+}

@@ -1,0 +1,10 @@
+//! Stand-ins for hardware: simulated arms with contact, a wrist force/torque
+//! sensor, the operator's hand, and the joint-level analysis of report §6.
+
+pub mod arm;
+pub mod environment;
+pub mod ft_sensor;
+
+pub use arm::{SimArm, SimArmSettings};
+pub use environment::{Environment, Obstacle, Shape};
+pub use ft_sensor::{FtSensor, FtSensorSettings};
