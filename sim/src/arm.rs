@@ -314,8 +314,9 @@ fn validate(s: &SimArmSettings, n: usize) -> Result<(), String> {
     if !positive(s.coulomb_smoothing) {
         return Err("coulomb_smoothing must be > 0 rad/s".into());
     }
-    if !positive(s.limit_frequency_hz)
-        || !(s.limit_damping_ratio.is_finite() && s.limit_damping_ratio >= 0.0)
+    if !(positive(s.limit_frequency_hz)
+        && s.limit_damping_ratio.is_finite()
+        && s.limit_damping_ratio >= 0.0)
     {
         return Err("limit_frequency_hz must be > 0 and limit_damping_ratio ≥ 0".into());
     }

@@ -178,7 +178,7 @@ impl Environment {
                     }
                 }
                 Shape::Sphere { center, radius } => {
-                    if !finite(center) || !(radius.is_finite() && *radius > 0.0) {
+                    if !(finite(center) && radius.is_finite() && *radius > 0.0) {
                         return bad("radius", "finite and > 0 (m), centre finite");
                     }
                 }
