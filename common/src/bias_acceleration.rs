@@ -17,7 +17,7 @@ use crate::{Data, Model};
 
 /// Velocities and q̈ = 0 accelerations of every body into `data.velocity` /
 /// `data.acceleration`, after forward kinematics.
-pub(crate) fn velocity_pass(model: &Model, data: &mut Data, qd: &DVector<f64>) {
+pub fn velocity_pass(model: &Model, data: &mut Data, qd: &DVector<f64>) {
     let mut v = Motion::ZERO;
     let mut a = Motion::ZERO;
     for i in 0..model.nv() {

@@ -13,7 +13,7 @@ use crate::kinematics::{forward_kinematics, update_body_inertias};
 use crate::{Data, Model};
 
 /// M(q) from body inertias and motion subspaces already in `data`.
-pub(crate) fn crba_pass(model: &Model, data: &mut Data) {
+pub fn crba_pass(model: &Model, data: &mut Data) {
     let n = model.nv();
     for i in (0..n).rev() {
         let mut ic = data.body_inertia[i];

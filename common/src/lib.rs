@@ -43,6 +43,7 @@ pub mod crba;
 pub mod data;
 pub mod error;
 pub mod jacobian;
+pub mod jacobian_derivative;
 pub mod kinematics;
 pub mod manipulability;
 pub mod model;

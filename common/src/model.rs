@@ -218,6 +218,23 @@ impl Model {
             })
     }
 
+    /// Inertia of the chain links after `frame` on the same body (the tool
+    /// below a wrist sensor), in that body's frame.
+    pub fn distal_inertia(&self, frame: usize) -> Inertia {
+        let body = self.frames[frame].body;
+        let mut out = Inertia::ZERO;
+        for g in &self.frames[frame + 1..] {
+            if g.on_chain && g.body == body {
+                let x = g.body_from_frame;
+                out.add_assign(
+                    &g.inertia
+                        .transformed(x.rotation.matrix(), &x.translation.vector),
+                );
+            }
+        }
+        out
+    }
+
     /// Total mass of the moving bodies (kg), payload included.
     pub fn moving_mass(&self) -> f64 {
         self.bodies.iter().map(|b| b.inertia.mass).sum()

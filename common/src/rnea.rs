@@ -19,7 +19,7 @@ use crate::{Data, Model};
 /// The recursion itself, after forward kinematics and body inertias.
 /// `qd`/`qdd` of `None` mean zero; result in `data.tau`; velocities and
 /// accelerations stay in `data.velocity` / `data.acceleration`.
-pub(crate) fn rnea_pass(
+pub fn rnea_pass(
     model: &Model,
     data: &mut Data,
     qd: Option<&DVector<f64>>,

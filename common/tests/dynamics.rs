@@ -297,3 +297,33 @@ fn kinetic_energy_is_conserved_in_free_motion() {
         assert!(((e1 - e0) / e0).abs() < 1e-9, "{name}: energy {e0} → {e1}");
     }
 }
+
+#[test]
+fn jacobian_partials_match_finite_differences() {
+    use teleop_common::jacobian_derivative::point_jacobian_partial;
+    let h = 1e-6;
+    for_each_state(|name, model, data, q, _, _| {
+        let n = model.nv();
+        tip_jacobian(model, data, q);
+        let j = data.jacobian.clone();
+        let p = data.base_from_tip.translation.vector;
+        let mut out = nalgebra::Matrix6xX::zeros(n);
+        for i in 0..n {
+            point_jacobian_partial(&data.motion_subspace, &j, &p, i, &mut out);
+            let mut qp = q.clone();
+            qp[i] += h;
+            let mut qm = q.clone();
+            qm[i] -= h;
+            let mut d2 = Data::new(model);
+            tip_jacobian(model, &mut d2, &qp);
+            let jp = d2.jacobian.clone();
+            tip_jacobian(model, &mut d2, &qm);
+            let fd = (jp - &d2.jacobian) / (2.0 * h);
+            assert!(
+                (&out - &fd).amax() < 1e-7,
+                "{name}: ∂J/∂q{i} error {}",
+                (&out - &fd).amax()
+            );
+        }
+    });
+}

@@ -1,0 +1,455 @@
+//! Configuration of the remote site (`config/remote.toml`), parsed once into
+//! validated types. Every field states its unit and default; a wrong value is
+//! refused with the file, the field and the allowed range.
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+/// Which slave controller runs (report §4).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ControllerKind {
+    /// Report eq. 4.2–4.3.
+    PositionPosition,
+    /// Report eq. 4.7.
+    Hybrid,
+    /// Report eq. 4.10.
+    Stiffness,
+    /// Report eq. 4.14 with errata 3 (the default).
+    Impedance,
+    /// Reduced-order impedance controller, report eq. 4.17–4.22.
+    Roic,
+}
+
+impl ControllerKind {
+    pub const ALL: [ControllerKind; 5] = [
+        ControllerKind::PositionPosition,
+        ControllerKind::Hybrid,
+        ControllerKind::Stiffness,
+        ControllerKind::Impedance,
+        ControllerKind::Roic,
+    ];
+    pub fn name(self) -> &'static str {
+        match self {
+            ControllerKind::PositionPosition => "position_position",
+            ControllerKind::Hybrid => "hybrid",
+            ControllerKind::Stiffness => "stiffness",
+            ControllerKind::Impedance => "impedance",
+            ControllerKind::Roic => "roic",
+        }
+    }
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|k| k.name() == name)
+    }
+}
+
+/// Task-space impedance: M_d ë + D ė + K e = F_s (impedance and ROIC).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ImpedanceGains {
+    /// K, translation then rotation (N/m ×3, N·m/rad ×3) [1000 ×3, 60 ×3].
+    pub stiffness: [f64; 6],
+    /// D (N·s/m ×3, N·m·s/rad ×3) [critically damped for K and M_d].
+    pub damping: [f64; 6],
+    /// Desired inertia M_d (kg ×3, kg·m² ×3) [2 ×3, 0.05 ×3].
+    pub inertia: [f64; 6],
+    /// Feed the wrist F/T measurement back (errata 3) [true].
+    pub wrench_feedback: bool,
+}
+
+impl Default for ImpedanceGains {
+    fn default() -> Self {
+        let stiffness: [f64; 6] = [1000.0, 1000.0, 1000.0, 60.0, 60.0, 60.0];
+        let inertia: [f64; 6] = [2.0, 2.0, 2.0, 0.05, 0.05, 0.05];
+        let damping = std::array::from_fn(|i| 2.0 * (stiffness[i] * inertia[i]).sqrt());
+        Self {
+            stiffness,
+            damping,
+            inertia,
+            wrench_feedback: true,
+        }
+    }
+}
+
+/// Task-space stiffness control gains K_ps, K_vs (report eq. 4.10).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TaskGains {
+    /// K_ps (N/m ×3, N·m/rad ×3) [1000 ×3, 60 ×3].
+    pub stiffness: [f64; 6],
+    /// K_vs (N·s/m ×3, N·m·s/rad ×3) [90 ×3, 3.5 ×3].
+    pub damping: [f64; 6],
+}
+
+impl Default for TaskGains {
+    fn default() -> Self {
+        Self {
+            stiffness: [1000.0, 1000.0, 1000.0, 60.0, 60.0, 60.0],
+            damping: [90.0, 90.0, 90.0, 3.5, 3.5, 3.5],
+        }
+    }
+}
+
+/// Joint-space gains of position-position (eq. 4.2) and hybrid (eq. 4.7).
+/// Empty lists: derived at start from the task gains as diag(Jᵀ K J) and
+/// diag(Jᵀ D J) at the start configuration.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct JointGains {
+    /// K_ps per joint (N·m/rad) [derived].
+    pub stiffness: Vec<f64>,
+    /// K_vs per joint (N·m·s/rad) [derived].
+    pub damping: Vec<f64>,
+    /// Task-error feedback that keeps q_D on the master pose (1/s) [20].
+    pub clik_gain: f64,
+}
+
+impl Default for JointGains {
+    fn default() -> Self {
+        Self {
+            stiffness: Vec::new(),
+            damping: Vec::new(),
+            clik_gain: 20.0,
+        }
+    }
+}
+
+/// A spherical region the elbow must stay out of (base frame).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Region {
+    /// Centre (m).
+    pub center: [f64; 3],
+    /// Radius (m).
+    pub radius: f64,
+}
+
+/// Redundancy resolution (report §2, Table 1). Each Γ₀ term is weighted and
+/// projected into the null space.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RedundancyConfig {
+    /// Link whose origin is the elbow ["slave_elbow"].
+    pub elbow_frame: String,
+    /// Null-motion damping k_null of eq. 2.22 (1/s) [5]; always on for a redundant arm.
+    pub null_damping: f64,
+    /// Joint-limit avoidance (eq. 2.17, continuous form): weight [1].
+    pub joint_limit_weight: f64,
+    /// η of eq. 2.17 (N·m·rad) [0.05].
+    pub joint_limit_eta: f64,
+    /// Threshold distance to a limit where the potential starts (rad or m) [0.3].
+    pub joint_limit_threshold: f64,
+    /// Elbow tracking (eq. 2.19): weight [0, off].
+    pub elbow_tracking_weight: f64,
+    /// K_s of eq. 2.18 (N/m) [200].
+    pub elbow_tracking_stiffness: f64,
+    /// Elbow obstacle avoidance: weight [0, off].
+    pub elbow_obstacle_weight: f64,
+    /// η of the obstacle potential (N·m) [0.02].
+    pub elbow_obstacle_eta: f64,
+    /// Distance from a region's surface where the potential starts (m) [0.1].
+    pub elbow_obstacle_influence: f64,
+    /// Regions the elbow must avoid [none].
+    pub elbow_obstacles: Vec<Region>,
+    /// Mechanical advantage (eq. 2.20): weight [0, off].
+    pub mechanical_advantage_weight: f64,
+    /// k of eq. 2.20 [1].
+    pub mechanical_advantage_gain: f64,
+    /// Unit force direction u_m (task space, 6) [0,0,−1,0,0,0].
+    pub mechanical_advantage_direction: [f64; 6],
+    /// Velocity ratio (eq. 2.21): weight [0, off].
+    pub velocity_ratio_weight: f64,
+    /// k of eq. 2.21 [1].
+    pub velocity_ratio_gain: f64,
+    /// Unit velocity direction u_v (task space, 6) [1,0,0,0,0,0].
+    pub velocity_ratio_direction: [f64; 6],
+    /// Use the dynamically consistent projector N = I − Jᵀ J̄ᵀ for
+    /// position-position, hybrid and stiffness too (the report uses
+    /// I − J⁺J there) [false]. Impedance and ROIC always use N.
+    pub dynamically_consistent_everywhere: bool,
+}
+
+impl Default for RedundancyConfig {
+    fn default() -> Self {
+        Self {
+            elbow_frame: "slave_elbow".into(),
+            null_damping: 5.0,
+            joint_limit_weight: 1.0,
+            joint_limit_eta: 0.05,
+            joint_limit_threshold: 0.3,
+            elbow_tracking_weight: 0.0,
+            elbow_tracking_stiffness: 200.0,
+            elbow_obstacle_weight: 0.0,
+            elbow_obstacle_eta: 0.02,
+            elbow_obstacle_influence: 0.1,
+            elbow_obstacles: Vec::new(),
+            mechanical_advantage_weight: 0.0,
+            mechanical_advantage_gain: 1.0,
+            mechanical_advantage_direction: [0.0, 0.0, -1.0, 0.0, 0.0, 0.0],
+            velocity_ratio_weight: 0.0,
+            velocity_ratio_gain: 1.0,
+            velocity_ratio_direction: [1.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            dynamically_consistent_everywhere: false,
+        }
+    }
+}
+
+/// Safety limits and the reaction to bad input.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SafetyConfig {
+    /// Workspace box the target must lie in, base frame (m) [±1.2, ±1.2, −0.5..1.5].
+    pub workspace_min: [f64; 3],
+    pub workspace_max: [f64; 3],
+    /// Largest accepted distance between target and current tool position (m) [0.3].
+    pub max_target_distance: f64,
+    /// Largest accepted reference speed (m/s) [3].
+    pub max_reference_speed: f64,
+    /// Largest accepted wrist force (N) [500]; above it the reading is rejected.
+    pub max_wrench_force: f64,
+    /// Fraction of each joint's URDF effort limit the controller may command [1.0].
+    pub torque_limit_scale: f64,
+}
+
+impl Default for SafetyConfig {
+    fn default() -> Self {
+        Self {
+            workspace_min: [-1.2, -1.2, -0.5],
+            workspace_max: [1.2, 1.2, 1.5],
+            max_target_distance: 0.3,
+            max_reference_speed: 3.0,
+            max_wrench_force: 500.0,
+            torque_limit_scale: 1.0,
+        }
+    }
+}
+
+/// The whole remote-site configuration.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RemoteConfig {
+    pub controller: ControllerSection,
+    pub impedance: ImpedanceGains,
+    pub stiffness: TaskGains,
+    pub joint: JointGains,
+    pub redundancy: RedundancyConfig,
+    pub safety: SafetyConfig,
+}
+
+/// `[controller]`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ControllerSection {
+    /// One of position_position, hybrid, stiffness, impedance, roic [impedance].
+    pub kind: ControllerKind,
+    /// Control period (s) [0.001].
+    pub period: f64,
+    /// Regularisation threshold of Λ (see teleop_common::opspace) [1e-4].
+    pub lambda_threshold: f64,
+    /// Damping of the least-squares pseudo-inverse J⁺ (m) [0.01].
+    pub pinv_damping: f64,
+}
+
+impl Default for ControllerSection {
+    fn default() -> Self {
+        Self {
+            kind: ControllerKind::Impedance,
+            period: 0.001,
+            lambda_threshold: 1e-4,
+            pinv_damping: 0.01,
+        }
+    }
+}
+
+/// A configuration error: file, field and what is allowed.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("cannot read {path:?}: {source}")]
+    Io {
+        path: std::path::PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{path}: {message}")]
+    Parse { path: String, message: String },
+    #[error("{path}: field `{field}` = {value}: {allowed}")]
+    Invalid {
+        path: String,
+        field: String,
+        value: String,
+        allowed: String,
+    },
+}
+
+impl RemoteConfig {
+    /// Reads and validates a TOML file.
+    pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::from_toml(&text, &path.display().to_string())
+    }
+
+    /// Parses and validates TOML text; `origin` names it in errors.
+    pub fn from_toml(text: &str, origin: &str) -> Result<Self, ConfigError> {
+        let cfg: RemoteConfig = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            path: origin.to_string(),
+            message: e.to_string(),
+        })?;
+        cfg.validate(origin)?;
+        Ok(cfg)
+    }
+
+    /// Checks every field's range.
+    pub fn validate(&self, origin: &str) -> Result<(), ConfigError> {
+        let err = |field: &str, value: String, allowed: &str| ConfigError::Invalid {
+            path: origin.to_string(),
+            field: field.to_string(),
+            value,
+            allowed: allowed.to_string(),
+        };
+        let positive = |field: &str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(err(field, v.to_string(), "must be finite and > 0"))
+            }
+        };
+        let non_negative = |field: &str, v: f64| {
+            if v.is_finite() && v >= 0.0 {
+                Ok(())
+            } else {
+                Err(err(field, v.to_string(), "must be finite and ≥ 0"))
+            }
+        };
+        let c = &self.controller;
+        if !(c.period.is_finite() && (1e-5..=0.1).contains(&c.period)) {
+            return Err(err(
+                "controller.period",
+                c.period.to_string(),
+                "must be in [1e-5, 0.1] s",
+            ));
+        }
+        positive("controller.lambda_threshold", c.lambda_threshold)?;
+        non_negative("controller.pinv_damping", c.pinv_damping)?;
+        for i in 0..6 {
+            positive(
+                &format!("impedance.stiffness[{i}]"),
+                self.impedance.stiffness[i],
+            )?;
+            positive(
+                &format!("impedance.damping[{i}]"),
+                self.impedance.damping[i],
+            )?;
+            positive(
+                &format!("impedance.inertia[{i}]"),
+                self.impedance.inertia[i],
+            )?;
+            positive(
+                &format!("stiffness.stiffness[{i}]"),
+                self.stiffness.stiffness[i],
+            )?;
+            positive(
+                &format!("stiffness.damping[{i}]"),
+                self.stiffness.damping[i],
+            )?;
+        }
+        for (i, v) in self.joint.stiffness.iter().enumerate() {
+            positive(&format!("joint.stiffness[{i}]"), *v)?;
+        }
+        for (i, v) in self.joint.damping.iter().enumerate() {
+            positive(&format!("joint.damping[{i}]"), *v)?;
+        }
+        if self.joint.stiffness.len() != self.joint.damping.len() {
+            return Err(err(
+                "joint.damping",
+                format!("{} entries", self.joint.damping.len()),
+                "must have as many entries as joint.stiffness (or both empty: derived)",
+            ));
+        }
+        non_negative("joint.clik_gain", self.joint.clik_gain)?;
+        let r = &self.redundancy;
+        for (f, v) in [
+            ("redundancy.null_damping", r.null_damping),
+            ("redundancy.joint_limit_weight", r.joint_limit_weight),
+            ("redundancy.joint_limit_eta", r.joint_limit_eta),
+            ("redundancy.elbow_tracking_weight", r.elbow_tracking_weight),
+            (
+                "redundancy.elbow_tracking_stiffness",
+                r.elbow_tracking_stiffness,
+            ),
+            ("redundancy.elbow_obstacle_weight", r.elbow_obstacle_weight),
+            ("redundancy.elbow_obstacle_eta", r.elbow_obstacle_eta),
+            (
+                "redundancy.mechanical_advantage_weight",
+                r.mechanical_advantage_weight,
+            ),
+            (
+                "redundancy.mechanical_advantage_gain",
+                r.mechanical_advantage_gain,
+            ),
+            ("redundancy.velocity_ratio_weight", r.velocity_ratio_weight),
+            ("redundancy.velocity_ratio_gain", r.velocity_ratio_gain),
+        ] {
+            non_negative(f, v)?;
+        }
+        positive("redundancy.joint_limit_threshold", r.joint_limit_threshold)?;
+        positive(
+            "redundancy.elbow_obstacle_influence",
+            r.elbow_obstacle_influence,
+        )?;
+        for (i, o) in r.elbow_obstacles.iter().enumerate() {
+            if !o.center.iter().all(|x| x.is_finite()) {
+                return Err(err(
+                    &format!("redundancy.elbow_obstacles[{i}].center"),
+                    format!("{:?}", o.center),
+                    "must be finite",
+                ));
+            }
+            positive(&format!("redundancy.elbow_obstacles[{i}].radius"), o.radius)?;
+        }
+        for (f, d) in [
+            (
+                "redundancy.mechanical_advantage_direction",
+                r.mechanical_advantage_direction,
+            ),
+            (
+                "redundancy.velocity_ratio_direction",
+                r.velocity_ratio_direction,
+            ),
+        ] {
+            let norm = d.iter().map(|x| x * x).sum::<f64>().sqrt();
+            if !(norm.is_finite() && (norm - 1.0).abs() < 1e-6) {
+                return Err(err(f, format!("{d:?}"), "must be a unit 6-vector"));
+            }
+        }
+        let s = &self.safety;
+        for i in 0..3 {
+            if !(s.workspace_min[i].is_finite()
+                && s.workspace_max[i].is_finite()
+                && s.workspace_min[i] < s.workspace_max[i])
+            {
+                return Err(err(
+                    &format!("safety.workspace_min[{i}]"),
+                    format!("{} / max {}", s.workspace_min[i], s.workspace_max[i]),
+                    "must be finite and below safety.workspace_max",
+                ));
+            }
+        }
+        positive("safety.max_target_distance", s.max_target_distance)?;
+        positive("safety.max_reference_speed", s.max_reference_speed)?;
+        positive("safety.max_wrench_force", s.max_wrench_force)?;
+        if !(s.torque_limit_scale.is_finite()
+            && s.torque_limit_scale > 0.0
+            && s.torque_limit_scale <= 1.0)
+        {
+            return Err(err(
+                "safety.torque_limit_scale",
+                s.torque_limit_scale.to_string(),
+                "must be in (0, 1]",
+            ));
+        }
+        Ok(())
+    }
+}

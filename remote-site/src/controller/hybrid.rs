@@ -1,0 +1,34 @@
+//! Hybrid control (report eq. 4.7).
+//!
+//! ```text
+//! τ = K_ps J⁺ e + K_vs J⁺ ė + (I − J⁺J) Γ₀ + g        K_ps, K_vs joint-space (diagonal)
+//! steady state: J̄ᵀ K_ps J⁺ (x_s − x_m) = F_s          (4.9): stiffness varies with q
+//! ```
+//! J⁺ is the damped least-squares inverse Jᵀ(JJᵀ + λ²I)⁻¹.
+
+use nalgebra::Vector6;
+
+use super::{pseudo_inverse, SlaveController};
+
+impl SlaveController {
+    pub(crate) fn hybrid_torque(&mut self, e: &Vector6<f64>, ed: &Vector6<f64>) {
+        pseudo_inverse(
+            &self.data.jacobian,
+            self.config.controller.pinv_damping,
+            &mut self.pinv,
+        );
+        let n = self.model.nv();
+        for i in 0..n {
+            let mut dq = 0.0;
+            let mut dqd = 0.0;
+            for k in 0..6 {
+                dq += self.pinv[(i, k)] * e[k];
+                dqd += self.pinv[(i, k)] * ed[k];
+            }
+            self.tau[i] = self.joint_stiffness[i] * dq
+                + self.joint_damping[i] * dqd
+                + self.data.gravity_torque[i];
+        }
+        self.add_report_nullspace_torque();
+    }
+}

@@ -1,0 +1,474 @@
+//! The five slave controllers of report §4 behind one interface, with
+//! gravity compensation, a null-space term, torque saturation, input checks
+//! and a hold mode.
+//!
+//! One [`SlaveController`] is built once (immutable gains, buffers sized for
+//! the model) and stepped at the control rate; a step allocates nothing.
+//!
+//! Conventions: e = x_m − x_s (pose error on SE(3), report eq. 3.3), ė = ẋ_m − ẋ_s,
+//! F_s the wrench the environment exerts on the tool (base frame, about the
+//! tool centre), estimated from the wrist sensor with the tool's weight removed.
+//!
+//! | kind | law | closed loop (free space / contact) |
+//! |---|---|---|
+//! | `position_position` | τ = K_q (q_D − q) + D_q (q̇_D − q̇) + g, q̇_D = J⁺(ẋ_m + k e_D) (4.2–4.3) | joint-space PD; stiffness J̄ᵀ K_q J⁺ varies (4.5) |
+//! | `hybrid` | τ = K_q J⁺ e + D_q J⁺ ė + (I − J⁺J)Γ₀ + g (4.7) | stiffness J̄ᵀ K_q J⁺ varies (4.9) |
+//! | `stiffness` | τ = Jᵀ(K e + D ė) + (I − J⁺J)Γ₀ + g (4.10) | Λ ẍ + D ė̃ + K ẽ = F_s, constant stiffness, coupled by Λ (4.11–4.12) |
+//! | `impedance` | τ = Jᵀ(Λ a* − F_s) − JᵀΛJ̇q̇ + C q̇ + g + N Γ₀, a* = ẍ_m + M_d⁻¹(K e + D ė + F_s) (4.14, errata 2–3) | M_d ë + D ė + K e = −F_s, i.e. the report's 4.15 with F_ext = −F_s |
+//! | `roic` | τ = M̃ z + g + Γ₀ − Jᵀ F_s, z = J̄_M̃ (a* − J M̃⁻¹ Γ₀) (4.17–4.22, errata 5–6) | ≈ impedance, M̃ = diag(M) |
+
+pub mod hybrid;
+pub mod impedance;
+pub mod position_position;
+pub mod roic;
+pub mod stiffness;
+
+use std::sync::Arc;
+
+use nalgebra::{DMatrix, DVector, IsometryMatrix3, Matrix6, MatrixXx6, Vector3, Vector6};
+use teleop_common::arm_io::WristWrench;
+use teleop_common::crba::crba_pass;
+use teleop_common::jacobian::compute_tip_jacobian;
+use teleop_common::kinematics::{forward_kinematics, frame_pose, update_body_inertias};
+use teleop_common::opspace::{operational_space, OpSpaceSettings};
+use teleop_common::rnea::rnea_pass;
+use teleop_common::spatial::Inertia;
+use teleop_common::{pose_error, Data, Model, Twist, Wrench};
+
+use crate::config::{ControllerKind, RemoteConfig};
+use crate::redundancy::Redundancy;
+
+/// The master's command in the slave's base frame (the shared task frame mapped in).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SlaveReference {
+    /// Target pose x_m of the tool.
+    pub pose: IsometryMatrix3<f64>,
+    /// Target twist ẋ_m of the tool.
+    pub twist: Twist,
+    /// Operator's elbow position x_eᴰ for elbow tracking (eq. 2.18), if sent.
+    pub elbow: Option<Vector3<f64>>,
+}
+
+/// Why the controller is holding. Small and `Copy` for the control loop.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Fault {
+    /// q or q̇ not finite or of the wrong length: zero torque (the drives' brakes hold).
+    InvalidState,
+    /// A reference with a non-finite number.
+    NonFiniteReference,
+    /// The target lies outside the configured workspace box.
+    TargetOutsideWorkspace,
+    /// The target is farther from the tool than `safety.max_target_distance`.
+    TargetTooFar,
+    /// The reference twist is faster than `safety.max_reference_speed`.
+    ReferenceTooFast,
+    /// The wrist reading is non-finite or above `safety.max_wrench_force`; it is not used.
+    BadWrench,
+    /// The computed torque was not finite; zero torque was output.
+    NonFiniteTorque,
+}
+
+/// What the controller reports after each step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ControllerStatus {
+    /// Holding the pose captured when the hold began (no reference, or a fault).
+    pub holding: bool,
+    /// The last fault, if this step had one.
+    pub fault: Option<Fault>,
+    /// Whether any joint torque was clipped to its limit.
+    pub saturated: bool,
+    /// Pose error e = x_m − x_s used this step.
+    pub pose_error: Vector6<f64>,
+    /// F_s: the environment's wrench on the tool, base frame, about the tool centre.
+    pub wrench: Wrench,
+    /// Tool pose x_s.
+    pub tool_pose: IsometryMatrix3<f64>,
+    /// Tool twist ẋ_s.
+    pub tool_twist: Twist,
+}
+
+/// A slave controller for one arm (see the module table for the five laws).
+#[derive(Debug)]
+pub struct SlaveController {
+    pub kind: ControllerKind,
+    pub config: RemoteConfig,
+    pub model: Arc<Model>,
+    pub data: Data,
+    pub redundancy: Redundancy,
+    /// Output torques of the last step.
+    pub tau: DVector<f64>,
+    pub status: ControllerStatus,
+    opspace: OpSpaceSettings,
+    effort: DVector<f64>,
+    hold_pose: Option<IsometryMatrix3<f64>>,
+    sensor_frame: Option<usize>,
+    tool_inertia: Inertia,
+    // Joint gains (position-position, hybrid).
+    joint_stiffness: DVector<f64>,
+    joint_damping: DVector<f64>,
+    // Position-position state q_D, q̇_D and its kinematics.
+    q_desired: DVector<f64>,
+    qd_desired: DVector<f64>,
+    desired_data: Data,
+    q_desired_ready: bool,
+    // Scratch.
+    pinv: MatrixXx6<f64>,
+    projector: DMatrix<f64>,
+    mass_diag: DMatrix<f64>,
+    vec_a: DVector<f64>,
+    vec_b: DVector<f64>,
+}
+
+/// ẋ = J q̇ into a Vector6 without allocating.
+pub(crate) fn jacobian_times(j: &nalgebra::Matrix6xX<f64>, v: &DVector<f64>) -> Vector6<f64> {
+    let mut out = Vector6::zeros();
+    for k in 0..j.ncols() {
+        for r in 0..6 {
+            out[r] += j[(r, k)] * v[k];
+        }
+    }
+    out
+}
+
+/// out = Jᵀ f (n) without allocating; `add` accumulates.
+pub(crate) fn jacobian_transpose_times(
+    j: &nalgebra::Matrix6xX<f64>,
+    f: &Vector6<f64>,
+    out: &mut DVector<f64>,
+    add: bool,
+) {
+    for k in 0..j.ncols() {
+        let mut s = 0.0;
+        for r in 0..6 {
+            s += j[(r, k)] * f[r];
+        }
+        out[k] = if add { out[k] + s } else { s };
+    }
+}
+
+/// Damped least-squares pseudo-inverse J⁺ = Jᵀ (J Jᵀ + λ² I)⁻¹ into `out` (n×6).
+pub(crate) fn pseudo_inverse(j: &nalgebra::Matrix6xX<f64>, damping: f64, out: &mut MatrixXx6<f64>) {
+    let mut jjt: Matrix6<f64> = teleop_common::manipulability::jjt(j);
+    for i in 0..6 {
+        jjt[(i, i)] += damping * damping;
+    }
+    let inv = jjt
+        .cholesky()
+        .map(|c| c.inverse())
+        .unwrap_or_else(Matrix6::zeros);
+    let n = j.ncols();
+    for r in 0..n {
+        for c in 0..6 {
+            let mut s = 0.0;
+            for k in 0..6 {
+                s += j[(k, r)] * inv[(k, c)];
+            }
+            out[(r, c)] = s;
+        }
+    }
+}
+
+impl SlaveController {
+    /// Builds the controller for `model` at the start configuration `q0`.
+    pub fn new(model: Arc<Model>, config: RemoteConfig, q0: &DVector<f64>) -> Result<Self, String> {
+        let n = model.nv();
+        let kind = config.controller.kind;
+        let redundancy = Redundancy::new(&model, config.redundancy.clone())?;
+        let sensor_frame = model.frame_index("slave_ft_sensor").or_else(|| {
+            model
+                .frames
+                .iter()
+                .position(|f| f.on_chain && f.name.contains("ft_sensor"))
+        });
+        let tool_inertia = sensor_frame
+            .map(|f| model.distal_inertia(f))
+            .unwrap_or(Inertia::ZERO);
+        let scale = config.safety.torque_limit_scale;
+        let effort = DVector::from_fn(n, |i, _| model.joints[i].limits.effort * scale);
+        let mut data = Data::new(&model);
+        // Joint gains: configured, or diag(Jᵀ K J), diag(Jᵀ D J) at q0.
+        let (joint_stiffness, joint_damping) = if config.joint.stiffness.is_empty() {
+            teleop_common::jacobian::tip_jacobian(&model, &mut data, q0);
+            let j = &data.jacobian;
+            let k = Vector6::from_row_slice(&config.stiffness.stiffness);
+            let d = Vector6::from_row_slice(&config.stiffness.damping);
+            let diag = |g: &Vector6<f64>, floor: f64| {
+                DVector::from_fn(n, |c, _| {
+                    (0..6)
+                        .map(|r| j[(r, c)] * j[(r, c)] * g[r])
+                        .sum::<f64>()
+                        .max(floor)
+                })
+            };
+            (diag(&k, 5.0), diag(&d, 0.2))
+        } else {
+            if config.joint.stiffness.len() != n {
+                return Err(format!(
+                    "joint.stiffness has {} entries; the arm has {n} joints",
+                    config.joint.stiffness.len()
+                ));
+            }
+            (
+                DVector::from_vec(config.joint.stiffness.clone()),
+                DVector::from_vec(config.joint.damping.clone()),
+            )
+        };
+        Ok(Self {
+            kind,
+            opspace: OpSpaceSettings {
+                lambda_threshold: config.controller.lambda_threshold,
+                sigma_min: false,
+            },
+            desired_data: Data::new(&model),
+            data,
+            redundancy,
+            tau: DVector::zeros(n),
+            status: ControllerStatus {
+                holding: true,
+                fault: None,
+                saturated: false,
+                pose_error: Vector6::zeros(),
+                wrench: Wrench::default(),
+                tool_pose: IsometryMatrix3::identity(),
+                tool_twist: Twist::default(),
+            },
+            effort,
+            hold_pose: None,
+            sensor_frame,
+            tool_inertia,
+            joint_stiffness,
+            joint_damping,
+            q_desired: q0.clone(),
+            qd_desired: DVector::zeros(n),
+            q_desired_ready: false,
+            pinv: MatrixXx6::zeros(n),
+            projector: DMatrix::zeros(n, n),
+            mass_diag: DMatrix::zeros(n, n),
+            vec_a: DVector::zeros(n),
+            vec_b: DVector::zeros(n),
+            config,
+            model,
+        })
+    }
+
+    /// Enters hold mode now: the current tool pose becomes the target, at zero velocity.
+    pub fn hold(&mut self) {
+        self.hold_pose = None;
+        self.status.holding = true;
+    }
+
+    /// Joint gains in use by position-position and hybrid (derived or configured).
+    pub fn joint_gains(&self) -> (&DVector<f64>, &DVector<f64>) {
+        (&self.joint_stiffness, &self.joint_damping)
+    }
+
+    /// One control step: the torques land in `self.tau` (also returned).
+    ///
+    /// `reference` None means hold. A bad reference or wrench reading is not
+    /// applied: the controller holds and reports the fault.
+    pub fn step(
+        &mut self,
+        q: &DVector<f64>,
+        qd: &DVector<f64>,
+        wrench: Option<&WristWrench>,
+        reference: Option<&SlaveReference>,
+        dt: f64,
+    ) -> &DVector<f64> {
+        let n = self.model.nv();
+        self.status.fault = None;
+        self.status.saturated = false;
+        if q.len() != n || qd.len() != n || !q.iter().chain(qd.iter()).all(|x| x.is_finite()) {
+            self.tau.fill(0.0);
+            self.status.fault = Some(Fault::InvalidState);
+            self.status.holding = true;
+            self.hold_pose = None;
+            return &self.tau;
+        }
+        let model = self.model.clone();
+        let model = &*model;
+        // Kinematics and dynamics this law needs.
+        if matches!(self.kind, ControllerKind::Impedance)
+            || self.config.redundancy.dynamically_consistent_everywhere
+        {
+            operational_space(model, &mut self.data, q, qd, &self.opspace);
+        } else {
+            forward_kinematics(model, &mut self.data, q);
+            update_body_inertias(model, &mut self.data);
+            crba_pass(model, &mut self.data);
+            compute_tip_jacobian(model, &mut self.data);
+            rnea_pass(model, &mut self.data, None, None, true);
+            self.data.gravity_torque.copy_from(&self.data.tau);
+        }
+        let x_s = self.data.base_from_tip;
+        let xd_s = jacobian_times(&self.data.jacobian, qd);
+        self.status.tool_pose = x_s;
+        self.status.tool_twist = Twist::from_vector(&xd_s);
+
+        // Wrench F_s from the sensor.
+        let mut f_s = Vector6::zeros();
+        if let (Some(w), Some(frame)) = (wrench, self.sensor_frame) {
+            match self.environment_wrench(model, frame, w) {
+                Some(v) => f_s = v,
+                None => self.status.fault = Some(Fault::BadWrench),
+            }
+        }
+        self.status.wrench = Wrench::from_vector(&f_s);
+
+        // Reference, checked; or hold.
+        let checked = reference.and_then(|r| match self.check_reference(r, &x_s) {
+            Ok(()) => Some(*r),
+            Err(f) => {
+                self.status.fault = Some(f);
+                None
+            }
+        });
+        let reference = match (checked, self.status.fault) {
+            (Some(r), None) => {
+                self.hold_pose = None;
+                self.status.holding = false;
+                r
+            }
+            _ => {
+                let pose = *self.hold_pose.get_or_insert(x_s);
+                self.status.holding = true;
+                SlaveReference {
+                    pose,
+                    twist: Twist::default(),
+                    elbow: None,
+                }
+            }
+        };
+        let e = pose_error(&reference.pose, &x_s);
+        let ed = reference.twist.to_vector() - xd_s;
+        self.status.pose_error = e;
+
+        // Null-space torques Γ₀.
+        let use_diag = matches!(self.kind, ControllerKind::Roic);
+        if use_diag {
+            self.mass_diag.fill(0.0);
+            for i in 0..n {
+                self.mass_diag[(i, i)] = self.data.mass_matrix[(i, i)];
+            }
+        }
+        let mass = if use_diag {
+            &self.mass_diag
+        } else {
+            &self.data.mass_matrix
+        };
+        self.redundancy
+            .evaluate(model, &self.data, mass, q, qd, reference.elbow.as_ref());
+
+        match self.kind {
+            ControllerKind::PositionPosition => {
+                self.position_position_torque(model, q, qd, &reference, dt)
+            }
+            ControllerKind::Hybrid => self.hybrid_torque(&e, &ed),
+            ControllerKind::Stiffness => self.stiffness_torque(&e, &ed),
+            ControllerKind::Impedance => self.impedance_torque(&e, &ed, &f_s, qd),
+            ControllerKind::Roic => self.roic_torque(&e, &ed, &f_s),
+        }
+
+        // Saturation and a last check.
+        for i in 0..n {
+            let lim = self.effort[i];
+            if self.tau[i].abs() > lim {
+                self.tau[i] = self.tau[i].clamp(-lim, lim);
+                self.status.saturated = true;
+            }
+        }
+        if !self.tau.iter().all(|t| t.is_finite()) {
+            self.tau.fill(0.0);
+            self.status.fault = Some(Fault::NonFiniteTorque);
+        }
+        &self.tau
+    }
+
+    fn check_reference(&self, r: &SlaveReference, x_s: &IsometryMatrix3<f64>) -> Result<(), Fault> {
+        let finite = r.pose.translation.vector.iter().all(|x| x.is_finite())
+            && r.pose.rotation.matrix().iter().all(|x| x.is_finite())
+            && r.twist.is_finite()
+            && r.elbow.is_none_or(|e| e.iter().all(|x| x.is_finite()));
+        if !finite {
+            return Err(Fault::NonFiniteReference);
+        }
+        let s = &self.config.safety;
+        let p = r.pose.translation.vector;
+        if (0..3).any(|i| p[i] < s.workspace_min[i] || p[i] > s.workspace_max[i]) {
+            return Err(Fault::TargetOutsideWorkspace);
+        }
+        if (p - x_s.translation.vector).norm() > s.max_target_distance {
+            return Err(Fault::TargetTooFar);
+        }
+        if r.twist.linear.norm() > s.max_reference_speed {
+            return Err(Fault::ReferenceTooFast);
+        }
+        Ok(())
+    }
+
+    /// F_s in the base frame about the tool centre, from a sensor reading,
+    /// with the static weight of the tool below the sensor removed:
+    /// the sensor sees W_env plus the tool's weight (sim::ft_sensor), so
+    /// W_env = W_sensor − W_weight. None if the reading is unusable.
+    fn environment_wrench(
+        &self,
+        model: &Model,
+        frame: usize,
+        w: &WristWrench,
+    ) -> Option<Vector6<f64>> {
+        let ws = w.wrench_in_sensor;
+        if !ws.is_finite() || ws.force.norm() > self.config.safety.max_wrench_force {
+            return None;
+        }
+        let base_from_sensor = frame_pose(model, &self.data, frame);
+        let r = base_from_sensor.rotation;
+        let s = base_from_sensor.translation.vector;
+        let f = r * ws.force;
+        let tau_s = r * ws.torque; // about the sensor origin
+                                   // Tool weight: force m g at the tool's centre of mass c (base frame).
+        let body = model.frames[frame].body.unwrap_or(0);
+        let x_body = &self.data.base_from_body[body];
+        let c = x_body * nalgebra::Point3::from(self.tool_inertia.com());
+        let weight = model.gravity * self.tool_inertia.mass;
+        let f_env = f - weight;
+        let tau_env_about_s = tau_s - (c.coords - s).cross(&weight);
+        // Moment about the tool centre.
+        let p = self.data.base_from_tip.translation.vector;
+        let tau_env = tau_env_about_s - (p - s).cross(&f_env);
+        Some(Vector6::new(
+            f_env.x, f_env.y, f_env.z, tau_env.x, tau_env.y, tau_env.z,
+        ))
+    }
+
+    /// The velocity-space projector I − J⁺J into `self.projector`, after `pinv`.
+    pub(crate) fn velocity_projector(&mut self) {
+        let n = self.model.nv();
+        for r in 0..n {
+            for c in 0..n {
+                let mut s = if r == c { 1.0 } else { 0.0 };
+                for k in 0..6 {
+                    s -= self.pinv[(r, k)] * self.data.jacobian[(k, c)];
+                }
+                self.projector[(r, c)] = s;
+            }
+        }
+    }
+
+    /// τ += P Γ₀ with P the projector of the report for pp/hybrid/stiffness
+    /// (I − J⁺J), or N when `dynamically_consistent_everywhere` is set.
+    pub(crate) fn add_report_nullspace_torque(&mut self) {
+        if self.config.redundancy.dynamically_consistent_everywhere {
+            // N needs Λ and J̄: compute them now.
+            self.projector.copy_from(&self.data.nullspace);
+        } else {
+            pseudo_inverse(
+                &self.data.jacobian,
+                self.config.controller.pinv_damping,
+                &mut self.pinv,
+            );
+            self.velocity_projector();
+        }
+        self.projector
+            .mul_to(&self.redundancy.gamma, &mut self.vec_a);
+        self.tau += &self.vec_a;
+    }
+}

@@ -1,0 +1,23 @@
+//! Stiffness control (report eq. 4.10).
+//!
+//! ```text
+//! τ = Jᵀ [K_ps e + K_vs ė] + (I − J⁺J) Γ₀ + g
+//! closed loop: Λ ẍ_s + K_vs ė̃ + K_ps ẽ + J̄ᵀ τ_null + μ = F_s,  ẽ = x_s − x_m      (4.11)
+//! steady state: K_ps (x_s − x_m) = F_s   — stiffness K_ps everywhere (4.12)
+//! ```
+//! The transient is coupled through Λ, and the null-space torque reaches the
+//! task through J̄ᵀ (I − J⁺J) ≠ 0, as the report notes.
+
+use nalgebra::Vector6;
+
+use super::{jacobian_transpose_times, SlaveController};
+
+impl SlaveController {
+    pub(crate) fn stiffness_torque(&mut self, e: &Vector6<f64>, ed: &Vector6<f64>) {
+        let g = &self.config.stiffness;
+        let f = Vector6::from_fn(|i, _| g.stiffness[i] * e[i] + g.damping[i] * ed[i]);
+        jacobian_transpose_times(&self.data.jacobian, &f, &mut self.tau, false);
+        self.tau += &self.data.gravity_torque;
+        self.add_report_nullspace_torque();
+    }
+}

@@ -1,0 +1,11 @@
+//! The remote site: the slave controllers of report §4, the redundancy
+//! resolution of report §2 (Table 1), safety checks, and the Table 2 analysis.
+
+pub mod config;
+pub mod controller;
+pub mod lockstep;
+pub mod redundancy;
+pub mod table2;
+
+pub use config::{ControllerKind, RemoteConfig};
+pub use controller::{ControllerStatus, Fault, SlaveController, SlaveReference};

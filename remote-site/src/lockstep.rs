@@ -1,0 +1,129 @@
+//! Running a slave controller against a simulated slave on one simulated
+//! clock (no network): the harness of the tests and of `remote-site table2`.
+
+use std::sync::Arc;
+
+use nalgebra::{DVector, IsometryMatrix3};
+use teleop_common::arm_io::{ArmIo, JointState};
+use teleop_common::{ChainSpec, Model, Twist, Wrench};
+use teleop_sim::{Environment, FtSensorSettings, SimArm, SimArmSettings};
+
+use crate::config::{ControllerKind, RemoteConfig};
+use crate::controller::{SlaveController, SlaveReference};
+
+/// The shipped 7-DOF slave.
+pub fn default_slave() -> Arc<Model> {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../robots/slave7.urdf");
+    Arc::new(Model::from_urdf_file(path, &ChainSpec::default()).expect("robots/slave7.urdf loads"))
+}
+
+/// A comfortable start configuration of slave7: elbow up, tool pointing down.
+pub fn slave_home() -> DVector<f64> {
+    DVector::from_vec(vec![0.0, -0.3, 0.0, -2.2, 0.0, 1.9, 0.785])
+}
+
+/// One sample of a run.
+#[derive(Clone, Debug)]
+pub struct Sample {
+    pub time: f64,
+    pub tool_pose: IsometryMatrix3<f64>,
+    pub tool_twist: Twist,
+    pub q: DVector<f64>,
+    pub qd: DVector<f64>,
+    /// The controller's F_s estimate.
+    pub wrench_estimate: Wrench,
+    /// The true contact wrench at the tool (simulation).
+    pub contact: Wrench,
+    pub holding: bool,
+}
+
+/// A slave arm and its controller on one clock.
+#[derive(Debug)]
+pub struct SlaveRig {
+    pub arm: SimArm,
+    pub controller: SlaveController,
+    pub period: f64,
+    state: JointState,
+}
+
+impl SlaveRig {
+    /// `kind` overrides the configuration's controller.
+    pub fn new(
+        model: Arc<Model>,
+        mut config: RemoteConfig,
+        kind: ControllerKind,
+        q0: &DVector<f64>,
+        environment: Environment,
+    ) -> Result<Self, String> {
+        config.controller.kind = kind;
+        let has_sensor = model.frame_index("slave_ft_sensor").is_some();
+        let settings = SimArmSettings {
+            sensor: has_sensor.then(FtSensorSettings::default),
+            ..Default::default()
+        };
+        let arm = SimArm::new(model.clone(), settings, environment, q0)?;
+        let period = config.controller.period;
+        let controller = SlaveController::new(model.clone(), config, q0)?;
+        Ok(Self {
+            arm,
+            controller,
+            period,
+            state: JointState::zeros(model.nv()),
+        })
+    }
+
+    /// One control tick followed by one control period of physics.
+    pub fn tick(&mut self, reference: Option<&SlaveReference>) {
+        let _ = self.arm.read_state(&mut self.state);
+        let w = self.arm.read_wrist_wrench();
+        let tau = self.controller.step(
+            &self.state.q,
+            &self.state.qd,
+            w.as_ref(),
+            reference,
+            self.period,
+        );
+        // A non-finite command never leaves the controller; if it did, the arm refuses it.
+        let _ = self.arm.write_torques(tau);
+        self.arm.step(self.period);
+    }
+
+    /// The current sample.
+    pub fn sample(&mut self) -> Sample {
+        Sample {
+            time: self.arm.time,
+            tool_pose: self.arm.tool_pose(),
+            tool_twist: self.arm.tool_twist(),
+            q: self.arm.state.q.clone(),
+            qd: self.arm.state.qd.clone(),
+            wrench_estimate: self.controller.status.wrench,
+            contact: self.arm.contact.wrench_at_tool,
+            holding: self.controller.status.holding,
+        }
+    }
+
+    /// Runs `seconds` with a reference given by `reference(t)`, sampling every tick.
+    pub fn run(
+        &mut self,
+        seconds: f64,
+        mut reference: impl FnMut(f64) -> Option<SlaveReference>,
+    ) -> Vec<Sample> {
+        let ticks = (seconds / self.period).round() as usize;
+        let mut out = Vec::with_capacity(ticks);
+        for _ in 0..ticks {
+            let r = reference(self.arm.time);
+            self.tick(r.as_ref());
+            out.push(self.sample());
+        }
+        out
+    }
+}
+
+/// A reference that holds a fixed pose.
+pub fn fixed(pose: IsometryMatrix3<f64>) -> SlaveReference {
+    SlaveReference {
+        pose,
+        twist: Twist::default(),
+        elbow: None,
+    }
+}
