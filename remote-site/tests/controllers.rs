@@ -3,6 +3,7 @@
 
 use nalgebra::{DVector, IsometryMatrix3, Translation3, Vector3};
 use remote_site::lockstep::{default_slave, fixed, slave_home, SlaveRig};
+use remote_site::table2::spread_configurations;
 use remote_site::{ControllerKind, Fault, RemoteConfig, SlaveReference};
 use teleop_common::{Twist, Wrench};
 use teleop_sim::{Environment, Obstacle, Shape};
@@ -81,5 +82,220 @@ fn tip_stiffness_is_k_for_stiffness_impedance_and_roic() {
         for v in k {
             assert!((v - 1000.0).abs() < 20.0, "{kind:?}: {k:?}");
         }
+    }
+}
+
+#[test]
+fn joint_space_controllers_stiffness_varies_with_configuration() {
+    // Report eq. 4.5 and 4.9: J̄ᵀ K_q J⁺ depends on q. Quantified over 6 configurations.
+    let configs = spread_configurations(&default_slave(), 6, 11);
+    for kind in [
+        ControllerKind::PositionPosition,
+        ControllerKind::Hybrid,
+        ControllerKind::Impedance,
+    ] {
+        let values: Vec<f64> = configs
+            .iter()
+            .flat_map(|q| tip_stiffness(kind, q))
+            .collect();
+        let mean = values.iter().sum::<f64>() / values.len() as f64;
+        let sd =
+            (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / values.len() as f64).sqrt();
+        let (lo, hi) = values
+            .iter()
+            .fold((f64::MAX, f64::MIN), |(a, b), v| (a.min(*v), b.max(*v)));
+        println!(
+            "{kind:?}: stiffness {lo:.0}..{hi:.0} N/m, cv {:.3}",
+            sd / mean
+        );
+        if kind == ControllerKind::Impedance {
+            assert!(sd / mean < 1e-3);
+        } else {
+            // Hybrid can even show a negative directional stiffness: with a
+            // non-uniform K_q, K_q J⁺ e cannot balance Jᵀ F and the arm drifts
+            // in its null space (no static equilibrium, report §5.5: local only).
+            assert!(
+                sd / mean > 0.2,
+                "{kind:?} stiffness should vary with the configuration"
+            );
+        }
+    }
+}
+
+#[test]
+fn stiffness_control_contact_equilibrium_matches_eq_5_23() {
+    // A wall normal to x at x_E; the master commands 2 cm into it.
+    // x'_m = (K_ps + K_E)⁻¹ (K_ps x_m + K_E x_E), per axis along the normal.
+    let k_ps = 1000.0;
+    for k_e in [2000.0, 10000.0] {
+        let mut r = rig(ControllerKind::Stiffness, Environment::default());
+        let home = r.arm.tool_pose();
+        let radius = r.arm.settings.tool_radius;
+        let x_wall = home.translation.x + 0.005; // tool surface 5 mm from the wall
+        r.arm.environment = Environment::new(vec![Obstacle {
+            shape: Shape::Plane {
+                point: [x_wall, 0.0, 0.0],
+                normal: [-1.0, 0.0, 0.0],
+            },
+            stiffness: k_e,
+            damping: 20.0,
+            friction: 0.0,
+        }]);
+        let target = shifted(&home, Vector3::new(0.025, 0.0, 0.0));
+        let trace = r.run(3.0, |_| Some(fixed(target)));
+        let x = trace.last().unwrap().tool_pose.translation.x;
+        // The wall acts on the sphere surface: x_E for the tool centre is x_wall − r.
+        let x_e = x_wall - radius;
+        let x_m = target.translation.x;
+        let expected = (k_ps * x_m + k_e * x_e) / (k_ps + k_e);
+        println!("K_E {k_e}: x {x:.6} expected {expected:.6}");
+        assert!((x - expected).abs() < 2e-4, "K_E {k_e}: {x} vs {expected}");
+    }
+}
+
+#[test]
+fn impedance_closed_loop_in_contact_obeys_the_target_impedance() {
+    // Drive into a stiff wall with a moving reference; check
+    // M_d ë + D ė + K e = −F_s (e = x_m − x_s) along the wall normal, with ë by
+    // central differences of the sampled motion and F_s the true contact force.
+    let cfg = RemoteConfig::default();
+    let (m, d, k) = (
+        cfg.impedance.inertia[0],
+        cfg.impedance.damping[0],
+        cfg.impedance.stiffness[0],
+    );
+    let mut r = rig(ControllerKind::Impedance, Environment::default());
+    let home = r.arm.tool_pose();
+    let x_wall = home.translation.x + 0.015 + 0.01;
+    r.arm.environment = Environment::new(vec![Obstacle {
+        shape: Shape::Plane {
+            point: [x_wall, 0.0, 0.0],
+            normal: [-1.0, 0.0, 0.0],
+        },
+        stiffness: 5000.0,
+        damping: 10.0,
+        friction: 0.0,
+    }]);
+    let v = 0.05; // m/s towards the wall for 0.6 s, then hold
+    let reference = |t: f64| {
+        let s = t.min(0.6);
+        let vel = if t < 0.6 { v } else { 0.0 };
+        Some(SlaveReference {
+            pose: shifted(&home, Vector3::new(v * s, 0.0, 0.0)),
+            twist: Twist::new(Vector3::new(vel, 0.0, 0.0), Vector3::zeros()),
+            elbow: None,
+        })
+    };
+    let trace = r.run(1.5, reference);
+    let dt = r.period;
+    let mut worst: f64 = 0.0;
+    let mut scale: f64 = 0.0;
+    for i in 2..trace.len() - 2 {
+        let t = trace[i].time;
+        let x_m = home.translation.x + v * t.min(0.6);
+        let xd_m = if t < 0.6 { v } else { 0.0 };
+        let e = x_m - trace[i].tool_pose.translation.x;
+        let ed = xd_m - trace[i].tool_twist.linear.x;
+        let xdd =
+            (trace[i + 1].tool_twist.linear.x - trace[i - 1].tool_twist.linear.x) / (2.0 * dt);
+        let edd = -xdd; // ẍ_m = 0 except at the kink at 0.6 s
+        if (t - 0.6).abs() < 0.01 {
+            continue;
+        }
+        let f_s = trace[i].contact.force.x;
+        let residual = m * edd + d * ed + k * e + f_s;
+        worst = worst.max(residual.abs());
+        scale = scale.max(f_s.abs());
+    }
+    println!("peak contact force {scale:.2} N, worst residual {worst:.3} N");
+    assert!(scale > 10.0, "the run must reach the wall");
+    assert!(
+        worst < 0.05 * scale,
+        "residual {worst} N vs force scale {scale} N"
+    );
+}
+
+#[test]
+fn bad_references_and_readings_hold_with_finite_torques() {
+    use teleop_common::arm_io::WristWrench;
+    let mut r = rig(ControllerKind::Impedance, Environment::default());
+    let home = r.arm.tool_pose();
+    let q = slave_home();
+    let qd = DVector::zeros(7);
+    let mut bad_pose = home;
+    bad_pose.translation.x = f64::NAN;
+    let cases: Vec<(SlaveReference, Fault)> = vec![
+        (fixed(bad_pose), Fault::NonFiniteReference),
+        (
+            fixed(shifted(&home, Vector3::new(5.0, 0.0, 0.0))),
+            Fault::TargetOutsideWorkspace,
+        ),
+        (
+            fixed(shifted(&home, Vector3::new(0.0, 0.0, 0.5))),
+            Fault::TargetTooFar,
+        ),
+        (
+            SlaveReference {
+                pose: home,
+                twist: Twist::new(Vector3::new(50.0, 0.0, 0.0), Vector3::zeros()),
+                elbow: None,
+            },
+            Fault::ReferenceTooFast,
+        ),
+        (
+            SlaveReference {
+                pose: home,
+                twist: Twist::default(),
+                elbow: Some(Vector3::new(f64::INFINITY, 0.0, 0.0)),
+            },
+            Fault::NonFiniteReference,
+        ),
+    ];
+    for (reference, fault) in cases {
+        let tau = r
+            .controller
+            .step(&q, &qd, None, Some(&reference), 0.001)
+            .clone();
+        assert_eq!(r.controller.status.fault, Some(fault));
+        assert!(r.controller.status.holding);
+        assert!(tau.iter().all(|t| t.is_finite()));
+    }
+    // A non-finite or absurd wrench reading is not used.
+    for w in [f64::NAN, 1e6] {
+        let reading = WristWrench {
+            wrench_in_sensor: Wrench::new(Vector3::new(w, 0.0, 0.0), Vector3::zeros()),
+        };
+        let tau = r
+            .controller
+            .step(&q, &qd, Some(&reading), Some(&fixed(home)), 0.001)
+            .clone();
+        assert_eq!(r.controller.status.fault, Some(Fault::BadWrench));
+        assert!(tau.iter().all(|t| t.is_finite()));
+    }
+    // A non-finite state: zero torque.
+    let mut q_bad = q.clone();
+    q_bad[2] = f64::NAN;
+    let tau = r
+        .controller
+        .step(&q_bad, &qd, None, Some(&fixed(home)), 0.001)
+        .clone();
+    assert_eq!(r.controller.status.fault, Some(Fault::InvalidState));
+    assert!(tau.iter().all(|t| *t == 0.0));
+    // After the faults, a good reference is followed again.
+    r.controller.step(&q, &qd, None, Some(&fixed(home)), 0.001);
+    assert!(!r.controller.status.holding);
+}
+
+#[test]
+fn holding_keeps_the_pose_when_the_reference_stops() {
+    for kind in ControllerKind::ALL {
+        let mut r = rig(kind, Environment::default());
+        let home = r.arm.tool_pose();
+        r.run(0.3, |_| Some(fixed(home)));
+        let trace = r.run(1.0, |_| None);
+        let drift =
+            (trace.last().unwrap().tool_pose.translation.vector - home.translation.vector).norm();
+        assert!(trace.iter().all(|s| s.holding));
+        assert!(drift < 1e-3, "{kind:?} drifted {drift} m while holding");
     }
 }
