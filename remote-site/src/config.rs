@@ -48,11 +48,14 @@ impl ControllerKind {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ImpedanceGains {
-    /// K, translation then rotation (N/m ×3, N·m/rad ×3) [1000 ×3, 60 ×3].
+    /// K, translation then rotation (N/m ×3, N·m/rad ×3) [1000 ×3, 30 ×3].
     pub stiffness: [f64; 6],
-    /// D (N·s/m ×3, N·m·s/rad ×3) [critically damped for K and M_d].
+    /// D (N·s/m ×3, N·m·s/rad ×3) [critically damped for K and M_d: 110 ×3, 7.7 ×3].
     pub damping: [f64; 6],
-    /// Desired inertia M_d (kg ×3, kg·m² ×3) [2 ×3, 0.05 ×3].
+    /// Desired inertia M_d (kg ×3, kg·m² ×3) [3 ×3, 0.5 ×3]. Close to the
+    /// arm's own apparent inertia, so that a step of the master does not
+    /// call for more torque than the joints have (saturation breaks the
+    /// decoupled closed loop).
     pub inertia: [f64; 6],
     /// Feed the wrist F/T measurement back (errata 3) [true].
     pub wrench_feedback: bool,
@@ -60,8 +63,8 @@ pub struct ImpedanceGains {
 
 impl Default for ImpedanceGains {
     fn default() -> Self {
-        let stiffness: [f64; 6] = [1000.0, 1000.0, 1000.0, 60.0, 60.0, 60.0];
-        let inertia: [f64; 6] = [2.0, 2.0, 2.0, 0.05, 0.05, 0.05];
+        let stiffness: [f64; 6] = [1000.0, 1000.0, 1000.0, 30.0, 30.0, 30.0];
+        let inertia: [f64; 6] = [3.0, 3.0, 3.0, 0.5, 0.5, 0.5];
         let damping = std::array::from_fn(|i| 2.0 * (stiffness[i] * inertia[i]).sqrt());
         Self {
             stiffness,
@@ -76,24 +79,26 @@ impl Default for ImpedanceGains {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TaskGains {
-    /// K_ps (N/m ×3, N·m/rad ×3) [1000 ×3, 60 ×3].
+    /// K_ps (N/m ×3, N·m/rad ×3) [1000 ×3, 30 ×3].
     pub stiffness: [f64; 6],
-    /// K_vs (N·s/m ×3, N·m·s/rad ×3) [90 ×3, 3.5 ×3].
+    /// K_vs (N·s/m ×3, N·m·s/rad ×3) [110 ×3, 7.7 ×3].
     pub damping: [f64; 6],
 }
 
 impl Default for TaskGains {
     fn default() -> Self {
         Self {
-            stiffness: [1000.0, 1000.0, 1000.0, 60.0, 60.0, 60.0],
-            damping: [90.0, 90.0, 90.0, 3.5, 3.5, 3.5],
+            stiffness: [1000.0, 1000.0, 1000.0, 30.0, 30.0, 30.0],
+            damping: [110.0, 110.0, 110.0, 7.7, 7.7, 7.7],
         }
     }
 }
 
 /// Joint-space gains of position-position (eq. 4.2) and hybrid (eq. 4.7).
 /// Empty lists: derived at start from the task gains as diag(Jᵀ K J) and
-/// diag(Jᵀ D J) at the start configuration.
+/// diag(Jᵀ D J) at the start configuration, scaled down where needed so
+/// that λ(M⁻¹D)·period ≤ 0.5 and λ(M⁻¹K)·period² ≤ 0.1 at the start
+/// (a sampled joint PD on a mode of small inertia would otherwise chatter).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct JointGains {

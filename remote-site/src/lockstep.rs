@@ -47,20 +47,33 @@ pub struct SlaveRig {
 }
 
 impl SlaveRig {
-    /// `kind` overrides the configuration's controller.
+    /// `kind` overrides the configuration's controller. The simulated arm
+    /// has the URDF's joint friction and a wrist sensor if the model has one.
     pub fn new(
         model: Arc<Model>,
-        mut config: RemoteConfig,
+        config: RemoteConfig,
         kind: ControllerKind,
         q0: &DVector<f64>,
         environment: Environment,
     ) -> Result<Self, String> {
-        config.controller.kind = kind;
         let has_sensor = model.frame_index("slave_ft_sensor").is_some();
         let settings = SimArmSettings {
             sensor: has_sensor.then(FtSensorSettings::default),
             ..Default::default()
         };
+        Self::with_arm_settings(model, config, kind, q0, environment, settings)
+    }
+
+    /// As [`SlaveRig::new`] with explicit simulated-arm settings.
+    pub fn with_arm_settings(
+        model: Arc<Model>,
+        mut config: RemoteConfig,
+        kind: ControllerKind,
+        q0: &DVector<f64>,
+        environment: Environment,
+        settings: SimArmSettings,
+    ) -> Result<Self, String> {
+        config.controller.kind = kind;
         let arm = SimArm::new(model.clone(), settings, environment, q0)?;
         let period = config.controller.period;
         let controller = SlaveController::new(model.clone(), config, q0)?;

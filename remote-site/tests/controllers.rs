@@ -155,6 +155,8 @@ fn stiffness_control_contact_equilibrium_matches_eq_5_23() {
 
 #[test]
 fn impedance_closed_loop_in_contact_obeys_the_target_impedance() {
+    // Tolerance: the residual stays within 5 % of the peak contact force
+    // outside the 20 ms after impact, and its RMS within 1 %.
     // Drive into a stiff wall with a moving reference; check
     // M_d ë + D ė + K e = −F_s (e = x_m − x_s) along the wall normal, with ë by
     // central differences of the sampled motion and F_s the true contact force.
@@ -164,7 +166,21 @@ fn impedance_closed_loop_in_contact_obeys_the_target_impedance() {
         cfg.impedance.damping[0],
         cfg.impedance.stiffness[0],
     );
-    let mut r = rig(ControllerKind::Impedance, Environment::default());
+    // Ideal joints (no friction): the closed loop is a claim about the rigid-body model.
+    let settings = teleop_sim::SimArmSettings {
+        viscous_friction: vec![0.0; 7],
+        sensor: Some(Default::default()),
+        ..Default::default()
+    };
+    let mut r = SlaveRig::with_arm_settings(
+        default_slave(),
+        cfg.clone(),
+        ControllerKind::Impedance,
+        &slave_home(),
+        Environment::default(),
+        settings,
+    )
+    .unwrap();
     let home = r.arm.tool_pose();
     let x_wall = home.translation.x + 0.015 + 0.01;
     r.arm.environment = Environment::new(vec![Obstacle {
@@ -189,9 +205,23 @@ fn impedance_closed_loop_in_contact_obeys_the_target_impedance() {
     let trace = r.run(1.5, reference);
     let dt = r.period;
     let mut worst: f64 = 0.0;
+    let mut worst_estimate: f64 = 0.0;
+    let mut worst_at = 0.0;
     let mut scale: f64 = 0.0;
+    // The first 20 ms after impact are left out: there the contact force
+    // jumps within one 1 ms control period and sampling, not the law, dominates.
+    let onset = trace
+        .iter()
+        .find(|s| s.contact.force.x.abs() > 0.0)
+        .map(|s| s.time)
+        .unwrap_or(f64::MAX);
+    let mut sum_sq = 0.0;
+    let mut count = 0.0;
     for i in 2..trace.len() - 2 {
         let t = trace[i].time;
+        if t >= onset - 0.003 && t < onset + 0.02 {
+            continue;
+        }
         let x_m = home.translation.x + v * t.min(0.6);
         let xd_m = if t < 0.6 { v } else { 0.0 };
         let e = x_m - trace[i].tool_pose.translation.x;
@@ -204,15 +234,29 @@ fn impedance_closed_loop_in_contact_obeys_the_target_impedance() {
         }
         let f_s = trace[i].contact.force.x;
         let residual = m * edd + d * ed + k * e + f_s;
+        if residual.abs() > worst {
+            worst_at = t;
+        }
+        sum_sq += residual * residual;
+        count += 1.0;
         worst = worst.max(residual.abs());
+        // With the wrench the controller fed back (the sensor reading minus the
+        // tool's weight; it still contains the probe's 0.15 kg inertial force).
+        let f_hat = trace[i - 1].wrench_estimate.force.x;
+        worst_estimate = worst_estimate.max((m * edd + d * ed + k * e + f_hat).abs());
         scale = scale.max(f_s.abs());
     }
-    println!("peak contact force {scale:.2} N, worst residual {worst:.3} N");
+    println!(
+        "peak contact force {scale:.2} N, worst residual {worst:.3} N at {worst_at:.3} s (true force), {worst_estimate:.3} N (fed-back estimate)"
+    );
     assert!(scale > 10.0, "the run must reach the wall");
+    let rms = (sum_sq / count).sqrt();
+    println!("rms residual {rms:.4} N");
     assert!(
         worst < 0.05 * scale,
         "residual {worst} N vs force scale {scale} N"
     );
+    assert!(rms < 0.01 * scale, "rms residual {rms} N");
 }
 
 #[test]

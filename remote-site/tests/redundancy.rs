@@ -77,6 +77,7 @@ fn every_objective_causes_no_tip_acceleration() {
                 q,
                 &qd,
                 Some(&elbow),
+                true,
             );
             let minv = data.mass_matrix.clone().cholesky().unwrap().inverse();
             let acc = &data.jacobian * (&minv * (&data.nullspace * &red.gamma));
@@ -352,11 +353,25 @@ fn mechanical_advantage_and_velocity_ratio_raise_their_index() {
 #[test]
 fn null_motion_damping_brings_self_motion_to_rest() {
     let run = |k: f64| {
-        let mut r = impedance_rig(RedundancyConfig {
-            null_damping: k,
-            joint_limit_weight: 0.0,
+        // Ideal joints: no friction to hide undamped self-motion.
+        let settings = teleop_sim::SimArmSettings {
+            viscous_friction: vec![0.0; 7],
+            sensor: Some(Default::default()),
             ..Default::default()
-        });
+        };
+        let mut r = SlaveRig::with_arm_settings(
+            default_slave(),
+            config_with(RedundancyConfig {
+                null_damping: k,
+                joint_limit_weight: 0.0,
+                ..Default::default()
+            }),
+            ControllerKind::Impedance,
+            &asymmetric(),
+            Environment::default(),
+            settings,
+        )
+        .unwrap();
         let home = r.arm.tool_pose();
         // Start with a pure self-motion velocity (null space of J).
         let mut data = Data::new(&r.controller.model);

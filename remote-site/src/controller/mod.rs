@@ -186,8 +186,9 @@ impl SlaveController {
         let scale = config.safety.torque_limit_scale;
         let effort = DVector::from_fn(n, |i, _| model.joints[i].limits.effort * scale);
         let mut data = Data::new(&model);
-        // Joint gains: configured, or diag(Jᵀ K J), diag(Jᵀ D J) at q0.
+        // Joint gains: configured, or diag(Jᵀ K J), diag(Jᵀ D J) at q0, capped below.
         let (joint_stiffness, joint_damping) = if config.joint.stiffness.is_empty() {
+            let m = teleop_common::crba::crba(&model, &mut data, q0).clone();
             teleop_common::jacobian::tip_jacobian(&model, &mut data, q0);
             let j = &data.jacobian;
             let k = Vector6::from_row_slice(&config.stiffness.stiffness);
@@ -200,7 +201,30 @@ impl SlaveController {
                         .max(floor)
                 })
             };
-            (diag(&k, 5.0), diag(&d, 0.2))
+            // Scale the gains for the control period: a joint PD sampled at
+            // period h is only well damped while every mode satisfies
+            // λ(M⁻¹D) h ≲ 0.5 (and λ(M⁻¹K) h² ≲ 0.1). Near-aligned axes (the
+            // Panda's joints 1 and 3 when q2 ≈ 0) make a mode of tiny inertia,
+            // so the bound is taken on the eigenvalues of M⁻¹D and M⁻¹K at
+            // q0, not on the diagonal of M.
+            let h = config.controller.period;
+            let mut kq = diag(&k, 5.0);
+            let mut dq = diag(&d, 0.2);
+            if let Some(chol) = m.clone().cholesky() {
+                let l_inv = chol
+                    .l()
+                    .try_inverse()
+                    .unwrap_or_else(|| DMatrix::identity(n, n));
+                let modal = |g: &DVector<f64>| {
+                    let s = &l_inv * DMatrix::from_diagonal(g) * l_inv.transpose();
+                    s.symmetric_eigenvalues().max()
+                };
+                let d_scale = (0.5 / (modal(&dq) * h)).min(1.0);
+                let k_scale = (0.1 / (modal(&kq) * h * h)).min(1.0);
+                dq *= d_scale;
+                kq *= k_scale;
+            }
+            (kq, dq)
         } else {
             if config.joint.stiffness.len() != n {
                 return Err(format!(
@@ -257,6 +281,11 @@ impl SlaveController {
         self.status.holding = true;
     }
 
+    /// Position-position's desired joint trajectory (q_D, q̇_D).
+    pub fn desired_joint_state(&self) -> (&DVector<f64>, &DVector<f64>) {
+        (&self.q_desired, &self.qd_desired)
+    }
+
     /// Joint gains in use by position-position and hybrid (derived or configured).
     pub fn joint_gains(&self) -> (&DVector<f64>, &DVector<f64>) {
         (&self.joint_stiffness, &self.joint_damping)
@@ -294,7 +323,10 @@ impl SlaveController {
         } else {
             forward_kinematics(model, &mut self.data, q);
             update_body_inertias(model, &mut self.data);
-            crba_pass(model, &mut self.data);
+            // Position-position needs no inertia (its null space is damped by the joint PD).
+            if !matches!(self.kind, ControllerKind::PositionPosition) {
+                crba_pass(model, &mut self.data);
+            }
             compute_tip_jacobian(model, &mut self.data);
             rnea_pass(model, &mut self.data, None, None, true);
             self.data.gravity_torque.copy_from(&self.data.tau);
@@ -355,8 +387,16 @@ impl SlaveController {
         } else {
             &self.data.mass_matrix
         };
-        self.redundancy
-            .evaluate(model, &self.data, mass, q, qd, reference.elbow.as_ref());
+        let damping = !matches!(self.kind, ControllerKind::PositionPosition);
+        self.redundancy.evaluate(
+            model,
+            &self.data,
+            mass,
+            q,
+            qd,
+            reference.elbow.as_ref(),
+            damping,
+        );
 
         match self.kind {
             ControllerKind::PositionPosition => {

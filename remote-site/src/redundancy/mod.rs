@@ -76,7 +76,9 @@ impl Redundancy {
 
     /// Evaluates Γ₀ into `self.gamma`, after forward kinematics, the tip
     /// Jacobian and the mass matrix are in `data` (`mass` is M or, for the
-    /// ROIC, its diagonal approximation).
+    /// ROIC, its diagonal approximation). `null_damping` false leaves out
+    /// eq. 2.22 (for position-position, whose joint PD damps instead).
+    #[allow(clippy::too_many_arguments)]
     pub fn evaluate(
         &mut self,
         model: &Model,
@@ -85,6 +87,7 @@ impl Redundancy {
         q: &DVector<f64>,
         qd: &DVector<f64>,
         elbow_target: Option<&Vector3<f64>>,
+        null_damping: bool,
     ) {
         let c = &self.config;
         self.gamma.fill(0.0);
@@ -163,7 +166,7 @@ impl Redundancy {
                 &mut self.gamma,
             );
         }
-        if c.null_damping > 0.0 {
+        if null_damping && c.null_damping > 0.0 {
             null_damping::add_torque(mass, qd, c.null_damping, &mut self.scratch, &mut self.gamma);
         }
     }

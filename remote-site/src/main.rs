@@ -1,0 +1,137 @@
+//! `remote-site`: the robot-side program of the teleoperation stack.
+//!
+//! Usage:
+//!   remote-site table2 [--urdf FILE --tip LINK] [--json FILE]
+//!   remote-site check-config config/remote.toml
+
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use anyhow::{Context, Result};
+use clap::{Parser, Subcommand};
+use remote_site::table2::{self, report_row, Options};
+use remote_site::RemoteConfig;
+use teleop_common::{ChainSpec, Model};
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "remote-site",
+    version,
+    about = "The remote (robot) site: slave controllers, redundancy resolution, analysis"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Reproduce the report's Table 2 by measurement: the five controllers in
+    /// simulation over configurations spread across the workspace.
+    Table2 {
+        /// Slave URDF [default: robots/slave7.urdf of this repository].
+        #[arg(long)]
+        urdf: Option<PathBuf>,
+        /// Base link [default: the URDF root].
+        #[arg(long)]
+        base: Option<String>,
+        /// Tip link [default: the only leaf].
+        #[arg(long)]
+        tip: Option<String>,
+        /// Number of configurations.
+        #[arg(long, default_value_t = 20)]
+        configs: usize,
+        /// Seed of the configurations and perturbations.
+        #[arg(long, default_value_t = 2)]
+        seed: u64,
+        /// Also write the table as JSON (one object per controller).
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
+    /// Load and validate a remote-site configuration file, then print it with every default filled in.
+    CheckConfig {
+        /// TOML file, e.g. config/remote.toml.
+        file: PathBuf,
+    },
+}
+
+fn main() -> Result<()> {
+    match Cli::parse().command {
+        Command::Table2 {
+            urdf,
+            base,
+            tip,
+            configs,
+            seed,
+            json,
+        } => {
+            let path = urdf.unwrap_or_else(|| {
+                PathBuf::from(concat!(
+                    env!("CARGO_MANIFEST_DIR"),
+                    "/../robots/slave7.urdf"
+                ))
+            });
+            let model = Arc::new(
+                Model::from_urdf_file(&path, &ChainSpec::new(base.as_deref(), tip.as_deref()))
+                    .with_context(|| format!("loading {path:?}"))?,
+            );
+            anyhow::ensure!(configs >= 2, "--configs must be at least 2 (got {configs})");
+            let options = Options {
+                configurations: configs,
+                seed,
+            };
+            eprintln!(
+                "measuring Table 2 on {:?} ({} joints), {configs} configurations…",
+                model.name,
+                model.nv()
+            );
+            let start = std::time::Instant::now();
+            let rows = table2::run(&model, &options, |msg| eprintln!("  {msg}"));
+            println!();
+            println!("{:<18} {:>12} {:>9} {:>14} {:>9} {:>9} {:>9}   report: decoupled / stability / constant stiffness / complexity",
+                "controller", "stiffness_cv", "coupling", "mean_eig_sprd", "converged", "settle_s", "tick_ns");
+            for (kind, r) in &rows {
+                let rep = report_row(*kind);
+                println!(
+                    "{:<18} {:>12.4} {:>9.4} {:>14.4} {:>9} {:>9.3} {:>9.0}   {} / {} / {} / {}",
+                    kind.name(),
+                    r.stiffness_cv,
+                    r.coupling,
+                    r.mean_eigenvalue_spread,
+                    r.converged,
+                    r.settle_s,
+                    r.tick_ns,
+                    rep[0],
+                    rep[1],
+                    rep[2],
+                    rep[3]
+                );
+            }
+            println!();
+            println!("stiffness_cv: coefficient of variation across configurations of the tip stiffness along x, y, z (5 N probe, steady state), mean of the axes");
+            println!("coupling: peak motion along the other axes / commanded step (1 cm along x, y, z; 0.05 rad about x, y, z), largest over steps and configurations");
+            println!("mean_eig_sprd: (max − min)/|mean| of the mean eigenvalue trace(A)/2n of the closed loop linearised at rest (eq. 4.6 / 4.13)");
+            println!("converged, settle_s: from a start perturbed ≤ 0.08 rad per joint, every configuration inside 1 mm / 0.01 rad and at rest for the last 0.5 s of 5 s, and the latest time the error left that band");
+            println!("tick_ns: median wall time of one controller step on this machine");
+            eprintln!("done in {:.1} s", start.elapsed().as_secs_f64());
+            if let Some(path) = json {
+                let map: serde_json::Map<String, serde_json::Value> = rows
+                    .iter()
+                    .map(|(k, r)| {
+                        (
+                            k.name().to_string(),
+                            serde_json::to_value(r).expect("rows serialise"),
+                        )
+                    })
+                    .collect();
+                std::fs::write(&path, serde_json::to_string_pretty(&map)?)
+                    .with_context(|| format!("writing {path:?}"))?;
+            }
+        }
+        Command::CheckConfig { file } => {
+            let cfg = RemoteConfig::from_file(&file)?;
+            println!("{}", toml::to_string_pretty(&cfg)?);
+        }
+    }
+    Ok(())
+}
