@@ -46,6 +46,7 @@ pub mod jacobian;
 pub mod jacobian_derivative;
 pub mod kinematics;
 pub mod manipulability;
+pub mod messages;
 pub mod model;
 pub mod opspace;
 pub mod pose;

@@ -4,6 +4,7 @@
 pub mod config;
 pub mod controller;
 pub mod lockstep;
+pub mod node;
 pub mod redundancy;
 pub mod table2;
 

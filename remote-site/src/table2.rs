@@ -192,6 +192,9 @@ pub fn coupling_of_step(
     peak / amount
 }
 
+/// In free space the impedance law's wrench estimate F̂_s is zero in closed
+/// loop (the sensor sees −(I_t ẍ + b), removed exactly); with no sensor
+/// reading in this linearisation the feedback is switched off to match.
 fn mean_eigenvalue(model: &Arc<Model>, kind: ControllerKind, q: &DVector<f64>) -> f64 {
     let n = model.nv();
     let mut data = Data::new(model);
@@ -201,6 +204,7 @@ fn mean_eigenvalue(model: &Arc<Model>, kind: ControllerKind, q: &DVector<f64>) -
         let mut acc = [0.0; 2];
         for (slot, sign) in [(0, 1.0), (1, -1.0)] {
             let mut r = rig(model, kind, q);
+            r.controller.config.impedance.wrench_feedback = false;
             let mut qd = DVector::zeros(n);
             // Enter hold at the current pose first (so the target is x(q)).
             r.controller.step(q, &qd, None, None, r.period);

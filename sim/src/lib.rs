@@ -4,7 +4,11 @@
 pub mod arm;
 pub mod environment;
 pub mod ft_sensor;
+pub mod hand;
+pub mod scenario;
 
 pub use arm::{SimArm, SimArmSettings};
 pub use environment::{Environment, Obstacle, Shape};
 pub use ft_sensor::{FtSensor, FtSensorSettings};
+pub use hand::{Hand, HandSettings};
+pub use scenario::Scenario;

@@ -14,12 +14,59 @@
 //! a constant, decoupled impedance; N Γ₀ does not appear because J̄ᵀ N = 0.
 //! Without feedback, ẍ = a* + Λ⁻¹ F_s: the steady-state stiffness is Λ M_d⁻¹ K,
 //! which depends on the configuration (errata 3).
+//!
+//! **The tool inside the sensor.** A wrist sensor does not measure F_s: it
+//! measures W_s = F_s − (I_t ẍ + b), the environment's wrench minus the
+//! inertial wrench of the tool below it (gravity removed statically). Feeding
+//! W_s back as if it were F_s closes a loop on the tool's acceleration,
+//! delayed by one sample, with gain (M_d⁻¹ − Λ⁻¹) I_t: where the arm is light
+//! (Λ small, near singular directions) that gain exceeds one and the arm
+//! goes unstable — seen in coupled runs as a runaway self-motion. Using
+//! F̂_s = W_s + I_t a* + b with the same a* solves the loop algebraically:
+//! ```text
+//! (M_d − I_t) a* = K e + D ė + W_s + b,     F̂_s = W_s + I_t a* + b
+//! ```
+//! which is the closed loop above exactly when ẍ = a* (the tool's inertia is
+//! part of the controlled inertia). M_d must exceed the tool's inertia.
 
-use nalgebra::{DVector, Vector6};
+use nalgebra::{DVector, Matrix6, Vector6};
 
 use super::{jacobian_transpose_times, SlaveController};
 
 impl SlaveController {
+    /// a* and F̂_s (see the module docs); `w_s` is the sensor reading with the
+    /// tool's weight removed (zero without a sensor).
+    pub(crate) fn desired_acceleration(
+        &self,
+        e: &Vector6<f64>,
+        ed: &Vector6<f64>,
+        w_s: &Vector6<f64>,
+        compensate_tool: bool,
+    ) -> (Vector6<f64>, Vector6<f64>) {
+        let g = &self.config.impedance;
+        let mut rhs = Vector6::zeros();
+        for i in 0..6 {
+            rhs[i] = g.stiffness[i] * e[i] + g.damping[i] * ed[i];
+        }
+        if !g.wrench_feedback {
+            let a = Vector6::from_fn(|i, _| rhs[i] / g.inertia[i]);
+            return (a, Vector6::zeros());
+        }
+        if !compensate_tool {
+            let a = Vector6::from_fn(|i, _| (rhs[i] + w_s[i]) / g.inertia[i]);
+            return (a, *w_s);
+        }
+        rhs += w_s + self.tool_bias;
+        let m =
+            Matrix6::from_diagonal(&Vector6::from_row_slice(&g.inertia)) - self.tool_inertia_task;
+        let a = m
+            .cholesky()
+            .map(|c| c.solve(&rhs))
+            .unwrap_or_else(|| Vector6::from_fn(|i, _| rhs[i] / g.inertia[i]));
+        let f_hat = w_s + self.tool_inertia_task * a + self.tool_bias;
+        (a, f_hat)
+    }
+
     pub(crate) fn impedance_torque(
         &mut self,
         e: &Vector6<f64>,
@@ -27,17 +74,11 @@ impl SlaveController {
         f_s: &Vector6<f64>,
         _qd: &DVector<f64>,
     ) {
-        let g = &self.config.impedance;
-        let feedback = g.wrench_feedback;
-        let mut a = Vector6::zeros();
-        for i in 0..6 {
-            let f = if feedback { f_s[i] } else { 0.0 };
-            a[i] = (g.stiffness[i] * e[i] + g.damping[i] * ed[i] + f) / g.inertia[i];
-        }
+        let (a, f_hat) = self.desired_acceleration(e, ed, f_s, true);
         let d = &self.data;
         let mut force = d.lambda * (a - d.bias_acceleration);
-        if feedback {
-            force -= f_s;
+        if self.config.impedance.wrench_feedback {
+            force -= f_hat;
         }
         jacobian_transpose_times(&d.jacobian, &force, &mut self.tau, false);
         self.tau += &d.coriolis_torque;

@@ -103,6 +103,11 @@ pub struct SlaveController {
     hold_pose: Option<IsometryMatrix3<f64>>,
     sensor_frame: Option<usize>,
     tool_inertia: Inertia,
+    /// Spatial inertia of the tool below the sensor about the tool point,
+    /// base frame, task order (linear, angular); and its velocity-product
+    /// wrench. See [`impedance`] for why the feedback needs them.
+    pub(crate) tool_inertia_task: Matrix6<f64>,
+    pub(crate) tool_bias: Vector6<f64>,
     // Joint gains (position-position, hybrid).
     joint_stiffness: DVector<f64>,
     joint_damping: DVector<f64>,
@@ -183,6 +188,14 @@ impl SlaveController {
         let tool_inertia = sensor_frame
             .map(|f| model.distal_inertia(f))
             .unwrap_or(Inertia::ZERO);
+        if config.impedance.wrench_feedback
+            && (0..3).any(|i| config.impedance.inertia[i] <= tool_inertia.mass)
+        {
+            return Err(format!(
+                "impedance.inertia {:?} must exceed the mass of the tool below the wrist sensor ({} kg) on every axis",
+                config.impedance.inertia, tool_inertia.mass
+            ));
+        }
         let scale = config.safety.torque_limit_scale;
         let effort = DVector::from_fn(n, |i, _| model.joints[i].limits.effort * scale);
         let mut data = Data::new(&model);
@@ -260,6 +273,8 @@ impl SlaveController {
             hold_pose: None,
             sensor_frame,
             tool_inertia,
+            tool_inertia_task: Matrix6::zeros(),
+            tool_bias: Vector6::zeros(),
             joint_stiffness,
             joint_damping,
             q_desired: q0.clone(),
@@ -345,6 +360,9 @@ impl SlaveController {
             }
         }
         self.status.wrench = Wrench::from_vector(&f_s);
+        if self.sensor_frame.is_some() {
+            self.update_tool_inertia(model, &xd_s);
+        }
 
         // Reference, checked; or hold.
         let checked = reference.and_then(|r| match self.check_reference(r, &x_s) {
@@ -477,6 +495,42 @@ impl SlaveController {
         Some(Vector6::new(
             f_env.x, f_env.y, f_env.z, tau_env.x, tau_env.y, tau_env.z,
         ))
+    }
+
+    /// The tool's spatial inertia about the tool point and its velocity
+    /// terms, so that the inertial wrench the sensor sees is
+    /// I_t ẍ + b (ẍ the tool's classical acceleration, task order).
+    fn update_tool_inertia(&mut self, model: &Model, xd: &Vector6<f64>) {
+        let last = model.nv() - 1;
+        let x = &self.data.base_from_body[last];
+        let ib = self
+            .tool_inertia
+            .transformed(x.rotation.matrix(), &x.translation.vector);
+        let p = self.data.base_from_tip.translation.vector;
+        let ip = Inertia::from_com(ib.mass, &(ib.com() - p), &ib.rotational_about_com());
+        let m = ip.to_matrix(); // (angular, linear) about p
+        for r in 0..6 {
+            for c in 0..6 {
+                // task order (linear, angular): swap the blocks
+                self.tool_inertia_task[(r, c)] = m[((r + 3) % 6, (c + 3) % 6)];
+            }
+        }
+        let v = Vector3::new(xd[0], xd[1], xd[2]);
+        let w = Vector3::new(xd[3], xd[4], xd[5]);
+        let twist = teleop_common::spatial::Motion::new(w, v);
+        let mut b = ip.mul_motion(&teleop_common::spatial::Motion::new(
+            Vector3::zeros(),
+            -w.cross(&v),
+        ));
+        b.add_assign(&twist.cross_force(&ip.mul_motion(&twist)));
+        self.tool_bias = Vector6::new(
+            b.linear.x,
+            b.linear.y,
+            b.linear.z,
+            b.angular.x,
+            b.angular.y,
+            b.angular.z,
+        );
     }
 
     /// The velocity-space projector I − J⁺J into `self.projector`, after `pinv`.

@@ -22,13 +22,12 @@ use super::{jacobian_transpose_times, pseudo_inverse, SlaveController};
 impl SlaveController {
     pub(crate) fn roic_torque(&mut self, e: &Vector6<f64>, ed: &Vector6<f64>, f_s: &Vector6<f64>) {
         let n = self.model.nv();
-        let g = &self.config.impedance;
-        let feedback = g.wrench_feedback;
-        let mut b = Vector6::zeros();
-        for i in 0..6 {
-            let f = if feedback { f_s[i] } else { 0.0 };
-            b[i] = (g.stiffness[i] * e[i] + g.damping[i] * ed[i] + f) / g.inertia[i];
-        }
+        // a* with the sensor reading fed back as it is: the ROIC's actual
+        // acceleration is not a* (M̃ ≠ M), so the impedance law's algebraic
+        // removal of the tool's inertia does not apply (measured: it makes
+        // the ROIC worse).
+        let feedback = self.config.impedance.wrench_feedback;
+        let (mut b, f_hat) = self.desired_acceleration(e, ed, f_s, false);
         // b −= J M̃⁻¹ Γ₀
         let j = &self.data.jacobian;
         for k in 0..n {
@@ -52,9 +51,7 @@ impl SlaveController {
                 + self.redundancy.gamma[i];
         }
         if feedback {
-            let mut tmp = Vector6::zeros();
-            tmp -= f_s;
-            jacobian_transpose_times(j, &tmp, &mut self.tau, true);
+            jacobian_transpose_times(j, &(-f_hat), &mut self.tau, true);
         }
     }
 }

@@ -1,0 +1,64 @@
+//! The messages the two sites exchange, independent of the transport (an
+//! in-memory link in lock-step runs, Zenoh between machines). Only
+//! task-space quantities cross: the arms are kinematically dissimilar.
+//!
+//! All poses, twists and wrenches are in the **shared task frame**, which is
+//! the slave's base frame: the operator site maps its master into it.
+
+use nalgebra::{IsometryMatrix3, Vector3, Vector6};
+
+use crate::{Twist, Wrench};
+
+/// Operator → remote, every control tick.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MasterCommand {
+    /// Sequence number, +1 per message.
+    pub seq: u64,
+    /// Send time on the operator's clock (s).
+    pub time: f64,
+    /// Target pose of the slave tool x_m (task frame).
+    pub pose: IsometryMatrix3<f64>,
+    /// Target twist ẋ_m (task frame).
+    pub twist: Twist,
+    /// The operator's elbow position for elbow tracking, if measured (task frame).
+    pub elbow: Option<Vector3<f64>>,
+    /// Clutch engaged: the slave follows. Open: the slave holds still.
+    pub engaged: bool,
+    /// Operator enable (dead-man switch). False: the slave holds.
+    pub enabled: bool,
+}
+
+/// Remote → operator, every control tick.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SlaveState {
+    pub seq: u64,
+    /// Send time on the remote's clock (s).
+    pub time: f64,
+    /// Slave tool pose x_s (task frame).
+    pub pose: IsometryMatrix3<f64>,
+    /// Slave tool twist ẋ_s (task frame).
+    pub twist: Twist,
+    /// F_s: the environment's wrench on the slave tool (task frame, about the tool centre).
+    pub wrench: Wrench,
+    /// Whether the slave is holding (no fresh command, clutch open, or a fault).
+    pub holding: bool,
+    /// A fault code (0: none); see `remote_site::Fault`.
+    pub fault: u8,
+    /// Sequence number of the last master command applied (round-trip measurement).
+    pub last_master_seq: u64,
+    /// Send time of that command, echoed (operator clock), for round trips.
+    pub last_master_time: f64,
+}
+
+/// What the remote site tells the operator at session start.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SlaveInfo {
+    /// The slave's task stiffness K_ps (N/m ×3, N·m/rad ×3), for eq. 3.15.
+    pub stiffness: Vector6<f64>,
+    /// The slave's task damping (N·s/m ×3, N·m·s/rad ×3).
+    pub damping: Vector6<f64>,
+    /// The slave's desired inertia M_d (kg ×3, kg·m² ×3).
+    pub inertia: Vector6<f64>,
+    /// Slave tool pose at start (task frame).
+    pub start_pose: IsometryMatrix3<f64>,
+}

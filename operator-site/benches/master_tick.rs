@@ -1,0 +1,55 @@
+//! One operator-site tick (probe-method master + mapping) on master6.
+//! Usage: cargo bench -p operator-site --bench master_tick
+
+use std::sync::Arc;
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use nalgebra::{DVector, IsometryMatrix3, Vector3};
+use operator_site::{OperatorConfig, OperatorInput, OperatorNode};
+use teleop_common::messages::SlaveState;
+use teleop_common::{ChainSpec, Model, Twist, Wrench};
+
+fn bench(c: &mut Criterion) {
+    let model = Arc::new(
+        Model::from_urdf_file(
+            concat!(env!("CARGO_MANIFEST_DIR"), "/../robots/master6.urdf"),
+            &ChainSpec::default(),
+        )
+        .unwrap(),
+    );
+    let mut n = OperatorNode::new(
+        model,
+        OperatorConfig::default(),
+        &[1000.0, 1000.0, 1000.0, 30.0, 30.0, 30.0],
+        &[109.5, 109.5, 109.5, 7.75, 7.75, 7.75],
+    )
+    .unwrap();
+    let q = DVector::from_element(6, 0.1);
+    let qd = DVector::from_element(6, 0.05);
+    let s = SlaveState {
+        seq: 1,
+        time: 0.0,
+        pose: IsometryMatrix3::translation(0.5, 0.0, 0.4),
+        twist: Twist::default(),
+        wrench: Wrench::new(Vector3::new(1.0, 2.0, 3.0), Vector3::zeros()),
+        holding: false,
+        fault: 0,
+        last_master_seq: 0,
+        last_master_time: 0.0,
+    };
+    let mut now = 0.0;
+    c.bench_function("master6/operator_tick", |b| {
+        b.iter(|| {
+            now += 0.001;
+            n.receive(&s, now);
+            std::hint::black_box(n.step(now, &q, &qd, &OperatorInput::default()))
+        })
+    });
+}
+
+criterion_group! {
+    name = group;
+    config = Criterion::default().warm_up_time(std::time::Duration::from_millis(500)).measurement_time(std::time::Duration::from_secs(2));
+    targets = bench
+}
+criterion_main!(group);

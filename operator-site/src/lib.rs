@@ -1,0 +1,13 @@
+//! The operator site: the probe-method master controller of report §3.2,
+//! the map between dissimilar arms with clutch, and the node that ties them
+//! to the messages exchanged with the remote site.
+
+pub mod config;
+pub mod mapping;
+pub mod master;
+pub mod node;
+
+pub use config::{check_coupling, OperatorConfig};
+pub use mapping::TaskMap;
+pub use master::{MappedSlave, ProbeMaster};
+pub use node::{OperatorInput, OperatorNode};

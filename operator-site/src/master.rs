@@ -1,0 +1,163 @@
+//! The probe-method master controller (report §3.2, eq. 3.1–3.8).
+//!
+//! ```text
+//! τ_m = J_mᵀ (F_r + F_c + F_b) + τ_grav                                  (3.2)
+//! F_r = ρ σ F_s                 reflected slave wrench, ρ ∈ [0, 1] the watchdog ramp (3.1)
+//! F_c = K_pm (x_s − x_m) + K_vm (ẋ_s − ẋ_m) − D_h ẋ_m   light stiffness coupling (3.4), diagonal gains > 0 (3.5–3.8),
+//!       plus light damping D_h of the handle itself (the report's 3.11 damps ẋ_m)
+//! F_b                           the soft virtual boundary (keeps the slave target reachable)
+//! clutch open or slave silent:  F_c = −D_free ẋ_m
+//! ```
+//! x_s, ẋ_s and F_s are the slave's, mapped into the master frame
+//! ([`crate::mapping`]). The total task force F_r + F_c + F_b is limited in
+//! norm and per axis before it reaches the joints, whatever the slave reports.
+//! The pose error x_s − x_m is taken on SE(3) (position difference, SO(3) log).
+
+use std::sync::Arc;
+
+use nalgebra::{DVector, IsometryMatrix3, Vector6};
+use teleop_common::jacobian::compute_tip_jacobian;
+use teleop_common::kinematics::{forward_kinematics, update_body_inertias};
+use teleop_common::rnea::rnea_pass;
+use teleop_common::{pose_error, Data, Model, Twist, Wrench};
+
+use crate::config::MasterGains;
+
+/// What the master controller reports after each step.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct MasterStatus {
+    /// Handle pose x_m (master base frame).
+    pub handle_pose: IsometryMatrix3<f64>,
+    /// Handle twist ẋ_m.
+    pub handle_twist: Twist,
+    /// The force the operator feels: the limited total task force (master frame).
+    pub felt: Wrench,
+    /// The reflected part ρ σ F_s before limiting.
+    pub reflected: Wrench,
+    /// Whether the force limit clipped this step.
+    pub limited: bool,
+}
+
+/// The master controller with its buffers (built once, stepped at the control rate).
+#[derive(Debug)]
+pub struct ProbeMaster {
+    pub model: Arc<Model>,
+    pub data: Data,
+    /// K_pm in use.
+    pub stiffness: [f64; 6],
+    /// K_vm in use.
+    pub damping: [f64; 6],
+    pub gains: MasterGains,
+    pub tau: DVector<f64>,
+    pub status: MasterStatus,
+}
+
+/// The slave's state mapped into the master frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MappedSlave {
+    pub pose: IsometryMatrix3<f64>,
+    pub twist: Twist,
+    /// σ F_s in the master frame.
+    pub wrench: Wrench,
+}
+
+impl ProbeMaster {
+    pub fn new(
+        model: Arc<Model>,
+        gains: MasterGains,
+        stiffness: [f64; 6],
+        damping: [f64; 6],
+    ) -> Self {
+        let n = model.nv();
+        Self {
+            data: Data::new(&model),
+            stiffness,
+            damping,
+            gains,
+            tau: DVector::zeros(n),
+            status: MasterStatus::default(),
+            model,
+        }
+    }
+
+    /// Forward kinematics of the handle (pose and twist into `status`) for the state (q, q̇).
+    pub fn update_kinematics(&mut self, q: &DVector<f64>, qd: &DVector<f64>) {
+        let model = &*self.model;
+        forward_kinematics(model, &mut self.data, q);
+        compute_tip_jacobian(model, &mut self.data);
+        self.status.handle_pose = self.data.base_from_tip;
+        let mut v = Vector6::zeros();
+        for k in 0..model.nv() {
+            for r in 0..6 {
+                v[r] += self.data.jacobian[(r, k)] * qd[k];
+            }
+        }
+        self.status.handle_twist = Twist::from_vector(&v);
+    }
+
+    /// One step after [`ProbeMaster::update_kinematics`]: `slave` None (clutch
+    /// open or no fresh slave state) leaves gravity compensation and light
+    /// damping; `ramp` ρ scales the reflected wrench; `boundary` is F_b.
+    pub fn step(
+        &mut self,
+        slave: Option<&MappedSlave>,
+        ramp: f64,
+        boundary: &Vector6<f64>,
+    ) -> &DVector<f64> {
+        let model = &*self.model;
+        update_body_inertias(model, &mut self.data);
+        rnea_pass(model, &mut self.data, None, None, true);
+        let xd_m = self.status.handle_twist.to_vector();
+        let mut f = *boundary;
+        let mut reflected = Vector6::zeros();
+        match slave {
+            Some(s) => {
+                let e = pose_error(&s.pose, &self.status.handle_pose); // x_s − x_m
+                let ed = s.twist.to_vector() - xd_m;
+                reflected = s.wrench.to_vector() * ramp.clamp(0.0, 1.0);
+                for i in 0..6 {
+                    f[i] += reflected[i] + self.stiffness[i] * e[i] + self.damping[i] * ed[i]
+                        - self.gains.handle_damping[i] * xd_m[i];
+                }
+            }
+            None => {
+                for i in 0..6 {
+                    f[i] -= self.gains.free_damping[i] * xd_m[i];
+                }
+            }
+        }
+        // Force limits: per axis, then the norm of the force part.
+        let mut limited = false;
+        for i in 0..6 {
+            let l = self.gains.axis_limit[i];
+            if f[i].abs() > l {
+                f[i] = f[i].clamp(-l, l);
+                limited = true;
+            }
+        }
+        let norm = (f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt();
+        if norm > self.gains.force_limit {
+            let s = self.gains.force_limit / norm;
+            for i in 0..3 {
+                f[i] *= s;
+            }
+            limited = true;
+        }
+        if !f.iter().all(|x| x.is_finite()) {
+            f.fill(0.0);
+            limited = true;
+        }
+        // τ_m = J_mᵀ F + g
+        for k in 0..model.nv() {
+            let mut t = self.data.tau[k];
+            for r in 0..6 {
+                t += self.data.jacobian[(r, k)] * f[r];
+            }
+            self.tau[k] = t;
+        }
+        self.status.felt = Wrench::from_vector(&f);
+        self.status.reflected = Wrench::from_vector(&reflected);
+        self.status.limited = limited;
+        &self.tau
+    }
+}

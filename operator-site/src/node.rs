@@ -1,0 +1,228 @@
+//! One operator-site control tick: read the master, map it into the task
+//! frame, keep the target inside the slave's reach, reflect the slave's
+//! wrench, and produce the command for the remote site.
+//!
+//! Clutch (indexing): while the operator holds the clutch open the command
+//! says `engaged = false` (the slave holds still) and the master moves freely
+//! under gravity compensation and light damping; on closing, the map is
+//! re-indexed on the slave's last pose so nothing jumps.
+//!
+//! Watchdog: a slave state older than `timeout` counts as silence; the
+//! reflected force ramps to zero over `reflection_ramp` and the coupling
+//! gives way to light damping.
+//!
+//! Boundary: if the mapped target leaves the sphere of the configured
+//! centre and radius, the target sent is its projection on the sphere (no
+//! wind-up) and the handle feels a spring of `boundary.stiffness` pushing it
+//! back.
+
+use std::sync::Arc;
+
+use nalgebra::{DVector, Vector3, Vector6};
+use teleop_common::messages::{MasterCommand, SlaveState};
+use teleop_common::{Model, Twist};
+
+use crate::config::{check_coupling, gains_from_alpha, Coupling, OperatorConfig};
+use crate::mapping::TaskMap;
+use crate::master::{MappedSlave, ProbeMaster};
+
+/// Operator inputs besides the arm: clutch and enable switches, the elbow.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct OperatorInput {
+    /// Clutch closed (engaged): the slave follows.
+    pub engaged: bool,
+    /// Dead-man enable.
+    pub enabled: bool,
+    /// Operator's elbow position in the master frame, if tracked.
+    pub elbow: Option<Vector3<f64>>,
+}
+
+impl Default for OperatorInput {
+    fn default() -> Self {
+        Self {
+            engaged: true,
+            enabled: true,
+            elbow: None,
+        }
+    }
+}
+
+/// The operator site's logic, transport-agnostic.
+#[derive(Debug)]
+pub struct OperatorNode {
+    pub config: OperatorConfig,
+    pub master: ProbeMaster,
+    pub map: TaskMap,
+    pub coupling: Coupling,
+    /// A slave state older than this is silence (s) [0.05].
+    pub timeout: f64,
+    seq: u64,
+    was_engaged: bool,
+    indexed: bool,
+    last_slave: Option<SlaveState>,
+    last_slave_received: f64,
+    ramp: f64,
+    /// Whether the target was clipped by the boundary on the last tick.
+    pub at_boundary: bool,
+}
+
+impl OperatorNode {
+    /// Builds the node for the master `model`, checking eq. 3.15 against the
+    /// slave's gains (K_ps, K_vs): with `master.alpha` > 0 the master gains
+    /// are derived from them, otherwise the configured gains must satisfy it.
+    pub fn new(
+        model: Arc<Model>,
+        config: OperatorConfig,
+        slave_stiffness: &[f64; 6],
+        slave_damping: &[f64; 6],
+    ) -> Result<Self, String> {
+        let s = config.mapping.position_scale;
+        let (k, d) = if config.master.alpha > 0.0 {
+            gains_from_alpha(config.master.alpha, slave_stiffness, slave_damping, s)
+        } else {
+            (config.master.stiffness, config.master.damping)
+        };
+        let coupling = check_coupling(&k, &d, slave_stiffness, slave_damping, s)?;
+        Ok(Self::with_gains(model, config, coupling))
+    }
+
+    /// Builds the node with the given gains, unchecked (the harness uses this
+    /// to show what happens when eq. 3.15 is broken).
+    pub fn with_gains(model: Arc<Model>, config: OperatorConfig, coupling: Coupling) -> Self {
+        let map = TaskMap::new(&config.mapping);
+        Self {
+            master: ProbeMaster::new(
+                model,
+                config.master.clone(),
+                coupling.stiffness,
+                coupling.damping,
+            ),
+            map,
+            coupling,
+            timeout: 0.05,
+            seq: 0,
+            was_engaged: false,
+            indexed: false,
+            last_slave: None,
+            last_slave_received: f64::NEG_INFINITY,
+            ramp: 0.0,
+            at_boundary: false,
+            config,
+        }
+    }
+
+    /// A fresh slave state arrived (already checked by the transport).
+    pub fn receive(&mut self, state: &SlaveState, now: f64) {
+        self.last_slave = Some(*state);
+        self.last_slave_received = now;
+    }
+
+    /// The last slave state received, if any.
+    pub fn last_slave(&self) -> Option<&SlaveState> {
+        self.last_slave.as_ref()
+    }
+
+    /// One tick at time `now`: torques in `self.master.tau`, and the command to send.
+    pub fn step(
+        &mut self,
+        now: f64,
+        q: &DVector<f64>,
+        qd: &DVector<f64>,
+        input: &OperatorInput,
+    ) -> MasterCommand {
+        let dt = self.config.period.0;
+        self.master.update_kinematics(q, qd);
+        let x_m = self.master.status.handle_pose;
+        let fresh = self.last_slave.is_some() && now - self.last_slave_received <= self.timeout;
+        let engaged = input.engaged && input.enabled;
+        // Re-index on engaging (and on the first fresh slave state).
+        if engaged && fresh && (!self.was_engaged || !self.indexed) {
+            if let Some(s) = &self.last_slave {
+                self.map.engage(&x_m, &s.pose);
+                self.indexed = true;
+            }
+        }
+        self.was_engaged = engaged && fresh;
+        // Watchdog ramp of the reflected force.
+        let ramp_rate = dt / self.config.master.reflection_ramp;
+        self.ramp = if fresh && engaged {
+            (self.ramp + ramp_rate).min(1.0)
+        } else {
+            (self.ramp - ramp_rate).max(0.0)
+        };
+
+        // Target in the task frame, clipped to the boundary.
+        let mut target = self.map.pose_to_task(&x_m);
+        let mut boundary = Vector6::zeros();
+        let c = Vector3::from(self.config.boundary.center);
+        let rel = target.translation.vector - c;
+        let dist = rel.norm();
+        self.at_boundary = dist > self.config.boundary.radius;
+        if self.at_boundary {
+            let n = rel / dist;
+            target.translation.vector = c + n * self.config.boundary.radius;
+            // Spring on the master's overshoot, in master units.
+            let overshoot_m = (dist - self.config.boundary.radius) / self.map.position_scale;
+            let f =
+                self.map.rotation.inverse() * (-n * (self.config.boundary.stiffness * overshoot_m));
+            boundary[0] = f.x;
+            boundary[1] = f.y;
+            boundary[2] = f.z;
+        }
+        let twist = self.map.twist_to_task(&self.master.status.handle_twist);
+
+        let slave = match (&self.last_slave, fresh && engaged && self.indexed) {
+            (Some(s), true) => Some(MappedSlave {
+                pose: self.map.pose_to_master(&s.pose),
+                twist: self.map.twist_to_master(&s.twist),
+                wrench: self.map.wrench_to_master(&s.wrench),
+            }),
+            _ => None,
+        };
+        // While the slave is silent but the ramp is still up, keep reflecting the last wrench.
+        let fading = match (&slave, &self.last_slave) {
+            (None, Some(s)) if self.ramp > 0.0 && self.indexed => Some(MappedSlave {
+                pose: x_m,
+                twist: self.master.status.handle_twist,
+                wrench: self.map.wrench_to_master(&s.wrench),
+            }),
+            _ => None,
+        };
+        match (slave, fading) {
+            (Some(s), _) => self.master.step(Some(&s), self.ramp, &boundary),
+            (None, Some(f)) => {
+                // x_s = x_m, ẋ_s = ẋ_m: only the fading reflection acts, plus free damping below.
+                self.master.step(Some(&f), self.ramp, &boundary);
+                let d = self.config.master.free_damping;
+                let v = self.master.status.handle_twist.to_vector();
+                let j = &self.master.data.jacobian;
+                for k in 0..self.master.tau.len() {
+                    let mut t = 0.0;
+                    for r in 0..6 {
+                        t -= j[(r, k)] * d[r] * v[r];
+                    }
+                    self.master.tau[k] += t;
+                }
+                &self.master.tau
+            }
+            (None, None) => self.master.step(None, 0.0, &boundary),
+        };
+        self.seq += 1;
+        let elbow = input
+            .elbow
+            .map(|e| self.map.rotation * e * self.map.position_scale + self.map.offset);
+        MasterCommand {
+            seq: self.seq,
+            time: now,
+            pose: target,
+            twist: if self.at_boundary {
+                Twist::default()
+            } else {
+                twist
+            },
+            elbow,
+            engaged: engaged && self.indexed,
+            enabled: input.enabled,
+        }
+    }
+}

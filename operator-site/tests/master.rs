@@ -1,0 +1,176 @@
+//! The master never exceeds its force limit; the tick allocates nothing; the
+//! configuration is validated.
+
+use std::sync::Arc;
+
+use nalgebra::{DVector, IsometryMatrix3, Vector3};
+use operator_site::{OperatorConfig, OperatorInput, OperatorNode};
+use teleop_common::messages::SlaveState;
+use teleop_common::{ChainSpec, Model, Twist, Wrench};
+
+fn master() -> Arc<Model> {
+    Arc::new(
+        Model::from_urdf_file(
+            concat!(env!("CARGO_MANIFEST_DIR"), "/../robots/master6.urdf"),
+            &ChainSpec::default(),
+        )
+        .unwrap(),
+    )
+}
+
+fn config() -> OperatorConfig {
+    OperatorConfig::from_file(std::path::Path::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../config/operator.toml"
+    )))
+    .unwrap()
+}
+
+fn node() -> OperatorNode {
+    OperatorNode::new(
+        master(),
+        config(),
+        &[1000.0, 1000.0, 1000.0, 30.0, 30.0, 30.0],
+        &[109.5, 109.5, 109.5, 7.75, 7.75, 7.75],
+    )
+    .unwrap()
+}
+
+fn slave_state(seq: u64, pose: IsometryMatrix3<f64>, wrench: Wrench) -> SlaveState {
+    SlaveState {
+        seq,
+        time: seq as f64 * 0.001,
+        pose,
+        twist: Twist::default(),
+        wrench,
+        holding: false,
+        fault: 0,
+        last_master_seq: seq,
+        last_master_time: 0.0,
+    }
+}
+
+#[test]
+fn master_never_exceeds_its_force_limit_whatever_the_slave_reports() {
+    let mut n = node();
+    let q = DVector::from_element(6, 0.1);
+    let qd = DVector::zeros(6);
+    let limit = n.config.master.force_limit;
+    let axis = n.config.master.axis_limit;
+    let start = IsometryMatrix3::translation(0.5, 0.0, 0.4);
+    let absurd: [f64; 4] = [1e3, 1e6, 1e12, -1e9];
+    for (k, f) in absurd.iter().enumerate() {
+        // A huge wrench and a far pose: the handle force stays inside its limits.
+        let pose = IsometryMatrix3::translation(0.5 + f.signum() * 10.0, 0.0, 0.4);
+        let w = Wrench::new(Vector3::new(*f, -f, *f), Vector3::new(*f, 0.0, -f));
+        for t in 0..400 {
+            let now = (k * 400 + t) as f64 * 0.001;
+            n.receive(
+                &slave_state((k * 400 + t) as u64, if t == 0 { start } else { pose }, w),
+                now,
+            );
+            n.step(now, &q, &qd, &OperatorInput::default());
+            let felt = n.master.status.felt;
+            assert!(
+                felt.force.norm() <= limit * (1.0 + 1e-12),
+                "{}",
+                felt.force.norm()
+            );
+            for i in 0..6 {
+                assert!(felt.to_vector()[i].abs() <= axis[i] * (1.0 + 1e-12));
+            }
+            assert!(n.master.tau.iter().all(|t| t.is_finite()));
+        }
+        assert!(n.master.status.limited);
+    }
+}
+
+#[test]
+fn reflected_force_ramps_to_zero_when_the_slave_falls_silent() {
+    let mut n = node();
+    let q = DVector::from_element(6, 0.1);
+    let qd = DVector::zeros(6);
+    n.master.update_kinematics(&q, &qd);
+    let w = Wrench::new(Vector3::new(4.0, 0.0, 0.0), Vector3::zeros());
+    let pose = IsometryMatrix3::translation(0.5, 0.0, 0.4);
+    for t in 0..500 {
+        n.receive(&slave_state(t, pose, w), t as f64 * 0.001);
+        n.step(t as f64 * 0.001, &q, &qd, &OperatorInput::default());
+    }
+    let before = n.master.status.reflected.force.norm();
+    assert!((before - 4.0 * n.map.force_scale).abs() < 1e-9, "{before}");
+    // Silence: after the timeout the reflection ramps down over `reflection_ramp`.
+    let mut last = before;
+    for t in 500..1000 {
+        n.step(t as f64 * 0.001, &q, &qd, &OperatorInput::default());
+        let now = n.master.status.reflected.force.norm();
+        assert!(
+            now <= last + 1e-12,
+            "the reflected force must not grow in silence"
+        );
+        last = now;
+    }
+    assert!(last == 0.0);
+}
+
+#[test]
+fn master_tick_does_not_allocate() {
+    let mut n = node();
+    let q = DVector::from_element(6, 0.1);
+    let qd = DVector::from_element(6, 0.05);
+    let s = slave_state(
+        1,
+        IsometryMatrix3::translation(0.5, 0.0, 0.4),
+        Wrench::new(Vector3::new(1.0, 2.0, 3.0), Vector3::zeros()),
+    );
+    n.receive(&s, 0.0);
+    n.step(0.0, &q, &qd, &OperatorInput::default());
+    let info = allocation_counter::measure(|| {
+        for k in 0..10_000 {
+            let now = k as f64 * 0.001;
+            if k % 2 == 0 {
+                n.receive(&s, now);
+            }
+            let input = OperatorInput {
+                engaged: k % 1000 < 900,
+                ..Default::default()
+            };
+            std::hint::black_box(n.step(now, &q, &qd, &input));
+        }
+    });
+    assert_eq!(info.count_total, 0);
+}
+
+#[test]
+fn wrong_configuration_values_are_refused_with_field_and_range() {
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../config/operator.toml"
+    ))
+    .unwrap();
+    for (from, to, field) in [
+        (
+            "force_scale = 0.5",
+            "force_scale = -0.5",
+            "mapping.force_scale",
+        ),
+        (
+            "force_limit = 10.0",
+            "force_limit = 0.0",
+            "master.force_limit",
+        ),
+        ("radius = 0.78", "radius = nan", "boundary.radius"),
+        ("period = 0.001", "period = 5.0", "period"),
+        ("[boundary]", "[boundary]\nextra = 1", "extra"),
+    ] {
+        assert!(text.contains(from), "{from}");
+        let err = OperatorConfig::from_toml(&text.replacen(from, to, 1), "operator.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("operator.toml") && err.contains(field),
+            "{err}"
+        );
+    }
+    assert_eq!(config().master.alpha, 0.004);
+}

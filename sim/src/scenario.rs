@@ -1,0 +1,216 @@
+//! Operator scenarios as TOML files (`config/scenarios/*.toml`): the hand's
+//! intent over time (relative to the handle's start), events, clutch
+//! intervals, and the slave-side environment (relative to the slave tool's
+//! start position). Deterministic: everything is a function of time and seed.
+
+use std::path::Path;
+
+use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+
+use crate::environment::{Environment, Obstacle, Shape};
+use crate::hand::HandSettings;
+
+/// A point of the intent path: the hand's target offset from the handle's
+/// start position at time `t` (master frame), linearly interpolated.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Waypoint {
+    pub t: f64,
+    pub offset: [f64; 3],
+}
+
+/// A circle in the master's x–y plane, added to the waypoints between `start` and `end`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Circle {
+    /// Radius (m).
+    pub radius: f64,
+    /// Period of one turn (s).
+    pub period: f64,
+    pub start: f64,
+    pub end: f64,
+}
+
+/// What happens at a time.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum Event {
+    Release {
+        t: f64,
+    },
+    Grasp {
+        t: f64,
+    },
+    /// The operator stiffens or relaxes the arm (report §3.3).
+    Impedance {
+        t: f64,
+        stiffness: f64,
+        damping: f64,
+    },
+}
+
+impl Event {
+    pub fn time(&self) -> f64 {
+        match self {
+            Event::Release { t } | Event::Grasp { t } | Event::Impedance { t, .. } => *t,
+        }
+    }
+}
+
+/// A wall on the slave side: a plane at `distance` from the slave tool's start
+/// centre along `direction`, facing the tool.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Wall {
+    pub direction: [f64; 3],
+    /// Distance from the tool centre to the wall surface at start (m).
+    pub distance: f64,
+    /// K_E (N/m).
+    pub stiffness: f64,
+    #[serde(default)]
+    pub damping: f64,
+    #[serde(default)]
+    pub friction: f64,
+}
+
+/// A scenario.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    pub name: String,
+    /// Length of the run (s).
+    pub duration: f64,
+    #[serde(default)]
+    pub seed: u64,
+    #[serde(default)]
+    pub hand: HandSettings,
+    #[serde(default)]
+    pub intent: Vec<Waypoint>,
+    #[serde(default)]
+    pub circle: Option<Circle>,
+    #[serde(default)]
+    pub events: Vec<Event>,
+    /// Time intervals [start, end] during which the clutch is held open.
+    #[serde(default)]
+    pub clutch_open: Vec<[f64; 2]>,
+    #[serde(default)]
+    pub walls: Vec<Wall>,
+    /// Time window [start, end] over which transparency (felt against σ × wall
+    /// force) is averaged [the last 0.5 s of the run].
+    #[serde(default)]
+    pub measure_window: Option<[f64; 2]>,
+}
+
+impl Scenario {
+    pub fn from_file(path: &Path) -> Result<Self, String> {
+        let text =
+            std::fs::read_to_string(path).map_err(|e| format!("cannot read {path:?}: {e}"))?;
+        Self::from_toml(&text, &path.display().to_string())
+    }
+
+    pub fn from_toml(text: &str, origin: &str) -> Result<Self, String> {
+        let s: Scenario = toml::from_str(text).map_err(|e| format!("{origin}: {e}"))?;
+        s.validate().map_err(|e| format!("{origin}: {e}"))?;
+        Ok(s)
+    }
+
+    pub fn validate(&self) -> Result<(), String> {
+        if !(self.duration.is_finite() && self.duration > 0.0 && self.duration <= 3600.0) {
+            return Err(format!(
+                "field `duration` = {}: must be in (0, 3600] s",
+                self.duration
+            ));
+        }
+        let mut last = f64::NEG_INFINITY;
+        for (i, w) in self.intent.iter().enumerate() {
+            if !(w.t.is_finite() && w.t >= last && w.offset.iter().all(|x| x.is_finite())) {
+                return Err(format!(
+                    "field `intent[{i}]`: times must be finite and increasing, offsets finite"
+                ));
+            }
+            last = w.t;
+        }
+        for (i, w) in self.walls.iter().enumerate() {
+            let n = Vector3::from(w.direction);
+            if !(n.norm() > 1e-9
+                && w.distance.is_finite()
+                && w.stiffness > 0.0
+                && w.damping >= 0.0
+                && w.friction >= 0.0)
+            {
+                return Err(format!("field `walls[{i}]`: direction non-zero, distance finite, stiffness > 0, damping and friction ≥ 0"));
+            }
+        }
+        let h = &self.hand;
+        for (f, v) in [
+            ("hand.mass", h.mass),
+            ("hand.arm_stiffness", h.arm_stiffness),
+            ("hand.grip_stiffness", h.grip_stiffness),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("field `{f}` = {v}: must be > 0"));
+            }
+        }
+        Ok(())
+    }
+
+    /// The hand's intent offset at time t (master frame, from the handle's start).
+    pub fn intent_offset(&self, t: f64) -> Vector3<f64> {
+        let mut p = Vector3::zeros();
+        if let Some(first) = self.intent.first() {
+            p = Vector3::from(first.offset);
+            for w in self.intent.windows(2) {
+                let (a, b) = (&w[0], &w[1]);
+                if t >= b.t {
+                    p = Vector3::from(b.offset);
+                } else if t > a.t {
+                    let s = (t - a.t) / (b.t - a.t);
+                    let s = s * s * (3.0 - 2.0 * s); // smoothstep: no velocity jumps
+                    p = Vector3::from(a.offset) * (1.0 - s) + Vector3::from(b.offset) * s;
+                    break;
+                }
+            }
+        }
+        if let Some(c) = &self.circle {
+            if t > c.start {
+                let tt = t.min(c.end) - c.start;
+                let ramp = (tt / 0.5).min(1.0); // ease the radius in over 0.5 s
+                let phase = 2.0 * std::f64::consts::PI * tt / c.period;
+                p += Vector3::new(
+                    c.radius * ramp * (phase.cos() - 1.0),
+                    c.radius * ramp * phase.sin(),
+                    0.0,
+                );
+            }
+        }
+        p
+    }
+
+    /// Whether the clutch is held open at time t.
+    pub fn clutch_open_at(&self, t: f64) -> bool {
+        self.clutch_open.iter().any(|[a, b]| t >= *a && t < *b)
+    }
+
+    /// The slave-side environment for a slave tool starting at `tool_start` (base frame).
+    pub fn environment(&self, tool_start: &Vector3<f64>, tool_radius: f64) -> Environment {
+        Environment::new(
+            self.walls
+                .iter()
+                .map(|w| {
+                    let n = Vector3::from(w.direction).normalize();
+                    let point = tool_start + n * (w.distance + tool_radius);
+                    Obstacle {
+                        shape: Shape::Plane {
+                            point: point.into(),
+                            normal: (-n).into(),
+                        },
+                        stiffness: w.stiffness,
+                        damping: w.damping,
+                        friction: w.friction,
+                    }
+                })
+                .collect(),
+        )
+    }
+}

@@ -1,0 +1,427 @@
+//! The lock-step harness: the operator site, the remote site, both simulated
+//! arms and the operator's hand stepped on one simulated clock, with an
+//! in-memory link that carries the same messages the network carries (and
+//! can delay them by whole ticks). The sites do not depend on each other;
+//! only this crate sees both.
+
+use std::collections::VecDeque;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use nalgebra::DVector;
+use operator_site::config::{check_coupling, Coupling};
+use operator_site::{OperatorConfig, OperatorInput, OperatorNode};
+use remote_site::node::RemoteNode;
+use remote_site::RemoteConfig;
+use serde::Serialize;
+use teleop_common::arm_io::{ArmIo, JointState};
+use teleop_common::messages::{MasterCommand, SlaveState};
+use teleop_common::opspace::{operational_space, OpSpaceSettings};
+use teleop_common::{pose_error, ChainSpec, Data, Model};
+use teleop_sim::{Environment, FtSensorSettings, Hand, Scenario, SimArm, SimArmSettings};
+
+/// The repository's root folder.
+pub fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+pub fn load(urdf: &str) -> Arc<Model> {
+    Arc::new(Model::from_urdf_file(repo().join(urdf), &ChainSpec::default()).expect("shipped URDF"))
+}
+
+pub fn scenario(name: &str) -> Scenario {
+    Scenario::from_file(&repo().join("config/scenarios").join(format!("{name}.toml")))
+        .expect("shipped scenario")
+}
+
+/// Start configuration of master6: handle in front, wrist level.
+pub fn master_home() -> DVector<f64> {
+    DVector::from_vec(vec![0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+}
+
+/// A one-way link delaying messages by whole ticks; the receiver keeps the newest.
+#[derive(Debug)]
+pub struct Link<T> {
+    delay_ticks: usize,
+    queue: VecDeque<(usize, T)>,
+}
+
+impl<T: Copy> Link<T> {
+    pub fn new(delay_ticks: usize) -> Self {
+        Self {
+            delay_ticks,
+            queue: VecDeque::new(),
+        }
+    }
+    pub fn send(&mut self, tick: usize, msg: T) {
+        self.queue.push_back((tick + self.delay_ticks, msg));
+    }
+    /// The newest message due by `tick`, if any.
+    pub fn receive(&mut self, tick: usize) -> Option<T> {
+        let mut out = None;
+        while self.queue.front().is_some_and(|(due, _)| *due <= tick) {
+            out = self.queue.pop_front().map(|(_, m)| m);
+        }
+        out
+    }
+}
+
+/// What a run reports.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct Summary {
+    pub scenario: String,
+    /// Position tracking error |x_m − x_s| in the task frame while engaged (m).
+    pub tracking_rms: f64,
+    pub tracking_max: f64,
+    /// Peak contact force on the slave tool (N).
+    pub contact_peak: f64,
+    /// Mean over the scenario's measuring window, in contact: force felt at the
+    /// handle along the wall normal, and σ times the wall's force (N).
+    pub felt_force: f64,
+    pub expected_felt_force: f64,
+    /// The Liapunov function of eq. 3.12 over time (every 10 ticks).
+    pub liapunov: Vec<(f64, f64)>,
+    /// The largest increase of L between samples after the hand's release (J).
+    pub liapunov_max_increase: f64,
+    /// L just after the hand's release (J), if it released.
+    pub liapunov_at_release: Option<f64>,
+    /// |x_m − x_s| in the task frame at the end of the run (m).
+    pub final_error: f64,
+    /// Whether the boundary clipped the target at some point.
+    pub reached_boundary: bool,
+    /// Smallest distance of a slave joint to its limit over the run (rad).
+    pub slave_joint_margin: f64,
+    /// The coupling check of eq. 3.15: None when it holds, else why not.
+    pub coupling_violation: Option<String>,
+    /// Largest force the master put on the handle (N).
+    pub master_force_max: f64,
+}
+
+/// One coupled run.
+#[derive(Debug)]
+pub struct CoupledRun {
+    pub scenario: Scenario,
+    pub master_arm: SimArm,
+    pub slave_arm: SimArm,
+    pub hand: Hand,
+    pub operator: OperatorNode,
+    pub remote: RemoteNode,
+    pub to_remote: Link<MasterCommand>,
+    pub to_operator: Link<SlaveState>,
+    pub tick: usize,
+    pub period: f64,
+    master_state: JointState,
+    slave_state: JointState,
+    handle_start: nalgebra::Vector3<f64>,
+    alpha: f64,
+    master_data: Data,
+    pub summary: Summary,
+    released_at: Option<f64>,
+    last_l: Option<f64>,
+    track_sq: f64,
+    track_n: f64,
+    felt_acc: (f64, f64, f64),
+    pub last_command: Option<MasterCommand>,
+}
+
+/// How to build a run.
+#[derive(Clone, Debug)]
+pub struct Setup {
+    pub master: Arc<Model>,
+    pub slave: Arc<Model>,
+    pub master_q0: DVector<f64>,
+    pub slave_q0: DVector<f64>,
+    pub operator: OperatorConfig,
+    pub remote: RemoteConfig,
+    /// Replace the master gains (unchecked) to break eq. 3.15 on purpose.
+    pub master_gains: Option<([f64; 6], [f64; 6])>,
+    pub delay_ticks: usize,
+}
+
+impl Setup {
+    /// The default pair: master6 → slave7, shipped configurations.
+    pub fn default_pair() -> Self {
+        Self {
+            master: load("robots/master6.urdf"),
+            slave: load("robots/slave7.urdf"),
+            master_q0: master_home(),
+            slave_q0: remote_site::lockstep::slave_home(),
+            operator: OperatorConfig::from_file(&repo().join("config/operator.toml"))
+                .expect("config/operator.toml"),
+            remote: RemoteConfig::from_file(&repo().join("config/remote.toml"))
+                .expect("config/remote.toml"),
+            master_gains: None,
+            delay_ticks: 0,
+        }
+    }
+
+    /// The slave arm used as its own master (identical kinematics), scale 1.
+    pub fn identical_pair() -> Self {
+        let mut s = Self::default_pair();
+        s.master = s.slave.clone();
+        s.master_q0 = s.slave_q0.clone();
+        s.operator.mapping.position_scale = 1.0;
+        s.operator.boundary.stiffness = 300.0;
+        s
+    }
+}
+
+impl CoupledRun {
+    pub fn new(setup: Setup, scenario: Scenario) -> Result<Self, String> {
+        let period = setup.operator.period.0;
+        let mut slave_arm = SimArm::new(
+            setup.slave.clone(),
+            SimArmSettings {
+                sensor: setup
+                    .slave
+                    .frame_index("slave_ft_sensor")
+                    .map(|_| FtSensorSettings::default()),
+                seed: scenario.seed,
+                ..Default::default()
+            },
+            Environment::default(),
+            &setup.slave_q0,
+        )?;
+        let tool_start = slave_arm.tool_pose().translation.vector;
+        slave_arm.environment = scenario.environment(&tool_start, slave_arm.settings.tool_radius);
+        let mut master_arm = SimArm::new(
+            setup.master.clone(),
+            SimArmSettings::default(),
+            Environment::default(),
+            &setup.master_q0,
+        )?;
+        let handle = master_arm.tool_pose();
+        let hand = Hand::new(scenario.hand.clone(), &handle);
+        let remote = RemoteNode::new(setup.slave.clone(), setup.remote.clone(), &setup.slave_q0)?;
+        let info = remote.info(slave_arm.tool_pose());
+        let k: [f64; 6] = info.stiffness.into();
+        let d: [f64; 6] = info.damping.into();
+        let s = setup.operator.mapping.position_scale;
+        let (operator, violation) = match setup.master_gains {
+            None => (
+                OperatorNode::new(setup.master.clone(), setup.operator.clone(), &k, &d)?,
+                None,
+            ),
+            Some((km, dm)) => {
+                let violation = check_coupling(&km, &dm, &k, &d, s).err();
+                let alpha = km[0] / (s * s) / k[0];
+                let node = OperatorNode::with_gains(
+                    setup.master.clone(),
+                    setup.operator.clone(),
+                    Coupling {
+                        alpha,
+                        stiffness: km,
+                        damping: dm,
+                    },
+                );
+                (node, violation)
+            }
+        };
+        let alpha = operator.coupling.alpha;
+        let n_m = setup.master.nv();
+        let n_s = setup.slave.nv();
+        Ok(Self {
+            summary: Summary {
+                scenario: scenario.name.clone(),
+                coupling_violation: violation,
+                ..Default::default()
+            },
+            handle_start: handle.translation.vector,
+            scenario,
+            master_data: Data::new(&setup.master),
+            master_arm,
+            slave_arm,
+            hand,
+            operator,
+            remote,
+            to_remote: Link::new(setup.delay_ticks),
+            to_operator: Link::new(setup.delay_ticks),
+            tick: 0,
+            period,
+            master_state: JointState::zeros(n_m),
+            slave_state: JointState::zeros(n_s),
+            alpha,
+            released_at: None,
+            last_l: None,
+            track_sq: 0.0,
+            track_n: 0.0,
+            felt_acc: (0.0, 0.0, 0.0),
+            last_command: None,
+        })
+    }
+
+    pub fn time(&self) -> f64 {
+        self.tick as f64 * self.period
+    }
+
+    /// One tick of everything.
+    pub fn step(&mut self) {
+        let t = self.time();
+        let dt = self.period;
+        // Events.
+        for e in &self.scenario.events {
+            if (e.time() - t).abs() < 0.5 * dt {
+                match e {
+                    teleop_sim::scenario::Event::Release { .. } => {
+                        self.hand.release();
+                        self.released_at = Some(t);
+                    }
+                    teleop_sim::scenario::Event::Grasp { .. } => {
+                        let h = self.master_arm.tool_pose();
+                        self.hand.grasp(&h);
+                    }
+                    teleop_sim::scenario::Event::Impedance {
+                        stiffness, damping, ..
+                    } => {
+                        self.hand.settings.arm_stiffness = *stiffness;
+                        self.hand.settings.arm_damping = *damping;
+                    }
+                }
+            }
+        }
+        // Operator site.
+        if let Some(s) = self.to_operator.receive(self.tick) {
+            self.operator.receive(&s, t);
+        }
+        let _ = self.master_arm.read_state(&mut self.master_state);
+        let input = OperatorInput {
+            engaged: !self.scenario.clutch_open_at(t),
+            ..Default::default()
+        };
+        let cmd = self
+            .operator
+            .step(t, &self.master_state.q, &self.master_state.qd, &input);
+        let _ = self.master_arm.write_torques(&self.operator.master.tau);
+        self.to_remote.send(self.tick, cmd);
+        self.last_command = Some(cmd);
+        // Remote site.
+        if let Some(c) = self.to_remote.receive(self.tick) {
+            self.remote.receive(&c, t);
+        }
+        let _ = self.slave_arm.read_state(&mut self.slave_state);
+        let w = self.slave_arm.read_wrist_wrench();
+        let state = self
+            .remote
+            .step(t, &self.slave_state.q, &self.slave_state.qd, w.as_ref());
+        let _ = self.slave_arm.write_torques(&self.remote.controller.tau);
+        self.to_operator.send(self.tick, state);
+        // Hand and physics.
+        let handle = self.master_arm.tool_pose();
+        let handle_twist = self.master_arm.tool_twist();
+        let intent = self.handle_start + self.scenario.intent_offset(t);
+        self.master_arm.external_wrench = self.hand.step(dt, &intent, &handle, &handle_twist);
+        self.master_arm.step(dt);
+        self.slave_arm.step(dt);
+        self.tick += 1;
+        self.record(t, &cmd, &state);
+    }
+
+    fn record(&mut self, t: f64, cmd: &MasterCommand, state: &SlaveState) {
+        self.summary.final_error =
+            (cmd.pose.translation.vector - state.pose.translation.vector).norm();
+        self.summary.reached_boundary |= self.operator.at_boundary;
+        let model = &self.slave_arm.model;
+        let margin = model
+            .joints
+            .iter()
+            .enumerate()
+            .map(|(i, j)| {
+                (self.slave_arm.state.q[i] - j.limits.lower)
+                    .min(j.limits.upper - self.slave_arm.state.q[i])
+            })
+            .fold(f64::MAX, f64::min);
+        self.summary.slave_joint_margin = if self.tick <= 1 {
+            margin
+        } else {
+            self.summary.slave_joint_margin.min(margin)
+        };
+        let contact = self.slave_arm.contact;
+        let f_env = contact.wrench_at_tool.force.norm();
+        self.summary.contact_peak = self.summary.contact_peak.max(f_env);
+        let felt = self.operator.master.status.felt;
+        self.summary.master_force_max = self.summary.master_force_max.max(felt.force.norm());
+        if cmd.engaged && self.hand.grasped && !state.holding && t > 0.5 {
+            let e = (cmd.pose.translation.vector - state.pose.translation.vector).norm();
+            self.track_sq += e * e;
+            self.track_n += 1.0;
+            self.summary.tracking_max = self.summary.tracking_max.max(e);
+        }
+        // Transparency over the scenario's window (default: the last 0.5 s), in contact.
+        let [w0, w1] = self
+            .scenario
+            .measure_window
+            .unwrap_or([self.scenario.duration - 0.5, self.scenario.duration]);
+        if contact.active && t >= w0 && t < w1 {
+            let n = contact.wrench_at_tool.force.normalize();
+            let n_m = self.operator.map.rotation.inverse() * n;
+            self.felt_acc.0 += felt.force.dot(&n_m);
+            self.felt_acc.1 += self.operator.map.force_scale * contact.wrench_at_tool.force.norm();
+            self.felt_acc.2 += 1.0;
+        }
+        if self.tick % 10 == 0 {
+            let l = self.liapunov(cmd, state);
+            self.summary.liapunov.push((t, l));
+            if self.released_at.is_some_and(|r| t > r + 0.05) {
+                if let Some(prev) = self.last_l {
+                    self.summary.liapunov_max_increase =
+                        self.summary.liapunov_max_increase.max(l - prev);
+                } else {
+                    self.summary.liapunov_at_release = Some(l);
+                }
+                self.last_l = Some(l);
+            }
+        }
+    }
+
+    /// L = ½α ẋ_sᵀ M_d ẋ_s + ½ ẋ_mᵀ Λ_m ẋ_m + ½ eᵀ K_pm e (eq. 3.12 with the
+    /// slave's desired inertia; see operator_site::config::check_coupling).
+    pub fn liapunov(&mut self, _cmd: &MasterCommand, state: &SlaveState) -> f64 {
+        let model = self.operator.master.model.clone();
+        operational_space(
+            &model,
+            &mut self.master_data,
+            &self.master_arm.state.q,
+            &self.master_arm.state.qd,
+            &OpSpaceSettings {
+                sigma_min: false,
+                ..Default::default()
+            },
+        );
+        let xd_m = self.operator.master.status.handle_twist.to_vector();
+        let master_ke = 0.5 * xd_m.dot(&(self.master_data.lambda * xd_m));
+        let info = self.remote.info(state.pose);
+        let xd_s = state.twist.to_vector();
+        let slave_ke = 0.5
+            * self.alpha
+            * (0..6)
+                .map(|i| info.inertia[i] * xd_s[i] * xd_s[i])
+                .sum::<f64>();
+        let x_sm = self.operator.map.pose_to_master(&state.pose);
+        let e = pose_error(&self.operator.master.status.handle_pose, &x_sm);
+        let k = self.operator.coupling.stiffness;
+        let pe = 0.5 * (0..6).map(|i| k[i] * e[i] * e[i]).sum::<f64>();
+        master_ke + slave_ke + pe
+    }
+
+    /// Runs the whole scenario and returns the summary.
+    pub fn run(mut self) -> Summary {
+        let ticks = (self.scenario.duration / self.period).round() as usize;
+        for _ in 0..ticks {
+            self.step();
+        }
+        self.finish()
+    }
+
+    pub fn finish(mut self) -> Summary {
+        self.summary.tracking_rms = if self.track_n > 0.0 {
+            (self.track_sq / self.track_n).sqrt()
+        } else {
+            0.0
+        };
+        if self.felt_acc.2 > 0.0 {
+            self.summary.felt_force = self.felt_acc.0 / self.felt_acc.2;
+            self.summary.expected_felt_force = self.felt_acc.1 / self.felt_acc.2;
+        }
+        self.summary
+    }
+}
