@@ -327,3 +327,80 @@ fn jacobian_partials_match_finite_differences() {
         }
     });
 }
+
+#[test]
+fn frame_jacobian_of_a_point_matches_finite_differences() {
+    use teleop_common::jacobian::frame_jacobian;
+    use teleop_common::kinematics::frame_pose;
+    let h = 1e-6;
+    let point = nalgebra::Vector3::new(0.03, -0.02, 0.05);
+    for_each_state(|name, model, data, q, _, _| {
+        let n = model.nv();
+        // A link in the middle of the chain (the elbow on slave7).
+        let frame = model.frame_index(&model.joints[n / 2].child_link).unwrap();
+        forward_kinematics(model, data, q);
+        let mut jac = nalgebra::Matrix6xX::zeros(n);
+        frame_jacobian(model, data, frame, &point, &mut jac);
+        let mut d2 = Data::new(model);
+        let pos = |d2: &mut Data, q: &DVector<f64>| {
+            forward_kinematics(model, d2, q);
+            let x = frame_pose(model, d2, frame);
+            (x * nalgebra::Point3::from(point)).coords
+        };
+        for k in 0..n {
+            let mut qp = q.clone();
+            qp[k] += h;
+            let mut qm = q.clone();
+            qm[k] -= h;
+            let fd = (pos(&mut d2, &qp) - pos(&mut d2, &qm)) / (2.0 * h);
+            for r in 0..3 {
+                assert!((jac[(r, k)] - fd[r]).abs() < 1e-8, "{name}: J[{r},{k}]");
+            }
+            if k > n / 2 {
+                assert!(
+                    jac.column(k).amax() == 0.0,
+                    "{name}: joints after the link do not move it"
+                );
+            }
+        }
+    });
+}
+
+#[test]
+fn manipulability_measures_match_the_svd() {
+    use teleop_common::manipulability::{
+        force_transmission_ratio, velocity_transmission_ratio, yoshikawa,
+    };
+    let mut r = rng(9);
+    for_each_state(|name, model, data, q, _, _| {
+        if model.nv() < 6 {
+            return;
+        }
+        tip_jacobian(model, data, q);
+        let j = DMatrix::from_iterator(6, model.nv(), data.jacobian.iter().copied());
+        let svd = j.clone().svd(true, false);
+        let w: f64 = svd.singular_values.iter().product();
+        assert_close(yoshikawa(&data.jacobian), w, 1e-8, &format!("{name} w"));
+        // Along a random unit direction u: α = 1/‖Jᵀu‖, β = 1/‖Σ⁻¹Uᵀu‖.
+        let u = random_vector(&mut r, 6, 1.0);
+        let u = Vector6::from_iterator(u.iter().copied()).normalize();
+        let alpha = 1.0 / (j.transpose() * DVector::from_iterator(6, u.iter().copied())).norm();
+        assert_close(
+            force_transmission_ratio(&data.jacobian, &u),
+            alpha,
+            1e-9,
+            &format!("{name} α"),
+        );
+        let uu = svd.u.unwrap();
+        let proj = uu.transpose() * DVector::from_iterator(6, u.iter().copied());
+        let s: f64 = (0..6)
+            .map(|i| (proj[i] / svd.singular_values[i]).powi(2))
+            .sum();
+        assert_close(
+            velocity_transmission_ratio(&data.jacobian, &u),
+            1.0 / s.sqrt(),
+            1e-7,
+            &format!("{name} β"),
+        );
+    });
+}

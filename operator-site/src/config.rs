@@ -105,6 +105,8 @@ pub struct OperatorConfig {
     pub boundary: BoundaryConfig,
     /// Control period (s) [0.001].
     pub period: Period,
+    /// Scenario the simulated operator runs (a file under config/scenarios/) [none: a hand at rest].
+    pub scenario: Option<String>,
 }
 
 /// A control period in seconds (newtype for the default).
