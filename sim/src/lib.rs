@@ -5,6 +5,7 @@ pub mod arm;
 pub mod environment;
 pub mod ft_sensor;
 pub mod hand;
+pub mod joint;
 pub mod scenario;
 
 pub use arm::{SimArm, SimArmSettings};

@@ -1,0 +1,185 @@
+//! The single-joint model of report §6: linear closed forms against the time
+//! simulation, Routh–Hurwitz against eigenvalues, describing functions
+//! against their closed forms.
+
+use nalgebra::Matrix4;
+use rand::{Rng, SeedableRng};
+use teleop_sim::joint::describing::*;
+use teleop_sim::joint::linear::*;
+use teleop_sim::joint::model::{Backlash, Friction, Saturation, Sensor};
+use teleop_sim::joint::simulate::{run, JointState};
+use teleop_sim::joint::JointParams;
+
+fn example() -> JointParams {
+    JointParams::from_file(std::path::Path::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../config/joints/geared_joint.toml"
+    )))
+    .unwrap()
+}
+
+#[test]
+fn backdrive_velocity_matches_the_closed_forms() {
+    for sensor in [Sensor::JointTorque, Sensor::Wrist] {
+        for ktor in [0.0, 0.05, 0.2, 1.0] {
+            let mut p = example().linear();
+            p.kp = 0.0;
+            p.kv = 0.0;
+            p.ktor = ktor;
+            p.sensor = sensor;
+            let expected = backdrive_velocity(&p);
+            let end = run(
+                &p,
+                JointState::default(),
+                None,
+                |_| (0.0, 1.0),
+                20.0,
+                1e-5,
+                |_, _, _| {},
+            );
+            let rel = (end.load_speed - expected).abs() / expected.abs();
+            println!(
+                "{sensor:?} K_tor {ktor}: simulated {:.5} rad/s, closed form {expected:.5}",
+                end.load_speed
+            );
+            assert!(
+                rel < 1e-3,
+                "{sensor:?} {ktor}: {} vs {expected}",
+                end.load_speed
+            );
+        }
+    }
+}
+
+/// det(sI − A) by Faddeev–LeVerrier, highest power first, monic.
+fn char_poly(a: &Matrix4<f64>) -> [f64; 5] {
+    let mut c = [0.0; 5];
+    c[0] = 1.0;
+    let mut m = Matrix4::zeros();
+    for k in 1..=4 {
+        m = a * m + Matrix4::identity() * c[k - 1];
+        c[k] = -(a * m).trace() / k as f64;
+    }
+    c
+}
+
+#[test]
+fn characteristic_polynomial_matches_the_state_matrix() {
+    let mut rng = rand::rngs::StdRng::seed_from_u64(4);
+    for _ in 0..200 {
+        let mut p = example().linear();
+        p.kp = rng.random_range(0.0..200.0);
+        p.kv = rng.random_range(0.0..0.2);
+        p.ktor = rng.random_range(0.0..2.0);
+        p.sensor = if rng.random_bool(0.5) {
+            Sensor::JointTorque
+        } else {
+            Sensor::Wrist
+        };
+        let (a, _) = state_space(&p);
+        let closed = characteristic_polynomial(&p);
+        let numeric = char_poly(&a);
+        for k in 0..5 {
+            let c = closed[k] / closed[0];
+            assert!(
+                (c - numeric[k]).abs() <= 1e-9 * (1.0 + c.abs()),
+                "coefficient {k}: {c} vs {}",
+                numeric[k]
+            );
+        }
+    }
+}
+
+#[test]
+fn routh_hurwitz_agrees_with_the_eigenvalues() {
+    let mut rng = rand::rngs::StdRng::seed_from_u64(8);
+    let (mut stable, mut unstable) = (0, 0);
+    for k in 0..400 {
+        let mut p = example().linear();
+        p.kp = rng.random_range(0.0..400.0);
+        p.kv = rng.random_range(0.0..0.3);
+        p.ktor = rng.random_range(0.0..3.0);
+        p.sensor = if k % 2 == 0 {
+            Sensor::JointTorque
+        } else {
+            Sensor::Wrist
+        };
+        let flip = k >= 200;
+        if flip {
+            // One gain with its sign flipped.
+            match k % 3 {
+                0 => p.kp = -p.kp - 1.0,
+                1 => p.kv = -p.kv - 0.05,
+                _ => p.ktor = -p.ktor - 0.5,
+            }
+        }
+        let (a, _) = state_space(&p);
+        let eig = a.complex_eigenvalues();
+        let by_eig = eig.iter().all(|e| e.re < 0.0);
+        let by_routh = routh_hurwitz_stable(&characteristic_polynomial(&p));
+        assert_eq!(
+            by_eig, by_routh,
+            "gains {} {} {}: eigenvalues {eig}",
+            p.kp, p.kv, p.ktor
+        );
+        if !flip {
+            assert!(
+                by_routh,
+                "positive gains are always stable (report §6.1.2.1)"
+            );
+        }
+        if by_routh {
+            stable += 1
+        } else {
+            unstable += 1
+        }
+    }
+    assert!(
+        unstable > 20 && stable > 200,
+        "{stable} stable, {unstable} unstable"
+    );
+}
+
+#[test]
+fn describing_functions_match_their_closed_forms() {
+    // Saturation (6.34).
+    let s = Saturation {
+        enabled: true,
+        t_max: 0.5,
+    };
+    for a in [0.3, 0.5, 0.6, 1.0, 3.0, 20.0] {
+        let n = saturation_df(a, &s);
+        assert!(
+            (n.re - saturation_closed_form(a, 0.5)).abs() < 1e-4 && n.im.abs() < 1e-9,
+            "A {a}: {n}"
+        );
+    }
+    // Backlash (6.24–6.25), α = b/A.
+    let b = Backlash {
+        enabled: true,
+        width: 0.001,
+    };
+    for alpha in [0.05, 0.3, 0.8, 1.2, 1.7, 1.95] {
+        let n = backlash_df(0.001 / alpha, &b);
+        let c = backlash_closed_form(alpha);
+        assert!(
+            (n - c).norm() < 2e-3,
+            "α {alpha}: numerical {n}, closed {c}"
+        );
+    }
+    // Pure Coulomb friction: 4F/(πA).
+    let fr = Friction {
+        enabled: true,
+        coulomb: 0.004,
+        stiction: 0.0,
+        stribeck_speed: 0.05,
+    };
+    for a in [0.01, 0.1, 1.0] {
+        let n = friction_df(a, &fr);
+        let c = 4.0 * 0.004 / (std::f64::consts::PI * a);
+        assert!(
+            (n.re - c).abs() < 0.01 * c && n.im.abs() < 1e-9,
+            "A {a}: {n} vs {c}"
+        );
+    }
+}
