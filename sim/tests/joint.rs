@@ -183,3 +183,147 @@ fn describing_functions_match_their_closed_forms() {
         );
     }
 }
+
+mod limit_cycles {
+    use super::example;
+    use teleop_sim::joint::analysis::*;
+    use teleop_sim::joint::describing::gearbox_df;
+    use teleop_sim::joint::model::Gearbox;
+
+    const BAND: (f64, f64) = (5.0, 5000.0);
+
+    #[test]
+    fn predicted_limit_cycle_matches_the_simulated_one() {
+        let p = example(); // K_tor = 1: limit-cycles
+        let cycles = check_cycles(&p, BAND, None);
+        let stable = cycles
+            .iter()
+            .find(|c| c.stable)
+            .expect("a stable limit cycle");
+        let (a, f) = stable.simulated.unwrap();
+        let (pa, pf) = (
+            stable.predicted.gear_angle_amplitude,
+            stable.predicted.frequency_hz,
+        );
+        println!("predicted {pa:.3e} rad {pf:.2} Hz, simulated {a:.3e} rad {f:.2} Hz");
+        assert!(((pa - a) / a).abs() < 0.15 && ((pf - f) / f).abs() < 0.15);
+        // The other solution is unstable: the simulation leaves it.
+        assert!(cycles.iter().any(|c| !c.stable));
+    }
+
+    #[test]
+    fn no_limit_cycle_without_torque_feedback() {
+        let mut p = example();
+        p.ktor = 0.0;
+        assert!(check_cycles(&p, BAND, None).iter().all(|c| !c.stable));
+        assert!(simulate_limit_cycle(&p, 2.0 * p.backlash.width, None).is_none());
+    }
+
+    #[test]
+    fn compensator_removes_the_limit_cycle_and_keeps_the_friction_reduction() {
+        let mut p = example();
+        p.ktor = 2.0;
+        let lc = check_cycles(&p, BAND, None)
+            .into_iter()
+            .find(|c| c.stable)
+            .unwrap()
+            .predicted;
+        let c = design_compensator(&p, &lc, BAND).expect("a compensator");
+        let shrunk = c.simulated.map_or(0.0, |(a, _)| a);
+        assert!(
+            shrunk < 0.5 * lc.gear_angle_amplitude,
+            "simulated {:?} vs {}",
+            c.simulated,
+            lc.gear_angle_amplitude
+        );
+        assert!(c
+            .predicted
+            .is_none_or(|l| l.gear_angle_amplitude < 0.5 * lc.gear_angle_amplitude));
+        // Backdrivability bought: faster backdrive than the plain joint at K_tor = 0 (no limit cycle there).
+        let mut plain = example();
+        plain.ktor = 0.0;
+        assert!(
+            c.backdrive.abs() > 2.0 * simulated_backdrive(&plain, None).abs(),
+            "{} vs {}",
+            c.backdrive,
+            simulated_backdrive(&plain, None)
+        );
+    }
+
+    #[test]
+    fn unmodeled_dynamics_vanish_for_the_linear_joint() {
+        let p = example().linear();
+        for hz in [1.0, 5.0] {
+            let w = 2.0 * std::f64::consts::PI * hz;
+            let (e, margin) =
+                unmodeled(linear_closed_loop(&p, w), measured_closed_loop(&p, w, 0.02));
+            assert!(e.norm() < 0.01, "{hz} Hz: |E| = {}", e.norm());
+            assert!(e.norm() < margin);
+        }
+        // The nonlinear joint has a nonzero E that still passes the robustness test at low frequency.
+        let q = example();
+        let w = 2.0 * std::f64::consts::PI;
+        let (e, margin) = unmodeled(linear_closed_loop(&q, w), measured_closed_loop(&q, w, 0.02));
+        assert!(
+            e.norm() > 0.02 && e.norm() < margin,
+            "|E| {} margin {margin}",
+            e.norm()
+        );
+    }
+
+    #[test]
+    fn lossless_gearbox_has_unit_describing_function() {
+        let g = Gearbox {
+            enabled: true,
+            offset: 0.0,
+            mu: 0.0,
+        };
+        let n = gearbox_df(0.3, 0.7, &g);
+        assert!((n.re - 1.0).abs() < 1e-9 && n.im.abs() < 1e-9);
+        let lossy = Gearbox {
+            enabled: true,
+            offset: 0.0,
+            mu: 0.2,
+        };
+        let n = gearbox_df(0.3, 0.0, &lossy);
+        assert!(n.re > 1.0, "driving losses raise the torque needed: {n}");
+    }
+}
+
+#[test]
+fn joint_analysis_command_writes_json_and_pictures() {
+    let out = std::env::temp_dir().join(format!("joint-analysis-{}", std::process::id()));
+    let json = out.join("summary.json");
+    std::fs::create_dir_all(&out).unwrap();
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_joint-analysis"))
+        .arg(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../config/joints/geared_joint.toml"
+        ))
+        .args(["--quick", "--json"])
+        .arg(&json)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    for k in [
+        "linear",
+        "limit_cycles",
+        "sweep",
+        "compensation",
+        "unmodeled",
+    ] {
+        assert!(!v[k].is_null(), "{k}");
+    }
+    for png in ["nichols.png", "sweep.png", "traces.png"] {
+        let bytes = std::fs::read(out.join(png)).unwrap_or_default();
+        assert!(
+            bytes.starts_with(b"\x89PNG"),
+            "{png} missing (fonts-dejavu-core installed?)"
+        );
+    }
+    let _ = std::fs::remove_dir_all(out);
+}

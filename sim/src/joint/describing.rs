@@ -19,7 +19,7 @@ use super::model::{
 };
 
 /// Samples per period of the Fourier integration.
-pub const SAMPLES: usize = 2048;
+pub const SAMPLES: usize = 1024;
 
 /// The first harmonic (b₁ + j a₁)/A of `nl` driven by A sin θ over one period
 /// (after one settling period when `memory` is set), θ = ωt.

@@ -22,9 +22,12 @@
 //! T_L is the load torque (a disturbance opposing the joint, positive pushes
 //! the joint negative).
 
+pub mod analysis;
 pub mod describing;
+pub mod limit_cycle;
 pub mod linear;
 pub mod model;
+pub mod plot;
 pub mod simulate;
 
 pub use model::JointParams;
