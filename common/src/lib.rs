@@ -38,6 +38,7 @@
 pub mod aba;
 pub mod arm_io;
 pub mod bias_acceleration;
+pub mod config_file;
 pub mod coriolis;
 pub mod crba;
 pub mod data;

@@ -267,41 +267,18 @@ impl Default for ControllerSection {
     }
 }
 
-/// A configuration error: file, field and what is allowed.
-#[derive(Debug, thiserror::Error)]
-pub enum ConfigError {
-    #[error("cannot read {path:?}: {source}")]
-    Io {
-        path: std::path::PathBuf,
-        source: std::io::Error,
-    },
-    #[error("{path}: {message}")]
-    Parse { path: String, message: String },
-    #[error("{path}: field `{field}` = {value}: {allowed}")]
-    Invalid {
-        path: String,
-        field: String,
-        value: String,
-        allowed: String,
-    },
-}
+pub use teleop_common::config_file::ConfigError;
 
 impl RemoteConfig {
     /// Reads and validates a TOML file.
     pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
+        let text = teleop_common::config_file::read(path)?;
         Self::from_toml(&text, &path.display().to_string())
     }
 
     /// Parses and validates TOML text; `origin` names it in errors.
     pub fn from_toml(text: &str, origin: &str) -> Result<Self, ConfigError> {
-        let cfg: RemoteConfig = toml::from_str(text).map_err(|e| ConfigError::Parse {
-            path: origin.to_string(),
-            message: e.to_string(),
-        })?;
+        let cfg: RemoteConfig = teleop_common::config_file::parse_toml(text, origin)?;
         cfg.validate(origin)?;
         Ok(cfg)
     }

@@ -46,25 +46,26 @@ fn g2(p: &JointParams, s: Complex64) -> Complex64 {
     Complex64::new(1.0, 0.0) / (s * p.motor_inertia + p.motor_damping)
 }
 
-/// F(α, ω) of the harmonic balance, with an optional compensator C(s) on the torque feedback.
-pub fn harmonic_balance(
+/// The harmonic balance split as F = D + N_B·U, with
+/// D = 1 + G₂ (N_F + N_sat K_T K_v) and U = G₂ [N_sat K_T (K'_tor C G₁ + K_p)/(s n) + N_GB G₁/(s n²)],
+/// every DF taken at the amplitudes implied by (α, ω). Returns (D, U, N_B).
+fn loop_terms(
     p: &JointParams,
     alpha: f64,
     omega: f64,
     compensator: Option<&dyn Fn(Complex64) -> Complex64>,
-) -> Complex64 {
+) -> (Complex64, Complex64, Complex64) {
+    let one = Complex64::new(1.0, 0.0);
     let s = Complex64::new(0.0, omega);
     let n = p.gear_ratio;
     let a1 = p.backlash.width * n * omega / alpha;
     let nb = if p.backlash.enabled {
         backlash_closed_form(alpha)
     } else {
-        Complex64::new(1.0, 0.0)
+        one
     };
     let g1s = g1(p, s);
-    let c = compensator
-        .map(|f| f(s))
-        .unwrap_or(Complex64::new(1.0, 0.0));
+    let c = compensator.map(|f| f(s)).unwrap_or(one);
     let ktor = if p.sensor == Sensor::JointTorque {
         p.ktor
     } else {
@@ -74,20 +75,35 @@ pub fn harmonic_balance(
     let nsat = if p.saturation.enabled {
         saturation_df(p.torque_constant * control.norm() * a1, &p.saturation)
     } else {
-        Complex64::new(1.0, 0.0)
+        one
     };
     let nf = if p.motor_friction.enabled {
         friction_df(a1, &p.motor_friction)
     } else {
         Complex64::new(0.0, 0.0)
     };
-    let ts_over_n = g1s * nb / (s * n * n); // per unit motor-speed phasor
+    let ts_over_n = g1s * nb / (s * n * n); // T_s/n per unit motor-speed phasor
     let ngb = if p.gearbox.enabled {
         gearbox_df(ts_over_n.norm() * a1, ts_over_n.arg(), &p.gearbox)
     } else {
-        Complex64::new(1.0, 0.0)
+        one
     };
-    1.0 + g2(p, s) * (nsat * p.torque_constant * control + nf + ngb * ts_over_n)
+    let g2s = g2(p, s);
+    let d = 1.0 + g2s * (nf + nsat * p.torque_constant * p.kv);
+    let u = g2s
+        * (nsat * p.torque_constant * (ktor * c * g1s + p.kp) / (s * n) + ngb * g1s / (s * n * n));
+    (d, u, nb)
+}
+
+/// F(α, ω) of the harmonic balance, with an optional compensator C(s) on the torque feedback.
+pub fn harmonic_balance(
+    p: &JointParams,
+    alpha: f64,
+    omega: f64,
+    compensator: Option<&dyn Fn(Complex64) -> Complex64>,
+) -> Complex64 {
+    let (d, u, nb) = loop_terms(p, alpha, omega, compensator);
+    d + nb * u
 }
 
 /// G₃(jω) of eq. 6.77 at the amplitudes implied by α (its value depends on α
@@ -98,45 +114,7 @@ pub fn g3(
     omega: f64,
     compensator: Option<&dyn Fn(Complex64) -> Complex64>,
 ) -> Complex64 {
-    // F = D + N_B·U with D = 1 + G₂(N_F + N_sat K_T K_v) and G₃ = U / D.
-    let nb = if p.backlash.enabled {
-        backlash_closed_form(alpha)
-    } else {
-        Complex64::new(1.0, 0.0)
-    };
-    let s = Complex64::new(0.0, omega);
-    let n = p.gear_ratio;
-    let a1 = p.backlash.width * n * omega / alpha;
-    let g1s = g1(p, s);
-    let c = compensator
-        .map(|f| f(s))
-        .unwrap_or(Complex64::new(1.0, 0.0));
-    let ktor = if p.sensor == Sensor::JointTorque {
-        p.ktor
-    } else {
-        0.0
-    };
-    let control = p.kv + ktor * c * g1s * nb / (s * n) + p.kp * nb / (s * n);
-    let nsat = if p.saturation.enabled {
-        saturation_df(p.torque_constant * control.norm() * a1, &p.saturation)
-    } else {
-        Complex64::new(1.0, 0.0)
-    };
-    let nf = if p.motor_friction.enabled {
-        friction_df(a1, &p.motor_friction)
-    } else {
-        Complex64::new(0.0, 0.0)
-    };
-    let ts_over_n = g1s * nb / (s * n * n);
-    let ngb = if p.gearbox.enabled {
-        gearbox_df(ts_over_n.norm() * a1, ts_over_n.arg(), &p.gearbox)
-    } else {
-        Complex64::new(1.0, 0.0)
-    };
-    let g2s = g2(p, s);
-    let d = 1.0 + g2s * (nf + nsat * p.torque_constant * p.kv);
-    let u = g2s
-        * (nsat * p.torque_constant * (ktor * c * g1s + p.kp) / (s * n) + ngb * g1s / (s * n * n));
+    let (d, u, _) = loop_terms(p, alpha, omega, compensator);
     u / d
 }
 
