@@ -42,6 +42,7 @@ pub mod config_file;
 pub mod coriolis;
 pub mod crba;
 pub mod data;
+pub mod delay;
 pub mod error;
 pub mod jacobian;
 pub mod jacobian_derivative;
@@ -54,6 +55,7 @@ pub mod pose;
 pub mod rnea;
 pub mod spatial;
 pub mod urdf;
+pub mod wire;
 
 pub use data::Data;
 pub use error::ModelError;

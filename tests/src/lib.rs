@@ -4,7 +4,6 @@
 //! can delay them by whole ticks). The sites do not depend on each other;
 //! only this crate sees both.
 
-use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -15,8 +14,12 @@ use remote_site::node::RemoteNode;
 use remote_site::RemoteConfig;
 use serde::Serialize;
 use teleop_common::arm_io::{ArmIo, JointState};
+use teleop_common::delay::{DelayLine, DelaySettings};
 use teleop_common::messages::{MasterCommand, SlaveState};
 use teleop_common::opspace::{operational_space, OpSpaceSettings};
+use teleop_common::wire::{
+    decode_master, decode_slave, encode_master, encode_slave, StreamFilter, MASTER_LEN, SLAVE_LEN,
+};
 use teleop_common::{pose_error, ChainSpec, Data, Model};
 use teleop_sim::{Environment, FtSensorSettings, Hand, Scenario, SimArm, SimArmSettings};
 
@@ -39,30 +42,22 @@ pub fn master_home() -> DVector<f64> {
     DVector::from_vec(vec![0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
 }
 
-/// A one-way link delaying messages by whole ticks; the receiver keeps the newest.
+/// One direction of the in-memory link: the encoded bytes the network would
+/// carry, through the inserted delay/jitter/loss, decoded and checked on
+/// arrival (malformed, duplicate, out-of-order and stale messages rejected
+/// and counted); the receiver keeps the newest accepted message.
 #[derive(Debug)]
-pub struct Link<T> {
-    delay_ticks: usize,
-    queue: VecDeque<(usize, T)>,
+pub struct Link<const N: usize> {
+    pub line: DelayLine<[u8; N]>,
+    pub filter: StreamFilter,
 }
 
-impl<T: Copy> Link<T> {
-    pub fn new(delay_ticks: usize) -> Self {
+impl<const N: usize> Link<N> {
+    pub fn new(settings: DelaySettings) -> Self {
         Self {
-            delay_ticks,
-            queue: VecDeque::new(),
+            line: DelayLine::new(settings, 8192),
+            filter: StreamFilter::new(0.05 + 1e-3 * (settings.jitter_ms * 2.0)),
         }
-    }
-    pub fn send(&mut self, tick: usize, msg: T) {
-        self.queue.push_back((tick + self.delay_ticks, msg));
-    }
-    /// The newest message due by `tick`, if any.
-    pub fn receive(&mut self, tick: usize) -> Option<T> {
-        let mut out = None;
-        while self.queue.front().is_some_and(|(due, _)| *due <= tick) {
-            out = self.queue.pop_front().map(|(_, m)| m);
-        }
-        out
     }
 }
 
@@ -95,6 +90,12 @@ pub struct Summary {
     pub coupling_violation: Option<String>,
     /// Largest force the master put on the handle (N).
     pub master_force_max: f64,
+    /// Round-trip times seen by the operator each tick: now − the echoed send time of the
+    /// last command the slave applied (s).
+    #[serde(skip)]
+    pub round_trip: Vec<f64>,
+    /// Median round trip (s).
+    pub round_trip_p50: f64,
 }
 
 /// One coupled run.
@@ -106,8 +107,8 @@ pub struct CoupledRun {
     pub hand: Hand,
     pub operator: OperatorNode,
     pub remote: RemoteNode,
-    pub to_remote: Link<MasterCommand>,
-    pub to_operator: Link<SlaveState>,
+    pub to_remote: Link<MASTER_LEN>,
+    pub to_operator: Link<SLAVE_LEN>,
     pub tick: usize,
     pub period: f64,
     master_state: JointState,
@@ -135,7 +136,8 @@ pub struct Setup {
     pub remote: RemoteConfig,
     /// Replace the master gains (unchecked) to break eq. 3.15 on purpose.
     pub master_gains: Option<([f64; 6], [f64; 6])>,
-    pub delay_ticks: usize,
+    /// Delay, jitter and loss inserted in each receive path (the remote's seed + 1 for the other way).
+    pub delay: DelaySettings,
 }
 
 impl Setup {
@@ -151,7 +153,7 @@ impl Setup {
             remote: RemoteConfig::from_file(&repo().join("config/remote.toml"))
                 .expect("config/remote.toml"),
             master_gains: None,
-            delay_ticks: 0,
+            delay: DelaySettings::default(),
         }
     }
 
@@ -234,8 +236,11 @@ impl CoupledRun {
             hand,
             operator,
             remote,
-            to_remote: Link::new(setup.delay_ticks),
-            to_operator: Link::new(setup.delay_ticks),
+            to_remote: Link::new(setup.delay),
+            to_operator: Link::new(DelaySettings {
+                seed: setup.delay.seed + 1,
+                ..setup.delay
+            }),
             tick: 0,
             period,
             master_state: JointState::zeros(n_m),
@@ -280,9 +285,16 @@ impl CoupledRun {
             }
         }
         // Operator site.
-        if let Some(s) = self.to_operator.receive(self.tick) {
-            self.operator.receive(&s, t);
-        }
+        let (op, link) = (&mut self.operator, &mut self.to_operator);
+        link.line.drain_due(t, |bytes| {
+            if let Ok(s) = decode_slave(&bytes) {
+                if link.filter.check(s.seq, s.time, t).is_ok() {
+                    op.receive(&s, t);
+                }
+            } else {
+                link.filter.counts.malformed += 1;
+            }
+        });
         let _ = self.master_arm.read_state(&mut self.master_state);
         let input = OperatorInput {
             engaged: !self.scenario.clutch_open_at(t),
@@ -292,19 +304,35 @@ impl CoupledRun {
             .operator
             .step(t, &self.master_state.q, &self.master_state.qd, &input);
         let _ = self.master_arm.write_torques(&self.operator.master.tau);
-        self.to_remote.send(self.tick, cmd);
+        let mut bytes = [0u8; MASTER_LEN];
+        encode_master(&cmd, &mut bytes);
+        self.to_remote.line.push(t, bytes);
         self.last_command = Some(cmd);
         // Remote site.
-        if let Some(c) = self.to_remote.receive(self.tick) {
-            self.remote.receive(&c, t);
-        }
+        let (remote, link) = (&mut self.remote, &mut self.to_remote);
+        link.line.drain_due(t, |bytes| {
+            if let Ok(c) = decode_master(&bytes) {
+                if link.filter.check(c.seq, c.time, t).is_ok() {
+                    remote.receive(&c, t);
+                }
+            } else {
+                link.filter.counts.malformed += 1;
+            }
+        });
         let _ = self.slave_arm.read_state(&mut self.slave_state);
         let w = self.slave_arm.read_wrist_wrench();
         let state = self
             .remote
             .step(t, &self.slave_state.q, &self.slave_state.qd, w.as_ref());
         let _ = self.slave_arm.write_torques(&self.remote.controller.tau);
-        self.to_operator.send(self.tick, state);
+        let mut bytes = [0u8; SLAVE_LEN];
+        encode_slave(&state, &mut bytes);
+        self.to_operator.line.push(t, bytes);
+        if let Some(s) = self.operator.last_slave() {
+            if s.last_master_seq > 0 {
+                self.summary.round_trip.push(t - s.last_master_time);
+            }
+        }
         // Hand and physics.
         let handle = self.master_arm.tool_pose();
         let handle_twist = self.master_arm.tool_twist();
@@ -413,6 +441,9 @@ impl CoupledRun {
     }
 
     pub fn finish(mut self) -> Summary {
+        let mut rt = self.summary.round_trip.clone();
+        rt.sort_by(|a, b| a.total_cmp(b));
+        self.summary.round_trip_p50 = rt.get(rt.len() / 2).copied().unwrap_or(0.0);
         self.summary.tracking_rms = if self.track_n > 0.0 {
             (self.track_sq / self.track_n).sqrt()
         } else {

@@ -136,3 +136,28 @@ fn coupled_runs_are_deterministic() {
     let b = serde_json::to_string(&run(Setup::default_pair(), "wall")).unwrap();
     assert_eq!(a, b);
 }
+
+#[test]
+fn inserted_delay_adds_to_the_round_trip() {
+    let base = run(Setup::default_pair(), "free_motion");
+    let mut setup = Setup::default_pair();
+    setup.delay = teleop_common::delay::DelaySettings {
+        delay_ms: 20.0,
+        jitter_ms: 0.0,
+        loss: 0.0,
+        seed: 3,
+    };
+    let delayed = run(setup, "free_motion");
+    let added = delayed.round_trip_p50 - base.round_trip_p50;
+    println!(
+        "round trip p50 {:.4} s → {:.4} s (+{:.4} s)",
+        base.round_trip_p50, delayed.round_trip_p50, added
+    );
+    // 20 ms each way; ticks quantise to 1 ms.
+    assert!((added - 0.040).abs() <= 0.0021, "added {added}");
+    assert!(
+        delayed.tracking_max < 0.05,
+        "still tracks ({})",
+        delayed.tracking_max
+    );
+}

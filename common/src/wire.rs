@@ -1,0 +1,350 @@
+//! The wire format of the messages between the sites, byte for byte, and
+//! the receive-side checks (malformed, non-finite, absurd, duplicate,
+//! out-of-order and stale messages are rejected and counted, never applied).
+//!
+//! Every message is little-endian, fixed size, with a 24-byte header:
+//! ```text
+//! offset size field
+//!  0     2    magic "TP" (0x54 0x50)
+//!  2     1    format version (1)
+//!  3     1    kind: 1 master command, 2 slave state
+//!  4     4    u32 total length in bytes (160 or 200)
+//!  8     8    u64 sequence number (+1 per message, per sender)
+//! 16     8    f64 send time on the sender's clock (s)
+//! ```
+//! Master command (kind 1, 160 bytes), task frame:
+//! ```text
+//! 24    24    position x, y, z (m)
+//! 48    32    orientation quaternion w, x, y, z (unit)
+//! 80    48    twist v (m/s) ×3, ω (rad/s) ×3
+//! 128   24    elbow position x, y, z (m) (zeros when absent)
+//! 152   1     flags: bit 0 engaged, bit 1 enabled, bit 2 elbow present
+//! 153   7     zero
+//! ```
+//! Slave state (kind 2, 200 bytes), task frame:
+//! ```text
+//! 24    24    tool position (m)
+//! 48    32    tool orientation quaternion w, x, y, z
+//! 80    48    tool twist
+//! 128   48    wrench on the tool: f (N) ×3, τ (N·m) ×3, about the tool centre
+//! 176   1     flags: bit 0 holding
+//! 177   1     fault code (0 none)
+//! 178   6     zero
+//! 184   8     u64 sequence number of the last master command applied
+//! 192   8     f64 send time of that command (operator clock), echoed
+//! ```
+
+use nalgebra::{IsometryMatrix3, Quaternion, Translation3, UnitQuaternion, Vector3};
+
+use crate::messages::{MasterCommand, SlaveState};
+use crate::{Twist, Wrench};
+
+pub const MAGIC: [u8; 2] = *b"TP";
+pub const VERSION: u8 = 1;
+pub const KIND_MASTER: u8 = 1;
+pub const KIND_SLAVE: u8 = 2;
+pub const MASTER_LEN: usize = 160;
+pub const SLAVE_LEN: usize = 200;
+
+/// Plausibility limits: beyond them a finite number is still refused.
+pub const MAX_POSITION: f64 = 100.0; // m
+pub const MAX_SPEED: f64 = 100.0; // m/s and rad/s
+pub const MAX_FORCE: f64 = 1e5; // N and N·m
+
+/// Why a message was refused.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Reject {
+    Length,
+    Magic,
+    Version,
+    Kind,
+    NonFinite,
+    Absurd,
+    Duplicate,
+    OutOfOrder,
+    Stale,
+}
+
+struct Writer<'a> {
+    buf: &'a mut [u8],
+    at: usize,
+}
+
+impl Writer<'_> {
+    fn f64(&mut self, v: f64) {
+        self.buf[self.at..self.at + 8].copy_from_slice(&v.to_le_bytes());
+        self.at += 8;
+    }
+    fn u64(&mut self, v: u64) {
+        self.buf[self.at..self.at + 8].copy_from_slice(&v.to_le_bytes());
+        self.at += 8;
+    }
+    fn v3(&mut self, v: &Vector3<f64>) {
+        for x in v.iter() {
+            self.f64(*x);
+        }
+    }
+    fn pose(&mut self, p: &IsometryMatrix3<f64>) {
+        self.v3(&p.translation.vector);
+        let q = UnitQuaternion::from_rotation_matrix(&p.rotation);
+        for x in [q.w, q.i, q.j, q.k] {
+            self.f64(x);
+        }
+    }
+}
+
+fn header(buf: &mut [u8], kind: u8, len: usize, seq: u64, time: f64) {
+    buf[0..2].copy_from_slice(&MAGIC);
+    buf[2] = VERSION;
+    buf[3] = kind;
+    buf[4..8].copy_from_slice(&(len as u32).to_le_bytes());
+    buf[8..16].copy_from_slice(&seq.to_le_bytes());
+    buf[16..24].copy_from_slice(&time.to_le_bytes());
+}
+
+/// Encodes a master command into `buf` (no allocation).
+pub fn encode_master(m: &MasterCommand, buf: &mut [u8; MASTER_LEN]) {
+    buf.fill(0);
+    header(buf, KIND_MASTER, MASTER_LEN, m.seq, m.time);
+    let mut w = Writer { buf, at: 24 };
+    w.pose(&m.pose);
+    w.v3(&m.twist.linear);
+    w.v3(&m.twist.angular);
+    w.v3(&m.elbow.unwrap_or_else(Vector3::zeros));
+    buf[152] = (m.engaged as u8) | ((m.enabled as u8) << 1) | ((m.elbow.is_some() as u8) << 2);
+}
+
+/// Encodes a slave state into `buf` (no allocation).
+pub fn encode_slave(s: &SlaveState, buf: &mut [u8; SLAVE_LEN]) {
+    buf.fill(0);
+    header(buf, KIND_SLAVE, SLAVE_LEN, s.seq, s.time);
+    let mut w = Writer { buf, at: 24 };
+    w.pose(&s.pose);
+    w.v3(&s.twist.linear);
+    w.v3(&s.twist.angular);
+    w.v3(&s.wrench.force);
+    w.v3(&s.wrench.torque);
+    w.at = 184;
+    w.u64(s.last_master_seq);
+    w.f64(s.last_master_time);
+    buf[176] = s.holding as u8;
+    buf[177] = s.fault;
+}
+
+fn f64_at(buf: &[u8], at: usize) -> f64 {
+    f64::from_le_bytes(buf[at..at + 8].try_into().expect("8 bytes"))
+}
+
+fn u64_at(buf: &[u8], at: usize) -> u64 {
+    u64::from_le_bytes(buf[at..at + 8].try_into().expect("8 bytes"))
+}
+
+fn v3_at(buf: &[u8], at: usize) -> Vector3<f64> {
+    Vector3::new(f64_at(buf, at), f64_at(buf, at + 8), f64_at(buf, at + 16))
+}
+
+fn check_header(buf: &[u8], kind: u8, len: usize) -> Result<(u64, f64), Reject> {
+    if buf.len() < 24 || buf.len() != len {
+        return Err(
+            if buf.len() >= 4 && buf[0..2] == MAGIC && buf[2] != VERSION {
+                Reject::Version
+            } else {
+                Reject::Length
+            },
+        );
+    }
+    if buf[0..2] != MAGIC {
+        return Err(Reject::Magic);
+    }
+    if buf[2] != VERSION {
+        return Err(Reject::Version);
+    }
+    if buf[3] != kind {
+        return Err(Reject::Kind);
+    }
+    if u32::from_le_bytes(buf[4..8].try_into().expect("4 bytes")) as usize != len {
+        return Err(Reject::Length);
+    }
+    let time = f64_at(buf, 16);
+    if !time.is_finite() {
+        return Err(Reject::NonFinite);
+    }
+    Ok((u64_at(buf, 8), time))
+}
+
+fn pose_at(buf: &[u8], at: usize) -> Result<IsometryMatrix3<f64>, Reject> {
+    let p = v3_at(buf, at);
+    let q = Quaternion::new(
+        f64_at(buf, at + 24),
+        f64_at(buf, at + 32),
+        f64_at(buf, at + 40),
+        f64_at(buf, at + 48),
+    );
+    if !(p.iter().all(|x| x.is_finite()) && q.coords.iter().all(|x| x.is_finite())) {
+        return Err(Reject::NonFinite);
+    }
+    if p.amax() > MAX_POSITION || (q.norm() - 1.0).abs() > 1e-6 {
+        return Err(Reject::Absurd);
+    }
+    Ok(IsometryMatrix3::from_parts(
+        Translation3::from(p),
+        UnitQuaternion::from_quaternion(q).to_rotation_matrix(),
+    ))
+}
+
+fn bounded(v: &Vector3<f64>, limit: f64) -> Result<(), Reject> {
+    if !v.iter().all(|x| x.is_finite()) {
+        Err(Reject::NonFinite)
+    } else if v.amax() > limit {
+        Err(Reject::Absurd)
+    } else {
+        Ok(())
+    }
+}
+
+/// Decodes and checks a master command.
+pub fn decode_master(buf: &[u8]) -> Result<MasterCommand, Reject> {
+    let (seq, time) = check_header(buf, KIND_MASTER, MASTER_LEN)?;
+    let pose = pose_at(buf, 24)?;
+    let (v, w, e) = (v3_at(buf, 80), v3_at(buf, 104), v3_at(buf, 128));
+    bounded(&v, MAX_SPEED)?;
+    bounded(&w, MAX_SPEED)?;
+    bounded(&e, MAX_POSITION)?;
+    let flags = buf[152];
+    if flags & !0b111 != 0 || buf[153..160].iter().any(|b| *b != 0) {
+        return Err(Reject::Absurd);
+    }
+    Ok(MasterCommand {
+        seq,
+        time,
+        pose,
+        twist: Twist::new(v, w),
+        elbow: (flags & 4 != 0).then_some(e),
+        engaged: flags & 1 != 0,
+        enabled: flags & 2 != 0,
+    })
+}
+
+/// Decodes and checks a slave state.
+pub fn decode_slave(buf: &[u8]) -> Result<SlaveState, Reject> {
+    let (seq, time) = check_header(buf, KIND_SLAVE, SLAVE_LEN)?;
+    let pose = pose_at(buf, 24)?;
+    let (v, w) = (v3_at(buf, 80), v3_at(buf, 104));
+    let (f, t) = (v3_at(buf, 128), v3_at(buf, 152));
+    bounded(&v, MAX_SPEED)?;
+    bounded(&w, MAX_SPEED)?;
+    bounded(&f, MAX_FORCE)?;
+    bounded(&t, MAX_FORCE)?;
+    let last_master_time = f64_at(buf, 192);
+    if !last_master_time.is_finite() {
+        return Err(Reject::NonFinite);
+    }
+    if buf[176] > 1 || buf[178..184].iter().any(|b| *b != 0) {
+        return Err(Reject::Absurd);
+    }
+    Ok(SlaveState {
+        seq,
+        time,
+        pose,
+        twist: Twist::new(v, w),
+        wrench: Wrench::new(f, t),
+        holding: buf[176] == 1,
+        fault: buf[177],
+        last_master_seq: u64_at(buf, 184),
+        last_master_time,
+    })
+}
+
+/// Counts of what a receiver refused.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+pub struct RejectCounts {
+    pub accepted: u64,
+    pub malformed: u64,
+    pub version: u64,
+    pub non_finite: u64,
+    pub absurd: u64,
+    pub duplicate: u64,
+    pub out_of_order: u64,
+    pub stale: u64,
+}
+
+impl RejectCounts {
+    pub fn count(&mut self, r: Reject) {
+        match r {
+            Reject::Length | Reject::Magic | Reject::Kind => self.malformed += 1,
+            Reject::Version => self.version += 1,
+            Reject::NonFinite => self.non_finite += 1,
+            Reject::Absurd => self.absurd += 1,
+            Reject::Duplicate => self.duplicate += 1,
+            Reject::OutOfOrder => self.out_of_order += 1,
+            Reject::Stale => self.stale += 1,
+        }
+    }
+    pub fn rejected(&self) -> u64 {
+        self.malformed
+            + self.version
+            + self.non_finite
+            + self.absurd
+            + self.duplicate
+            + self.out_of_order
+            + self.stale
+    }
+}
+
+/// Sequence and age checks of one stream, with unsynchronised clocks: the
+/// clock offset is tracked as the smallest (receive − send) time seen, and a
+/// message whose (receive − send) exceeds it by more than `max_age` is stale.
+#[derive(Clone, Debug)]
+pub struct StreamFilter {
+    /// Largest accepted age beyond the fastest delivery seen (s) [0.05].
+    pub max_age: f64,
+    last_seq: Option<u64>,
+    offset: f64,
+    pub counts: RejectCounts,
+}
+
+impl StreamFilter {
+    pub fn new(max_age: f64) -> Self {
+        Self {
+            max_age,
+            last_seq: None,
+            offset: f64::INFINITY,
+            counts: RejectCounts::default(),
+        }
+    }
+
+    /// Accepts or rejects a decoded message with `seq`, sent at `sent` (sender
+    /// clock), received at `now` (our clock); counts either way.
+    pub fn check(&mut self, seq: u64, sent: f64, now: f64) -> Result<(), Reject> {
+        let r = self.check_inner(seq, sent, now);
+        match r {
+            Ok(()) => self.counts.accepted += 1,
+            Err(e) => self.counts.count(e),
+        }
+        r
+    }
+
+    fn check_inner(&mut self, seq: u64, sent: f64, now: f64) -> Result<(), Reject> {
+        if let Some(last) = self.last_seq {
+            if seq == last {
+                return Err(Reject::Duplicate);
+            }
+            if seq < last {
+                return Err(Reject::OutOfOrder);
+            }
+        }
+        let lag = now - sent;
+        self.offset = self.offset.min(lag);
+        if lag - self.offset > self.max_age {
+            return Err(Reject::Stale);
+        }
+        self.last_seq = Some(seq);
+        Ok(())
+    }
+
+    /// A new sender session (e.g. the operator restarted): sequence numbers start over.
+    pub fn reset(&mut self) {
+        self.last_seq = None;
+        self.offset = f64::INFINITY;
+    }
+}

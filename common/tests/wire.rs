@@ -1,0 +1,187 @@
+//! The wire format: round trips, the documented byte layout, every class of
+//! rejection, the stream filter, and byte-level property tests.
+
+use nalgebra::{IsometryMatrix3, Rotation3, Translation3, Vector3};
+use proptest::prelude::*;
+use teleop_common::messages::{MasterCommand, SlaveState};
+use teleop_common::wire::*;
+use teleop_common::{Twist, Wrench};
+
+fn master(seq: u64) -> MasterCommand {
+    MasterCommand {
+        seq,
+        time: 12.5 + seq as f64 * 0.001,
+        pose: IsometryMatrix3::from_parts(
+            Translation3::new(0.4, -0.1, 0.5),
+            Rotation3::from_euler_angles(0.1, -0.3, 2.0),
+        ),
+        twist: Twist::new(
+            Vector3::new(0.01, 0.02, -0.03),
+            Vector3::new(0.1, 0.0, -0.2),
+        ),
+        elbow: Some(Vector3::new(0.1, 0.2, 0.4)),
+        engaged: true,
+        enabled: true,
+    }
+}
+
+fn slave(seq: u64) -> SlaveState {
+    SlaveState {
+        seq,
+        time: 3.25,
+        pose: IsometryMatrix3::from_parts(
+            Translation3::new(0.5, 0.0, 0.3),
+            Rotation3::from_euler_angles(3.1, 0.0, 0.7),
+        ),
+        twist: Twist::new(Vector3::new(0.0, 0.1, 0.0), Vector3::zeros()),
+        wrench: Wrench::new(Vector3::new(-5.0, 0.5, 1.0), Vector3::new(0.01, 0.02, 0.0)),
+        holding: false,
+        fault: 0,
+        last_master_seq: seq - 1,
+        last_master_time: 12.0,
+    }
+}
+
+#[test]
+fn round_trips_and_layout() {
+    let m = master(7);
+    let mut buf = [0u8; MASTER_LEN];
+    encode_master(&m, &mut buf);
+    assert_eq!(&buf[0..4], &[b'T', b'P', 1, 1]);
+    assert_eq!(u32::from_le_bytes(buf[4..8].try_into().unwrap()), 160);
+    assert_eq!(u64::from_le_bytes(buf[8..16].try_into().unwrap()), 7);
+    assert_eq!(f64::from_le_bytes(buf[24..32].try_into().unwrap()), 0.4);
+    assert_eq!(buf[152], 0b111);
+    let back = decode_master(&buf).unwrap();
+    assert_eq!(back.seq, 7);
+    assert!(teleop_common::pose_error(&m.pose, &back.pose).norm() < 1e-12);
+    assert_eq!(back.twist, m.twist);
+    assert_eq!(back.elbow, m.elbow);
+    let s = slave(9);
+    let mut sb = [0u8; SLAVE_LEN];
+    encode_slave(&s, &mut sb);
+    assert_eq!(f64::from_le_bytes(sb[128..136].try_into().unwrap()), -5.0);
+    assert_eq!(u64::from_le_bytes(sb[184..192].try_into().unwrap()), 8);
+    let back = decode_slave(&sb).unwrap();
+    assert_eq!(back.wrench, s.wrench);
+    assert_eq!(back.last_master_seq, 8);
+    assert!(teleop_common::pose_error(&s.pose, &back.pose).norm() < 1e-12);
+}
+
+#[test]
+fn every_class_of_bad_message_is_rejected() {
+    let mut good = [0u8; MASTER_LEN];
+    encode_master(&master(1), &mut good);
+    let mutate = |f: &dyn Fn(&mut Vec<u8>)| {
+        let mut v = good.to_vec();
+        f(&mut v);
+        decode_master(&v)
+    };
+    assert_eq!(mutate(&|v| v.truncate(100)), Err(Reject::Length));
+    assert_eq!(mutate(&|v| v.push(0)), Err(Reject::Length));
+    assert_eq!(mutate(&|v| v[0] = b'X'), Err(Reject::Magic));
+    assert_eq!(mutate(&|v| v[2] = 2), Err(Reject::Version));
+    assert_eq!(mutate(&|v| v[3] = 2), Err(Reject::Kind));
+    assert_eq!(
+        mutate(&|v| v[24..32].copy_from_slice(&f64::NAN.to_le_bytes())),
+        Err(Reject::NonFinite)
+    );
+    assert_eq!(
+        mutate(&|v| v[80..88].copy_from_slice(&f64::INFINITY.to_le_bytes())),
+        Err(Reject::NonFinite)
+    );
+    assert_eq!(
+        mutate(&|v| v[24..32].copy_from_slice(&1e6f64.to_le_bytes())),
+        Err(Reject::Absurd)
+    );
+    assert_eq!(
+        mutate(&|v| v[48..56].copy_from_slice(&3.0f64.to_le_bytes())),
+        Err(Reject::Absurd)
+    ); // not a unit quaternion
+    assert_eq!(mutate(&|v| v[152] = 0xff), Err(Reject::Absurd));
+    // A slave message is not a master message.
+    let mut sb = [0u8; SLAVE_LEN];
+    encode_slave(&slave(2), &mut sb);
+    assert!(decode_master(&sb).is_err());
+    let mut bad = sb;
+    bad[128..136].copy_from_slice(&1e9f64.to_le_bytes());
+    assert_eq!(decode_slave(&bad), Err(Reject::Absurd));
+}
+
+#[test]
+fn stream_filter_rejects_duplicates_reordering_and_stale_messages() {
+    // The sender's clock is 1000 s ahead of ours; deliveries take 1–3 ms.
+    let mut f = StreamFilter::new(0.05);
+    let t = |k: u64| 1000.0 + k as f64 * 0.001;
+    assert!(f.check(1, t(1), t(1) - 1000.0 + 0.002).is_ok());
+    assert!(f.check(2, t(2), t(2) - 1000.0 + 0.001).is_ok());
+    assert_eq!(
+        f.check(2, t(2), t(2) - 1000.0 + 0.003),
+        Err(Reject::Duplicate)
+    );
+    assert!(f.check(5, t(5), t(5) - 1000.0 + 0.002).is_ok());
+    assert_eq!(
+        f.check(4, t(4), t(4) - 1000.0 + 0.002),
+        Err(Reject::OutOfOrder)
+    );
+    // Held up 80 ms in a queue: stale.
+    assert_eq!(f.check(6, t(6), t(6) - 1000.0 + 0.081), Err(Reject::Stale));
+    assert!(f.check(7, t(7), t(7) - 1000.0 + 0.002).is_ok());
+    assert_eq!(f.counts.accepted, 4);
+    assert_eq!(
+        (f.counts.duplicate, f.counts.out_of_order, f.counts.stale),
+        (1, 1, 1)
+    );
+    f.reset();
+    assert!(
+        f.check(1, 5.0, 0.0).is_ok(),
+        "a restarted sender starts over"
+    );
+}
+
+#[test]
+fn encode_and_decode_do_not_allocate() {
+    let m = master(3);
+    let s = slave(4);
+    let mut mb = [0u8; MASTER_LEN];
+    let mut sb = [0u8; SLAVE_LEN];
+    let info = allocation_counter::measure(|| {
+        for _ in 0..1000 {
+            encode_master(&m, &mut mb);
+            encode_slave(&s, &mut sb);
+            std::hint::black_box(decode_master(&mb).unwrap());
+            std::hint::black_box(decode_slave(&sb).unwrap());
+        }
+    });
+    assert_eq!(info.count_total, 0);
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(20_000))]
+
+    #[test]
+    fn decoders_never_panic_on_random_bytes(bytes in prop::collection::vec(any::<u8>(), 0..260)) {
+        if let Ok(m) = decode_master(&bytes) {
+            prop_assert!(m.pose.translation.vector.iter().all(|x| x.is_finite()) && m.twist.is_finite());
+        }
+        if let Ok(s) = decode_slave(&bytes) {
+            prop_assert!(s.wrench.is_finite() && s.twist.is_finite());
+        }
+    }
+
+    #[test]
+    fn mutated_valid_messages_decode_finite_or_are_rejected(pos in 0usize..MASTER_LEN, byte in any::<u8>(), pos2 in 0usize..SLAVE_LEN, byte2 in any::<u8>()) {
+        let mut mb = [0u8; MASTER_LEN];
+        encode_master(&master(1), &mut mb);
+        mb[pos] = byte;
+        if let Ok(m) = decode_master(&mb) {
+            prop_assert!(m.pose.translation.vector.amax() <= MAX_POSITION && m.twist.is_finite());
+        }
+        let mut sb = [0u8; SLAVE_LEN];
+        encode_slave(&slave(2), &mut sb);
+        sb[pos2] = byte2;
+        if let Ok(s) = decode_slave(&sb) {
+            prop_assert!(s.wrench.force.amax() <= MAX_FORCE && s.last_master_time.is_finite());
+        }
+    }
+}
