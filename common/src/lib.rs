@@ -54,6 +54,8 @@ pub mod opspace;
 pub mod pose;
 pub mod rnea;
 pub mod spatial;
+#[cfg(feature = "transport")]
+pub mod transport;
 pub mod urdf;
 pub mod wire;
 

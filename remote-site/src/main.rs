@@ -48,6 +48,8 @@ enum Command {
         #[arg(long)]
         json: Option<PathBuf>,
     },
+    /// Run the remote site as a Zenoh node with the simulated slave (the default pair and settings run as is).
+    Run(Box<RunArgs>),
     /// Load and validate a remote-site configuration file, then print it with every default filled in.
     CheckConfig {
         /// TOML file, e.g. config/remote.toml.
@@ -55,8 +57,114 @@ enum Command {
     },
 }
 
+/// Options of `remote-site run`.
+#[derive(clap::Args, Debug)]
+struct RunArgs {
+    /// Remote-site configuration (TOML).
+    #[arg(long, default_value = "config/remote.toml")]
+    config: PathBuf,
+    /// Slave URDF.
+    #[arg(long, default_value = "robots/slave7.urdf")]
+    urdf: PathBuf,
+    /// Base link [the URDF root].
+    #[arg(long)]
+    base: Option<String>,
+    /// Tip link [the only leaf].
+    #[arg(long)]
+    tip: Option<String>,
+    /// Elbow link for elbow tracking [config's redundancy.elbow_frame].
+    #[arg(long)]
+    elbow: Option<String>,
+    /// Controller: position_position, hybrid, stiffness, impedance, roic [config's].
+    #[arg(long)]
+    controller: Option<String>,
+    /// Zenoh endpoint to listen on.
+    #[arg(long, default_value = "tcp/0.0.0.0:7447")]
+    listen: Vec<String>,
+    /// Zenoh endpoints to connect to (e.g. a router).
+    #[arg(long)]
+    connect: Vec<String>,
+    /// Zenoh JSON5 configuration passed through (TLS, routers, access control).
+    #[arg(long)]
+    zenoh_config: Option<PathBuf>,
+    /// Key-expression prefix of this cell.
+    #[arg(long, default_value = "teleop/cell1")]
+    prefix: String,
+    /// Run for this many seconds [until killed].
+    #[arg(long)]
+    duration: Option<f64>,
+    /// Write the run summary as JSON.
+    #[arg(long)]
+    summary: Option<PathBuf>,
+    /// Scenario whose walls stand in front of the simulated slave.
+    #[arg(long)]
+    scenario: Option<PathBuf>,
+    /// Delay inserted in this site's receive path (ms).
+    #[arg(long, default_value_t = 0.0)]
+    delay_ms: f64,
+    /// Jitter half-width inserted in the receive path (ms).
+    #[arg(long, default_value_t = 0.0)]
+    jitter_ms: f64,
+    /// Loss probability inserted in the receive path, 0..1.
+    #[arg(long, default_value_t = 0.0)]
+    loss: f64,
+    /// Seed of the inserted jitter and loss.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Enable multicast scouting.
+    #[arg(long)]
+    multicast: bool,
+}
+
 fn main() -> Result<()> {
     match Cli::parse().command {
+        Command::Run(a) => {
+            let mut config = RemoteConfig::from_file(&a.config)?;
+            if let Some(e) = a.elbow {
+                config.redundancy.elbow_frame = e;
+            }
+            let controller = match a.controller {
+                Some(name) => Some(remote_site::ControllerKind::from_name(&name).ok_or_else(|| {
+                    anyhow::anyhow!("--controller {name:?}: one of position_position, hybrid, stiffness, impedance, roic")
+                })?),
+                None => None,
+            };
+            let delay = teleop_common::delay::DelaySettings {
+                delay_ms: a.delay_ms,
+                jitter_ms: a.jitter_ms,
+                loss: a.loss,
+                seed: a.seed,
+            };
+            delay.validate().map_err(anyhow::Error::msg)?;
+            let options = remote_site::run::RunOptions {
+                config,
+                urdf: a.urdf,
+                base: a.base,
+                tip: a.tip,
+                controller,
+                session: teleop_common::transport::SessionSettings {
+                    listen: a.listen,
+                    connect: a.connect,
+                    config_file: a.zenoh_config,
+                    multicast: a.multicast,
+                },
+                prefix: a.prefix,
+                duration: a.duration,
+                delay,
+                scenario: a.scenario,
+                start: None,
+            };
+            eprintln!(
+                "remote site: listening on {:?}, keys {}/…",
+                options.session.listen, options.prefix
+            );
+            let summary = remote_site::run::run(options)?;
+            let text = serde_json::to_string_pretty(&summary)?;
+            println!("{text}");
+            if let Some(p) = a.summary {
+                std::fs::write(&p, text).with_context(|| format!("writing {p:?}"))?;
+            }
+        }
         Command::Table2 {
             urdf,
             base,

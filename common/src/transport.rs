@@ -1,0 +1,214 @@
+//! Zenoh sessions and links between the sites (feature `transport`).
+//!
+//! - Peers: the remote site listens, the operator site connects; multicast
+//!   scouting is off unless asked for; any other setting (TLS, routers,
+//!   access control) comes from a Zenoh JSON5 file passed through.
+//! - Publishers are declared once, `express`, `Priority::RealTime`,
+//!   `CongestionControl::Drop` (with a 100 µs wait before dropping).
+//! - Receiving never blocks the control loop: a subscriber callback decodes
+//!   and checks each sample (wire::StreamFilter) on Zenoh's thread and leaves
+//!   the newest accepted message in a one-slot mailbox; the loop takes it with
+//!   `try_lock` and skips a tick's read rather than wait. Rejections are
+//!   counted there.
+//! - Delay, jitter and loss can be inserted in the receive path (delay::DelayLine).
+
+use std::sync::{Arc, Mutex};
+
+use zenoh::qos::{CongestionControl, Priority};
+use zenoh::Wait;
+
+use crate::delay::{DelayLine, DelaySettings};
+use crate::wire::{RejectCounts, StreamFilter};
+
+/// Where and how to connect.
+#[derive(Clone, Debug, Default)]
+pub struct SessionSettings {
+    /// Endpoints to listen on, e.g. `tcp/0.0.0.0:7447`.
+    pub listen: Vec<String>,
+    /// Endpoints to connect to, e.g. `tcp/192.168.1.20:7447`.
+    pub connect: Vec<String>,
+    /// A Zenoh JSON5 configuration file read first (TLS, routers, access control…).
+    pub config_file: Option<std::path::PathBuf>,
+    /// Enable multicast scouting (off by default).
+    pub multicast: bool,
+}
+
+fn json_list(v: &[String]) -> String {
+    let quoted: Vec<String> = v.iter().map(|e| format!("{e:?}")).collect();
+    format!("[{}]", quoted.join(","))
+}
+
+/// Opens a peer session.
+pub fn open(settings: &SessionSettings) -> anyhow::Result<zenoh::Session> {
+    let mut c = match &settings.config_file {
+        Some(p) => zenoh::Config::from_file(p)
+            .map_err(|e| anyhow::anyhow!("reading the Zenoh config {p:?}: {e}"))?,
+        None => zenoh::Config::default(),
+    };
+    let set = |c: &mut zenoh::Config, key: &str, value: String| {
+        c.insert_json5(key, &value)
+            .map_err(|e| anyhow::anyhow!("Zenoh config `{key}` = {value}: {e}"))
+    };
+    set(&mut c, "mode", "\"peer\"".into())?;
+    set(
+        &mut c,
+        "scouting/multicast/enabled",
+        settings.multicast.to_string(),
+    )?;
+    if !settings.listen.is_empty() {
+        set(&mut c, "listen/endpoints", json_list(&settings.listen))?;
+    }
+    if !settings.connect.is_empty() {
+        set(&mut c, "connect/endpoints", json_list(&settings.connect))?;
+    }
+    set(
+        &mut c,
+        "transport/link/tx/queue/congestion_control/drop/wait_before_drop",
+        "100".into(),
+    )?;
+    zenoh::open(c).wait().map_err(anyhow::Error::from_boxed)
+}
+
+/// A real-time publisher of fixed-size messages.
+pub struct Sender {
+    publisher: zenoh::pubsub::Publisher<'static>,
+}
+
+impl std::fmt::Debug for Sender {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("Sender")
+    }
+}
+
+impl Sender {
+    pub fn new(session: &zenoh::Session, key: &str) -> anyhow::Result<Self> {
+        let publisher = session
+            .declare_publisher(key.to_string())
+            .express(true)
+            .priority(Priority::RealTime)
+            .congestion_control(CongestionControl::Drop)
+            .wait()
+            .map_err(anyhow::Error::from_boxed)?;
+        Ok(Self { publisher })
+    }
+
+    /// Publishes; a full queue drops the message (never blocks for long).
+    pub fn send(&self, bytes: &[u8]) -> bool {
+        self.publisher.put(bytes.to_vec()).wait().is_ok()
+    }
+}
+
+/// The receive side of one stream: checks in Zenoh's callback, a one-slot mailbox for the loop.
+#[derive(Debug)]
+pub struct MailboxState<T> {
+    pub filter: StreamFilter,
+    /// Decoded messages with their sequence number and send time, in the inserted delay.
+    pub delay: DelayLine<(T, u64, f64)>,
+    /// The newest accepted message not yet taken, with its arrival time.
+    pub latest: Option<(T, f64)>,
+    /// Malformed samples (undecodable), counted with the filter's counts.
+    pub counts: RejectCounts,
+}
+
+/// A subscriber whose callback decodes with `decode` (returning the message,
+/// its sequence number and send time) into a mailbox.
+pub struct Receiver<T> {
+    pub mailbox: Arc<Mutex<MailboxState<T>>>,
+    _subscriber: zenoh::pubsub::Subscriber<()>,
+}
+
+impl<T> std::fmt::Debug for Receiver<T> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("Receiver")
+    }
+}
+
+impl<T: Copy + Send + 'static> Receiver<T> {
+    /// `clock` returns the receiver's time (s) — the same clock the control loop uses.
+    pub fn new(
+        session: &zenoh::Session,
+        key: &str,
+        delay: DelaySettings,
+        max_age: f64,
+        clock: impl Fn() -> f64 + Send + Sync + 'static,
+        decode: impl Fn(&[u8]) -> Result<(T, u64, f64), crate::wire::Reject> + Send + Sync + 'static,
+    ) -> anyhow::Result<Self> {
+        let mailbox = Arc::new(Mutex::new(MailboxState {
+            filter: StreamFilter::new(max_age + 2e-3 * delay.jitter_ms),
+            delay: DelayLine::new(delay, 4096),
+            latest: None,
+            counts: RejectCounts::default(),
+        }));
+        let m = mailbox.clone();
+        let subscriber = session
+            .declare_subscriber(key.to_string())
+            .callback(move |sample| {
+                let now = clock();
+                let bytes = sample.payload().to_bytes();
+                let Ok(mut state) = m.lock() else { return };
+                match decode(&bytes) {
+                    Ok(msg) => state.delay.push(now, msg),
+                    Err(r) => state.counts.count(r),
+                }
+                deliver(&mut state, now);
+            })
+            .wait()
+            .map_err(anyhow::Error::from_boxed)?;
+        Ok(Self {
+            mailbox,
+            _subscriber: subscriber,
+        })
+    }
+
+    /// Takes the newest accepted message due by `now`, without blocking
+    /// (None if the mailbox is busy this instant or empty).
+    pub fn take(&self, now: f64) -> Option<(T, f64)> {
+        let mut state = self.mailbox.try_lock().ok()?;
+        deliver(&mut state, now);
+        state.latest.take()
+    }
+
+    /// Counts so far (filter and malformed together).
+    pub fn counts(&self) -> RejectCounts {
+        let s = self.mailbox.lock().expect("mailbox");
+        let mut c = s.filter.counts;
+        c.malformed += s.counts.malformed;
+        c.version += s.counts.version;
+        c.non_finite += s.counts.non_finite;
+        c.absurd += s.counts.absurd;
+        c
+    }
+}
+
+fn deliver<T: Copy>(state: &mut MailboxState<T>, now: f64) {
+    let MailboxState {
+        filter,
+        delay,
+        latest,
+        ..
+    } = state;
+    delay.drain_due(now, |(msg, seq, sent)| {
+        if filter.check(seq, sent, now).is_ok() {
+            *latest = Some((msg, now));
+        }
+    });
+}
+
+/// A liveliness token marking this site's presence under `key`.
+pub fn declare_presence(
+    session: &zenoh::Session,
+    key: &str,
+) -> anyhow::Result<zenoh::liveliness::LivelinessToken> {
+    session
+        .liveliness()
+        .declare_token(key.to_string())
+        .wait()
+        .map_err(anyhow::Error::from_boxed)
+}
+
+/// A free TCP port on loopback (bind, read, release), for tests and the demo.
+pub fn free_port() -> std::io::Result<u16> {
+    Ok(std::net::TcpListener::bind("127.0.0.1:0")?
+        .local_addr()?
+        .port())
+}

@@ -1,0 +1,178 @@
+//! The operator site as a Zenoh node: the master (simulated, with the
+//! operator's hand following a scenario) on a fixed-rate loop, commands to
+//! `<prefix>/master`, slave state from `<prefix>/slave`, presence as
+//! `<prefix>/presence/operator`.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result};
+use nalgebra::DVector;
+use serde::Serialize;
+use teleop_common::arm_io::{ArmIo, JointState};
+use teleop_common::delay::DelaySettings;
+use teleop_common::transport::{self, Receiver, Sender, SessionSettings};
+use teleop_common::wire::{decode_slave, encode_master, RejectCounts, MASTER_LEN};
+use teleop_common::{ChainSpec, Model};
+use teleop_sim::{Environment, Hand, Scenario, SimArm, SimArmSettings};
+
+use crate::config::OperatorConfig;
+use crate::node::{OperatorInput, OperatorNode};
+
+#[derive(Clone, Debug)]
+pub struct RunOptions {
+    pub config: OperatorConfig,
+    pub urdf: PathBuf,
+    pub base: Option<String>,
+    pub tip: Option<String>,
+    /// The slave's task gains K_ps, K_vs (for eq. 3.15).
+    pub slave_stiffness: [f64; 6],
+    pub slave_damping: [f64; 6],
+    pub scenario: Option<Scenario>,
+    pub session: SessionSettings,
+    pub prefix: String,
+    pub duration: Option<f64>,
+    pub delay: DelaySettings,
+}
+
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct RunSummary {
+    pub ticks: u64,
+    pub late_ticks: u64,
+    pub max_consecutive_late: u64,
+    /// Ticks with a fresh slave state.
+    pub linked_ticks: u64,
+    pub tracking_rms_m: f64,
+    pub tracking_max_m: f64,
+    pub contact_peak_n: f64,
+    pub felt_peak_n: f64,
+    pub round_trip_p50_ms: f64,
+    pub round_trip_p99_ms: f64,
+    pub rejected: RejectCounts,
+}
+
+pub fn run(o: RunOptions) -> Result<RunSummary> {
+    let model = Arc::new(
+        Model::from_urdf_file(
+            &o.urdf,
+            &ChainSpec::new(o.base.as_deref(), o.tip.as_deref()),
+        )
+        .with_context(|| format!("loading {:?}", o.urdf))?,
+    );
+    let period = o.config.period.0;
+    let mut node = OperatorNode::new(
+        model.clone(),
+        o.config.clone(),
+        &o.slave_stiffness,
+        &o.slave_damping,
+    )
+    .map_err(anyhow::Error::msg)?;
+    let q0 = DVector::zeros(model.nv());
+    let mut arm = SimArm::new(
+        model.clone(),
+        SimArmSettings::default(),
+        Environment::default(),
+        &q0,
+    )
+    .map_err(anyhow::Error::msg)?;
+    let handle0 = arm.tool_pose();
+    let scenario = o.scenario.clone();
+    let mut hand = Hand::new(
+        scenario
+            .as_ref()
+            .map(|s| s.hand.clone())
+            .unwrap_or_default(),
+        &handle0,
+    );
+    let session = transport::open(&o.session)?;
+    let _presence =
+        transport::declare_presence(&session, &format!("{}/presence/operator", o.prefix))?;
+    let epoch = Instant::now();
+    let clock = move || epoch.elapsed().as_secs_f64();
+    let rx = Receiver::new(
+        &session,
+        &format!("{}/slave", o.prefix),
+        o.delay,
+        0.05,
+        clock,
+        |b| decode_slave(b).map(|s| (s, s.seq, s.time)),
+    )?;
+    let tx = Sender::new(&session, &format!("{}/master", o.prefix))?;
+    let mut state = JointState::zeros(model.nv());
+    let mut summary = RunSummary::default();
+    let (mut consecutive, mut sq, mut n) = (0u64, 0.0, 0.0);
+    let mut rtt = Vec::with_capacity(1 << 16);
+    let mut bytes = [0u8; MASTER_LEN];
+    let mut k: u64 = 0;
+    let duration = o.duration.or(scenario.as_ref().map(|s| s.duration));
+    loop {
+        let deadline = epoch + Duration::from_secs_f64(k as f64 * period);
+        let now_i = Instant::now();
+        if now_i < deadline {
+            std::thread::sleep(deadline - now_i);
+        } else if now_i - deadline > Duration::from_secs_f64(period) {
+            summary.late_ticks += 1;
+            consecutive += 1;
+            summary.max_consecutive_late = summary.max_consecutive_late.max(consecutive);
+        } else {
+            consecutive = 0;
+        }
+        let now = clock();
+        if duration.is_some_and(|d| now >= d) {
+            break;
+        }
+        if let Some((s, at)) = rx.take(now) {
+            node.receive(&s, at);
+            if s.last_master_seq > 0 && rtt.len() < rtt.capacity() {
+                rtt.push(now - s.last_master_time);
+            }
+            summary.linked_ticks += 1;
+        }
+        let _ = arm.read_state(&mut state);
+        let t = now;
+        let input = OperatorInput {
+            engaged: !scenario.as_ref().is_some_and(|s| s.clutch_open_at(t)),
+            ..Default::default()
+        };
+        let cmd = node.step(now, &state.q, &state.qd, &input);
+        let _ = arm.write_torques(&node.master.tau);
+        let handle = arm.tool_pose();
+        let twist = arm.tool_twist();
+        let intent = handle0.translation.vector
+            + scenario
+                .as_ref()
+                .map(|s| s.intent_offset(t))
+                .unwrap_or_default();
+        arm.external_wrench = hand.step(period, &intent, &handle, &twist);
+        arm.step(period);
+        encode_master(&cmd, &mut bytes);
+        tx.send(&bytes);
+        if let Some(s) = node.last_slave() {
+            if cmd.engaged && !s.holding {
+                let e = (cmd.pose.translation.vector - s.pose.translation.vector).norm();
+                sq += e * e;
+                n += 1.0;
+                summary.tracking_max_m = summary.tracking_max_m.max(e);
+            }
+            summary.contact_peak_n = summary.contact_peak_n.max(s.wrench.force.norm());
+        }
+        summary.felt_peak_n = summary
+            .felt_peak_n
+            .max(node.master.status.felt.force.norm());
+        summary.ticks += 1;
+        k += 1;
+    }
+    summary.tracking_rms_m = if n > 0.0 { (sq / n).sqrt() } else { 0.0 };
+    rtt.sort_by(|a, b| a.total_cmp(b));
+    let pct = |p: f64| {
+        rtt.get(((rtt.len() as f64 * p) as usize).min(rtt.len().saturating_sub(1)))
+            .copied()
+            .unwrap_or(0.0)
+            * 1e3
+    };
+    summary.round_trip_p50_ms = pct(0.5);
+    summary.round_trip_p99_ms = pct(0.99);
+    summary.rejected = rx.counts();
+    Ok(summary)
+}

@@ -1,0 +1,144 @@
+//! The remote site as a Zenoh node: the control loop on its own thread at a
+//! fixed rate, the simulated slave standing in for the robot, commands from
+//! `<prefix>/master`, state to `<prefix>/slave`, presence as a liveliness
+//! token `<prefix>/presence/remote`.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result};
+use nalgebra::DVector;
+use serde::Serialize;
+use teleop_common::arm_io::{ArmIo, JointState};
+use teleop_common::delay::DelaySettings;
+use teleop_common::transport::{self, Receiver, Sender, SessionSettings};
+use teleop_common::wire::{decode_master, encode_slave, RejectCounts, SLAVE_LEN};
+use teleop_common::{ChainSpec, Model};
+use teleop_sim::{Environment, FtSensorSettings, Scenario, SimArm, SimArmSettings};
+
+use crate::config::{ControllerKind, RemoteConfig};
+use crate::node::RemoteNode;
+
+/// Everything the remote node needs to start.
+#[derive(Clone, Debug)]
+pub struct RunOptions {
+    pub config: RemoteConfig,
+    pub urdf: PathBuf,
+    pub base: Option<String>,
+    pub tip: Option<String>,
+    pub controller: Option<ControllerKind>,
+    pub session: SessionSettings,
+    pub prefix: String,
+    /// Run length (s); None: until killed.
+    pub duration: Option<f64>,
+    pub delay: DelaySettings,
+    /// Scenario whose walls stand in front of the simulated slave.
+    pub scenario: Option<PathBuf>,
+    /// Start configuration [slave7's home for the shipped slave, else mid-range].
+    pub start: Option<DVector<f64>>,
+}
+
+/// What a run reports.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct RunSummary {
+    pub ticks: u64,
+    pub late_ticks: u64,
+    pub max_consecutive_late: u64,
+    pub holding_ticks: u64,
+    pub contact_peak_n: f64,
+    pub rejected: RejectCounts,
+    pub final_tool_position: [f64; 3],
+}
+
+/// Runs the node until the duration ends.
+pub fn run(o: RunOptions) -> Result<RunSummary> {
+    let model = Arc::new(
+        Model::from_urdf_file(
+            &o.urdf,
+            &ChainSpec::new(o.base.as_deref(), o.tip.as_deref()),
+        )
+        .with_context(|| format!("loading {:?}", o.urdf))?,
+    );
+    let mut config = o.config.clone();
+    if let Some(k) = o.controller {
+        config.controller.kind = k;
+    }
+    let period = config.controller.period;
+    let start = o.start.clone().unwrap_or_else(|| {
+        if model.name == "slave7" {
+            crate::lockstep::slave_home()
+        } else {
+            model.neutral_configuration()
+        }
+    });
+    let mut node = RemoteNode::new(model.clone(), config, &start).map_err(anyhow::Error::msg)?;
+    let settings = SimArmSettings {
+        sensor: model
+            .frame_index("slave_ft_sensor")
+            .map(|_| FtSensorSettings::default()),
+        ..Default::default()
+    };
+    let mut arm = SimArm::new(model.clone(), settings, Environment::default(), &start)
+        .map_err(anyhow::Error::msg)?;
+    if let Some(path) = &o.scenario {
+        let sc = Scenario::from_file(path).map_err(anyhow::Error::msg)?;
+        let tool = arm.tool_pose().translation.vector;
+        arm.environment = sc.environment(&tool, arm.settings.tool_radius);
+    }
+    let session = transport::open(&o.session)?;
+    let _presence =
+        transport::declare_presence(&session, &format!("{}/presence/remote", o.prefix))?;
+    let epoch = Instant::now();
+    let clock = move || epoch.elapsed().as_secs_f64();
+    let rx = Receiver::new(
+        &session,
+        &format!("{}/master", o.prefix),
+        o.delay,
+        0.05,
+        clock,
+        |b| decode_master(b).map(|m| (m, m.seq, m.time)),
+    )?;
+    let tx = Sender::new(&session, &format!("{}/slave", o.prefix))?;
+    let mut state = JointState::zeros(model.nv());
+    let mut summary = RunSummary::default();
+    let mut consecutive = 0u64;
+    let mut bytes = [0u8; SLAVE_LEN];
+    let mut k: u64 = 0;
+    loop {
+        let deadline = epoch + Duration::from_secs_f64(k as f64 * period);
+        let now_i = Instant::now();
+        if now_i < deadline {
+            std::thread::sleep(deadline - now_i);
+        } else if now_i - deadline > Duration::from_secs_f64(period) {
+            summary.late_ticks += 1;
+            consecutive += 1;
+            summary.max_consecutive_late = summary.max_consecutive_late.max(consecutive);
+        } else {
+            consecutive = 0;
+        }
+        let now = clock();
+        if o.duration.is_some_and(|d| now >= d) {
+            break;
+        }
+        if let Some((cmd, at)) = rx.take(now) {
+            node.receive(&cmd, at);
+        }
+        let _ = arm.read_state(&mut state);
+        let w = arm.read_wrist_wrench();
+        let s = node.step(now, &state.q, &state.qd, w.as_ref());
+        let _ = arm.write_torques(&node.controller.tau);
+        arm.step(period);
+        encode_slave(&s, &mut bytes);
+        tx.send(&bytes);
+        summary.ticks += 1;
+        summary.holding_ticks += s.holding as u64;
+        summary.contact_peak_n = summary
+            .contact_peak_n
+            .max(arm.contact.wrench_at_tool.force.norm());
+        k += 1;
+    }
+    summary.rejected = rx.counts();
+    summary.final_tool_position = arm.tool_pose().translation.vector.into();
+    Ok(summary)
+}
