@@ -298,18 +298,27 @@ impl RejectCounts {
 pub struct StreamFilter {
     /// Largest accepted age beyond the fastest delivery seen (s) [0.05].
     pub max_age: f64,
+    /// A stream silent this long (s) may start over: a lower sequence number
+    /// is then a restarted sender, not a replay [0.5].
+    pub restart_after: f64,
     last_seq: Option<u64>,
+    last_accept: f64,
     offset: f64,
     pub counts: RejectCounts,
+    /// Times the sender was seen to restart.
+    pub restarts: u64,
 }
 
 impl StreamFilter {
     pub fn new(max_age: f64) -> Self {
         Self {
             max_age,
+            restart_after: 0.5,
             last_seq: None,
+            last_accept: f64::NEG_INFINITY,
             offset: f64::INFINITY,
             counts: RejectCounts::default(),
+            restarts: 0,
         }
     }
 
@@ -326,6 +335,12 @@ impl StreamFilter {
 
     fn check_inner(&mut self, seq: u64, sent: f64, now: f64) -> Result<(), Reject> {
         if let Some(last) = self.last_seq {
+            if seq < last && now - self.last_accept > self.restart_after {
+                // A restarted sender: its clock and sequence start over.
+                self.reset();
+                self.restarts += 1;
+                return self.check_inner(seq, sent, now);
+            }
             if seq == last {
                 return Err(Reject::Duplicate);
             }
@@ -339,6 +354,7 @@ impl StreamFilter {
             return Err(Reject::Stale);
         }
         self.last_seq = Some(seq);
+        self.last_accept = now;
         Ok(())
     }
 

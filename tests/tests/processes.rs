@@ -53,3 +53,152 @@ fn demo_runs_both_sites_as_separate_processes() {
     assert_eq!(remote["rejected"]["malformed"], 0);
     let _ = std::fs::remove_file(summary);
 }
+
+fn demo(extra: &[&str]) -> serde_json::Value {
+    let repo = teleop_tests::repo();
+    let summary = std::env::temp_dir().join(format!(
+        "demo-{}-{}.json",
+        std::process::id(),
+        extra.join("_")
+    ));
+    let out = Command::new(bin("operator-site"))
+        .current_dir(&repo)
+        .args([
+            "demo",
+            "--scenario",
+            "config/scenarios/free_motion.toml",
+            "--summary",
+        ])
+        .arg(&summary)
+        .args(extra)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v = serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
+    let _ = std::fs::remove_file(summary);
+    v
+}
+
+#[test]
+fn inserted_delay_grows_the_measured_round_trip_over_zenoh() {
+    let base = demo(&[])["operator"]["round_trip_p50_ms"].as_f64().unwrap();
+    let delayed = demo(&["--delay-ms", "20"])["operator"]["round_trip_p50_ms"]
+        .as_f64()
+        .unwrap();
+    println!("round trip p50: {base:.2} ms → {delayed:.2} ms");
+    // 20 ms in each receive path: +40 ms, within the 1 ms tick and the loop's scheduling.
+    assert!((delayed - base - 40.0).abs() < 4.0, "{base} → {delayed}");
+}
+
+/// Runs `ip` with arguments; false if it failed.
+fn ip(args: &[&str]) -> bool {
+    Command::new("ip")
+        .args(args)
+        .status()
+        .map(|s| s.success())
+        .unwrap_or(false)
+}
+
+#[test]
+fn sites_in_separate_network_namespaces_joined_by_a_veth_pair() {
+    let id = std::process::id() % 100_000;
+    let (nsr, nso) = (format!("tp-r{id}"), format!("tp-o{id}"));
+    let (vr, vo) = (format!("tpr{id}"), format!("tpo{id}"));
+    if !ip(&["netns", "add", &nsr]) {
+        println!("skipped: cannot create a network namespace here (needs root and iproute2)");
+        return;
+    }
+    let cleanup = |nsr: &str, nso: &str| {
+        ip(&["netns", "del", nsr]);
+        ip(&["netns", "del", nso]);
+    };
+    let ok = ip(&["netns", "add", &nso])
+        && ip(&["link", "add", &vr, "type", "veth", "peer", "name", &vo])
+        && ip(&["link", "set", &vr, "netns", &nsr])
+        && ip(&["link", "set", &vo, "netns", &nso])
+        && ip(&["-n", &nsr, "addr", "add", "10.231.7.1/24", "dev", &vr])
+        && ip(&["-n", &nso, "addr", "add", "10.231.7.2/24", "dev", &vo])
+        && ip(&["-n", &nsr, "link", "set", &vr, "up"])
+        && ip(&["-n", &nso, "link", "set", &vo, "up"])
+        && ip(&["-n", &nsr, "link", "set", "lo", "up"])
+        && ip(&["-n", &nso, "link", "set", "lo", "up"]);
+    if !ok {
+        cleanup(&nsr, &nso);
+        println!("skipped: the veth pair could not be set up here");
+        return;
+    }
+    let repo = teleop_tests::repo();
+    let tmp = std::env::temp_dir();
+    let (rs, os) = (
+        tmp.join(format!("netns-remote-{id}.json")),
+        tmp.join(format!("netns-operator-{id}.json")),
+    );
+    let prefix = format!("teleop/netns-{id}");
+    let mut remote = Command::new("ip")
+        .current_dir(&repo)
+        .args(["netns", "exec", &nsr])
+        .arg(bin("remote-site"))
+        .args([
+            "run",
+            "--listen",
+            "tcp/10.231.7.1:7447",
+            "--duration",
+            "8",
+            "--scenario",
+            "config/scenarios/wall.toml",
+            "--prefix",
+            &prefix,
+            "--summary",
+        ])
+        .arg(&rs)
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let operator = Command::new("ip")
+        .current_dir(&repo)
+        .args(["netns", "exec", &nso])
+        .arg(bin("operator-site"))
+        .args([
+            "run",
+            "--connect",
+            "tcp/10.231.7.1:7447",
+            "--duration",
+            "6.5",
+            "--scenario",
+            "config/scenarios/wall.toml",
+            "--prefix",
+            &prefix,
+            "--summary",
+        ])
+        .arg(&os)
+        .output()
+        .unwrap();
+    let remote_status = remote.wait().unwrap();
+    cleanup(&nsr, &nso);
+    assert!(
+        operator.status.success(),
+        "{}",
+        String::from_utf8_lossy(&operator.stderr)
+    );
+    assert!(remote_status.success());
+    let o: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&os).unwrap()).unwrap();
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&rs).unwrap()).unwrap();
+    println!("operator {o}\nremote {r}");
+    assert!(
+        o["linked_ticks"].as_u64().unwrap() > 3000,
+        "state crossed the veth pair"
+    );
+    assert!(
+        o["contact_peak_n"].as_f64().unwrap() > 1.0,
+        "the scenario completed against the wall"
+    );
+    assert!(r["rejected"]["accepted"].as_u64().unwrap() > 3000);
+    let _ = std::fs::remove_file(os);
+    let _ = std::fs::remove_file(rs);
+}
