@@ -48,6 +48,17 @@ pub struct RunSummary {
     pub holding_ticks: u64,
     pub contact_peak_n: f64,
     pub rejected: RejectCounts,
+    /// Times a new operator session was accepted after silence.
+    pub operator_restarts: u64,
+    /// Largest tool displacement while holding, measured from 0.2 s into each
+    /// hold (after the arm has stopped) to its end (m).
+    pub hold_drift_max_m: f64,
+    /// Largest distance the tool travelled after a hold began while it stopped (m).
+    pub hold_stopping_max_m: f64,
+    /// Longest time from the last fresh command to the first holding tick (s).
+    pub hold_reaction_max_s: f64,
+    /// Largest tool speed over the run (m/s): a jump shows here.
+    pub tool_speed_max: f64,
     pub final_tool_position: [f64; 3],
 }
 
@@ -105,6 +116,10 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
     let mut consecutive = 0u64;
     let mut bytes = [0u8; SLAVE_LEN];
     let mut k: u64 = 0;
+    let mut hold_start: Option<(nalgebra::Vector3<f64>, f64)> = None;
+    let mut hold_settled: Option<nalgebra::Vector3<f64>> = None;
+    let mut last_fresh = f64::NEG_INFINITY;
+    let mut was_holding = true;
     loop {
         let deadline = epoch + Duration::from_secs_f64(k as f64 * period);
         let now_i = Instant::now();
@@ -123,6 +138,7 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
         }
         if let Some((cmd, at)) = rx.take(now) {
             node.receive(&cmd, at);
+            last_fresh = at;
         }
         let _ = arm.read_state(&mut state);
         let w = arm.read_wrist_wrench();
@@ -133,12 +149,31 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
         tx.send(&bytes);
         summary.ticks += 1;
         summary.holding_ticks += s.holding as u64;
+        let p = s.pose.translation.vector;
+        if s.holding {
+            if !was_holding && last_fresh.is_finite() {
+                summary.hold_reaction_max_s = summary.hold_reaction_max_s.max(now - last_fresh);
+            }
+            let (start_p, start_t) = *hold_start.get_or_insert((p, now));
+            if now - start_t < 0.2 {
+                summary.hold_stopping_max_m = summary.hold_stopping_max_m.max((p - start_p).norm());
+            } else {
+                let from = *hold_settled.get_or_insert(p);
+                summary.hold_drift_max_m = summary.hold_drift_max_m.max((p - from).norm());
+            }
+        } else {
+            hold_start = None;
+            hold_settled = None;
+        }
+        was_holding = s.holding;
+        summary.tool_speed_max = summary.tool_speed_max.max(s.twist.linear.norm());
         summary.contact_peak_n = summary
             .contact_peak_n
             .max(arm.contact.wrench_at_tool.force.norm());
         k += 1;
     }
     summary.rejected = rx.counts();
+    summary.operator_restarts = rx.mailbox.lock().map(|m| m.filter.restarts).unwrap_or(0);
     summary.final_tool_position = arm.tool_pose().translation.vector.into();
     Ok(summary)
 }

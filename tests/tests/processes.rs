@@ -202,3 +202,48 @@ fn sites_in_separate_network_namespaces_joined_by_a_veth_pair() {
     let _ = std::fs::remove_file(os);
     let _ = std::fs::remove_file(rs);
 }
+
+#[test]
+fn killed_operator_leaves_the_slave_holding_and_a_restart_resumes_without_a_jump() {
+    let repo = teleop_tests::repo();
+    let port = teleop_common::transport::free_port().unwrap();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let prefix = format!("teleop/kill-{}", std::process::id());
+    let rs = std::env::temp_dir().join(format!("kill-remote-{}.json", std::process::id()));
+    let mut remote = Command::new(bin("remote-site"))
+        .current_dir(&repo)
+        .args(["run", "--listen", &endpoint, "--duration", "9", "--prefix", &prefix, "--summary"])
+        .arg(&rs)
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let operator = |duration: &str| {
+        Command::new(bin("operator-site"))
+            .current_dir(&repo)
+            .args(["run", "--connect", &endpoint, "--prefix", &prefix, "--scenario", "config/scenarios/circle.toml", "--duration", duration])
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap()
+    };
+    // The first operator is killed mid-circle, the second one runs to the end.
+    let mut first = operator("20");
+    std::thread::sleep(std::time::Duration::from_millis(3500));
+    first.kill().unwrap();
+    first.wait().unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(1500));
+    let mut second = operator("3");
+    second.wait().unwrap();
+    assert!(remote.wait().unwrap().success());
+    let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&rs).unwrap()).unwrap();
+    println!("{r}");
+    let drift = r["hold_drift_max_m"].as_f64().unwrap();
+    let reaction = r["hold_reaction_max_s"].as_f64().unwrap();
+    assert!(drift < 1e-3, "drift while holding {drift} m");
+    assert!(r["hold_stopping_max_m"].as_f64().unwrap() < 0.01, "stopped within 1 cm");
+    // T_w = 50 ms, plus scheduling of a debug build sharing two cores with three processes.
+    assert!(reaction <= 0.08, "held {reaction} s after the last command");
+    assert!(r["operator_restarts"].as_u64().unwrap() >= 1, "the second operator session was accepted");
+    assert!(r["tool_speed_max"].as_f64().unwrap() < 0.3, "no jump toward the new operator's pose");
+    let _ = std::fs::remove_file(rs);
+}
