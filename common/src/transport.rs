@@ -144,9 +144,10 @@ impl<T: Copy + Send + 'static> Receiver<T> {
             .declare_subscriber(key.to_string())
             .callback(move |sample| {
                 let now = clock();
-                let bytes = sample.payload().to_bytes();
+                // Decode outside the lock: the control loop's try_lock rarely finds it held.
+                let decoded = decode(&sample.payload().to_bytes());
                 let Ok(mut state) = m.lock() else { return };
-                match decode(&bytes) {
+                match decoded {
                     Ok(msg) => state.delay.push(now, msg),
                     Err(r) => state.counts.count(r),
                 }

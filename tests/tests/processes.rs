@@ -212,7 +212,16 @@ fn killed_operator_leaves_the_slave_holding_and_a_restart_resumes_without_a_jump
     let rs = std::env::temp_dir().join(format!("kill-remote-{}.json", std::process::id()));
     let mut remote = Command::new(bin("remote-site"))
         .current_dir(&repo)
-        .args(["run", "--listen", &endpoint, "--duration", "9", "--prefix", &prefix, "--summary"])
+        .args([
+            "run",
+            "--listen",
+            &endpoint,
+            "--duration",
+            "9",
+            "--prefix",
+            &prefix,
+            "--summary",
+        ])
         .arg(&rs)
         .stdout(std::process::Stdio::null())
         .spawn()
@@ -220,7 +229,17 @@ fn killed_operator_leaves_the_slave_holding_and_a_restart_resumes_without_a_jump
     let operator = |duration: &str| {
         Command::new(bin("operator-site"))
             .current_dir(&repo)
-            .args(["run", "--connect", &endpoint, "--prefix", &prefix, "--scenario", "config/scenarios/circle.toml", "--duration", duration])
+            .args([
+                "run",
+                "--connect",
+                &endpoint,
+                "--prefix",
+                &prefix,
+                "--scenario",
+                "config/scenarios/circle.toml",
+                "--duration",
+                duration,
+            ])
             .stdout(std::process::Stdio::null())
             .stderr(std::process::Stdio::null())
             .spawn()
@@ -235,15 +254,159 @@ fn killed_operator_leaves_the_slave_holding_and_a_restart_resumes_without_a_jump
     let mut second = operator("3");
     second.wait().unwrap();
     assert!(remote.wait().unwrap().success());
-    let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&rs).unwrap()).unwrap();
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&rs).unwrap()).unwrap();
     println!("{r}");
     let drift = r["hold_drift_max_m"].as_f64().unwrap();
     let reaction = r["hold_reaction_max_s"].as_f64().unwrap();
     assert!(drift < 1e-3, "drift while holding {drift} m");
-    assert!(r["hold_stopping_max_m"].as_f64().unwrap() < 0.01, "stopped within 1 cm");
+    assert!(
+        r["hold_stopping_max_m"].as_f64().unwrap() < 0.01,
+        "stopped within 1 cm"
+    );
     // T_w = 50 ms, plus scheduling of a debug build sharing two cores with three processes.
     assert!(reaction <= 0.08, "held {reaction} s after the last command");
-    assert!(r["operator_restarts"].as_u64().unwrap() >= 1, "the second operator session was accepted");
-    assert!(r["tool_speed_max"].as_f64().unwrap() < 0.3, "no jump toward the new operator's pose");
+    assert!(
+        r["operator_restarts"].as_u64().unwrap() >= 1,
+        "the second operator session was accepted"
+    );
+    assert!(
+        r["tool_speed_max"].as_f64().unwrap() < 0.3,
+        "no jump toward the new operator's pose"
+    );
     let _ = std::fs::remove_file(rs);
+}
+
+/// Runs a remote and an operator process on the circle, optionally with an attacker publishing
+/// `bad` malformed master commands into the remote's session; returns (operator, remote) summaries.
+fn circle_run(bad: usize) -> (serde_json::Value, serde_json::Value) {
+    use rand::{Rng, SeedableRng};
+    use teleop_common::messages::MasterCommand;
+    use teleop_common::wire::{encode_master, MASTER_LEN};
+    let repo = teleop_tests::repo();
+    let port = teleop_common::transport::free_port().unwrap();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let prefix = format!("teleop/bad-{}-{bad}", std::process::id());
+    let tmp = std::env::temp_dir();
+    let (rs, os) = (
+        tmp.join(format!("{}-r.json", prefix.replace('/', "_"))),
+        tmp.join(format!("{}-o.json", prefix.replace('/', "_"))),
+    );
+    let mut remote = Command::new(bin("remote-site"))
+        .current_dir(&repo)
+        .args([
+            "run",
+            "--listen",
+            &endpoint,
+            "--duration",
+            "8.5",
+            "--prefix",
+            &prefix,
+            "--summary",
+        ])
+        .arg(&rs)
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut operator = Command::new(bin("operator-site"))
+        .current_dir(&repo)
+        .args([
+            "run",
+            "--connect",
+            &endpoint,
+            "--prefix",
+            &prefix,
+            "--scenario",
+            "config/scenarios/circle.toml",
+            "--duration",
+            "7.5",
+            "--summary",
+        ])
+        .arg(&os)
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    if bad > 0 {
+        let session = teleop_common::transport::open(&teleop_common::transport::SessionSettings {
+            connect: vec![endpoint.clone()],
+            ..Default::default()
+        })
+        .unwrap();
+        use zenoh::Wait;
+        // Blocking congestion control: every bad message reaches the remote site.
+        let tx = session
+            .declare_publisher(format!("{prefix}/master"))
+            .congestion_control(zenoh::qos::CongestionControl::Block)
+            .wait()
+            .unwrap();
+        let mut rng = rand::rngs::StdRng::seed_from_u64(9);
+        std::thread::sleep(std::time::Duration::from_millis(800));
+        let valid = MasterCommand {
+            seq: 1,
+            time: 0.0,
+            pose: nalgebra::IsometryMatrix3::translation(0.4, 0.0, 0.4),
+            twist: teleop_common::Twist::default(),
+            elbow: None,
+            engaged: true,
+            enabled: true,
+        };
+        for k in 0..bad {
+            let mut b = [0u8; MASTER_LEN];
+            encode_master(&valid, &mut b);
+            let msg: Vec<u8> = match k % 5 {
+                0 => (0..rng.random_range(0..300))
+                    .map(|_| rng.random())
+                    .collect(), // garbage
+                1 => {
+                    b[2] = 9;
+                    b.to_vec()
+                } // wrong version
+                2 => {
+                    b[24..32].copy_from_slice(&f64::NAN.to_le_bytes());
+                    b.to_vec()
+                } // non-finite
+                3 => {
+                    b[24..32].copy_from_slice(&1e7f64.to_le_bytes());
+                    b.to_vec()
+                } // absurd
+                _ => b[..100].to_vec(), // truncated
+            };
+            tx.put(msg).wait().unwrap();
+            // 10 000 over about 3.5 s, while the run goes on.
+            std::thread::sleep(std::time::Duration::from_micros(350));
+        }
+    }
+    operator.wait().unwrap();
+    remote.wait().unwrap();
+    let o = serde_json::from_str(&std::fs::read_to_string(&os).unwrap()).unwrap();
+    let r = serde_json::from_str(&std::fs::read_to_string(&rs).unwrap()).unwrap();
+    let _ = std::fs::remove_file(os);
+    let _ = std::fs::remove_file(rs);
+    (o, r)
+}
+
+#[test]
+fn ten_thousand_bad_messages_through_zenoh_are_rejected_and_change_nothing() {
+    let (clean_o, _) = circle_run(0);
+    let (o, r) = circle_run(10_000);
+    println!("clean {clean_o}\nattacked {o}\nremote {r}");
+    let rej = &r["rejected"];
+    let refused: u64 = ["malformed", "version", "non_finite", "absurd"]
+        .iter()
+        .map(|k| rej[k].as_u64().unwrap())
+        .sum();
+    assert!(refused >= 10_000, "every bad message counted ({refused})");
+    let (a, b) = (
+        clean_o["tracking_rms_m"].as_f64().unwrap(),
+        o["tracking_rms_m"].as_f64().unwrap(),
+    );
+    assert!(
+        b < 3e-3 && (b - a).abs() < 1e-3,
+        "tracking unchanged: {a} vs {b}"
+    );
+    assert_eq!(
+        r["holding_ticks"].as_u64().unwrap() < 1500,
+        true,
+        "the slave kept following"
+    );
 }
