@@ -404,9 +404,8 @@ fn ten_thousand_bad_messages_through_zenoh_are_rejected_and_change_nothing() {
         b < 3e-3 && (b - a).abs() < 1e-3,
         "tracking unchanged: {a} vs {b}"
     );
-    assert_eq!(
+    assert!(
         r["holding_ticks"].as_u64().unwrap() < 1500,
-        true,
         "the slave kept following"
     );
 }
