@@ -26,6 +26,9 @@ pub struct MasterCommand {
     pub engaged: bool,
     /// Operator enable (dead-man switch). False: the slave holds.
     pub enabled: bool,
+    /// Random identity of this operator session (drawn at start): the remote
+    /// site follows one session at a time.
+    pub session: u32,
 }
 
 /// Remote → operator, every control tick.

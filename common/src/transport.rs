@@ -102,8 +102,8 @@ impl Sender {
 #[derive(Debug)]
 pub struct MailboxState<T> {
     pub filter: StreamFilter,
-    /// Decoded messages with their sequence number and send time, in the inserted delay.
-    pub delay: DelayLine<(T, u64, f64)>,
+    /// Decoded messages with their sender session, sequence number and send time, in the inserted delay.
+    pub delay: DelayLine<(T, u32, u64, f64)>,
     /// The newest accepted message not yet taken, with its arrival time.
     pub latest: Option<(T, f64)>,
     /// Malformed samples (undecodable), counted with the filter's counts.
@@ -111,7 +111,7 @@ pub struct MailboxState<T> {
 }
 
 /// A subscriber whose callback decodes with `decode` (returning the message,
-/// its sequence number and send time) into a mailbox.
+/// its sender session, sequence number and send time) into a mailbox.
 pub struct Receiver<T> {
     pub mailbox: Arc<Mutex<MailboxState<T>>>,
     _subscriber: zenoh::pubsub::Subscriber<()>,
@@ -131,7 +131,10 @@ impl<T: Copy + Send + 'static> Receiver<T> {
         delay: DelaySettings,
         max_age: f64,
         clock: impl Fn() -> f64 + Send + Sync + 'static,
-        decode: impl Fn(&[u8]) -> Result<(T, u64, f64), crate::wire::Reject> + Send + Sync + 'static,
+        decode: impl Fn(&[u8]) -> Result<(T, u32, u64, f64), crate::wire::Reject>
+            + Send
+            + Sync
+            + 'static,
     ) -> anyhow::Result<Self> {
         let mailbox = Arc::new(Mutex::new(MailboxState {
             filter: StreamFilter::new(max_age + 2e-3 * delay.jitter_ms),
@@ -188,8 +191,8 @@ fn deliver<T: Copy>(state: &mut MailboxState<T>, now: f64) {
         latest,
         ..
     } = state;
-    delay.drain_due(now, |(msg, seq, sent)| {
-        if filter.check(seq, sent, now).is_ok() {
+    delay.drain_due(now, |(msg, session, seq, sent)| {
+        if filter.check(session, seq, sent, now).is_ok() {
             *latest = Some((msg, now));
         }
     });

@@ -19,7 +19,8 @@
 //! 80    48    twist v (m/s) ×3, ω (rad/s) ×3
 //! 128   24    elbow position x, y, z (m) (zeros when absent)
 //! 152   1     flags: bit 0 engaged, bit 1 enabled, bit 2 elbow present
-//! 153   7     zero
+//! 153   3     zero
+//! 156   4     u32 operator session identity (random per operator start)
 //! ```
 //! Slave state (kind 2, 200 bytes), task frame:
 //! ```text
@@ -63,6 +64,8 @@ pub enum Reject {
     Duplicate,
     OutOfOrder,
     Stale,
+    /// From another sender session while the followed one is alive.
+    OtherSender,
 }
 
 struct Writer<'a> {
@@ -112,6 +115,7 @@ pub fn encode_master(m: &MasterCommand, buf: &mut [u8; MASTER_LEN]) {
     w.v3(&m.twist.angular);
     w.v3(&m.elbow.unwrap_or_else(Vector3::zeros));
     buf[152] = (m.engaged as u8) | ((m.enabled as u8) << 1) | ((m.elbow.is_some() as u8) << 2);
+    buf[156..160].copy_from_slice(&m.session.to_le_bytes());
 }
 
 /// Encodes a slave state into `buf` (no allocation).
@@ -211,7 +215,7 @@ pub fn decode_master(buf: &[u8]) -> Result<MasterCommand, Reject> {
     bounded(&w, MAX_SPEED)?;
     bounded(&e, MAX_POSITION)?;
     let flags = buf[152];
-    if flags & !0b111 != 0 || buf[153..160].iter().any(|b| *b != 0) {
+    if flags & !0b111 != 0 || buf[153..156].iter().any(|b| *b != 0) {
         return Err(Reject::Absurd);
     }
     Ok(MasterCommand {
@@ -222,6 +226,7 @@ pub fn decode_master(buf: &[u8]) -> Result<MasterCommand, Reject> {
         elbow: (flags & 4 != 0).then_some(e),
         engaged: flags & 1 != 0,
         enabled: flags & 2 != 0,
+        session: u32::from_le_bytes(buf[156..160].try_into().expect("4 bytes")),
     })
 }
 
@@ -266,6 +271,8 @@ pub struct RejectCounts {
     pub duplicate: u64,
     pub out_of_order: u64,
     pub stale: u64,
+    /// Messages of another sender session (a second operator) refused.
+    pub other_sender: u64,
 }
 
 impl RejectCounts {
@@ -278,6 +285,7 @@ impl RejectCounts {
             Reject::Duplicate => self.duplicate += 1,
             Reject::OutOfOrder => self.out_of_order += 1,
             Reject::Stale => self.stale += 1,
+            Reject::OtherSender => self.other_sender += 1,
         }
     }
     pub fn rejected(&self) -> u64 {
@@ -302,6 +310,7 @@ pub struct StreamFilter {
     /// is then a restarted sender, not a replay [0.5].
     pub restart_after: f64,
     last_seq: Option<u64>,
+    session: Option<u32>,
     last_accept: f64,
     offset: f64,
     pub counts: RejectCounts,
@@ -315,6 +324,7 @@ impl StreamFilter {
             max_age,
             restart_after: 0.5,
             last_seq: None,
+            session: None,
             last_accept: f64::NEG_INFINITY,
             offset: f64::INFINITY,
             counts: RejectCounts::default(),
@@ -322,10 +332,27 @@ impl StreamFilter {
         }
     }
 
-    /// Accepts or rejects a decoded message with `seq`, sent at `sent` (sender
-    /// clock), received at `now` (our clock); counts either way.
-    pub fn check(&mut self, seq: u64, sent: f64, now: f64) -> Result<(), Reject> {
-        let r = self.check_inner(seq, sent, now);
+    /// Accepts or rejects a decoded message of sender `session` with `seq`,
+    /// sent at `sent` (sender clock), received at `now` (our clock); counts
+    /// either way. One sender session is followed at a time: another is
+    /// refused while the followed one is alive, and taken over after
+    /// `restart_after` of its silence (a restarted operator).
+    pub fn check(&mut self, session: u32, seq: u64, sent: f64, now: f64) -> Result<(), Reject> {
+        let r = match self.session {
+            Some(s) if s != session && now - self.last_accept <= self.restart_after => {
+                Err(Reject::OtherSender)
+            }
+            Some(s) if s != session => {
+                self.reset();
+                self.restarts += 1;
+                self.session = Some(session);
+                self.check_inner(seq, sent, now)
+            }
+            _ => {
+                self.session = Some(session);
+                self.check_inner(seq, sent, now)
+            }
+        };
         match r {
             Ok(()) => self.counts.accepted += 1,
             Err(e) => self.counts.count(e),
@@ -337,7 +364,9 @@ impl StreamFilter {
         if let Some(last) = self.last_seq {
             if seq < last && now - self.last_accept > self.restart_after {
                 // A restarted sender: its clock and sequence start over.
+                let session = self.session;
                 self.reset();
+                self.session = session;
                 self.restarts += 1;
                 return self.check_inner(seq, sent, now);
             }
@@ -361,6 +390,7 @@ impl StreamFilter {
     /// A new sender session (e.g. the operator restarted): sequence numbers start over.
     pub fn reset(&mut self) {
         self.last_seq = None;
+        self.session = None;
         self.offset = f64::INFINITY;
     }
 }

@@ -22,6 +22,7 @@ fn master(seq: u64) -> MasterCommand {
         elbow: Some(Vector3::new(0.1, 0.2, 0.4)),
         engaged: true,
         enabled: true,
+        session: 0xBEEF,
     }
 }
 
@@ -57,6 +58,11 @@ fn round_trips_and_layout() {
     assert!(teleop_common::pose_error(&m.pose, &back.pose).norm() < 1e-12);
     assert_eq!(back.twist, m.twist);
     assert_eq!(back.elbow, m.elbow);
+    assert_eq!(back.session, 0xBEEF);
+    assert_eq!(
+        u32::from_le_bytes(buf[156..160].try_into().unwrap()),
+        0xBEEF
+    );
     let s = slave(9);
     let mut sb = [0u8; SLAVE_LEN];
     encode_slave(&s, &mut sb);
@@ -113,20 +119,23 @@ fn stream_filter_rejects_duplicates_reordering_and_stale_messages() {
     // The sender's clock is 1000 s ahead of ours; deliveries take 1–3 ms.
     let mut f = StreamFilter::new(0.05);
     let t = |k: u64| 1000.0 + k as f64 * 0.001;
-    assert!(f.check(1, t(1), t(1) - 1000.0 + 0.002).is_ok());
-    assert!(f.check(2, t(2), t(2) - 1000.0 + 0.001).is_ok());
+    assert!(f.check(7, 1, t(1), t(1) - 1000.0 + 0.002).is_ok());
+    assert!(f.check(7, 2, t(2), t(2) - 1000.0 + 0.001).is_ok());
     assert_eq!(
-        f.check(2, t(2), t(2) - 1000.0 + 0.003),
+        f.check(7, 2, t(2), t(2) - 1000.0 + 0.003),
         Err(Reject::Duplicate)
     );
-    assert!(f.check(5, t(5), t(5) - 1000.0 + 0.002).is_ok());
+    assert!(f.check(7, 5, t(5), t(5) - 1000.0 + 0.002).is_ok());
     assert_eq!(
-        f.check(4, t(4), t(4) - 1000.0 + 0.002),
+        f.check(7, 4, t(4), t(4) - 1000.0 + 0.002),
         Err(Reject::OutOfOrder)
     );
     // Held up 80 ms in a queue: stale.
-    assert_eq!(f.check(6, t(6), t(6) - 1000.0 + 0.081), Err(Reject::Stale));
-    assert!(f.check(7, t(7), t(7) - 1000.0 + 0.002).is_ok());
+    assert_eq!(
+        f.check(7, 6, t(6), t(6) - 1000.0 + 0.081),
+        Err(Reject::Stale)
+    );
+    assert!(f.check(7, 7, t(7), t(7) - 1000.0 + 0.002).is_ok());
     assert_eq!(f.counts.accepted, 4);
     assert_eq!(
         (f.counts.duplicate, f.counts.out_of_order, f.counts.stale),
@@ -134,7 +143,7 @@ fn stream_filter_rejects_duplicates_reordering_and_stale_messages() {
     );
     f.reset();
     assert!(
-        f.check(1, 5.0, 0.0).is_ok(),
+        f.check(7, 1, 5.0, 0.0).is_ok(),
         "a restarted sender starts over"
     );
 }

@@ -47,6 +47,17 @@ impl Default for OperatorInput {
     }
 }
 
+/// A session identity from the clock and the process id (not a secret:
+/// authentication is the transport's job).
+fn session_id() -> u32 {
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_nanos())
+        .unwrap_or(0);
+    let mixed = (nanos as u64) ^ ((std::process::id() as u64) << 32);
+    (mixed ^ (mixed >> 29)).wrapping_mul(0x9E37_79B9_7F4A_7C15) as u32 | 1
+}
+
 /// The operator site's logic, transport-agnostic.
 #[derive(Debug)]
 pub struct OperatorNode {
@@ -64,6 +75,8 @@ pub struct OperatorNode {
     ramp: f64,
     /// Whether the target was clipped by the boundary on the last tick.
     pub at_boundary: bool,
+    /// This operator session's identity in every command (drawn at start).
+    pub session: u32,
 }
 
 impl OperatorNode {
@@ -107,6 +120,7 @@ impl OperatorNode {
             last_slave_received: f64::NEG_INFINITY,
             ramp: 0.0,
             at_boundary: false,
+            session: session_id(),
             config,
         }
     }
@@ -223,6 +237,7 @@ impl OperatorNode {
             elbow,
             engaged: engaged && self.indexed,
             enabled: input.enabled,
+            session: self.session,
         }
     }
 }

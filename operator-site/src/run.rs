@@ -96,7 +96,7 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
         o.delay,
         0.05,
         clock,
-        |b| decode_slave(b).map(|s| (s, s.seq, s.time)),
+        |b| decode_slave(b).map(|s| (s, 0, s.seq, s.time)),
     )?;
     let tx = Sender::new(&session, &format!("{}/master", o.prefix))?;
     let mut state = JointState::zeros(model.nv());

@@ -108,7 +108,7 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
         o.delay,
         0.05,
         clock,
-        |b| decode_master(b).map(|m| (m, m.seq, m.time)),
+        |b| decode_master(b).map(|m| (m, m.session, m.seq, m.time)),
     )?;
     let tx = Sender::new(&session, &format!("{}/slave", o.prefix))?;
     let mut state = JointState::zeros(model.nv());

@@ -220,6 +220,8 @@ impl CoupledRun {
             }
         };
         let alpha = operator.coupling.alpha;
+        let mut operator = operator;
+        operator.session = 1; // deterministic runs
         let n_m = setup.master.nv();
         let n_s = setup.slave.nv();
         Ok(Self {
@@ -288,7 +290,7 @@ impl CoupledRun {
         let (op, link) = (&mut self.operator, &mut self.to_operator);
         link.line.drain_due(t, |bytes| {
             if let Ok(s) = decode_slave(&bytes) {
-                if link.filter.check(s.seq, s.time, t).is_ok() {
+                if link.filter.check(0, s.seq, s.time, t).is_ok() {
                     op.receive(&s, t);
                 }
             } else {
@@ -312,7 +314,7 @@ impl CoupledRun {
         let (remote, link) = (&mut self.remote, &mut self.to_remote);
         link.line.drain_due(t, |bytes| {
             if let Ok(c) = decode_master(&bytes) {
-                if link.filter.check(c.seq, c.time, t).is_ok() {
+                if link.filter.check(c.session, c.seq, c.time, t).is_ok() {
                     remote.receive(&c, t);
                 }
             } else {

@@ -349,6 +349,7 @@ fn circle_run(bad: usize) -> (serde_json::Value, serde_json::Value) {
             elbow: None,
             engaged: true,
             enabled: true,
+            session: 77,
         };
         for k in 0..bad {
             let mut b = [0u8; MASTER_LEN];
@@ -408,4 +409,76 @@ fn ten_thousand_bad_messages_through_zenoh_are_rejected_and_change_nothing() {
         r["holding_ticks"].as_u64().unwrap() < 1500,
         "the slave kept following"
     );
+}
+
+#[test]
+fn a_second_operator_does_not_take_over_a_running_session() {
+    let repo = teleop_tests::repo();
+    let port = teleop_common::transport::free_port().unwrap();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let prefix = format!("teleop/second-{}", std::process::id());
+    let tmp = std::env::temp_dir();
+    let (rs, oa) = (
+        tmp.join(format!("second-r-{}.json", std::process::id())),
+        tmp.join(format!("second-a-{}.json", std::process::id())),
+    );
+    let mut remote = Command::new(bin("remote-site"))
+        .current_dir(&repo)
+        .args([
+            "run",
+            "--listen",
+            &endpoint,
+            "--duration",
+            "8",
+            "--prefix",
+            &prefix,
+            "--summary",
+        ])
+        .arg(&rs)
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let operator = |scenario: &str, duration: &str, summary: Option<&std::path::Path>| {
+        let mut c = Command::new(bin("operator-site"));
+        c.current_dir(&repo)
+            .args([
+                "run",
+                "--connect",
+                &endpoint,
+                "--prefix",
+                &prefix,
+                "--scenario",
+                scenario,
+                "--duration",
+                duration,
+            ])
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null());
+        if let Some(s) = summary {
+            c.arg("--summary").arg(s);
+        }
+        c.spawn().unwrap()
+    };
+    let mut a = operator("config/scenarios/circle.toml", "7", Some(&oa));
+    std::thread::sleep(std::time::Duration::from_millis(2500));
+    // A second operator pushing somewhere else on the same keys.
+    let mut b = operator("config/scenarios/joint_limit.toml", "3", None);
+    b.wait().unwrap();
+    a.wait().unwrap();
+    remote.wait().unwrap();
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&rs).unwrap()).unwrap();
+    let o: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&oa).unwrap()).unwrap();
+    println!("remote {r}\noperator A {o}");
+    assert!(
+        r["rejected"]["other_sender"].as_u64().unwrap() > 1000,
+        "the second operator is refused and reported"
+    );
+    assert!(
+        o["tracking_rms_m"].as_f64().unwrap() < 3e-3,
+        "the first operator keeps the slave"
+    );
+    let _ = std::fs::remove_file(rs);
+    let _ = std::fs::remove_file(oa);
 }
