@@ -216,3 +216,47 @@ pub fn free_port() -> std::io::Result<u16> {
         .local_addr()?
         .port())
 }
+
+/// A fixed-rate loop on the wall clock: sleeps to each tick's deadline and
+/// counts late ticks (started more than one period after their deadline).
+#[derive(Debug)]
+pub struct RateLoop {
+    epoch: std::time::Instant,
+    period: f64,
+    tick: u64,
+    consecutive: u64,
+    pub late_ticks: u64,
+    pub max_consecutive_late: u64,
+}
+
+impl RateLoop {
+    pub fn new(epoch: std::time::Instant, period: f64) -> Self {
+        Self {
+            epoch,
+            period,
+            tick: 0,
+            consecutive: 0,
+            late_ticks: 0,
+            max_consecutive_late: 0,
+        }
+    }
+
+    /// Waits for the next tick; returns its time since the epoch (s).
+    pub fn wait_next(&mut self) -> f64 {
+        let deadline =
+            self.epoch + std::time::Duration::from_secs_f64(self.tick as f64 * self.period);
+        let now = std::time::Instant::now();
+        if now < deadline {
+            std::thread::sleep(deadline - now);
+            self.consecutive = 0;
+        } else if now - deadline > std::time::Duration::from_secs_f64(self.period) {
+            self.late_ticks += 1;
+            self.consecutive += 1;
+            self.max_consecutive_late = self.max_consecutive_late.max(self.consecutive);
+        } else {
+            self.consecutive = 0;
+        }
+        self.tick += 1;
+        self.epoch.elapsed().as_secs_f64()
+    }
+}

@@ -5,7 +5,7 @@
 
 use std::path::PathBuf;
 use std::sync::Arc;
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 use anyhow::{Context, Result};
 use nalgebra::DVector;
@@ -101,24 +101,13 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
     let tx = Sender::new(&session, &format!("{}/master", o.prefix))?;
     let mut state = JointState::zeros(model.nv());
     let mut summary = RunSummary::default();
-    let (mut consecutive, mut sq, mut n) = (0u64, 0.0, 0.0);
+    let (mut sq, mut n) = (0.0, 0.0);
     let mut rtt = Vec::with_capacity(1 << 16);
     let mut bytes = [0u8; MASTER_LEN];
-    let mut k: u64 = 0;
     let duration = o.duration.or(scenario.as_ref().map(|s| s.duration));
+    let mut rate = transport::RateLoop::new(epoch, period);
     loop {
-        let deadline = epoch + Duration::from_secs_f64(k as f64 * period);
-        let now_i = Instant::now();
-        if now_i < deadline {
-            std::thread::sleep(deadline - now_i);
-        } else if now_i - deadline > Duration::from_secs_f64(period) {
-            summary.late_ticks += 1;
-            consecutive += 1;
-            summary.max_consecutive_late = summary.max_consecutive_late.max(consecutive);
-        } else {
-            consecutive = 0;
-        }
-        let now = clock();
+        let now = rate.wait_next();
         if duration.is_some_and(|d| now >= d) {
             break;
         }
@@ -161,7 +150,6 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
             .felt_peak_n
             .max(node.master.status.felt.force.norm());
         summary.ticks += 1;
-        k += 1;
     }
     summary.tracking_rms_m = if n > 0.0 { (sq / n).sqrt() } else { 0.0 };
     rtt.sort_by(|a, b| a.total_cmp(b));
@@ -174,5 +162,7 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
     summary.round_trip_p50_ms = pct(0.5);
     summary.round_trip_p99_ms = pct(0.99);
     summary.rejected = rx.counts();
+    summary.late_ticks = rate.late_ticks;
+    summary.max_consecutive_late = rate.max_consecutive_late;
     Ok(summary)
 }

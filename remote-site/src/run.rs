@@ -5,7 +5,7 @@
 
 use std::path::PathBuf;
 use std::sync::Arc;
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 use anyhow::{Context, Result};
 use nalgebra::DVector;
@@ -113,26 +113,14 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
     let tx = Sender::new(&session, &format!("{}/slave", o.prefix))?;
     let mut state = JointState::zeros(model.nv());
     let mut summary = RunSummary::default();
-    let mut consecutive = 0u64;
     let mut bytes = [0u8; SLAVE_LEN];
-    let mut k: u64 = 0;
     let mut hold_start: Option<(nalgebra::Vector3<f64>, f64)> = None;
     let mut hold_settled: Option<nalgebra::Vector3<f64>> = None;
     let mut last_fresh = f64::NEG_INFINITY;
     let mut was_holding = true;
+    let mut rate = transport::RateLoop::new(epoch, period);
     loop {
-        let deadline = epoch + Duration::from_secs_f64(k as f64 * period);
-        let now_i = Instant::now();
-        if now_i < deadline {
-            std::thread::sleep(deadline - now_i);
-        } else if now_i - deadline > Duration::from_secs_f64(period) {
-            summary.late_ticks += 1;
-            consecutive += 1;
-            summary.max_consecutive_late = summary.max_consecutive_late.max(consecutive);
-        } else {
-            consecutive = 0;
-        }
-        let now = clock();
+        let now = rate.wait_next();
         if o.duration.is_some_and(|d| now >= d) {
             break;
         }
@@ -170,9 +158,10 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
         summary.contact_peak_n = summary
             .contact_peak_n
             .max(arm.contact.wrench_at_tool.force.norm());
-        k += 1;
     }
     summary.rejected = rx.counts();
+    summary.late_ticks = rate.late_ticks;
+    summary.max_consecutive_late = rate.max_consecutive_late;
     summary.operator_restarts = rx.mailbox.lock().map(|m| m.filter.restarts).unwrap_or(0);
     summary.final_tool_position = arm.tool_pose().translation.vector.into();
     Ok(summary)

@@ -3,6 +3,15 @@
 use std::path::PathBuf;
 use std::process::Command;
 
+/// The process tests run one at a time: each starts two or three processes
+/// with 1 kHz loops, and two cores shared by all of them would make timing
+/// assertions (hold within T_w) measure the machine instead of the code.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 fn bin(name: &str) -> PathBuf {
     // target/<profile>/deps/<this test> → target/<profile>/<name>
     let exe = std::env::current_exe().unwrap();
@@ -14,6 +23,7 @@ fn bin(name: &str) -> PathBuf {
 
 #[test]
 fn demo_runs_both_sites_as_separate_processes() {
+    let _serial = serial();
     let repo = teleop_tests::repo();
     let summary = std::env::temp_dir().join(format!("demo-{}.json", std::process::id()));
     let out = Command::new(bin("operator-site"))
@@ -85,6 +95,7 @@ fn demo(extra: &[&str]) -> serde_json::Value {
 
 #[test]
 fn inserted_delay_grows_the_measured_round_trip_over_zenoh() {
+    let _serial = serial();
     let base = demo(&[])["operator"]["round_trip_p50_ms"].as_f64().unwrap();
     let delayed = demo(&["--delay-ms", "20"])["operator"]["round_trip_p50_ms"]
         .as_f64()
@@ -105,6 +116,7 @@ fn ip(args: &[&str]) -> bool {
 
 #[test]
 fn sites_in_separate_network_namespaces_joined_by_a_veth_pair() {
+    let _serial = serial();
     let id = std::process::id() % 100_000;
     let (nsr, nso) = (format!("tp-r{id}"), format!("tp-o{id}"));
     let (vr, vo) = (format!("tpr{id}"), format!("tpo{id}"));
@@ -205,6 +217,7 @@ fn sites_in_separate_network_namespaces_joined_by_a_veth_pair() {
 
 #[test]
 fn killed_operator_leaves_the_slave_holding_and_a_restart_resumes_without_a_jump() {
+    let _serial = serial();
     let repo = teleop_tests::repo();
     let port = teleop_common::transport::free_port().unwrap();
     let endpoint = format!("tcp/127.0.0.1:{port}");
@@ -388,6 +401,7 @@ fn circle_run(bad: usize) -> (serde_json::Value, serde_json::Value) {
 
 #[test]
 fn ten_thousand_bad_messages_through_zenoh_are_rejected_and_change_nothing() {
+    let _serial = serial();
     let (clean_o, _) = circle_run(0);
     let (o, r) = circle_run(10_000);
     println!("clean {clean_o}\nattacked {o}\nremote {r}");
@@ -413,6 +427,7 @@ fn ten_thousand_bad_messages_through_zenoh_are_rejected_and_change_nothing() {
 
 #[test]
 fn a_second_operator_does_not_take_over_a_running_session() {
+    let _serial = serial();
     let repo = teleop_tests::repo();
     let port = teleop_common::transport::free_port().unwrap();
     let endpoint = format!("tcp/127.0.0.1:{port}");
