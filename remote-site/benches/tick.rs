@@ -3,28 +3,11 @@
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use nalgebra::{DVector, Vector3};
-use remote_site::config::{RedundancyConfig, Region};
 use remote_site::lockstep::{default_slave, slave_home};
 use remote_site::{ControllerKind, RemoteConfig, SlaveController, SlaveReference};
 use std::hint::black_box;
 use teleop_common::arm_io::WristWrench;
 use teleop_common::{Twist, Wrench};
-
-pub fn all_objectives() -> RedundancyConfig {
-    RedundancyConfig {
-        elbow_tracking_weight: 1.0,
-        elbow_obstacle_weight: 1.0,
-        elbow_obstacles: vec![Region {
-            center: [0.3, 0.3, 0.4],
-            radius: 0.1,
-        }],
-        elbow_obstacle_influence: 0.5,
-        mechanical_advantage_weight: 1.0,
-        velocity_ratio_weight: 1.0,
-        joint_limit_threshold: 1.0,
-        ..Default::default()
-    }
-}
 
 fn bench(c: &mut Criterion) {
     let model = default_slave();
@@ -32,7 +15,7 @@ fn bench(c: &mut Criterion) {
     let mut g = c.benchmark_group("slave7");
     for kind in ControllerKind::ALL {
         let mut cfg = RemoteConfig {
-            redundancy: all_objectives(),
+            redundancy: remote_site::lockstep::every_objective(),
             ..Default::default()
         };
         cfg.controller.kind = kind;

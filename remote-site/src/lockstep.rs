@@ -140,3 +140,21 @@ pub fn fixed(pose: IsometryMatrix3<f64>) -> SlaveReference {
         elbow: None,
     }
 }
+
+/// Every redundancy objective switched on, with an elbow obstacle in reach:
+/// the worst-case configuration of the tick bench and the allocation test.
+pub fn every_objective() -> crate::config::RedundancyConfig {
+    crate::config::RedundancyConfig {
+        elbow_tracking_weight: 1.0,
+        elbow_obstacle_weight: 1.0,
+        elbow_obstacles: vec![crate::config::Region {
+            center: [0.3, 0.3, 0.4],
+            radius: 0.1,
+        }],
+        elbow_obstacle_influence: 0.5,
+        mechanical_advantage_weight: 1.0,
+        velocity_ratio_weight: 1.0,
+        joint_limit_threshold: 1.0,
+        ..Default::default()
+    }
+}

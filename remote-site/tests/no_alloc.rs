@@ -2,7 +2,6 @@
 //! each controller under a counting global allocator (allocation-counter).
 
 use nalgebra::{DVector, Vector3};
-use remote_site::config::{RedundancyConfig, Region};
 use remote_site::lockstep::{default_slave, slave_home};
 use remote_site::{ControllerKind, RemoteConfig, SlaveController, SlaveReference};
 use teleop_common::arm_io::WristWrench;
@@ -12,19 +11,7 @@ use teleop_common::{Twist, Wrench};
 fn controller_ticks_do_not_allocate() {
     let model = default_slave();
     let q0 = slave_home() + DVector::from_element(7, 0.1);
-    let red = RedundancyConfig {
-        elbow_tracking_weight: 1.0,
-        elbow_obstacle_weight: 1.0,
-        elbow_obstacles: vec![Region {
-            center: [0.3, 0.3, 0.4],
-            radius: 0.1,
-        }],
-        elbow_obstacle_influence: 0.5,
-        mechanical_advantage_weight: 1.0,
-        velocity_ratio_weight: 1.0,
-        joint_limit_threshold: 1.0,
-        ..Default::default()
-    };
+    let red = remote_site::lockstep::every_objective();
     for kind in ControllerKind::ALL {
         let mut cfg = RemoteConfig {
             redundancy: red.clone(),

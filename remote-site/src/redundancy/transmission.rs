@@ -18,6 +18,27 @@ fn jt_times(j: &Matrix6xX<f64>, u: &Vector6<f64>, k: usize) -> f64 {
     (0..6).map(|r| j[(r, k)] * u[r]).sum()
 }
 
+/// out_i += scale · Σ_k (Jᵀv)_k ((∂J/∂q_i)ᵀ v)_k: the gradient term both objectives share.
+fn add_quadratic_gradient(
+    motion_subspace: &[Motion],
+    jacobian: &Matrix6xX<f64>,
+    p: &Vector3<f64>,
+    v: &Vector6<f64>,
+    scale: f64,
+    partial: &mut Matrix6xX<f64>,
+    out: &mut DVector<f64>,
+) {
+    let n = jacobian.ncols();
+    for i in 0..n {
+        point_jacobian_partial(motion_subspace, jacobian, p, i, partial);
+        let mut g = 0.0;
+        for k in 0..n {
+            g += jt_times(jacobian, v, k) * jt_times(partial, v, k);
+        }
+        out[i] += scale * g;
+    }
+}
+
 /// Adds the MMA torque to `out`; returns α = (uᵀ J Jᵀ u)^(−1/2).
 pub fn add_mechanical_advantage(
     motion_subspace: &[Motion],
@@ -30,14 +51,7 @@ pub fn add_mechanical_advantage(
 ) -> f64 {
     let n = jacobian.ncols();
     let mut s = 0.0;
-    for i in 0..n {
-        point_jacobian_partial(motion_subspace, jacobian, p, i, partial);
-        let mut g = 0.0;
-        for k in 0..n {
-            g += jt_times(jacobian, u, k) * jt_times(partial, u, k);
-        }
-        out[i] -= gain * g;
-    }
+    add_quadratic_gradient(motion_subspace, jacobian, p, u, -gain, partial, out);
     for k in 0..n {
         let v = jt_times(jacobian, u, k);
         s += v * v;
@@ -59,20 +73,12 @@ pub fn add_velocity_ratio(
     partial: &mut Matrix6xX<f64>,
     out: &mut DVector<f64>,
 ) -> f64 {
-    let n = jacobian.ncols();
     let jjt = teleop_common::manipulability::jjt(jacobian);
     let Some(chol) = Matrix6::cholesky(jjt) else {
         return 0.0;
     };
     let z = chol.solve(u);
-    for i in 0..n {
-        point_jacobian_partial(motion_subspace, jacobian, p, i, partial);
-        let mut g = 0.0;
-        for k in 0..n {
-            g += jt_times(jacobian, &z, k) * jt_times(partial, &z, k);
-        }
-        out[i] += gain * g;
-    }
+    add_quadratic_gradient(motion_subspace, jacobian, p, &z, gain, partial, out);
     let s = u.dot(&z);
     if s > 0.0 {
         1.0 / s.sqrt()
