@@ -198,6 +198,61 @@ fn deliver<T: Copy>(state: &mut MailboxState<T>, now: f64) {
     });
 }
 
+/// Answers every query on `key` with `payload`: the session-start exchange
+/// (the remote site serves its [`crate::messages::SlaveInfo`] on
+/// `<prefix>/info`). Keep the handle: dropping it undeclares the queryable.
+pub fn serve(
+    session: &zenoh::Session,
+    key: &str,
+    payload: Vec<u8>,
+) -> anyhow::Result<zenoh::query::Queryable<()>> {
+    let reply_key = key.to_string();
+    session
+        .declare_queryable(key.to_string())
+        .complete(true)
+        .callback(move |query| {
+            let _ = query.reply(reply_key.clone(), payload.clone()).wait();
+        })
+        .wait()
+        .map_err(anyhow::Error::from_boxed)
+}
+
+/// Asks `key` until a reply that `accept` takes arrives, or `timeout` passes.
+/// Queries are repeated: right after `open` the link to the other site, or
+/// its queryable's declaration, may not have arrived yet, and a query sent
+/// then finishes at once with no reply.
+pub fn fetch<T>(
+    session: &zenoh::Session,
+    key: &str,
+    timeout: std::time::Duration,
+    accept: impl Fn(&[u8]) -> Result<T, crate::wire::Reject>,
+) -> anyhow::Result<T> {
+    let start = std::time::Instant::now();
+    let mut refused = None;
+    while start.elapsed() < timeout {
+        let replies = session
+            .get(key.to_string())
+            .timeout(std::time::Duration::from_millis(500))
+            .wait()
+            .map_err(anyhow::Error::from_boxed)?;
+        while let Ok(reply) = replies.recv() {
+            if let Ok(sample) = reply.result() {
+                match accept(&sample.payload().to_bytes()) {
+                    Ok(v) => return Ok(v),
+                    Err(r) => refused = Some(r),
+                }
+            }
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    match refused {
+        Some(r) => anyhow::bail!("`{key}` answered, but the reply was refused ({r:?})"),
+        None => anyhow::bail!(
+            "no answer on `{key}` within {timeout:?}: is the other site running and reachable?"
+        ),
+    }
+}
+
 /// A liveliness token marking this site's presence under `key`.
 pub fn declare_presence(
     session: &zenoh::Session,

@@ -34,18 +34,30 @@
 //! 184   8     u64 sequence number of the last master command applied
 //! 192   8     f64 send time of that command (operator clock), echoed
 //! ```
+//! Slave info (kind 3, 224 bytes), the reply of the remote site's queryable
+//! `<prefix>/info` at session start (sequence number 0):
+//! ```text
+//! 24    48    task stiffness K_ps: N/m ×3, N·m/rad ×3
+//! 72    48    task damping K_vs: N·s/m ×3, N·m·s/rad ×3
+//! 120   48    desired inertia M_d: kg ×3, kg·m² ×3
+//! 168   56    slave tool pose at start: position ×3, quaternion w, x, y, z
+//! ```
 
 use nalgebra::{IsometryMatrix3, Quaternion, Translation3, UnitQuaternion, Vector3};
 
-use crate::messages::{MasterCommand, SlaveState};
+use crate::messages::{MasterCommand, SlaveInfo, SlaveState};
 use crate::{Twist, Wrench};
 
 pub const MAGIC: [u8; 2] = *b"TP";
 pub const VERSION: u8 = 1;
 pub const KIND_MASTER: u8 = 1;
 pub const KIND_SLAVE: u8 = 2;
+pub const KIND_INFO: u8 = 3;
 pub const MASTER_LEN: usize = 160;
 pub const SLAVE_LEN: usize = 200;
+pub const INFO_LEN: usize = 224;
+/// Largest gain an info message may carry (N/m, N·s/m, kg and their rotational kin).
+pub const MAX_GAIN: f64 = 1e7;
 
 /// Plausibility limits: beyond them a finite number is still refused.
 pub const MAX_POSITION: f64 = 100.0; // m
@@ -133,6 +145,44 @@ pub fn encode_slave(s: &SlaveState, buf: &mut [u8; SLAVE_LEN]) {
     w.f64(s.last_master_time);
     buf[176] = s.holding as u8;
     buf[177] = s.fault;
+}
+
+/// Encodes the slave's session-start information into `buf`.
+pub fn encode_info(i: &SlaveInfo, buf: &mut [u8; INFO_LEN]) {
+    buf.fill(0);
+    header(buf, KIND_INFO, INFO_LEN, 0, 0.0);
+    let mut w = Writer { buf, at: 24 };
+    for v in [&i.stiffness, &i.damping, &i.inertia] {
+        for x in v.iter() {
+            w.f64(*x);
+        }
+    }
+    w.pose(&i.start_pose);
+}
+
+/// Decodes and checks slave info: every gain finite, ≥ 0 and ≤ [`MAX_GAIN`],
+/// inertias > 0.
+pub fn decode_info(buf: &[u8]) -> Result<SlaveInfo, Reject> {
+    check_header(buf, KIND_INFO, INFO_LEN)?;
+    let v6 = |at: usize| nalgebra::Vector6::from_fn(|r, _| f64_at(buf, at + 8 * r));
+    let (k, d, m) = (v6(24), v6(72), v6(120));
+    for v in [&k, &d, &m] {
+        if !v.iter().all(|x| x.is_finite()) {
+            return Err(Reject::NonFinite);
+        }
+        if v.iter().any(|x| *x < 0.0 || *x > MAX_GAIN) {
+            return Err(Reject::Absurd);
+        }
+    }
+    if m.iter().any(|x| *x <= 0.0) {
+        return Err(Reject::Absurd);
+    }
+    Ok(SlaveInfo {
+        stiffness: k,
+        damping: d,
+        inertia: m,
+        start_pose: pose_at(buf, 168)?,
+    })
 }
 
 fn f64_at(buf: &[u8], at: usize) -> f64 {

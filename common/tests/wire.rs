@@ -3,7 +3,7 @@
 
 use nalgebra::{IsometryMatrix3, Rotation3, Translation3, Vector3};
 use proptest::prelude::*;
-use teleop_common::messages::{MasterCommand, SlaveState};
+use teleop_common::messages::{MasterCommand, SlaveInfo, SlaveState};
 use teleop_common::wire::*;
 use teleop_common::{Twist, Wrench};
 
@@ -72,6 +72,44 @@ fn round_trips_and_layout() {
     assert_eq!(back.wrench, s.wrench);
     assert_eq!(back.last_master_seq, 8);
     assert!(teleop_common::pose_error(&s.pose, &back.pose).norm() < 1e-12);
+}
+
+#[test]
+fn slave_info_round_trips_and_bad_gains_are_refused() {
+    let i = SlaveInfo {
+        stiffness: nalgebra::Vector6::new(800.0, 800.0, 800.0, 40.0, 40.0, 40.0),
+        damping: nalgebra::Vector6::new(60.0, 60.0, 60.0, 2.0, 2.0, 2.0),
+        inertia: nalgebra::Vector6::new(2.0, 2.0, 2.0, 0.05, 0.05, 0.05),
+        start_pose: slave(1).pose,
+    };
+    let mut buf = [0u8; INFO_LEN];
+    encode_info(&i, &mut buf);
+    assert_eq!(&buf[0..4], &[b'T', b'P', 1, 3]);
+    assert_eq!(u32::from_le_bytes(buf[4..8].try_into().unwrap()), 224);
+    assert_eq!(f64::from_le_bytes(buf[24..32].try_into().unwrap()), 800.0);
+    assert_eq!(f64::from_le_bytes(buf[72..80].try_into().unwrap()), 60.0);
+    assert_eq!(f64::from_le_bytes(buf[120..128].try_into().unwrap()), 2.0);
+    assert_eq!(f64::from_le_bytes(buf[168..176].try_into().unwrap()), 0.5);
+    let back = decode_info(&buf).unwrap();
+    assert_eq!(back.stiffness, i.stiffness);
+    assert_eq!(back.damping, i.damping);
+    assert_eq!(back.inertia, i.inertia);
+    assert!(teleop_common::pose_error(&i.start_pose, &back.start_pose).norm() < 1e-12);
+    // A master command or a slave state is not info, nor is a truncated info.
+    let mut mb = [0u8; MASTER_LEN];
+    encode_master(&master(1), &mut mb);
+    assert_eq!(decode_info(&mb), Err(Reject::Length));
+    assert_eq!(decode_info(&buf[..200]), Err(Reject::Length));
+    for (at, v, want) in [
+        (24, f64::NAN, Reject::NonFinite),
+        (80, -1.0, Reject::Absurd),
+        (96, 1e9, Reject::Absurd),
+        (120, 0.0, Reject::Absurd),
+    ] {
+        let mut b = buf;
+        b[at..at + 8].copy_from_slice(&f64::to_le_bytes(v));
+        assert_eq!(decode_info(&b).map(|_| ()), Err(want), "offset {at} = {v}");
+    }
 }
 
 #[test]
@@ -175,6 +213,9 @@ proptest! {
         }
         if let Ok(s) = decode_slave(&bytes) {
             prop_assert!(s.wrench.is_finite() && s.twist.is_finite());
+        }
+        if let Ok(i) = decode_info(&bytes) {
+            prop_assert!(i.stiffness.iter().chain(i.damping.iter()).all(|x| x.is_finite()));
         }
     }
 

@@ -30,9 +30,13 @@ struct RunArgs {
     /// Operator-site configuration (TOML).
     #[arg(long, default_value = "config/operator.toml")]
     config: PathBuf,
-    /// The remote site's configuration, for its task gains (eq. 3.15).
-    #[arg(long, default_value = "config/remote.toml")]
-    remote_config: PathBuf,
+    /// Take the slave's task gains (eq. 3.15) from this remote-site
+    /// configuration instead of asking the remote site at session start.
+    #[arg(long)]
+    remote_config: Option<PathBuf>,
+    /// How long to wait for the remote site's session-start answer (s).
+    #[arg(long, default_value_t = 10.0)]
+    info_timeout: f64,
     /// Master URDF.
     #[arg(long, default_value = "robots/master6.urdf")]
     urdf: PathBuf,
@@ -97,7 +101,12 @@ enum Command {
 
 fn options(a: &RunArgs) -> Result<operator_site::run::RunOptions> {
     let config = OperatorConfig::from_file(&a.config)?;
-    let remote = remote_gains(&a.remote_config)?;
+    let slave_gains = a.remote_config.as_ref().map(remote_gains).transpose()?;
+    anyhow::ensure!(
+        a.info_timeout.is_finite() && a.info_timeout > 0.0,
+        "--info-timeout must be a positive number of seconds, got {}",
+        a.info_timeout
+    );
     let scenario_path = a
         .scenario
         .clone()
@@ -118,8 +127,8 @@ fn options(a: &RunArgs) -> Result<operator_site::run::RunOptions> {
         urdf: a.urdf.clone(),
         base: a.base.clone(),
         tip: a.tip.clone(),
-        slave_stiffness: remote.0,
-        slave_damping: remote.1,
+        slave_gains,
+        info_timeout: a.info_timeout,
         scenario,
         session: SessionSettings {
             listen: a.listen.clone(),
@@ -133,7 +142,7 @@ fn options(a: &RunArgs) -> Result<operator_site::run::RunOptions> {
     })
 }
 
-/// The slave's impedance gains from its configuration file (stand-in for the session-start exchange).
+/// The slave's impedance gains from its configuration file (`--remote-config`).
 fn remote_gains(path: &PathBuf) -> Result<([f64; 6], [f64; 6])> {
     #[derive(serde::Deserialize)]
     struct Imp {
@@ -244,10 +253,19 @@ fn main() -> Result<()> {
                 "  late ticks              operator {}, remote {}",
                 s.late_ticks, remote["late_ticks"]
             );
+            let remote_rejected: u64 = remote["rejected"]
+                .as_object()
+                .map(|m| {
+                    m.iter()
+                        .filter(|(k, _)| *k != "accepted" && *k != "other_sender")
+                        .filter_map(|(_, v)| v.as_u64())
+                        .sum()
+                })
+                .unwrap_or(0);
             println!(
                 "  rejected messages       operator {}, remote {}",
                 s.rejected.rejected(),
-                remote["rejected"]
+                remote_rejected
             );
             let all =
                 serde_json::json!({"operator": s, "remote": remote, "remote_exit": status.code()});

@@ -1,7 +1,8 @@
 //! The operator site as a Zenoh node: the master (simulated, with the
 //! operator's hand following a scenario) on a fixed-rate loop, commands to
 //! `<prefix>/master`, slave state from `<prefix>/slave`, presence as
-//! `<prefix>/presence/operator`.
+//! `<prefix>/presence/operator`. At start it asks the remote site's
+//! `<prefix>/info` for the slave's gains (eq. 3.15 is checked against them).
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -13,7 +14,7 @@ use serde::Serialize;
 use teleop_common::arm_io::{ArmIo, JointState};
 use teleop_common::delay::DelaySettings;
 use teleop_common::transport::{self, Receiver, Sender, SessionSettings};
-use teleop_common::wire::{decode_slave, encode_master, RejectCounts, MASTER_LEN};
+use teleop_common::wire::{decode_info, decode_slave, encode_master, RejectCounts, MASTER_LEN};
 use teleop_common::{ChainSpec, Model};
 use teleop_sim::{Environment, Hand, Scenario, SimArm, SimArmSettings};
 
@@ -26,9 +27,11 @@ pub struct RunOptions {
     pub urdf: PathBuf,
     pub base: Option<String>,
     pub tip: Option<String>,
-    /// The slave's task gains K_ps, K_vs (for eq. 3.15).
-    pub slave_stiffness: [f64; 6],
-    pub slave_damping: [f64; 6],
+    /// The slave's task gains K_ps, K_vs (for eq. 3.15), when given locally;
+    /// None: asked from the remote site's `<prefix>/info` at session start.
+    pub slave_gains: Option<([f64; 6], [f64; 6])>,
+    /// How long to wait for the remote site's answer at start (s).
+    pub info_timeout: f64,
     pub scenario: Option<Scenario>,
     pub session: SessionSettings,
     pub prefix: String,
@@ -50,6 +53,11 @@ pub struct RunSummary {
     pub round_trip_p50_ms: f64,
     pub round_trip_p99_ms: f64,
     pub rejected: RejectCounts,
+    /// The slave gains the master's were derived from and checked against
+    /// (eq. 3.15), and where they came from (`remote` or a file).
+    pub slave_stiffness: [f64; 6],
+    pub slave_damping: [f64; 6],
+    pub slave_gains_from: String,
 }
 
 pub fn run(o: RunOptions) -> Result<RunSummary> {
@@ -61,13 +69,28 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
         .with_context(|| format!("loading {:?}", o.urdf))?,
     );
     let period = o.config.period.0;
-    let mut node = OperatorNode::new(
-        model.clone(),
-        o.config.clone(),
-        &o.slave_stiffness,
-        &o.slave_damping,
-    )
-    .map_err(anyhow::Error::msg)?;
+    let session = transport::open(&o.session)?;
+    let (stiffness, damping) = match o.slave_gains {
+        Some(g) => g,
+        None => {
+            let key = format!("{}/info", o.prefix);
+            let info = transport::fetch(
+                &session,
+                &key,
+                std::time::Duration::from_secs_f64(o.info_timeout),
+                decode_info,
+            )?;
+            eprintln!(
+                "operator site: slave gains from `{key}`: K_ps {:?}, K_vs {:?}",
+                info.stiffness.as_slice(),
+                info.damping.as_slice()
+            );
+            (info.stiffness.into(), info.damping.into())
+        }
+    };
+    // Eq. 3.15 is checked here against the slave's own gains: a mismatch is refused.
+    let mut node = OperatorNode::new(model.clone(), o.config.clone(), &stiffness, &damping)
+        .map_err(anyhow::Error::msg)?;
     let q0 = DVector::zeros(model.nv());
     let mut arm = SimArm::new(
         model.clone(),
@@ -85,7 +108,6 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
             .unwrap_or_default(),
         &handle0,
     );
-    let session = transport::open(&o.session)?;
     let _presence =
         transport::declare_presence(&session, &format!("{}/presence/operator", o.prefix))?;
     let epoch = Instant::now();
@@ -100,7 +122,17 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
     )?;
     let tx = Sender::new(&session, &format!("{}/master", o.prefix))?;
     let mut state = JointState::zeros(model.nv());
-    let mut summary = RunSummary::default();
+    let mut summary = RunSummary {
+        slave_stiffness: stiffness,
+        slave_damping: damping,
+        slave_gains_from: if o.slave_gains.is_some() {
+            "file"
+        } else {
+            "remote"
+        }
+        .into(),
+        ..Default::default()
+    };
     let (mut sq, mut n) = (0.0, 0.0);
     let mut rtt = Vec::with_capacity(1 << 16);
     let mut bytes = [0u8; MASTER_LEN];

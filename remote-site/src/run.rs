@@ -1,7 +1,8 @@
 //! The remote site as a Zenoh node: the control loop on its own thread at a
 //! fixed rate, the simulated slave standing in for the robot, commands from
 //! `<prefix>/master`, state to `<prefix>/slave`, presence as a liveliness
-//! token `<prefix>/presence/remote`.
+//! token `<prefix>/presence/remote`, and the slave's gains and start pose
+//! answered on `<prefix>/info` (the session-start exchange).
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -13,7 +14,9 @@ use serde::Serialize;
 use teleop_common::arm_io::{ArmIo, JointState};
 use teleop_common::delay::DelaySettings;
 use teleop_common::transport::{self, Receiver, Sender, SessionSettings};
-use teleop_common::wire::{decode_master, encode_slave, RejectCounts, SLAVE_LEN};
+use teleop_common::wire::{
+    decode_master, encode_info, encode_slave, RejectCounts, INFO_LEN, SLAVE_LEN,
+};
 use teleop_common::{ChainSpec, Model};
 use teleop_sim::{Environment, FtSensorSettings, Scenario, SimArm, SimArmSettings};
 
@@ -100,6 +103,9 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
     let session = transport::open(&o.session)?;
     let _presence =
         transport::declare_presence(&session, &format!("{}/presence/remote", o.prefix))?;
+    let mut info = [0u8; INFO_LEN];
+    encode_info(&node.info(arm.tool_pose()), &mut info);
+    let _info = transport::serve(&session, &format!("{}/info", o.prefix), info.to_vec())?;
     let epoch = Instant::now();
     let clock = move || epoch.elapsed().as_secs_f64();
     let rx = Receiver::new(

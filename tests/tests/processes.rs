@@ -216,6 +216,90 @@ fn sites_in_separate_network_namespaces_joined_by_a_veth_pair() {
 }
 
 #[test]
+fn the_operator_takes_the_slave_gains_from_the_remote_site_at_session_start() {
+    let _serial = serial();
+    let repo = teleop_tests::repo();
+    let id = std::process::id();
+    // Nobody answers: a clear refusal after --info-timeout, no run.
+    let port = teleop_common::transport::free_port().unwrap();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let alone = Command::new(bin("operator-site"))
+        .current_dir(&repo)
+        .args(["run", "--connect", &endpoint, "--info-timeout", "1"])
+        .args(["--prefix", &format!("teleop/info-alone-{id}")])
+        .output()
+        .unwrap();
+    assert!(!alone.status.success());
+    let err = String::from_utf8_lossy(&alone.stderr);
+    assert!(err.contains("no answer on `teleop/info-alone-"), "{err}");
+    // A remote site with stiffer gains than the shipped file: the operator
+    // must use the remote's, which it only learns over Zenoh.
+    let text = std::fs::read_to_string(repo.join("config/remote.toml")).unwrap();
+    let stiffer = text.replacen(
+        "stiffness = [1000.0, 1000.0, 1000.0, 30.0, 30.0, 30.0]",
+        "stiffness = [1500.0, 1500.0, 1500.0, 30.0, 30.0, 30.0]",
+        1,
+    );
+    assert_ne!(
+        text, stiffer,
+        "config/remote.toml's [impedance] stiffness line moved"
+    );
+    let cfg = std::env::temp_dir().join(format!("remote-stiffer-{id}.toml"));
+    std::fs::write(&cfg, stiffer).unwrap();
+    let prefix = format!("teleop/info-{id}");
+    let os = std::env::temp_dir().join(format!("info-operator-{id}.json"));
+    let mut remote = Command::new(bin("remote-site"))
+        .current_dir(&repo)
+        .args([
+            "run",
+            "--listen",
+            &endpoint,
+            "--duration",
+            "4",
+            "--prefix",
+            &prefix,
+        ])
+        .arg("--config")
+        .arg(&cfg)
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let operator = Command::new(bin("operator-site"))
+        .current_dir(&repo)
+        .args([
+            "run",
+            "--connect",
+            &endpoint,
+            "--duration",
+            "1.5",
+            "--prefix",
+            &prefix,
+        ])
+        .args([
+            "--scenario",
+            "config/scenarios/free_motion.toml",
+            "--summary",
+        ])
+        .arg(&os)
+        .output()
+        .unwrap();
+    let _ = remote.wait();
+    let _ = std::fs::remove_file(&cfg);
+    assert!(
+        operator.status.success(),
+        "{}",
+        String::from_utf8_lossy(&operator.stderr)
+    );
+    let o: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&os).unwrap()).unwrap();
+    let _ = std::fs::remove_file(&os);
+    assert_eq!(o["slave_gains_from"], "remote");
+    assert_eq!(o["slave_stiffness"][0], 1500.0);
+    assert_eq!(o["slave_damping"][3], 7.75);
+    assert!(o["linked_ticks"].as_u64().unwrap() > 500);
+}
+
+#[test]
 fn killed_operator_leaves_the_slave_holding_and_a_restart_resumes_without_a_jump() {
     let _serial = serial();
     let repo = teleop_tests::repo();
