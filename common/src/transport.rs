@@ -136,6 +136,24 @@ impl<T: Copy + Send + 'static> Receiver<T> {
             + Sync
             + 'static,
     ) -> anyhow::Result<Self> {
+        Self::with_wake(session, key, delay, max_age, clock, decode, None)
+    }
+
+    /// As [`Receiver::new`], and `wake` is unparked whenever a message is
+    /// accepted into the mailbox: for a thread that answers each message as
+    /// it comes (the round-trip bench) instead of polling at a fixed rate.
+    pub fn with_wake(
+        session: &zenoh::Session,
+        key: &str,
+        delay: DelaySettings,
+        max_age: f64,
+        clock: impl Fn() -> f64 + Send + Sync + 'static,
+        decode: impl Fn(&[u8]) -> Result<(T, u32, u64, f64), crate::wire::Reject>
+            + Send
+            + Sync
+            + 'static,
+        wake: Option<std::thread::Thread>,
+    ) -> anyhow::Result<Self> {
         let mailbox = Arc::new(Mutex::new(MailboxState {
             filter: StreamFilter::new(max_age + 2e-3 * delay.jitter_ms),
             delay: DelayLine::new(delay, 4096),
@@ -155,6 +173,11 @@ impl<T: Copy + Send + 'static> Receiver<T> {
                     Err(r) => state.counts.count(r),
                 }
                 deliver(&mut state, now);
+                if state.latest.is_some() {
+                    if let Some(t) = &wake {
+                        t.unpark();
+                    }
+                }
             })
             .wait()
             .map_err(anyhow::Error::from_boxed)?;
@@ -168,6 +191,15 @@ impl<T: Copy + Send + 'static> Receiver<T> {
     /// (None if the mailbox is busy this instant or empty).
     pub fn take(&self, now: f64) -> Option<(T, f64)> {
         let mut state = self.mailbox.try_lock().ok()?;
+        deliver(&mut state, now);
+        state.latest.take()
+    }
+
+    /// As [`Receiver::take`], but waits for the mailbox if Zenoh's callback
+    /// holds it: for an event-driven reader woken by `with_wake`, never for
+    /// the control loop.
+    pub fn take_waiting(&self, now: f64) -> Option<(T, f64)> {
+        let mut state = self.mailbox.lock().ok()?;
         deliver(&mut state, now);
         state.latest.take()
     }
@@ -282,6 +314,9 @@ pub struct RateLoop {
     consecutive: u64,
     pub late_ticks: u64,
     pub max_consecutive_late: u64,
+    /// The largest lateness seen (s) and the tick time (s) it happened at.
+    pub worst_lateness: f64,
+    pub worst_lateness_at: f64,
 }
 
 impl RateLoop {
@@ -293,6 +328,8 @@ impl RateLoop {
             consecutive: 0,
             late_ticks: 0,
             max_consecutive_late: 0,
+            worst_lateness: 0.0,
+            worst_lateness_at: 0.0,
         }
     }
 
@@ -305,6 +342,11 @@ impl RateLoop {
             std::thread::sleep(deadline - now);
             self.consecutive = 0;
         } else if now - deadline > std::time::Duration::from_secs_f64(self.period) {
+            let late = (now - deadline).as_secs_f64();
+            if late > self.worst_lateness {
+                self.worst_lateness = late;
+                self.worst_lateness_at = self.tick as f64 * self.period;
+            }
             self.late_ticks += 1;
             self.consecutive += 1;
             self.max_consecutive_late = self.max_consecutive_late.max(self.consecutive);

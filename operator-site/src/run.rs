@@ -44,6 +44,9 @@ pub struct RunSummary {
     pub ticks: u64,
     pub late_ticks: u64,
     pub max_consecutive_late: u64,
+    /// The largest lateness of a tick (ms) and when it happened (s into the run).
+    pub worst_lateness_ms: f64,
+    pub worst_lateness_at_s: f64,
     /// Ticks with a fresh slave state.
     pub linked_ticks: u64,
     pub tracking_rms_m: f64,
@@ -196,5 +199,7 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
     summary.rejected = rx.counts();
     summary.late_ticks = rate.late_ticks;
     summary.max_consecutive_late = rate.max_consecutive_late;
+    summary.worst_lateness_ms = rate.worst_lateness * 1e3;
+    summary.worst_lateness_at_s = rate.worst_lateness_at;
     Ok(summary)
 }

@@ -48,6 +48,9 @@ pub struct RunSummary {
     pub ticks: u64,
     pub late_ticks: u64,
     pub max_consecutive_late: u64,
+    /// The largest lateness of a tick (ms) and when it happened (s into the run).
+    pub worst_lateness_ms: f64,
+    pub worst_lateness_at_s: f64,
     pub holding_ticks: u64,
     pub contact_peak_n: f64,
     pub rejected: RejectCounts,
@@ -168,6 +171,8 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
     summary.rejected = rx.counts();
     summary.late_ticks = rate.late_ticks;
     summary.max_consecutive_late = rate.max_consecutive_late;
+    summary.worst_lateness_ms = rate.worst_lateness * 1e3;
+    summary.worst_lateness_at_s = rate.worst_lateness_at;
     summary.operator_restarts = rx.mailbox.lock().map(|m| m.filter.restarts).unwrap_or(0);
     summary.final_tool_position = arm.tool_pose().translation.vector.into();
     Ok(summary)

@@ -1,0 +1,228 @@
+//! The pose → wrench round trip over Zenoh on loopback TCP, against a bare
+//! Zenoh ping with the same payload sizes, in one run (report of issue #5's
+//! speed target: median ≤ 1.2×, p99 ≤ 1.5× the bare ping).
+//!
+//! - **bare**: a 160-byte put to the remote session, whose subscriber
+//!   callback puts a 200-byte reply back (as Zenoh's `z_ping`/`z_pong`);
+//!   the pinging thread waits on a FIFO subscriber.
+//! - **project**: an encoded [`MasterCommand`] through our [`Sender`]; the
+//!   remote's [`Receiver`] decodes and checks it in Zenoh's callback and wakes
+//!   the responder thread, which runs the remote node's tick (the impedance
+//!   controller with every redundancy objective) and publishes the encoded
+//!   [`SlaveState`] (pose, twist, wrench); the operator's receiver decodes,
+//!   checks and wakes the pinging thread.
+//!
+//! Both pipelines share the same two sessions and publisher settings
+//! (express, real-time priority, drop on congestion) and are sampled
+//! interleaved, so machine noise hits both alike. Usage:
+//! `cargo bench -p teleop-tests --bench round_trip`.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use nalgebra::{DVector, Vector3};
+use remote_site::lockstep::{default_slave, every_objective, slave_home};
+use remote_site::node::RemoteNode;
+use remote_site::RemoteConfig;
+use teleop_common::arm_io::WristWrench;
+use teleop_common::delay::DelaySettings;
+use teleop_common::messages::MasterCommand;
+use teleop_common::transport::{self, Receiver, Sender, SessionSettings};
+use teleop_common::wire::{decode_master, decode_slave, encode_master, encode_slave};
+use teleop_common::wire::{MASTER_LEN, SLAVE_LEN};
+use teleop_common::{Twist, Wrench};
+use zenoh::Wait;
+
+const PREFIX: &str = "bench/round_trip";
+
+struct Rig {
+    ping: Box<dyn FnMut() -> Duration>,
+    project: Box<dyn FnMut() -> Duration>,
+    stop: Arc<AtomicBool>,
+    _keep: Vec<Box<dyn std::any::Any>>,
+}
+
+fn rig() -> Rig {
+    let endpoint = format!("tcp/127.0.0.1:{}", transport::free_port().unwrap());
+    let remote = transport::open(&SessionSettings {
+        listen: vec![endpoint.clone()],
+        ..Default::default()
+    })
+    .unwrap();
+    let operator = transport::open(&SessionSettings {
+        connect: vec![endpoint],
+        ..Default::default()
+    })
+    .unwrap();
+    let epoch = Instant::now();
+    let clock = move || epoch.elapsed().as_secs_f64();
+    let stop = Arc::new(AtomicBool::new(false));
+
+    // Bare Zenoh: echo in the remote's callback.
+    let pong_tx = Sender::new(&remote, &format!("{PREFIX}/bare/pong")).unwrap();
+    let reply = [7u8; SLAVE_LEN];
+    let pong_sub = remote
+        .declare_subscriber(format!("{PREFIX}/bare/ping"))
+        .callback(move |_sample| {
+            pong_tx.send(&reply);
+        })
+        .wait()
+        .unwrap();
+    let ping_tx = Sender::new(&operator, &format!("{PREFIX}/bare/ping")).unwrap();
+    let ping_rx = operator
+        .declare_subscriber(format!("{PREFIX}/bare/pong"))
+        .wait()
+        .unwrap();
+    let ping_payload = [3u8; MASTER_LEN];
+    let ping = move || loop {
+        let t = Instant::now();
+        ping_tx.send(&ping_payload);
+        if let Ok(Some(_)) = ping_rx.recv_timeout(Duration::from_millis(200)) {
+            return t.elapsed();
+        }
+    };
+
+    // The project's pipeline: the remote node answers each command as it comes.
+    let model = default_slave();
+    let q = slave_home();
+    let qd = DVector::zeros(model.nv());
+    let config = RemoteConfig {
+        redundancy: every_objective(),
+        ..Default::default()
+    };
+    let mut node = RemoteNode::new(model, config, &q).unwrap();
+    let s0 = node.step(0.0, &q, &qd, None);
+    let slave_tx = Sender::new(&remote, &format!("{PREFIX}/slave")).unwrap();
+    let (wake_tx, wake_rx) = std::sync::mpsc::channel();
+    let stop_r = stop.clone();
+    let responder = std::thread::spawn(move || {
+        let rx: Receiver<MasterCommand> = wake_rx.recv().unwrap();
+        let wrench = WristWrench {
+            wrench_in_sensor: Wrench::new(Vector3::new(1.0, -2.0, 3.0), Vector3::zeros()),
+        };
+        let mut bytes = [0u8; SLAVE_LEN];
+        while !stop_r.load(Ordering::Relaxed) {
+            std::thread::park_timeout(Duration::from_millis(20));
+            if let Some((cmd, at)) = rx.take_waiting(clock()) {
+                node.receive(&cmd, at);
+                let s = node.step(clock(), &q, &qd, Some(&wrench));
+                encode_slave(&s, &mut bytes);
+                slave_tx.send(&bytes);
+            }
+        }
+    });
+    let master_rx = Receiver::with_wake(
+        &remote,
+        &format!("{PREFIX}/master"),
+        DelaySettings::default(),
+        0.05,
+        clock,
+        |b| decode_master(b).map(|m| (m, m.session, m.seq, m.time)),
+        Some(responder.thread().clone()),
+    )
+    .unwrap();
+    wake_tx.send(master_rx).unwrap();
+    let slave_rx = Receiver::with_wake(
+        &operator,
+        &format!("{PREFIX}/slave"),
+        DelaySettings::default(),
+        0.05,
+        clock,
+        |b| decode_slave(b).map(|s| (s, 0, s.seq, s.time)),
+        Some(std::thread::current()),
+    )
+    .unwrap();
+    let master_tx = Sender::new(&operator, &format!("{PREFIX}/master")).unwrap();
+    let mut seq = 0u64;
+    let mut bytes = [0u8; MASTER_LEN];
+    let project = move || loop {
+        seq += 1;
+        let cmd = MasterCommand {
+            seq,
+            time: clock(),
+            pose: s0.pose,
+            twist: Twist::new(Vector3::new(0.01, 0.0, 0.0), Vector3::zeros()),
+            elbow: None,
+            engaged: true,
+            enabled: true,
+            session: 1,
+        };
+        let t = Instant::now();
+        encode_master(&cmd, &mut bytes);
+        master_tx.send(&bytes);
+        // A message this machine's scheduler held back past the receive
+        // filter's age limit is refused (as it must be): send the next one.
+        while t.elapsed() < Duration::from_millis(200) {
+            if let Some((s, _)) = slave_rx.take_waiting(clock()) {
+                if s.last_master_seq == seq {
+                    return t.elapsed();
+                }
+            }
+            std::thread::park_timeout(Duration::from_millis(1));
+        }
+    };
+    Rig {
+        ping: Box::new(ping),
+        project: Box::new(project),
+        stop,
+        _keep: vec![
+            Box::new(pong_sub),
+            Box::new(responder),
+            Box::new(operator),
+            Box::new(remote),
+        ],
+    }
+}
+
+fn percentile(sorted: &[f64], p: f64) -> f64 {
+    sorted[((sorted.len() as f64 * p) as usize).min(sorted.len() - 1)]
+}
+
+fn bench(c: &mut Criterion) {
+    let mut r = rig();
+    // Both links up and warm before anything is measured.
+    for _ in 0..2000 {
+        (r.ping)();
+        (r.project)();
+    }
+    let mut g = c.benchmark_group("round_trip");
+    g.bench_function("bare_zenoh_ping_160_200_bytes", |b| {
+        b.iter_custom(|n| (0..n).map(|_| (r.ping)()).sum())
+    });
+    g.bench_function("project_pose_to_wrench", |b| {
+        b.iter_custom(|n| (0..n).map(|_| (r.project)()).sum())
+    });
+    g.finish();
+
+    // Interleaved samples for the median and the tail.
+    let n = 20_000;
+    let (mut bare, mut ours) = (Vec::with_capacity(n), Vec::with_capacity(n));
+    for _ in 0..n {
+        bare.push((r.ping)().as_secs_f64() * 1e6);
+        ours.push((r.project)().as_secs_f64() * 1e6);
+    }
+    bare.sort_by(f64::total_cmp);
+    ours.sort_by(f64::total_cmp);
+    let (b50, b99) = (percentile(&bare, 0.5), percentile(&bare, 0.99));
+    let (o50, o99) = (percentile(&ours, 0.5), percentile(&ours, 0.99));
+    println!("round trip over loopback TCP, {n} interleaved samples each:");
+    println!("  bare Zenoh ping   p50 {b50:7.1} µs   p99 {b99:7.1} µs");
+    println!("  project           p50 {o50:7.1} µs   p99 {o99:7.1} µs");
+    println!(
+        "  ratio             p50 {:.3} (target ≤ 1.2)   p99 {:.3} (target ≤ 1.5)",
+        o50 / b50,
+        o99 / b99
+    );
+    r.stop.store(true, Ordering::Relaxed);
+}
+
+criterion_group! {
+    name = group;
+    config = Criterion::default()
+        .warm_up_time(Duration::from_millis(500))
+        .measurement_time(Duration::from_secs(3));
+    targets = bench
+}
+criterion_main!(group);
