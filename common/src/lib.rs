@@ -51,6 +51,7 @@ pub mod manipulability;
 pub mod messages;
 pub mod model;
 pub mod opspace;
+pub mod passivity;
 pub mod pose;
 pub mod rnea;
 pub mod spatial;

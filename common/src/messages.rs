@@ -29,6 +29,12 @@ pub struct MasterCommand {
     /// Random identity of this operator session (drawn at start): the remote
     /// site follows one session at a time.
     pub session: u32,
+    /// E_in of the master port so far (task J), for the slave's passivity
+    /// observer ([`crate::passivity`]).
+    pub energy_in: f64,
+    /// The operator site asks for the passivity controllers (mode on, or auto
+    /// with delay above the threshold).
+    pub passivity: bool,
 }
 
 /// Remote → operator, every control tick.
@@ -51,6 +57,10 @@ pub struct SlaveState {
     pub last_master_seq: u64,
     /// Send time of that command, echoed (operator clock), for round trips.
     pub last_master_time: f64,
+    /// E_in of the slave port so far (task J), for the master's passivity observer.
+    pub energy_in: f64,
+    /// The slave's passivity controller is acting.
+    pub passivity: bool,
 }
 
 /// What the remote site tells the operator at session start.

@@ -6,33 +6,40 @@
 //! ```text
 //! offset size field
 //!  0     2    magic "TP" (0x54 0x50)
-//!  2     1    format version (1)
-//!  3     1    kind: 1 master command, 2 slave state
-//!  4     4    u32 total length in bytes (160 or 200)
+//!  2     1    format version (2)
+//!  3     1    kind: 1 master command, 2 slave state, 3 slave info
+//!  4     4    u32 total length in bytes (168, 208 or 224)
 //!  8     8    u64 sequence number (+1 per message, per sender)
 //! 16     8    f64 send time on the sender's clock (s)
 //! ```
-//! Master command (kind 1, 160 bytes), task frame:
+//! Version 2 added the passivity layer's energy (a f64 at the end of the
+//! master command and of the slave state) and flag bits; version 1
+//! messages are refused (counted as `version`).
+//!
+//! Master command (kind 1, 168 bytes), task frame:
 //! ```text
 //! 24    24    position x, y, z (m)
 //! 48    32    orientation quaternion w, x, y, z (unit)
 //! 80    48    twist v (m/s) ×3, ω (rad/s) ×3
 //! 128   24    elbow position x, y, z (m) (zeros when absent)
-//! 152   1     flags: bit 0 engaged, bit 1 enabled, bit 2 elbow present
+//! 152   1     flags: bit 0 engaged, bit 1 enabled, bit 2 elbow present,
+//!             bit 3 passivity controllers requested
 //! 153   3     zero
 //! 156   4     u32 operator session identity (random per operator start)
+//! 160   8     f64 E_in of the master port so far (J, task frame; ≥ 0)
 //! ```
-//! Slave state (kind 2, 200 bytes), task frame:
+//! Slave state (kind 2, 208 bytes), task frame:
 //! ```text
 //! 24    24    tool position (m)
 //! 48    32    tool orientation quaternion w, x, y, z
 //! 80    48    tool twist
 //! 128   48    wrench on the tool: f (N) ×3, τ (N·m) ×3, about the tool centre
-//! 176   1     flags: bit 0 holding
+//! 176   1     flags: bit 0 holding, bit 1 passivity controller on
 //! 177   1     fault code (0 none)
 //! 178   6     zero
 //! 184   8     u64 sequence number of the last master command applied
 //! 192   8     f64 send time of that command (operator clock), echoed
+//! 200   8     f64 E_in of the slave port so far (J, task frame; ≥ 0)
 //! ```
 //! Slave info (kind 3, 224 bytes), the reply of the remote site's queryable
 //! `<prefix>/info` at session start (sequence number 0):
@@ -49,12 +56,12 @@ use crate::messages::{MasterCommand, SlaveInfo, SlaveState};
 use crate::{Twist, Wrench};
 
 pub const MAGIC: [u8; 2] = *b"TP";
-pub const VERSION: u8 = 1;
+pub const VERSION: u8 = 2;
 pub const KIND_MASTER: u8 = 1;
 pub const KIND_SLAVE: u8 = 2;
 pub const KIND_INFO: u8 = 3;
-pub const MASTER_LEN: usize = 160;
-pub const SLAVE_LEN: usize = 200;
+pub const MASTER_LEN: usize = 168;
+pub const SLAVE_LEN: usize = 208;
 pub const INFO_LEN: usize = 224;
 /// Largest gain an info message may carry (N/m, N·s/m, kg and their rotational kin).
 pub const MAX_GAIN: f64 = 1e7;
@@ -63,6 +70,7 @@ pub const MAX_GAIN: f64 = 1e7;
 pub const MAX_POSITION: f64 = 100.0; // m
 pub const MAX_SPEED: f64 = 100.0; // m/s and rad/s
 pub const MAX_FORCE: f64 = 1e5; // N and N·m
+pub const MAX_ENERGY: f64 = 1e12; // J
 
 /// Why a message was refused.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -126,8 +134,12 @@ pub fn encode_master(m: &MasterCommand, buf: &mut [u8; MASTER_LEN]) {
     w.v3(&m.twist.linear);
     w.v3(&m.twist.angular);
     w.v3(&m.elbow.unwrap_or_else(Vector3::zeros));
-    buf[152] = (m.engaged as u8) | ((m.enabled as u8) << 1) | ((m.elbow.is_some() as u8) << 2);
+    buf[152] = (m.engaged as u8)
+        | ((m.enabled as u8) << 1)
+        | ((m.elbow.is_some() as u8) << 2)
+        | ((m.passivity as u8) << 3);
     buf[156..160].copy_from_slice(&m.session.to_le_bytes());
+    buf[160..168].copy_from_slice(&m.energy_in.to_le_bytes());
 }
 
 /// Encodes a slave state into `buf` (no allocation).
@@ -143,7 +155,8 @@ pub fn encode_slave(s: &SlaveState, buf: &mut [u8; SLAVE_LEN]) {
     w.at = 184;
     w.u64(s.last_master_seq);
     w.f64(s.last_master_time);
-    buf[176] = s.holding as u8;
+    w.f64(s.energy_in);
+    buf[176] = (s.holding as u8) | ((s.passivity as u8) << 1);
     buf[177] = s.fault;
 }
 
@@ -246,6 +259,17 @@ fn pose_at(buf: &[u8], at: usize) -> Result<IsometryMatrix3<f64>, Reject> {
     ))
 }
 
+fn energy_at(buf: &[u8], at: usize) -> Result<f64, Reject> {
+    let e = f64_at(buf, at);
+    if !e.is_finite() {
+        Err(Reject::NonFinite)
+    } else if !(0.0..=MAX_ENERGY).contains(&e) {
+        Err(Reject::Absurd)
+    } else {
+        Ok(e)
+    }
+}
+
 fn bounded(v: &Vector3<f64>, limit: f64) -> Result<(), Reject> {
     if !v.iter().all(|x| x.is_finite()) {
         Err(Reject::NonFinite)
@@ -265,9 +289,10 @@ pub fn decode_master(buf: &[u8]) -> Result<MasterCommand, Reject> {
     bounded(&w, MAX_SPEED)?;
     bounded(&e, MAX_POSITION)?;
     let flags = buf[152];
-    if flags & !0b111 != 0 || buf[153..156].iter().any(|b| *b != 0) {
+    if flags & !0b1111 != 0 || buf[153..156].iter().any(|b| *b != 0) {
         return Err(Reject::Absurd);
     }
+    let energy_in = energy_at(buf, 160)?;
     Ok(MasterCommand {
         seq,
         time,
@@ -277,6 +302,8 @@ pub fn decode_master(buf: &[u8]) -> Result<MasterCommand, Reject> {
         engaged: flags & 1 != 0,
         enabled: flags & 2 != 0,
         session: u32::from_le_bytes(buf[156..160].try_into().expect("4 bytes")),
+        energy_in,
+        passivity: flags & 8 != 0,
     })
 }
 
@@ -294,19 +321,22 @@ pub fn decode_slave(buf: &[u8]) -> Result<SlaveState, Reject> {
     if !last_master_time.is_finite() {
         return Err(Reject::NonFinite);
     }
-    if buf[176] > 1 || buf[178..184].iter().any(|b| *b != 0) {
+    if buf[176] > 0b11 || buf[178..184].iter().any(|b| *b != 0) {
         return Err(Reject::Absurd);
     }
+    let energy_in = energy_at(buf, 200)?;
     Ok(SlaveState {
         seq,
         time,
         pose,
         twist: Twist::new(v, w),
         wrench: Wrench::new(f, t),
-        holding: buf[176] == 1,
+        holding: buf[176] & 1 != 0,
         fault: buf[177],
         last_master_seq: u64_at(buf, 184),
         last_master_time,
+        energy_in,
+        passivity: buf[176] & 2 != 0,
     })
 }
 

@@ -23,6 +23,8 @@ fn master(seq: u64) -> MasterCommand {
         engaged: true,
         enabled: true,
         session: 0xBEEF,
+        energy_in: 1.25,
+        passivity: true,
     }
 }
 
@@ -40,6 +42,8 @@ fn slave(seq: u64) -> SlaveState {
         fault: 0,
         last_master_seq: seq - 1,
         last_master_time: 12.0,
+        energy_in: 0.5,
+        passivity: true,
     }
 }
 
@@ -48,17 +52,19 @@ fn round_trips_and_layout() {
     let m = master(7);
     let mut buf = [0u8; MASTER_LEN];
     encode_master(&m, &mut buf);
-    assert_eq!(&buf[0..4], &[b'T', b'P', 1, 1]);
-    assert_eq!(u32::from_le_bytes(buf[4..8].try_into().unwrap()), 160);
+    assert_eq!(&buf[0..4], &[b'T', b'P', 2, 1]);
+    assert_eq!(u32::from_le_bytes(buf[4..8].try_into().unwrap()), 168);
     assert_eq!(u64::from_le_bytes(buf[8..16].try_into().unwrap()), 7);
     assert_eq!(f64::from_le_bytes(buf[24..32].try_into().unwrap()), 0.4);
-    assert_eq!(buf[152], 0b111);
+    assert_eq!(buf[152], 0b1111);
+    assert_eq!(f64::from_le_bytes(buf[160..168].try_into().unwrap()), 1.25);
     let back = decode_master(&buf).unwrap();
     assert_eq!(back.seq, 7);
     assert!(teleop_common::pose_error(&m.pose, &back.pose).norm() < 1e-12);
     assert_eq!(back.twist, m.twist);
     assert_eq!(back.elbow, m.elbow);
     assert_eq!(back.session, 0xBEEF);
+    assert_eq!((back.energy_in, back.passivity), (1.25, true));
     assert_eq!(
         u32::from_le_bytes(buf[156..160].try_into().unwrap()),
         0xBEEF
@@ -68,7 +74,11 @@ fn round_trips_and_layout() {
     encode_slave(&s, &mut sb);
     assert_eq!(f64::from_le_bytes(sb[128..136].try_into().unwrap()), -5.0);
     assert_eq!(u64::from_le_bytes(sb[184..192].try_into().unwrap()), 8);
+    assert_eq!(u32::from_le_bytes(sb[4..8].try_into().unwrap()), 208);
+    assert_eq!(sb[176], 0b10);
+    assert_eq!(f64::from_le_bytes(sb[200..208].try_into().unwrap()), 0.5);
     let back = decode_slave(&sb).unwrap();
+    assert_eq!((back.energy_in, back.passivity, back.holding), (0.5, true, false));
     assert_eq!(back.wrench, s.wrench);
     assert_eq!(back.last_master_seq, 8);
     assert!(teleop_common::pose_error(&s.pose, &back.pose).norm() < 1e-12);
@@ -84,7 +94,7 @@ fn slave_info_round_trips_and_bad_gains_are_refused() {
     };
     let mut buf = [0u8; INFO_LEN];
     encode_info(&i, &mut buf);
-    assert_eq!(&buf[0..4], &[b'T', b'P', 1, 3]);
+    assert_eq!(&buf[0..4], &[b'T', b'P', 2, 3]);
     assert_eq!(u32::from_le_bytes(buf[4..8].try_into().unwrap()), 224);
     assert_eq!(f64::from_le_bytes(buf[24..32].try_into().unwrap()), 800.0);
     assert_eq!(f64::from_le_bytes(buf[72..80].try_into().unwrap()), 60.0);
@@ -124,7 +134,15 @@ fn every_class_of_bad_message_is_rejected() {
     assert_eq!(mutate(&|v| v.truncate(100)), Err(Reject::Length));
     assert_eq!(mutate(&|v| v.push(0)), Err(Reject::Length));
     assert_eq!(mutate(&|v| v[0] = b'X'), Err(Reject::Magic));
-    assert_eq!(mutate(&|v| v[2] = 2), Err(Reject::Version));
+    assert_eq!(mutate(&|v| v[2] = 1), Err(Reject::Version)); // version 1 (no energy field)
+    assert_eq!(
+        mutate(&|v| v[160..168].copy_from_slice(&f64::NAN.to_le_bytes())),
+        Err(Reject::NonFinite)
+    );
+    assert_eq!(
+        mutate(&|v| v[160..168].copy_from_slice(&(-1.0f64).to_le_bytes())),
+        Err(Reject::Absurd)
+    ); // a negative E_in
     assert_eq!(mutate(&|v| v[3] = 2), Err(Reject::Kind));
     assert_eq!(
         mutate(&|v| v[24..32].copy_from_slice(&f64::NAN.to_le_bytes())),

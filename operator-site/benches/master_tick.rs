@@ -36,6 +36,8 @@ fn bench(c: &mut Criterion) {
         fault: 0,
         last_master_seq: 0,
         last_master_time: 0.0,
+        energy_in: 0.0,
+        passivity: false,
     };
     let mut now = 0.0;
     c.bench_function("master6/operator_tick", |b| {

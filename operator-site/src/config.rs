@@ -4,6 +4,7 @@
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
+pub use teleop_common::passivity::PassivitySettings;
 
 /// `[master]`: the probe-method master controller (report §3.2).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -107,6 +108,8 @@ pub struct OperatorConfig {
     pub period: Period,
     /// Scenario the simulated operator runs (a file under config/scenarios/) [none: a hand at rest].
     pub scenario: Option<String>,
+    /// The master port of the passivity layer (see teleop_common::passivity).
+    pub passivity: PassivitySettings,
 }
 
 /// A control period in seconds (newtype for the default).
@@ -197,6 +200,9 @@ impl OperatorConfig {
         if !(p.is_finite() && (1e-5..=0.1).contains(&p)) {
             return Err(err("period".into(), p, "must be in [1e-5, 0.1] s"));
         }
+        self.passivity
+            .validate("passivity")
+            .map_err(|(field, v, allowed)| err(field, v, allowed))?;
         Ok(())
     }
 }

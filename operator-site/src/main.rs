@@ -82,6 +82,11 @@ struct RunArgs {
     /// Enable multicast scouting.
     #[arg(long)]
     multicast: bool,
+    /// Passivity layer (both ports; the demo passes it to the remote site):
+    /// auto (on when the delay or the measured round trip exceeds
+    /// `passivity.auto_threshold_ms`), on, off [the config's].
+    #[arg(long)]
+    passivity: Option<String>,
 }
 
 #[derive(Subcommand, Debug)]
@@ -100,7 +105,11 @@ enum Command {
 }
 
 fn options(a: &RunArgs) -> Result<operator_site::run::RunOptions> {
-    let config = OperatorConfig::from_file(&a.config)?;
+    let mut config = OperatorConfig::from_file(&a.config)?;
+    if let Some(m) = &a.passivity {
+        config.passivity.mode = teleop_common::passivity::PassivityMode::parse(m)
+            .map_err(|e| anyhow::anyhow!("--passivity: {e}"))?;
+    }
     let slave_gains = a.remote_config.as_ref().map(remote_gains).transpose()?;
     anyhow::ensure!(
         a.info_timeout.is_finite() && a.info_timeout > 0.0,
@@ -222,6 +231,9 @@ fn main() -> Result<()> {
                 &(a.seed + 1).to_string(),
             ])
             .stdout(Stdio::null());
+            if let Some(m) = &a.passivity {
+                cmd.args(["--passivity", m]);
+            }
             if let Some(s) = &scenario {
                 cmd.arg("--scenario").arg(s);
             }
@@ -249,6 +261,17 @@ fn main() -> Result<()> {
                 "  round trip              p50 {:.2} ms, p99 {:.2} ms",
                 s.round_trip_p50_ms, s.round_trip_p99_ms
             );
+            let r = |k: &str| remote["passivity"][k].as_f64().unwrap_or(f64::NAN);
+            let created = s.passivity.energy_out + r("energy_out")
+                - s.passivity.energy_in
+                - r("energy_in");
+            println!(
+                "  passivity ({})          channel created {:+.3} J; dissipated operator {:.3} J, remote {:.3} J",
+                s.passivity_mode,
+                created,
+                s.passivity.dissipated,
+                r("dissipated")
+            );
             println!(
                 "  late ticks              operator {}, remote {}",
                 s.late_ticks, remote["late_ticks"]
@@ -267,8 +290,12 @@ fn main() -> Result<()> {
                 s.rejected.rejected(),
                 remote_rejected
             );
-            let all =
-                serde_json::json!({"operator": s, "remote": remote, "remote_exit": status.code()});
+            let all = serde_json::json!({
+                "operator": s,
+                "remote": remote,
+                "remote_exit": status.code(),
+                "channel_created_j": created,
+            });
             let path = a
                 .summary
                 .unwrap_or_else(|| PathBuf::from("demo-summary.json"));

@@ -12,6 +12,12 @@
 //! ([`crate::mapping`]). The total task force F_r + F_c + F_b is limited in
 //! norm and per axis before it reaches the joints, whatever the slave reports.
 //! The pose error x_s − x_m is taken on SE(3) (position difference, SO(3) log).
+//!
+//! Passivity (master port of [`teleop_common::passivity`]): F_r + K_pm e +
+//! K_vm ė is what the channel puts on the handle; when the controller is
+//! on and the port would hand the operator energy the slave has not put in,
+//! that force is damped along ẋ_m before the limits (the handle's own
+//! damping D_h and the boundary are local, outside the channel).
 
 use std::sync::Arc;
 
@@ -19,6 +25,7 @@ use nalgebra::{DVector, IsometryMatrix3, Vector6};
 use teleop_common::jacobian::compute_tip_jacobian;
 use teleop_common::kinematics::{forward_kinematics, update_body_inertias};
 use teleop_common::rnea::rnea_pass;
+use teleop_common::passivity::{PassivitySettings, PortEnergy};
 use teleop_common::{pose_error, Data, Model, Twist, Wrench};
 
 use crate::config::MasterGains;
@@ -50,6 +57,13 @@ pub struct ProbeMaster {
     pub gains: MasterGains,
     pub tau: DVector<f64>,
     pub status: MasterStatus,
+    /// The master port's passivity observer and controller (energy scale s/σ).
+    pub passivity: PortEnergy,
+    pub passivity_settings: PassivitySettings,
+    /// Whether the passivity controller may act.
+    pub passivity_active: bool,
+    /// Control period (s), for the energy books.
+    pub period: f64,
 }
 
 /// The slave's state mapped into the master frame.
@@ -76,6 +90,10 @@ impl ProbeMaster {
             gains,
             tau: DVector::zeros(n),
             status: MasterStatus::default(),
+            passivity: PortEnergy::new(1.0),
+            passivity_settings: PassivitySettings::master(),
+            passivity_active: false,
+            period: 0.001,
             model,
         }
     }
@@ -115,9 +133,21 @@ impl ProbeMaster {
                 let e = pose_error(&s.pose, &self.status.handle_pose); // x_s − x_m
                 let ed = s.twist.to_vector() - xd_m;
                 reflected = s.wrench.to_vector() * ramp.clamp(0.0, 1.0);
+                let mut channel = [0.0; 6];
                 for i in 0..6 {
-                    f[i] += reflected[i] + self.stiffness[i] * e[i] + self.damping[i] * ed[i]
-                        - self.gains.handle_damping[i] * xd_m[i];
+                    channel[i] =
+                        reflected[i] + self.stiffness[i] * e[i] + self.damping[i] * ed[i];
+                }
+                let v: [f64; 6] = xd_m.into();
+                self.passivity.limit_force(
+                    &mut channel,
+                    &v,
+                    self.period,
+                    &self.passivity_settings,
+                    self.passivity_active,
+                );
+                for i in 0..6 {
+                    f[i] += channel[i] - self.gains.handle_damping[i] * xd_m[i];
                 }
             }
             None => {

@@ -11,6 +11,11 @@
 //! reflected force ramps to zero over `reflection_ramp` and the coupling
 //! gives way to light damping.
 //!
+//! Passivity: the master port of [`teleop_common::passivity`] (in
+//! [`ProbeMaster`]). Auto mode turns its controller (and, through the
+//! command's flag, the slave's) on when the measured round trip, or the
+//! delay this site was told to expect, exceeds the threshold.
+//!
 //! Boundary: if the mapped target leaves the sphere of the configured
 //! centre and radius, the target sent is its projection on the sphere (no
 //! wind-up) and the handle feels a spring of `boundary.stiffness` pushing it
@@ -20,6 +25,7 @@ use std::sync::Arc;
 
 use nalgebra::{DVector, Vector3, Vector6};
 use teleop_common::messages::{MasterCommand, SlaveState};
+use teleop_common::passivity::{PassivityMode, PortEnergy};
 use teleop_common::{Model, Twist};
 
 use crate::config::{check_coupling, gains_from_alpha, Coupling, OperatorConfig};
@@ -77,6 +83,10 @@ pub struct OperatorNode {
     pub at_boundary: bool,
     /// This operator session's identity in every command (drawn at start).
     pub session: u32,
+    /// Round trip measured from the slave's echoes, smoothed over ≈ 0.1 s (s).
+    pub round_trip: f64,
+    /// Round trip (s) this site was told to expect (e.g. inserted delay), for auto passivity.
+    pub expected_round_trip: f64,
 }
 
 impl OperatorNode {
@@ -103,13 +113,18 @@ impl OperatorNode {
     /// to show what happens when eq. 3.15 is broken).
     pub fn with_gains(model: Arc<Model>, config: OperatorConfig, coupling: Coupling) -> Self {
         let map = TaskMap::new(&config.mapping);
+        let mut master = ProbeMaster::new(
+            model,
+            config.master.clone(),
+            coupling.stiffness,
+            coupling.damping,
+        );
+        master.passivity =
+            PortEnergy::new(config.mapping.position_scale / config.mapping.force_scale);
+        master.passivity_settings = config.passivity.clone();
+        master.period = config.period.0;
         Self {
-            master: ProbeMaster::new(
-                model,
-                config.master.clone(),
-                coupling.stiffness,
-                coupling.damping,
-            ),
+            master,
             map,
             coupling,
             timeout: 0.05,
@@ -121,12 +136,25 @@ impl OperatorNode {
             ramp: 0.0,
             at_boundary: false,
             session: session_id(),
+            round_trip: 0.0,
+            expected_round_trip: 0.0,
             config,
         }
     }
 
     /// A fresh slave state arrived (already checked by the transport).
     pub fn receive(&mut self, state: &SlaveState, now: f64) {
+        if self.last_slave.is_some_and(|s| state.seq < s.seq) {
+            // The remote site restarted: its energy books start over, so must ours.
+            let scale = self.master.passivity.scale;
+            self.master.passivity = PortEnergy::new(scale);
+        }
+        self.master.passivity.receive_other(state.energy_in);
+        if state.last_master_seq > 0 {
+            let rtt = (now - state.last_master_time).max(0.0);
+            let a = (self.config.period.0 / 0.1).min(1.0);
+            self.round_trip += a * (rtt - self.round_trip);
+        }
         self.last_slave = Some(*state);
         self.last_slave_received = now;
     }
@@ -145,6 +173,14 @@ impl OperatorNode {
         input: &OperatorInput,
     ) -> MasterCommand {
         let dt = self.config.period.0;
+        let p = &self.config.passivity;
+        self.master.passivity_active = match p.mode {
+            PassivityMode::On => true,
+            PassivityMode::Off => false,
+            PassivityMode::Auto => {
+                self.round_trip.max(self.expected_round_trip) * 1e3 > p.auto_threshold_ms
+            }
+        };
         self.master.update_kinematics(q, qd);
         let x_m = self.master.status.handle_pose;
         let fresh = self.last_slave.is_some() && now - self.last_slave_received <= self.timeout;
@@ -238,6 +274,8 @@ impl OperatorNode {
             engaged: engaged && self.indexed,
             enabled: input.enabled,
             session: self.session,
+            energy_in: self.master.passivity.energy_in,
+            passivity: self.master.passivity_active,
         }
     }
 }

@@ -61,6 +61,11 @@ pub struct RunSummary {
     pub slave_stiffness: [f64; 6],
     pub slave_damping: [f64; 6],
     pub slave_gains_from: String,
+    /// The master port's passivity books (task joules) and the mode it ran in.
+    pub passivity: teleop_common::passivity::PortEnergy,
+    pub passivity_mode: &'static str,
+    /// Ticks on which the passivity controllers were requested.
+    pub passivity_active_ticks: u64,
 }
 
 pub fn run(o: RunOptions) -> Result<RunSummary> {
@@ -124,6 +129,7 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
         |b| decode_slave(b).map(|s| (s, 0, s.seq, s.time)),
     )?;
     let tx = Sender::new(&session, &format!("{}/master", o.prefix))?;
+    node.expected_round_trip = 2e-3 * o.delay.delay_ms;
     let mut state = JointState::zeros(model.nv());
     let mut summary = RunSummary {
         slave_stiffness: stiffness,
@@ -181,6 +187,7 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
             }
             summary.contact_peak_n = summary.contact_peak_n.max(s.wrench.force.norm());
         }
+        summary.passivity_active_ticks += cmd.passivity as u64;
         summary.felt_peak_n = summary
             .felt_peak_n
             .max(node.master.status.felt.force.norm());
@@ -197,6 +204,8 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
     summary.round_trip_p50_ms = pct(0.5);
     summary.round_trip_p99_ms = pct(0.99);
     summary.rejected = rx.counts();
+    summary.passivity = node.master.passivity;
+    summary.passivity_mode = node.config.passivity.mode.name();
     summary.late_ticks = rate.late_ticks;
     summary.max_consecutive_late = rate.max_consecutive_late;
     summary.worst_lateness_ms = rate.worst_lateness * 1e3;

@@ -47,6 +47,8 @@ fn slave_state(seq: u64, pose: IsometryMatrix3<f64>, wrench: Wrench) -> SlaveSta
         fault: 0,
         last_master_seq: seq,
         last_master_time: 0.0,
+        energy_in: 0.0,
+        passivity: false,
     }
 }
 

@@ -5,6 +5,7 @@
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
+pub use teleop_common::passivity::PassivitySettings;
 
 /// Which slave controller runs (report §4).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -231,7 +232,7 @@ impl Default for SafetyConfig {
 }
 
 /// The whole remote-site configuration.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RemoteConfig {
     pub controller: ControllerSection,
@@ -240,6 +241,22 @@ pub struct RemoteConfig {
     pub joint: JointGains,
     pub redundancy: RedundancyConfig,
     pub safety: SafetyConfig,
+    /// The slave port of the passivity layer (see teleop_common::passivity).
+    pub passivity: PassivitySettings,
+}
+
+impl Default for RemoteConfig {
+    fn default() -> Self {
+        Self {
+            controller: Default::default(),
+            impedance: Default::default(),
+            stiffness: Default::default(),
+            joint: Default::default(),
+            redundancy: Default::default(),
+            safety: Default::default(),
+            passivity: PassivitySettings::slave(),
+        }
+    }
 }
 
 /// `[controller]`.
@@ -432,6 +449,9 @@ impl RemoteConfig {
                 "must be in (0, 1]",
             ));
         }
+        self.passivity
+            .validate("passivity")
+            .map_err(|(field, v, allowed)| err(&field, v.to_string(), allowed))?;
         Ok(())
     }
 }

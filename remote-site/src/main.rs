@@ -114,6 +114,10 @@ struct RunArgs {
     /// Enable multicast scouting.
     #[arg(long)]
     multicast: bool,
+    /// Passivity controller of the slave port: auto (follow the operator's
+    /// request, made when the delay exceeds its threshold), on, off [the config's].
+    #[arg(long)]
+    passivity: Option<String>,
 }
 
 fn main() -> Result<()> {
@@ -122,6 +126,10 @@ fn main() -> Result<()> {
             let mut config = RemoteConfig::from_file(&a.config)?;
             if let Some(e) = a.elbow {
                 config.redundancy.elbow_frame = e;
+            }
+            if let Some(m) = &a.passivity {
+                config.passivity.mode = teleop_common::passivity::PassivityMode::parse(m)
+                    .map_err(|e| anyhow::anyhow!("--passivity: {e}"))?;
             }
             let controller = match a.controller {
                 Some(name) => Some(remote_site::ControllerKind::from_name(&name).ok_or_else(|| {

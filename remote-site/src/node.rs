@@ -5,10 +5,23 @@
 //! Watchdog: a command older than `timeout` (default 50 ms) counts as
 //! silence and the slave holds its current pose at zero velocity. A command
 //! with the clutch open or the operator's enable off also holds.
+//!
+//! Passivity (slave port of [`teleop_common::passivity`]): the port is the
+//! contact. The observer books the power the environment exchanges with the
+//! tool, F_s·ẋ_s (the environment is the passive termination); the
+//! controller's output is the reference twist, which yields along F_s when
+//! the observer runs short, the yield accumulating in a pose offset δ added
+//! to the commanded pose. Two choices that do not work, tried and measured:
+//! booking F_s·v_r (the reference's velocity) lets a bouncing contact run
+//! on — the soft impedance (≈ 3 Hz with M_d) lags the reference at the
+//! bounce frequency, so v_r is not the contact's velocity; booking the
+//! coupling force K e + D ė makes free motion cost energy the light master
+//! coupling never supplies, and the slave stops following.
 
 use std::sync::Arc;
 
-use nalgebra::{DVector, Vector6};
+use nalgebra::{DVector, Rotation3, Vector3, Vector6};
+use teleop_common::passivity::{PassivityMode, PortEnergy};
 use teleop_common::arm_io::WristWrench;
 use teleop_common::messages::{MasterCommand, SlaveInfo, SlaveState};
 use teleop_common::Model;
@@ -25,6 +38,15 @@ pub struct RemoteNode {
     last_command: Option<MasterCommand>,
     received_at: f64,
     seq: u64,
+    /// The slave port's passivity observer and controller.
+    pub passivity: PortEnergy,
+    /// The reference offset δ the passivity controller accumulated (task frame: m, rad).
+    pub passivity_offset: [f64; 6],
+    /// Whether the passivity controller may act on this tick.
+    pub passivity_active: bool,
+    /// F_s and ẋ_s of the last tick (task frame).
+    last_wrench: [f64; 6],
+    last_tool_twist: [f64; 6],
 }
 
 /// Fault as a wire code (0: none).
@@ -49,6 +71,11 @@ impl RemoteNode {
             last_command: None,
             received_at: f64::NEG_INFINITY,
             seq: 0,
+            passivity: PortEnergy::new(1.0),
+            passivity_offset: [0.0; 6],
+            passivity_active: false,
+            last_wrench: [0.0; 6],
+            last_tool_twist: [0.0; 6],
         })
     }
 
@@ -74,6 +101,11 @@ impl RemoteNode {
 
     /// A fresh command arrived (already checked by the transport).
     pub fn receive(&mut self, cmd: &MasterCommand, now: f64) {
+        if self.last_command.is_some_and(|c| c.session != cmd.session) {
+            // A new operator session: its energy books start over, so must ours.
+            self.passivity = PortEnergy::new(1.0);
+        }
+        self.passivity.receive_other(cmd.energy_in);
         self.last_command = Some(*cmd);
         self.received_at = now;
     }
@@ -87,18 +119,42 @@ impl RemoteNode {
         wrench: Option<&WristWrench>,
     ) -> SlaveState {
         let fresh = now - self.received_at <= self.timeout;
+        let period = self.controller.config.controller.period;
+        let settings = &self.controller.config.passivity;
         let reference = match &self.last_command {
-            Some(c) if fresh && c.engaged && c.enabled => Some(SlaveReference {
-                pose: c.pose,
-                twist: c.twist,
-                elbow: c.elbow,
-            }),
+            Some(c) if fresh && c.engaged && c.enabled => {
+                self.passivity_active = match settings.mode {
+                    PassivityMode::On => true,
+                    PassivityMode::Off => false,
+                    PassivityMode::Auto => c.passivity,
+                };
+                let mut v: [f64; 6] = c.twist.to_vector().into();
+                let d = &mut self.passivity_offset;
+                self.passivity.limit_velocity(
+                    &self.last_wrench,
+                    &self.last_tool_twist,
+                    &mut v,
+                    d,
+                    period,
+                    settings,
+                    self.passivity_active,
+                );
+                let mut pose = c.pose;
+                pose.translation.vector += Vector3::new(d[0], d[1], d[2]);
+                pose.rotation = Rotation3::new(Vector3::new(d[3], d[4], d[5])) * pose.rotation;
+                Some(SlaveReference {
+                    pose,
+                    twist: teleop_common::Twist::from_vector(&Vector6::from(v)),
+                    elbow: c.elbow,
+                })
+            }
             _ => None,
         };
-        let period = self.controller.config.controller.period;
         self.controller
             .step(q, qd, wrench, reference.as_ref(), period);
         let st = &self.controller.status;
+        self.last_wrench = st.wrench.to_vector().into();
+        self.last_tool_twist = st.tool_twist.to_vector().into();
         self.seq += 1;
         SlaveState {
             seq: self.seq,
@@ -110,6 +166,8 @@ impl RemoteNode {
             fault: fault_code(st.fault),
             last_master_seq: self.last_command.map_or(0, |c| c.seq),
             last_master_time: self.last_command.map_or(0.0, |c| c.time),
+            energy_in: self.passivity.energy_in,
+            passivity: self.passivity_active && reference.is_some(),
         }
     }
 }

@@ -66,6 +66,11 @@ pub struct RunSummary {
     /// Largest tool speed over the run (m/s): a jump shows here.
     pub tool_speed_max: f64,
     pub final_tool_position: [f64; 3],
+    /// The slave port's passivity books (task joules) and the mode it ran in.
+    pub passivity: teleop_common::passivity::PortEnergy,
+    pub passivity_mode: &'static str,
+    /// The largest reference offset the passivity controller accumulated (m).
+    pub passivity_offset_max_m: f64,
 }
 
 /// Runs the node until the duration ends.
@@ -164,6 +169,10 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
         }
         was_holding = s.holding;
         summary.tool_speed_max = summary.tool_speed_max.max(s.twist.linear.norm());
+        let d = &node.passivity_offset;
+        summary.passivity_offset_max_m = summary
+            .passivity_offset_max_m
+            .max((d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt());
         summary.contact_peak_n = summary
             .contact_peak_n
             .max(arm.contact.wrench_at_tool.force.norm());
@@ -175,5 +184,7 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
     summary.worst_lateness_at_s = rate.worst_lateness_at;
     summary.operator_restarts = rx.mailbox.lock().map(|m| m.filter.restarts).unwrap_or(0);
     summary.final_tool_position = arm.tool_pose().translation.vector.into();
+    summary.passivity = node.passivity;
+    summary.passivity_mode = node.controller.config.passivity.mode.name();
     Ok(summary)
 }

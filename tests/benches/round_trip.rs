@@ -148,6 +148,8 @@ fn rig() -> Rig {
             engaged: true,
             enabled: true,
             session: 1,
+            energy_in: 0.0,
+            passivity: false,
         };
         let t = Instant::now();
         encode_master(&cmd, &mut bytes);

@@ -96,6 +96,15 @@ pub struct Summary {
     pub round_trip: Vec<f64>,
     /// Median round trip (s).
     pub round_trip_p50: f64,
+    /// Both ports' passivity books at the end of the run.
+    pub passivity_master: teleop_common::passivity::PortEnergy,
+    pub passivity_slave: teleop_common::passivity::PortEnergy,
+    /// Net energy the channel created, at the end and its largest value over the run (J).
+    pub channel_created: f64,
+    pub channel_created_max: f64,
+    /// |F| of the contact on the slave tool every 10 ticks (t, N).
+    #[serde(skip)]
+    pub contact_series: Vec<(f64, f64)>,
 }
 
 /// One coupled run.
@@ -222,6 +231,7 @@ impl CoupledRun {
         let alpha = operator.coupling.alpha;
         let mut operator = operator;
         operator.session = 1; // deterministic runs
+        operator.expected_round_trip = 2e-3 * setup.delay.delay_ms;
         let n_m = setup.master.nv();
         let n_s = setup.slave.nv();
         Ok(Self {
@@ -367,6 +377,14 @@ impl CoupledRun {
         };
         let contact = self.slave_arm.contact;
         let f_env = contact.wrench_at_tool.force.norm();
+        let created = teleop_common::passivity::channel_created(
+            &self.operator.master.passivity,
+            &self.remote.passivity,
+        );
+        self.summary.channel_created_max = self.summary.channel_created_max.max(created);
+        if self.tick % 10 == 0 {
+            self.summary.contact_series.push((t, f_env));
+        }
         self.summary.contact_peak = self.summary.contact_peak.max(f_env);
         let felt = self.operator.master.status.felt;
         self.summary.master_force_max = self.summary.master_force_max.max(felt.force.norm());
@@ -455,6 +473,124 @@ impl CoupledRun {
             self.summary.felt_force = self.felt_acc.0 / self.felt_acc.2;
             self.summary.expected_felt_force = self.felt_acc.1 / self.felt_acc.2;
         }
+        self.summary.passivity_master = self.operator.master.passivity;
+        self.summary.passivity_slave = self.remote.passivity;
+        self.summary.channel_created = teleop_common::passivity::channel_created(
+            &self.operator.master.passivity,
+            &self.remote.passivity,
+        );
         self.summary
     }
+}
+
+/// One run of the delay sweep (`examples/delay_sweep.rs`, the passivity tests).
+#[derive(Clone, Debug, Serialize)]
+pub struct DelayRun {
+    pub scenario: String,
+    pub round_trip_ms: f64,
+    pub jitter_ms: f64,
+    pub loss: f64,
+    pub passivity: &'static str,
+    pub contact_peak: f64,
+    /// Peak-to-peak contact force over the last 0.5 s before the hand lets go (N).
+    pub late_oscillation: f64,
+    /// The same over 0.5 s one second earlier (N): growth shows as late > early.
+    pub early_oscillation: f64,
+    /// Net energy the channel created, at the end and at its largest (J).
+    pub created: f64,
+    pub created_max: f64,
+    pub dissipated_master: f64,
+    pub dissipated_slave: f64,
+    pub master_gain_max: f64,
+    pub slave_gain_max: f64,
+    pub master_books: teleop_common::passivity::PortEnergy,
+    pub slave_books: teleop_common::passivity::PortEnergy,
+    pub tracking_rms: f64,
+    pub stable: bool,
+    /// |F| every 10 ms (t, N).
+    #[serde(skip)]
+    pub contact_series: Vec<(f64, f64)>,
+}
+
+/// Peak-to-peak of `series` over [t0, t1).
+fn peak_to_peak(series: &[(f64, f64)], t0: f64, t1: f64) -> f64 {
+    let (lo, hi) = series
+        .iter()
+        .filter(|(t, _)| *t >= t0 && *t < t1)
+        .fold((f64::MAX, f64::MIN), |(lo, hi), (_, f)| (lo.min(*f), hi.max(*f)));
+    if hi >= lo {
+        hi - lo
+    } else {
+        0.0
+    }
+}
+
+/// Contact-force oscillation above which a hold against the wall counts as
+/// unstable (N peak to peak over the scenario's measuring window; the
+/// undelayed hold peaks at 4.7 N and holds still).
+pub const OSCILLATION_LIMIT: f64 = 8.0;
+
+/// Energy the channel may create before a run counts as unstable (J).
+pub const CREATED_LIMIT: f64 = 0.01;
+
+/// The wall scenario (or another) with the shipped pair, the given delay in
+/// both directions and both sites' passivity mode.
+pub fn delay_run(name: &str, mode: teleop_common::passivity::PassivityMode, delay: DelaySettings) -> DelayRun {
+    let mut setup = Setup::default_pair();
+    setup.delay = delay;
+    setup.operator.passivity.mode = mode;
+    setup.remote.passivity.mode = mode;
+    let sc = scenario(name);
+    let sc_window = sc
+        .measure_window
+        .unwrap_or([sc.duration - 0.5, sc.duration]);
+    let s = CoupledRun::new(setup, sc).expect("shipped setup").run();
+    // The hold: the scenario's measuring window (late) and 0.8 s before it (early).
+    let [w0, w1] = sc_window;
+    let late = peak_to_peak(&s.contact_series, w0, w1);
+    let early = peak_to_peak(&s.contact_series, w0 - 0.8, w1 - 0.8);
+    DelayRun {
+        scenario: name.to_string(),
+        round_trip_ms: 2.0 * delay.delay_ms,
+        jitter_ms: delay.jitter_ms,
+        loss: delay.loss,
+        passivity: mode.name(),
+        contact_peak: s.contact_peak,
+        late_oscillation: late,
+        early_oscillation: early,
+        created: s.channel_created,
+        created_max: s.channel_created_max,
+        dissipated_master: s.passivity_master.dissipated,
+        dissipated_slave: s.passivity_slave.dissipated,
+        master_gain_max: s.passivity_master.gain_max,
+        master_books: s.passivity_master,
+        slave_books: s.passivity_slave,
+        slave_gain_max: s.passivity_slave.gain_max,
+        tracking_rms: s.tracking_rms,
+        stable: late < OSCILLATION_LIMIT
+            && s.channel_created_max <= CREATED_LIMIT
+            && s.contact_peak.is_finite(),
+        contact_series: s.contact_series,
+    }
+}
+
+/// The round-trip delay (s) above which the plain probe method is expected
+/// to go unstable against the wall scenario's wall (Colgate–Brown, a
+/// sampled and delayed spring K felt at the handle needs damping
+/// b > K (T/2 + d)): K = σ s (K_ps ∥ K_wall), b = the operator's arm damping +
+/// the handle's damping + K_vm, T the control period.
+pub fn colgate_brown_round_trip() -> f64 {
+    let setup = Setup::default_pair();
+    let sc = scenario("wall");
+    let k_wall = sc.walls[0].stiffness;
+    let k_ps = setup.remote.impedance.stiffness[0];
+    let k_eff = k_ps * k_wall / (k_ps + k_wall);
+    let m = &setup.operator.mapping;
+    let k = m.force_scale * m.position_scale * k_eff;
+    let k_vm = setup.operator.master.alpha
+        * m.position_scale
+        * m.position_scale
+        * setup.remote.impedance.damping[0];
+    let b = sc.hand.arm_damping + setup.operator.master.handle_damping[0] + k_vm;
+    b / k - setup.operator.period.0 / 2.0
 }

@@ -447,6 +447,8 @@ fn circle_run(bad: usize) -> (serde_json::Value, serde_json::Value) {
             engaged: true,
             enabled: true,
             session: 77,
+            energy_in: 0.0,
+            passivity: false,
         };
         for k in 0..bad {
             let mut b = [0u8; MASTER_LEN];
