@@ -58,6 +58,8 @@ pub mod spatial;
 #[cfg(feature = "transport")]
 pub mod transport;
 pub mod urdf;
+#[cfg(feature = "viz")]
+pub mod viz;
 pub mod wire;
 
 pub use data::Data;

@@ -144,7 +144,11 @@ impl PassivitySettings {
         positive("max_reserve", self.max_reserve)?;
         for (i, w) in self.weights.iter().enumerate() {
             if !(w.is_finite() && *w >= 0.0) {
-                return Err((format!("{section}.weights[{i}]"), *w, "must be finite and ≥ 0"));
+                return Err((
+                    format!("{section}.weights[{i}]"),
+                    *w,
+                    "must be finite and ≥ 0",
+                ));
             }
         }
         if self.weights.iter().all(|w| *w == 0.0) {

@@ -207,13 +207,22 @@ impl<T: Copy + Send + 'static> Receiver<T> {
     /// Counts so far (filter and malformed together).
     pub fn counts(&self) -> RejectCounts {
         let s = self.mailbox.lock().expect("mailbox");
-        let mut c = s.filter.counts;
-        c.malformed += s.counts.malformed;
-        c.version += s.counts.version;
-        c.non_finite += s.counts.non_finite;
-        c.absurd += s.counts.absurd;
-        c
+        sum_counts(&s)
     }
+
+    /// As [`Receiver::counts`] without waiting (None if the mailbox is busy): for the control loop.
+    pub fn try_counts(&self) -> Option<RejectCounts> {
+        self.mailbox.try_lock().ok().map(|s| sum_counts(&s))
+    }
+}
+
+fn sum_counts<T>(s: &MailboxState<T>) -> RejectCounts {
+    let mut c = s.filter.counts;
+    c.malformed += s.counts.malformed;
+    c.version += s.counts.version;
+    c.non_finite += s.counts.non_finite;
+    c.absurd += s.counts.absurd;
+    c
 }
 
 fn deliver<T: Copy>(state: &mut MailboxState<T>, now: f64) {

@@ -26,7 +26,10 @@ fn books_split_the_power_by_sign_and_add_up_to_its_integral() {
         p.limit_force(&mut f, &v, DT, &s, false);
     }
     assert!((p.energy_in - 1.125).abs() < 1e-9);
-    assert!((p.observed() + 2.25).abs() < 1e-9, "W = E_in(other) − E_out = −2.25");
+    assert!(
+        (p.observed() + 2.25).abs() < 1e-9,
+        "W = E_in(other) − E_out = −2.25"
+    );
 }
 
 #[test]
@@ -44,7 +47,11 @@ fn master_controller_removes_exactly_the_deficit_with_damping_along_the_velocity
     assert!((f[0] - 5.0).abs() < 1e-9, "{f:?}");
     assert_eq!(f[1], 3.0, "no velocity on y: untouched");
     assert!((p.gain - 50.0).abs() < 1e-9);
-    assert!(p.observed().abs() < 1e-15, "W back to zero: {}", p.observed());
+    assert!(
+        p.observed().abs() < 1e-15,
+        "W back to zero: {}",
+        p.observed()
+    );
     assert!((p.dissipated - 0.5e-3).abs() < 1e-12);
     // No credit left: the next step may hand out nothing.
     let mut f = [10.0, 3.0, 0.0, 0.0, 0.0, 0.0];
@@ -89,7 +96,10 @@ fn slave_observer_books_the_contact_power_and_the_reference_yields_along_the_for
     assert!((v[0] - (0.05 - gamma * 20.0)).abs() < 1e-12, "{v:?}");
     assert!((offset[0] + gamma * 20.0 * DT).abs() < 1e-12, "{offset:?}");
     assert!((p.gain - gamma).abs() < 1e-12);
-    assert!((p.observed() + 1e-3).abs() < 1e-15, "the booked power is the contact's");
+    assert!(
+        (p.observed() + 1e-3).abs() < 1e-15,
+        "the booked power is the contact's"
+    );
 }
 
 #[test]
@@ -128,10 +138,7 @@ fn received_energy_is_monotone_and_finite() {
 /// the exchanged energies) with arbitrary port flows; the slave's tool
 /// follows its reference one tick late. Returns both books, the largest
 /// energy the channel created and the largest deficit the slave observer saw.
-fn delayed_pair(
-    flows: &[(f64, f64, f64, f64)],
-    d: usize,
-) -> (PortEnergy, PortEnergy, f64, f64) {
+fn delayed_pair(flows: &[(f64, f64, f64, f64)], d: usize) -> (PortEnergy, PortEnergy, f64, f64) {
     let s_m = PassivitySettings {
         max_gain: 1e12,
         ..PassivitySettings::master()

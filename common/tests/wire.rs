@@ -78,7 +78,10 @@ fn round_trips_and_layout() {
     assert_eq!(sb[176], 0b10);
     assert_eq!(f64::from_le_bytes(sb[200..208].try_into().unwrap()), 0.5);
     let back = decode_slave(&sb).unwrap();
-    assert_eq!((back.energy_in, back.passivity, back.holding), (0.5, true, false));
+    assert_eq!(
+        (back.energy_in, back.passivity, back.holding),
+        (0.5, true, false)
+    );
     assert_eq!(back.wrench, s.wrench);
     assert_eq!(back.last_master_seq, 8);
     assert!(teleop_common::pose_error(&s.pose, &back.pose).norm() < 1e-12);

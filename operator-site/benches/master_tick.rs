@@ -40,13 +40,24 @@ fn bench(c: &mut Criterion) {
         passivity: false,
     };
     let mut now = 0.0;
-    c.bench_function("master6/operator_tick", |b| {
-        b.iter(|| {
-            now += 0.001;
-            n.receive(&s, now);
-            std::hint::black_box(n.step(now, &q, &qd, &OperatorInput::default()))
-        })
-    });
+    // The passivity layer off, then on with no credit from the slave (its
+    // controller acts on every tick that hands the operator energy).
+    for mode in [
+        teleop_common::passivity::PassivityMode::Off,
+        teleop_common::passivity::PassivityMode::On,
+    ] {
+        n.config.passivity.mode = mode;
+        c.bench_function(
+            &format!("master6/operator_tick_passivity_{}", mode.name()),
+            |b| {
+                b.iter(|| {
+                    now += 0.001;
+                    n.receive(&s, now);
+                    std::hint::black_box(n.step(now, &q, &qd, &OperatorInput::default()))
+                })
+            },
+        );
+    }
 }
 
 criterion_group! {

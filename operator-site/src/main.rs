@@ -87,6 +87,14 @@ struct RunArgs {
     /// `passivity.auto_threshold_ms`), on, off [the config's].
     #[arg(long)]
     passivity: Option<String>,
+    /// Rerun: off, spawn (start a viewer), connect[=URL] (a running viewer,
+    /// default the local one), save=FILE.rrd [run: off; demo:
+    /// save=demo.rrd, written as demo-operator.rrd and demo-remote.rrd].
+    #[arg(long)]
+    rerun: Option<String>,
+    /// Rerun recording id shared by both sites, so one viewer shows one scene [the prefix].
+    #[arg(long)]
+    recording_id: Option<String>,
 }
 
 #[derive(Subcommand, Debug)]
@@ -131,6 +139,16 @@ fn options(a: &RunArgs) -> Result<operator_site::run::RunOptions> {
         seed: a.seed,
     };
     delay.validate().map_err(anyhow::Error::msg)?;
+    let viz = teleop_common::viz::VizSettings {
+        sink: a
+            .rerun
+            .as_deref()
+            .unwrap_or("off")
+            .parse()
+            .map_err(anyhow::Error::msg)?,
+        recording_id: a.recording_id.clone().unwrap_or_else(|| a.prefix.clone()),
+        ..Default::default()
+    };
     Ok(operator_site::run::RunOptions {
         config,
         urdf: a.urdf.clone(),
@@ -148,6 +166,7 @@ fn options(a: &RunArgs) -> Result<operator_site::run::RunOptions> {
         prefix: a.prefix.clone(),
         duration: a.duration,
         delay,
+        viz,
     })
 }
 
@@ -194,6 +213,39 @@ fn main() -> Result<()> {
             let endpoint = format!("tcp/127.0.0.1:{port}");
             a.connect = vec![endpoint.clone()];
             a.prefix = format!("teleop/demo-{}", std::process::id());
+            // Rerun: each site writes its own file (one recording id: the
+            // viewer opening both shows one scene), or both talk to one viewer.
+            let requested: teleop_common::viz::Sink = a
+                .rerun
+                .as_deref()
+                .unwrap_or("save=demo.rrd")
+                .parse()
+                .map_err(anyhow::Error::msg)?;
+            let (operator_sink, remote_sink, files) = match &requested {
+                teleop_common::viz::Sink::Save(p) => {
+                    let stem = p.with_extension("");
+                    let f = |site: &str| format!("{}-{site}.rrd", stem.display());
+                    (
+                        format!("save={}", f("operator")),
+                        format!("save={}", f("remote")),
+                        Some((f("operator"), f("remote"))),
+                    )
+                }
+                teleop_common::viz::Sink::Spawn => ("spawn".into(), "connect".into(), None),
+                teleop_common::viz::Sink::Connect(None) => {
+                    ("connect".into(), "connect".into(), None)
+                }
+                teleop_common::viz::Sink::Connect(Some(u)) => {
+                    (format!("connect={u}"), format!("connect={u}"), None)
+                }
+                teleop_common::viz::Sink::Off => ("off".into(), "off".into(), None),
+            };
+            a.rerun = Some(operator_sink);
+            let recording_id = a
+                .recording_id
+                .clone()
+                .unwrap_or_else(|| format!("teleop-demo-{}", std::process::id()));
+            a.recording_id = Some(recording_id.clone());
             let mut o = options(&a)?;
             let duration = o
                 .duration
@@ -234,6 +286,7 @@ fn main() -> Result<()> {
             if let Some(m) = &a.passivity {
                 cmd.args(["--passivity", m]);
             }
+            cmd.args(["--rerun", &remote_sink, "--recording-id", &recording_id]);
             if let Some(s) = &scenario {
                 cmd.arg("--scenario").arg(s);
             }
@@ -262,9 +315,8 @@ fn main() -> Result<()> {
                 s.round_trip_p50_ms, s.round_trip_p99_ms
             );
             let r = |k: &str| remote["passivity"][k].as_f64().unwrap_or(f64::NAN);
-            let created = s.passivity.energy_out + r("energy_out")
-                - s.passivity.energy_in
-                - r("energy_in");
+            let created =
+                s.passivity.energy_out + r("energy_out") - s.passivity.energy_in - r("energy_in");
             println!(
                 "  passivity ({})          channel created {:+.3} J; dissipated operator {:.3} J, remote {:.3} J",
                 s.passivity_mode,
@@ -302,6 +354,10 @@ fn main() -> Result<()> {
             std::fs::write(&path, serde_json::to_string_pretty(&all)?)
                 .with_context(|| format!("writing {path:?}"))?;
             println!("  summary written to {path:?}");
+            if let Some((op, re)) = files {
+                println!("  Rerun recording: {op} and {re} (one recording id); open both with");
+                println!("    rerun {op} {re}        (viewer: pip install rerun-sdk==0.36.3)");
+            }
         }
     }
     Ok(())

@@ -24,8 +24,8 @@ use std::sync::Arc;
 use nalgebra::{DVector, IsometryMatrix3, Vector6};
 use teleop_common::jacobian::compute_tip_jacobian;
 use teleop_common::kinematics::{forward_kinematics, update_body_inertias};
-use teleop_common::rnea::rnea_pass;
 use teleop_common::passivity::{PassivitySettings, PortEnergy};
+use teleop_common::rnea::rnea_pass;
 use teleop_common::{pose_error, Data, Model, Twist, Wrench};
 
 use crate::config::MasterGains;
@@ -135,8 +135,7 @@ impl ProbeMaster {
                 reflected = s.wrench.to_vector() * ramp.clamp(0.0, 1.0);
                 let mut channel = [0.0; 6];
                 for i in 0..6 {
-                    channel[i] =
-                        reflected[i] + self.stiffness[i] * e[i] + self.damping[i] * ed[i];
+                    channel[i] = reflected[i] + self.stiffness[i] * e[i] + self.damping[i] * ed[i];
                 }
                 let v: [f64; 6] = xd_m.into();
                 self.passivity.limit_force(

@@ -159,6 +159,11 @@ impl OperatorNode {
         self.last_slave_received = now;
     }
 
+    /// When the last slave state was received (this site's clock, s).
+    pub fn last_slave_received(&self) -> f64 {
+        self.last_slave_received
+    }
+
     /// The last slave state received, if any.
     pub fn last_slave(&self) -> Option<&SlaveState> {
         self.last_slave.as_ref()

@@ -37,7 +37,26 @@ pub struct RunOptions {
     pub prefix: String,
     pub duration: Option<f64>,
     pub delay: DelaySettings,
+    /// Rerun logging (off by default).
+    pub viz: teleop_common::viz::VizSettings,
 }
+
+/// Names of the operator site's plots, in [`teleop_common::viz::Sample::scalars`] order.
+const PLOTS: [&str; 13] = [
+    "felt_force_n",
+    "reflected_force_n",
+    "round_trip_ms",
+    "slave_state_age_ms",
+    "late_ticks",
+    "rejected_messages",
+    "tracking_error_mm",
+    "passivity_observed_j",
+    "passivity_energy_in_j",
+    "passivity_energy_out_j",
+    "passivity_dissipated_j",
+    "passivity_damping",
+    "passivity_active",
+];
 
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct RunSummary {
@@ -56,6 +75,9 @@ pub struct RunSummary {
     pub round_trip_p50_ms: f64,
     pub round_trip_p99_ms: f64,
     pub rejected: RejectCounts,
+    /// Rerun: frames posed and samples the logging queue dropped.
+    pub viz_frames: u64,
+    pub viz_dropped: u64,
     /// The slave gains the master's were derived from and checked against
     /// (eq. 3.15), and where they came from (`remote` or a file).
     pub slave_stiffness: [f64; 6],
@@ -116,6 +138,21 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
             .unwrap_or_default(),
         &handle0,
     );
+    let viz = teleop_common::viz::Viz::start(
+        &o.viz,
+        teleop_common::viz::SiteScene {
+            site: "operator".into(),
+            arm: "master".into(),
+            model: model.clone(),
+            base_scale: o.config.mapping.position_scale,
+            rgba: [90, 140, 230, 200],
+            scalar_names: PLOTS.to_vec(),
+            arrow_names: vec!["reflected_force", "felt_force"],
+            boxes: Vec::new(),
+        },
+    )?;
+    let mut sample = teleop_common::viz::Sample::default();
+    let mut rejected_seen = 0u64;
     let _presence =
         transport::declare_presence(&session, &format!("{}/presence/operator", o.prefix))?;
     let epoch = Instant::now();
@@ -188,6 +225,57 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
             summary.contact_peak_n = summary.contact_peak_n.max(s.wrench.force.norm());
         }
         summary.passivity_active_ticks += cmd.passivity as u64;
+        if viz.is_on() {
+            if summary.ticks % 100 == 0 {
+                if let Some(c) = rx.try_counts() {
+                    rejected_seen = c.rejected();
+                }
+            }
+            let map = &node.map;
+            sample.sim_time = now;
+            let q = nalgebra::UnitQuaternion::from_rotation_matrix(&map.rotation);
+            sample.base = Some([map.offset.x, map.offset.y, map.offset.z, q.w, q.i, q.j, q.k]);
+            for i in 0..model.nv() {
+                sample.q[i] = state.q[i];
+            }
+            sample.target = Some(teleop_common::viz::pose7(&cmd.pose));
+            let st = &node.master.status;
+            let at: [f64; 3] = cmd.pose.translation.vector.into();
+            let to_task =
+                |f: &nalgebra::Vector3<f64>| -> [f64; 3] { (map.rotation * f * 0.02).into() };
+            sample.arrows[0] = teleop_common::viz::Arrow {
+                origin: at,
+                vector: to_task(&st.reflected.force),
+                shown: st.reflected.force.norm() > 0.05,
+            };
+            sample.arrows[1] = teleop_common::viz::Arrow {
+                origin: at,
+                vector: to_task(&st.felt.force),
+                shown: st.felt.force.norm() > 0.05,
+            };
+            let e = node
+                .last_slave()
+                .map(|s| 1e3 * (cmd.pose.translation.vector - s.pose.translation.vector).norm())
+                .unwrap_or(f64::NAN);
+            let pe = &node.master.passivity;
+            let values = [
+                st.felt.force.norm(),
+                st.reflected.force.norm(),
+                1e3 * node.round_trip,
+                1e3 * (now - node.last_slave_received()).min(1.0),
+                rate.late_ticks as f64,
+                rejected_seen as f64,
+                e,
+                pe.observed(),
+                pe.energy_in,
+                pe.energy_out,
+                pe.dissipated,
+                pe.gain,
+                cmd.passivity as u8 as f64,
+            ];
+            sample.scalars[..values.len()].copy_from_slice(&values);
+            viz.offer(&sample);
+        }
         summary.felt_peak_n = summary
             .felt_peak_n
             .max(node.master.status.felt.force.norm());
@@ -204,6 +292,8 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
     summary.round_trip_p50_ms = pct(0.5);
     summary.round_trip_p99_ms = pct(0.99);
     summary.rejected = rx.counts();
+    summary.viz_dropped = viz.dropped();
+    summary.viz_frames = viz.finish()?;
     summary.passivity = node.master.passivity;
     summary.passivity_mode = node.config.passivity.mode.name();
     summary.late_ticks = rate.late_ticks;

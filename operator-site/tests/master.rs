@@ -118,6 +118,8 @@ fn reflected_force_ramps_to_zero_when_the_slave_falls_silent() {
 #[test]
 fn master_tick_does_not_allocate() {
     let mut n = node();
+    // The passivity controller on, so its path is counted too.
+    n.config.passivity.mode = teleop_common::passivity::PassivityMode::On;
     let q = DVector::from_element(6, 0.1);
     let qd = DVector::from_element(6, 0.05);
     let s = slave_state(

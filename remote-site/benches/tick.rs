@@ -42,6 +42,53 @@ fn bench(c: &mut Criterion) {
         });
     }
     g.finish();
+
+    // The remote node's tick (command in, controller, state out) with the
+    // passivity layer off and on (no credit from the operator: it acts).
+    let mut g = c.benchmark_group("slave7_node");
+    for mode in [
+        teleop_common::passivity::PassivityMode::Off,
+        teleop_common::passivity::PassivityMode::On,
+    ] {
+        let mut cfg = RemoteConfig {
+            redundancy: remote_site::lockstep::every_objective(),
+            ..Default::default()
+        };
+        cfg.passivity.mode = mode;
+        let mut node = remote_site::node::RemoteNode::new(model.clone(), cfg, &q0).unwrap();
+        let s0 = node.step(0.0, &q0, &DVector::zeros(7), None);
+        let wrenches = [-8.0, 8.0].map(|f| WristWrench {
+            wrench_in_sensor: Wrench::new(Vector3::new(f, f, f), Vector3::zeros()),
+        });
+        let qd = DVector::from_element(7, 0.02);
+        let mut cmd = teleop_common::messages::MasterCommand {
+            seq: 0,
+            time: 0.0,
+            pose: s0.pose,
+            twist: Twist::new(Vector3::new(0.05, 0.0, 0.0), Vector3::zeros()),
+            elbow: None,
+            engaged: true,
+            enabled: true,
+            session: 3,
+            energy_in: 0.0,
+            passivity: true,
+        };
+        let mut k = 0u64;
+        g.bench_function(
+            format!("impedance_node_tick_passivity_{}", mode.name()),
+            |b| {
+                b.iter(|| {
+                    k += 1;
+                    let now = k as f64 * 0.001;
+                    cmd.seq = k;
+                    cmd.time = now;
+                    node.receive(&cmd, now);
+                    black_box(node.step(now, &q0, &qd, Some(&wrenches[(k % 2) as usize])));
+                })
+            },
+        );
+    }
+    g.finish();
 }
 
 criterion_group! {

@@ -118,6 +118,13 @@ struct RunArgs {
     /// request, made when the delay exceeds its threshold), on, off [the config's].
     #[arg(long)]
     passivity: Option<String>,
+    /// Rerun: off, spawn (start a viewer), connect[=URL] (a running viewer,
+    /// default the local one), save=FILE.rrd [off].
+    #[arg(long, default_value = "off")]
+    rerun: String,
+    /// Rerun recording id shared by both sites, so one viewer shows one scene [the prefix].
+    #[arg(long)]
+    recording_id: Option<String>,
 }
 
 fn main() -> Result<()> {
@@ -144,6 +151,7 @@ fn main() -> Result<()> {
                 seed: a.seed,
             };
             delay.validate().map_err(anyhow::Error::msg)?;
+            let recording_id = a.recording_id.clone().unwrap_or_else(|| a.prefix.clone());
             let options = remote_site::run::RunOptions {
                 config,
                 urdf: a.urdf,
@@ -159,6 +167,11 @@ fn main() -> Result<()> {
                 prefix: a.prefix,
                 duration: a.duration,
                 delay,
+                viz: teleop_common::viz::VizSettings {
+                    sink: a.rerun.parse().map_err(anyhow::Error::msg)?,
+                    recording_id,
+                    ..Default::default()
+                },
                 scenario: a.scenario,
                 start: None,
             };

@@ -21,9 +21,9 @@
 use std::sync::Arc;
 
 use nalgebra::{DVector, Rotation3, Vector3, Vector6};
-use teleop_common::passivity::{PassivityMode, PortEnergy};
 use teleop_common::arm_io::WristWrench;
 use teleop_common::messages::{MasterCommand, SlaveInfo, SlaveState};
+use teleop_common::passivity::{PassivityMode, PortEnergy};
 use teleop_common::Model;
 
 use crate::config::{ControllerKind, RemoteConfig};

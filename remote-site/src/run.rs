@@ -40,6 +40,70 @@ pub struct RunOptions {
     pub scenario: Option<PathBuf>,
     /// Start configuration [slave7's home for the shipped slave, else mid-range].
     pub start: Option<DVector<f64>>,
+    /// Rerun logging (off by default).
+    pub viz: teleop_common::viz::VizSettings,
+}
+
+/// Names of the remote site's plots, in [`Sample::scalars`] order.
+const PLOTS: [&str; 13] = [
+    "position_error_mm",
+    "orientation_error_deg",
+    "contact_force_n",
+    "command_age_ms",
+    "late_ticks",
+    "rejected_messages",
+    "holding",
+    "passivity_observed_j",
+    "passivity_energy_in_j",
+    "passivity_energy_out_j",
+    "passivity_yield_mm",
+    "passivity_active",
+    "tool_speed_mm_s",
+];
+
+/// The environment's shapes as boxes for the viewer.
+fn scene_boxes(env: &Environment) -> Vec<teleop_common::viz::SceneBox> {
+    use nalgebra::{Rotation3, UnitQuaternion, Vector3};
+    use teleop_sim::environment::Shape;
+    let quat = |r: &Rotation3<f64>| {
+        let q = UnitQuaternion::from_rotation_matrix(r);
+        [q.w, q.i, q.j, q.k]
+    };
+    env.obstacles
+        .iter()
+        .enumerate()
+        .map(|(k, o)| match &o.shape {
+            Shape::Plane { point, normal } => {
+                let n = Vector3::from(*normal).normalize();
+                let r = Rotation3::rotation_between(&Vector3::x(), &n).unwrap_or_else(|| {
+                    Rotation3::from_axis_angle(&Vector3::z_axis(), std::f64::consts::PI)
+                });
+                let c = Vector3::from(*point) - n * 0.005;
+                teleop_common::viz::SceneBox {
+                    name: format!("wall {k}"),
+                    center: c.into(),
+                    half_size: [0.005, 0.25, 0.25],
+                    rotation: quat(&r),
+                }
+            }
+            Shape::Box {
+                center,
+                half_extents,
+                rpy,
+            } => teleop_common::viz::SceneBox {
+                name: format!("box {k}"),
+                center: *center,
+                half_size: *half_extents,
+                rotation: quat(&Rotation3::from_euler_angles(rpy[0], rpy[1], rpy[2])),
+            },
+            Shape::Sphere { center, radius } => teleop_common::viz::SceneBox {
+                name: format!("sphere {k}"),
+                center: *center,
+                half_size: [*radius; 3],
+                rotation: [1.0, 0.0, 0.0, 0.0],
+            },
+        })
+        .collect()
 }
 
 /// What a run reports.
@@ -66,6 +130,9 @@ pub struct RunSummary {
     /// Largest tool speed over the run (m/s): a jump shows here.
     pub tool_speed_max: f64,
     pub final_tool_position: [f64; 3],
+    /// Rerun: frames posed and samples the logging queue dropped.
+    pub viz_frames: u64,
+    pub viz_dropped: u64,
     /// The slave port's passivity books (task joules) and the mode it ran in.
     pub passivity: teleop_common::passivity::PortEnergy,
     pub passivity_mode: &'static str,
@@ -108,6 +175,21 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
         let tool = arm.tool_pose().translation.vector;
         arm.environment = sc.environment(&tool, arm.settings.tool_radius);
     }
+    let viz = teleop_common::viz::Viz::start(
+        &o.viz,
+        teleop_common::viz::SiteScene {
+            site: "remote".into(),
+            arm: "slave".into(),
+            model: model.clone(),
+            base_scale: 1.0,
+            rgba: [230, 230, 235, 255],
+            scalar_names: PLOTS.to_vec(),
+            arrow_names: vec!["contact_force", "contact_torque"],
+            boxes: scene_boxes(&arm.environment),
+        },
+    )?;
+    let mut sample = teleop_common::viz::Sample::default();
+    let mut rejected_seen = 0u64;
     let session = transport::open(&o.session)?;
     let _presence =
         transport::declare_presence(&session, &format!("{}/presence/remote", o.prefix))?;
@@ -176,8 +258,63 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
         summary.contact_peak_n = summary
             .contact_peak_n
             .max(arm.contact.wrench_at_tool.force.norm());
+        if viz.is_on() {
+            if summary.ticks % 100 == 0 {
+                if let Some(c) = rx.try_counts() {
+                    rejected_seen = c.rejected() + c.other_sender;
+                }
+            }
+            let st = &node.controller.status;
+            sample.sim_time = now;
+            sample.base = Some([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]);
+            for i in 0..model.nv() {
+                sample.q[i] = state.q[i];
+            }
+            let e = &st.pose_error;
+            sample.target = (!s.holding).then(|| {
+                let mut t = teleop_common::viz::pose7(&s.pose);
+                for i in 0..3 {
+                    t[i] += e[i];
+                }
+                t
+            });
+            let f = arm.contact.wrench_at_tool;
+            let origin: [f64; 3] = p.into();
+            sample.arrows[0] = teleop_common::viz::Arrow {
+                origin,
+                vector: (f.force * 0.01).into(),
+                shown: arm.contact.active,
+            };
+            sample.arrows[1] = teleop_common::viz::Arrow {
+                origin,
+                vector: (f.torque * 0.1).into(),
+                shown: arm.contact.active,
+            };
+            let d = &node.passivity_offset;
+            let values = [
+                1e3 * (e[0] * e[0] + e[1] * e[1] + e[2] * e[2]).sqrt(),
+                (e[3] * e[3] + e[4] * e[4] + e[5] * e[5])
+                    .sqrt()
+                    .to_degrees(),
+                f.force.norm(),
+                1e3 * (now - last_fresh).min(1.0),
+                rate.late_ticks as f64,
+                rejected_seen as f64,
+                s.holding as u8 as f64,
+                node.passivity.observed(),
+                node.passivity.energy_in,
+                node.passivity.energy_out,
+                1e3 * (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt(),
+                s.passivity as u8 as f64,
+                1e3 * s.twist.linear.norm(),
+            ];
+            sample.scalars[..values.len()].copy_from_slice(&values);
+            viz.offer(&sample);
+        }
     }
     summary.rejected = rx.counts();
+    summary.viz_dropped = viz.dropped();
+    summary.viz_frames = viz.finish()?;
     summary.late_ticks = rate.late_ticks;
     summary.max_consecutive_late = rate.max_consecutive_late;
     summary.worst_lateness_ms = rate.worst_lateness * 1e3;

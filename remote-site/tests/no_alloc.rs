@@ -52,3 +52,47 @@ fn controller_ticks_do_not_allocate() {
         );
     }
 }
+
+#[test]
+fn remote_node_tick_with_the_passivity_controller_does_not_allocate() {
+    use teleop_common::messages::MasterCommand;
+    let model = default_slave();
+    let q0 = slave_home();
+    let mut cfg = RemoteConfig {
+        redundancy: remote_site::lockstep::every_objective(),
+        ..Default::default()
+    };
+    cfg.passivity.mode = teleop_common::passivity::PassivityMode::On;
+    let mut node = remote_site::node::RemoteNode::new(model.clone(), cfg, &q0).unwrap();
+    let start = node.step(0.0, &q0, &DVector::zeros(7), None);
+    // The contact force flips each tick: half of them draw energy the operator
+    // never put in (E_in stays 0), so the controller must act.
+    let wrenches = [-8.0, 8.0].map(|f| WristWrench {
+        wrench_in_sensor: Wrench::new(Vector3::new(f, f, f), Vector3::zeros()),
+    });
+    let qd = DVector::from_element(7, 0.02);
+    let mut cmd = MasterCommand {
+        seq: 0,
+        time: 0.0,
+        pose: start.pose,
+        twist: Twist::new(Vector3::new(0.05, 0.0, 0.0), Vector3::zeros()),
+        elbow: None,
+        engaged: true,
+        enabled: true,
+        session: 3,
+        energy_in: 0.0,
+        passivity: true,
+    };
+    let info = allocation_counter::measure(|| {
+        for k in 1..10_000u64 {
+            let now = k as f64 * 0.001;
+            cmd.seq = k;
+            cmd.time = now;
+            node.receive(&cmd, now);
+            let w = &wrenches[(k % 2) as usize];
+            std::hint::black_box(node.step(now, &q0, &qd, Some(w)));
+        }
+    });
+    assert!(node.passivity.active_steps > 0, "the controller acted");
+    assert_eq!(info.count_total, 0);
+}

@@ -36,16 +36,20 @@ fn main() {
     let round_trips: &[f64] = if quick {
         &[0.0, 20.0, 100.0, 350.0]
     } else {
-        &[0.0, 10.0, 20.0, 30.0, 40.0, 50.0, 70.0, 100.0, 200.0, 350.0, 700.0]
+        &[
+            0.0, 2.0, 4.0, 6.0, 8.0, 10.0, 20.0, 50.0, 100.0, 200.0, 350.0, 700.0,
+        ]
     };
-    let bound = teleop_tests::colgate_brown_round_trip();
+    let (bound, with_arm) = teleop_tests::colgate_brown_round_trip();
     println!(
-        "Colgate–Brown bound for the plain probe method: b > K (T/2 + d) ⇒ unstable above ≈ {:.0} ms round trip",
-        bound * 1e3
+        "Colgate–Brown bound for the plain probe method, b > K (T/2 + d): unstable above ≈ {:.1} ms round trip \
+         with the handle's own damping ({:.0} ms if the operator's arm damping acted on the handle)",
+        bound * 1e3,
+        with_arm * 1e3
     );
     println!();
-    println!("| round trip | layer | contact peak (N) | late oscillation (N p-p) | created energy (J) | dissipated M/S (J) | tracking rms (mm) | verdict |");
-    println!("|---|---|---|---|---|---|---|---|");
+    println!("| round trip | layer | contact peak (N) | late oscillation (N p-p) | created energy, max (J) | master dissipated (J) | slave yield ticks | tracking rms (mm) | verdict |");
+    println!("|---|---|---|---|---|---|---|---|---|");
     let mut all: Vec<DelayRun> = Vec::new();
     let mut cases: Vec<(f64, PassivityMode, DelaySettings)> = Vec::new();
     for &rt in round_trips {
@@ -78,17 +82,37 @@ fn main() {
             format!("{rt:.0} ms")
         };
         println!(
-            "| {note} | {} | {:.1} | {:.1} | {:+.3} | {:.2} / {:.2} | {:.1} | {} |",
+            "| {note} | {} | {:.1} | {:.1} | {:+.3} | {:.3} | {} | {:.1} | {} |",
             mode.name(),
             r.contact_peak,
             r.late_oscillation,
-            r.created,
+            r.created_max,
             r.dissipated_master,
-            r.dissipated_slave,
+            r.slave_books.active_steps,
             r.tracking_rms * 1e3,
             if r.stable { "stable" } else { "**unstable**" }
         );
         all.push(r);
+    }
+    println!();
+    println!("Free-space tracking (free_motion scenario), layer on: rms |x_m − x_s| in the task frame, which includes the lag of one delay");
+    println!();
+    println!("| round trip | tracking rms, off (mm) | tracking rms, on (mm) |");
+    println!("|---|---|---|");
+    for &rt in &[0.0, 20.0, 100.0, 350.0, 700.0] {
+        let d = DelaySettings {
+            delay_ms: rt / 2.0,
+            ..Default::default()
+        };
+        let off = delay_run("free_motion", PassivityMode::Off, d);
+        let on = delay_run("free_motion", PassivityMode::On, d);
+        println!(
+            "| {rt:.0} ms | {:.1} | {:.1} |",
+            off.tracking_rms * 1e3,
+            on.tracking_rms * 1e3
+        );
+        all.push(off);
+        all.push(on);
     }
     if let Some(path) = json {
         std::fs::write(&path, serde_json::to_string_pretty(&all).unwrap()).unwrap();

@@ -517,7 +517,9 @@ fn peak_to_peak(series: &[(f64, f64)], t0: f64, t1: f64) -> f64 {
     let (lo, hi) = series
         .iter()
         .filter(|(t, _)| *t >= t0 && *t < t1)
-        .fold((f64::MAX, f64::MIN), |(lo, hi), (_, f)| (lo.min(*f), hi.max(*f)));
+        .fold((f64::MAX, f64::MIN), |(lo, hi), (_, f)| {
+            (lo.min(*f), hi.max(*f))
+        });
     if hi >= lo {
         hi - lo
     } else {
@@ -535,7 +537,11 @@ pub const CREATED_LIMIT: f64 = 0.01;
 
 /// The wall scenario (or another) with the shipped pair, the given delay in
 /// both directions and both sites' passivity mode.
-pub fn delay_run(name: &str, mode: teleop_common::passivity::PassivityMode, delay: DelaySettings) -> DelayRun {
+pub fn delay_run(
+    name: &str,
+    mode: teleop_common::passivity::PassivityMode,
+    delay: DelaySettings,
+) -> DelayRun {
     let mut setup = Setup::default_pair();
     setup.delay = delay;
     setup.operator.passivity.mode = mode;
@@ -575,11 +581,15 @@ pub fn delay_run(name: &str, mode: teleop_common::passivity::PassivityMode, dela
 }
 
 /// The round-trip delay (s) above which the plain probe method is expected
-/// to go unstable against the wall scenario's wall (Colgate–Brown, a
+/// to go unstable against the wall scenario's wall (Colgate–Brown: a
 /// sampled and delayed spring K felt at the handle needs damping
-/// b > K (T/2 + d)): K = σ s (K_ps ∥ K_wall), b = the operator's arm damping +
-/// the handle's damping + K_vm, T the control period.
-pub fn colgate_brown_round_trip() -> f64 {
+/// b > K (T/2 + d)), returned with the bound the operator's arm damping
+/// would give if it acted on the handle directly. K = σ s (K_ps ∥ K_wall);
+/// b = the handle's damping D_h + K_vm: the operator's arm damping B_a acts
+/// on the hand, which holds the handle through the grip spring, and at the
+/// bounce frequency (≈ 5 Hz) that spring passes little of it — the sweep
+/// agrees with the handle-only bound, not with the one that counts B_a.
+pub fn colgate_brown_round_trip() -> (f64, f64) {
     let setup = Setup::default_pair();
     let sc = scenario("wall");
     let k_wall = sc.walls[0].stiffness;
@@ -591,6 +601,7 @@ pub fn colgate_brown_round_trip() -> f64 {
         * m.position_scale
         * m.position_scale
         * setup.remote.impedance.damping[0];
-    let b = sc.hand.arm_damping + setup.operator.master.handle_damping[0] + k_vm;
-    b / k - setup.operator.period.0 / 2.0
+    let b = setup.operator.master.handle_damping[0] + k_vm;
+    let half = setup.operator.period.0 / 2.0;
+    (b / k - half, (b + sc.hand.arm_damping) / k - half)
 }

@@ -43,12 +43,16 @@ fn assert_passive_and_bounded(r: &DelayRun) {
 
 #[test]
 fn without_the_layer_a_delayed_wall_goes_unstable_and_the_channel_creates_energy() {
-    let bound = teleop_tests::colgate_brown_round_trip();
+    let (bound, _) = teleop_tests::colgate_brown_round_trip();
     println!("Colgate–Brown round-trip bound {:.1} ms", bound * 1e3);
-    let undelayed = delay_run("wall", PassivityMode::Off, delayed(0.0));
-    println!("{}", serde_json::to_string(&undelayed).unwrap());
-    assert!(undelayed.stable, "the undelayed wall is stable");
-    for rt in [100.0, 350.0] {
+    for rt in [0.0, 4.0] {
+        let r = delay_run("wall", PassivityMode::Off, delayed(rt));
+        println!("{}", serde_json::to_string(&r).unwrap());
+        assert!(r.stable, "{rt} ms, below the bound, is stable");
+    }
+    // The sweep finds the threshold between 4 and 8 ms; the bound says 3.5 ms.
+    assert!((0.002..0.008).contains(&bound), "{bound}");
+    for rt in [8.0, 20.0, 100.0, 350.0, 700.0] {
         let r = delay_run("wall", PassivityMode::Off, delayed(rt));
         println!("{}", serde_json::to_string(&r).unwrap());
         assert!(!r.stable, "{rt} ms without the layer should oscillate");
@@ -84,7 +88,10 @@ fn auto_mode_leaves_an_undelayed_run_alone_and_acts_under_delay() {
     let plain = delay_run("wall", PassivityMode::Off, delayed(0.0));
     let auto = delay_run("wall", PassivityMode::Auto, delayed(0.0));
     assert_eq!(auto.dissipated_master + auto.dissipated_slave, 0.0);
-    assert_eq!(plain.contact_peak, auto.contact_peak, "bit for bit the same run");
+    assert_eq!(
+        plain.contact_peak, auto.contact_peak,
+        "bit for bit the same run"
+    );
     let delayed_auto = delay_run("wall", PassivityMode::Auto, delayed(100.0));
     assert!(delayed_auto.dissipated_master + delayed_auto.dissipated_slave > 0.0);
     assert_passive_and_bounded(&delayed_auto);

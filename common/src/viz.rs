@@ -1,0 +1,543 @@
+//! Rerun logging of a site's arm and numbers, off the control thread
+//! (feature `viz`).
+//!
+//! - The control loop hands a fixed-size [`Sample`] to a bounded queue with
+//!   `try_send` each tick ([`Viz::offer`]): no allocation, no waiting; a
+//!   full queue drops the sample (counted).
+//! - A logging thread owns the Rerun stream: it poses the arm from our own
+//!   forward kinematics at `pose_rate_hz` (default 60) and logs the plots at
+//!   `plot_rate_hz` (default 200), on two timelines: `sim_time` (the
+//!   site's clock) and `wall_time`.
+//! - Entity paths mirror site and kinematic tree:
+//!   `<site>/<arm>/<base link>/<link 1>/…/<link n>` carry the joint
+//!   transforms (parent from child, temporal), each link's visuals sit
+//!   below with static transforms; `<site>/plots/<name>` the scalars,
+//!   `<site>/arrows/<name>` the wrenches, `<site>/target` the target axes.
+//! - Both sites log into one recording when they use the same recording id:
+//!   one viewer shows one scene.
+
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::mpsc::{sync_channel, Receiver, SyncSender, TrySendError};
+use std::sync::Arc;
+
+use nalgebra::{DVector, IsometryMatrix3, UnitQuaternion, Vector3};
+use rerun::{RecordingStream, RecordingStreamBuilder};
+
+use crate::kinematics::forward_kinematics;
+use crate::model::Geometry;
+use crate::{Data, Model};
+
+/// Most joints an arm drawn here may have.
+pub const MAX_DOF: usize = 12;
+/// Most plotted scalars per site.
+pub const MAX_SCALARS: usize = 24;
+/// Most arrows per site.
+pub const MAX_ARROWS: usize = 4;
+
+/// Where the recording goes (`--rerun`).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum Sink {
+    Off,
+    /// A viewer's gRPC endpoint; None: the local viewer.
+    Connect(Option<String>),
+    /// Start a viewer (needs `rerun` on PATH).
+    Spawn,
+    /// An .rrd file.
+    Save(PathBuf),
+}
+
+impl std::str::FromStr for Sink {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "off" => Ok(Self::Off),
+            "spawn" => Ok(Self::Spawn),
+            "connect" => Ok(Self::Connect(None)),
+            _ => {
+                if let Some(url) = s.strip_prefix("connect=") {
+                    Ok(Self::Connect(Some(url.to_string())))
+                } else if let Some(file) = s.strip_prefix("save=") {
+                    if file.is_empty() {
+                        Err("--rerun save=FILE.rrd: the file name is missing".into())
+                    } else {
+                        Ok(Self::Save(PathBuf::from(file)))
+                    }
+                } else {
+                    Err(format!(
+                        "--rerun {s:?}: one of off, spawn, connect, connect=URL (e.g. rerun+http://127.0.0.1:9876/proxy), save=FILE.rrd"
+                    ))
+                }
+            }
+        }
+    }
+}
+
+/// What to log and how often.
+#[derive(Clone, Debug)]
+pub struct VizSettings {
+    pub sink: Sink,
+    /// Shared by both sites so they land in one recording.
+    pub recording_id: String,
+    pub pose_rate_hz: f64,
+    pub plot_rate_hz: f64,
+    /// Queue length between the control thread and the logger (samples).
+    pub queue: usize,
+}
+
+impl Default for VizSettings {
+    fn default() -> Self {
+        Self {
+            sink: Sink::Off,
+            recording_id: "teleop".into(),
+            pose_rate_hz: 60.0,
+            plot_rate_hz: 200.0,
+            queue: 256,
+        }
+    }
+}
+
+/// An arrow in the world frame (origin, vector), drawn when `shown`.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Arrow {
+    pub origin: [f64; 3],
+    pub vector: [f64; 3],
+    pub shown: bool,
+}
+
+/// One tick's worth of what a site shows (fixed size: crosses the queue without allocating).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Sample {
+    pub sim_time: f64,
+    pub q: [f64; MAX_DOF],
+    /// World from the arm's base (position, quaternion w x y z), scaled by
+    /// [`SiteScene::base_scale`]; None: identity. The master's moves when
+    /// the clutch re-indexes the map.
+    pub base: Option<[f64; 7]>,
+    /// Target pose in the world frame (position, quaternion w x y z), if any.
+    pub target: Option<[f64; 7]>,
+    pub arrows: [Arrow; MAX_ARROWS],
+    pub scalars: [f64; MAX_SCALARS],
+}
+
+impl Default for Sample {
+    fn default() -> Self {
+        Self {
+            sim_time: 0.0,
+            q: [0.0; MAX_DOF],
+            base: None,
+            target: None,
+            arrows: [Arrow::default(); MAX_ARROWS],
+            scalars: [f64::NAN; MAX_SCALARS],
+        }
+    }
+}
+
+/// Packs a pose for [`Sample::target`].
+pub fn pose7(p: &IsometryMatrix3<f64>) -> [f64; 7] {
+    let q = UnitQuaternion::from_rotation_matrix(&p.rotation);
+    let t = p.translation.vector;
+    [t.x, t.y, t.z, q.w, q.i, q.j, q.k]
+}
+
+/// A box (a wall, an obstacle) in the world frame.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SceneBox {
+    pub name: String,
+    pub center: [f64; 3],
+    pub half_size: [f64; 3],
+    /// Rotation of the box (world from box), as a quaternion w x y z.
+    pub rotation: [f64; 4],
+}
+
+/// One site's scene: its arm, where it stands, what it plots.
+#[derive(Clone, Debug)]
+pub struct SiteScene {
+    /// `remote` or `operator`.
+    pub site: String,
+    /// `slave` or `master`.
+    pub arm: String,
+    pub model: Arc<Model>,
+    /// Uniform scale of the arm's drawing (the master drawn through the
+    /// map: its position scale s); the placement comes with each sample.
+    pub base_scale: f64,
+    pub rgba: [u8; 4],
+    pub scalar_names: Vec<&'static str>,
+    pub arrow_names: Vec<&'static str>,
+    pub boxes: Vec<SceneBox>,
+}
+
+/// The control thread's end: a bounded queue to the logger thread.
+#[derive(Debug)]
+pub struct Viz {
+    tx: Option<SyncSender<Sample>>,
+    dropped: Arc<AtomicU64>,
+    thread: Option<std::thread::JoinHandle<Result<u64, String>>>,
+}
+
+impl Viz {
+    /// A handle that logs nothing.
+    pub fn off() -> Self {
+        Self {
+            tx: None,
+            dropped: Arc::new(AtomicU64::new(0)),
+            thread: None,
+        }
+    }
+
+    /// Opens the sink and starts the logging thread (Off: [`Viz::off`]).
+    pub fn start(settings: &VizSettings, scene: SiteScene) -> anyhow::Result<Self> {
+        if settings.sink == Sink::Off {
+            return Ok(Self::off());
+        }
+        anyhow::ensure!(
+            scene.model.nv() <= MAX_DOF,
+            "{} has {} joints; the viewer draws at most {MAX_DOF}",
+            scene.model.name,
+            scene.model.nv()
+        );
+        let builder =
+            RecordingStreamBuilder::new("teleop").recording_id(settings.recording_id.clone());
+        let rec = match &settings.sink {
+            Sink::Off => unreachable!(),
+            Sink::Save(p) => builder
+                .save(p)
+                .map_err(|e| anyhow::anyhow!("rerun: writing {p:?}: {e}"))?,
+            Sink::Spawn => builder
+                .spawn()
+                .map_err(|e| anyhow::anyhow!("rerun: starting a viewer (is `rerun` on PATH? pip install rerun-sdk==0.36.3): {e}"))?,
+            Sink::Connect(None) => builder
+                .connect_grpc()
+                .map_err(|e| anyhow::anyhow!("rerun: connecting to the local viewer: {e}"))?,
+            Sink::Connect(Some(url)) => builder
+                .connect_grpc_opts(url.clone())
+                .map_err(|e| anyhow::anyhow!("rerun: connecting to {url}: {e}"))?,
+        };
+        let (tx, rx) = sync_channel(settings.queue.max(1));
+        let dropped = Arc::new(AtomicU64::new(0));
+        let s = settings.clone();
+        let thread = std::thread::Builder::new()
+            .name(format!("rerun-{}", scene.site))
+            .spawn(move || logger(rec, scene, s, rx))?;
+        Ok(Self {
+            tx: Some(tx),
+            dropped,
+            thread: Some(thread),
+        })
+    }
+
+    /// Hands a sample to the logger without waiting or allocating; false
+    /// (and counted) when the queue is full.
+    pub fn offer(&self, sample: &Sample) -> bool {
+        let Some(tx) = &self.tx else { return true };
+        match tx.try_send(*sample) {
+            Ok(()) => true,
+            Err(TrySendError::Full(_)) | Err(TrySendError::Disconnected(_)) => {
+                self.dropped.fetch_add(1, Ordering::Relaxed);
+                false
+            }
+        }
+    }
+
+    pub fn is_on(&self) -> bool {
+        self.tx.is_some()
+    }
+
+    /// Samples the queue refused so far.
+    pub fn dropped(&self) -> u64 {
+        self.dropped.load(Ordering::Relaxed)
+    }
+
+    /// Stops the logger, flushes the sink; returns the number of frames posed.
+    pub fn finish(mut self) -> anyhow::Result<u64> {
+        drop(self.tx.take());
+        match self.thread.take() {
+            Some(t) => t
+                .join()
+                .map_err(|_| anyhow::anyhow!("rerun logger panicked"))?
+                .map_err(anyhow::Error::msg),
+            None => Ok(0),
+        }
+    }
+}
+
+fn translation(v: &Vector3<f64>) -> [f32; 3] {
+    [v.x as f32, v.y as f32, v.z as f32]
+}
+
+fn quaternion(r: &nalgebra::Rotation3<f64>) -> rerun::Quaternion {
+    let q = UnitQuaternion::from_rotation_matrix(r);
+    rerun::Quaternion::from_xyzw([q.i as f32, q.j as f32, q.k as f32, q.w as f32])
+}
+
+fn transform(p: &IsometryMatrix3<f64>) -> rerun::Transform3D {
+    rerun::Transform3D::from_translation_rotation(
+        translation(&p.translation.vector),
+        quaternion(&p.rotation),
+    )
+}
+
+/// Entity paths of the base and of every body, nested along the chain.
+pub fn body_paths(model: &Model, root: &str) -> (String, Vec<String>) {
+    let base = format!("{root}/{}", model.base_link);
+    let mut out = Vec::with_capacity(model.nv());
+    let mut parent = base.clone();
+    for j in &model.joints {
+        let p = format!("{parent}/{}", j.child_link);
+        out.push(p.clone());
+        parent = p;
+    }
+    (base, out)
+}
+
+fn log_static_arm(rec: &RecordingStream, scene: &SiteScene, root: &str) -> anyhow::Result<()> {
+    let model = &scene.model;
+    let (base, bodies) = body_paths(model, root);
+    for (k, v) in model.visuals.iter().enumerate() {
+        let frame = &model.frames[v.frame];
+        let (parent, body_from_frame) = match frame.body {
+            Some(b) => (&bodies[b], frame.body_from_frame),
+            None => (&base, frame.body_from_frame),
+        };
+        let path = format!("{parent}/visual_{k}_{}", frame.name);
+        let placement = body_from_frame * v.frame_from_visual;
+        let rgba = v
+            .rgba
+            .map(|c| {
+                [
+                    (c[0] * 255.0) as u8,
+                    (c[1] * 255.0) as u8,
+                    (c[2] * 255.0) as u8,
+                    (c[3] * 255.0) as u8,
+                ]
+            })
+            .unwrap_or(scene.rgba);
+        let color = rerun::Color::from_unmultiplied_rgba(rgba[0], rgba[1], rgba[2], rgba[3]);
+        rec.log_static(path.as_str(), &transform(&placement))?;
+        match &v.geometry {
+            Geometry::Box { size } => rec.log_static(
+                path.as_str(),
+                &rerun::Boxes3D::from_sizes([translation(size)])
+                    .with_colors([color])
+                    .with_fill_mode(rerun::FillMode::Solid),
+            )?,
+            Geometry::Cylinder { radius, length } => rec.log_static(
+                path.as_str(),
+                &rerun::Cylinders3D::from_lengths_and_radii([*length as f32], [*radius as f32])
+                    .with_colors([color])
+                    .with_fill_mode(rerun::FillMode::Solid),
+            )?,
+            Geometry::Capsule { radius, length } => rec.log_static(
+                path.as_str(),
+                &rerun::Capsules3D::from_lengths_and_radii([*length as f32], [*radius as f32])
+                    .with_translations([[0.0, 0.0, -(*length as f32) / 2.0]])
+                    .with_colors([color]),
+            )?,
+            Geometry::Sphere { radius } => rec.log_static(
+                path.as_str(),
+                &rerun::Ellipsoids3D::from_radii([*radius as f32])
+                    .with_colors([color])
+                    .with_fill_mode(rerun::FillMode::Solid),
+            )?,
+            Geometry::Mesh {
+                path: mesh,
+                resolved,
+                ..
+            } => match resolved {
+                Some(file) => match rerun::Asset3D::from_file_path(file) {
+                    Ok(asset) => rec.log_static(path.as_str(), &asset)?,
+                    Err(e) => eprintln!("rerun: mesh {file:?} of {}: {e}", frame.name),
+                },
+                None => eprintln!(
+                    "rerun: mesh {mesh:?} of {} not found; link drawn without it",
+                    frame.name
+                ),
+            },
+        }
+    }
+    Ok(())
+}
+
+fn log_static_scene(rec: &RecordingStream, scene: &SiteScene) -> anyhow::Result<()> {
+    for b in &scene.boxes {
+        let r = b.rotation;
+        rec.log_static(
+            format!("{}/environment/{}", scene.site, b.name.replace(' ', "_")),
+            &rerun::Boxes3D::from_centers_and_half_sizes(
+                [[b.center[0] as f32, b.center[1] as f32, b.center[2] as f32]],
+                [[
+                    b.half_size[0] as f32,
+                    b.half_size[1] as f32,
+                    b.half_size[2] as f32,
+                ]],
+            )
+            .with_quaternions([rerun::Quaternion::from_xyzw([
+                r[1] as f32,
+                r[2] as f32,
+                r[3] as f32,
+                r[0] as f32,
+            ])])
+            .with_colors([rerun::Color::from_unmultiplied_rgba(160, 160, 170, 120)])
+            .with_fill_mode(rerun::FillMode::Solid)
+            .with_labels([b.name.as_str()]),
+        )?;
+    }
+    for name in &scene.scalar_names {
+        rec.log_static(
+            format!("{}/plots/{name}", scene.site),
+            &rerun::SeriesLines::new().with_names([*name]),
+        )?;
+    }
+    Ok(())
+}
+
+/// The layout both sites send: the 3-D scene on the left, each site's plots on the right.
+fn send_blueprint(rec: &RecordingStream) -> anyhow::Result<()> {
+    use rerun::blueprint::{
+        Blueprint, BlueprintActivation, Horizontal, Spatial3DView, TimeSeriesView, Vertical,
+    };
+    Blueprint::new(Horizontal::new([
+        Spatial3DView::new("both arms").with_origin("/").into(),
+        Vertical::new([
+            TimeSeriesView::new("remote site")
+                .with_origin("remote/plots")
+                .into(),
+            TimeSeriesView::new("operator site")
+                .with_origin("operator/plots")
+                .into(),
+        ])
+        .into(),
+    ]))
+    .send(
+        rec,
+        BlueprintActivation {
+            make_active: true,
+            make_default: true,
+        },
+    )?;
+    Ok(())
+}
+
+fn logger(
+    rec: RecordingStream,
+    scene: SiteScene,
+    settings: VizSettings,
+    rx: Receiver<Sample>,
+) -> Result<u64, String> {
+    let run = || -> anyhow::Result<u64> {
+        let root = format!("{}/{}", scene.site, scene.arm);
+        rec.log_static("/", &rerun::ViewCoordinates::RIGHT_HAND_Z_UP())?;
+        send_blueprint(&rec)?;
+        log_static_arm(&rec, &scene, &root)?;
+        log_static_scene(&rec, &scene)?;
+        let model = scene.model.clone();
+        let (base_path, bodies) = body_paths(&model, &root);
+        let scale = scene.base_scale as f32;
+        let mut data = Data::new(&model);
+        let mut q = DVector::zeros(model.nv());
+        let (mut next_pose, mut next_plot) = (f64::NEG_INFINITY, f64::NEG_INFINITY);
+        let mut frames = 0u64;
+        while let Ok(s) = rx.recv() {
+            let pose_due = s.sim_time >= next_pose;
+            let plot_due = s.sim_time >= next_plot;
+            if !(pose_due || plot_due) {
+                continue;
+            }
+            rec.set_duration_secs("sim_time", s.sim_time);
+            rec.set_timestamp_secs_since_epoch(
+                "wall_time",
+                std::time::SystemTime::now()
+                    .duration_since(std::time::UNIX_EPOCH)
+                    .map(|d| d.as_secs_f64())
+                    .unwrap_or(0.0),
+            );
+            if plot_due {
+                next_plot = s.sim_time + 1.0 / settings.plot_rate_hz;
+                for (k, name) in scene.scalar_names.iter().enumerate() {
+                    let v = s.scalars[k];
+                    if v.is_finite() {
+                        rec.log(
+                            format!("{}/plots/{name}", scene.site),
+                            &rerun::Scalars::single(v),
+                        )?;
+                    }
+                }
+            }
+            if pose_due {
+                next_pose = s.sim_time + 1.0 / settings.pose_rate_hz;
+                frames += 1;
+                for i in 0..model.nv() {
+                    q[i] = s.q[i];
+                }
+                forward_kinematics(&model, &mut data, &q);
+                let b = s.base.unwrap_or([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]);
+                rec.log(
+                    base_path.as_str(),
+                    &rerun::Transform3D::from_translation_rotation_scale(
+                        [b[0] as f32, b[1] as f32, b[2] as f32],
+                        rerun::Quaternion::from_xyzw([
+                            b[4] as f32,
+                            b[5] as f32,
+                            b[6] as f32,
+                            b[3] as f32,
+                        ]),
+                        [scale, scale, scale],
+                    ),
+                )?;
+                for (i, path) in bodies.iter().enumerate() {
+                    let parent_from_body = if i == 0 {
+                        data.base_from_body[0]
+                    } else {
+                        data.base_from_body[i - 1].inverse() * data.base_from_body[i]
+                    };
+                    rec.log(path.as_str(), &transform(&parent_from_body))?;
+                }
+                if let Some(t) = s.target {
+                    rec.log(
+                        format!("{}/target", scene.site),
+                        &rerun::Transform3D::from_translation_rotation(
+                            [t[0] as f32, t[1] as f32, t[2] as f32],
+                            rerun::Quaternion::from_xyzw([
+                                t[4] as f32,
+                                t[5] as f32,
+                                t[6] as f32,
+                                t[3] as f32,
+                            ]),
+                        ),
+                    )?;
+                    rec.log(
+                        format!("{}/target", scene.site),
+                        &rerun::TransformAxes3D::new(0.08),
+                    )?;
+                }
+                for (k, name) in scene.arrow_names.iter().enumerate() {
+                    let a = s.arrows[k];
+                    let path = format!("{}/arrows/{name}", scene.site);
+                    if a.shown {
+                        rec.log(
+                            path,
+                            &rerun::Arrows3D::from_vectors([[
+                                a.vector[0] as f32,
+                                a.vector[1] as f32,
+                                a.vector[2] as f32,
+                            ]])
+                            .with_origins([[
+                                a.origin[0] as f32,
+                                a.origin[1] as f32,
+                                a.origin[2] as f32,
+                            ]])
+                            .with_labels([*name]),
+                        )?;
+                    } else {
+                        rec.log(path, &rerun::Clear::flat())?;
+                    }
+                }
+            }
+        }
+        rec.flush_blocking()
+            .map_err(|e| anyhow::anyhow!("rerun: flushing: {e}"))?;
+        Ok(frames)
+    };
+    run().map_err(|e| e.to_string())
+}

@@ -1,0 +1,334 @@
+//! Rerun recordings read back with Rerun's own decoder: both arms' link
+//! entities with transforms at the logging rate, the wrench arrows, the
+//! plots, and the recorded slave tip pose equal to the simulated one.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use nalgebra::{IsometryMatrix3, Quaternion, Translation3, UnitQuaternion};
+use re_chunk::Chunk;
+use re_log_types::LogMsg;
+
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn bin(name: &str) -> PathBuf {
+    let exe = std::env::current_exe().unwrap();
+    exe.parent().unwrap().parent().unwrap().join(name)
+}
+
+/// What one entity carries over a recording (temporal rows on `sim_time`).
+#[derive(Debug, Default)]
+struct Entity {
+    /// (sim time ns, translation, quaternion xyzw) of each Transform3D row.
+    transforms: Vec<(i64, [f32; 3], [f32; 4])>,
+    static_transform: Option<([f32; 3], [f32; 4])>,
+    scalars: usize,
+    arrows: usize,
+    boxes: usize,
+}
+
+fn component(chunk: &Chunk, name: &str) -> Option<re_chunk::ComponentIdentifier> {
+    chunk
+        .component_descriptors()
+        .find(|d| d.component.as_str() == name)
+        .map(|d| d.component)
+}
+
+/// Decodes every file (one recording) into per-entity contents.
+fn read(files: &[PathBuf]) -> (BTreeMap<String, Entity>, std::collections::BTreeSet<String>) {
+    let mut out: BTreeMap<String, Entity> = BTreeMap::new();
+    let mut recordings = std::collections::BTreeSet::new();
+    for f in files {
+        let reader = std::io::BufReader::new(std::fs::File::open(f).unwrap());
+        let decoder = re_log_encoding::DecoderApp::decode_eager(reader)
+            .unwrap_or_else(|e| panic!("{f:?} is not an .rrd: {e}"));
+        for msg in decoder {
+            let msg = msg.unwrap_or_else(|e| panic!("decoding {f:?}: {e}"));
+            let LogMsg::ArrowMsg(store, arrow) = msg else {
+                continue;
+            };
+            if store.kind() != re_log_types::StoreKind::Recording {
+                continue;
+            }
+            recordings.insert(store.recording_id().to_string());
+            let chunk = Chunk::from_arrow_msg(&arrow).unwrap();
+            let path = chunk.entity_path().to_string();
+            let e = out
+                .entry(path.trim_start_matches('/').to_string())
+                .or_default();
+            let times: Vec<i64> = chunk
+                .timelines()
+                .get(&re_log_types::TimelineName::from_static_str("sim_time"))
+                .map(|c| c.times_raw().to_vec())
+                .unwrap_or_default();
+            if let (Some(t), Some(q)) = (
+                component(&chunk, "Transform3D:translation"),
+                component(&chunk, "Transform3D:quaternion"),
+            ) {
+                let ts: Vec<_> = chunk.iter_slices::<[f32; 3]>(t).collect();
+                let qs: Vec<_> = chunk.iter_slices::<[f32; 4]>(q).collect();
+                for (k, (t, q)) in ts.iter().zip(&qs).enumerate() {
+                    if let (Some(t), Some(q)) = (t.first(), q.first()) {
+                        match times.get(k) {
+                            Some(time) => e.transforms.push((*time, *t, *q)),
+                            None => e.static_transform = Some((*t, *q)),
+                        }
+                    }
+                }
+            }
+            if let Some(s) = component(&chunk, "Scalars:scalars") {
+                e.scalars += chunk
+                    .iter_slices::<f64>(s)
+                    .filter(|v| !v.is_empty())
+                    .count();
+            }
+            if let Some(v) = component(&chunk, "Arrows3D:vectors") {
+                e.arrows += chunk
+                    .iter_slices::<[f32; 3]>(v)
+                    .filter(|v| !v.is_empty())
+                    .count();
+            }
+            if component(&chunk, "Boxes3D:half_sizes").is_some() {
+                e.boxes += 1;
+            }
+        }
+    }
+    for e in out.values_mut() {
+        e.transforms.sort_by_key(|t| t.0);
+    }
+    (out, recordings)
+}
+
+fn iso(t: &[f32; 3], q: &[f32; 4]) -> IsometryMatrix3<f64> {
+    let q = UnitQuaternion::from_quaternion(Quaternion::new(
+        q[3] as f64,
+        q[0] as f64,
+        q[1] as f64,
+        q[2] as f64,
+    ));
+    IsometryMatrix3::from_parts(
+        Translation3::new(t[0] as f64, t[1] as f64, t[2] as f64),
+        q.to_rotation_matrix(),
+    )
+}
+
+/// Checks one recording of both sites; `duration` the run's length (s),
+/// `final_tool` the simulated tool position at the end (remote summary).
+fn check(entities: &BTreeMap<String, Entity>, duration: f64, final_tool: [f64; 3]) {
+    let slave = teleop_tests::load("robots/slave7.urdf");
+    let master = teleop_tests::load("robots/master6.urdf");
+    for (model, root) in [(&slave, "remote/slave"), (&master, "operator/master")] {
+        let (base, bodies) = teleop_common::viz::body_paths(model, root);
+        for p in std::iter::once(&base).chain(&bodies) {
+            let e = entities.get(p).unwrap_or_else(|| {
+                panic!(
+                    "{p} missing; have {:?}",
+                    entities.keys().collect::<Vec<_>>()
+                )
+            });
+            // 60 Hz poses: at least 80 % of 60 per second of the run (startup and the link take some).
+            let want = (0.8 * 60.0 * duration) as usize;
+            assert!(
+                e.transforms.len() >= want,
+                "{p}: {} transforms, want ≥ {want}",
+                e.transforms.len()
+            );
+            let span = (e.transforms.last().unwrap().0 - e.transforms[0].0) as f64 * 1e-9;
+            let rate = (e.transforms.len() - 1) as f64 / span;
+            assert!((50.0..=66.0).contains(&rate), "{p}: {rate:.1} Hz");
+        }
+        let visuals = entities
+            .iter()
+            .filter(|(k, v)| {
+                k.starts_with(root) && k.contains("/visual_") && v.static_transform.is_some()
+            })
+            .count();
+        assert_eq!(visuals, model.visuals.len(), "{root}: every visual placed");
+    }
+    // The slave's tip from the recorded chain at the last frame = the simulated tool.
+    let (base, bodies) = teleop_common::viz::body_paths(&slave, "remote/slave");
+    let last = |p: &str| {
+        let (_, t, q) = entities[p].transforms.last().unwrap();
+        iso(t, q)
+    };
+    let mut world_from_tip = last(&base);
+    for b in &bodies {
+        world_from_tip *= last(b);
+    }
+    world_from_tip *= slave.body_from_tip;
+    let err = (world_from_tip.translation.vector - nalgebra::Vector3::from(final_tool)).norm();
+    assert!(
+        err < 2e-3,
+        "recorded tip {} vs simulated {final_tool:?}: {err} m",
+        world_from_tip.translation.vector
+    );
+    for p in [
+        "remote/plots/contact_force_n",
+        "remote/plots/passivity_observed_j",
+        "operator/plots/felt_force_n",
+        "operator/plots/round_trip_ms",
+    ] {
+        let n = entities.get(p).map_or(0, |e| e.scalars);
+        assert!(n as f64 > 100.0 * duration, "{p}: {n} points");
+    }
+    let arrows = entities
+        .get("remote/arrows/contact_force")
+        .map_or(0, |e| e.arrows);
+    assert!(arrows > 10, "contact arrows: {arrows}");
+    let reflected = entities
+        .get("operator/arrows/reflected_force")
+        .map_or(0, |e| e.arrows);
+    assert!(reflected > 10, "reflected-force arrows: {reflected}");
+    assert!(
+        entities
+            .iter()
+            .any(|(k, e)| k.starts_with("remote/environment/") && e.boxes > 0),
+        "the wall"
+    );
+}
+
+fn json(p: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
+}
+
+#[test]
+fn the_demo_leaves_one_recording_of_both_arms_with_arrows_plots_and_the_true_tip_pose() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let repo = teleop_tests::repo();
+    let dir = std::env::temp_dir().join(format!("teleop-rrd-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let summary = dir.join("summary.json");
+    let out = Command::new(bin("operator-site"))
+        .current_dir(&repo)
+        .args([
+            "demo",
+            "--scenario",
+            "config/scenarios/wall.toml",
+            "--rerun",
+        ])
+        .arg(format!("save={}", dir.join("run.rrd").display()))
+        .arg("--summary")
+        .arg(&summary)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        stdout.contains("rerun "),
+        "the demo says how to open it:\n{stdout}"
+    );
+    let s = json(&summary);
+    let files = [dir.join("run-operator.rrd"), dir.join("run-remote.rrd")];
+    let (entities, recordings) = read(&files);
+    assert_eq!(recordings.len(), 1, "one recording id: {recordings:?}");
+    let final_tool: Vec<f64> = s["remote"]["final_tool_position"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    check(
+        &entities,
+        6.5,
+        [final_tool[0], final_tool[1], final_tool[2]],
+    );
+    assert_eq!(s["operator"]["viz_dropped"], 0);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn both_sites_as_processes_stream_into_one_headless_receiver() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let Ok(probe) = Command::new("rerun").arg("--version").output() else {
+        println!(
+            "skipped: no `rerun` CLI on PATH (pip install rerun-sdk==0.36.3; .ci/run installs it)"
+        );
+        return;
+    };
+    assert!(probe.status.success());
+    let repo = teleop_tests::repo();
+    let dir = std::env::temp_dir().join(format!("teleop-rrd-live-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let port = teleop_common::transport::free_port().unwrap();
+    let file = dir.join("live.rrd");
+    let mut receiver = Command::new("rerun")
+        .args(["--port", &port.to_string(), "--bind", "127.0.0.1", "--save"])
+        .arg(&file)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    // The receiver is up when its port accepts.
+    let t0 = std::time::Instant::now();
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(t0.elapsed().as_secs() < 20, "rerun receiver did not start");
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
+    let url = format!("connect=rerun+http://127.0.0.1:{port}/proxy");
+    let zport = teleop_common::transport::free_port().unwrap();
+    let endpoint = format!("tcp/127.0.0.1:{zport}");
+    let prefix = format!("teleop/rrd-{}", std::process::id());
+    let rs = dir.join("remote.json");
+    let mut remote = Command::new(bin("remote-site"))
+        .current_dir(&repo)
+        .args([
+            "run",
+            "--listen",
+            &endpoint,
+            "--duration",
+            "5",
+            "--prefix",
+            &prefix,
+        ])
+        .args(["--scenario", "config/scenarios/wall.toml", "--rerun", &url])
+        .args(["--recording-id", "live-test", "--summary"])
+        .arg(&rs)
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let operator = Command::new(bin("operator-site"))
+        .current_dir(&repo)
+        .args([
+            "run",
+            "--connect",
+            &endpoint,
+            "--duration",
+            "3.5",
+            "--prefix",
+            &prefix,
+        ])
+        .args(["--scenario", "config/scenarios/wall.toml", "--rerun", &url])
+        .args(["--recording-id", "live-test"])
+        .output()
+        .unwrap();
+    let remote_status = remote.wait().unwrap();
+    std::thread::sleep(std::time::Duration::from_secs(2));
+    let _ = receiver.kill();
+    let _ = receiver.wait();
+    assert!(
+        operator.status.success(),
+        "{}",
+        String::from_utf8_lossy(&operator.stderr)
+    );
+    assert!(remote_status.success());
+    let (entities, recordings) = read(&[file]);
+    assert!(recordings.contains("live-test"), "{recordings:?}");
+    let final_tool: Vec<f64> = json(&rs)["final_tool_position"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    // The operator ran 3.5 s of the remote's 5.
+    check(
+        &entities,
+        3.5,
+        [final_tool[0], final_tool[1], final_tool[2]],
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
