@@ -11,7 +11,7 @@
 //! - Entity paths mirror site and kinematic tree:
 //!   `<site>/<arm>/<base link>/<link 1>/…/<link n>` carry the joint
 //!   transforms (parent from child, temporal), each link's visuals sit
-//!   below with static transforms; `<site>/plots/<name>` the scalars,
+//!   below with static transforms; `<site>/plots/<group>/<name>` the scalars,
 //!   `<site>/arrows/<name>` the wrenches, `<site>/target` the target axes.
 //! - Both sites log into one recording when they use the same recording id:
 //!   one viewer shows one scene.
@@ -117,6 +117,8 @@ pub struct Sample {
     pub base: Option<[f64; 7]>,
     /// Target pose in the world frame (position, quaternion w x y z), if any.
     pub target: Option<[f64; 7]>,
+    /// The elbow's target (world frame) when elbow tracking is on.
+    pub elbow_target: Option<[f64; 3]>,
     pub arrows: [Arrow; MAX_ARROWS],
     pub scalars: [f64; MAX_SCALARS],
 }
@@ -128,6 +130,7 @@ impl Default for Sample {
             q: [0.0; MAX_DOF],
             base: None,
             target: None,
+            elbow_target: None,
             arrows: [Arrow::default(); MAX_ARROWS],
             scalars: [f64::NAN; MAX_SCALARS],
         }
@@ -166,6 +169,8 @@ pub struct SiteScene {
     pub scalar_names: Vec<&'static str>,
     pub arrow_names: Vec<&'static str>,
     pub boxes: Vec<SceneBox>,
+    /// A frame drawn as a point (the slave's elbow), with its target when the sample has one.
+    pub elbow_frame: Option<usize>,
 }
 
 /// The control thread's end: a bounded queue to the logger thread.
@@ -384,31 +389,48 @@ fn log_static_scene(rec: &RecordingStream, scene: &SiteScene) -> anyhow::Result<
         )?;
     }
     for name in &scene.scalar_names {
+        let short = name.rsplit('/').next().unwrap_or(name);
         rec.log_static(
             format!("{}/plots/{name}", scene.site),
-            &rerun::SeriesLines::new().with_names([*name]),
+            &rerun::SeriesLines::new().with_names([short]),
         )?;
     }
     Ok(())
 }
 
-/// The layout both sites send: the 3-D scene on the left, each site's plots on the right.
+/// Plot groups of both sites (`<site>/plots/<group>/<name>`), one view each.
+const PLOT_GROUPS: [&str; 9] = [
+    "remote/plots/forces",
+    "remote/plots/tracking",
+    "remote/plots/link",
+    "remote/plots/passivity",
+    "remote/plots/redundancy",
+    "operator/plots/forces",
+    "operator/plots/tracking",
+    "operator/plots/link",
+    "operator/plots/passivity",
+];
+
+/// The layout both sites send: the 3-D scene on the left, a grid of plots
+/// (one per site and group, so each has one scale) on the right, the
+/// simulated-time timeline selected.
 fn send_blueprint(rec: &RecordingStream) -> anyhow::Result<()> {
     use rerun::blueprint::{
-        Blueprint, BlueprintActivation, Horizontal, Spatial3DView, TimeSeriesView, Vertical,
+        Blueprint, BlueprintActivation, ContainerLike, Grid, Horizontal, Spatial3DView, TimePanel,
+        TimeSeriesView,
     };
+    let plots: Vec<ContainerLike> = PLOT_GROUPS
+        .iter()
+        .map(|g| {
+            let title = g.replace("/plots/", ": ");
+            TimeSeriesView::new(title).with_origin(*g).into()
+        })
+        .collect();
     Blueprint::new(Horizontal::new([
         Spatial3DView::new("both arms").with_origin("/").into(),
-        Vertical::new([
-            TimeSeriesView::new("remote site")
-                .with_origin("remote/plots")
-                .into(),
-            TimeSeriesView::new("operator site")
-                .with_origin("operator/plots")
-                .into(),
-        ])
-        .into(),
+        Grid::new(plots).into(),
     ]))
+    .with_time_panel(TimePanel::new().with_timeline("sim_time"))
     .send(
         rec,
         BlueprintActivation {
@@ -509,6 +531,26 @@ fn logger(
                     rec.log(
                         format!("{}/target", scene.site),
                         &rerun::TransformAxes3D::new(0.08),
+                    )?;
+                }
+                if let Some(f) = scene.elbow_frame {
+                    let p = crate::kinematics::frame_pose(&model, &data, f)
+                        .translation
+                        .vector;
+                    let mut points = vec![translation(&p)];
+                    if let Some(t) = s.elbow_target {
+                        points.push([t[0] as f32, t[1] as f32, t[2] as f32]);
+                    }
+                    let colors = [
+                        rerun::Color::from_rgb(240, 160, 40),
+                        rerun::Color::from_rgb(40, 200, 120),
+                    ];
+                    rec.log(
+                        format!("{}/elbow", scene.site),
+                        &rerun::Points3D::new(points)
+                            .with_radii([0.02])
+                            .with_colors(colors)
+                            .with_labels(["elbow", "elbow target"]),
                     )?;
                 }
                 for (k, name) in scene.arrow_names.iter().enumerate() {

@@ -318,7 +318,7 @@ fn main() -> Result<()> {
             let created =
                 s.passivity.energy_out + r("energy_out") - s.passivity.energy_in - r("energy_in");
             println!(
-                "  passivity ({})          channel created {:+.3} J; dissipated operator {:.3} J, remote {:.3} J",
+                "  passivity ({:<4})        channel created {:+.3} J; dissipated operator {:.3} J, remote {:.3} J",
                 s.passivity_mode,
                 created,
                 s.passivity.dissipated,

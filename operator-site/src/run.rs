@@ -43,19 +43,19 @@ pub struct RunOptions {
 
 /// Names of the operator site's plots, in [`teleop_common::viz::Sample::scalars`] order.
 const PLOTS: [&str; 13] = [
-    "felt_force_n",
-    "reflected_force_n",
-    "round_trip_ms",
-    "slave_state_age_ms",
-    "late_ticks",
-    "rejected_messages",
-    "tracking_error_mm",
-    "passivity_observed_j",
-    "passivity_energy_in_j",
-    "passivity_energy_out_j",
-    "passivity_dissipated_j",
-    "passivity_damping",
-    "passivity_active",
+    "forces/felt_force_n",
+    "forces/reflected_force_n",
+    "link/round_trip_ms",
+    "link/slave_state_age_ms",
+    "link/late_ticks",
+    "link/rejected_messages",
+    "tracking/tracking_error_mm",
+    "passivity/passivity_observed_j",
+    "passivity/passivity_energy_in_j",
+    "passivity/passivity_energy_out_j",
+    "passivity/passivity_dissipated_j",
+    "passivity/passivity_damping",
+    "passivity/passivity_active",
 ];
 
 #[derive(Clone, Debug, Default, Serialize)]
@@ -149,6 +149,7 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
             scalar_names: PLOTS.to_vec(),
             arrow_names: vec!["reflected_force", "felt_force"],
             boxes: Vec::new(),
+            elbow_frame: None,
         },
     )?;
     let mut sample = teleop_common::viz::Sample::default();
@@ -262,7 +263,11 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
                 st.felt.force.norm(),
                 st.reflected.force.norm(),
                 1e3 * node.round_trip,
-                1e3 * (now - node.last_slave_received()).min(1.0),
+                if node.last_slave_received().is_finite() {
+                    1e3 * (now - node.last_slave_received())
+                } else {
+                    f64::NAN
+                },
                 rate.late_ticks as f64,
                 rejected_seen as f64,
                 e,

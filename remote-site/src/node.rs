@@ -99,6 +99,11 @@ impl RemoteNode {
         }
     }
 
+    /// The operator's elbow target of the command in force, if it sends one.
+    pub fn elbow_target(&self) -> Option<nalgebra::Vector3<f64>> {
+        self.last_command.and_then(|c| c.elbow)
+    }
+
     /// A fresh command arrived (already checked by the transport).
     pub fn receive(&mut self, cmd: &MasterCommand, now: f64) {
         if self.last_command.is_some_and(|c| c.session != cmd.session) {

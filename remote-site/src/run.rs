@@ -45,20 +45,26 @@ pub struct RunOptions {
 }
 
 /// Names of the remote site's plots, in [`Sample::scalars`] order.
-const PLOTS: [&str; 13] = [
-    "position_error_mm",
-    "orientation_error_deg",
-    "contact_force_n",
-    "command_age_ms",
-    "late_ticks",
-    "rejected_messages",
-    "holding",
-    "passivity_observed_j",
-    "passivity_energy_in_j",
-    "passivity_energy_out_j",
-    "passivity_yield_mm",
-    "passivity_active",
-    "tool_speed_mm_s",
+const PLOTS: [&str; 19] = [
+    "tracking/position_error_mm",
+    "tracking/orientation_error_deg",
+    "forces/contact_force_n",
+    "link/command_age_ms",
+    "link/late_ticks",
+    "link/rejected_messages",
+    "link/holding",
+    "passivity/passivity_observed_j",
+    "passivity/passivity_energy_in_j",
+    "passivity/passivity_energy_out_j",
+    "passivity/passivity_yield_mm",
+    "passivity/passivity_active",
+    "tracking/tool_speed_mm_s",
+    "redundancy/joint_limit_potential",
+    "redundancy/elbow_tracking_potential",
+    "redundancy/elbow_error_mm",
+    "redundancy/elbow_obstacle_potential",
+    "redundancy/force_transmission_ratio",
+    "redundancy/velocity_transmission_ratio",
 ];
 
 /// The environment's shapes as boxes for the viewer.
@@ -186,6 +192,7 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
             scalar_names: PLOTS.to_vec(),
             arrow_names: vec!["contact_force", "contact_torque"],
             boxes: scene_boxes(&arm.environment),
+            elbow_frame: Some(node.controller.redundancy.elbow_frame),
         },
     )?;
     let mut sample = teleop_common::viz::Sample::default();
@@ -291,13 +298,19 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
                 shown: arm.contact.active,
             };
             let d = &node.passivity_offset;
+            let ov = &node.controller.redundancy.values;
+            sample.elbow_target = node.elbow_target().map(|e| e.into());
             let values = [
                 1e3 * (e[0] * e[0] + e[1] * e[1] + e[2] * e[2]).sqrt(),
                 (e[3] * e[3] + e[4] * e[4] + e[5] * e[5])
                     .sqrt()
                     .to_degrees(),
                 f.force.norm(),
-                1e3 * (now - last_fresh).min(1.0),
+                if last_fresh.is_finite() {
+                    1e3 * (now - last_fresh)
+                } else {
+                    f64::NAN
+                },
                 rate.late_ticks as f64,
                 rejected_seen as f64,
                 s.holding as u8 as f64,
@@ -307,6 +320,12 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
                 1e3 * (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt(),
                 s.passivity as u8 as f64,
                 1e3 * s.twist.linear.norm(),
+                ov.joint_limit_potential,
+                ov.elbow_tracking_potential,
+                1e3 * ov.elbow_error,
+                ov.elbow_obstacle_potential,
+                ov.force_transmission_ratio,
+                ov.velocity_transmission_ratio,
             ];
             sample.scalars[..values.len()].copy_from_slice(&values);
             viz.offer(&sample);

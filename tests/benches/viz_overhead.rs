@@ -108,6 +108,7 @@ fn bench(c: &mut Criterion) {
             scalar_names: (0..13).map(|_| "value").collect(),
             arrow_names: vec!["contact_force"],
             boxes: Vec::new(),
+            elbow_frame: None,
         },
     )
     .unwrap();

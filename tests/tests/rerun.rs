@@ -26,6 +26,7 @@ struct Entity {
     scalars: usize,
     arrows: usize,
     boxes: usize,
+    points: usize,
 }
 
 fn component(chunk: &Chunk, name: &str) -> Option<re_chunk::ComponentIdentifier> {
@@ -86,6 +87,12 @@ fn read(files: &[PathBuf]) -> (BTreeMap<String, Entity>, std::collections::BTree
             if let Some(v) = component(&chunk, "Arrows3D:vectors") {
                 e.arrows += chunk
                     .iter_slices::<[f32; 3]>(v)
+                    .filter(|v| !v.is_empty())
+                    .count();
+            }
+            if let Some(p) = component(&chunk, "Points3D:positions") {
+                e.points += chunk
+                    .iter_slices::<[f32; 3]>(p)
                     .filter(|v| !v.is_empty())
                     .count();
             }
@@ -163,11 +170,14 @@ fn check(entities: &BTreeMap<String, Entity>, duration: f64, final_tool: [f64; 3
         "recorded tip {} vs simulated {final_tool:?}: {err} m",
         world_from_tip.translation.vector
     );
+    let elbow = entities.get("remote/elbow").map_or(0, |e| e.points);
+    assert!(elbow as f64 > 50.0 * duration, "the elbow: {elbow} frames");
     for p in [
-        "remote/plots/contact_force_n",
-        "remote/plots/passivity_observed_j",
-        "operator/plots/felt_force_n",
-        "operator/plots/round_trip_ms",
+        "remote/plots/forces/contact_force_n",
+        "remote/plots/redundancy/joint_limit_potential",
+        "remote/plots/passivity/passivity_observed_j",
+        "operator/plots/forces/felt_force_n",
+        "operator/plots/link/round_trip_ms",
     ] {
         let n = entities.get(p).map_or(0, |e| e.scalars);
         assert!(n as f64 > 100.0 * duration, "{p}: {n} points");
@@ -190,6 +200,12 @@ fn check(entities: &BTreeMap<String, Entity>, duration: f64, final_tool: [f64; 3
 
 fn json(p: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
+}
+
+/// `final_tool_position` of a remote-site summary.
+fn final_tool(remote: &serde_json::Value) -> [f64; 3] {
+    let v = &remote["final_tool_position"];
+    [0, 1, 2].map(|i| v[i].as_f64().expect("final_tool_position"))
 }
 
 #[test]
@@ -226,17 +242,7 @@ fn the_demo_leaves_one_recording_of_both_arms_with_arrows_plots_and_the_true_tip
     let files = [dir.join("run-operator.rrd"), dir.join("run-remote.rrd")];
     let (entities, recordings) = read(&files);
     assert_eq!(recordings.len(), 1, "one recording id: {recordings:?}");
-    let final_tool: Vec<f64> = s["remote"]["final_tool_position"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|v| v.as_f64().unwrap())
-        .collect();
-    check(
-        &entities,
-        6.5,
-        [final_tool[0], final_tool[1], final_tool[2]],
-    );
+    check(&entities, 6.5, final_tool(&s["remote"]));
     assert_eq!(s["operator"]["viz_dropped"], 0);
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -318,17 +324,7 @@ fn both_sites_as_processes_stream_into_one_headless_receiver() {
     assert!(remote_status.success());
     let (entities, recordings) = read(&[file]);
     assert!(recordings.contains("live-test"), "{recordings:?}");
-    let final_tool: Vec<f64> = json(&rs)["final_tool_position"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|v| v.as_f64().unwrap())
-        .collect();
     // The operator ran 3.5 s of the remote's 5.
-    check(
-        &entities,
-        3.5,
-        [final_tool[0], final_tool[1], final_tool[2]],
-    );
+    check(&entities, 3.5, final_tool(&json(&rs)));
     let _ = std::fs::remove_dir_all(&dir);
 }
