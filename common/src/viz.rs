@@ -6,7 +6,7 @@
 //!   full queue drops the sample (counted).
 //! - A logging thread owns the Rerun stream: it poses the arm from our own
 //!   forward kinematics at `pose_rate_hz` (default 60) and logs the plots at
-//!   `plot_rate_hz` (default 200), on two timelines: `sim_time` (the
+//!   `plot_rate_hz` (default 200, sent in columns every 0.1 s), on two timelines: `sim_time` (the
 //!   site's clock) and `wall_time`.
 //! - Entity paths mirror site and kinematic tree:
 //!   `<site>/<arm>/<base link>/<link 1>/…/<link n>` carry the joint
@@ -202,29 +202,33 @@ impl Viz {
             scene.model.name,
             scene.model.nv()
         );
-        let builder =
-            RecordingStreamBuilder::new("teleop").recording_id(settings.recording_id.clone());
-        let rec = match &settings.sink {
-            Sink::Off => unreachable!(),
-            Sink::Save(p) => builder
-                .save(p)
-                .map_err(|e| anyhow::anyhow!("rerun: writing {p:?}: {e}"))?,
-            Sink::Spawn => builder
-                .spawn()
-                .map_err(|e| anyhow::anyhow!("rerun: starting a viewer (is `rerun` on PATH? pip install rerun-sdk==0.36.3): {e}"))?,
-            Sink::Connect(None) => builder
-                .connect_grpc()
-                .map_err(|e| anyhow::anyhow!("rerun: connecting to the local viewer: {e}"))?,
-            Sink::Connect(Some(url)) => builder
-                .connect_grpc_opts(url.clone())
-                .map_err(|e| anyhow::anyhow!("rerun: connecting to {url}: {e}"))?,
-        };
         let (tx, rx) = sync_channel(settings.queue.max(1));
         let dropped = Arc::new(AtomicU64::new(0));
         let s = settings.clone();
+        let (opened_tx, opened_rx) = sync_channel::<Result<(), String>>(1);
         let thread = std::thread::Builder::new()
             .name(format!("rerun-{}", scene.site))
-            .spawn(move || logger(rec, scene, s, rx))?;
+            .spawn(move || {
+                // The logger and the threads Rerun starts from it (batcher,
+                // sink) run under SCHED_IDLE: they take only CPU time the
+                // control loop leaves (Linux; elsewhere the lowest priority).
+                lower_priority();
+                let rec = match open_sink(&s) {
+                    Ok(rec) => {
+                        let _ = opened_tx.send(Ok(()));
+                        rec
+                    }
+                    Err(e) => {
+                        let _ = opened_tx.send(Err(e.to_string()));
+                        return Err(e.to_string());
+                    }
+                };
+                logger(rec, scene, s, rx)
+            })?;
+        opened_rx
+            .recv()
+            .map_err(|_| anyhow::anyhow!("rerun logger stopped before opening its sink"))?
+            .map_err(anyhow::Error::msg)?;
         Ok(Self {
             tx: Some(tx),
             dropped,
@@ -265,6 +269,49 @@ impl Viz {
             None => Ok(0),
         }
     }
+}
+
+/// Opens the Rerun sink the settings name (not Off).
+fn open_sink(settings: &VizSettings) -> anyhow::Result<RecordingStream> {
+    let builder = RecordingStreamBuilder::new("teleop").recording_id(settings.recording_id.clone());
+    Ok(match &settings.sink {
+        Sink::Off => anyhow::bail!("rerun: no sink"),
+        Sink::Save(p) => builder
+            .save(p)
+            .map_err(|e| anyhow::anyhow!("rerun: writing {p:?}: {e}"))?,
+        Sink::Spawn => builder.spawn().map_err(|e| {
+            anyhow::anyhow!(
+                "rerun: starting a viewer (is `rerun` on PATH? pip install rerun-sdk==0.36.3): {e}"
+            )
+        })?,
+        Sink::Connect(None) => builder
+            .connect_grpc()
+            .map_err(|e| anyhow::anyhow!("rerun: connecting to the local viewer: {e}"))?,
+        Sink::Connect(Some(url)) => builder
+            .connect_grpc_opts(url.clone())
+            .map_err(|e| anyhow::anyhow!("rerun: connecting to {url}: {e}"))?,
+    })
+}
+
+/// Puts the calling thread (and the threads it starts) behind the control loop.
+fn lower_priority() {
+    #[cfg(target_os = "linux")]
+    {
+        use thread_priority::unix::{
+            set_thread_priority_and_policy, thread_native_id, NormalThreadSchedulePolicy,
+            ThreadSchedulePolicy,
+        };
+        if set_thread_priority_and_policy(
+            thread_native_id(),
+            thread_priority::ThreadPriority::Min,
+            ThreadSchedulePolicy::Normal(NormalThreadSchedulePolicy::Idle),
+        )
+        .is_ok()
+        {
+            return;
+        }
+    }
+    let _ = thread_priority::set_current_thread_priority(thread_priority::ThreadPriority::Min);
 }
 
 fn translation(v: &Vector3<f64>) -> [f32; 3] {
@@ -441,6 +488,33 @@ fn send_blueprint(rec: &RecordingStream) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Plot points are sent in columns this often (s of simulated time): one
+/// call per series and batch instead of one per point.
+const PLOT_BATCH_S: f64 = 0.1;
+
+/// Sends the buffered plot points, one column batch per series, and empties the buffers.
+fn flush_plots(
+    rec: &RecordingStream,
+    scene: &SiteScene,
+    plots: &mut [Vec<(f64, f64, f64)>],
+) -> anyhow::Result<()> {
+    for (name, buf) in scene.scalar_names.iter().zip(plots.iter_mut()) {
+        if buf.is_empty() {
+            continue;
+        }
+        let sim = rerun::TimeColumn::new_duration_secs("sim_time", buf.iter().map(|p| p.0));
+        let wall =
+            rerun::TimeColumn::new_timestamp_secs_since_epoch("wall_time", buf.iter().map(|p| p.1));
+        rec.send_columns(
+            format!("{}/plots/{name}", scene.site),
+            [sim, wall],
+            rerun::Scalars::new(buf.iter().map(|p| p.2)).columns_of_unit_batches()?,
+        )?;
+        buf.clear();
+    }
+    Ok(())
+}
+
 fn logger(
     rec: RecordingStream,
     scene: SiteScene,
@@ -460,123 +534,143 @@ fn logger(
         let mut q = DVector::zeros(model.nv());
         let (mut next_pose, mut next_plot) = (f64::NEG_INFINITY, f64::NEG_INFINITY);
         let mut frames = 0u64;
-        while let Ok(s) = rx.recv() {
-            let pose_due = s.sim_time >= next_pose;
-            let plot_due = s.sim_time >= next_plot;
-            if !(pose_due || plot_due) {
-                continue;
+        let mut plots: Vec<Vec<(f64, f64, f64)>> = vec![Vec::new(); scene.scalar_names.len()];
+        let mut next_flush = f64::NEG_INFINITY;
+        // The logger polls instead of blocking on the queue: a consumer
+        // waiting in `recv` makes every `try_send` of the control thread a
+        // wake-up system call (measured: it doubled the tick's median).
+        let mut open = true;
+        let mut batch: Vec<Sample> = Vec::with_capacity(settings.queue.max(1));
+        while open {
+            std::thread::sleep(std::time::Duration::from_millis(4));
+            loop {
+                match rx.try_recv() {
+                    Ok(s) => batch.push(s),
+                    Err(std::sync::mpsc::TryRecvError::Empty) => break,
+                    Err(std::sync::mpsc::TryRecvError::Disconnected) => {
+                        open = false;
+                        break;
+                    }
+                }
             }
-            rec.set_duration_secs("sim_time", s.sim_time);
-            rec.set_timestamp_secs_since_epoch(
-                "wall_time",
-                std::time::SystemTime::now()
+            for s in batch.drain(..) {
+                let pose_due = s.sim_time >= next_pose;
+                let plot_due = s.sim_time >= next_plot;
+                if !(pose_due || plot_due) {
+                    continue;
+                }
+                let wall = std::time::SystemTime::now()
                     .duration_since(std::time::UNIX_EPOCH)
                     .map(|d| d.as_secs_f64())
-                    .unwrap_or(0.0),
-            );
-            if plot_due {
-                next_plot = s.sim_time + 1.0 / settings.plot_rate_hz;
-                for (k, name) in scene.scalar_names.iter().enumerate() {
-                    let v = s.scalars[k];
-                    if v.is_finite() {
-                        rec.log(
-                            format!("{}/plots/{name}", scene.site),
-                            &rerun::Scalars::single(v),
-                        )?;
+                    .unwrap_or(0.0);
+                rec.set_duration_secs("sim_time", s.sim_time);
+                rec.set_timestamp_secs_since_epoch("wall_time", wall);
+                if plot_due {
+                    next_plot = s.sim_time + 1.0 / settings.plot_rate_hz;
+                    for (k, buf) in plots.iter_mut().enumerate() {
+                        let v = s.scalars[k];
+                        if v.is_finite() {
+                            buf.push((s.sim_time, wall, v));
+                        }
+                    }
+                    if s.sim_time >= next_flush {
+                        next_flush = s.sim_time + PLOT_BATCH_S;
+                        flush_plots(&rec, &scene, &mut plots)?;
                     }
                 }
-            }
-            if pose_due {
-                next_pose = s.sim_time + 1.0 / settings.pose_rate_hz;
-                frames += 1;
-                for i in 0..model.nv() {
-                    q[i] = s.q[i];
-                }
-                forward_kinematics(&model, &mut data, &q);
-                let b = s.base.unwrap_or([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]);
-                rec.log(
-                    base_path.as_str(),
-                    &rerun::Transform3D::from_translation_rotation_scale(
-                        [b[0] as f32, b[1] as f32, b[2] as f32],
-                        rerun::Quaternion::from_xyzw([
-                            b[4] as f32,
-                            b[5] as f32,
-                            b[6] as f32,
-                            b[3] as f32,
-                        ]),
-                        [scale, scale, scale],
-                    ),
-                )?;
-                for (i, path) in bodies.iter().enumerate() {
-                    let parent_from_body = if i == 0 {
-                        data.base_from_body[0]
-                    } else {
-                        data.base_from_body[i - 1].inverse() * data.base_from_body[i]
-                    };
-                    rec.log(path.as_str(), &transform(&parent_from_body))?;
-                }
-                if let Some(t) = s.target {
+                if pose_due {
+                    next_pose = s.sim_time + 1.0 / settings.pose_rate_hz;
+                    frames += 1;
+                    for i in 0..model.nv() {
+                        q[i] = s.q[i];
+                    }
+                    forward_kinematics(&model, &mut data, &q);
+                    let b = s.base.unwrap_or([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]);
                     rec.log(
-                        format!("{}/target", scene.site),
-                        &rerun::Transform3D::from_translation_rotation(
-                            [t[0] as f32, t[1] as f32, t[2] as f32],
+                        base_path.as_str(),
+                        &rerun::Transform3D::from_translation_rotation_scale(
+                            [b[0] as f32, b[1] as f32, b[2] as f32],
                             rerun::Quaternion::from_xyzw([
-                                t[4] as f32,
-                                t[5] as f32,
-                                t[6] as f32,
-                                t[3] as f32,
+                                b[4] as f32,
+                                b[5] as f32,
+                                b[6] as f32,
+                                b[3] as f32,
                             ]),
+                            [scale, scale, scale],
                         ),
                     )?;
-                    rec.log(
-                        format!("{}/target", scene.site),
-                        &rerun::TransformAxes3D::new(0.08),
-                    )?;
-                }
-                if let Some(f) = scene.elbow_frame {
-                    let p = crate::kinematics::frame_pose(&model, &data, f)
-                        .translation
-                        .vector;
-                    let mut points = vec![translation(&p)];
-                    if let Some(t) = s.elbow_target {
-                        points.push([t[0] as f32, t[1] as f32, t[2] as f32]);
+                    for (i, path) in bodies.iter().enumerate() {
+                        let parent_from_body = if i == 0 {
+                            data.base_from_body[0]
+                        } else {
+                            data.base_from_body[i - 1].inverse() * data.base_from_body[i]
+                        };
+                        rec.log(path.as_str(), &transform(&parent_from_body))?;
                     }
-                    let colors = [
-                        rerun::Color::from_rgb(240, 160, 40),
-                        rerun::Color::from_rgb(40, 200, 120),
-                    ];
-                    rec.log(
-                        format!("{}/elbow", scene.site),
-                        &rerun::Points3D::new(points)
-                            .with_radii([0.02])
-                            .with_colors(colors)
-                            .with_labels(["elbow", "elbow target"]),
-                    )?;
-                }
-                for (k, name) in scene.arrow_names.iter().enumerate() {
-                    let a = s.arrows[k];
-                    let path = format!("{}/arrows/{name}", scene.site);
-                    if a.shown {
+                    if let Some(t) = s.target {
                         rec.log(
-                            path,
-                            &rerun::Arrows3D::from_vectors([[
-                                a.vector[0] as f32,
-                                a.vector[1] as f32,
-                                a.vector[2] as f32,
-                            ]])
-                            .with_origins([[
-                                a.origin[0] as f32,
-                                a.origin[1] as f32,
-                                a.origin[2] as f32,
-                            ]])
-                            .with_labels([*name]),
+                            format!("{}/target", scene.site),
+                            &rerun::Transform3D::from_translation_rotation(
+                                [t[0] as f32, t[1] as f32, t[2] as f32],
+                                rerun::Quaternion::from_xyzw([
+                                    t[4] as f32,
+                                    t[5] as f32,
+                                    t[6] as f32,
+                                    t[3] as f32,
+                                ]),
+                            ),
                         )?;
-                    } else {
-                        rec.log(path, &rerun::Clear::flat())?;
+                        rec.log(
+                            format!("{}/target", scene.site),
+                            &rerun::TransformAxes3D::new(0.08),
+                        )?;
+                    }
+                    if let Some(f) = scene.elbow_frame {
+                        let p = crate::kinematics::frame_pose(&model, &data, f)
+                            .translation
+                            .vector;
+                        let mut points = vec![translation(&p)];
+                        if let Some(t) = s.elbow_target {
+                            points.push([t[0] as f32, t[1] as f32, t[2] as f32]);
+                        }
+                        let colors = [
+                            rerun::Color::from_rgb(240, 160, 40),
+                            rerun::Color::from_rgb(40, 200, 120),
+                        ];
+                        rec.log(
+                            format!("{}/elbow", scene.site),
+                            &rerun::Points3D::new(points)
+                                .with_radii([0.02])
+                                .with_colors(colors)
+                                .with_labels(["elbow", "elbow target"]),
+                        )?;
+                    }
+                    for (k, name) in scene.arrow_names.iter().enumerate() {
+                        let a = s.arrows[k];
+                        let path = format!("{}/arrows/{name}", scene.site);
+                        if a.shown {
+                            rec.log(
+                                path,
+                                &rerun::Arrows3D::from_vectors([[
+                                    a.vector[0] as f32,
+                                    a.vector[1] as f32,
+                                    a.vector[2] as f32,
+                                ]])
+                                .with_origins([[
+                                    a.origin[0] as f32,
+                                    a.origin[1] as f32,
+                                    a.origin[2] as f32,
+                                ]])
+                                .with_labels([*name]),
+                            )?;
+                        } else {
+                            rec.log(path, &rerun::Clear::flat())?;
+                        }
                     }
                 }
             }
         }
+        flush_plots(&rec, &scene, &mut plots)?;
         rec.flush_blocking()
             .map_err(|e| anyhow::anyhow!("rerun: flushing: {e}"))?;
         Ok(frames)
