@@ -134,8 +134,9 @@ fn check(entities: &BTreeMap<String, Entity>, duration: f64, final_tool: [f64; 3
                     entities.keys().collect::<Vec<_>>()
                 )
             });
-            // 60 Hz poses: at least 80 % of 60 per second of the run (startup and the link take some).
-            let want = (0.8 * 60.0 * duration) as usize;
+            // 60 Hz poses: at least 70 % of 60 per second of the run (startup,
+            // the link, and a logger that only gets idle CPU time take some).
+            let want = (0.7 * 60.0 * duration) as usize;
             assert!(
                 e.transforms.len() >= want,
                 "{p}: {} transforms, want ≥ {want}",
@@ -143,7 +144,7 @@ fn check(entities: &BTreeMap<String, Entity>, duration: f64, final_tool: [f64; 3
             );
             let span = (e.transforms.last().unwrap().0 - e.transforms[0].0) as f64 * 1e-9;
             let rate = (e.transforms.len() - 1) as f64 / span;
-            assert!((50.0..=66.0).contains(&rate), "{p}: {rate:.1} Hz");
+            assert!((40.0..=66.0).contains(&rate), "{p}: {rate:.1} Hz");
         }
         let visuals = entities
             .iter()
@@ -243,7 +244,10 @@ fn the_demo_leaves_one_recording_of_both_arms_with_arrows_plots_and_the_true_tip
     let (entities, recordings) = read(&files);
     assert_eq!(recordings.len(), 1, "one recording id: {recordings:?}");
     check(&entities, 6.5, final_tool(&s["remote"]));
-    assert_eq!(s["operator"]["viz_dropped"], 0);
+    // The queue may drop while the idle-priority logger waits for CPU, never much.
+    let ticks = s["operator"]["ticks"].as_u64().unwrap();
+    let dropped = s["operator"]["viz_dropped"].as_u64().unwrap();
+    assert!(dropped * 20 < ticks, "{dropped} of {ticks} samples dropped");
     let _ = std::fs::remove_dir_all(&dir);
 }
 
