@@ -93,7 +93,7 @@ impl Default for VizSettings {
             recording_id: "teleop".into(),
             pose_rate_hz: 60.0,
             plot_rate_hz: 200.0,
-            queue: 256,
+            queue: 2048,
         }
     }
 }
@@ -209,10 +209,6 @@ impl Viz {
         let thread = std::thread::Builder::new()
             .name(format!("rerun-{}", scene.site))
             .spawn(move || {
-                // The logger and the threads Rerun starts from it (batcher,
-                // sink) run under SCHED_IDLE: they take only CPU time the
-                // control loop leaves (Linux; elsewhere the lowest priority).
-                lower_priority();
                 let rec = match open_sink(&s) {
                     Ok(rec) => {
                         let _ = opened_tx.send(Ok(()));
@@ -291,27 +287,6 @@ fn open_sink(settings: &VizSettings) -> anyhow::Result<RecordingStream> {
             .connect_grpc_opts(url.clone())
             .map_err(|e| anyhow::anyhow!("rerun: connecting to {url}: {e}"))?,
     })
-}
-
-/// Puts the calling thread (and the threads it starts) behind the control loop.
-fn lower_priority() {
-    #[cfg(target_os = "linux")]
-    {
-        use thread_priority::unix::{
-            set_thread_priority_and_policy, thread_native_id, NormalThreadSchedulePolicy,
-            ThreadSchedulePolicy,
-        };
-        if set_thread_priority_and_policy(
-            thread_native_id(),
-            thread_priority::ThreadPriority::Min,
-            ThreadSchedulePolicy::Normal(NormalThreadSchedulePolicy::Idle),
-        )
-        .is_ok()
-        {
-            return;
-        }
-    }
-    let _ = thread_priority::set_current_thread_priority(thread_priority::ThreadPriority::Min);
 }
 
 fn translation(v: &Vector3<f64>) -> [f32; 3] {

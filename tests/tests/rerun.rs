@@ -135,7 +135,7 @@ fn check(entities: &BTreeMap<String, Entity>, duration: f64, final_tool: [f64; 3
                 )
             });
             // 60 Hz poses: at least 70 % of 60 per second of the run (startup,
-            // the link, and a logger that only gets idle CPU time take some).
+            // the link, and a loaded machine take some).
             let want = (0.7 * 60.0 * duration) as usize;
             assert!(
                 e.transforms.len() >= want,
@@ -244,7 +244,7 @@ fn the_demo_leaves_one_recording_of_both_arms_with_arrows_plots_and_the_true_tip
     let (entities, recordings) = read(&files);
     assert_eq!(recordings.len(), 1, "one recording id: {recordings:?}");
     check(&entities, 6.5, final_tool(&s["remote"]));
-    // The queue may drop while the idle-priority logger waits for CPU, never much.
+    // The queue may drop while the logger waits for CPU on a loaded machine, never much.
     let ticks = s["operator"]["ticks"].as_u64().unwrap();
     let dropped = s["operator"]["viz_dropped"].as_u64().unwrap();
     assert!(dropped * 20 < ticks, "{dropped} of {ticks} samples dropped");
