@@ -2,8 +2,8 @@
 //! Zenoh ping with the same payload sizes, in one run (report of issue #5's
 //! speed target: median ≤ 1.2×, p99 ≤ 1.5× the bare ping).
 //!
-//! - **bare**: a 160-byte put to the remote session, whose subscriber
-//!   callback puts a 200-byte reply back (as Zenoh's `z_ping`/`z_pong`);
+//! - **bare**: a master-command-sized put to the remote session, whose subscriber
+//!   callback puts a slave-state-sized reply back (as Zenoh's `z_ping`/`z_pong`);
 //!   the pinging thread waits on a FIFO subscriber.
 //! - **project**: an encoded [`MasterCommand`] through our [`Sender`]; the
 //!   remote's [`Receiver`] decodes and checks it in Zenoh's callback and wakes
@@ -190,7 +190,7 @@ fn bench(c: &mut Criterion) {
         (r.project)();
     }
     let mut g = c.benchmark_group("round_trip");
-    g.bench_function("bare_zenoh_ping_160_200_bytes", |b| {
+    g.bench_function("bare_zenoh_ping_same_sizes", |b| {
         b.iter_custom(|n| (0..n).map(|_| (r.ping)()).sum())
     });
     g.bench_function("project_pose_to_wrench", |b| {
