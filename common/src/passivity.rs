@@ -177,7 +177,10 @@ pub struct PortEnergy {
     pub energy_out: f64,
     /// The other port's `energy_in`, the largest received.
     pub other_in: f64,
-    /// Energy this port's controller dissipated.
+    /// Energy this port's controller dissipated, booked by the master's
+    /// controller (exact per tick); the slave's acts through the arm's
+    /// impedance, so what it removes is not known per tick: it books 0 and
+    /// counts its steps in `active_steps`.
     pub dissipated: f64,
     /// Credit discarded above the reserve limit (never handed out).
     pub discarded: f64,

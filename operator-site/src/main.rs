@@ -318,11 +318,11 @@ fn main() -> Result<()> {
             let created =
                 s.passivity.energy_out + r("energy_out") - s.passivity.energy_in - r("energy_in");
             println!(
-                "  passivity ({:<4})        channel created {:+.3} J; dissipated operator {:.3} J, remote {:.3} J",
+                "  passivity ({:<4})        channel created {:+.3} J; dissipated operator {:.3} J, remote yielded {} ticks",
                 s.passivity_mode,
                 created,
                 s.passivity.dissipated,
-                r("dissipated")
+                remote["passivity"]["active_steps"]
             );
             println!(
                 "  late ticks              operator {}, remote {}",

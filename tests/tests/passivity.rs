@@ -87,12 +87,14 @@ fn with_the_layer_jitter_and_loss_change_nothing_essential() {
 fn auto_mode_leaves_an_undelayed_run_alone_and_acts_under_delay() {
     let plain = delay_run("wall", PassivityMode::Off, delayed(0.0));
     let auto = delay_run("wall", PassivityMode::Auto, delayed(0.0));
-    assert_eq!(auto.dissipated_master + auto.dissipated_slave, 0.0);
+    assert_eq!(auto.dissipated_master, 0.0);
+    assert_eq!(auto.slave_books.active_steps, 0);
     assert_eq!(
         plain.contact_peak, auto.contact_peak,
         "bit for bit the same run"
     );
     let delayed_auto = delay_run("wall", PassivityMode::Auto, delayed(100.0));
-    assert!(delayed_auto.dissipated_master + delayed_auto.dissipated_slave > 0.0);
+    assert!(delayed_auto.dissipated_master > 0.0);
+    assert!(delayed_auto.slave_books.active_steps > 0);
     assert_passive_and_bounded(&delayed_auto);
 }
