@@ -131,8 +131,13 @@ pub struct RunSummary {
     pub hold_drift_max_m: f64,
     /// Largest distance the tool travelled after a hold began while it stopped (m).
     pub hold_stopping_max_m: f64,
-    /// Longest time from the last fresh command to the first holding tick (s).
+    /// Longest time from the last fresh command to the first holding tick (s), on the wall
+    /// clock: it includes any stall of this process at the moment the watchdog fires.
     pub hold_reaction_max_s: f64,
+    /// Longest time from the last fresh command to the last tick that still followed it before
+    /// a hold (s). The watchdog's own part of the reaction: at most `T_w` whatever the scheduler
+    /// does, since a tick that finds the command older than `T_w` holds.
+    pub hold_followed_stale_max_s: f64,
     /// Largest tool speed over the run (m/s): a jump shows here.
     pub tool_speed_max: f64,
     pub final_tool_position: [f64; 3],
@@ -221,6 +226,7 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
     let mut hold_settled: Option<nalgebra::Vector3<f64>> = None;
     let mut last_fresh = f64::NEG_INFINITY;
     let mut was_holding = true;
+    let mut previous_tick = f64::NEG_INFINITY;
     let mut rate = transport::RateLoop::new(epoch, period);
     loop {
         let now = rate.wait_next();
@@ -244,6 +250,9 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
         if s.holding {
             if !was_holding && last_fresh.is_finite() {
                 summary.hold_reaction_max_s = summary.hold_reaction_max_s.max(now - last_fresh);
+                summary.hold_followed_stale_max_s = summary
+                    .hold_followed_stale_max_s
+                    .max(previous_tick - last_fresh);
             }
             let (start_p, start_t) = *hold_start.get_or_insert((p, now));
             if now - start_t < 0.2 {
@@ -257,6 +266,7 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
             hold_settled = None;
         }
         was_holding = s.holding;
+        previous_tick = now;
         summary.tool_speed_max = summary.tool_speed_max.max(s.twist.linear.norm());
         let d = &node.passivity_offset;
         summary.passivity_offset_max_m = summary

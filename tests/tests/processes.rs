@@ -361,8 +361,19 @@ fn killed_operator_leaves_the_slave_holding_and_a_restart_resumes_without_a_jump
         r["hold_stopping_max_m"].as_f64().unwrap() < 0.01,
         "stopped within 1 cm"
     );
-    // T_w = 50 ms, plus scheduling of a debug build sharing two cores with three processes.
-    assert!(reaction <= 0.1, "held {reaction} s after the last command");
+    // The watchdog's part is exact: no tick follows a command older than T_w = 50 ms. On the
+    // wall clock the hold comes at most one tick period plus the worst stall of the remote's
+    // loop later (this VM stalls for up to ~130 ms a few times a minute).
+    let followed = r["hold_followed_stale_max_s"].as_f64().unwrap();
+    assert!(
+        followed <= 0.05 + 1e-9,
+        "followed a {followed} s old command"
+    );
+    let stall = r["worst_lateness_ms"].as_f64().unwrap() * 1e-3;
+    assert!(
+        reaction <= 0.05 + 0.002 + stall,
+        "held {reaction} s after the last command (worst stall {stall} s)"
+    );
     assert!(
         r["operator_restarts"].as_u64().unwrap() >= 1,
         "the second operator session was accepted"
