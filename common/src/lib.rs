@@ -54,6 +54,7 @@ pub mod opspace;
 pub mod passivity;
 pub mod pose;
 pub mod rnea;
+pub mod security;
 pub mod spatial;
 #[cfg(feature = "transport")]
 pub mod transport;

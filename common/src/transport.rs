@@ -1,8 +1,9 @@
 //! Zenoh sessions and links between the sites (feature `transport`).
 //!
 //! - Peers: the remote site listens, the operator site connects; multicast
-//!   scouting is off unless asked for; any other setting (TLS, routers,
-//!   access control) comes from a Zenoh JSON5 file passed through.
+//!   scouting is off unless asked for; TLS, login and access control come
+//!   from [`crate::security`]; any other setting (routers…) from a Zenoh
+//!   JSON5 file passed through.
 //! - Publishers are declared once, `express`, `Priority::RealTime`,
 //!   `CongestionControl::Drop` (with a 100 µs wait before dropping).
 //! - Receiving never blocks the control loop: a subscriber callback decodes
@@ -31,6 +32,10 @@ pub struct SessionSettings {
     pub config_file: Option<std::path::PathBuf>,
     /// Enable multicast scouting (off by default).
     pub multicast: bool,
+    /// TLS, login and access control (see [`crate::security`]); all off by default.
+    pub security: crate::security::SecuritySettings,
+    /// The key prefix of this cell: the space the access-control policy covers.
+    pub prefix: String,
 }
 
 fn json_list(v: &[String]) -> String {
@@ -66,6 +71,19 @@ pub fn open(settings: &SessionSettings) -> anyhow::Result<zenoh::Session> {
         "transport/link/tx/queue/congestion_control/drop/wait_before_drop",
         "100".into(),
     )?;
+    let sec = &settings.security;
+    sec.validate("security").map_err(anyhow::Error::msg)?;
+    sec.check_endpoints(settings.listen.iter().chain(&settings.connect))
+        .map_err(anyhow::Error::msg)?;
+    if sec.peer_identity.is_some() && settings.prefix.is_empty() {
+        anyhow::bail!("access control needs the cell's key prefix");
+    }
+    for (key, value) in sec
+        .zenoh_entries(&settings.prefix)
+        .map_err(|e| anyhow::anyhow!("security: {e}"))?
+    {
+        set(&mut c, &key, value)?;
+    }
     zenoh::open(c).wait().map_err(anyhow::Error::from_boxed)
 }
 

@@ -110,6 +110,8 @@ pub struct OperatorConfig {
     pub scenario: Option<String>,
     /// The master port of the passivity layer (see teleop_common::passivity).
     pub passivity: PassivitySettings,
+    /// TLS, login and access control of the link (see teleop_common::security).
+    pub security: teleop_common::security::SecuritySettings,
 }
 
 /// A control period in seconds (newtype for the default).
@@ -126,9 +128,16 @@ impl Default for Period {
 pub use teleop_common::config_file::ConfigError;
 
 impl OperatorConfig {
+    /// Reads, parses and validates a file; relative paths in `[security]` are
+    /// taken from the file's folder.
     pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
         let text = teleop_common::config_file::read(path)?;
-        Self::from_toml(&text, &path.display().to_string())
+        let origin = path.display().to_string();
+        let mut cfg: OperatorConfig = teleop_common::config_file::parse_toml(&text, &origin)?;
+        let dir = path.parent().unwrap_or(Path::new("."));
+        teleop_common::security::resolve_paths(&mut cfg.security, dir);
+        cfg.validate(&origin)?;
+        Ok(cfg)
     }
 
     pub fn from_toml(text: &str, origin: &str) -> Result<Self, ConfigError> {
@@ -203,6 +212,14 @@ impl OperatorConfig {
         self.passivity
             .validate("passivity")
             .map_err(|(field, v, allowed)| err(field, v, allowed))?;
+        self.security
+            .validate("security")
+            .map_err(|e| ConfigError::Invalid {
+                path: origin.to_string(),
+                field: e.field,
+                value: e.value,
+                allowed: e.allowed,
+            })?;
         Ok(())
     }
 }

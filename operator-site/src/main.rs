@@ -55,7 +55,7 @@ struct RunArgs {
     /// Zenoh endpoints to listen on [none].
     #[arg(long)]
     listen: Vec<String>,
-    /// Zenoh JSON5 configuration passed through (TLS, routers, access control).
+    /// Zenoh JSON5 configuration read first (routers, anything the options here do not set).
     #[arg(long)]
     zenoh_config: Option<PathBuf>,
     /// Key-expression prefix of this cell.
@@ -95,6 +95,8 @@ struct RunArgs {
     /// Rerun recording id shared by both sites, so one viewer shows one scene [the prefix].
     #[arg(long)]
     recording_id: Option<String>,
+    #[command(flatten)]
+    security: teleop_common::security::SecurityArgs,
 }
 
 #[derive(Subcommand, Debug)]
@@ -118,6 +120,11 @@ fn options(a: &RunArgs) -> Result<operator_site::run::RunOptions> {
         config.passivity.mode = teleop_common::passivity::PassivityMode::parse(m)
             .map_err(|e| anyhow::anyhow!("--passivity: {e}"))?;
     }
+    let security = a.security.over(&config.security);
+    security
+        .validate("security")
+        .map_err(|e| anyhow::anyhow!("{e} (from --tls-*/--user/… or {:?})", a.config))?;
+    config.security = security.clone();
     let slave_gains = a.remote_config.as_ref().map(remote_gains).transpose()?;
     anyhow::ensure!(
         a.info_timeout.is_finite() && a.info_timeout > 0.0,
@@ -162,6 +169,8 @@ fn options(a: &RunArgs) -> Result<operator_site::run::RunOptions> {
             connect: a.connect.clone(),
             config_file: a.zenoh_config.clone(),
             multicast: a.multicast,
+            security,
+            prefix: a.prefix.clone(),
         },
         prefix: a.prefix.clone(),
         duration: a.duration,
@@ -198,8 +207,10 @@ fn main() -> Result<()> {
         Command::Run(a) => {
             let o = options(&a)?;
             eprintln!(
-                "operator site: connecting to {:?}, keys {}/…",
-                o.session.connect, o.prefix
+                "operator site: connecting to {:?}, keys {}/…; {}",
+                o.session.connect,
+                o.prefix,
+                o.session.security.describe()
             );
             let s = operator_site::run::run(o)?;
             let text = serde_json::to_string_pretty(&s)?;

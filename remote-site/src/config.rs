@@ -243,6 +243,8 @@ pub struct RemoteConfig {
     pub safety: SafetyConfig,
     /// The slave port of the passivity layer (see teleop_common::passivity).
     pub passivity: PassivitySettings,
+    /// TLS, login and access control of the link (see teleop_common::security).
+    pub security: teleop_common::security::SecuritySettings,
 }
 
 impl Default for RemoteConfig {
@@ -255,6 +257,7 @@ impl Default for RemoteConfig {
             redundancy: Default::default(),
             safety: Default::default(),
             passivity: PassivitySettings::slave(),
+            security: Default::default(),
         }
     }
 }
@@ -288,9 +291,16 @@ pub use teleop_common::config_file::ConfigError;
 
 impl RemoteConfig {
     /// Reads and validates a TOML file.
+    /// Reads, parses and validates a file; relative paths in `[security]` are
+    /// taken from the file's folder.
     pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
         let text = teleop_common::config_file::read(path)?;
-        Self::from_toml(&text, &path.display().to_string())
+        let origin = path.display().to_string();
+        let mut cfg: RemoteConfig = teleop_common::config_file::parse_toml(&text, &origin)?;
+        let dir = path.parent().unwrap_or(Path::new("."));
+        teleop_common::security::resolve_paths(&mut cfg.security, dir);
+        cfg.validate(&origin)?;
+        Ok(cfg)
     }
 
     /// Parses and validates TOML text; `origin` names it in errors.
@@ -452,6 +462,9 @@ impl RemoteConfig {
         self.passivity
             .validate("passivity")
             .map_err(|(field, v, allowed)| err(&field, v.to_string(), allowed))?;
+        self.security
+            .validate("security")
+            .map_err(|e| err(&e.field, e.value, &e.allowed))?;
         Ok(())
     }
 }

@@ -50,6 +50,26 @@ enum Command {
     },
     /// Run the remote site as a Zenoh node with the simulated slave (the default pair and settings run as is).
     Run(Box<RunArgs>),
+    /// Create a CA and certificates for both sites (and optional observers) for a first
+    /// mutual-TLS setup; prints which file goes where.
+    Certs {
+        /// Folder to write into (created; an existing CA there is never overwritten).
+        #[arg(long, default_value = "certs")]
+        out: PathBuf,
+        /// Host names and addresses the certificates are valid for (the names the
+        /// operator dials, e.g. remote.lab.example or 10.0.0.2).
+        #[arg(long = "host", default_values_t = ["localhost".to_string(), "127.0.0.1".to_string()])]
+        hosts: Vec<String>,
+        /// Common name (identity) of the operator site's certificate.
+        #[arg(long, default_value = "operator")]
+        operator: String,
+        /// Common name (identity) of the remote site's certificate.
+        #[arg(long, default_value = "remote")]
+        remote: String,
+        /// Also issue a certificate for an observer with this common name (repeatable).
+        #[arg(long)]
+        observer: Vec<String>,
+    },
     /// Load and validate a remote-site configuration file, then print it with every default filled in.
     CheckConfig {
         /// TOML file, e.g. config/remote.toml.
@@ -84,7 +104,7 @@ struct RunArgs {
     /// Zenoh endpoints to connect to (e.g. a router).
     #[arg(long)]
     connect: Vec<String>,
-    /// Zenoh JSON5 configuration passed through (TLS, routers, access control).
+    /// Zenoh JSON5 configuration read first (routers, anything the options here do not set).
     #[arg(long)]
     zenoh_config: Option<PathBuf>,
     /// Key-expression prefix of this cell.
@@ -125,6 +145,8 @@ struct RunArgs {
     /// Rerun recording id shared by both sites, so one viewer shows one scene [the prefix].
     #[arg(long)]
     recording_id: Option<String>,
+    #[command(flatten)]
+    security: teleop_common::security::SecurityArgs,
 }
 
 fn main() -> Result<()> {
@@ -138,6 +160,11 @@ fn main() -> Result<()> {
                 config.passivity.mode = teleop_common::passivity::PassivityMode::parse(m)
                     .map_err(|e| anyhow::anyhow!("--passivity: {e}"))?;
             }
+            let security = a.security.over(&config.security);
+            security
+                .validate("security")
+                .map_err(|e| anyhow::anyhow!("{e} (from --tls-*/--user/… or {:?})", a.config))?;
+            config.security = security.clone();
             let controller = match a.controller {
                 Some(name) => Some(remote_site::ControllerKind::from_name(&name).ok_or_else(|| {
                     anyhow::anyhow!("--controller {name:?}: one of position_position, hybrid, stiffness, impedance, roic")
@@ -163,6 +190,8 @@ fn main() -> Result<()> {
                     connect: a.connect,
                     config_file: a.zenoh_config,
                     multicast: a.multicast,
+                    security,
+                    prefix: a.prefix.clone(),
                 },
                 prefix: a.prefix,
                 duration: a.duration,
@@ -176,8 +205,10 @@ fn main() -> Result<()> {
                 start: None,
             };
             eprintln!(
-                "remote site: listening on {:?}, keys {}/…",
-                options.session.listen, options.prefix
+                "remote site: listening on {:?}, keys {}/…; {}",
+                options.session.listen,
+                options.prefix,
+                options.session.security.describe()
             );
             let summary = remote_site::run::run(options)?;
             let text = serde_json::to_string_pretty(&summary)?;
@@ -185,6 +216,30 @@ fn main() -> Result<()> {
             if let Some(p) = a.summary {
                 std::fs::write(&p, text).with_context(|| format!("writing {p:?}"))?;
             }
+        }
+        Command::Certs {
+            out,
+            hosts,
+            operator,
+            remote,
+            observer,
+        } => {
+            let mut sites = vec![("remote", remote.as_str()), ("operator", operator.as_str())];
+            let stems: Vec<String> = observer.iter().map(|o| format!("observer-{o}")).collect();
+            for (stem, cn) in stems.iter().zip(&observer) {
+                sites.push((stem.as_str(), cn.as_str()));
+            }
+            let w = teleop_common::security::certs::first_setup(&out, "teleop CA", &sites, &hosts)?;
+            for f in &w.files {
+                println!("wrote {}", f.display());
+            }
+            let d = out.display();
+            println!(
+                "\nremote site: --tls-ca {d}/ca.pem --tls-cert {d}/remote.pem --tls-key {d}/remote-key.pem \\\n    --listen tls/0.0.0.0:7447 --peer-identity {operator}\n\
+                 operator site: --tls-ca {d}/ca.pem --tls-cert {d}/operator.pem --tls-key {d}/operator-key.pem \\\n    --connect tls/{}:7447 --peer-identity {remote}\n\
+                 Copy ca.pem and operator*.pem to the operator's machine; keep ca-key.pem offline (it signs new certificates).",
+                hosts.first().map(String::as_str).unwrap_or("localhost")
+            );
         }
         Command::Table2 {
             urdf,

@@ -28,6 +28,16 @@ pub fn repo() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
 }
 
+/// A program of this workspace built next to the running test
+/// (`target/<profile>/deps/<test>` → `target/<profile>/<name>`).
+pub fn bin(name: &str) -> PathBuf {
+    let exe = std::env::current_exe().unwrap();
+    let dir = exe.parent().unwrap().parent().unwrap();
+    let p = dir.join(name);
+    assert!(p.is_file(), "{p:?} is built by `cargo test --workspace`");
+    p
+}
+
 pub fn load(urdf: &str) -> Arc<Model> {
     Arc::new(Model::from_urdf_file(repo().join(urdf), &ChainSpec::default()).expect("shipped URDF"))
 }

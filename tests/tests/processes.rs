@@ -1,6 +1,5 @@
 //! The two sites as separate OS processes over real Zenoh sessions on loopback TCP.
 
-use std::path::PathBuf;
 use std::process::Command;
 
 /// The process tests run one at a time: each starts two or three processes
@@ -12,14 +11,7 @@ fn serial() -> std::sync::MutexGuard<'static, ()> {
     SERIAL.lock().unwrap_or_else(|e| e.into_inner())
 }
 
-fn bin(name: &str) -> PathBuf {
-    // target/<profile>/deps/<this test> → target/<profile>/<name>
-    let exe = std::env::current_exe().unwrap();
-    let dir = exe.parent().unwrap().parent().unwrap();
-    let p = dir.join(name);
-    assert!(p.is_file(), "{p:?} is built by `cargo test --workspace`");
-    p
-}
+use teleop_tests::bin;
 
 #[test]
 fn demo_runs_both_sites_as_separate_processes() {

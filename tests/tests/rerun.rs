@@ -12,10 +12,7 @@ use re_log_types::LogMsg;
 
 static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
-fn bin(name: &str) -> PathBuf {
-    let exe = std::env::current_exe().unwrap();
-    exe.parent().unwrap().parent().unwrap().join(name)
-}
+use teleop_tests::bin;
 
 /// What one entity carries over a recording (temporal rows on `sim_time`).
 #[derive(Debug, Default)]

@@ -1,0 +1,544 @@
+//! The link secured: mutual TLS, user/password and access control between the
+//! sites, with certificates made at test time and real Zenoh sessions on
+//! loopback. The sites run as separate processes where a run is checked; the
+//! refused peers are sessions of this test opened as an attacker would.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use teleop_common::messages::MasterCommand;
+use teleop_common::security::{certs, SecuritySettings};
+use teleop_common::transport::{self, SessionSettings};
+use teleop_common::wire::{encode_master, MASTER_LEN};
+use teleop_tests::bin;
+use zenoh::Wait;
+
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// A folder of certificates: our CA with `remote`, `operator` and `watcher`,
+/// and a second CA that also issued an `operator` certificate.
+struct Pki {
+    dir: PathBuf,
+}
+
+impl Pki {
+    fn new(tag: &str) -> Pki {
+        let dir = std::env::temp_dir().join(format!("teleop-pki-{}-{tag}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let hosts = ["localhost".to_string(), "127.0.0.1".to_string()];
+        certs::first_setup(
+            &dir,
+            "teleop test CA",
+            &[
+                ("remote", "remote"),
+                ("operator", "operator"),
+                ("watcher", "watcher"),
+            ],
+            &hosts,
+        )
+        .unwrap();
+        let other = certs::first_setup(
+            &dir.join("other"),
+            "another CA",
+            &[("operator", "operator")],
+            &hosts,
+        );
+        other.unwrap();
+        Pki { dir }
+    }
+
+    /// Mutual-TLS settings of `who` (a stem in our folder, or `other/operator`).
+    fn tls(&self, who: &str) -> SecuritySettings {
+        let ca = if who.starts_with("other/") {
+            self.dir.join("other/ca.pem")
+        } else {
+            self.dir.join("ca.pem")
+        };
+        SecuritySettings {
+            tls_ca: Some(ca),
+            tls_cert: Some(self.dir.join(format!("{who}.pem"))),
+            tls_key: Some(self.dir.join(format!("{who}-key.pem"))),
+            ..Default::default()
+        }
+    }
+
+    fn path(&self, f: &str) -> PathBuf {
+        self.dir.join(f)
+    }
+}
+
+impl Drop for Pki {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.dir);
+    }
+}
+
+fn security_args(s: &SecuritySettings) -> Vec<String> {
+    let mut a = Vec::new();
+    let mut path = |flag: &str, p: &Option<PathBuf>| {
+        if let Some(p) = p {
+            a.push(flag.to_string());
+            a.push(p.display().to_string());
+        }
+    };
+    path("--tls-ca", &s.tls_ca);
+    path("--tls-cert", &s.tls_cert);
+    path("--tls-key", &s.tls_key);
+    path("--password-file", &s.password_file);
+    path("--credentials", &s.credentials_file);
+    if let Some(u) = &s.user {
+        a.extend(["--user".into(), u.clone()]);
+    }
+    if let Some(id) = &s.peer_identity {
+        a.extend(["--peer-identity".into(), id.clone()]);
+    }
+    a
+}
+
+/// Runs the remote site (8.5 s) and the operator site (circle, 7 s) as processes; `attack`
+/// runs meanwhile with the endpoint. Returns (operator summary, remote summary, attack's result).
+fn run_sites<T>(
+    tag: &str,
+    remote: &SecuritySettings,
+    operator: &SecuritySettings,
+    attack: impl FnOnce(&str, &str) -> T,
+) -> (serde_json::Value, serde_json::Value, T) {
+    let repo = teleop_tests::repo();
+    let port = transport::free_port().unwrap();
+    let scheme = if remote.tls() { "tls" } else { "tcp" };
+    let listen = format!("{scheme}/localhost:{port}");
+    let prefix = format!("teleop/sec-{}-{tag}", std::process::id());
+    let tmp = std::env::temp_dir();
+    let rs = tmp.join(format!("{}-r.json", prefix.replace('/', "_")));
+    let os = tmp.join(format!("{}-o.json", prefix.replace('/', "_")));
+    let mut r = Command::new(bin("remote-site"))
+        .current_dir(&repo)
+        .args(["run", "--listen", &listen, "--duration", "8.5", "--prefix"])
+        .arg(&prefix)
+        .args(security_args(remote))
+        .arg("--summary")
+        .arg(&rs)
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut o = Command::new(bin("operator-site"))
+        .current_dir(&repo)
+        .args(["run", "--connect", &listen, "--prefix", &prefix])
+        .args([
+            "--scenario",
+            "config/scenarios/circle.toml",
+            "--duration",
+            "7",
+        ])
+        .args(security_args(operator))
+        .arg("--summary")
+        .arg(&os)
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    let result = attack(&listen, &prefix);
+    let (os_, rs_) = (o.wait().unwrap(), r.wait().unwrap());
+    assert!(os_.success(), "operator site: {os_:?}");
+    assert!(rs_.success(), "remote site: {rs_:?}");
+    let read = |p: &Path| -> serde_json::Value {
+        let v = serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap();
+        let _ = std::fs::remove_file(p);
+        v
+    };
+    (read(&os), read(&rs), result)
+}
+
+/// A well-formed command of another session that would pull the slave 0.2 m off the circle.
+fn hostile_command(seq: u64) -> [u8; MASTER_LEN] {
+    let cmd = MasterCommand {
+        seq,
+        time: 0.0,
+        pose: nalgebra::IsometryMatrix3::translation(0.45, 0.2, 0.35),
+        twist: teleop_common::Twist::default(),
+        elbow: None,
+        engaged: true,
+        enabled: true,
+        session: 0xBAD,
+        energy_in: 0.0,
+        passivity: false,
+    };
+    let mut b = [0u8; MASTER_LEN];
+    encode_master(&cmd, &mut b);
+    b
+}
+
+/// What the watcher saw and sent.
+#[derive(Debug, Default)]
+struct Watch {
+    peers: usize,
+    states_seen: usize,
+    commands_sent: usize,
+}
+
+/// A peer with a valid certificate of another identity: watches the slave's
+/// states, and publishes 2 000 hostile commands while the operator runs.
+fn watcher(pki: &Pki, endpoint: &str, prefix: &str) -> Watch {
+    let session = transport::open(&SessionSettings {
+        connect: vec![endpoint.to_string()],
+        security: pki.tls("watcher"),
+        prefix: prefix.to_string(),
+        ..Default::default()
+    })
+    .unwrap();
+    let seen = std::sync::Arc::new(std::sync::atomic::AtomicUsize::new(0));
+    let s2 = seen.clone();
+    let _sub = session
+        .declare_subscriber(format!("{prefix}/slave"))
+        .callback(move |_| {
+            s2.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        })
+        .wait()
+        .unwrap();
+    let tx = session
+        .declare_publisher(format!("{prefix}/master"))
+        .congestion_control(zenoh::qos::CongestionControl::Block)
+        .wait()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(2000));
+    let mut w = Watch {
+        peers: session.info().peers_zid().wait().count(),
+        ..Default::default()
+    };
+    for k in 0..2000 {
+        tx.put(hostile_command(k + 1).to_vec()).wait().unwrap();
+        w.commands_sent += 1;
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    w.states_seen = seen.load(std::sync::atomic::Ordering::Relaxed);
+    w
+}
+
+fn assert_slave_followed_the_operator(o: &serde_json::Value, r: &serde_json::Value) {
+    assert!(
+        o["linked_ticks"].as_u64().unwrap() > 3000,
+        "linked {}",
+        o["linked_ticks"]
+    );
+    assert!(
+        o["tracking_max_m"].as_f64().unwrap() < 0.02,
+        "tracking {}",
+        o["tracking_max_m"]
+    );
+    assert!(
+        r["tool_speed_max"].as_f64().unwrap() < 0.3,
+        "no pull toward the hostile pose"
+    );
+}
+
+#[test]
+fn the_sites_run_over_mutual_tls_and_a_watcher_sees_but_cannot_move_the_slave() {
+    let _s = serial();
+    let pki = Pki::new("acl");
+    let remote = SecuritySettings {
+        peer_identity: Some("operator".into()),
+        ..pki.tls("remote")
+    };
+    let operator = SecuritySettings {
+        peer_identity: Some("remote".into()),
+        ..pki.tls("operator")
+    };
+    let (o, r, w) = run_sites("acl", &remote, &operator, |e, p| watcher(&pki, e, p));
+    println!("operator {o}\nremote {r}\nwatcher {w:?}");
+    assert_eq!(o["slave_gains_from"], "remote", "session start over TLS");
+    assert_slave_followed_the_operator(&o, &r);
+    assert!(w.peers >= 1, "a valid certificate gets in");
+    assert!(w.states_seen > 500, "observers may watch: {w:?}");
+    // Zenoh's access control dropped every hostile command before the remote
+    // site's code saw it: nothing from another session reached its filter.
+    assert_eq!(r["rejected"]["other_sender"], 0);
+    assert!(r["rejected"]["accepted"].as_u64().unwrap() > 3000);
+}
+
+#[test]
+fn without_access_control_the_single_operator_check_refuses_and_counts_a_second_sender() {
+    let _s = serial();
+    let pki = Pki::new("open");
+    let (o, r, w) = run_sites("open", &pki.tls("remote"), &pki.tls("operator"), |e, p| {
+        watcher(&pki, e, p)
+    });
+    println!("operator {o}\nremote {r}\nwatcher {w:?}");
+    assert_slave_followed_the_operator(&o, &r);
+    // The same 2 000 commands now reach the remote site's filter, which
+    // refuses them (another session while the operator's is live) and counts them.
+    let refused = r["rejected"]["other_sender"].as_u64().unwrap();
+    assert!(
+        refused as f64 > 0.9 * w.commands_sent as f64,
+        "refused {refused} of {}",
+        w.commands_sent
+    );
+}
+
+/// A remote-site session (mTLS, access control for `operator`) on a fresh
+/// port, with a count of the commands that reach it.
+struct Listener {
+    endpoint: String,
+    prefix: String,
+    got: std::sync::Arc<std::sync::atomic::AtomicUsize>,
+    _sub: zenoh::pubsub::Subscriber<()>,
+    session: zenoh::Session,
+}
+
+fn listener(security: SecuritySettings, scheme: &str) -> Listener {
+    let port = transport::free_port().unwrap();
+    let endpoint = format!("{scheme}/localhost:{port}");
+    let prefix = format!("teleop/sec-{}-{port}", std::process::id());
+    let session = transport::open(&SessionSettings {
+        listen: vec![endpoint.clone()],
+        security,
+        prefix: prefix.clone(),
+        ..Default::default()
+    })
+    .unwrap();
+    let got = std::sync::Arc::new(std::sync::atomic::AtomicUsize::new(0));
+    let g2 = got.clone();
+    let sub = session
+        .declare_subscriber(format!("{prefix}/master"))
+        .callback(move |_| {
+            g2.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        })
+        .wait()
+        .unwrap();
+    Listener {
+        endpoint,
+        prefix,
+        got,
+        _sub: sub,
+        session,
+    }
+}
+
+/// Opens `config` against the listener, waits 3 s (two connect retries) and
+/// publishes 100 commands; returns (peers the listener saw, commands that arrived).
+fn try_peer(l: &Listener, config: zenoh::Config) -> (usize, usize) {
+    try_peer_at(l, config, &l.endpoint)
+}
+
+fn try_peer_at(l: &Listener, mut config: zenoh::Config, endpoint: &str) -> (usize, usize) {
+    config.insert_json5("mode", "\"peer\"").unwrap();
+    config
+        .insert_json5("scouting/multicast/enabled", "false")
+        .unwrap();
+    config
+        .insert_json5("connect/endpoints", &format!("[{endpoint:?}]"))
+        .unwrap();
+    let before = l.got.load(std::sync::atomic::Ordering::Relaxed);
+    let s = zenoh::open(config).wait().unwrap();
+    let t0 = Instant::now();
+    while t0.elapsed() < Duration::from_secs(3) && s.info().peers_zid().wait().count() == 0 {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let tx = s
+        .declare_publisher(format!("{}/master", l.prefix))
+        .wait()
+        .unwrap();
+    for k in 0..100 {
+        tx.put(hostile_command(k + 1).to_vec()).wait().unwrap();
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    std::thread::sleep(Duration::from_millis(300));
+    let peers = l.session.info().peers_zid().wait().count();
+    let arrived = l.got.load(std::sync::atomic::Ordering::Relaxed) - before;
+    s.close().wait().unwrap();
+    (peers, arrived)
+}
+
+fn tls_client(ca: &Path, cert_key: Option<(&Path, &Path)>) -> zenoh::Config {
+    let mut c = zenoh::Config::default();
+    let q = |p: &Path| format!("{:?}", p.display().to_string());
+    c.insert_json5("transport/link/tls/root_ca_certificate", &q(ca))
+        .unwrap();
+    c.insert_json5("transport/link/tls/enable_mtls", "true")
+        .unwrap();
+    if let Some((cert, key)) = cert_key {
+        c.insert_json5("transport/link/tls/connect_certificate", &q(cert))
+            .unwrap();
+        c.insert_json5("transport/link/tls/connect_private_key", &q(key))
+            .unwrap();
+    }
+    c
+}
+
+#[test]
+fn a_peer_without_a_certificate_or_with_another_cas_cannot_connect() {
+    let _s = serial();
+    let pki = Pki::new("refuse");
+    let l = listener(
+        SecuritySettings {
+            peer_identity: Some("operator".into()),
+            ..pki.tls("remote")
+        },
+        "tls",
+    );
+    // Trusts our CA (so it would accept the listener) but shows no certificate.
+    let none = try_peer(&l, tls_client(&pki.path("ca.pem"), None));
+    // The operator's name, signed by another CA (trusting our CA to pass its own check).
+    let forged = try_peer(
+        &l,
+        tls_client(
+            &pki.path("ca.pem"),
+            Some((
+                &pki.path("other/operator.pem"),
+                &pki.path("other/operator-key.pem"),
+            )),
+        ),
+    );
+    // Plain TCP against the TLS listener's port.
+    let plain_peer = try_peer_at(
+        &l,
+        zenoh::Config::default(),
+        &l.endpoint.replace("tls/", "tcp/"),
+    );
+    // And the real operator's certificate gets in and is heard.
+    let good = try_peer(
+        &l,
+        tls_client(
+            &pki.path("ca.pem"),
+            Some((&pki.path("operator.pem"), &pki.path("operator-key.pem"))),
+        ),
+    );
+    println!("no cert {none:?}, other CA {forged:?}, plain tcp {plain_peer:?}, operator {good:?}");
+    assert_eq!(none, (0, 0), "no certificate: no link, nothing heard");
+    assert_eq!(
+        forged,
+        (0, 0),
+        "another CA's certificate: no link, nothing heard"
+    );
+    assert_eq!(plain_peer, (0, 0), "clear text: no link");
+    assert_eq!(
+        good.1, 100,
+        "the operator's certificate: every command heard"
+    );
+}
+
+#[test]
+fn a_wrong_password_is_refused() {
+    let _s = serial();
+    let pki = Pki::new("pw");
+    std::fs::write(pki.path("credentials.txt"), "operator:correct horse\n").unwrap();
+    std::fs::write(pki.path("wrong.password"), "battery staple\n").unwrap();
+    std::fs::write(pki.path("right.password"), "correct horse\n").unwrap();
+    let l = listener(
+        SecuritySettings {
+            credentials_file: Some(pki.path("credentials.txt")),
+            peer_identity: Some("operator".into()),
+            ..Default::default()
+        },
+        "tcp",
+    );
+    let login = |user: &str, file: &str| {
+        let s = SecuritySettings {
+            user: Some(user.into()),
+            password_file: Some(pki.path(file)),
+            ..Default::default()
+        };
+        let mut c = zenoh::Config::default();
+        for (k, v) in s.zenoh_entries("unused").unwrap() {
+            c.insert_json5(&k, &v).unwrap();
+        }
+        c
+    };
+    let wrong = try_peer(&l, login("operator", "wrong.password"));
+    let stranger = try_peer(&l, login("intruder", "right.password"));
+    let anonymous = try_peer(&l, zenoh::Config::default());
+    let right = try_peer(&l, login("operator", "right.password"));
+    println!("wrong {wrong:?}, unknown user {stranger:?}, no login {anonymous:?}, right {right:?}");
+    assert_eq!(wrong, (0, 0), "wrong password refused");
+    assert_eq!(stranger, (0, 0), "unknown user refused");
+    assert_eq!(anonymous, (0, 0), "no login refused");
+    assert_eq!(right.1, 100, "the right password gets in and is heard");
+}
+
+#[test]
+fn bad_security_settings_are_refused_at_start_naming_the_field() {
+    let repo = teleop_tests::repo();
+    let out = Command::new(bin("remote-site"))
+        .current_dir(&repo)
+        .args([
+            "run",
+            "--duration",
+            "1",
+            "--tls-ca",
+            "config/remote.toml",
+            "--tls-cert",
+            "x.pem",
+            "--tls-key",
+            "y.pem",
+        ])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("security.tls_ca") && err.contains("PEM"),
+        "{err}"
+    );
+    let pki = Pki::new("cli");
+    let mut args = vec!["run".to_string(), "--duration".into(), "1".into()];
+    args.extend(security_args(&pki.tls("remote")));
+    let out = Command::new(bin("remote-site"))
+        .current_dir(&repo)
+        .args(&args)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("tcp/0.0.0.0:7447") && err.contains("tls/"),
+        "{err}"
+    );
+}
+
+#[test]
+fn certs_writes_a_ca_and_both_sites_and_never_overwrites_a_ca() {
+    let dir = std::env::temp_dir().join(format!("teleop-certs-cli-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let run = || {
+        Command::new(bin("remote-site"))
+            .args(["certs", "--out"])
+            .arg(&dir)
+            .args(["--observer", "lab-screen"])
+            .output()
+            .unwrap()
+    };
+    let first = run();
+    assert!(first.status.success(), "{first:?}");
+    for f in [
+        "ca.pem",
+        "ca-key.pem",
+        "remote.pem",
+        "remote-key.pem",
+        "operator.pem",
+        "operator-key.pem",
+        "observer-lab-screen.pem",
+    ] {
+        assert!(dir.join(f).is_file(), "{f}");
+    }
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        let mode = std::fs::metadata(dir.join("operator-key.pem"))
+            .unwrap()
+            .permissions()
+            .mode();
+        assert_eq!(mode & 0o077, 0, "private keys are the owner's only");
+    }
+    let ca = std::fs::read(dir.join("ca.pem")).unwrap();
+    let second = run();
+    assert!(!second.status.success());
+    assert_eq!(
+        std::fs::read(dir.join("ca.pem")).unwrap(),
+        ca,
+        "the CA is kept"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
