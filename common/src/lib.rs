@@ -44,6 +44,7 @@ pub mod crba;
 pub mod data;
 pub mod delay;
 pub mod error;
+pub mod interval_stats;
 pub mod jacobian;
 pub mod jacobian_derivative;
 pub mod kinematics;

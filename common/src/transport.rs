@@ -344,6 +344,9 @@ pub struct RateLoop {
     /// The largest lateness seen (s) and the tick time (s) it happened at.
     pub worst_lateness: f64,
     pub worst_lateness_at: f64,
+    /// The same two since [`RateLoop::take_interval`] was last called.
+    interval_worst_lateness: f64,
+    interval_max_consecutive_late: u64,
 }
 
 impl RateLoop {
@@ -357,7 +360,20 @@ impl RateLoop {
             max_consecutive_late: 0,
             worst_lateness: 0.0,
             worst_lateness_at: 0.0,
+            interval_worst_lateness: 0.0,
+            interval_max_consecutive_late: 0,
         }
+    }
+
+    /// The worst lateness (s) and the longest run of late ticks since the last call; resets both.
+    pub fn take_interval(&mut self) -> (f64, u64) {
+        let r = (
+            self.interval_worst_lateness,
+            self.interval_max_consecutive_late,
+        );
+        self.interval_worst_lateness = 0.0;
+        self.interval_max_consecutive_late = self.consecutive;
+        r
     }
 
     /// Waits for the next tick; returns its time since the epoch (s).
@@ -374,9 +390,12 @@ impl RateLoop {
                 self.worst_lateness = late;
                 self.worst_lateness_at = self.tick as f64 * self.period;
             }
+            self.interval_worst_lateness = self.interval_worst_lateness.max(late);
             self.late_ticks += 1;
             self.consecutive += 1;
             self.max_consecutive_late = self.max_consecutive_late.max(self.consecutive);
+            self.interval_max_consecutive_late =
+                self.interval_max_consecutive_late.max(self.consecutive);
         } else {
             self.consecutive = 0;
         }

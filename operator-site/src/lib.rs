@@ -6,6 +6,7 @@ pub mod config;
 pub mod mapping;
 pub mod master;
 pub mod node;
+#[cfg(feature = "site")]
 pub mod run;
 
 pub use config::{check_coupling, OperatorConfig};

@@ -39,6 +39,8 @@ pub struct RunOptions {
     pub delay: DelaySettings,
     /// Rerun logging (off by default).
     pub viz: teleop_common::viz::VizSettings,
+    /// Per-interval statistics (soak runs): a JSON-lines file and the interval (s).
+    pub stats: Option<(PathBuf, f64)>,
 }
 
 /// Names of the operator site's plots, in [`teleop_common::viz::Sample::scalars`] order.
@@ -185,6 +187,16 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
     let mut bytes = [0u8; MASTER_LEN];
     let duration = o.duration.or(scenario.as_ref().map(|s| s.duration));
     let mut rate = transport::RateLoop::new(epoch, period);
+    let mut stats = o
+        .stats
+        .as_ref()
+        .map(|(path, every)| {
+            teleop_common::interval_stats::IntervalStats::new("operator", *every, path)
+                .with_context(|| format!("--stats {path:?}"))
+        })
+        .transpose()?;
+    let mut counts = teleop_common::wire::RejectCounts::default();
+    let mut holding_ticks = 0u64;
     loop {
         let now = rate.wait_next();
         if duration.is_some_and(|d| now >= d) {
@@ -222,7 +234,11 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
                 sq += e * e;
                 n += 1.0;
                 summary.tracking_max_m = summary.tracking_max_m.max(e);
+                if let Some(st) = &mut stats {
+                    st.track(e);
+                }
             }
+            holding_ticks += s.holding as u64;
             summary.contact_peak_n = summary.contact_peak_n.max(s.wrench.force.norm());
         }
         summary.passivity_active_ticks += cmd.passivity as u64;
@@ -285,6 +301,12 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
             .felt_peak_n
             .max(node.master.status.felt.force.norm());
         summary.ticks += 1;
+        if let Some(st) = stats.as_mut().filter(|st| st.due(now)) {
+            if let Some(c) = rx.try_counts() {
+                counts = c;
+            }
+            st.emit_run(now, summary.ticks, holding_ticks, &mut rate, &counts);
+        }
     }
     summary.tracking_rms_m = if n > 0.0 { (sq / n).sqrt() } else { 0.0 };
     rtt.sort_by(|a, b| a.total_cmp(b));
@@ -297,6 +319,17 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
     summary.round_trip_p50_ms = pct(0.5);
     summary.round_trip_p99_ms = pct(0.99);
     summary.rejected = rx.counts();
+    if let Some(st) = &mut stats {
+        // The last, partial interval.
+        let now = epoch.elapsed().as_secs_f64();
+        st.emit_run(
+            now,
+            summary.ticks,
+            holding_ticks,
+            &mut rate,
+            &summary.rejected,
+        );
+    }
     summary.viz_dropped = viz.dropped();
     summary.viz_frames = viz.finish()?;
     summary.passivity = node.master.passivity;

@@ -6,6 +6,7 @@ pub mod controller;
 pub mod lockstep;
 pub mod node;
 pub mod redundancy;
+#[cfg(feature = "site")]
 pub mod run;
 pub mod table2;
 

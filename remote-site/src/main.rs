@@ -145,6 +145,13 @@ struct RunArgs {
     /// Rerun recording id shared by both sites, so one viewer shows one scene [the prefix].
     #[arg(long)]
     recording_id: Option<String>,
+    /// Append one JSON line of statistics (memory, late ticks, messages, tracking) per
+    /// interval to this file (soak runs).
+    #[arg(long, value_name = "FILE")]
+    stats: Option<PathBuf>,
+    /// The --stats interval (s).
+    #[arg(long, default_value_t = 60.0)]
+    stats_every: f64,
     #[command(flatten)]
     security: teleop_common::security::SecurityArgs,
 }
@@ -203,6 +210,7 @@ fn main() -> Result<()> {
                 },
                 scenario: a.scenario,
                 start: None,
+                stats: a.stats.map(|p| (p, a.stats_every)),
             };
             eprintln!(
                 "remote site: listening on {:?}, keys {}/…; {}",

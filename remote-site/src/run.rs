@@ -42,6 +42,8 @@ pub struct RunOptions {
     pub start: Option<DVector<f64>>,
     /// Rerun logging (off by default).
     pub viz: teleop_common::viz::VizSettings,
+    /// Per-interval statistics (soak runs): a JSON-lines file and the interval (s).
+    pub stats: Option<(PathBuf, f64)>,
 }
 
 /// Names of the remote site's plots, in [`Sample::scalars`] order.
@@ -228,6 +230,15 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
     let mut was_holding = true;
     let mut previous_tick = f64::NEG_INFINITY;
     let mut rate = transport::RateLoop::new(epoch, period);
+    let mut stats = o
+        .stats
+        .as_ref()
+        .map(|(path, every)| {
+            teleop_common::interval_stats::IntervalStats::new("remote", *every, path)
+                .with_context(|| format!("--stats {path:?}"))
+        })
+        .transpose()?;
+    let mut counts = teleop_common::wire::RejectCounts::default();
     loop {
         let now = rate.wait_next();
         if o.duration.is_some_and(|d| now >= d) {
@@ -267,6 +278,24 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
         }
         was_holding = s.holding;
         previous_tick = now;
+        if let Some(st) = &mut stats {
+            if !s.holding {
+                let e = &node.controller.status.pose_error;
+                st.track((e[0] * e[0] + e[1] * e[1] + e[2] * e[2]).sqrt());
+            }
+            if st.due(now) {
+                if let Some(c) = rx.try_counts() {
+                    counts = c;
+                }
+                st.emit_run(
+                    now,
+                    summary.ticks,
+                    summary.holding_ticks,
+                    &mut rate,
+                    &counts,
+                );
+            }
+        }
         summary.tool_speed_max = summary.tool_speed_max.max(s.twist.linear.norm());
         let d = &node.passivity_offset;
         summary.passivity_offset_max_m = summary
@@ -342,6 +371,17 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
         }
     }
     summary.rejected = rx.counts();
+    if let Some(st) = &mut stats {
+        // The last, partial interval.
+        let now = epoch.elapsed().as_secs_f64();
+        st.emit_run(
+            now,
+            summary.ticks,
+            summary.holding_ticks,
+            &mut rate,
+            &summary.rejected,
+        );
+    }
     summary.viz_dropped = viz.dropped();
     summary.viz_frames = viz.finish()?;
     summary.late_ticks = rate.late_ticks;

@@ -1,0 +1,102 @@
+//! Any bytes through the three decoders; whatever they accept goes through a
+//! remote-site node (master commands) or an operator-site node (slave states)
+//! for one control tick: no panic, every decoded field finite, finite torques.
+#![no_main]
+
+use std::sync::{Arc, Mutex, OnceLock};
+
+use libfuzzer_sys::fuzz_target;
+use nalgebra::DVector;
+use teleop_common::wire::{decode_info, decode_master, decode_slave};
+use teleop_common::{ChainSpec, Model};
+
+struct Sites {
+    remote: remote_site::node::RemoteNode,
+    operator: operator_site::OperatorNode,
+    slave_q: DVector<f64>,
+    master_q: DVector<f64>,
+    now: f64,
+}
+
+fn repo(p: &str) -> String {
+    format!("{}/../../{p}", env!("CARGO_MANIFEST_DIR"))
+}
+
+fn sites() -> &'static Mutex<Sites> {
+    static S: OnceLock<Mutex<Sites>> = OnceLock::new();
+    S.get_or_init(|| {
+        let slave = Arc::new(
+            Model::from_urdf_file(repo("robots/slave7.urdf"), &ChainSpec::default()).unwrap(),
+        );
+        let master = Arc::new(
+            Model::from_urdf_file(repo("robots/master6.urdf"), &ChainSpec::default()).unwrap(),
+        );
+        let slave_q = remote_site::lockstep::slave_home();
+        let master_q = master.neutral_configuration();
+        let rc = remote_site::RemoteConfig::default();
+        let k: [f64; 6] = rc.impedance.stiffness;
+        let d: [f64; 6] = rc.impedance.damping;
+        let remote = remote_site::node::RemoteNode::new(slave, rc, &slave_q).unwrap();
+        let operator =
+            operator_site::OperatorNode::new(master, Default::default(), &k, &d).unwrap();
+        Mutex::new(Sites {
+            remote,
+            operator,
+            slave_q,
+            master_q,
+            now: 0.0,
+        })
+    })
+}
+
+fn finite(v: &[f64]) -> bool {
+    v.iter().all(|x| x.is_finite())
+}
+
+fuzz_target!(|data: &[u8]| {
+    let mut s = sites().lock().unwrap();
+    s.now += 0.001;
+    let now = s.now;
+    if let Ok(m) = decode_master(data) {
+        assert!(m.time.is_finite() && m.energy_in.is_finite());
+        assert!(
+            finite(m.pose.translation.vector.as_slice())
+                && finite(m.pose.rotation.matrix().as_slice())
+        );
+        assert!(finite(&m.twist.to_vector().as_slice()));
+        let zero = DVector::zeros(s.slave_q.len());
+        let q = s.slave_q.clone();
+        s.remote.receive(&m, now);
+        s.remote.step(now, &q, &zero, None);
+        assert!(
+            finite(s.remote.controller.tau.as_slice()),
+            "non-finite slave torque"
+        );
+    }
+    if let Ok(st) = decode_slave(data) {
+        assert!(st.time.is_finite() && st.last_master_time.is_finite() && st.energy_in.is_finite());
+        assert!(
+            finite(st.pose.translation.vector.as_slice())
+                && finite(st.pose.rotation.matrix().as_slice())
+        );
+        assert!(
+            finite(st.wrench.to_vector().as_slice()) && finite(st.twist.to_vector().as_slice())
+        );
+        let zero = DVector::zeros(s.master_q.len());
+        let q = s.master_q.clone();
+        s.operator.receive(&st, now);
+        s.operator.step(now, &q, &zero, &Default::default());
+        assert!(
+            finite(s.operator.master.tau.as_slice()),
+            "non-finite master torque"
+        );
+    }
+    if let Ok(i) = decode_info(data) {
+        assert!(
+            finite(i.stiffness.as_slice())
+                && finite(i.damping.as_slice())
+                && finite(i.inertia.as_slice())
+        );
+        assert!(finite(i.start_pose.translation.vector.as_slice()));
+    }
+});
