@@ -337,6 +337,8 @@ fn try_peer_at(l: &Listener, mut config: zenoh::Config, endpoint: &str) -> (usiz
     while t0.elapsed() < Duration::from_secs(3) && s.info().peers_zid().wait().count() == 0 {
         std::thread::sleep(Duration::from_millis(50));
     }
+    // Let the listener's subscriber declaration reach a peer that got in.
+    std::thread::sleep(Duration::from_millis(300));
     let tx = s
         .declare_publisher(format!("{}/master", l.prefix))
         .wait()
