@@ -55,3 +55,43 @@ fn wrong_values_name_the_field_and_the_range() {
         ));
     }
 }
+
+#[test]
+fn security_paths_are_taken_from_the_config_files_folder_and_checked_at_load() {
+    let dir = std::env::temp_dir().join(format!("teleop-sec-config-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    teleop_common::security::certs::first_setup(
+        &dir,
+        "test CA",
+        &[("remote", "remote")],
+        &["localhost".to_string()],
+    )
+    .unwrap();
+    let write = |key: &str| {
+        let p = dir.join("remote.toml");
+        std::fs::write(
+            &p,
+            format!(
+                "[security]\ntls_ca = \"ca.pem\"\ntls_cert = \"remote.pem\"\ntls_key = \"{key}\"\npeer_identity = \"operator\"\n"
+            ),
+        )
+        .unwrap();
+        p
+    };
+    let c = RemoteConfig::from_file(&write("remote-key.pem")).unwrap();
+    assert_eq!(c.security.tls_key, Some(dir.join("remote-key.pem")));
+    assert_eq!(c.security.peer_identity.as_deref(), Some("operator"));
+    let e = RemoteConfig::from_file(&write("missing-key.pem"))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("remote.toml") && e.contains("security.tls_key") && e.contains("cannot read"),
+        "{e}"
+    );
+    // A certificate where the key belongs is refused too.
+    let e = RemoteConfig::from_file(&write("remote.pem"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("PRIVATE KEY"), "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
