@@ -1,9 +1,11 @@
 //! Rerun logging of a site's arm and numbers, off the control thread
 //! (feature `viz`).
 //!
-//! - The control loop hands a fixed-size [`Sample`] to a bounded queue with
-//!   `try_send` each tick ([`Viz::offer`]): no allocation, no waiting; a
-//!   full queue drops the sample (counted).
+//! - The control loop asks [`Viz::wants`] each tick (a comparison) and only
+//!   then fills a fixed-size [`Sample`] and hands it to a bounded queue with
+//!   `try_send` ([`Viz::offer`]): at the faster of the two logging rates, not
+//!   every tick; no allocation, no waiting; a full queue drops the sample
+//!   (counted).
 //! - A logging thread owns the Rerun stream: it poses the arm from our own
 //!   forward kinematics at `pose_rate_hz` (default 60) and logs the plots at
 //!   `plot_rate_hz` (default 200, sent in columns every 0.1 s), on two timelines: `sim_time` (the
@@ -178,6 +180,9 @@ pub struct SiteScene {
 pub struct Viz {
     tx: Option<SyncSender<Sample>>,
     dropped: Arc<AtomicU64>,
+    /// When the next sample is wanted (sim time, s) and how often.
+    next_sample: std::cell::Cell<f64>,
+    sample_period: f64,
     thread: Option<std::thread::JoinHandle<Result<u64, String>>>,
 }
 
@@ -187,6 +192,8 @@ impl Viz {
         Self {
             tx: None,
             dropped: Arc::new(AtomicU64::new(0)),
+            next_sample: std::cell::Cell::new(f64::INFINITY),
+            sample_period: f64::INFINITY,
             thread: None,
         }
     }
@@ -228,8 +235,28 @@ impl Viz {
         Ok(Self {
             tx: Some(tx),
             dropped,
+            next_sample: std::cell::Cell::new(f64::NEG_INFINITY),
+            sample_period: 1.0 / settings.pose_rate_hz.max(settings.plot_rate_hz),
             thread: Some(thread),
         })
+    }
+
+    /// Whether the logger wants a sample at `sim_time` (s): at the faster of
+    /// the pose and plot rates, on a fixed schedule (which restarts after a
+    /// stall longer than one period). False when logging is off.
+    #[inline]
+    pub fn wants(&self, sim_time: f64) -> bool {
+        let next = self.next_sample.get();
+        if sim_time < next {
+            return false;
+        }
+        let p = self.sample_period;
+        self.next_sample.set(if sim_time - next > p {
+            sim_time + p
+        } else {
+            next + p
+        });
+        true
     }
 
     /// Hands a sample to the logger without waiting or allocating; false
@@ -490,6 +517,17 @@ fn flush_plots(
     Ok(())
 }
 
+/// The next time on a fixed grid of period `p` after `due`, restarting from
+/// `now` after a gap longer than one period: samples that arrive on a coarser
+/// grid still average the rate.
+fn next_time(due: f64, now: f64, p: f64) -> f64 {
+    if now - due > p {
+        now + p
+    } else {
+        due + p
+    }
+}
+
 fn logger(
     rec: RecordingStream,
     scene: SiteScene,
@@ -541,7 +579,7 @@ fn logger(
                 rec.set_duration_secs("sim_time", s.sim_time);
                 rec.set_timestamp_secs_since_epoch("wall_time", wall);
                 if plot_due {
-                    next_plot = s.sim_time + 1.0 / settings.plot_rate_hz;
+                    next_plot = next_time(next_plot, s.sim_time, 1.0 / settings.plot_rate_hz);
                     for (k, buf) in plots.iter_mut().enumerate() {
                         let v = s.scalars[k];
                         if v.is_finite() {
@@ -554,7 +592,7 @@ fn logger(
                     }
                 }
                 if pose_due {
-                    next_pose = s.sim_time + 1.0 / settings.pose_rate_hz;
+                    next_pose = next_time(next_pose, s.sim_time, 1.0 / settings.pose_rate_hz);
                     frames += 1;
                     for i in 0..model.nv() {
                         q[i] = s.q[i];

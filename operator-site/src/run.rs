@@ -187,6 +187,7 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
     let mut bytes = [0u8; MASTER_LEN];
     let duration = o.duration.or(scenario.as_ref().map(|s| s.duration));
     let mut rate = transport::RateLoop::new(epoch, period);
+    let mut viz_samples = 0u64;
     let mut stats = o
         .stats
         .as_ref()
@@ -242,8 +243,9 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
             summary.contact_peak_n = summary.contact_peak_n.max(s.wrench.force.norm());
         }
         summary.passivity_active_ticks += cmd.passivity as u64;
-        if viz.is_on() {
-            if summary.ticks % 100 == 0 {
+        if viz.wants(now) {
+            viz_samples += 1;
+            if viz_samples % 20 == 1 {
                 if let Some(c) = rx.try_counts() {
                     rejected_seen = c.rejected();
                 }

@@ -230,6 +230,7 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
     let mut was_holding = true;
     let mut previous_tick = f64::NEG_INFINITY;
     let mut rate = transport::RateLoop::new(epoch, period);
+    let mut viz_samples = 0u64;
     let mut stats = o
         .stats
         .as_ref()
@@ -304,8 +305,9 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
         summary.contact_peak_n = summary
             .contact_peak_n
             .max(arm.contact.wrench_at_tool.force.norm());
-        if viz.is_on() {
-            if summary.ticks % 100 == 0 {
+        if viz.wants(now) {
+            viz_samples += 1;
+            if viz_samples % 20 == 1 {
                 if let Some(c) = rx.try_counts() {
                     rejected_seen = c.rejected() + c.other_sender;
                 }

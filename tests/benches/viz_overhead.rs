@@ -66,7 +66,7 @@ impl Rig {
         self.cmd.time = now;
         self.node.receive(&self.cmd, now);
         let s = self.node.step(now, &self.q, &self.qd, Some(&self.wrench));
-        if let Some((viz, sample)) = viz {
+        if let Some((viz, sample)) = viz.filter(|(v, _)| v.wants(now)) {
             // What the remote site's loop does with logging on.
             sample.sim_time = now;
             sample.base = Some([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]);
