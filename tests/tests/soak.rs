@@ -26,11 +26,24 @@ fn a_short_soak_reports_every_interval_and_stays_flat() {
     for site in ["operator", "remote"] {
         let rows = v[format!("{site}_rows")].as_array().unwrap();
         assert!(rows.len() >= 4, "{site}: {} intervals", rows.len());
+        // An interval closes on the wall clock; a stall near its end leaves
+        // the catch-up ticks to the next one, so each holds 5 000 ticks give
+        // or take the longest stall (ms) of the run.
+        let stall = rows
+            .iter()
+            .map(|r| r["worst_lateness_ms"].as_f64().unwrap())
+            .fold(0.0, f64::max);
+        let slack = 2.0 + stall.ceil();
+        let total: u64 = rows[..4].iter().map(|r| r["ticks"].as_u64().unwrap()).sum();
+        assert!(
+            (total as f64 - 20_000.0).abs() <= slack,
+            "{site}: {total} ticks in 20 s"
+        );
         for r in &rows[..4] {
-            let ticks = r["ticks"].as_u64().unwrap();
+            let ticks = r["ticks"].as_u64().unwrap() as f64;
             assert!(
-                (4990..=5010).contains(&ticks),
-                "{site}: {ticks} ticks in 5 s"
+                (ticks - 5000.0).abs() <= slack,
+                "{site}: {ticks} ticks in 5 s (stalls up to {stall} ms)"
             );
             assert_eq!(r["refused"], 0, "{site}: nothing bad on the link");
             assert!(r["rss_kib"].as_u64().unwrap() > 1000, "{site}: memory read");
