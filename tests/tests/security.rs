@@ -224,8 +224,11 @@ fn assert_slave_followed_the_operator(o: &serde_json::Value, r: &serde_json::Val
         "linked {}",
         o["linked_ticks"]
     );
+    // The hostile pose is 0.2 m off the circle: a slave that followed it even
+    // briefly would show here. The bound leaves room for this VM's stalls
+    // (up to ~180 ms; the catch-up after one costs 1–2 cm).
     assert!(
-        o["tracking_max_m"].as_f64().unwrap() < 0.02,
+        o["tracking_max_m"].as_f64().unwrap() < 0.05,
         "tracking {}",
         o["tracking_max_m"]
     );
