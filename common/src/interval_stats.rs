@@ -12,6 +12,27 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
+/// `--stats FILE --stats-every S`, the same on both site programs.
+#[derive(Clone, Debug, clap::Args)]
+pub struct StatsArgs {
+    /// Append one JSON line of statistics (memory, late ticks, messages, tracking) per
+    /// interval to this file (soak runs).
+    #[arg(long, value_name = "FILE")]
+    pub stats: Option<std::path::PathBuf>,
+    /// The --stats interval (s).
+    #[arg(long, default_value_t = 60.0)]
+    pub stats_every: f64,
+}
+
+impl Default for StatsArgs {
+    fn default() -> Self {
+        StatsArgs {
+            stats: None,
+            stats_every: 60.0,
+        }
+    }
+}
+
 /// Running totals a site passes at each interval's end.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Totals {
@@ -68,6 +89,8 @@ pub struct IntervalStats {
     next: f64,
     out: Option<std::fs::File>,
     previous: Totals,
+    /// The receiver's counts as last read (a busy mailbox keeps the previous).
+    counts: crate::wire::RejectCounts,
     sq: f64,
     n: u64,
     max: f64,
@@ -101,10 +124,24 @@ impl IntervalStats {
             next: every,
             out: Some(std::fs::File::create(path)?),
             previous: Totals::default(),
+            counts: Default::default(),
             sq: 0.0,
             n: 0,
             max: 0.0,
         })
+    }
+
+    /// The site program's `--stats FILE --stats-every S`, when given.
+    pub fn open(site: &'static str, stats: &StatsArgs) -> std::io::Result<Option<Self>> {
+        stats
+            .stats
+            .as_ref()
+            .map(|path| {
+                Self::new(site, stats.stats_every, path).map_err(|e| {
+                    std::io::Error::new(e.kind(), format!("--stats {}: {e}", path.display()))
+                })
+            })
+            .transpose()
     }
 
     /// One tick's tracking error (m).
@@ -177,21 +214,25 @@ impl IntervalStats {
 impl IntervalStats {
     /// Closes the interval from a site loop's own counters: its ticks and
     /// holding ticks so far, its rate loop (whose interval figures it takes)
-    /// and its receiver's counts. Returns None when no tick ran since the last
-    /// interval (the run ended on an interval's boundary).
+    /// and its receiver's counts when they could be read (None: the mailbox was
+    /// busy, the counts last read stand). Returns None when no tick ran since
+    /// the last interval (the run ended on an interval's boundary).
     pub fn emit_run(
         &mut self,
         now: f64,
         ticks: u64,
         holding_ticks: u64,
         rate: &mut crate::transport::RateLoop,
-        counts: &crate::wire::RejectCounts,
+        counts: Option<crate::wire::RejectCounts>,
     ) -> Option<IntervalRow> {
+        if let Some(c) = counts {
+            self.counts = c;
+        }
         if ticks == self.previous.ticks {
             return None;
         }
         let (worst, streak) = rate.take_interval();
-        let (accepted, reordered, refused) = Totals::messages(counts);
+        let (accepted, reordered, refused) = Totals::messages(&self.counts);
         let totals = Totals {
             ticks,
             late_ticks: rate.late_ticks,

@@ -379,6 +379,19 @@ pub struct SecurityArgs {
 }
 
 impl SecurityArgs {
+    /// [`SecurityArgs::over`] the settings of the configuration file `path`,
+    /// checked: an error names the field and where it may have come from.
+    pub fn over_file(
+        &self,
+        file: &SecuritySettings,
+        path: &Path,
+    ) -> anyhow::Result<SecuritySettings> {
+        let s = self.over(file);
+        s.validate("security")
+            .map_err(|e| anyhow::anyhow!("{e} (from --tls-*/--user/… or {})", path.display()))?;
+        Ok(s)
+    }
+
     /// The file's settings with these options laid over them.
     pub fn over(&self, file: &SecuritySettings) -> SecuritySettings {
         let mut s = file.clone();

@@ -325,6 +325,14 @@ fn quaternion(r: &nalgebra::Rotation3<f64>) -> rerun::Quaternion {
     rerun::Quaternion::from_xyzw([q.i as f32, q.j as f32, q.k as f32, q.w as f32])
 }
 
+/// The translation and rotation of a pose packed by [`pose7`] (x y z, w x y z).
+fn pose7_parts(p: &[f64; 7]) -> ([f32; 3], rerun::Quaternion) {
+    (
+        [p[0] as f32, p[1] as f32, p[2] as f32],
+        rerun::Quaternion::from_xyzw([p[4] as f32, p[5] as f32, p[6] as f32, p[3] as f32]),
+    )
+}
+
 fn transform(p: &IsometryMatrix3<f64>) -> rerun::Transform3D {
     rerun::Transform3D::from_translation_rotation(
         translation(&p.translation.vector),
@@ -598,17 +606,13 @@ fn logger(
                         q[i] = s.q[i];
                     }
                     forward_kinematics(&model, &mut data, &q);
-                    let b = s.base.unwrap_or([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]);
+                    let (at, rotation) =
+                        pose7_parts(&s.base.unwrap_or([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]));
                     rec.log(
                         base_path.as_str(),
                         &rerun::Transform3D::from_translation_rotation_scale(
-                            [b[0] as f32, b[1] as f32, b[2] as f32],
-                            rerun::Quaternion::from_xyzw([
-                                b[4] as f32,
-                                b[5] as f32,
-                                b[6] as f32,
-                                b[3] as f32,
-                            ]),
+                            at,
+                            rotation,
                             [scale, scale, scale],
                         ),
                     )?;
@@ -621,17 +625,10 @@ fn logger(
                         rec.log(path.as_str(), &transform(&parent_from_body))?;
                     }
                     if let Some(t) = s.target {
+                        let (at, rotation) = pose7_parts(&t);
                         rec.log(
                             format!("{}/target", scene.site),
-                            &rerun::Transform3D::from_translation_rotation(
-                                [t[0] as f32, t[1] as f32, t[2] as f32],
-                                rerun::Quaternion::from_xyzw([
-                                    t[4] as f32,
-                                    t[5] as f32,
-                                    t[6] as f32,
-                                    t[3] as f32,
-                                ]),
-                            ),
+                            &rerun::Transform3D::from_translation_rotation(at, rotation),
                         )?;
                         rec.log(
                             format!("{}/target", scene.site),

@@ -95,13 +95,8 @@ struct RunArgs {
     /// Rerun recording id shared by both sites, so one viewer shows one scene [the prefix].
     #[arg(long)]
     recording_id: Option<String>,
-    /// Append one JSON line of statistics (memory, late ticks, messages, tracking) per
-    /// interval to this file (soak runs).
-    #[arg(long, value_name = "FILE")]
-    stats: Option<PathBuf>,
-    /// The --stats interval (s).
-    #[arg(long, default_value_t = 60.0)]
-    stats_every: f64,
+    #[command(flatten)]
+    stats: teleop_common::interval_stats::StatsArgs,
     #[command(flatten)]
     security: teleop_common::security::SecurityArgs,
 }
@@ -127,11 +122,7 @@ fn options(a: &RunArgs) -> Result<operator_site::run::RunOptions> {
         config.passivity.mode = teleop_common::passivity::PassivityMode::parse(m)
             .map_err(|e| anyhow::anyhow!("--passivity: {e}"))?;
     }
-    let security = a.security.over(&config.security);
-    security
-        .validate("security")
-        .map_err(|e| anyhow::anyhow!("{e} (from --tls-*/--user/… or {:?})", a.config))?;
-    config.security = security.clone();
+    let security = a.security.over_file(&config.security, &a.config)?;
     let slave_gains = a.remote_config.as_ref().map(remote_gains).transpose()?;
     anyhow::ensure!(
         a.info_timeout.is_finite() && a.info_timeout > 0.0,
@@ -177,13 +168,13 @@ fn options(a: &RunArgs) -> Result<operator_site::run::RunOptions> {
             config_file: a.zenoh_config.clone(),
             multicast: a.multicast,
             security,
-            prefix: a.prefix.clone(),
+            ..Default::default()
         },
         prefix: a.prefix.clone(),
         duration: a.duration,
         delay,
         viz,
-        stats: a.stats.clone().map(|p| (p, a.stats_every)),
+        stats: a.stats.clone(),
     })
 }
 

@@ -33,14 +33,15 @@ pub struct RunOptions {
     /// How long to wait for the remote site's answer at start (s).
     pub info_timeout: f64,
     pub scenario: Option<Scenario>,
+    /// Where and how to connect; its `prefix` is taken from `prefix` below.
     pub session: SessionSettings,
     pub prefix: String,
     pub duration: Option<f64>,
     pub delay: DelaySettings,
     /// Rerun logging (off by default).
     pub viz: teleop_common::viz::VizSettings,
-    /// Per-interval statistics (soak runs): a JSON-lines file and the interval (s).
-    pub stats: Option<(PathBuf, f64)>,
+    /// Per-interval statistics (soak runs): `--stats FILE --stats-every S`.
+    pub stats: teleop_common::interval_stats::StatsArgs,
 }
 
 /// Names of the operator site's plots, in [`teleop_common::viz::Sample::scalars`] order.
@@ -101,7 +102,11 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
         .with_context(|| format!("loading {:?}", o.urdf))?,
     );
     let period = o.config.period.0;
-    let session = transport::open(&o.session)?;
+    // The access-control policy covers this run's keys, whatever the settings say.
+    let session = transport::open(&SessionSettings {
+        prefix: o.prefix.clone(),
+        ..o.session.clone()
+    })?;
     let (stiffness, damping) = match o.slave_gains {
         Some(g) => g,
         None => {
@@ -188,15 +193,7 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
     let duration = o.duration.or(scenario.as_ref().map(|s| s.duration));
     let mut rate = transport::RateLoop::new(epoch, period);
     let mut viz_samples = 0u64;
-    let mut stats = o
-        .stats
-        .as_ref()
-        .map(|(path, every)| {
-            teleop_common::interval_stats::IntervalStats::new("operator", *every, path)
-                .with_context(|| format!("--stats {path:?}"))
-        })
-        .transpose()?;
-    let mut counts = teleop_common::wire::RejectCounts::default();
+    let mut stats = teleop_common::interval_stats::IntervalStats::open("operator", &o.stats)?;
     let mut holding_ticks = 0u64;
     loop {
         let now = rate.wait_next();
@@ -304,10 +301,13 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
             .max(node.master.status.felt.force.norm());
         summary.ticks += 1;
         if let Some(st) = stats.as_mut().filter(|st| st.due(now)) {
-            if let Some(c) = rx.try_counts() {
-                counts = c;
-            }
-            st.emit_run(now, summary.ticks, holding_ticks, &mut rate, &counts);
+            st.emit_run(
+                now,
+                summary.ticks,
+                holding_ticks,
+                &mut rate,
+                rx.try_counts(),
+            );
         }
     }
     summary.tracking_rms_m = if n > 0.0 { (sq / n).sqrt() } else { 0.0 };
@@ -329,7 +329,7 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
             summary.ticks,
             holding_ticks,
             &mut rate,
-            &summary.rejected,
+            Some(summary.rejected),
         );
     }
     summary.viz_dropped = viz.dropped();

@@ -145,13 +145,8 @@ struct RunArgs {
     /// Rerun recording id shared by both sites, so one viewer shows one scene [the prefix].
     #[arg(long)]
     recording_id: Option<String>,
-    /// Append one JSON line of statistics (memory, late ticks, messages, tracking) per
-    /// interval to this file (soak runs).
-    #[arg(long, value_name = "FILE")]
-    stats: Option<PathBuf>,
-    /// The --stats interval (s).
-    #[arg(long, default_value_t = 60.0)]
-    stats_every: f64,
+    #[command(flatten)]
+    stats: teleop_common::interval_stats::StatsArgs,
     #[command(flatten)]
     security: teleop_common::security::SecurityArgs,
 }
@@ -167,11 +162,7 @@ fn main() -> Result<()> {
                 config.passivity.mode = teleop_common::passivity::PassivityMode::parse(m)
                     .map_err(|e| anyhow::anyhow!("--passivity: {e}"))?;
             }
-            let security = a.security.over(&config.security);
-            security
-                .validate("security")
-                .map_err(|e| anyhow::anyhow!("{e} (from --tls-*/--user/… or {:?})", a.config))?;
-            config.security = security.clone();
+            let security = a.security.over_file(&config.security, &a.config)?;
             let controller = match a.controller {
                 Some(name) => Some(remote_site::ControllerKind::from_name(&name).ok_or_else(|| {
                     anyhow::anyhow!("--controller {name:?}: one of position_position, hybrid, stiffness, impedance, roic")
@@ -198,7 +189,7 @@ fn main() -> Result<()> {
                     config_file: a.zenoh_config,
                     multicast: a.multicast,
                     security,
-                    prefix: a.prefix.clone(),
+                    ..Default::default()
                 },
                 prefix: a.prefix,
                 duration: a.duration,
@@ -210,7 +201,7 @@ fn main() -> Result<()> {
                 },
                 scenario: a.scenario,
                 start: None,
-                stats: a.stats.map(|p| (p, a.stats_every)),
+                stats: a.stats,
             };
             eprintln!(
                 "remote site: listening on {:?}, keys {}/…; {}",

@@ -31,6 +31,7 @@ pub struct RunOptions {
     pub base: Option<String>,
     pub tip: Option<String>,
     pub controller: Option<ControllerKind>,
+    /// Where and how to connect; its `prefix` is taken from `prefix` below.
     pub session: SessionSettings,
     pub prefix: String,
     /// Run length (s); None: until killed.
@@ -42,8 +43,8 @@ pub struct RunOptions {
     pub start: Option<DVector<f64>>,
     /// Rerun logging (off by default).
     pub viz: teleop_common::viz::VizSettings,
-    /// Per-interval statistics (soak runs): a JSON-lines file and the interval (s).
-    pub stats: Option<(PathBuf, f64)>,
+    /// Per-interval statistics (soak runs): `--stats FILE --stats-every S`.
+    pub stats: teleop_common::interval_stats::StatsArgs,
 }
 
 /// Names of the remote site's plots, in [`Sample::scalars`] order.
@@ -204,7 +205,11 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
     )?;
     let mut sample = teleop_common::viz::Sample::default();
     let mut rejected_seen = 0u64;
-    let session = transport::open(&o.session)?;
+    // The access-control policy covers this run's keys, whatever the settings say.
+    let session = transport::open(&SessionSettings {
+        prefix: o.prefix.clone(),
+        ..o.session.clone()
+    })?;
     let _presence =
         transport::declare_presence(&session, &format!("{}/presence/remote", o.prefix))?;
     let mut info = [0u8; INFO_LEN];
@@ -231,15 +236,7 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
     let mut previous_tick = f64::NEG_INFINITY;
     let mut rate = transport::RateLoop::new(epoch, period);
     let mut viz_samples = 0u64;
-    let mut stats = o
-        .stats
-        .as_ref()
-        .map(|(path, every)| {
-            teleop_common::interval_stats::IntervalStats::new("remote", *every, path)
-                .with_context(|| format!("--stats {path:?}"))
-        })
-        .transpose()?;
-    let mut counts = teleop_common::wire::RejectCounts::default();
+    let mut stats = teleop_common::interval_stats::IntervalStats::open("remote", &o.stats)?;
     loop {
         let now = rate.wait_next();
         if o.duration.is_some_and(|d| now >= d) {
@@ -285,15 +282,12 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
                 st.track((e[0] * e[0] + e[1] * e[1] + e[2] * e[2]).sqrt());
             }
             if st.due(now) {
-                if let Some(c) = rx.try_counts() {
-                    counts = c;
-                }
                 st.emit_run(
                     now,
                     summary.ticks,
                     summary.holding_ticks,
                     &mut rate,
-                    &counts,
+                    rx.try_counts(),
                 );
             }
         }
@@ -381,7 +375,7 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
             summary.ticks,
             summary.holding_ticks,
             &mut rate,
-            &summary.rejected,
+            Some(summary.rejected),
         );
     }
     summary.viz_dropped = viz.dropped();

@@ -356,6 +356,10 @@ fn killed_operator_leaves_the_slave_holding_and_a_restart_resumes_without_a_jump
     // The watchdog's part is exact: no tick follows a command older than T_w = 50 ms. On the
     // wall clock the hold comes at most one tick period plus the worst stall of the remote's
     // loop later (this VM stalls for up to ~130 ms a few times a minute).
+    assert!(
+        reaction > 0.05,
+        "a hold began because the commands stopped (reaction {reaction} s)"
+    );
     let followed = r["hold_followed_stale_max_s"].as_f64().unwrap();
     assert!(
         followed <= 0.05 + 1e-9,

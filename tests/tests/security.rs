@@ -172,6 +172,26 @@ fn hostile_command(seq: u64) -> [u8; MASTER_LEN] {
     b
 }
 
+/// A subscriber on `key` that counts the samples it gets.
+fn counting_subscriber(
+    session: &zenoh::Session,
+    key: String,
+) -> (
+    zenoh::pubsub::Subscriber<()>,
+    std::sync::Arc<std::sync::atomic::AtomicUsize>,
+) {
+    let count = std::sync::Arc::new(std::sync::atomic::AtomicUsize::new(0));
+    let c = count.clone();
+    let sub = session
+        .declare_subscriber(key)
+        .callback(move |_| {
+            c.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        })
+        .wait()
+        .unwrap();
+    (sub, count)
+}
+
 /// What the watcher saw and sent.
 #[derive(Debug, Default)]
 struct Watch {
@@ -190,15 +210,7 @@ fn watcher(pki: &Pki, endpoint: &str, prefix: &str) -> Watch {
         ..Default::default()
     })
     .unwrap();
-    let seen = std::sync::Arc::new(std::sync::atomic::AtomicUsize::new(0));
-    let s2 = seen.clone();
-    let _sub = session
-        .declare_subscriber(format!("{prefix}/slave"))
-        .callback(move |_| {
-            s2.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-        })
-        .wait()
-        .unwrap();
+    let (_sub, seen) = counting_subscriber(&session, format!("{prefix}/slave"));
     let tx = session
         .declare_publisher(format!("{prefix}/master"))
         .congestion_control(zenoh::qos::CongestionControl::Block)
@@ -302,15 +314,7 @@ fn listener(security: SecuritySettings, scheme: &str) -> Listener {
         ..Default::default()
     })
     .unwrap();
-    let got = std::sync::Arc::new(std::sync::atomic::AtomicUsize::new(0));
-    let g2 = got.clone();
-    let sub = session
-        .declare_subscriber(format!("{prefix}/master"))
-        .callback(move |_| {
-            g2.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-        })
-        .wait()
-        .unwrap();
+    let (sub, got) = counting_subscriber(&session, format!("{prefix}/master"));
     Listener {
         endpoint,
         prefix,

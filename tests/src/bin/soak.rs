@@ -182,8 +182,13 @@ fn main() -> Result<()> {
     let port = teleop_common::transport::free_port()?;
     let endpoint = format!("tcp/127.0.0.1:{port}");
     let prefix = format!("teleop/soak-{}", std::process::id());
-    let link = |c: &mut Command| {
+    // What both sites get: the link's faults, where their statistics and summary go.
+    let link = |c: &mut Command, site: &str| {
         c.args(["--prefix", &prefix])
+            .arg("--stats")
+            .arg(out.join(format!("{site}.jsonl")))
+            .arg("--summary")
+            .arg(out.join(format!("{site}-summary.json")))
             .args(["--delay-ms", &a.delay_ms.to_string()])
             .args(["--jitter-ms", &a.jitter_ms.to_string()])
             .args(["--loss", &a.loss.to_string()])
@@ -196,24 +201,16 @@ fn main() -> Result<()> {
     let mut remote = Command::new(site("remote-site")?);
     remote
         .args(["run", "--listen", &endpoint])
-        .args(["--duration", &(a.duration + 3.0).to_string()])
-        .arg("--stats")
-        .arg(&rs)
-        .arg("--summary")
-        .arg(out.join("remote-summary.json"));
-    link(&mut remote);
+        .args(["--duration", &(a.duration + 3.0).to_string()]);
+    link(&mut remote, "remote");
     let mut remote: Child = remote.spawn().context("starting remote-site")?;
     std::thread::sleep(Duration::from_millis(500));
     let mut operator = Command::new(site("operator-site")?);
     operator
         .args(["run", "--connect", &endpoint])
         .args(["--scenario", "config/scenarios/soak.toml"])
-        .args(["--duration", &a.duration.to_string()])
-        .arg("--stats")
-        .arg(&os)
-        .arg("--summary")
-        .arg(out.join("operator-summary.json"));
-    link(&mut operator);
+        .args(["--duration", &a.duration.to_string()]);
+    link(&mut operator, "operator");
     let mut operator: Child = operator.spawn().context("starting operator-site")?;
     println!(
         "soak: {} s, {} ms delay ± {} ms jitter, {} % loss each way; statistics every {} s in {}",
