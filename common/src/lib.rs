@@ -54,6 +54,7 @@ pub mod model;
 pub mod opspace;
 pub mod passivity;
 pub mod pose;
+pub mod realtime;
 pub mod rnea;
 pub mod security;
 pub mod spatial;

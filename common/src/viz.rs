@@ -5,7 +5,15 @@
 //!   then fills a fixed-size [`Sample`] and hands it to a bounded queue with
 //!   `try_send` ([`Viz::offer`]): at the faster of the two logging rates, not
 //!   every tick; no allocation, no waiting; a full queue drops the sample
-//!   (counted).
+//!   (counted). The queue is short on purpose (16 samples, 80 ms at
+//!   200 Hz; the logger drains it every 4 ms), so that its slots are
+//!   rewritten often: memory left untouched for a second or more is slow
+//!   to write again on the development VM. With 2 048 slots (10 s) one
+//!   hand-over in a hundred took 60–130 µs instead of 0.5 µs, with 16–256
+//!   slots written at 1 kHz the 99th percentile was 1 µs, for std's channel
+//!   and a wait-free SPSC ring alike (`tests/examples/queue_latency.rs`);
+//!   in the paced tick bench (`viz_overhead`) 128 slots left the p99 of
+//!   ticks that hand a sample over at 83–177 µs, 16 slots at 47–111 µs.
 //! - A logging thread owns the Rerun stream: it poses the arm from our own
 //!   forward kinematics at `pose_rate_hz` (default 60) and logs the plots at
 //!   `plot_rate_hz` (default 200, sent in columns every 0.1 s), on two timelines: `sim_time` (the
@@ -84,7 +92,8 @@ pub struct VizSettings {
     pub recording_id: String,
     pub pose_rate_hz: f64,
     pub plot_rate_hz: f64,
-    /// Queue length between the control thread and the logger (samples).
+    /// Queue length between the control thread and the logger (samples;
+    /// keep it short, see the module docs).
     pub queue: usize,
 }
 
@@ -95,7 +104,7 @@ impl Default for VizSettings {
             recording_id: "teleop".into(),
             pose_rate_hz: 60.0,
             plot_rate_hz: 200.0,
-            queue: 2048,
+            queue: 16,
         }
     }
 }

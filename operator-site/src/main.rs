@@ -99,6 +99,8 @@ struct RunArgs {
     stats: teleop_common::interval_stats::StatsArgs,
     #[command(flatten)]
     security: teleop_common::security::SecurityArgs,
+    #[command(flatten)]
+    realtime: teleop_common::realtime::RealtimeArgs,
 }
 
 #[derive(Subcommand, Debug)]
@@ -175,6 +177,7 @@ fn options(a: &RunArgs) -> Result<operator_site::run::RunOptions> {
         delay,
         viz,
         stats: a.stats.clone(),
+        realtime: a.realtime.clone(),
     })
 }
 
@@ -297,6 +300,7 @@ fn main() -> Result<()> {
                 cmd.args(["--passivity", m]);
             }
             cmd.args(["--rerun", &remote_sink, "--recording-id", &recording_id]);
+            cmd.args(a.realtime.to_args());
             if let Some(s) = &scenario {
                 cmd.arg("--scenario").arg(s);
             }

@@ -42,6 +42,8 @@ pub struct RunOptions {
     pub viz: teleop_common::viz::VizSettings,
     /// Per-interval statistics (soak runs): `--stats FILE --stats-every S`.
     pub stats: teleop_common::interval_stats::StatsArgs,
+    /// Scheduling of the control thread (`--realtime`, default: SCHED_FIFO when allowed).
+    pub realtime: teleop_common::realtime::RealtimeArgs,
 }
 
 /// Names of the operator site's plots, in [`teleop_common::viz::Sample::scalars`] order.
@@ -63,6 +65,8 @@ const PLOTS: [&str; 13] = [
 
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct RunSummary {
+    /// How the control thread was scheduled: `fifo 80`, `normal`, `normal (refused: …)`.
+    pub scheduling: String,
     pub ticks: u64,
     pub late_ticks: u64,
     pub max_consecutive_late: u64,
@@ -191,6 +195,10 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
     let mut rtt = Vec::with_capacity(1 << 16);
     let mut bytes = [0u8; MASTER_LEN];
     let duration = o.duration.or(scenario.as_ref().map(|s| s.duration));
+    // Last, so that every thread made above stays time-shared (threads
+    // inherit their creator's policy; see teleop_common::realtime).
+    summary.scheduling = teleop_common::realtime::enter(&o.realtime)?.label();
+    eprintln!("operator site: control thread {}", summary.scheduling);
     let mut rate = transport::RateLoop::new(epoch, period);
     let mut viz_samples = 0u64;
     let mut stats = teleop_common::interval_stats::IntervalStats::open("operator", &o.stats)?;

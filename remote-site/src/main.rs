@@ -149,6 +149,8 @@ struct RunArgs {
     stats: teleop_common::interval_stats::StatsArgs,
     #[command(flatten)]
     security: teleop_common::security::SecurityArgs,
+    #[command(flatten)]
+    realtime: teleop_common::realtime::RealtimeArgs,
 }
 
 fn main() -> Result<()> {
@@ -202,6 +204,7 @@ fn main() -> Result<()> {
                 scenario: a.scenario,
                 start: None,
                 stats: a.stats,
+                realtime: a.realtime,
             };
             eprintln!(
                 "remote site: listening on {:?}, keys {}/…; {}",

@@ -45,6 +45,8 @@ pub struct RunOptions {
     pub viz: teleop_common::viz::VizSettings,
     /// Per-interval statistics (soak runs): `--stats FILE --stats-every S`.
     pub stats: teleop_common::interval_stats::StatsArgs,
+    /// Scheduling of the control thread (`--realtime`, default: SCHED_FIFO when allowed).
+    pub realtime: teleop_common::realtime::RealtimeArgs,
 }
 
 /// Names of the remote site's plots, in [`Sample::scalars`] order.
@@ -118,6 +120,8 @@ fn scene_boxes(env: &Environment) -> Vec<teleop_common::viz::SceneBox> {
 /// What a run reports.
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct RunSummary {
+    /// How the control thread was scheduled: `fifo 80`, `normal`, `normal (refused: …)`.
+    pub scheduling: String,
     pub ticks: u64,
     pub late_ticks: u64,
     pub max_consecutive_late: u64,
@@ -234,6 +238,10 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
     let mut last_fresh = f64::NEG_INFINITY;
     let mut was_holding = true;
     let mut previous_tick = f64::NEG_INFINITY;
+    // Last, so that every thread made above stays time-shared (threads
+    // inherit their creator's policy; see teleop_common::realtime).
+    summary.scheduling = teleop_common::realtime::enter(&o.realtime)?.label();
+    eprintln!("remote site: control thread {}", summary.scheduling);
     let mut rate = transport::RateLoop::new(epoch, period);
     let mut viz_samples = 0u64;
     let mut stats = teleop_common::interval_stats::IntervalStats::open("remote", &o.stats)?;

@@ -600,3 +600,102 @@ fn a_second_operator_does_not_take_over_a_running_session() {
     let _ = std::fs::remove_file(rs);
     let _ = std::fs::remove_file(oa);
 }
+
+/// Scheduling policy and real-time priority of every thread of a process
+/// (`/proc/<pid>/task/<tid>/stat`, fields 41 and 40): (tid, name, policy, priority).
+fn thread_policies(pid: u32) -> Vec<(u32, String, u32, u32)> {
+    let mut out = Vec::new();
+    for task in std::fs::read_dir(format!("/proc/{pid}/task")).unwrap() {
+        let task = task.unwrap();
+        let Ok(stat) = std::fs::read_to_string(task.path().join("stat")) else {
+            continue; // the thread ended meanwhile
+        };
+        let (head, rest) = stat.rsplit_once(')').unwrap();
+        let name = head.split_once('(').unwrap().1.to_string();
+        let f: Vec<&str> = rest.split_whitespace().collect();
+        let tid = task.file_name().to_string_lossy().parse().unwrap();
+        out.push((
+            tid,
+            name,
+            f[41 - 3].parse().unwrap(),
+            f[40 - 3].parse().unwrap(),
+        ));
+    }
+    out
+}
+
+#[test]
+fn only_the_control_thread_runs_real_time() {
+    let _serial = serial();
+    // Whether this process may use SCHED_FIFO at all (root, CAP_SYS_NICE, rtprio).
+    let allowed = std::thread::spawn(|| {
+        teleop_common::realtime::enter(&teleop_common::realtime::RealtimeArgs::default()).unwrap()
+    })
+    .join()
+    .unwrap();
+    let repo = teleop_tests::repo();
+    let port = teleop_common::transport::free_port().unwrap();
+    let dir = std::env::temp_dir().join(format!("teleop-rt-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let site = |realtime: &str| {
+        let mut cmd = Command::new(bin("remote-site"));
+        cmd.current_dir(&repo)
+            .args(["run", "--listen", &format!("tcp/127.0.0.1:{port}")])
+            .args(["--duration", "4", "--realtime", realtime])
+            .args(["--prefix", &format!("teleop/rt-{}", std::process::id())])
+            .arg(format!("--rerun=save={}", dir.join("rt.rrd").display()))
+            .arg("--summary")
+            .arg(dir.join(format!("{realtime}.json")))
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::piped());
+        cmd
+    };
+    if !matches!(allowed, teleop_common::realtime::Scheduling::Fifo(_)) {
+        // Not allowed here: `require` refuses to start and says why, `auto` runs time-shared.
+        let out = site("require").output().unwrap();
+        assert!(!out.status.success());
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            err.contains("--realtime require") && err.contains("CAP_SYS_NICE"),
+            "{err}"
+        );
+        eprintln!("SCHED_FIFO not allowed for this user: checked the refusal only");
+        return;
+    }
+    let mut child = site("require").spawn().unwrap();
+    let pid = child.id();
+    // Zenoh's runtime, the Rerun logger and its writer are running by now.
+    std::thread::sleep(std::time::Duration::from_millis(2500));
+    let threads = thread_policies(pid);
+    let status = child.wait().unwrap();
+    assert!(status.success());
+    for t in &threads {
+        println!("{t:?}");
+    }
+    // The run loop is the process's main thread: SCHED_FIFO (1) at 80.
+    let main = threads.iter().find(|t| t.0 == pid).unwrap();
+    assert_eq!((main.2, main.3), (1, 80), "{main:?}");
+    // Every other thread (Zenoh, the logger, Rerun's) time-shared (0).
+    let others: Vec<_> = threads.iter().filter(|t| t.0 != pid).collect();
+    assert!(others.len() >= 4, "{others:?}");
+    assert!(
+        others.iter().any(|t| t.1.starts_with("rerun-")),
+        "{others:?}"
+    );
+    for t in &others {
+        assert_eq!(
+            (t.2, t.3),
+            (0, 0),
+            "{t:?} inherited the control thread's policy"
+        );
+    }
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("require.json")).unwrap()).unwrap();
+    assert_eq!(summary["scheduling"], "fifo 80");
+    // And `off` stays time-shared.
+    assert!(site("off").status().unwrap().success());
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("off.json")).unwrap()).unwrap();
+    assert_eq!(summary["scheduling"], "normal");
+    let _ = std::fs::remove_dir_all(dir);
+}
