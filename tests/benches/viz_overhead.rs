@@ -11,87 +11,8 @@
 use std::time::{Duration, Instant};
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use nalgebra::{DVector, Vector3};
-use remote_site::lockstep::{default_slave, every_objective, slave_home};
-use remote_site::node::RemoteNode;
-use remote_site::RemoteConfig;
-use teleop_common::arm_io::WristWrench;
-use teleop_common::messages::MasterCommand;
-use teleop_common::viz::{Sample, Sink, SiteScene, Viz, VizSettings};
-use teleop_common::{Twist, Wrench};
-
-struct Rig {
-    node: RemoteNode,
-    cmd: MasterCommand,
-    q: DVector<f64>,
-    qd: DVector<f64>,
-    wrench: WristWrench,
-    k: u64,
-}
-
-impl Rig {
-    fn new() -> Self {
-        let model = default_slave();
-        let q = slave_home();
-        let config = RemoteConfig {
-            redundancy: every_objective(),
-            ..Default::default()
-        };
-        let mut node = RemoteNode::new(model, config, &q).unwrap();
-        let s = node.step(0.0, &q, &DVector::zeros(7), None);
-        Self {
-            node,
-            cmd: MasterCommand {
-                seq: 0,
-                time: 0.0,
-                pose: s.pose,
-                twist: Twist::new(Vector3::new(0.01, 0.0, 0.0), Vector3::zeros()),
-                elbow: None,
-                engaged: true,
-                enabled: true,
-                session: 1,
-                energy_in: 0.0,
-                passivity: false,
-            },
-            qd: DVector::from_element(7, 0.02),
-            q,
-            wrench: WristWrench {
-                wrench_in_sensor: Wrench::new(Vector3::new(1.0, -2.0, 3.0), Vector3::zeros()),
-            },
-            k: 0,
-        }
-    }
-
-    /// One tick; whether it handed a sample over.
-    fn tick(&mut self, viz: Option<(&Viz, &mut Sample)>) -> bool {
-        self.k += 1;
-        let now = self.k as f64 * 0.001;
-        self.cmd.seq = self.k;
-        self.cmd.time = now;
-        self.node.receive(&self.cmd, now);
-        let s = self.node.step(now, &self.q, &self.qd, Some(&self.wrench));
-        if let Some((viz, sample)) = viz.filter(|(v, _)| v.wants(now)) {
-            // What the remote site's loop does with logging on.
-            sample.sim_time = now;
-            sample.base = Some([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]);
-            for i in 0..7 {
-                sample.q[i] = self.q[i];
-            }
-            sample.target = Some(teleop_common::viz::pose7(&s.pose));
-            sample.arrows[0].vector = (s.wrench.force * 0.01).into();
-            sample.arrows[0].shown = true;
-            let e = &self.node.controller.status.pose_error;
-            for i in 0..13 {
-                sample.scalars[i] = e[i % 6];
-            }
-            viz.offer(sample);
-            std::hint::black_box(&s);
-            return true;
-        }
-        std::hint::black_box(&s);
-        false
-    }
-}
+use teleop_common::viz::{Sample, Sink, Viz, VizSettings};
+use teleop_tests::tick_rig::Rig;
 
 fn percentile(v: &mut [f64], p: f64) -> f64 {
     v.sort_by(f64::total_cmp);
@@ -107,17 +28,7 @@ fn start_viz(file: &std::path::Path) -> Viz {
             sink: Sink::Save(file.to_path_buf()),
             ..Default::default()
         },
-        SiteScene {
-            site: "remote".into(),
-            arm: "slave".into(),
-            model: default_slave(),
-            base_scale: 1.0,
-            rgba: [230, 230, 235, 255],
-            scalar_names: (0..13).map(|_| "value").collect(),
-            arrow_names: vec!["contact_force"],
-            boxes: Vec::new(),
-            elbow_frame: None,
-        },
+        Rig::scene(),
     )
     .unwrap()
 }

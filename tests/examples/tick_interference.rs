@@ -10,19 +10,13 @@
 //! `cargo run --release -p teleop-tests --example tick_interference -- [PHASES] [off|fifo] [pin]`
 //! (PHASES e.g. `0101010101`; `fifo`: the control thread under SCHED_FIFO 80;
 //! `pin`: the control thread on CPU 1, everything else on CPU 0; `QUEUE=N`
-//! sets the logger's queue length).
+//! sets the logger's queue length, default the library's).
 use std::sync::atomic::{AtomicU8, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use nalgebra::{DVector, Vector3};
-use remote_site::lockstep::{default_slave, every_objective, slave_home};
-use remote_site::node::RemoteNode;
-use remote_site::RemoteConfig;
-use teleop_common::arm_io::WristWrench;
-use teleop_common::messages::MasterCommand;
-use teleop_common::viz::{Sample, Sink, SiteScene, Viz, VizSettings};
-use teleop_common::{Twist, Wrench};
+use teleop_common::viz::{Sample, Sink, Viz, VizSettings};
+use teleop_tests::tick_rig::Rig;
 
 fn interrupts() -> Vec<(String, Vec<u64>)> {
     let text = std::fs::read_to_string("/proc/interrupts").unwrap();
@@ -82,30 +76,7 @@ fn main() {
     if pinned {
         pin(0);
     }
-    let model = default_slave();
-    let q = slave_home();
-    let config = RemoteConfig {
-        redundancy: every_objective(),
-        ..Default::default()
-    };
-    let mut node = RemoteNode::new(model.clone(), config, &q).unwrap();
-    let s0 = node.step(0.0, &q, &DVector::zeros(7), None);
-    let mut cmd = MasterCommand {
-        seq: 0,
-        time: 0.0,
-        pose: s0.pose,
-        twist: Twist::new(Vector3::new(0.01, 0.0, 0.0), Vector3::zeros()),
-        elbow: None,
-        engaged: true,
-        enabled: true,
-        session: 1,
-        energy_in: 0.0,
-        passivity: false,
-    };
-    let qd = DVector::from_element(7, 0.02);
-    let wrench = WristWrench {
-        wrench_in_sensor: Wrench::new(Vector3::new(1.0, -2.0, 3.0), Vector3::zeros()),
-    };
+    let mut rig = Rig::new();
     let file = std::env::temp_dir().join("tick-interference.rrd");
     let mode = Arc::new(AtomicU8::new(0));
     let m2 = mode.clone();
@@ -137,20 +108,10 @@ fn main() {
             sink: Sink::Save(file.clone()),
             queue: std::env::var("QUEUE")
                 .map(|q| q.parse().unwrap())
-                .unwrap_or(2048),
+                .unwrap_or(VizSettings::default().queue),
             ..Default::default()
         },
-        SiteScene {
-            site: "remote".into(),
-            arm: "slave".into(),
-            model: model.clone(),
-            base_scale: 1.0,
-            rgba: [230, 230, 235, 255],
-            scalar_names: (0..13).map(|_| "value").collect(),
-            arrow_names: vec!["contact_force"],
-            boxes: Vec::new(),
-            elbow_frame: None,
-        },
+        Rig::scene(),
     )
     .unwrap();
     let realtime = teleop_common::realtime::RealtimeArgs {
@@ -166,7 +127,6 @@ fn main() {
     }
     println!("control thread: {}", scheduling.label());
     let mut sample = Sample::default();
-    let mut k = 0u64;
     let names = ["alone", "rerun", "compute", "mmap"];
     let order: Vec<u8> = std::env::args()
         .nth(1)
@@ -185,20 +145,9 @@ fn main() {
         let mut offers = Vec::with_capacity(5000);
         for _ in 0..5000 {
             let t = Instant::now();
-            k += 1;
-            let now = k as f64 * 0.001;
-            cmd.seq = k;
-            cmd.time = now;
-            node.receive(&cmd, now);
-            let s = node.step(now, &q, &qd, Some(&wrench));
-            if let Some(viz) = Some(&viz).filter(|v| phase == 1 && v.wants(now)) {
-                sample.sim_time = now;
-                for i in 0..7 {
-                    sample.q[i] = q[i];
-                }
-                sample.target = Some(teleop_common::viz::pose7(&s.pose));
-                let t0 = Instant::now();
-                viz.offer(&sample);
+            let (now, s) = rig.step();
+            let t0 = Instant::now();
+            if phase == 1 && rig.hand_over(now, &s, &viz, &mut sample) {
                 offers.push(t0.elapsed().as_secs_f64() * 1e6);
                 carried.push(true);
             } else {
@@ -231,7 +180,7 @@ fn main() {
         if phase == 1 {
             offers.sort_by(f64::total_cmp);
             println!(
-                "         offer alone p50 {:6.2} p99 {:6.2} max {:6.2}",
+                "         hand-over alone p50 {:6.2} p99 {:6.2} max {:6.2}",
                 offers[offers.len() / 2],
                 offers[offers.len() * 99 / 100],
                 offers[offers.len() - 1]

@@ -4,6 +4,8 @@
 //! can delay them by whole ticks). The sites do not depend on each other;
 //! only this crate sees both.
 
+pub mod tick_rig;
+
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
