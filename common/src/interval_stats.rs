@@ -90,6 +90,7 @@ pub struct IntervalStats {
     out: Option<std::fs::File>,
     previous: Totals,
     /// The receiver's counts as last read (a busy mailbox keeps the previous).
+    #[cfg_attr(not(feature = "transport"), allow(dead_code))]
     counts: crate::wire::RejectCounts,
     sq: f64,
     n: u64,

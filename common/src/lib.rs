@@ -48,6 +48,7 @@ pub mod interval_stats;
 pub mod jacobian;
 pub mod jacobian_derivative;
 pub mod kinematics;
+pub mod kinetic_energy;
 pub mod manipulability;
 pub mod messages;
 pub mod model;

@@ -35,6 +35,7 @@ use nalgebra::{DVector, IsometryMatrix3, UnitQuaternion, Vector3};
 use rerun::{RecordingStream, RecordingStreamBuilder};
 
 use crate::kinematics::forward_kinematics;
+use crate::kinetic_energy::kinetic_energy;
 use crate::model::Geometry;
 use crate::{Data, Model};
 
@@ -122,6 +123,8 @@ pub struct Arrow {
 pub struct Sample {
     pub sim_time: f64,
     pub q: [f64; MAX_DOF],
+    /// Joint velocities (for [`SiteScene::kinetic_energy`]).
+    pub qd: [f64; MAX_DOF],
     /// World from the arm's base (position, quaternion w x y z), scaled by
     /// [`SiteScene::base_scale`]; None: identity. The master's moves when
     /// the clutch re-indexes the map.
@@ -139,6 +142,7 @@ impl Default for Sample {
         Self {
             sim_time: 0.0,
             q: [0.0; MAX_DOF],
+            qd: [0.0; MAX_DOF],
             base: None,
             target: None,
             elbow_target: None,
@@ -182,6 +186,18 @@ pub struct SiteScene {
     pub boxes: Vec<SceneBox>,
     /// A frame drawn as a point (the slave's elbow), with its target when the sample has one.
     pub elbow_frame: Option<usize>,
+    /// Plots the logger fills with the arm's kinetic energy ½ q̇ᵀ M(q) q̇
+    /// (a CRBA, kept off the control thread).
+    pub kinetic_energy: Option<KineticEnergyPlot>,
+}
+
+/// Where the logger puts the arm's kinetic energy among the plots.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct KineticEnergyPlot {
+    /// The scalar it is plotted as (the control thread leaves it NaN).
+    pub index: usize,
+    /// A scalar it is added to (a sum of energies the site filled in).
+    pub add_to: Option<usize>,
 }
 
 /// The control thread's end: a bounded queue to the logger thread.
@@ -562,6 +578,7 @@ fn logger(
         let scale = scene.base_scale as f32;
         let mut data = Data::new(&model);
         let mut q = DVector::zeros(model.nv());
+        let mut qd = DVector::zeros(model.nv());
         let (mut next_pose, mut next_plot) = (f64::NEG_INFINITY, f64::NEG_INFINITY);
         let mut frames = 0u64;
         let mut plots: Vec<Vec<(f64, f64, f64)>> = vec![Vec::new(); scene.scalar_names.len()];
@@ -597,8 +614,20 @@ fn logger(
                 rec.set_timestamp_secs_since_epoch("wall_time", wall);
                 if plot_due {
                     next_plot = next_time(next_plot, s.sim_time, 1.0 / settings.plot_rate_hz);
+                    let mut scalars = s.scalars;
+                    if let Some(ke) = scene.kinetic_energy {
+                        for i in 0..model.nv() {
+                            q[i] = s.q[i];
+                            qd[i] = s.qd[i];
+                        }
+                        let t = kinetic_energy(&model, &mut data, &q, &qd);
+                        scalars[ke.index] = t;
+                        if let Some(k) = ke.add_to {
+                            scalars[k] += t;
+                        }
+                    }
                     for (k, buf) in plots.iter_mut().enumerate() {
-                        let v = s.scalars[k];
+                        let v = scalars[k];
                         if v.is_finite() {
                             buf.push((s.sim_time, wall, v));
                         }

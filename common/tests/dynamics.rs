@@ -12,6 +12,7 @@ use teleop_common::{
     crba::crba,
     jacobian::tip_jacobian,
     kinematics::{forward_kinematics, update_body_inertias},
+    kinetic_energy::kinetic_energy,
     opspace::{operational_space, OpSpaceSettings},
     rnea::{coriolis_torque, gravity_torque, nonlinear_effects, rnea},
     Data, Model,
@@ -261,9 +262,8 @@ fn regularised_lambda_is_bounded_at_a_singularity() {
     assert!(data.lambda.iter().all(|x| x.is_finite()));
 }
 
-fn kinetic_energy(model: &Model, q: &DVector<f64>, qd: &DVector<f64>) -> f64 {
-    let m = mass_matrix_at(model, q);
-    0.5 * qd.dot(&(&m * qd))
+fn kinetic_energy_at(model: &Model, q: &DVector<f64>, qd: &DVector<f64>) -> f64 {
+    kinetic_energy(model, &mut Data::new(model), q, qd)
 }
 
 #[test]
@@ -277,7 +277,7 @@ fn kinetic_energy_is_conserved_in_free_motion() {
         let mut q = model.neutral_configuration();
         let mut qd = random_vector(&mut r, n, 1.0);
         let tau = DVector::zeros(n);
-        let e0 = kinetic_energy(&model, &q, &qd);
+        let e0 = kinetic_energy_at(&model, &q, &qd);
         let dt = 1e-4;
         let mut acc =
             |q: &DVector<f64>, qd: &DVector<f64>| aba(&model, &mut data, q, qd, &tau).clone();
@@ -293,7 +293,7 @@ fn kinetic_energy_is_conserved_in_free_motion() {
             q += (k1q + k2q * 2.0 + k3q * 2.0 + k4q) * (dt / 6.0);
             qd += (k1v + k2v * 2.0 + k3v * 2.0 + k4v) * (dt / 6.0);
         }
-        let e1 = kinetic_energy(&model, &q, &qd);
+        let e1 = kinetic_energy_at(&model, &q, &qd);
         assert!(((e1 - e0) / e0).abs() < 1e-9, "{name}: energy {e0} → {e1}");
     }
 }
@@ -403,4 +403,36 @@ fn manipulability_measures_match_the_svd() {
             &format!("{name} β"),
         );
     });
+}
+
+#[test]
+fn kinetic_energy_equals_the_task_space_form_for_the_square_master() {
+    // ½ q̇ᵀ M q̇ against ½ ẋᵀ Λ ẋ, ẋ = J q̇, Λ = (J M⁻¹ Jᵀ)⁻¹: equal when J is
+    // square and invertible (master6), whatever the configuration.
+    let model = master();
+    let mut data = Data::new(&model);
+    let mut r = rng(11);
+    let mut compared = 0;
+    for _ in 0..CONFIGS {
+        let q = model.random_configuration(&mut r);
+        let qd = random_vector(&mut r, model.nv(), 2.0);
+        let t = kinetic_energy(&model, &mut data, &q, &qd);
+        operational_space(&model, &mut data, &q, &qd, &OpSpaceSettings::default());
+        if data.lambda_regularised || data.jacobian_sigma_min < 0.01 {
+            continue; // near a singularity Λ is regularised on purpose
+        }
+        let xd: Vector6<f64> = &data.jacobian * &qd;
+        let t_task = 0.5 * xd.dot(&(data.lambda * xd));
+        assert!(
+            (t - t_task).abs() <= 1e-8 * t.max(1e-3),
+            "T = {t} joint space, {t_task} task space"
+        );
+        assert!(t > 0.0);
+        compared += 1;
+    }
+    assert!(
+        compared >= CONFIGS / 4,
+        "only {compared} configurations compared"
+    );
+    println!("{compared} of {CONFIGS} configurations away from singularities");
 }

@@ -5,7 +5,10 @@ mod support;
 
 use nalgebra::{DMatrix, DVector};
 use support::*;
-use teleop_common::{coriolis::coriolis_matrix, crba::crba, rnea::gravity_torque, Data};
+use teleop_common::{
+    coriolis::coriolis_matrix, crba::crba, kinetic_energy::kinetic_energy, rnea::gravity_torque,
+    Data,
+};
 
 // The parameters of PLANAR_URDF.
 const M1: f64 = 2.0;
@@ -43,5 +46,31 @@ fn planar_two_link_matches_closed_form() {
         assert!((gravity_torque(&model, &mut data, &q) - &g).amax() < 1e-12);
         // The Christoffel-symbol C of the closed form, entry by entry.
         assert!((coriolis_matrix(&model, &mut data, &q, &qd) - &c).amax() < 1e-12);
+    }
+}
+
+#[test]
+fn kinetic_energy_matches_the_sum_over_the_links() {
+    // T = Σ ½ m_i |v_ci|² + ½ I_i ω_i², written out for the planar pair.
+    let model = planar();
+    let mut data = Data::new(&model);
+    let mut r = rng(9);
+    for _ in 0..200 {
+        let q = random_vector(&mut r, 2, 3.0);
+        let qd = random_vector(&mut r, 2, 3.0);
+        let (w1, w2) = (qd[0], qd[0] + qd[1]);
+        let (a1, a2) = (q[0], q[0] + q[1]);
+        // Centre-of-mass velocities in the plane.
+        let v1 = [-LC1 * a1.sin() * w1, LC1 * a1.cos() * w1];
+        let v2 = [
+            -L1 * a1.sin() * w1 - LC2 * a2.sin() * w2,
+            L1 * a1.cos() * w1 + LC2 * a2.cos() * w2,
+        ];
+        let t = 0.5 * M1 * (v1[0] * v1[0] + v1[1] * v1[1])
+            + 0.5 * M2 * (v2[0] * v2[0] + v2[1] * v2[1])
+            + 0.5 * I1 * w1 * w1
+            + 0.5 * I2 * w2 * w2;
+        let got = kinetic_energy(&model, &mut data, &q, &qd);
+        assert!((got - t).abs() < 1e-12 * t.max(1.0), "{got} vs {t}");
     }
 }

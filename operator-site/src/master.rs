@@ -43,6 +43,9 @@ pub struct MasterStatus {
     pub reflected: Wrench,
     /// Whether the force limit clipped this step.
     pub limited: bool,
+    /// The coupling spring's energy ½ eᵀ K_pm e, e = x_s − x_m (J; the
+    /// potential term of the Liapunov function, eq. 3.12); 0 when uncoupled.
+    pub coupling_potential: f64,
 }
 
 /// The master controller with its buffers (built once, stepped at the control rate).
@@ -131,6 +134,8 @@ impl ProbeMaster {
         match slave {
             Some(s) => {
                 let e = pose_error(&s.pose, &self.status.handle_pose); // x_s − x_m
+                self.status.coupling_potential =
+                    0.5 * (0..6).map(|i| self.stiffness[i] * e[i] * e[i]).sum::<f64>();
                 let ed = s.twist.to_vector() - xd_m;
                 reflected = s.wrench.to_vector() * ramp.clamp(0.0, 1.0);
                 let mut channel = [0.0; 6];
@@ -150,6 +155,7 @@ impl ProbeMaster {
                 }
             }
             None => {
+                self.status.coupling_potential = 0.0;
                 for i in 0..6 {
                     f[i] -= self.gains.free_damping[i] * xd_m[i];
                 }

@@ -47,7 +47,7 @@ pub struct RunOptions {
 }
 
 /// Names of the operator site's plots, in [`teleop_common::viz::Sample::scalars`] order.
-const PLOTS: [&str; 13] = [
+const PLOTS: [&str; 17] = [
     "forces/felt_force_n",
     "forces/reflected_force_n",
     "link/round_trip_ms",
@@ -61,7 +61,19 @@ const PLOTS: [&str; 13] = [
     "passivity/passivity_dissipated_j",
     "passivity/passivity_damping",
     "passivity/passivity_active",
+    // The Liapunov function of eq. 3.12, term by term:
+    // L = ½ ẋ_mᵀ Λ_m ẋ_m + ½ α ẋ_sᵀ M_d ẋ_s + ½ eᵀ K_pm e. The master's kinetic
+    // energy is taken in joint space, ½ q̇ᵀ M q̇ (equal for a square master,
+    // and exact for any), by the logger thread.
+    "liapunov/master_kinetic_j",
+    "liapunov/slave_kinetic_j",
+    "liapunov/coupling_potential_j",
+    "liapunov/total_j",
 ];
+
+/// Where [`PLOTS`] has the master's kinetic energy and the Liapunov total.
+const MASTER_KINETIC: usize = 13;
+const LIAPUNOV_TOTAL: usize = 16;
 
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct RunSummary {
@@ -111,8 +123,10 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
         prefix: o.prefix.clone(),
         ..o.session.clone()
     })?;
-    let (stiffness, damping) = match o.slave_gains {
-        Some(g) => g,
+    // The slave's desired inertia M_d (for the Liapunov plot): known when
+    // the remote site says it at session start.
+    let (stiffness, damping, slave_inertia) = match o.slave_gains {
+        Some((k, d)) => (k, d, None),
         None => {
             let key = format!("{}/info", o.prefix);
             let info = transport::fetch(
@@ -126,7 +140,11 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
                 info.stiffness.as_slice(),
                 info.damping.as_slice()
             );
-            (info.stiffness.into(), info.damping.into())
+            (
+                info.stiffness.into(),
+                info.damping.into(),
+                Some(<[f64; 6]>::from(info.inertia)),
+            )
         }
     };
     // Eq. 3.15 is checked here against the slave's own gains: a mismatch is refused.
@@ -161,6 +179,10 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
             arrow_names: vec!["reflected_force", "felt_force"],
             boxes: Vec::new(),
             elbow_frame: None,
+            kinetic_energy: Some(teleop_common::viz::KineticEnergyPlot {
+                index: MASTER_KINETIC,
+                add_to: Some(LIAPUNOV_TOTAL),
+            }),
         },
     )?;
     let mut sample = teleop_common::viz::Sample::default();
@@ -261,6 +283,7 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
             sample.base = Some([map.offset.x, map.offset.y, map.offset.z, q.w, q.i, q.j, q.k]);
             for i in 0..model.nv() {
                 sample.q[i] = state.q[i];
+                sample.qd[i] = state.qd[i];
             }
             sample.target = Some(teleop_common::viz::pose7(&cmd.pose));
             let st = &node.master.status;
@@ -282,6 +305,14 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
                 .map(|s| 1e3 * (cmd.pose.translation.vector - s.pose.translation.vector).norm())
                 .unwrap_or(f64::NAN);
             let pe = &node.master.passivity;
+            let slave_kinetic = match (node.last_slave(), &slave_inertia) {
+                (Some(s), Some(m_d)) => {
+                    let v = s.twist.to_vector();
+                    0.5 * node.coupling.alpha * (0..6).map(|i| m_d[i] * v[i] * v[i]).sum::<f64>()
+                }
+                _ => f64::NAN,
+            };
+            let coupling_potential = st.coupling_potential;
             let values = [
                 st.felt.force.norm(),
                 st.reflected.force.norm(),
@@ -300,6 +331,10 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
                 pe.dissipated,
                 pe.gain,
                 cmd.passivity as u8 as f64,
+                f64::NAN, // the logger's: ½ q̇ᵀ M q̇
+                slave_kinetic,
+                coupling_potential,
+                slave_kinetic + coupling_potential, // + the master's, by the logger
             ];
             sample.scalars[..values.len()].copy_from_slice(&values);
             viz.offer(&sample);

@@ -205,6 +205,7 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
             arrow_names: vec!["contact_force", "contact_torque"],
             boxes: scene_boxes(&arm.environment),
             elbow_frame: Some(node.controller.redundancy.elbow_frame),
+            kinetic_energy: None,
         },
     )?;
     let mut sample = teleop_common::viz::Sample::default();

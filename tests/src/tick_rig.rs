@@ -72,6 +72,7 @@ impl Rig {
             arrow_names: vec!["contact_force"],
             boxes: Vec::new(),
             elbow_frame: None,
+            kinetic_energy: None,
         }
     }
 

@@ -20,7 +20,8 @@ struct Entity {
     /// (sim time ns, translation, quaternion xyzw) of each Transform3D row.
     transforms: Vec<(i64, [f32; 3], [f32; 4])>,
     static_transform: Option<([f32; 3], [f32; 4])>,
-    scalars: usize,
+    /// (sim time ns, value) of each scalar row.
+    scalars: Vec<(i64, f64)>,
     arrows: usize,
     boxes: usize,
     points: usize,
@@ -76,10 +77,11 @@ fn read(files: &[PathBuf]) -> (BTreeMap<String, Entity>, std::collections::BTree
                 }
             }
             if let Some(s) = component(&chunk, "Scalars:scalars") {
-                e.scalars += chunk
-                    .iter_slices::<f64>(s)
-                    .filter(|v| !v.is_empty())
-                    .count();
+                for (k, v) in chunk.iter_slices::<f64>(s).enumerate() {
+                    if let (Some(v), Some(t)) = (v.first(), times.get(k)) {
+                        e.scalars.push((*t, *v));
+                    }
+                }
             }
             if let Some(v) = component(&chunk, "Arrows3D:vectors") {
                 e.arrows += chunk
@@ -176,10 +178,57 @@ fn check(entities: &BTreeMap<String, Entity>, duration: f64, final_tool: [f64; 3
         "remote/plots/passivity/passivity_observed_j",
         "operator/plots/forces/felt_force_n",
         "operator/plots/link/round_trip_ms",
+        "operator/plots/liapunov/master_kinetic_j",
+        "operator/plots/liapunov/total_j",
     ] {
-        let n = entities.get(p).map_or(0, |e| e.scalars);
+        let n = entities.get(p).map_or(0, |e| e.scalars.len());
         assert!(n as f64 > 100.0 * duration, "{p}: {n} points");
     }
+    // The Liapunov function of eq. 3.12: its total is the sum of its three
+    // terms at every plotted time (the master's kinetic energy is the
+    // logger's, the rest the operator loop's), and the master moved.
+    let terms: Vec<BTreeMap<i64, f64>> = [
+        "master_kinetic_j",
+        "slave_kinetic_j",
+        "coupling_potential_j",
+        "total_j",
+    ]
+    .iter()
+    .map(|n| {
+        entities[&format!("operator/plots/liapunov/{n}")]
+            .scalars
+            .iter()
+            .copied()
+            .collect()
+    })
+    .collect();
+    let mut summed = 0;
+    for (t, total) in &terms[3] {
+        let parts: Vec<f64> = terms[..3]
+            .iter()
+            .filter_map(|m| m.get(t).copied())
+            .collect();
+        assert_eq!(parts.len(), 3, "every term plotted at {t}");
+        let sum: f64 = parts.iter().sum();
+        assert!(
+            (total - sum).abs() <= 1e-9 * sum.abs().max(1e-6),
+            "L {total} ≠ Σ {parts:?}"
+        );
+        assert!(parts.iter().all(|p| *p >= 0.0), "{parts:?}");
+        summed += 1;
+    }
+    assert!(summed as f64 > 100.0 * duration);
+    let ke_max = terms[0].values().fold(0.0f64, |a, b| a.max(*b));
+    let l_max = terms[3].values().fold(0.0f64, |a, b| a.max(*b));
+    println!(
+        "felt force: {} points",
+        entities["operator/plots/forces/felt_force_n"].scalars.len()
+    );
+    println!("Liapunov function: {summed} points, L ≤ {l_max:.4} J, master's kinetic energy ≤ {ke_max:.4} J");
+    assert!(
+        ke_max > 1e-4,
+        "the master's kinetic energy peaked at {ke_max} J"
+    );
     let arrows = entities
         .get("remote/arrows/contact_force")
         .map_or(0, |e| e.arrows);
