@@ -63,8 +63,10 @@ const PLOTS: [&str; 17] = [
     "passivity/passivity_active",
     // The Liapunov function of eq. 3.12, term by term:
     // L = ½ ẋ_mᵀ Λ_m ẋ_m + ½ α ẋ_sᵀ M_d ẋ_s + ½ eᵀ K_pm e. The master's kinetic
-    // energy is taken in joint space, ½ q̇ᵀ M q̇ (equal for a square master,
-    // and exact for any), by the logger thread.
+    // energy is taken in joint space, ½ q̇ᵀ M q̇, by the logger thread: equal to
+    // the task-space form for a square master away from singularities, and the
+    // arm's true kinetic energy for any master. Without M_d (gains from
+    // `--remote-config`) the slave's term and the total are not plotted.
     "liapunov/master_kinetic_j",
     "liapunov/slave_kinetic_j",
     "liapunov/coupling_potential_j",
