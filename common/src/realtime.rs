@@ -1,9 +1,9 @@
 //! Real-time scheduling of a site's control thread.
 //!
 //! A 1 kHz control loop on a time-shared Linux thread waits behind every
-//! other runnable thread of the machine, its own process's included: with
-//! Rerun's encoder and file writer busy on a two-core machine, a tick was
-//! preempted for 2–4 ms (measured, `tests/examples/tick_interference.rs`).
+//! other runnable thread of the machine, its own process's included (with
+//! Rerun logging on, the tick's median rose 17 % time-shared and 4.6 %
+//! under FIFO in one measurement, `tests/examples/tick_interference.rs`).
 //! Robot controllers run their loop under `SCHED_FIFO` for that reason, and
 //! so do the sites: [`enter`] moves the *calling* thread (the control loop)
 //! to `SCHED_FIFO` at the given priority. Call it last, after the Zenoh
