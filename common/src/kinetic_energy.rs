@@ -9,7 +9,8 @@ use nalgebra::DVector;
 use crate::crba::crba;
 use crate::{Data, Model};
 
-/// T = ½ q̇ᵀ M(q) q̇ (J); leaves M(q) in `data.mass_matrix`. Allocation-free.
+/// T = ½ q̇ᵀ M(q) q̇ (J); leaves M(q) in `data.mass_matrix` and the forward
+/// kinematics at q in `data`. Allocation-free.
 pub fn kinetic_energy(model: &Model, data: &mut Data, q: &DVector<f64>, qd: &DVector<f64>) -> f64 {
     let m = crba(model, data, q);
     let n = model.nv();

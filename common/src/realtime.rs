@@ -59,14 +59,14 @@ impl Default for RealtimeArgs {
 impl RealtimeArgs {
     /// The same choice as command-line arguments (for a child site).
     pub fn to_args(&self) -> [String; 4] {
-        let mode = match self.realtime {
-            RealtimeMode::Off => "off",
-            RealtimeMode::Auto => "auto",
-            RealtimeMode::Require => "require",
-        };
+        use clap::ValueEnum;
+        let mode = self
+            .realtime
+            .to_possible_value()
+            .expect("every mode has a name");
         [
             "--realtime".into(),
-            mode.into(),
+            mode.get_name().into(),
             "--realtime-priority".into(),
             self.realtime_priority.to_string(),
         ]
@@ -126,18 +126,32 @@ fn fifo(priority: u8) -> Result<(), String> {
     })
 }
 
-/// The calling thread's policy and priority as the kernel reports them
-/// (`/proc/thread-self/stat`, fields 40–41), for tests and summaries:
-/// `(policy, rt_priority)` with policy 0 = normal, 1 = FIFO, 2 = RR, 5 = idle.
-pub fn current() -> Option<(u32, u32)> {
-    let stat = std::fs::read_to_string("/proc/thread-self/stat").ok()?;
-    // The command name (field 2) may hold spaces; fields restart after ')'.
-    let rest = stat.rsplit_once(')')?.1;
-    let fields: Vec<&str> = rest.split_whitespace().collect();
-    // rest starts at field 3, so field n is fields[n - 3].
-    let rt_priority = fields.get(40 - 3)?.parse().ok()?;
-    let policy = fields.get(41 - 3)?.parse().ok()?;
+/// Field `n` (numbered from 1, as in proc(5)) of a `/proc/…/stat` line;
+/// field 2 is the command name without its parentheses.
+pub fn stat_field(stat: &str, n: usize) -> Option<&str> {
+    // The command name may hold spaces and parentheses: it ends at the last ')'.
+    let (head, rest) = stat.rsplit_once(')')?;
+    match n {
+        1 => head.split_once(" (").map(|(pid, _)| pid),
+        2 => head.split_once('(').map(|(_, name)| name),
+        // `rest` starts at field 3.
+        _ => rest.split_whitespace().nth(n.checked_sub(3)?),
+    }
+}
+
+/// A thread's policy and real-time priority from its `stat` line (fields
+/// 41 and 40): `(policy, rt_priority)` with policy 0 = normal, 1 = FIFO,
+/// 2 = RR, 5 = idle.
+pub fn policy_from_stat(stat: &str) -> Option<(u32, u32)> {
+    let policy = stat_field(stat, 41)?.parse().ok()?;
+    let rt_priority = stat_field(stat, 40)?.parse().ok()?;
     Some((policy, rt_priority))
+}
+
+/// The calling thread's policy and priority as the kernel reports them
+/// (`/proc/thread-self/stat`), see [`policy_from_stat`].
+pub fn current() -> Option<(u32, u32)> {
+    policy_from_stat(&std::fs::read_to_string("/proc/thread-self/stat").ok()?)
 }
 
 #[cfg(test)]
@@ -206,6 +220,20 @@ mod tests {
         assert!(bad.is_err(), "99 is the kernel's");
         let bad = Cli::try_parse_from(["x", "--realtime", "always"]);
         assert!(bad.is_err());
+    }
+
+    #[test]
+    fn stat_fields_survive_a_command_name_with_spaces_and_parentheses() {
+        // The start of a real stat line, its name changed to "a b) (c".
+        let line = "4242 (a b) (c) S 1 4242 4242 0 -1 4194560 120 0 0 0 3 4 0 0 20 0 1 0 \
+                    95 5390336 695 18446744073709551615 1 1 0 0 0 0 0 0 0 0 0 0 17 1 80 1 0";
+        assert_eq!(stat_field(line, 1), Some("4242"));
+        assert_eq!(stat_field(line, 2), Some("a b) (c"));
+        assert_eq!(stat_field(line, 3), Some("S"));
+        assert_eq!(stat_field(line, 10), Some("120"));
+        assert_eq!(stat_field(line, 14), Some("3"));
+        assert_eq!(policy_from_stat(line), Some((1, 80)));
+        assert_eq!(stat_field(line, 60), None);
     }
 
     #[test]

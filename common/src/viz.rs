@@ -612,15 +612,18 @@ fn logger(
                     .unwrap_or(0.0);
                 rec.set_duration_secs("sim_time", s.sim_time);
                 rec.set_timestamp_secs_since_epoch("wall_time", wall);
+                for i in 0..model.nv() {
+                    q[i] = s.q[i];
+                    qd[i] = s.qd[i];
+                }
+                // Forward kinematics at q already in `data` (the CRBA runs it).
+                let mut posed = false;
                 if plot_due {
                     next_plot = next_time(next_plot, s.sim_time, 1.0 / settings.plot_rate_hz);
                     let mut scalars = s.scalars;
                     if let Some(ke) = scene.kinetic_energy {
-                        for i in 0..model.nv() {
-                            q[i] = s.q[i];
-                            qd[i] = s.qd[i];
-                        }
                         let t = kinetic_energy(&model, &mut data, &q, &qd);
+                        posed = true;
                         scalars[ke.index] = t;
                         if let Some(k) = ke.add_to {
                             scalars[k] += t;
@@ -640,10 +643,9 @@ fn logger(
                 if pose_due {
                     next_pose = next_time(next_pose, s.sim_time, 1.0 / settings.pose_rate_hz);
                     frames += 1;
-                    for i in 0..model.nv() {
-                        q[i] = s.q[i];
+                    if !posed {
+                        forward_kinematics(&model, &mut data, &q);
                     }
-                    forward_kinematics(&model, &mut data, &q);
                     let (at, rotation) =
                         pose7_parts(&s.base.unwrap_or([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]));
                     rec.log(

@@ -15,6 +15,7 @@ use std::sync::atomic::{AtomicU8, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+use teleop_common::realtime::stat_field;
 use teleop_common::viz::{Sample, Sink, Viz, VizSettings};
 use teleop_tests::tick_rig::Rig;
 
@@ -52,23 +53,17 @@ fn thread_times() -> Vec<(String, f64)> {
     let mut out = Vec::new();
     for e in std::fs::read_dir("/proc/self/task").unwrap() {
         let stat = std::fs::read_to_string(e.unwrap().path().join("stat")).unwrap();
-        let (head, rest) = stat.rsplit_once(')').unwrap();
-        let name = head.split_once('(').unwrap().1.to_string();
-        let f: Vec<&str> = rest.split_whitespace().collect();
-        let ticks: f64 = f[11].parse::<f64>().unwrap() + f[12].parse::<f64>().unwrap();
-        out.push((name, ticks / 100.0));
+        let field = |n| stat_field(&stat, n).unwrap().parse::<f64>().unwrap();
+        // utime + stime (fields 14, 15), in clock ticks of 10 ms.
+        let name = stat_field(&stat, 2).unwrap().to_string();
+        out.push((name, (field(14) + field(15)) / 100.0));
     }
     out
 }
 
 fn minflt() -> u64 {
     let stat = std::fs::read_to_string("/proc/thread-self/stat").unwrap();
-    let rest = stat.rsplit_once(')').unwrap().1;
-    rest.split_whitespace()
-        .nth(10 - 3)
-        .unwrap()
-        .parse()
-        .unwrap()
+    stat_field(&stat, 10).unwrap().parse().unwrap()
 }
 
 fn main() {

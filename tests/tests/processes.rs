@@ -623,16 +623,12 @@ fn thread_policies(pid: u32) -> Vec<(u32, String, u32, u32)> {
         let Ok(stat) = std::fs::read_to_string(task.path().join("stat")) else {
             continue; // the thread ended meanwhile
         };
-        let (head, rest) = stat.rsplit_once(')').unwrap();
-        let name = head.split_once('(').unwrap().1.to_string();
-        let f: Vec<&str> = rest.split_whitespace().collect();
+        let name = teleop_common::realtime::stat_field(&stat, 2)
+            .unwrap()
+            .to_string();
+        let (policy, priority) = teleop_common::realtime::policy_from_stat(&stat).unwrap();
         let tid = task.file_name().to_string_lossy().parse().unwrap();
-        out.push((
-            tid,
-            name,
-            f[41 - 3].parse().unwrap(),
-            f[40 - 3].parse().unwrap(),
-        ));
+        out.push((tid, name, policy, priority));
     }
     out
 }

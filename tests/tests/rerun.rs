@@ -220,10 +220,6 @@ fn check(entities: &BTreeMap<String, Entity>, duration: f64, final_tool: [f64; 3
     assert!(summed as f64 > 100.0 * duration);
     let ke_max = terms[0].values().fold(0.0f64, |a, b| a.max(*b));
     let l_max = terms[3].values().fold(0.0f64, |a, b| a.max(*b));
-    println!(
-        "felt force: {} points",
-        entities["operator/plots/forces/felt_force_n"].scalars.len()
-    );
     println!("Liapunov function: {summed} points, L ≤ {l_max:.4} J, master's kinetic energy ≤ {ke_max:.4} J");
     assert!(
         ke_max > 1e-4,
