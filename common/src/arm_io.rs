@@ -16,6 +16,8 @@ pub enum ArmFault {
     DofMismatch { expected: usize, found: usize },
     /// A non-finite torque was commanded; nothing was applied.
     NonFiniteCommand,
+    /// The arm is stopped ([`ArmIo::stop`]); commands are ignored.
+    Stopped,
 }
 
 /// Joint state read from an arm.
@@ -54,4 +56,8 @@ pub trait ArmIo {
     fn read_wrist_wrench(&mut self) -> Option<WristWrench>;
     /// Commands joint torques (N·m or N). A non-finite entry rejects the whole command.
     fn write_torques(&mut self, tau: &DVector<f64>) -> Result<(), ArmFault>;
+    /// Stops the arm safely without the controller: brakes, or the drives'
+    /// own safe stop. Called when no valid state or torque can be had; the
+    /// arm stays stopped until the program restarts.
+    fn stop(&mut self) -> Result<(), ArmFault>;
 }

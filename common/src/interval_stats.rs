@@ -41,7 +41,8 @@ pub struct Totals {
     pub accepted: u64,
     /// Out of order, duplicate or stale: what jitter and delay produce.
     pub reordered: u64,
-    /// Malformed, wrong version, non-finite, absurd, or from another session.
+    /// Malformed, wrong version, non-finite, absurd, from the future, a
+    /// sequence jump, or from another session.
     pub refused: u64,
     pub holding_ticks: u64,
 }
@@ -52,7 +53,13 @@ impl Totals {
         (
             c.accepted,
             c.out_of_order + c.duplicate + c.stale,
-            c.malformed + c.version + c.non_finite + c.absurd + c.other_sender,
+            c.malformed
+                + c.version
+                + c.non_finite
+                + c.absurd
+                + c.future
+                + c.seq_jump
+                + c.other_sender,
         )
     }
 }
@@ -79,6 +86,9 @@ pub struct IntervalRow {
     /// Tracking error over the ticks that tracked (mm): rms and largest.
     pub tracking_rms_mm: f64,
     pub tracking_max_mm: f64,
+    /// Ticks that tracked (following, with a fresh peer): a dead link shows here.
+    #[serde(default)]
+    pub tracked_ticks: u64,
 }
 
 /// The per-interval accumulator of one site.
@@ -187,6 +197,7 @@ impl IntervalStats {
                 0.0
             },
             tracking_max_mm: 1e3 * self.max,
+            tracked_ticks: self.n,
         };
         self.previous = totals;
         self.sq = 0.0;

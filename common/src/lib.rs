@@ -58,7 +58,9 @@ pub mod pose;
 pub mod realtime;
 pub mod rnea;
 pub mod security;
+pub mod site_clock;
 pub mod spatial;
+pub mod stream_filter;
 #[cfg(feature = "transport")]
 pub mod transport;
 pub mod urdf;

@@ -57,10 +57,17 @@ pub struct SlaveState {
     pub last_master_seq: u64,
     /// Send time of that command, echoed (operator clock), for round trips.
     pub last_master_time: f64,
+    /// When that command arrived (remote clock; 0 when none): with the two
+    /// times above and this state's receive time, the four timestamps of an
+    /// NTP exchange (clock offset and both one-way delays).
+    pub last_master_received: f64,
     /// E_in of the slave port so far (task J), for the master's passivity observer.
     pub energy_in: f64,
     /// The slave's passivity controller is acting.
     pub passivity: bool,
+    /// Random identity of this remote session (drawn at start): the operator
+    /// follows one remote session at a time and notices a restart.
+    pub session: u32,
 }
 
 /// What the remote site tells the operator at session start.
@@ -74,4 +81,17 @@ pub struct SlaveInfo {
     pub inertia: Vector6<f64>,
     /// Slave tool pose at start (task frame).
     pub start_pose: IsometryMatrix3<f64>,
+    /// The remote session this answer is from (the states' `session`).
+    pub session: u32,
+}
+
+/// A session identity from the clock and the process id (not a secret:
+/// authentication is the transport's job). Never 0.
+pub fn session_id() -> u32 {
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_nanos())
+        .unwrap_or(0);
+    let mixed = (nanos as u64) ^ ((std::process::id() as u64) << 32);
+    (mixed ^ (mixed >> 29)).wrapping_mul(0x9E37_79B9_7F4A_7C15) as u32 | 1
 }

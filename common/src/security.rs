@@ -60,6 +60,10 @@ pub struct SecuritySettings {
     /// With `peer_identity`: let other authenticated peers watch (subscribe
     /// and query, never publish) [true].
     pub observers: bool,
+    /// Run on a non-loopback endpoint without mutual TLS and a peer identity
+    /// (`--insecure` only: never from a file, so it is asked for each run).
+    #[serde(skip)]
+    pub insecure: bool,
 }
 
 impl Default for SecuritySettings {
@@ -73,6 +77,7 @@ impl Default for SecuritySettings {
             credentials_file: None,
             peer_identity: None,
             observers: true,
+            insecure: false,
         }
     }
 }
@@ -243,6 +248,33 @@ impl SecuritySettings {
         Ok(())
     }
 
+    /// Whether these settings may use `endpoints`: an endpoint another
+    /// machine can reach (anything but loopback and Unix sockets) needs mutual
+    /// TLS and a peer identity, unless `insecure` was asked for.
+    pub fn check_exposure<'a>(
+        &self,
+        endpoints: impl IntoIterator<Item = &'a String>,
+    ) -> Result<(), SecurityError> {
+        if self.insecure || (self.tls() && self.peer_identity.is_some()) {
+            return Ok(());
+        }
+        for e in endpoints {
+            if !is_local_endpoint(e) {
+                return Err(SecurityError {
+                    field: "endpoint".into(),
+                    value: e.clone(),
+                    allowed: "another machine can reach it, so mutual TLS and a peer identity \
+                        are required: `remote-site certs --out certs --host THIS_HOST` makes \
+                        the files and prints both sites' options (--tls-ca/--tls-cert/--tls-key, \
+                        tls/ endpoints, --peer-identity; README \"Two machines\"). \
+                        Or pass --insecure to run without them on a network you trust"
+                        .into(),
+                });
+            }
+        }
+        Ok(())
+    }
+
     /// The Zenoh configuration these settings stand for, as (key, JSON5 value)
     /// pairs for `zenoh::Config::insert_json5`; `prefix` is the key space the
     /// access-control policy covers.
@@ -342,8 +374,36 @@ impl SecuritySettings {
         if !self.tls() {
             parts.push("link not encrypted".into());
         }
+        if self.insecure {
+            parts.push(
+                "INSECURE (--insecure): anyone who reaches this port can command or \
+                impersonate the peer"
+                    .into(),
+            );
+        }
         parts.join("; ")
     }
+}
+
+/// Whether only this machine can reach `endpoint`: loopback addresses,
+/// `localhost` and Unix sockets.
+pub fn is_local_endpoint(endpoint: &str) -> bool {
+    let Some((proto, rest)) = endpoint.split_once('/') else {
+        return false;
+    };
+    if proto.starts_with("unixsock") {
+        return true;
+    }
+    let addr = rest.split(['#', '?']).next().unwrap_or("");
+    let host = match addr.strip_prefix('[') {
+        Some(v6) => v6.split(']').next().unwrap_or(""),
+        None => addr.rsplit_once(':').map_or(addr, |(h, _)| h),
+    };
+    if host.eq_ignore_ascii_case("localhost") {
+        return true;
+    }
+    host.parse::<std::net::IpAddr>()
+        .is_ok_and(|ip| ip.is_loopback())
 }
 
 /// The security options of both programs (`--tls-ca` …); each overrides the
@@ -376,6 +436,10 @@ pub struct SecurityArgs {
     /// With --peer-identity: give other authenticated peers nothing, not even a view.
     #[arg(long)]
     pub no_observers: bool,
+    /// Allow an endpoint other machines can reach without mutual TLS and a peer
+    /// identity (a warning at start and in the summary).
+    #[arg(long)]
+    pub insecure: bool,
 }
 
 impl SecurityArgs {
@@ -414,6 +478,7 @@ impl SecurityArgs {
         if self.no_observers {
             s.observers = false;
         }
+        s.insecure = self.insecure;
         s
     }
 }
@@ -586,6 +651,61 @@ pub mod certs {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn only_loopback_and_unix_sockets_count_as_local() {
+        for e in [
+            "tcp/127.0.0.1:7447",
+            "tcp/127.3.4.5:1",
+            "tls/localhost:7447",
+            "tcp/[::1]:7447",
+            "unixsock-stream//tmp/x.sock",
+            "tcp/127.0.0.1:7447#iface=lo",
+        ] {
+            assert!(is_local_endpoint(e), "{e}");
+        }
+        for e in [
+            "tcp/0.0.0.0:7447",
+            "tcp/[::]:7447",
+            "tcp/10.0.0.2:7447",
+            "tls/remote.lab.example:7447",
+            "udp/192.168.1.4:7447",
+            "garbage",
+        ] {
+            assert!(!is_local_endpoint(e), "{e}");
+        }
+    }
+
+    #[test]
+    fn an_exposed_endpoint_needs_tls_and_a_peer_or_insecure() {
+        let open = ["tcp/0.0.0.0:7447".to_string()];
+        let plain = SecuritySettings::default();
+        let e = plain.check_exposure(&open).unwrap_err();
+        assert!(e.to_string().contains("--insecure"), "{e}");
+        assert!(plain
+            .check_exposure(&["tcp/127.0.0.1:7447".to_string()])
+            .is_ok());
+        let insecure = SecuritySettings {
+            insecure: true,
+            ..Default::default()
+        };
+        assert!(insecure.check_exposure(&open).is_ok());
+        let tls_only = SecuritySettings {
+            tls_ca: Some("ca.pem".into()),
+            tls_cert: Some("c.pem".into()),
+            tls_key: Some("k.pem".into()),
+            ..Default::default()
+        };
+        assert!(
+            tls_only.check_exposure(&open).is_err(),
+            "TLS alone is not enough"
+        );
+        let full = SecuritySettings {
+            peer_identity: Some("operator".into()),
+            ..tls_only
+        };
+        assert!(full.check_exposure(&open).is_ok());
+    }
 
     #[test]
     fn partial_tls_names_the_missing_file() {

@@ -19,6 +19,9 @@ use zenoh::qos::{CongestionControl, Priority};
 use zenoh::Wait;
 
 use crate::delay::{DelayLine, DelaySettings};
+pub use zenoh::Session;
+
+use crate::site_clock::SiteClock;
 use crate::wire::{RejectCounts, StreamFilter};
 
 /// Where and how to connect.
@@ -39,8 +42,7 @@ pub struct SessionSettings {
 }
 
 fn json_list(v: &[String]) -> String {
-    let quoted: Vec<String> = v.iter().map(|e| format!("{e:?}")).collect();
-    format!("[{}]", quoted.join(","))
+    serde_json::to_string(v).expect("strings serialise")
 }
 
 /// Opens a peer session.
@@ -71,10 +73,21 @@ pub fn open(settings: &SessionSettings) -> anyhow::Result<zenoh::Session> {
         "transport/link/tx/queue/congestion_control/drop/wait_before_drop",
         "100".into(),
     )?;
+    // Input limits: the sites exchange messages of at most 224 bytes, so a
+    // reassembled message may be 64 KiB (Zenoh's default is 1 GiB), and a
+    // site has one peer plus a few observers (Zenoh's default: 1 000 sessions).
+    set(
+        &mut c,
+        "transport/link/rx/max_message_size",
+        MAX_MESSAGE_SIZE.to_string(),
+    )?;
+    set(
+        &mut c,
+        "transport/unicast/max_sessions",
+        MAX_SESSIONS.to_string(),
+    )?;
     let sec = &settings.security;
     sec.validate("security").map_err(anyhow::Error::msg)?;
-    sec.check_endpoints(settings.listen.iter().chain(&settings.connect))
-        .map_err(anyhow::Error::msg)?;
     if sec.peer_identity.is_some() && settings.prefix.is_empty() {
         anyhow::bail!("access control needs the cell's key prefix");
     }
@@ -84,7 +97,40 @@ pub fn open(settings: &SessionSettings) -> anyhow::Result<zenoh::Session> {
     {
         set(&mut c, &key, value)?;
     }
+    // Every endpoint the session will use, the JSON5 file's included.
+    let mut endpoints = endpoints_of(&c, "listen/endpoints")?;
+    endpoints.extend(endpoints_of(&c, "connect/endpoints")?);
+    sec.check_endpoints(&endpoints)
+        .map_err(anyhow::Error::msg)?;
+    sec.check_exposure(&endpoints).map_err(anyhow::Error::msg)?;
     zenoh::open(c).wait().map_err(anyhow::Error::from_boxed)
+}
+
+/// Largest message a site accepts after reassembly (bytes).
+pub const MAX_MESSAGE_SIZE: usize = 65_536;
+/// Most sessions a site accepts (its peer, observers, a router).
+pub const MAX_SESSIONS: usize = 8;
+
+/// The endpoints under `key` of a merged configuration: a list, or a
+/// per-mode object whose `peer` list applies (the sites are peers).
+fn endpoints_of(c: &zenoh::Config, key: &str) -> anyhow::Result<Vec<String>> {
+    let text = c
+        .get_json(key)
+        .map_err(|e| anyhow::anyhow!("Zenoh config `{key}`: {e}"))?;
+    let v: serde_json::Value = serde_json::from_str(&text)
+        .map_err(|e| anyhow::anyhow!("Zenoh config `{key}` = {text}: {e}"))?;
+    let list = match &v {
+        serde_json::Value::Object(m) => m.get("peer").cloned().unwrap_or_default(),
+        other => other.clone(),
+    };
+    Ok(list
+        .as_array()
+        .map(|a| {
+            a.iter()
+                .filter_map(|e| e.as_str().map(str::to_string))
+                .collect()
+        })
+        .unwrap_or_default())
 }
 
 /// A real-time publisher of fixed-size messages.
@@ -116,16 +162,63 @@ impl Sender {
     }
 }
 
+/// How one receive path treats what arrives.
+#[derive(Clone, Copy, Debug)]
+pub struct ReceivePath {
+    /// Delay, jitter and loss inserted (tests, demonstrations).
+    pub delay: DelaySettings,
+    /// The stream filter's `max_age` before jitter (s) [0.05].
+    pub max_age: f64,
+    /// The site's clock: arrivals are read on it.
+    pub clock: SiteClock,
+    /// From this run time on (s), everything received is dropped (`--cut-after`).
+    pub cut_after: Option<f64>,
+}
+
+impl ReceivePath {
+    pub fn new(delay: DelaySettings, clock: SiteClock) -> Self {
+        Self {
+            delay,
+            max_age: 0.05,
+            clock,
+            cut_after: None,
+        }
+    }
+}
+
+/// A message the filter accepted.
+#[derive(Clone, Copy, Debug)]
+pub struct Arrival<T> {
+    pub msg: T,
+    /// When it was handed on (site clock, s).
+    pub at: f64,
+    /// Its age beyond the fastest delivery (s): `at − age` is its send time
+    /// on this site's clock, plus the fastest delivery.
+    pub age: f64,
+}
+
+impl<T> Arrival<T> {
+    /// The send time on this site's clock (plus the fastest delivery).
+    pub fn sent_here(&self) -> f64 {
+        self.at - self.age
+    }
+}
+
+/// Payloads longer than this are refused before they are copied (bytes).
+pub const MAX_PAYLOAD: usize = 1024;
+
 /// The receive side of one stream: checks in Zenoh's callback, a one-slot mailbox for the loop.
 #[derive(Debug)]
 pub struct MailboxState<T> {
     pub filter: StreamFilter,
     /// Decoded messages with their sender session, sequence number and send time, in the inserted delay.
     pub delay: DelayLine<(T, u32, u64, f64)>,
-    /// The newest accepted message not yet taken, with its arrival time.
-    pub latest: Option<(T, f64)>,
+    /// The newest accepted message not yet taken.
+    pub latest: Option<Arrival<T>>,
     /// Malformed samples (undecodable), counted with the filter's counts.
     pub counts: RejectCounts,
+    /// Samples dropped by `--cut-after`.
+    pub cut: u64,
 }
 
 /// A subscriber whose callback decodes with `decode` (returning the message,
@@ -141,20 +234,19 @@ impl<T> std::fmt::Debug for Receiver<T> {
     }
 }
 
+type Decoder<T> = dyn Fn(&[u8]) -> Result<(T, u32, u64, f64), crate::wire::Reject> + Send + Sync;
+
 impl<T: Copy + Send + 'static> Receiver<T> {
-    /// `clock` returns the receiver's time (s) — the same clock the control loop uses.
     pub fn new(
         session: &zenoh::Session,
         key: &str,
-        delay: DelaySettings,
-        max_age: f64,
-        clock: impl Fn() -> f64 + Send + Sync + 'static,
+        path: ReceivePath,
         decode: impl Fn(&[u8]) -> Result<(T, u32, u64, f64), crate::wire::Reject>
             + Send
             + Sync
             + 'static,
     ) -> anyhow::Result<Self> {
-        Self::with_wake(session, key, delay, max_age, clock, decode, None)
+        Self::with_wake(session, key, path, Box::new(decode), None)
     }
 
     /// As [`Receiver::new`], and `wake` is unparked whenever a message is
@@ -163,28 +255,38 @@ impl<T: Copy + Send + 'static> Receiver<T> {
     pub fn with_wake(
         session: &zenoh::Session,
         key: &str,
-        delay: DelaySettings,
-        max_age: f64,
-        clock: impl Fn() -> f64 + Send + Sync + 'static,
-        decode: impl Fn(&[u8]) -> Result<(T, u32, u64, f64), crate::wire::Reject>
-            + Send
-            + Sync
-            + 'static,
+        path: ReceivePath,
+        decode: Box<Decoder<T>>,
         wake: Option<std::thread::Thread>,
     ) -> anyhow::Result<Self> {
         let mailbox = Arc::new(Mutex::new(MailboxState {
-            filter: StreamFilter::new(max_age + 2e-3 * delay.jitter_ms),
-            delay: DelayLine::new(delay, 4096),
+            filter: StreamFilter::new(path.max_age + 2e-3 * path.delay.jitter_ms),
+            delay: DelayLine::new(path.delay, 4096),
             latest: None,
             counts: RejectCounts::default(),
+            cut: 0,
         }));
         let m = mailbox.clone();
+        let clock = path.clock;
+        let cut_after = path.cut_after;
         let subscriber = session
             .declare_subscriber(key.to_string())
             .callback(move |sample| {
-                let now = clock();
-                // Decode outside the lock: the control loop's try_lock rarely finds it held.
-                let decoded = decode(&sample.payload().to_bytes());
+                if cut_after.is_some_and(|c| clock.run_time() >= c) {
+                    if let Ok(mut state) = m.lock() {
+                        state.cut += 1;
+                    }
+                    return;
+                }
+                let now = clock.now();
+                // Length first: an oversized payload is never copied.
+                let payload = sample.payload();
+                let decoded = if payload.len() > MAX_PAYLOAD {
+                    Err(crate::wire::Reject::Length)
+                } else {
+                    // Decode outside the lock: the control loop's try_lock rarely finds it held.
+                    decode(&payload.to_bytes())
+                };
                 let Ok(mut state) = m.lock() else { return };
                 match decoded {
                     Ok(msg) => state.delay.push(now, msg),
@@ -205,9 +307,9 @@ impl<T: Copy + Send + 'static> Receiver<T> {
         })
     }
 
-    /// Takes the newest accepted message due by `now`, without blocking
-    /// (None if the mailbox is busy this instant or empty).
-    pub fn take(&self, now: f64) -> Option<(T, f64)> {
+    /// Takes the newest accepted message due by `now` (site clock), without
+    /// blocking (None if the mailbox is busy this instant or empty).
+    pub fn take(&self, now: f64) -> Option<Arrival<T>> {
         let mut state = self.mailbox.try_lock().ok()?;
         deliver(&mut state, now);
         state.latest.take()
@@ -216,7 +318,7 @@ impl<T: Copy + Send + 'static> Receiver<T> {
     /// As [`Receiver::take`], but waits for the mailbox if Zenoh's callback
     /// holds it: for an event-driven reader woken by `with_wake`, never for
     /// the control loop.
-    pub fn take_waiting(&self, now: f64) -> Option<(T, f64)> {
+    pub fn take_waiting(&self, now: f64) -> Option<Arrival<T>> {
         let mut state = self.mailbox.lock().ok()?;
         deliver(&mut state, now);
         state.latest.take()
@@ -232,14 +334,32 @@ impl<T: Copy + Send + 'static> Receiver<T> {
     pub fn try_counts(&self) -> Option<RejectCounts> {
         self.mailbox.try_lock().ok().map(|s| sum_counts(&s))
     }
+
+    /// The end-of-run view of the stream: counts, clock estimate, restarts, cut samples.
+    pub fn report(&self) -> StreamReport {
+        let s = self.mailbox.lock().expect("mailbox");
+        StreamReport {
+            counts: sum_counts(&s),
+            clock: s.filter.clock(),
+            restarts: s.filter.restarts,
+            cut: s.cut,
+        }
+    }
+}
+
+/// What a receive path saw over a run (for summaries).
+#[derive(Clone, Copy, Debug, Default, serde::Serialize)]
+pub struct StreamReport {
+    pub counts: RejectCounts,
+    pub clock: crate::stream_filter::ClockEstimate,
+    pub restarts: u64,
+    /// Samples dropped by `--cut-after`.
+    pub cut: u64,
 }
 
 fn sum_counts<T>(s: &MailboxState<T>) -> RejectCounts {
     let mut c = s.filter.counts;
-    c.malformed += s.counts.malformed;
-    c.version += s.counts.version;
-    c.non_finite += s.counts.non_finite;
-    c.absurd += s.counts.absurd;
+    c.add_decoder(&s.counts);
     c
 }
 
@@ -251,8 +371,8 @@ fn deliver<T: Copy>(state: &mut MailboxState<T>, now: f64) {
         ..
     } = state;
     delay.drain_due(now, |(msg, session, seq, sent)| {
-        if filter.check(session, seq, sent, now).is_ok() {
-            *latest = Some((msg, now));
+        if let Ok(age) = filter.check(session, seq, sent, now) {
+            *latest = Some(Arrival { msg, at: now, age });
         }
     });
 }

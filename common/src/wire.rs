@@ -6,15 +6,19 @@
 //! ```text
 //! offset size field
 //!  0     2    magic "TP" (0x54 0x50)
-//!  2     1    format version (2)
+//!  2     1    format version (3)
 //!  3     1    kind: 1 master command, 2 slave state, 3 slave info
-//!  4     4    u32 total length in bytes (168, 208 or 224)
+//!  4     4    u32 total length in bytes (168, 216 or 232)
 //!  8     8    u64 sequence number (+1 per message, per sender)
 //! 16     8    f64 send time on the sender's clock (s)
 //! ```
 //! Version 2 added the passivity layer's energy (a f64 at the end of the
-//! master command and of the slave state) and flag bits; version 1
-//! messages are refused (counted as `version`).
+//! master command and of the slave state) and flag bits. Version 3 gave the
+//! slave state the remote's session identity (the operator follows one
+//! remote session, as the remote follows one operator session) and the
+//! remote's receive time of the echoed command (the four timestamps of an
+//! NTP exchange, so the operator can measure the clock offset and both
+//! one-way delays). Older messages are refused (counted as `version`).
 //!
 //! Master command (kind 1, 168 bytes), task frame:
 //! ```text
@@ -28,7 +32,7 @@
 //! 156   4     u32 operator session identity (random per operator start)
 //! 160   8     f64 E_in of the master port so far (J, task frame; ≥ 0)
 //! ```
-//! Slave state (kind 2, 208 bytes), task frame:
+//! Slave state (kind 2, 216 bytes), task frame:
 //! ```text
 //! 24    24    tool position (m)
 //! 48    32    tool orientation quaternion w, x, y, z
@@ -36,18 +40,22 @@
 //! 128   48    wrench on the tool: f (N) ×3, τ (N·m) ×3, about the tool centre
 //! 176   1     flags: bit 0 holding, bit 1 passivity controller on
 //! 177   1     fault code (0 none)
-//! 178   6     zero
+//! 178   2     zero
+//! 180   4     u32 remote session identity (random per remote start)
 //! 184   8     u64 sequence number of the last master command applied
 //! 192   8     f64 send time of that command (operator clock), echoed
 //! 200   8     f64 E_in of the slave port so far (J, task frame; ≥ 0)
+//! 208   8     f64 receive time of that command (remote clock; 0 when none)
 //! ```
-//! Slave info (kind 3, 224 bytes), the reply of the remote site's queryable
+//! Slave info (kind 3, 232 bytes), the reply of the remote site's queryable
 //! `<prefix>/info` at session start (sequence number 0):
 //! ```text
 //! 24    48    task stiffness K_ps: N/m ×3, N·m/rad ×3
 //! 72    48    task damping K_vs: N·s/m ×3, N·m·s/rad ×3
 //! 120   48    desired inertia M_d: kg ×3, kg·m² ×3
 //! 168   56    slave tool pose at start: position ×3, quaternion w, x, y, z
+//! 224   4     u32 remote session identity (the states' `session`)
+//! 228   4     zero
 //! ```
 
 use nalgebra::{IsometryMatrix3, Quaternion, Translation3, UnitQuaternion, Vector3};
@@ -55,14 +63,16 @@ use nalgebra::{IsometryMatrix3, Quaternion, Translation3, UnitQuaternion, Vector
 use crate::messages::{MasterCommand, SlaveInfo, SlaveState};
 use crate::{Twist, Wrench};
 
+pub use crate::stream_filter::{ClockEstimate, RejectCounts, StreamFilter};
+
 pub const MAGIC: [u8; 2] = *b"TP";
-pub const VERSION: u8 = 2;
+pub const VERSION: u8 = 3;
 pub const KIND_MASTER: u8 = 1;
 pub const KIND_SLAVE: u8 = 2;
 pub const KIND_INFO: u8 = 3;
 pub const MASTER_LEN: usize = 168;
-pub const SLAVE_LEN: usize = 208;
-pub const INFO_LEN: usize = 224;
+pub const SLAVE_LEN: usize = 216;
+pub const INFO_LEN: usize = 232;
 /// Largest gain an info message may carry (N/m, N·s/m, kg and their rotational kin).
 pub const MAX_GAIN: f64 = 1e7;
 
@@ -84,6 +94,11 @@ pub enum Reject {
     Duplicate,
     OutOfOrder,
     Stale,
+    /// Sent further in the future than the clock offset allows (a forged or
+    /// replayed time, or a clock that jumped).
+    Future,
+    /// A sequence number further ahead than the sender can have reached.
+    SeqJump,
     /// From another sender session while the followed one is alive.
     OtherSender,
 }
@@ -156,8 +171,10 @@ pub fn encode_slave(s: &SlaveState, buf: &mut [u8; SLAVE_LEN]) {
     w.u64(s.last_master_seq);
     w.f64(s.last_master_time);
     w.f64(s.energy_in);
+    w.f64(s.last_master_received);
     buf[176] = (s.holding as u8) | ((s.passivity as u8) << 1);
     buf[177] = s.fault;
+    buf[180..184].copy_from_slice(&s.session.to_le_bytes());
 }
 
 /// Encodes the slave's session-start information into `buf`.
@@ -171,6 +188,7 @@ pub fn encode_info(i: &SlaveInfo, buf: &mut [u8; INFO_LEN]) {
         }
     }
     w.pose(&i.start_pose);
+    buf[224..228].copy_from_slice(&i.session.to_le_bytes());
 }
 
 /// Decodes and checks slave info: every gain finite, ≥ 0 and ≤ [`MAX_GAIN`],
@@ -187,7 +205,7 @@ pub fn decode_info(buf: &[u8]) -> Result<SlaveInfo, Reject> {
             return Err(Reject::Absurd);
         }
     }
-    if m.iter().any(|x| *x <= 0.0) {
+    if m.iter().any(|x| *x <= 0.0) || buf[228..232].iter().any(|b| *b != 0) {
         return Err(Reject::Absurd);
     }
     Ok(SlaveInfo {
@@ -195,6 +213,7 @@ pub fn decode_info(buf: &[u8]) -> Result<SlaveInfo, Reject> {
         damping: d,
         inertia: m,
         start_pose: pose_at(buf, 168)?,
+        session: u32::from_le_bytes(buf[224..228].try_into().expect("4 bytes")),
     })
 }
 
@@ -318,10 +337,11 @@ pub fn decode_slave(buf: &[u8]) -> Result<SlaveState, Reject> {
     bounded(&f, MAX_FORCE)?;
     bounded(&t, MAX_FORCE)?;
     let last_master_time = f64_at(buf, 192);
-    if !last_master_time.is_finite() {
+    let last_master_received = f64_at(buf, 208);
+    if !(last_master_time.is_finite() && last_master_received.is_finite()) {
         return Err(Reject::NonFinite);
     }
-    if buf[176] > 0b11 || buf[178..184].iter().any(|b| *b != 0) {
+    if buf[176] > 0b11 || buf[178..180].iter().any(|b| *b != 0) {
         return Err(Reject::Absurd);
     }
     let energy_in = energy_at(buf, 200)?;
@@ -335,142 +355,9 @@ pub fn decode_slave(buf: &[u8]) -> Result<SlaveState, Reject> {
         fault: buf[177],
         last_master_seq: u64_at(buf, 184),
         last_master_time,
+        last_master_received,
         energy_in,
         passivity: buf[176] & 2 != 0,
+        session: u32::from_le_bytes(buf[180..184].try_into().expect("4 bytes")),
     })
-}
-
-/// Counts of what a receiver refused.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
-pub struct RejectCounts {
-    pub accepted: u64,
-    pub malformed: u64,
-    pub version: u64,
-    pub non_finite: u64,
-    pub absurd: u64,
-    pub duplicate: u64,
-    pub out_of_order: u64,
-    pub stale: u64,
-    /// Messages of another sender session (a second operator) refused.
-    pub other_sender: u64,
-}
-
-impl RejectCounts {
-    pub fn count(&mut self, r: Reject) {
-        match r {
-            Reject::Length | Reject::Magic | Reject::Kind => self.malformed += 1,
-            Reject::Version => self.version += 1,
-            Reject::NonFinite => self.non_finite += 1,
-            Reject::Absurd => self.absurd += 1,
-            Reject::Duplicate => self.duplicate += 1,
-            Reject::OutOfOrder => self.out_of_order += 1,
-            Reject::Stale => self.stale += 1,
-            Reject::OtherSender => self.other_sender += 1,
-        }
-    }
-    pub fn rejected(&self) -> u64 {
-        self.malformed
-            + self.version
-            + self.non_finite
-            + self.absurd
-            + self.duplicate
-            + self.out_of_order
-            + self.stale
-    }
-}
-
-/// Sequence and age checks of one stream, with unsynchronised clocks: the
-/// clock offset is tracked as the smallest (receive − send) time seen, and a
-/// message whose (receive − send) exceeds it by more than `max_age` is stale.
-#[derive(Clone, Debug)]
-pub struct StreamFilter {
-    /// Largest accepted age beyond the fastest delivery seen (s) [0.05].
-    pub max_age: f64,
-    /// A stream silent this long (s) may start over: a lower sequence number
-    /// is then a restarted sender, not a replay [0.5].
-    pub restart_after: f64,
-    last_seq: Option<u64>,
-    session: Option<u32>,
-    last_accept: f64,
-    offset: f64,
-    pub counts: RejectCounts,
-    /// Times the sender was seen to restart.
-    pub restarts: u64,
-}
-
-impl StreamFilter {
-    pub fn new(max_age: f64) -> Self {
-        Self {
-            max_age,
-            restart_after: 0.5,
-            last_seq: None,
-            session: None,
-            last_accept: f64::NEG_INFINITY,
-            offset: f64::INFINITY,
-            counts: RejectCounts::default(),
-            restarts: 0,
-        }
-    }
-
-    /// Accepts or rejects a decoded message of sender `session` with `seq`,
-    /// sent at `sent` (sender clock), received at `now` (our clock); counts
-    /// either way. One sender session is followed at a time: another is
-    /// refused while the followed one is alive, and taken over after
-    /// `restart_after` of its silence (a restarted operator).
-    pub fn check(&mut self, session: u32, seq: u64, sent: f64, now: f64) -> Result<(), Reject> {
-        let r = match self.session {
-            Some(s) if s != session && now - self.last_accept <= self.restart_after => {
-                Err(Reject::OtherSender)
-            }
-            Some(s) if s != session => {
-                self.reset();
-                self.restarts += 1;
-                self.session = Some(session);
-                self.check_inner(seq, sent, now)
-            }
-            _ => {
-                self.session = Some(session);
-                self.check_inner(seq, sent, now)
-            }
-        };
-        match r {
-            Ok(()) => self.counts.accepted += 1,
-            Err(e) => self.counts.count(e),
-        }
-        r
-    }
-
-    fn check_inner(&mut self, seq: u64, sent: f64, now: f64) -> Result<(), Reject> {
-        if let Some(last) = self.last_seq {
-            if seq < last && now - self.last_accept > self.restart_after {
-                // A restarted sender: its clock and sequence start over.
-                let session = self.session;
-                self.reset();
-                self.session = session;
-                self.restarts += 1;
-                return self.check_inner(seq, sent, now);
-            }
-            if seq == last {
-                return Err(Reject::Duplicate);
-            }
-            if seq < last {
-                return Err(Reject::OutOfOrder);
-            }
-        }
-        let lag = now - sent;
-        self.offset = self.offset.min(lag);
-        if lag - self.offset > self.max_age {
-            return Err(Reject::Stale);
-        }
-        self.last_seq = Some(seq);
-        self.last_accept = now;
-        Ok(())
-    }
-
-    /// A new sender session (e.g. the operator restarted): sequence numbers start over.
-    pub fn reset(&mut self) {
-        self.last_seq = None;
-        self.session = None;
-        self.offset = f64::INFINITY;
-    }
 }

@@ -42,8 +42,10 @@ fn slave(seq: u64) -> SlaveState {
         fault: 0,
         last_master_seq: seq - 1,
         last_master_time: 12.0,
+        last_master_received: 12.5,
         energy_in: 0.5,
         passivity: true,
+        session: 5,
     }
 }
 
@@ -52,7 +54,7 @@ fn round_trips_and_layout() {
     let m = master(7);
     let mut buf = [0u8; MASTER_LEN];
     encode_master(&m, &mut buf);
-    assert_eq!(&buf[0..4], &[b'T', b'P', 2, 1]);
+    assert_eq!(&buf[0..4], &[b'T', b'P', 3, 1]);
     assert_eq!(u32::from_le_bytes(buf[4..8].try_into().unwrap()), 168);
     assert_eq!(u64::from_le_bytes(buf[8..16].try_into().unwrap()), 7);
     assert_eq!(f64::from_le_bytes(buf[24..32].try_into().unwrap()), 0.4);
@@ -74,9 +76,11 @@ fn round_trips_and_layout() {
     encode_slave(&s, &mut sb);
     assert_eq!(f64::from_le_bytes(sb[128..136].try_into().unwrap()), -5.0);
     assert_eq!(u64::from_le_bytes(sb[184..192].try_into().unwrap()), 8);
-    assert_eq!(u32::from_le_bytes(sb[4..8].try_into().unwrap()), 208);
+    assert_eq!(u32::from_le_bytes(sb[4..8].try_into().unwrap()), 216);
     assert_eq!(sb[176], 0b10);
     assert_eq!(f64::from_le_bytes(sb[200..208].try_into().unwrap()), 0.5);
+    assert_eq!(u32::from_le_bytes(sb[180..184].try_into().unwrap()), 5);
+    assert_eq!(f64::from_le_bytes(sb[208..216].try_into().unwrap()), 12.5);
     let back = decode_slave(&sb).unwrap();
     assert_eq!(
         (back.energy_in, back.passivity, back.holding),
@@ -84,6 +88,7 @@ fn round_trips_and_layout() {
     );
     assert_eq!(back.wrench, s.wrench);
     assert_eq!(back.last_master_seq, 8);
+    assert_eq!((back.session, back.last_master_received), (5, 12.5));
     assert!(teleop_common::pose_error(&s.pose, &back.pose).norm() < 1e-12);
 }
 
@@ -94,11 +99,13 @@ fn slave_info_round_trips_and_bad_gains_are_refused() {
         damping: nalgebra::Vector6::new(60.0, 60.0, 60.0, 2.0, 2.0, 2.0),
         inertia: nalgebra::Vector6::new(2.0, 2.0, 2.0, 0.05, 0.05, 0.05),
         start_pose: slave(1).pose,
+        session: 5,
     };
     let mut buf = [0u8; INFO_LEN];
     encode_info(&i, &mut buf);
-    assert_eq!(&buf[0..4], &[b'T', b'P', 2, 3]);
-    assert_eq!(u32::from_le_bytes(buf[4..8].try_into().unwrap()), 224);
+    assert_eq!(&buf[0..4], &[b'T', b'P', 3, 3]);
+    assert_eq!(u32::from_le_bytes(buf[4..8].try_into().unwrap()), 232);
+    assert_eq!(u32::from_le_bytes(buf[224..228].try_into().unwrap()), 5);
     assert_eq!(f64::from_le_bytes(buf[24..32].try_into().unwrap()), 800.0);
     assert_eq!(f64::from_le_bytes(buf[72..80].try_into().unwrap()), 60.0);
     assert_eq!(f64::from_le_bytes(buf[120..128].try_into().unwrap()), 2.0);
@@ -107,6 +114,7 @@ fn slave_info_round_trips_and_bad_gains_are_refused() {
     assert_eq!(back.stiffness, i.stiffness);
     assert_eq!(back.damping, i.damping);
     assert_eq!(back.inertia, i.inertia);
+    assert_eq!(back.session, 5);
     assert!(teleop_common::pose_error(&i.start_pose, &back.start_pose).norm() < 1e-12);
     // A master command or a slave state is not info, nor is a truncated info.
     let mut mb = [0u8; MASTER_LEN];
@@ -138,6 +146,7 @@ fn every_class_of_bad_message_is_rejected() {
     assert_eq!(mutate(&|v| v.push(0)), Err(Reject::Length));
     assert_eq!(mutate(&|v| v[0] = b'X'), Err(Reject::Magic));
     assert_eq!(mutate(&|v| v[2] = 1), Err(Reject::Version)); // version 1 (no energy field)
+    assert_eq!(mutate(&|v| v[2] = 2), Err(Reject::Version)); // version 2 (no remote session)
     assert_eq!(
         mutate(&|v| v[160..168].copy_from_slice(&f64::NAN.to_le_bytes())),
         Err(Reject::NonFinite)
@@ -240,6 +249,63 @@ proptest! {
         }
     }
 
+    /// Random bodies behind a valid header of each kind, lengths near the
+    /// right one: the decoders' body checks run (not only the header's), and
+    /// whatever they accept is in range.
+    #[test]
+    fn random_bodies_behind_valid_headers_decode_in_range_or_are_rejected(
+        kind in 1u8..=3,
+        body in prop::collection::vec(prop_oneof![
+            // Mostly small finite floats, so that accepted messages occur.
+            (-2.0f64..2.0).prop_map(|x| x.to_le_bytes().to_vec()),
+            Just(0.0f64.to_le_bytes().to_vec()),
+            Just(1.0f64.to_le_bytes().to_vec()),
+            any::<[u8; 8]>().prop_map(|b| b.to_vec()),
+        ], 30),
+        flags in any::<u8>(),
+        trim in 0usize..3,
+    ) {
+        let len = [MASTER_LEN, SLAVE_LEN, INFO_LEN][kind as usize - 1];
+        let mut b: Vec<u8> = body.concat();
+        b.truncate(len - 24);
+        let mut msg = vec![b'T', b'P', teleop_common::wire::VERSION, kind];
+        msg.extend((len as u32).to_le_bytes());
+        msg.extend(7u64.to_le_bytes());
+        msg.extend(1.5f64.to_le_bytes());
+        msg.extend(b);
+        if kind == 1 { msg[152] = flags & 0x0f; msg[153..156].fill(0); }
+        if kind == 2 { msg[176] = flags & 0x03; msg[178..180].fill(0); }
+        if kind == 3 { msg[228..232].fill(0); }
+        // A unit quaternion at the pose's place now and then, so poses pass.
+        let q_at = if kind == 3 { 192 } else { 48 };
+        if flags & 0x80 != 0 {
+            for (k, v) in [1.0f64, 0.0, 0.0, 0.0].iter().enumerate() {
+                msg[q_at + 8 * k..q_at + 8 * k + 8].copy_from_slice(&v.to_le_bytes());
+            }
+        }
+        msg.truncate(len - trim);
+        match kind {
+            1 => if let Ok(m) = decode_master(&msg) {
+                prop_assert_eq!(trim, 0);
+                prop_assert!(m.pose.translation.vector.amax() <= MAX_POSITION);
+                prop_assert!((nalgebra::UnitQuaternion::from_rotation_matrix(&m.pose.rotation).norm() - 1.0).abs() < 1e-6);
+                prop_assert!(m.twist.linear.amax() <= 100.0 && m.twist.angular.amax() <= 100.0);
+                prop_assert!((0.0..=1e12).contains(&m.energy_in));
+            },
+            2 => if let Ok(s) = decode_slave(&msg) {
+                prop_assert_eq!(trim, 0);
+                prop_assert!(s.wrench.force.amax() <= MAX_FORCE && s.wrench.torque.amax() <= MAX_FORCE);
+                prop_assert!(s.last_master_time.is_finite() && s.last_master_received.is_finite());
+                prop_assert!((0.0..=1e12).contains(&s.energy_in));
+            },
+            _ => if let Ok(i) = decode_info(&msg) {
+                prop_assert_eq!(trim, 0);
+                prop_assert!(i.inertia.iter().all(|x| *x > 0.0 && *x <= 1e7));
+                prop_assert!(i.stiffness.iter().chain(i.damping.iter()).all(|x| (0.0..=1e7).contains(x)));
+            },
+        }
+    }
+
     #[test]
     fn mutated_valid_messages_decode_finite_or_are_rejected(pos in 0usize..MASTER_LEN, byte in any::<u8>(), pos2 in 0usize..SLAVE_LEN, byte2 in any::<u8>()) {
         let mut mb = [0u8; MASTER_LEN];
@@ -255,4 +321,39 @@ proptest! {
             prop_assert!(s.wrench.force.amax() <= MAX_FORCE && s.last_master_time.is_finite());
         }
     }
+}
+
+/// The random-body property test above only means something if its accepted
+/// branch runs: the same generator, counted.
+#[test]
+fn random_bodies_behind_valid_headers_are_often_accepted() {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand::rngs::StdRng::seed_from_u64(3);
+    let mut accepted = [0u32; 3];
+    for _ in 0..3000 {
+        for (i, len) in [MASTER_LEN, SLAVE_LEN].into_iter().enumerate() {
+            let mut msg = vec![b'T', b'P', VERSION, i as u8 + 1];
+            msg.extend((len as u32).to_le_bytes());
+            msg.extend(7u64.to_le_bytes());
+            msg.extend(1.5f64.to_le_bytes());
+            while msg.len() < len {
+                msg.extend(rng.random_range(-2.0f64..2.0).to_le_bytes());
+            }
+            msg.truncate(len);
+            for (k, v) in [1.0f64, 0.0, 0.0, 0.0].iter().enumerate() {
+                msg[48 + 8 * k..56 + 8 * k].copy_from_slice(&v.to_le_bytes());
+            }
+            if i == 0 {
+                msg[152] = rng.random::<u8>() & 0x0f;
+                msg[153..156].fill(0);
+                accepted[0] += decode_master(&msg).is_ok() as u32;
+            } else {
+                msg[176] = rng.random::<u8>() & 0x03;
+                msg[177..184].fill(0);
+                accepted[1] += decode_slave(&msg).is_ok() as u32;
+            }
+        }
+    }
+    // E_in is drawn in [−2, 2): about half are negative and refused.
+    assert!(accepted[0] > 1000 && accepted[1] > 1000, "{accepted:?}");
 }

@@ -36,8 +36,10 @@ fn bench(c: &mut Criterion) {
         fault: 0,
         last_master_seq: 0,
         last_master_time: 0.0,
+        last_master_received: 0.0,
         energy_in: 0.0,
         passivity: false,
+        session: 5,
     };
     let mut now = 0.0;
     // The passivity layer off, then on with no credit from the slave (its
@@ -52,7 +54,7 @@ fn bench(c: &mut Criterion) {
             |b| {
                 b.iter(|| {
                     now += 0.001;
-                    n.receive(&s, now);
+                    n.receive(&s, now, now);
                     std::hint::black_box(n.step(now, &q, &qd, &OperatorInput::default()))
                 })
             },

@@ -101,6 +101,8 @@ struct RunArgs {
     security: teleop_common::security::SecurityArgs,
     #[command(flatten)]
     realtime: teleop_common::realtime::RealtimeArgs,
+    #[command(flatten)]
+    faults: teleop_common::site_clock::LinkFaults,
 }
 
 #[derive(Subcommand, Debug)]
@@ -146,6 +148,7 @@ fn options(a: &RunArgs) -> Result<operator_site::run::RunOptions> {
         seed: a.seed,
     };
     delay.validate().map_err(anyhow::Error::msg)?;
+    a.faults.validate().map_err(anyhow::Error::msg)?;
     let viz = teleop_common::viz::VizSettings {
         sink: a
             .rerun
@@ -178,6 +181,7 @@ fn options(a: &RunArgs) -> Result<operator_site::run::RunOptions> {
         viz,
         stats: a.stats.clone(),
         realtime: a.realtime.clone(),
+        faults: a.faults,
     })
 }
 
@@ -209,11 +213,14 @@ fn main() -> Result<()> {
         Command::Run(a) => {
             let o = options(&a)?;
             eprintln!(
-                "operator site: connecting to {:?}, keys {}/…; {}",
-                o.session.connect,
+                "operator site: connecting to {}, keys {}/…; {}",
+                o.session.connect.join(", "),
                 o.prefix,
                 o.session.security.describe()
             );
+            if o.session.security.insecure {
+                eprintln!("operator site: WARNING: --insecure: no mutual TLS or peer identity on an endpoint other machines can reach");
+            }
             let s = operator_site::run::run(o)?;
             let text = serde_json::to_string_pretty(&s)?;
             println!("{text}");
@@ -307,7 +314,13 @@ fn main() -> Result<()> {
             let mut child = cmd
                 .spawn()
                 .with_context(|| format!("starting {remote_bin:?}"))?;
-            eprintln!("demo: remote site (pid {}) on {endpoint}, operator site connecting; {duration} s of {:?}", child.id(), scenario);
+            eprintln!(
+                "demo: remote site (pid {}) on {endpoint}, operator site connecting; {duration} s of {}",
+                child.id(),
+                scenario
+                    .as_ref()
+                    .map_or("free motion".into(), |p| p.display().to_string())
+            );
             let s = operator_site::run::run(o);
             let status = child.wait()?;
             let s = s?;

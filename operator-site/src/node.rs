@@ -7,9 +7,30 @@
 //! under gravity compensation and light damping; on closing, the map is
 //! re-indexed on the slave's last pose so nothing jumps.
 //!
-//! Watchdog: a slave state older than `timeout` counts as silence; the
-//! reflected force ramps to zero over `reflection_ramp` and the coupling
-//! gives way to light damping.
+//! Watchdog: a slave state older than `timeout` (its age taken from its
+//! send time on the remote's clock, mapped onto ours by the stream filter)
+//! counts as silence: the reflected force ramps to zero over
+//! `reflection_ramp`, the coupling gives way to light damping, and the
+//! command says `engaged = false`, so the slave holds rather than follow a
+//! handle whose operator feels nothing. When states return, the map is
+//! re-indexed on the slave's pose before the slave follows again.
+//!
+//! Remote sessions: the operator follows one remote session, whose gains it
+//! checked against eq. 3.15 at session start. States of a new session (a
+//! restarted remote) keep the slave disengaged until that session's gains
+//! have been fetched and checked again ([`OperatorNode::needs_info`],
+//! [`OperatorNode::confirm_remote`]); then the map is re-indexed. A slave
+//! that refuses to leave its hold because the target is too far from its
+//! tool (`EngageTooFar`) also gets a re-indexed target.
+//!
+//! Clock: each slave state echoes the last command's send time t₁ and its
+//! arrival t₂ at the remote; with the state's own send time t₃ and its
+//! arrival t₄ here, the exchange of NTP [Mills, RFC 5905 §8] gives
+//! ```text
+//! θ = ((t₂ − t₁) + (t₃ − t₄)) / 2     remote clock − operator clock
+//! δ = (t₄ − t₁) − (t₃ − t₂)           round trip without the remote's wait
+//! ```
+//! taken at the smallest δ of each second ([`ClockSync`]).
 //!
 //! Passivity: the master port of [`teleop_common::passivity`] (in
 //! [`ProbeMaster`]). Auto mode turns its controller (and, through the
@@ -32,6 +53,12 @@ use crate::config::{check_coupling, gains_from_alpha, Coupling, OperatorConfig};
 use crate::mapping::TaskMap;
 use crate::master::{MappedSlave, ProbeMaster};
 
+/// The remote's fault codes the operator acts on (the wire's fault byte).
+pub mod remote_site_fault {
+    /// The slave refuses to leave its hold for a target this far from its tool.
+    pub const ENGAGE_TOO_FAR: u8 = 10;
+}
+
 /// Operator inputs besides the arm: clutch and enable switches, the elbow.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct OperatorInput {
@@ -53,15 +80,49 @@ impl Default for OperatorInput {
     }
 }
 
-/// A session identity from the clock and the process id (not a secret:
-/// authentication is the transport's job).
-fn session_id() -> u32 {
-    let nanos = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_nanos())
-        .unwrap_or(0);
-    let mixed = (nanos as u64) ^ ((std::process::id() as u64) << 32);
-    (mixed ^ (mixed >> 29)).wrapping_mul(0x9E37_79B9_7F4A_7C15) as u32 | 1
+/// The clock offset to the remote and the one-way delays, from the
+/// four timestamps of each echoed command (module doc).
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct ClockSync {
+    /// θ: remote clock − operator clock (ms), at the fastest exchange of the last whole second.
+    pub remote_offset_ms: Option<f64>,
+    /// δ of that exchange (ms).
+    pub round_trip_min_ms: Option<f64>,
+    /// One-way delays with that θ, mean over the last whole second (ms).
+    pub up_delay_ms: Option<f64>,
+    pub down_delay_ms: Option<f64>,
+    /// Exchanges seen.
+    pub exchanges: u64,
+    #[serde(skip)]
+    block: (f64, f64, f64, f64, f64, f64),
+}
+
+impl ClockSync {
+    fn exchange(&mut self, t1: f64, t2: f64, t3: f64, t4: f64) {
+        let theta = 0.5 * ((t2 - t1) + (t3 - t4));
+        let delta = (t4 - t1) - (t3 - t2);
+        self.exchanges += 1;
+        let (start, best_delta, best_theta, up, down, n) = &mut self.block;
+        if n == &0.0 {
+            *start = t4;
+            *best_delta = f64::INFINITY;
+        }
+        if delta < *best_delta {
+            *best_delta = delta;
+            *best_theta = theta;
+        }
+        *up += t2 - t1;
+        *down += t4 - t3;
+        *n += 1.0;
+        if t4 - *start >= 1.0 {
+            let th = *best_theta;
+            self.remote_offset_ms = Some(1e3 * th);
+            self.round_trip_min_ms = Some(1e3 * *best_delta);
+            self.up_delay_ms = Some(1e3 * (*up / *n - th));
+            self.down_delay_ms = Some(1e3 * (*down / *n + th));
+            self.block = Default::default();
+        }
+    }
 }
 
 /// The operator site's logic, transport-agnostic.
@@ -77,8 +138,19 @@ pub struct OperatorNode {
     was_engaged: bool,
     indexed: bool,
     last_slave: Option<SlaveState>,
-    last_slave_received: f64,
+    /// The last state's send time on our clock (plus the fastest delivery).
+    last_slave_sent_here: f64,
     ramp: f64,
+    /// The remote session whose gains were checked (eq. 3.15), if known.
+    remote_session: Option<u32>,
+    /// A remote session seen in the states whose gains are not checked yet.
+    pending_session: Option<u32>,
+    /// Remote restarts noticed (a new session after the first).
+    pub remote_restarts: u64,
+    /// Why the last new session's gains were refused, if they were.
+    pub coupling_refused: Option<String>,
+    /// Offset to the remote's clock and the one-way delays.
+    pub clock: ClockSync,
     /// Whether the target was clipped by the boundary on the last tick.
     pub at_boundary: bool,
     /// This operator session's identity in every command (drawn at start).
@@ -132,36 +204,124 @@ impl OperatorNode {
             was_engaged: false,
             indexed: false,
             last_slave: None,
-            last_slave_received: f64::NEG_INFINITY,
+            last_slave_sent_here: f64::NEG_INFINITY,
             ramp: 0.0,
+            remote_session: None,
+            pending_session: None,
+            remote_restarts: 0,
+            coupling_refused: None,
+            clock: ClockSync::default(),
             at_boundary: false,
-            session: session_id(),
+            session: teleop_common::messages::session_id(),
             round_trip: 0.0,
             expected_round_trip: 0.0,
             config,
         }
     }
 
-    /// A fresh slave state arrived (already checked by the transport).
-    pub fn receive(&mut self, state: &SlaveState, now: f64) {
-        if self.last_slave.is_some_and(|s| state.seq < s.seq) {
+    /// The remote session whose gains were checked at session start (the
+    /// `<prefix>/info` answer); states of any other session keep the slave
+    /// disengaged until [`OperatorNode::confirm_remote`].
+    pub fn set_remote_session(&mut self, session: u32) {
+        self.remote_session = Some(session);
+    }
+
+    /// A remote session is in the states whose gains have not been checked:
+    /// fetch `<prefix>/info` and hand it to [`OperatorNode::confirm_remote`].
+    pub fn needs_info(&self) -> Option<u32> {
+        self.pending_session
+    }
+
+    /// The session-start answer of a new remote session: re-checks eq. 3.15
+    /// against its gains (re-deriving the master's from α), and lets the
+    /// slave follow again once the map is re-indexed. A refusal keeps it
+    /// disengaged and is kept in `coupling_refused`.
+    pub fn confirm_remote(
+        &mut self,
+        session: u32,
+        slave_stiffness: &[f64; 6],
+        slave_damping: &[f64; 6],
+    ) -> Result<(), String> {
+        let s = self.config.mapping.position_scale;
+        let (k, d) = if self.config.master.alpha > 0.0 {
+            gains_from_alpha(self.config.master.alpha, slave_stiffness, slave_damping, s)
+        } else {
+            (self.config.master.stiffness, self.config.master.damping)
+        };
+        match check_coupling(&k, &d, slave_stiffness, slave_damping, s) {
+            Ok(c) => {
+                self.master.stiffness = c.stiffness;
+                self.master.damping = c.damping;
+                self.coupling = c;
+                self.coupling_refused = None;
+                if self.pending_session == Some(session) {
+                    self.pending_session = None;
+                }
+                self.remote_session = Some(session);
+                self.indexed = false;
+                Ok(())
+            }
+            Err(e) => {
+                self.coupling_refused = Some(e.clone());
+                Err(e)
+            }
+        }
+    }
+
+    /// A slave state arrived at `at` (our clock), already checked by the
+    /// transport, which puts its send time at `sent_here` on our clock.
+    pub fn receive(&mut self, state: &SlaveState, sent_here: f64, at: f64) {
+        let new_session = self.last_slave.is_some_and(|s| s.session != state.session);
+        if new_session || self.last_slave.is_some_and(|s| state.seq < s.seq) {
             // The remote site restarted: its energy books start over, so must ours.
             let scale = self.master.passivity.scale;
             self.master.passivity = PortEnergy::new(scale);
         }
+        if self.remote_session.is_none() && self.pending_session.is_none() {
+            // No session-start answer was asked for (gains given locally):
+            // the first session is the one those gains are for.
+            self.remote_session = Some(state.session);
+        } else if self.remote_session != Some(state.session)
+            && self.pending_session != Some(state.session)
+        {
+            if self.last_slave.is_some() {
+                self.remote_restarts += 1;
+            }
+            self.pending_session = Some(state.session);
+            self.indexed = false;
+        }
+        if state.fault == remote_site_fault::ENGAGE_TOO_FAR {
+            // The slave will not leave its hold for a target this far away: re-index.
+            self.indexed = false;
+        }
+        if state.last_master_seq > 0 && state.last_master_received != 0.0 {
+            self.clock.exchange(
+                state.last_master_time,
+                state.last_master_received,
+                state.time,
+                at,
+            );
+        }
         self.master.passivity.receive_other(state.energy_in);
         if state.last_master_seq > 0 {
-            let rtt = (now - state.last_master_time).max(0.0);
+            let rtt = (at - state.last_master_time).max(0.0);
             let a = (self.config.period.0 / 0.1).min(1.0);
             self.round_trip += a * (rtt - self.round_trip);
         }
         self.last_slave = Some(*state);
-        self.last_slave_received = now;
+        self.last_slave_sent_here = sent_here;
     }
 
-    /// When the last slave state was received (this site's clock, s).
-    pub fn last_slave_received(&self) -> f64 {
-        self.last_slave_received
+    /// The last slave state's send time on this site's clock (s).
+    pub fn last_slave_sent_here(&self) -> f64 {
+        self.last_slave_sent_here
+    }
+
+    /// Whether the slave's states are fresh at `now` and from the checked session.
+    pub fn linked(&self, now: f64) -> bool {
+        self.last_slave.is_some()
+            && now - self.last_slave_sent_here <= self.timeout
+            && self.pending_session.is_none()
     }
 
     /// The last slave state received, if any.
@@ -188,7 +348,7 @@ impl OperatorNode {
         };
         self.master.update_kinematics(q, qd);
         let x_m = self.master.status.handle_pose;
-        let fresh = self.last_slave.is_some() && now - self.last_slave_received <= self.timeout;
+        let fresh = self.linked(now);
         let engaged = input.engaged && input.enabled;
         // Re-index on engaging (and on the first fresh slave state).
         if engaged && fresh && (!self.was_engaged || !self.indexed) {
@@ -276,7 +436,8 @@ impl OperatorNode {
                 twist
             },
             elbow,
-            engaged: engaged && self.indexed,
+            // Blind (no fresh state) or not yet re-indexed: the slave holds.
+            engaged: engaged && self.indexed && fresh,
             enabled: input.enabled,
             session: self.session,
             energy_in: self.master.passivity.energy_in,

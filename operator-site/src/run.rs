@@ -13,7 +13,8 @@ use nalgebra::DVector;
 use serde::Serialize;
 use teleop_common::arm_io::{ArmIo, JointState};
 use teleop_common::delay::DelaySettings;
-use teleop_common::transport::{self, Receiver, Sender, SessionSettings};
+use teleop_common::site_clock::SiteClock;
+use teleop_common::transport::{self, ReceivePath, Receiver, Sender, SessionSettings};
 use teleop_common::wire::{decode_info, decode_slave, encode_master, RejectCounts, MASTER_LEN};
 use teleop_common::{ChainSpec, Model};
 use teleop_sim::{Environment, Hand, Scenario, SimArm, SimArmSettings};
@@ -44,6 +45,8 @@ pub struct RunOptions {
     pub stats: teleop_common::interval_stats::StatsArgs,
     /// Scheduling of the control thread (`--realtime`, default: SCHED_FIFO when allowed).
     pub realtime: teleop_common::realtime::RealtimeArgs,
+    /// Injected clock offset and drift, and a one-way cut of what this site receives.
+    pub faults: teleop_common::site_clock::LinkFaults,
 }
 
 /// Names of the operator site's plots, in [`teleop_common::viz::Sample::scalars`] order.
@@ -109,6 +112,71 @@ pub struct RunSummary {
     pub passivity_mode: &'static str,
     /// Ticks on which the passivity controllers were requested.
     pub passivity_active_ticks: u64,
+    /// Remote restarts noticed (a new remote session), each re-checked
+    /// against eq. 3.15 and re-indexed before the slave followed again.
+    pub remote_restarts: u64,
+    /// The remote session followed at the end, and why a new session's gains
+    /// were refused, if they were.
+    pub remote_session: Option<u32>,
+    pub coupling_refused: Option<String>,
+    /// The oldest slave state an engaged command was based on (s), its age
+    /// from its send time on the remote's clock, mapped onto this site's.
+    pub engaged_state_age_max_s: f64,
+    /// What the slave-state stream saw: counts, the remote clock's offset and
+    /// drift as estimated here, restarts, messages cut.
+    pub link: teleop_common::transport::StreamReport,
+    /// The four-timestamp estimate of the remote's clock offset and both one-way delays.
+    pub clock_sync: crate::node::ClockSync,
+    /// With `--cut-after`: when commands stopped engaging the slave.
+    pub cut: Option<teleop_common::site_clock::CutReport>,
+    /// Arm reads and writes that failed (a tick without a state sends no command).
+    pub arm_read_failures: u64,
+    pub arm_write_failures: u64,
+    /// The link's security, and whether it ran `--insecure`.
+    pub security: String,
+    pub insecure: bool,
+}
+
+/// Fetches `<prefix>/info` off the control thread: the loop hands a session
+/// over and later takes the answer with `try_recv` (it never waits).
+fn info_worker(
+    session: transport::Session,
+    key: String,
+    timeout: std::time::Duration,
+) -> (
+    std::sync::mpsc::Sender<u32>,
+    std::sync::mpsc::Receiver<Result<teleop_common::messages::SlaveInfo>>,
+) {
+    let (ask, asked) = std::sync::mpsc::channel::<u32>();
+    let (reply, replies) = std::sync::mpsc::channel();
+    std::thread::Builder::new()
+        .name("info".into())
+        .spawn(move || {
+            while let Ok(want) = asked.recv() {
+                // Answers of an older session are skipped: ask until the wanted one replies.
+                let start = std::time::Instant::now();
+                let answer = loop {
+                    match transport::fetch(&session, &key, timeout, decode_info) {
+                        Ok(i) if i.session == want => break Ok(i),
+                        Ok(_) if start.elapsed() < timeout => {
+                            std::thread::sleep(std::time::Duration::from_millis(50))
+                        }
+                        Ok(i) => {
+                            break Err(anyhow::anyhow!(
+                                "`{key}` answered for session {:08x}, not {want:08x}",
+                                i.session
+                            ))
+                        }
+                        Err(e) => break Err(e),
+                    }
+                };
+                if reply.send(answer).is_err() {
+                    return;
+                }
+            }
+        })
+        .expect("spawn the info thread");
+    (ask, replies)
 }
 
 pub fn run(o: RunOptions) -> Result<RunSummary> {
@@ -138,20 +206,31 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
                 decode_info,
             )?;
             eprintln!(
-                "operator site: slave gains from `{key}`: K_ps {:?}, K_vs {:?}",
+                "operator site: slave gains from `{key}` (remote session {:08x}): K_ps {:?}, K_vs {:?}",
+                info.session,
                 info.stiffness.as_slice(),
                 info.damping.as_slice()
             );
             (
                 info.stiffness.into(),
                 info.damping.into(),
-                Some(<[f64; 6]>::from(info.inertia)),
+                Some((<[f64; 6]>::from(info.inertia), info.session)),
             )
         }
     };
     // Eq. 3.15 is checked here against the slave's own gains: a mismatch is refused.
     let mut node = OperatorNode::new(model.clone(), o.config.clone(), &stiffness, &damping)
         .map_err(anyhow::Error::msg)?;
+    if let Some((_, remote_session)) = slave_inertia {
+        node.set_remote_session(remote_session);
+    }
+    let slave_inertia = slave_inertia.map(|(m, _)| m);
+    let (ask_info, infos) = info_worker(
+        session.clone(),
+        format!("{}/info", o.prefix),
+        std::time::Duration::from_secs_f64(o.info_timeout),
+    );
+    let mut info_asked: Option<u32> = None;
     let q0 = DVector::zeros(model.nv());
     let mut arm = SimArm::new(
         model.clone(),
@@ -192,14 +271,15 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
     let _presence =
         transport::declare_presence(&session, &format!("{}/presence/operator", o.prefix))?;
     let epoch = Instant::now();
-    let clock = move || epoch.elapsed().as_secs_f64();
+    let clock = SiteClock::new(epoch, &o.faults);
     let rx = Receiver::new(
         &session,
         &format!("{}/slave", o.prefix),
-        o.delay,
-        0.05,
-        clock,
-        |b| decode_slave(b).map(|s| (s, 0, s.seq, s.time)),
+        ReceivePath {
+            cut_after: o.faults.cut_after,
+            ..ReceivePath::new(o.delay, clock)
+        },
+        |b| decode_slave(b).map(|s| (s, s.session, s.seq, s.time)),
     )?;
     let tx = Sender::new(&session, &format!("{}/master", o.prefix))?;
     node.expected_round_trip = 2e-3 * o.delay.delay_ms;
@@ -213,6 +293,15 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
             "remote"
         }
         .into(),
+        security: o.session.security.describe(),
+        insecure: o.session.security.insecure,
+        cut: o
+            .faults
+            .cut_after
+            .map(|at_s| teleop_common::site_clock::CutReport {
+                at_s,
+                ..Default::default()
+            }),
         ..Default::default()
     };
     let (mut sq, mut n) = (0.0, 0.0);
@@ -228,25 +317,68 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
     let mut stats = teleop_common::interval_stats::IntervalStats::open("operator", &o.stats)?;
     let mut holding_ticks = 0u64;
     loop {
-        let now = rate.wait_next();
-        if duration.is_some_and(|d| now >= d) {
+        let t = rate.wait_next();
+        if duration.is_some_and(|d| t >= d) {
             break;
         }
-        if let Some((s, at)) = rx.take(now) {
-            node.receive(&s, at);
-            if s.last_master_seq > 0 && rtt.len() < rtt.capacity() {
-                rtt.push(now - s.last_master_time);
+        let now = clock.at(t);
+        if let Some(a) = rx.take(now) {
+            node.receive(&a.msg, a.sent_here(), a.at);
+            if a.msg.last_master_seq > 0 && rtt.len() < rtt.capacity() {
+                rtt.push(a.at - a.msg.last_master_time);
             }
             summary.linked_ticks += 1;
         }
-        let _ = arm.read_state(&mut state);
-        let t = now;
+        // A new remote session: its gains are fetched off this thread and checked here.
+        match (node.needs_info(), o.slave_gains) {
+            (Some(want), Some((k, d))) => {
+                let _ = node.confirm_remote(want, &k, &d);
+            }
+            (Some(want), None) if info_asked != Some(want) && ask_info.send(want).is_ok() => {
+                info_asked = Some(want);
+                eprintln!("operator site: new remote session {want:08x}; asking its gains");
+            }
+            _ => {}
+        }
+        if let Ok(answer) = infos.try_recv() {
+            info_asked = None;
+            match answer {
+                Ok(i) => match node.confirm_remote(i.session, &i.stiffness.into(), &i.damping.into())
+                {
+                    Ok(()) => eprintln!(
+                        "operator site: remote session {:08x} checked (eq. 3.15); re-indexing",
+                        i.session
+                    ),
+                    Err(e) => eprintln!(
+                        "operator site: remote session {:08x} refused, the slave stays disengaged: {e}",
+                        i.session
+                    ),
+                },
+                Err(e) => eprintln!("operator site: {e:#}"),
+            }
+        }
+        if arm.read_state(&mut state).is_err() {
+            // No state, no command: the remote's watchdog holds the slave.
+            summary.arm_read_failures += 1;
+            continue;
+        }
         let input = OperatorInput {
             engaged: !scenario.as_ref().is_some_and(|s| s.clutch_open_at(t)),
             ..Default::default()
         };
         let cmd = node.step(now, &state.q, &state.qd, &input);
-        let _ = arm.write_torques(&node.master.tau);
+        if arm.write_torques(&node.master.tau).is_err() {
+            summary.arm_write_failures += 1;
+        }
+        if cmd.engaged {
+            summary.engaged_state_age_max_s = summary
+                .engaged_state_age_max_s
+                .max(now - node.last_slave_sent_here());
+        }
+        if let Some(c) = &mut summary.cut {
+            let contact = node.last_slave().map_or(0.0, |s| s.wrench.force.norm());
+            c.tick(t, !cmd.engaged, contact);
+        }
         let handle = arm.tool_pose();
         let twist = arm.tool_twist();
         let intent = handle0.translation.vector
@@ -272,7 +404,7 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
             summary.contact_peak_n = summary.contact_peak_n.max(s.wrench.force.norm());
         }
         summary.passivity_active_ticks += cmd.passivity as u64;
-        if viz.wants(now) {
+        if viz.wants(t) {
             viz_samples += 1;
             if viz_samples % 20 == 1 {
                 if let Some(c) = rx.try_counts() {
@@ -280,7 +412,7 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
                 }
             }
             let map = &node.map;
-            sample.sim_time = now;
+            sample.sim_time = t;
             let q = nalgebra::UnitQuaternion::from_rotation_matrix(&map.rotation);
             sample.base = Some([map.offset.x, map.offset.y, map.offset.z, q.w, q.i, q.j, q.k]);
             for i in 0..model.nv() {
@@ -319,8 +451,8 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
                 st.felt.force.norm(),
                 st.reflected.force.norm(),
                 1e3 * node.round_trip,
-                if node.last_slave_received().is_finite() {
-                    1e3 * (now - node.last_slave_received())
+                if node.last_slave_sent_here().is_finite() {
+                    1e3 * (now - node.last_slave_sent_here())
                 } else {
                     f64::NAN
                 },
@@ -345,14 +477,8 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
             .felt_peak_n
             .max(node.master.status.felt.force.norm());
         summary.ticks += 1;
-        if let Some(st) = stats.as_mut().filter(|st| st.due(now)) {
-            st.emit_run(
-                now,
-                summary.ticks,
-                holding_ticks,
-                &mut rate,
-                rx.try_counts(),
-            );
+        if let Some(st) = stats.as_mut().filter(|st| st.due(t)) {
+            st.emit_run(t, summary.ticks, holding_ticks, &mut rate, rx.try_counts());
         }
     }
     summary.tracking_rms_m = if n > 0.0 { (sq / n).sqrt() } else { 0.0 };
@@ -365,7 +491,12 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
     };
     summary.round_trip_p50_ms = pct(0.5);
     summary.round_trip_p99_ms = pct(0.99);
-    summary.rejected = rx.counts();
+    summary.link = rx.report();
+    summary.rejected = summary.link.counts;
+    summary.remote_restarts = node.remote_restarts;
+    summary.remote_session = node.last_slave().map(|s| s.session);
+    summary.coupling_refused = node.coupling_refused.clone();
+    summary.clock_sync = node.clock;
     if let Some(st) = &mut stats {
         // The last, partial interval.
         let now = epoch.elapsed().as_secs_f64();

@@ -47,8 +47,10 @@ fn slave_state(seq: u64, pose: IsometryMatrix3<f64>, wrench: Wrench) -> SlaveSta
         fault: 0,
         last_master_seq: seq,
         last_master_time: 0.0,
+        last_master_received: 0.0,
         energy_in: 0.0,
         passivity: false,
+        session: 5,
     }
 }
 
@@ -69,6 +71,7 @@ fn master_never_exceeds_its_force_limit_whatever_the_slave_reports() {
             let now = (k * 400 + t) as f64 * 0.001;
             n.receive(
                 &slave_state((k * 400 + t) as u64, if t == 0 { start } else { pose }, w),
+                now,
                 now,
             );
             n.step(now, &q, &qd, &OperatorInput::default());
@@ -96,7 +99,7 @@ fn reflected_force_ramps_to_zero_when_the_slave_falls_silent() {
     let w = Wrench::new(Vector3::new(4.0, 0.0, 0.0), Vector3::zeros());
     let pose = IsometryMatrix3::translation(0.5, 0.0, 0.4);
     for t in 0..500 {
-        n.receive(&slave_state(t, pose, w), t as f64 * 0.001);
+        n.receive(&slave_state(t, pose, w), t as f64 * 0.001, t as f64 * 0.001);
         n.step(t as f64 * 0.001, &q, &qd, &OperatorInput::default());
     }
     let before = n.master.status.reflected.force.norm();
@@ -127,13 +130,13 @@ fn master_tick_does_not_allocate() {
         IsometryMatrix3::translation(0.5, 0.0, 0.4),
         Wrench::new(Vector3::new(1.0, 2.0, 3.0), Vector3::zeros()),
     );
-    n.receive(&s, 0.0);
+    n.receive(&s, 0.0, 0.0);
     n.step(0.0, &q, &qd, &OperatorInput::default());
     let info = allocation_counter::measure(|| {
         for k in 0..10_000 {
             let now = k as f64 * 0.001;
             if k % 2 == 0 {
-                n.receive(&s, now);
+                n.receive(&s, now, now);
             }
             let input = OperatorInput {
                 engaged: k % 1000 < 900,

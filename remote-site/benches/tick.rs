@@ -27,6 +27,7 @@ fn bench(c: &mut Criterion) {
             pose: data.base_from_tip,
             twist: Twist::new(Vector3::new(0.01, 0.0, 0.0), Vector3::zeros()),
             elbow: Some(Vector3::new(0.1, 0.2, 0.5)),
+            time: 0.0,
         };
         let wrench = WristWrench {
             wrench_in_sensor: Wrench::new(
@@ -82,7 +83,7 @@ fn bench(c: &mut Criterion) {
                     let now = k as f64 * 0.001;
                     cmd.seq = k;
                     cmd.time = now;
-                    node.receive(&cmd, now);
+                    node.receive(&cmd, now, now);
                     black_box(node.step(now, &q0, &qd, Some(&wrenches[(k % 2) as usize])));
                 })
             },

@@ -212,10 +212,28 @@ pub struct SafetyConfig {
     pub max_target_distance: f64,
     /// Largest accepted reference speed (m/s) [3].
     pub max_reference_speed: f64,
+    /// Largest accepted reference angular speed (rad/s) [6].
+    pub max_reference_angular_speed: f64,
+    /// Largest accepted angle between the target's and the tool's orientation (rad) [0.5].
+    pub max_target_angle: f64,
+    /// The first reference after a hold must lie this close to the tool (m) [0.02] …
+    pub max_engage_distance: f64,
+    /// … and its orientation this close to the tool's (rad) [0.1].
+    pub max_engage_angle: f64,
     /// Largest accepted wrist force (N) [500]; above it the reading is rejected.
     pub max_wrench_force: f64,
+    /// Largest accepted wrist torque (N·m) [50]; above it the reading is rejected.
+    pub max_wrench_torque: f64,
     /// Fraction of each joint's URDF effort limit the controller may command [1.0].
     pub torque_limit_scale: f64,
+    /// Fraction of each joint's URDF velocity limit beyond which the slave holds [1.0].
+    pub joint_velocity_scale: f64,
+    /// How long the last good gravity torque is held when the arm gives no
+    /// valid state, before the arm is stopped (s) [0.02].
+    pub invalid_state_grace: f64,
+    /// Joint damping used with gravity compensation when no finite control
+    /// torque could be computed (N·m·s/rad) [5].
+    pub fault_damping: f64,
 }
 
 impl Default for SafetyConfig {
@@ -225,8 +243,16 @@ impl Default for SafetyConfig {
             workspace_max: [1.2, 1.2, 1.5],
             max_target_distance: 0.3,
             max_reference_speed: 3.0,
+            max_reference_angular_speed: 6.0,
+            max_target_angle: 0.5,
+            max_engage_distance: 0.02,
+            max_engage_angle: 0.1,
             max_wrench_force: 500.0,
+            max_wrench_torque: 50.0,
             torque_limit_scale: 1.0,
+            joint_velocity_scale: 1.0,
+            invalid_state_grace: 0.02,
+            fault_damping: 5.0,
         }
     }
 }
@@ -449,6 +475,17 @@ impl RemoteConfig {
         positive("safety.max_target_distance", s.max_target_distance)?;
         positive("safety.max_reference_speed", s.max_reference_speed)?;
         positive("safety.max_wrench_force", s.max_wrench_force)?;
+        positive("safety.max_wrench_torque", s.max_wrench_torque)?;
+        positive(
+            "safety.max_reference_angular_speed",
+            s.max_reference_angular_speed,
+        )?;
+        positive("safety.max_target_angle", s.max_target_angle)?;
+        positive("safety.max_engage_distance", s.max_engage_distance)?;
+        positive("safety.max_engage_angle", s.max_engage_angle)?;
+        positive("safety.joint_velocity_scale", s.joint_velocity_scale)?;
+        positive("safety.invalid_state_grace", s.invalid_state_grace)?;
+        positive("safety.fault_damping", s.fault_damping)?;
         if !(s.torque_limit_scale.is_finite()
             && s.torque_limit_scale > 0.0
             && s.torque_limit_scale <= 1.0)

@@ -76,7 +76,9 @@ impl SlaveRig {
         config.controller.kind = kind;
         let arm = SimArm::new(model.clone(), settings, environment, q0)?;
         let period = config.controller.period;
-        let controller = SlaveController::new(model.clone(), config, q0)?;
+        let mut controller = SlaveController::new(model.clone(), config, q0)?;
+        // Analysis steps its references on purpose (steps, perturbed starts).
+        controller.reference_rate_checks = false;
         Ok(Self {
             arm,
             controller,
@@ -138,6 +140,7 @@ pub fn fixed(pose: IsometryMatrix3<f64>) -> SlaveReference {
         pose,
         twist: Twist::default(),
         elbow: None,
+        time: 0.0,
     }
 }
 

@@ -98,8 +98,10 @@ struct RunArgs {
     /// Controller: position_position, hybrid, stiffness, impedance, roic [config's].
     #[arg(long)]
     controller: Option<String>,
-    /// Zenoh endpoint to listen on.
-    #[arg(long, default_value = "tcp/0.0.0.0:7447")]
+    /// Zenoh endpoint to listen on. The default is this machine only; for an
+    /// operator on another machine listen on e.g. tls/0.0.0.0:7447 with
+    /// --tls-ca/--tls-cert/--tls-key and --peer-identity (or pass --insecure).
+    #[arg(long, default_value = "tcp/127.0.0.1:7447")]
     listen: Vec<String>,
     /// Zenoh endpoints to connect to (e.g. a router).
     #[arg(long)]
@@ -151,6 +153,8 @@ struct RunArgs {
     security: teleop_common::security::SecurityArgs,
     #[command(flatten)]
     realtime: teleop_common::realtime::RealtimeArgs,
+    #[command(flatten)]
+    faults: teleop_common::site_clock::LinkFaults,
 }
 
 fn main() -> Result<()> {
@@ -178,6 +182,7 @@ fn main() -> Result<()> {
                 seed: a.seed,
             };
             delay.validate().map_err(anyhow::Error::msg)?;
+            a.faults.validate().map_err(anyhow::Error::msg)?;
             let recording_id = a.recording_id.clone().unwrap_or_else(|| a.prefix.clone());
             let options = remote_site::run::RunOptions {
                 config,
@@ -205,13 +210,17 @@ fn main() -> Result<()> {
                 start: None,
                 stats: a.stats,
                 realtime: a.realtime,
+                faults: a.faults,
             };
             eprintln!(
-                "remote site: listening on {:?}, keys {}/…; {}",
-                options.session.listen,
+                "remote site: listening on {}, keys {}/…; {}",
+                options.session.listen.join(", "),
                 options.prefix,
                 options.session.security.describe()
             );
+            if options.session.security.insecure {
+                eprintln!("remote site: WARNING: --insecure: no mutual TLS or peer identity on an endpoint other machines can reach");
+            }
             let summary = remote_site::run::run(options)?;
             let text = serde_json::to_string_pretty(&summary)?;
             println!("{text}");

@@ -2,9 +2,16 @@
 //! reference (or hold), run the slave controller, and report the slave's
 //! state for the operator.
 //!
-//! Watchdog: a command older than `timeout` (default 50 ms) counts as
-//! silence and the slave holds its current pose at zero velocity. A command
-//! with the clutch open or the operator's enable off also holds.
+//! Watchdog: a command older than `timeout` (default 50 ms), its age taken
+//! from its send time on the operator's clock (mapped onto ours by the stream
+//! filter's offset estimate), counts as silence and the slave holds its
+//! current pose at zero velocity. A command with the clutch open or the
+//! operator's enable off also holds.
+//!
+//! Arm faults ([`RemoteNode::tick`]): no state, or an invalid one, holds the
+//! last good gravity torque for `safety.invalid_state_grace`, then stops the
+//! arm through [`ArmIo::stop`]; a refused torque command is counted, and
+//! `MAX_WRITE_FAILURES` in a row stop the arm. Once stopped, it stays stopped.
 //!
 //! Passivity (slave port of [`teleop_common::passivity`]): the port is the
 //! contact. The observer books the power the environment exchanges with the
@@ -21,7 +28,7 @@
 use std::sync::Arc;
 
 use nalgebra::{DVector, Rotation3, Vector3, Vector6};
-use teleop_common::arm_io::WristWrench;
+use teleop_common::arm_io::{ArmFault, ArmIo, JointState, WristWrench};
 use teleop_common::messages::{MasterCommand, SlaveInfo, SlaveState};
 use teleop_common::passivity::{PassivityMode, PortEnergy};
 use teleop_common::Model;
@@ -36,8 +43,18 @@ pub struct RemoteNode {
     /// A command older than this is silence (s) [0.05].
     pub timeout: f64,
     last_command: Option<MasterCommand>,
-    received_at: f64,
+    /// The command's send time on our clock (plus the fastest delivery).
+    command_sent_here: f64,
+    /// When it arrived (our clock), echoed for the operator's clock estimate.
+    command_received_at: f64,
     seq: u64,
+    /// This remote session's identity in every state (drawn at start).
+    pub session: u32,
+    /// Arm I/O: failed reads and writes, the last fault, and whether the arm was stopped.
+    pub arm: ArmReport,
+    /// Ticks per fault.
+    pub faults: FaultCounts,
+    write_failures_in_a_row: u32,
     /// The slave port's passivity observer and controller.
     pub passivity: PortEnergy,
     /// The reference offset δ the passivity controller accumulated (task frame: m, rad).
@@ -48,6 +65,59 @@ pub struct RemoteNode {
     last_wrench: [f64; 6],
     last_tool_twist: [f64; 6],
 }
+
+/// What the arm interface reported over a run.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct ArmReport {
+    pub read_failures: u64,
+    pub write_failures: u64,
+    /// Ticks without a valid joint state (failed reads and invalid readings).
+    pub invalid_state_ticks: u64,
+    /// Ticks whose control torque was not finite (gravity and damping were sent instead).
+    pub non_finite_torque_ticks: u64,
+    /// The arm was stopped (`ArmIo::stop`) at this time (s), and why.
+    pub stopped_at: Option<f64>,
+    pub stop_reason: Option<&'static str>,
+}
+
+/// Ticks on which each fault held the slave (or, for `BadWrench`, ignored the reading).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+pub struct FaultCounts {
+    pub invalid_state: u64,
+    pub non_finite_reference: u64,
+    pub target_outside_workspace: u64,
+    pub target_too_far: u64,
+    pub reference_too_fast: u64,
+    pub bad_wrench: u64,
+    pub non_finite_torque: u64,
+    pub target_angle_too_far: u64,
+    pub reference_jump: u64,
+    pub engage_too_far: u64,
+    pub joint_too_fast: u64,
+}
+
+impl FaultCounts {
+    pub fn count(&mut self, f: Option<Fault>) {
+        let c = match f {
+            None => return,
+            Some(Fault::InvalidState) => &mut self.invalid_state,
+            Some(Fault::NonFiniteReference) => &mut self.non_finite_reference,
+            Some(Fault::TargetOutsideWorkspace) => &mut self.target_outside_workspace,
+            Some(Fault::TargetTooFar) => &mut self.target_too_far,
+            Some(Fault::ReferenceTooFast) => &mut self.reference_too_fast,
+            Some(Fault::BadWrench) => &mut self.bad_wrench,
+            Some(Fault::NonFiniteTorque) => &mut self.non_finite_torque,
+            Some(Fault::TargetAngleTooFar) => &mut self.target_angle_too_far,
+            Some(Fault::ReferenceJump) => &mut self.reference_jump,
+            Some(Fault::EngageTooFar) => &mut self.engage_too_far,
+            Some(Fault::JointTooFast) => &mut self.joint_too_fast,
+        };
+        *c += 1;
+    }
+}
+
+/// Torque writes refused in a row before the arm is stopped.
+pub const MAX_WRITE_FAILURES: u32 = 20;
 
 /// Fault as a wire code (0: none).
 pub fn fault_code(f: Option<Fault>) -> u8 {
@@ -60,8 +130,15 @@ pub fn fault_code(f: Option<Fault>) -> u8 {
         Some(Fault::ReferenceTooFast) => 5,
         Some(Fault::BadWrench) => 6,
         Some(Fault::NonFiniteTorque) => 7,
+        Some(Fault::TargetAngleTooFar) => 8,
+        Some(Fault::ReferenceJump) => 9,
+        Some(Fault::EngageTooFar) => 10,
+        Some(Fault::JointTooFast) => 11,
     }
 }
+
+/// The wire code of [`Fault::EngageTooFar`]: the operator re-indexes on it.
+pub const FAULT_ENGAGE_TOO_FAR: u8 = 10;
 
 impl RemoteNode {
     pub fn new(model: Arc<Model>, config: RemoteConfig, q0: &DVector<f64>) -> Result<Self, String> {
@@ -69,8 +146,13 @@ impl RemoteNode {
             controller: SlaveController::new(model, config, q0)?,
             timeout: 0.05,
             last_command: None,
-            received_at: f64::NEG_INFINITY,
+            command_sent_here: f64::NEG_INFINITY,
+            command_received_at: 0.0,
             seq: 0,
+            session: teleop_common::messages::session_id(),
+            arm: ArmReport::default(),
+            faults: FaultCounts::default(),
+            write_failures_in_a_row: 0,
             passivity: PortEnergy::new(1.0),
             passivity_offset: [0.0; 6],
             passivity_active: false,
@@ -96,6 +178,7 @@ impl RemoteNode {
             damping: Vector6::from_row_slice(&d),
             inertia: Vector6::from_row_slice(&m),
             start_pose,
+            session: self.session,
         }
     }
 
@@ -104,15 +187,72 @@ impl RemoteNode {
         self.last_command.and_then(|c| c.elbow)
     }
 
-    /// A fresh command arrived (already checked by the transport).
-    pub fn receive(&mut self, cmd: &MasterCommand, now: f64) {
+    /// A command arrived at `at` (our clock), already checked by the
+    /// transport, which puts its send time at `sent_here` on our clock.
+    pub fn receive(&mut self, cmd: &MasterCommand, sent_here: f64, at: f64) {
         if self.last_command.is_some_and(|c| c.session != cmd.session) {
-            // A new operator session: its energy books start over, so must ours.
+            // A new operator session: its energy books start over, so must
+            // ours, and the old session's yield offset means nothing to it.
             self.passivity = PortEnergy::new(1.0);
+            self.passivity_offset = [0.0; 6];
         }
         self.passivity.receive_other(cmd.energy_in);
         self.last_command = Some(*cmd);
-        self.received_at = now;
+        self.command_sent_here = sent_here;
+        self.command_received_at = at;
+    }
+
+    /// Age of the command in force at `now` (s), from its send time.
+    pub fn command_age(&self, now: f64) -> f64 {
+        now - self.command_sent_here
+    }
+
+    /// One tick over the arm at `now`: reads the state and wrench, steps,
+    /// writes the torques, and reacts to arm faults (module doc). `state` is
+    /// the caller's buffer (no allocation).
+    pub fn tick(&mut self, now: f64, arm: &mut dyn ArmIo, state: &mut JointState) -> SlaveState {
+        let period = self.controller.config.controller.period;
+        let read = arm.read_state(state);
+        if read.is_err() {
+            self.arm.read_failures += 1;
+        }
+        // Stopped (the brakes hold) or no state: nothing to control with.
+        let s = if self.arm.stopped_at.is_some() || read.is_err() {
+            self.controller.invalid_state(period);
+            self.report(now, false)
+        } else {
+            let w = arm.read_wrist_wrench();
+            self.step(now, &state.q, &state.qd, w.as_ref())
+        };
+        self.faults.count(self.controller.status.fault);
+        match self.controller.status.fault {
+            Some(Fault::InvalidState) => self.arm.invalid_state_ticks += 1,
+            Some(Fault::NonFiniteTorque) => self.arm.non_finite_torque_ticks += 1,
+            _ => {}
+        }
+        if self.arm.stopped_at.is_none() {
+            if self.controller.status.stop {
+                self.stop_arm(now, arm, "no valid joint state or torque");
+            } else {
+                match arm.write_torques(&self.controller.tau) {
+                    Ok(()) => self.write_failures_in_a_row = 0,
+                    Err(_) => {
+                        self.arm.write_failures += 1;
+                        self.write_failures_in_a_row += 1;
+                        if self.write_failures_in_a_row >= MAX_WRITE_FAILURES {
+                            self.stop_arm(now, arm, "the arm refused torque commands");
+                        }
+                    }
+                }
+            }
+        }
+        s
+    }
+
+    fn stop_arm(&mut self, now: f64, arm: &mut dyn ArmIo, why: &'static str) {
+        let _: Result<(), ArmFault> = arm.stop();
+        self.arm.stopped_at = Some(now);
+        self.arm.stop_reason = Some(why);
     }
 
     /// One tick at `now`: torques in `self.controller.tau`, and the state to send.
@@ -123,7 +263,7 @@ impl RemoteNode {
         qd: &DVector<f64>,
         wrench: Option<&WristWrench>,
     ) -> SlaveState {
-        let fresh = now - self.received_at <= self.timeout;
+        let fresh = self.command_age(now) <= self.timeout;
         let period = self.controller.config.controller.period;
         let settings = &self.controller.config.passivity;
         let reference = match &self.last_command {
@@ -151,12 +291,22 @@ impl RemoteNode {
                     pose,
                     twist: teleop_common::Twist::from_vector(&Vector6::from(v)),
                     elbow: c.elbow,
+                    time: c.time,
                 })
             }
             _ => None,
         };
         self.controller
             .step(q, qd, wrench, reference.as_ref(), period);
+        if self.controller.status.holding {
+            // The yield offset belongs to one stretch of following.
+            self.passivity_offset = [0.0; 6];
+        }
+        self.report(now, reference.is_some())
+    }
+
+    /// The state to send after a tick.
+    fn report(&mut self, now: f64, following: bool) -> SlaveState {
         let st = &self.controller.status;
         self.last_wrench = st.wrench.to_vector().into();
         self.last_tool_twist = st.tool_twist.to_vector().into();
@@ -171,8 +321,10 @@ impl RemoteNode {
             fault: fault_code(st.fault),
             last_master_seq: self.last_command.map_or(0, |c| c.seq),
             last_master_time: self.last_command.map_or(0.0, |c| c.time),
+            last_master_received: self.command_received_at,
             energy_in: self.passivity.energy_in,
-            passivity: self.passivity_active && reference.is_some(),
+            passivity: self.passivity_active && following,
+            session: self.session,
         }
     }
 }

@@ -11,9 +11,10 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use nalgebra::DVector;
 use serde::Serialize;
-use teleop_common::arm_io::{ArmIo, JointState};
+use teleop_common::arm_io::JointState;
 use teleop_common::delay::DelaySettings;
-use teleop_common::transport::{self, Receiver, Sender, SessionSettings};
+use teleop_common::site_clock::SiteClock;
+use teleop_common::transport::{self, ReceivePath, Receiver, Sender, SessionSettings};
 use teleop_common::wire::{
     decode_master, encode_info, encode_slave, RejectCounts, INFO_LEN, SLAVE_LEN,
 };
@@ -47,6 +48,8 @@ pub struct RunOptions {
     pub stats: teleop_common::interval_stats::StatsArgs,
     /// Scheduling of the control thread (`--realtime`, default: SCHED_FIFO when allowed).
     pub realtime: teleop_common::realtime::RealtimeArgs,
+    /// Injected clock offset and drift, and a one-way cut of what this site receives.
+    pub faults: teleop_common::site_clock::LinkFaults,
 }
 
 /// Names of the remote site's plots, in [`Sample::scalars`] order.
@@ -141,12 +144,34 @@ pub struct RunSummary {
     /// Longest time from the last fresh command to the first holding tick (s), on the wall
     /// clock: it includes any stall of this process at the moment the watchdog fires.
     pub hold_reaction_max_s: f64,
-    /// Longest time from the last fresh command to the last tick that still followed it before
-    /// a hold (s). The watchdog's own part of the reaction: at most `T_w` whatever the scheduler
-    /// does, since a tick that finds the command older than `T_w` holds.
-    pub hold_followed_stale_max_s: f64,
+    /// The oldest command a following tick used (s): its age from its send
+    /// time on the operator's clock, mapped onto this site's by the stream
+    /// filter's offset estimate.
+    pub followed_command_age_max_s: f64,
+    /// This remote session's identity (the operator follows it).
+    pub session: u32,
+    /// What the command stream saw: counts, the operator clock's offset and
+    /// drift as estimated here, operator restarts, messages cut.
+    pub link: teleop_common::transport::StreamReport,
+    /// With `--cut-after`: the cut's run time, the run time of the first
+    /// holding tick and of the last following tick after it (s), and the
+    /// contact force at the cut and its largest value after (N).
+    pub cut: Option<teleop_common::site_clock::CutReport>,
+    /// Arm I/O faults and the stop, if there was one.
+    pub arm: crate::node::ArmReport,
+    /// Ticks per controller fault (each held the slave, or ignored a reading).
+    pub faults: crate::node::FaultCounts,
+    /// The link's security, and whether it ran `--insecure`.
+    pub security: String,
+    pub insecure: bool,
     /// Largest tool speed over the run (m/s): a jump shows here.
     pub tool_speed_max: f64,
+    /// Largest tool displacement from its start position in the run's first second (m):
+    /// a restarted remote that moved toward an operator's old target shows here.
+    pub start_displacement_max_m: f64,
+    /// Largest rise of the contact force during a hold over its value when the
+    /// hold began (N): a hold never pushes harder.
+    pub hold_contact_rise_max_n: f64,
     pub final_tool_position: [f64; 3],
     /// Rerun: frames posed and samples the logging queue dropped.
     pub viz_frames: u64,
@@ -221,24 +246,38 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
     encode_info(&node.info(arm.tool_pose()), &mut info);
     let _info = transport::serve(&session, &format!("{}/info", o.prefix), info.to_vec())?;
     let epoch = Instant::now();
-    let clock = move || epoch.elapsed().as_secs_f64();
+    let clock = SiteClock::new(epoch, &o.faults);
     let rx = Receiver::new(
         &session,
         &format!("{}/master", o.prefix),
-        o.delay,
-        0.05,
-        clock,
+        ReceivePath {
+            cut_after: o.faults.cut_after,
+            ..ReceivePath::new(o.delay, clock)
+        },
         |b| decode_master(b).map(|m| (m, m.session, m.seq, m.time)),
     )?;
     let tx = Sender::new(&session, &format!("{}/slave", o.prefix))?;
     let mut state = JointState::zeros(model.nv());
-    let mut summary = RunSummary::default();
+    let mut summary = RunSummary {
+        session: node.session,
+        security: o.session.security.describe(),
+        insecure: o.session.security.insecure,
+        cut: o
+            .faults
+            .cut_after
+            .map(|at_s| teleop_common::site_clock::CutReport {
+                at_s,
+                ..Default::default()
+            }),
+        ..Default::default()
+    };
     let mut bytes = [0u8; SLAVE_LEN];
     let mut hold_start: Option<(nalgebra::Vector3<f64>, f64)> = None;
     let mut hold_settled: Option<nalgebra::Vector3<f64>> = None;
     let mut last_fresh = f64::NEG_INFINITY;
     let mut was_holding = true;
-    let mut previous_tick = f64::NEG_INFINITY;
+    let start_position = arm.tool_pose().translation.vector;
+    let mut hold_contact_start = 0.0;
     // Last, so that every thread made above stays time-shared (threads
     // inherit their creator's policy; see teleop_common::realtime).
     summary.scheduling = teleop_common::realtime::enter(&o.realtime)?.label();
@@ -247,30 +286,47 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
     let mut viz_samples = 0u64;
     let mut stats = teleop_common::interval_stats::IntervalStats::open("remote", &o.stats)?;
     loop {
-        let now = rate.wait_next();
-        if o.duration.is_some_and(|d| now >= d) {
+        let t = rate.wait_next();
+        if o.duration.is_some_and(|d| t >= d) {
             break;
         }
-        if let Some((cmd, at)) = rx.take(now) {
-            node.receive(&cmd, at);
-            last_fresh = at;
+        let now = clock.at(t);
+        if let Some(a) = rx.take(now) {
+            node.receive(&a.msg, a.sent_here(), a.at);
+            last_fresh = a.sent_here();
         }
-        let _ = arm.read_state(&mut state);
-        let w = arm.read_wrist_wrench();
-        let s = node.step(now, &state.q, &state.qd, w.as_ref());
-        let _ = arm.write_torques(&node.controller.tau);
+        let s = node.tick(now, &mut arm, &mut state);
         arm.step(period);
+        if !s.holding {
+            summary.followed_command_age_max_s = summary
+                .followed_command_age_max_s
+                .max(node.command_age(now));
+        }
+        if let Some(c) = &mut summary.cut {
+            c.tick(t, s.holding, arm.contact.wrench_at_tool.force.norm());
+        }
         encode_slave(&s, &mut bytes);
         tx.send(&bytes);
         summary.ticks += 1;
         summary.holding_ticks += s.holding as u64;
         let p = s.pose.translation.vector;
+        if t < 1.0 {
+            summary.start_displacement_max_m = summary
+                .start_displacement_max_m
+                .max((p - start_position).norm());
+        }
+        let contact = arm.contact.wrench_at_tool.force.norm();
+        if s.holding {
+            if !was_holding {
+                hold_contact_start = contact;
+            }
+            summary.hold_contact_rise_max_n = summary
+                .hold_contact_rise_max_n
+                .max(contact - hold_contact_start);
+        }
         if s.holding {
             if !was_holding && last_fresh.is_finite() {
                 summary.hold_reaction_max_s = summary.hold_reaction_max_s.max(now - last_fresh);
-                summary.hold_followed_stale_max_s = summary
-                    .hold_followed_stale_max_s
-                    .max(previous_tick - last_fresh);
             }
             let (start_p, start_t) = *hold_start.get_or_insert((p, now));
             if now - start_t < 0.2 {
@@ -284,15 +340,14 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
             hold_settled = None;
         }
         was_holding = s.holding;
-        previous_tick = now;
         if let Some(st) = &mut stats {
             if !s.holding {
                 let e = &node.controller.status.pose_error;
                 st.track((e[0] * e[0] + e[1] * e[1] + e[2] * e[2]).sqrt());
             }
-            if st.due(now) {
+            if st.due(t) {
                 st.emit_run(
-                    now,
+                    t,
                     summary.ticks,
                     summary.holding_ticks,
                     &mut rate,
@@ -308,7 +363,7 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
         summary.contact_peak_n = summary
             .contact_peak_n
             .max(arm.contact.wrench_at_tool.force.norm());
-        if viz.wants(now) {
+        if viz.wants(t) {
             viz_samples += 1;
             if viz_samples % 20 == 1 {
                 if let Some(c) = rx.try_counts() {
@@ -316,7 +371,7 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
                 }
             }
             let st = &node.controller.status;
-            sample.sim_time = now;
+            sample.sim_time = t;
             sample.base = Some([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]);
             for i in 0..model.nv() {
                 sample.q[i] = state.q[i];
@@ -375,7 +430,10 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
             viz.offer(&sample);
         }
     }
-    summary.rejected = rx.counts();
+    summary.link = rx.report();
+    summary.rejected = summary.link.counts;
+    summary.arm = node.arm;
+    summary.faults = node.faults;
     if let Some(st) = &mut stats {
         // The last, partial interval.
         let now = epoch.elapsed().as_secs_f64();
@@ -393,7 +451,7 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
     summary.max_consecutive_late = rate.max_consecutive_late;
     summary.worst_lateness_ms = rate.worst_lateness * 1e3;
     summary.worst_lateness_at_s = rate.worst_lateness_at;
-    summary.operator_restarts = rx.mailbox.lock().map(|m| m.filter.restarts).unwrap_or(0);
+    summary.operator_restarts = summary.link.restarts;
     summary.final_tool_position = arm.tool_pose().translation.vector.into();
     summary.passivity = node.passivity;
     summary.passivity_mode = node.controller.config.passivity.mode.name();

@@ -200,6 +200,7 @@ fn impedance_closed_loop_in_contact_obeys_the_target_impedance() {
             pose: shifted(&home, Vector3::new(v * s, 0.0, 0.0)),
             twist: Twist::new(Vector3::new(vel, 0.0, 0.0), Vector3::zeros()),
             elbow: None,
+            time: 0.0,
         })
     };
     let trace = r.run(1.5, reference);
@@ -283,6 +284,7 @@ fn bad_references_and_readings_hold_with_finite_torques() {
                 pose: home,
                 twist: Twist::new(Vector3::new(50.0, 0.0, 0.0), Vector3::zeros()),
                 elbow: None,
+                time: 0.0,
             },
             Fault::ReferenceTooFast,
         ),
@@ -291,6 +293,7 @@ fn bad_references_and_readings_hold_with_finite_torques() {
                 pose: home,
                 twist: Twist::default(),
                 elbow: Some(Vector3::new(f64::INFINITY, 0.0, 0.0)),
+                time: 0.0,
             },
             Fault::NonFiniteReference,
         ),
@@ -316,7 +319,10 @@ fn bad_references_and_readings_hold_with_finite_torques() {
         assert_eq!(r.controller.status.fault, Some(Fault::BadWrench));
         assert!(tau.iter().all(|t| t.is_finite()));
     }
-    // A non-finite state: zero torque.
+    // A non-finite state: the last good gravity torque, not zero (zero drops the arm).
+    r.controller.step(&q, &qd, None, None, 0.001);
+    let g = r.controller.data.gravity_torque.clone();
+    assert!(g.amax() > 1.0, "the slave's joints carry weight: {g}");
     let mut q_bad = q.clone();
     q_bad[2] = f64::NAN;
     let tau = r
@@ -324,7 +330,8 @@ fn bad_references_and_readings_hold_with_finite_torques() {
         .step(&q_bad, &qd, None, Some(&fixed(home)), 0.001)
         .clone();
     assert_eq!(r.controller.status.fault, Some(Fault::InvalidState));
-    assert!(tau.iter().all(|t| *t == 0.0));
+    assert_eq!(tau, g, "held gravity compensation");
+    assert!(!r.controller.status.stop, "within the grace");
     // After the faults, a good reference is followed again.
     r.controller.step(&q, &qd, None, Some(&fixed(home)), 0.001);
     assert!(!r.controller.status.holding);

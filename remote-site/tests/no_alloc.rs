@@ -25,6 +25,7 @@ fn controller_ticks_do_not_allocate() {
             pose: data.base_from_tip,
             twist: Twist::new(Vector3::new(0.01, 0.0, 0.0), Vector3::zeros()),
             elbow: Some(Vector3::new(0.1, 0.2, 0.5)),
+            time: 0.0,
         };
         let mut bad = reference;
         bad.pose.translation.x = f64::NAN;
@@ -88,7 +89,7 @@ fn remote_node_tick_with_the_passivity_controller_does_not_allocate() {
             let now = k as f64 * 0.001;
             cmd.seq = k;
             cmd.time = now;
-            node.receive(&cmd, now);
+            node.receive(&cmd, now, now);
             let w = &wrenches[(k % 2) as usize];
             std::hint::black_box(node.step(now, &q0, &qd, Some(w)));
         }

@@ -245,6 +245,7 @@ fn joint_limit_avoidance_keeps_joints_off_their_limits_during_a_self_motion_swee
                 pose: home,
                 twist: Twist::default(),
                 elbow: Some(Vector3::new(0.0, 0.5 * s, 0.5 - 0.3 * s)),
+                time: 0.0,
             })
         });
         let min_margin = trace.iter().map(|s| margin(&s.q)).fold(f64::MAX, f64::min);
@@ -285,6 +286,7 @@ fn elbow_tracking_cuts_the_elbow_error_fivefold() {
                 pose: home,
                 twist: Twist::default(),
                 elbow: Some(target),
+                time: 0.0,
             })
         });
         let elbow = r.controller.redundancy.elbow_frame;

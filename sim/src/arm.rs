@@ -106,6 +106,8 @@ pub struct SimArm {
     sensor: Option<FtSensor>,
     reading: Option<Wrench>,
     rng: StdRng,
+    /// Stopped by [`ArmIo::stop`]: brakes hold every joint where it is.
+    pub stopped: bool,
 }
 
 impl SimArm {
@@ -169,6 +171,7 @@ impl SimArm {
             contact: Contact::default(),
             sensor,
             reading: None,
+            stopped: false,
             settings,
             environment,
             model,
@@ -185,6 +188,12 @@ impl SimArm {
     }
 
     fn physics_step(&mut self, h: f64) {
+        if self.stopped {
+            // Brakes: the joints hold their positions.
+            self.state.qd.fill(0.0);
+            self.time += h;
+            return;
+        }
         let model = &*self.model;
         let n = model.nv();
         let (q, qd) = (&mut self.state.q, &mut self.state.qd);
@@ -356,7 +365,16 @@ impl ArmIo for SimArm {
         if !tau.iter().all(|t| t.is_finite()) {
             return Err(ArmFault::NonFiniteCommand);
         }
+        if self.stopped {
+            return Err(ArmFault::Stopped);
+        }
         self.command.copy_from(tau);
+        Ok(())
+    }
+
+    fn stop(&mut self) -> Result<(), ArmFault> {
+        self.stopped = true;
+        self.command.fill(0.0);
         Ok(())
     }
 }

@@ -14,7 +14,10 @@
 //!
 //! Both pipelines share the same two sessions and publisher settings
 //! (express, real-time priority, drop on congestion) and are sampled
-//! interleaved, so machine noise hits both alike. Usage:
+//! interleaved, so machine noise hits both alike. A second pair of sessions
+//! runs the project's pipeline over mutual TLS (certificates made at bench
+//! time), sampled interleaved with the plain-TCP one: the cost of the
+//! encryption (target: ≤ 1.2× plain TCP at p50). Usage:
 //! `cargo bench -p teleop-tests --bench round_trip`.
 
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -29,7 +32,9 @@ use remote_site::RemoteConfig;
 use teleop_common::arm_io::WristWrench;
 use teleop_common::delay::DelaySettings;
 use teleop_common::messages::MasterCommand;
-use teleop_common::transport::{self, Receiver, Sender, SessionSettings};
+use teleop_common::security::SecuritySettings;
+use teleop_common::site_clock::{LinkFaults, SiteClock};
+use teleop_common::transport::{self, ReceivePath, Receiver, Sender, SessionSettings};
 use teleop_common::wire::{decode_master, decode_slave, encode_master, encode_slave};
 use teleop_common::wire::{MASTER_LEN, SLAVE_LEN};
 use teleop_common::{Twist, Wrench};
@@ -44,20 +49,56 @@ struct Rig {
     _keep: Vec<Box<dyn std::any::Any>>,
 }
 
-fn rig() -> Rig {
-    let endpoint = format!("tcp/127.0.0.1:{}", transport::free_port().unwrap());
+/// Both sites' security for the mTLS rig, and its certificates' folder.
+fn mtls() -> (SecuritySettings, SecuritySettings, std::path::PathBuf) {
+    let dir = std::env::temp_dir().join(format!("teleop-bench-certs-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    teleop_common::security::certs::first_setup(
+        &dir,
+        "bench CA",
+        &[("remote", "remote"), ("operator", "operator")],
+        &["localhost".to_string()],
+    )
+    .unwrap();
+    let site = |stem: &str, peer: &str| SecuritySettings {
+        tls_ca: Some(dir.join("ca.pem")),
+        tls_cert: Some(dir.join(format!("{stem}.pem"))),
+        tls_key: Some(dir.join(format!("{stem}-key.pem"))),
+        peer_identity: Some(peer.into()),
+        ..Default::default()
+    };
+    (site("remote", "operator"), site("operator", "remote"), dir)
+}
+
+fn rig(tls: bool) -> Rig {
+    let port = transport::free_port().unwrap();
+    let (remote_security, operator_security, endpoint) = if tls {
+        let (r, o, _) = mtls();
+        (r, o, format!("tls/localhost:{port}"))
+    } else {
+        (
+            SecuritySettings::default(),
+            SecuritySettings::default(),
+            format!("tcp/127.0.0.1:{port}"),
+        )
+    };
     let remote = transport::open(&SessionSettings {
         listen: vec![endpoint.clone()],
+        security: remote_security,
+        prefix: PREFIX.into(),
         ..Default::default()
     })
     .unwrap();
     let operator = transport::open(&SessionSettings {
         connect: vec![endpoint],
+        security: operator_security,
+        prefix: PREFIX.into(),
         ..Default::default()
     })
     .unwrap();
     let epoch = Instant::now();
-    let clock = move || epoch.elapsed().as_secs_f64();
+    let site_clock = SiteClock::new(epoch, &LinkFaults::default());
+    let clock = move || site_clock.now();
     let stop = Arc::new(AtomicBool::new(false));
 
     // Bare Zenoh: echo in the remote's callback.
@@ -105,21 +146,20 @@ fn rig() -> Rig {
         let mut bytes = [0u8; SLAVE_LEN];
         while !stop_r.load(Ordering::Relaxed) {
             std::thread::park_timeout(Duration::from_millis(20));
-            if let Some((cmd, at)) = rx.take_waiting(clock()) {
-                node.receive(&cmd, at);
+            if let Some(a) = rx.take_waiting(clock()) {
+                node.receive(&a.msg, a.sent_here(), a.at);
                 let s = node.step(clock(), &q, &qd, Some(&wrench));
                 encode_slave(&s, &mut bytes);
                 slave_tx.send(&bytes);
             }
         }
     });
+    let path = ReceivePath::new(DelaySettings::default(), site_clock);
     let master_rx = Receiver::with_wake(
         &remote,
         &format!("{PREFIX}/master"),
-        DelaySettings::default(),
-        0.05,
-        clock,
-        |b| decode_master(b).map(|m| (m, m.session, m.seq, m.time)),
+        path,
+        Box::new(|b| decode_master(b).map(|m| (m, m.session, m.seq, m.time))),
         Some(responder.thread().clone()),
     )
     .unwrap();
@@ -127,10 +167,8 @@ fn rig() -> Rig {
     let slave_rx = Receiver::with_wake(
         &operator,
         &format!("{PREFIX}/slave"),
-        DelaySettings::default(),
-        0.05,
-        clock,
-        |b| decode_slave(b).map(|s| (s, 0, s.seq, s.time)),
+        path,
+        Box::new(|b| decode_slave(b).map(|s| (s, s.session, s.seq, s.time))),
         Some(std::thread::current()),
     )
     .unwrap();
@@ -157,8 +195,8 @@ fn rig() -> Rig {
         // A message this machine's scheduler held back past the receive
         // filter's age limit is refused (as it must be): send the next one.
         while t.elapsed() < Duration::from_millis(200) {
-            if let Some((s, _)) = slave_rx.take_waiting(clock()) {
-                if s.last_master_seq == seq {
+            if let Some(a) = slave_rx.take_waiting(clock()) {
+                if a.msg.last_master_seq == seq {
                     return t.elapsed();
                 }
             }
@@ -183,11 +221,13 @@ fn percentile(sorted: &[f64], p: f64) -> f64 {
 }
 
 fn bench(c: &mut Criterion) {
-    let mut r = rig();
+    let mut r = rig(false);
+    let mut t = rig(true);
     // Both links up and warm before anything is measured.
     for _ in 0..2000 {
         (r.ping)();
         (r.project)();
+        (t.project)();
     }
     let mut g = c.benchmark_group("round_trip");
     g.bench_function("bare_zenoh_ping_same_sizes", |b| {
@@ -196,17 +236,24 @@ fn bench(c: &mut Criterion) {
     g.bench_function("project_pose_to_wrench", |b| {
         b.iter_custom(|n| (0..n).map(|_| (r.project)()).sum())
     });
+    g.bench_function("project_pose_to_wrench_mtls", |b| {
+        b.iter_custom(|n| (0..n).map(|_| (t.project)()).sum())
+    });
     g.finish();
 
     // Interleaved samples for the median and the tail.
     let n = 20_000;
     let (mut bare, mut ours) = (Vec::with_capacity(n), Vec::with_capacity(n));
+    let mut tls = Vec::with_capacity(n);
     for _ in 0..n {
         bare.push((r.ping)().as_secs_f64() * 1e6);
         ours.push((r.project)().as_secs_f64() * 1e6);
+        tls.push((t.project)().as_secs_f64() * 1e6);
     }
     bare.sort_by(f64::total_cmp);
     ours.sort_by(f64::total_cmp);
+    tls.sort_by(f64::total_cmp);
+    let (t50, t99) = (percentile(&tls, 0.5), percentile(&tls, 0.99));
     let (b50, b99) = (percentile(&bare, 0.5), percentile(&bare, 0.99));
     let (o50, o99) = (percentile(&ours, 0.5), percentile(&ours, 0.99));
     println!("round trip over loopback TCP, {n} interleaved samples each:");
@@ -217,7 +264,14 @@ fn bench(c: &mut Criterion) {
         o50 / b50,
         o99 / b99
     );
+    println!("  project, mTLS     p50 {t50:7.1} µs   p99 {t99:7.1} µs");
+    println!(
+        "  mTLS / plain TCP  p50 {:.3} (target ≤ 1.2)   p99 {:.3}",
+        t50 / o50,
+        t99 / o99
+    );
     r.stop.store(true, Ordering::Relaxed);
+    t.stop.store(true, Ordering::Relaxed);
 }
 
 criterion_group! {

@@ -43,8 +43,10 @@ fn main() -> std::io::Result<()> {
         fault: 0,
         last_master_seq: 7,
         last_master_time: 1.25,
+        last_master_received: 0.0,
         energy_in: 0.02,
         passivity: false,
+        session: 5,
     };
     let mut b = [0u8; SLAVE_LEN];
     encode_slave(&s, &mut b);
@@ -54,6 +56,7 @@ fn main() -> std::io::Result<()> {
         damping: nalgebra::Vector6::repeat(100.0),
         inertia: nalgebra::Vector6::repeat(3.0),
         start_pose: pose,
+        session: 5,
     };
     let mut b = [0u8; INFO_LEN];
     encode_info(&i, &mut b);

@@ -19,6 +19,7 @@ use teleop_common::arm_io::{ArmIo, JointState};
 use teleop_common::delay::{DelayLine, DelaySettings};
 use teleop_common::messages::{MasterCommand, SlaveState};
 use teleop_common::opspace::{operational_space, OpSpaceSettings};
+use teleop_common::site_clock::{LinkFaults, SiteClock};
 use teleop_common::wire::{
     decode_master, decode_slave, encode_master, encode_slave, StreamFilter, MASTER_LEN, SLAVE_LEN,
 };
@@ -62,6 +63,10 @@ pub fn master_home() -> DVector<f64> {
 pub struct Link<const N: usize> {
     pub line: DelayLine<[u8; N]>,
     pub filter: StreamFilter,
+    /// From this time on (s, the harness clock) the receiver drops everything (`--cut-after`).
+    pub cut_after: Option<f64>,
+    /// Messages dropped by the cut.
+    pub cut: u64,
 }
 
 impl<const N: usize> Link<N> {
@@ -69,7 +74,27 @@ impl<const N: usize> Link<N> {
         Self {
             line: DelayLine::new(settings, 8192),
             filter: StreamFilter::new(0.05 + 1e-3 * (settings.jitter_ms * 2.0)),
+            cut_after: None,
+            cut: 0,
         }
+    }
+
+    /// The messages due at harness time `t`, each with its age as the
+    /// receiver's filter sees it at receiver time `now` (None: refused).
+    fn deliver(
+        &mut self,
+        t: f64,
+        now: f64,
+        mut each: impl FnMut(&[u8; N], &mut StreamFilter, f64),
+    ) {
+        let (filter, cut, cut_after) = (&mut self.filter, &mut self.cut, self.cut_after);
+        self.line.drain_due(t, |bytes| {
+            if cut_after.is_some_and(|c| t >= c) {
+                *cut += 1;
+            } else {
+                each(&bytes, filter, now);
+            }
+        });
     }
 }
 
@@ -144,6 +169,15 @@ pub struct CoupledRun {
     track_n: f64,
     felt_acc: (f64, f64, f64),
     pub last_command: Option<MasterCommand>,
+    /// Each site's clock (only [`SiteClock::at`] is used: the harness time is simulated).
+    pub operator_clock: SiteClock,
+    pub remote_clock: SiteClock,
+    /// False while the remote site is down (its process gone): what reaches
+    /// it is lost, it sends nothing, and the slave's brakes hold the arm.
+    pub remote_running: bool,
+    /// The last state the remote sent.
+    pub last_state: Option<SlaveState>,
+    setup: Setup,
 }
 
 /// How to build a run.
@@ -159,6 +193,9 @@ pub struct Setup {
     pub master_gains: Option<([f64; 6], [f64; 6])>,
     /// Delay, jitter and loss inserted in each receive path (the remote's seed + 1 for the other way).
     pub delay: DelaySettings,
+    /// Each site's clock offset and drift, and a cut of what it receives.
+    pub operator_faults: LinkFaults,
+    pub remote_faults: LinkFaults,
 }
 
 impl Setup {
@@ -175,6 +212,8 @@ impl Setup {
                 .expect("config/remote.toml"),
             master_gains: None,
             delay: DelaySettings::default(),
+            operator_faults: LinkFaults::default(),
+            remote_faults: LinkFaults::default(),
         }
     }
 
@@ -215,7 +254,9 @@ impl CoupledRun {
         )?;
         let handle = master_arm.tool_pose();
         let hand = Hand::new(scenario.hand.clone(), &handle);
-        let remote = RemoteNode::new(setup.slave.clone(), setup.remote.clone(), &setup.slave_q0)?;
+        let mut remote =
+            RemoteNode::new(setup.slave.clone(), setup.remote.clone(), &setup.slave_q0)?;
+        remote.session = 2; // deterministic runs
         let info = remote.info(slave_arm.tool_pose());
         let k: [f64; 6] = info.stiffness.into();
         let d: [f64; 6] = info.damping.into();
@@ -243,6 +284,7 @@ impl CoupledRun {
         let alpha = operator.coupling.alpha;
         let mut operator = operator;
         operator.session = 1; // deterministic runs
+        operator.set_remote_session(remote.session);
         operator.expected_round_trip = 2e-3 * setup.delay.delay_ms;
         let n_m = setup.master.nv();
         let n_s = setup.slave.nv();
@@ -260,11 +302,19 @@ impl CoupledRun {
             hand,
             operator,
             remote,
-            to_remote: Link::new(setup.delay),
-            to_operator: Link::new(DelaySettings {
-                seed: setup.delay.seed + 1,
-                ..setup.delay
-            }),
+            to_remote: Link {
+                cut_after: setup.remote_faults.cut_after,
+                ..Link::new(setup.delay)
+            },
+            to_operator: Link {
+                cut_after: setup.operator_faults.cut_after,
+                ..Link::new(DelaySettings {
+                    seed: setup.delay.seed + 1,
+                    ..setup.delay
+                })
+            },
+            operator_clock: SiteClock::new(std::time::Instant::now(), &setup.operator_faults),
+            remote_clock: SiteClock::new(std::time::Instant::now(), &setup.remote_faults),
             tick: 0,
             period,
             master_state: JointState::zeros(n_m),
@@ -276,7 +326,21 @@ impl CoupledRun {
             track_n: 0.0,
             felt_acc: (0.0, 0.0, 0.0),
             last_command: None,
+            remote_running: true,
+            last_state: None,
+            setup,
         })
+    }
+
+    /// Restarts the remote site as a new process would: a new node and
+    /// session (the arm stays where it is), a new receive filter.
+    pub fn restart_remote(&mut self) -> Result<(), String> {
+        let q = self.slave_arm.state.q.clone();
+        let mut remote = RemoteNode::new(self.setup.slave.clone(), self.setup.remote.clone(), &q)?;
+        remote.session = self.remote.session + 1;
+        self.remote = remote;
+        self.to_remote.filter = StreamFilter::new(self.to_remote.filter.max_age);
+        Ok(())
     }
 
     pub fn time(&self) -> f64 {
@@ -308,17 +372,27 @@ impl CoupledRun {
                 }
             }
         }
-        // Operator site.
-        let (op, link) = (&mut self.operator, &mut self.to_operator);
-        link.line.drain_due(t, |bytes| {
-            if let Ok(s) = decode_slave(&bytes) {
-                if link.filter.check(0, s.seq, s.time, t).is_ok() {
-                    op.receive(&s, t);
+        // Operator site, on its own clock.
+        let t_o = self.operator_clock.at(t);
+        let op = &mut self.operator;
+        self.to_operator
+            .deliver(t, t_o, |bytes, filter, now| match decode_slave(bytes) {
+                Ok(s) => {
+                    if let Ok(age) = filter.check(s.session, s.seq, s.time, now) {
+                        op.receive(&s, now - age, now);
+                    }
                 }
-            } else {
-                link.filter.counts.malformed += 1;
+                Err(_) => filter.counts.malformed += 1,
+            });
+        if let Some(want) = self.operator.needs_info() {
+            // The session-start answer, from the remote now running.
+            if want == self.remote.session {
+                let i = self.remote.info(self.slave_arm.tool_pose());
+                let _ =
+                    self.operator
+                        .confirm_remote(i.session, &i.stiffness.into(), &i.damping.into());
             }
-        });
+        }
         let _ = self.master_arm.read_state(&mut self.master_state);
         let input = OperatorInput {
             engaged: !self.scenario.clutch_open_at(t),
@@ -326,35 +400,39 @@ impl CoupledRun {
         };
         let cmd = self
             .operator
-            .step(t, &self.master_state.q, &self.master_state.qd, &input);
+            .step(t_o, &self.master_state.q, &self.master_state.qd, &input);
         let _ = self.master_arm.write_torques(&self.operator.master.tau);
         let mut bytes = [0u8; MASTER_LEN];
         encode_master(&cmd, &mut bytes);
         self.to_remote.line.push(t, bytes);
         self.last_command = Some(cmd);
-        // Remote site.
-        let (remote, link) = (&mut self.remote, &mut self.to_remote);
-        link.line.drain_due(t, |bytes| {
-            if let Ok(c) = decode_master(&bytes) {
-                if link.filter.check(c.session, c.seq, c.time, t).is_ok() {
-                    remote.receive(&c, t);
-                }
-            } else {
-                link.filter.counts.malformed += 1;
-            }
-        });
-        let _ = self.slave_arm.read_state(&mut self.slave_state);
-        let w = self.slave_arm.read_wrist_wrench();
-        let state = self
-            .remote
-            .step(t, &self.slave_state.q, &self.slave_state.qd, w.as_ref());
-        let _ = self.slave_arm.write_torques(&self.remote.controller.tau);
-        let mut bytes = [0u8; SLAVE_LEN];
-        encode_slave(&state, &mut bytes);
-        self.to_operator.line.push(t, bytes);
+        // Remote site, on its own clock.
+        let t_r = self.remote_clock.at(t);
+        let state = if self.remote_running {
+            let remote = &mut self.remote;
+            self.to_remote
+                .deliver(t, t_r, |bytes, filter, now| match decode_master(bytes) {
+                    Ok(c) => {
+                        if let Ok(age) = filter.check(c.session, c.seq, c.time, now) {
+                            remote.receive(&c, now - age, now);
+                        }
+                    }
+                    Err(_) => filter.counts.malformed += 1,
+                });
+            let state = self
+                .remote
+                .tick(t_r, &mut self.slave_arm, &mut self.slave_state);
+            let mut bytes = [0u8; SLAVE_LEN];
+            encode_slave(&state, &mut bytes);
+            self.to_operator.line.push(t, bytes);
+            Some(state)
+        } else {
+            self.to_remote.line.drain_due(t, |_| {});
+            None
+        };
         if let Some(s) = self.operator.last_slave() {
             if s.last_master_seq > 0 {
-                self.summary.round_trip.push(t - s.last_master_time);
+                self.summary.round_trip.push(t_o - s.last_master_time);
             }
         }
         // Hand and physics.
@@ -363,9 +441,14 @@ impl CoupledRun {
         let intent = self.handle_start + self.scenario.intent_offset(t);
         self.master_arm.external_wrench = self.hand.step(dt, &intent, &handle, &handle_twist);
         self.master_arm.step(dt);
-        self.slave_arm.step(dt);
+        if self.remote_running {
+            self.slave_arm.step(dt);
+        }
         self.tick += 1;
-        self.record(t, &cmd, &state);
+        if let Some(state) = state {
+            self.record(t, &cmd, &state);
+            self.last_state = Some(state);
+        }
     }
 
     fn record(&mut self, t: f64, cmd: &MasterCommand, state: &SlaveState) {
@@ -614,4 +697,191 @@ pub fn colgate_brown_round_trip() -> (f64, f64) {
     let b = setup.operator.master.handle_damping[0] + k_vm;
     let half = setup.operator.period.0 / 2.0;
     (b / k - half, (b + sc.hand.arm_damping) / k - half)
+}
+
+/// A site program started by a test. Dropping it kills and reaps the
+/// process, so a failing test leaves nothing running.
+#[derive(Debug)]
+pub struct SiteProcess {
+    child: Option<std::process::Child>,
+    /// Where the program writes its JSON summary (`--summary`).
+    pub summary: PathBuf,
+    /// Its standard error, kept for the failure message.
+    pub stderr: PathBuf,
+    name: String,
+}
+
+impl SiteProcess {
+    /// Starts `program` (`remote-site` or `operator-site`) with `args`, a
+    /// `--summary` file of its own, standard output discarded and standard
+    /// error kept; `tag` names the files.
+    pub fn start(program: &str, args: &[String], tag: &str) -> Self {
+        let dir = std::env::temp_dir();
+        let stem = format!("{program}-{tag}-{}", std::process::id());
+        let summary = dir.join(format!("{stem}.json"));
+        let stderr = dir.join(format!("{stem}.err"));
+        let _ = std::fs::remove_file(&summary);
+        let child = std::process::Command::new(bin(program))
+            .current_dir(repo())
+            .args(args)
+            .arg("--summary")
+            .arg(&summary)
+            .stdout(std::process::Stdio::null())
+            .stderr(std::fs::File::create(&stderr).expect("stderr file"))
+            .spawn()
+            .unwrap_or_else(|e| panic!("starting {program}: {e}"));
+        Self {
+            child: Some(child),
+            summary,
+            stderr,
+            name: format!("{program} {}", args.join(" ")),
+        }
+    }
+
+    pub fn id(&self) -> u32 {
+        self.child.as_ref().map_or(0, |c| c.id())
+    }
+
+    /// Kills the process now (SIGKILL), as a crash or a pulled plug would.
+    pub fn kill(&mut self) {
+        if let Some(mut c) = self.child.take() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+
+    /// Waits for a clean exit and returns the summary; panics with the
+    /// program's standard error otherwise.
+    pub fn finish(mut self) -> serde_json::Value {
+        let status = self.child.take().expect("running").wait().expect("wait");
+        let err = std::fs::read_to_string(&self.stderr).unwrap_or_default();
+        assert!(status.success(), "{} exited {status}:\n{err}", self.name);
+        let text = std::fs::read_to_string(&self.summary)
+            .unwrap_or_else(|e| panic!("{}: no summary ({e}):\n{err}", self.name));
+        let _ = std::fs::remove_file(&self.summary);
+        let _ = std::fs::remove_file(&self.stderr);
+        serde_json::from_str(&text).expect("summary JSON")
+    }
+
+    /// Waits for the exit and returns its status and standard error.
+    pub fn exit(mut self) -> (std::process::ExitStatus, String) {
+        let status = self.child.take().expect("running").wait().expect("wait");
+        let err = std::fs::read_to_string(&self.stderr).unwrap_or_default();
+        let _ = std::fs::remove_file(&self.stderr);
+        (status, err)
+    }
+}
+
+impl Drop for SiteProcess {
+    fn drop(&mut self) {
+        self.kill();
+    }
+}
+
+/// Arguments as owned strings.
+pub fn args(a: &[&str]) -> Vec<String> {
+    a.iter().map(|s| s.to_string()).collect()
+}
+
+/// A TCP forwarder on loopback between an operator site and a remote site
+/// that adds a latency step to one direction: from `step_after` on, what the
+/// client (the operator) sends reaches the server (the remote) `step` later.
+/// The kernel here has no netem; this delays the bytes on the wire, outside
+/// the sites' own receive paths.
+#[derive(Debug)]
+pub struct LatencyStepProxy {
+    pub port: u16,
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+}
+
+impl LatencyStepProxy {
+    pub fn start(
+        upstream: u16,
+        step_after: std::time::Duration,
+        step: std::time::Duration,
+    ) -> Self {
+        use std::io::{Read, Write};
+        use std::sync::atomic::{AtomicBool, Ordering};
+        let listener = std::net::TcpListener::bind("127.0.0.1:0").expect("proxy bind");
+        let port = listener.local_addr().unwrap().port();
+        let stop = std::sync::Arc::new(AtomicBool::new(false));
+        let stop_accept = stop.clone();
+        let t0 = std::time::Instant::now();
+        std::thread::spawn(move || {
+            for client in listener.incoming() {
+                if stop_accept.load(Ordering::Relaxed) {
+                    return;
+                }
+                let Ok(client) = client else { continue };
+                let Ok(server) = std::net::TcpStream::connect(("127.0.0.1", upstream)) else {
+                    continue;
+                };
+                let _ = client.set_nodelay(true);
+                let _ = server.set_nodelay(true);
+                // Server → client: as is.
+                let (mut sr, mut cw) = (server.try_clone().unwrap(), client.try_clone().unwrap());
+                std::thread::spawn(move || {
+                    let mut buf = [0u8; 65536];
+                    while let Ok(n) = sr.read(&mut buf) {
+                        if n == 0 || cw.write_all(&buf[..n]).is_err() {
+                            break;
+                        }
+                    }
+                    let _ = cw.shutdown(std::net::Shutdown::Both);
+                });
+                // Client → server: through a queue that holds each chunk until it is due.
+                let (tx, rx) = std::sync::mpsc::channel::<(std::time::Instant, Vec<u8>)>();
+                let mut cr = client;
+                std::thread::spawn(move || {
+                    let mut buf = [0u8; 65536];
+                    while let Ok(n) = cr.read(&mut buf) {
+                        if n == 0 {
+                            break;
+                        }
+                        let now = std::time::Instant::now();
+                        let delay = if now - t0 >= step_after {
+                            step
+                        } else {
+                            std::time::Duration::ZERO
+                        };
+                        if tx.send((now + delay, buf[..n].to_vec())).is_err() {
+                            break;
+                        }
+                    }
+                });
+                let mut sw = server;
+                std::thread::spawn(move || {
+                    while let Ok((due, bytes)) = rx.recv() {
+                        let now = std::time::Instant::now();
+                        if due > now {
+                            std::thread::sleep(due - now);
+                        }
+                        if sw.write_all(&bytes).is_err() {
+                            break;
+                        }
+                    }
+                    let _ = sw.shutdown(std::net::Shutdown::Both);
+                });
+            }
+        });
+        Self { port, stop }
+    }
+}
+
+impl Drop for LatencyStepProxy {
+    fn drop(&mut self) {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        // Wake the accept loop so it sees the flag.
+        let _ = std::net::TcpStream::connect(("127.0.0.1", self.port));
+    }
+}
+
+/// A test that cannot run here (a missing tool or privilege): under
+/// `CI=true` that is a failure, elsewhere a printed skip. Returns so the
+/// test can `return` after it.
+pub fn skip(reason: &str) {
+    if std::env::var("CI").is_ok_and(|v| v == "true") {
+        panic!("{reason}; CI=true requires it (.ci/run installs and starts what the tests need)");
+    }
+    println!("skipped: {reason}");
 }

@@ -82,7 +82,7 @@ impl Rig {
         let now = self.k as f64 * 0.001;
         self.cmd.seq = self.k;
         self.cmd.time = now;
-        self.node.receive(&self.cmd, now);
+        self.node.receive(&self.cmd, now, now);
         let s = self.node.step(now, &self.q, &self.qd, Some(&self.wrench));
         (now, s)
     }

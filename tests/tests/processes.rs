@@ -113,7 +113,7 @@ fn sites_in_separate_network_namespaces_joined_by_a_veth_pair() {
     let (nsr, nso) = (format!("tp-r{id}"), format!("tp-o{id}"));
     let (vr, vo) = (format!("tpr{id}"), format!("tpo{id}"));
     if !ip(&["netns", "add", &nsr]) {
-        println!("skipped: cannot create a network namespace here (needs root and iproute2)");
+        teleop_tests::skip("cannot create a network namespace here (needs root and iproute2)");
         return;
     }
     let cleanup = |nsr: &str, nso: &str| {
@@ -132,9 +132,38 @@ fn sites_in_separate_network_namespaces_joined_by_a_veth_pair() {
         && ip(&["-n", &nso, "link", "set", "lo", "up"]);
     if !ok {
         cleanup(&nsr, &nso);
-        println!("skipped: the veth pair could not be set up here");
+        teleop_tests::skip("the veth pair could not be set up here");
         return;
     }
+    // Two machines: the first setup the README gives, certificates from
+    // `remote-site certs` for the remote's address, mutual TLS and each
+    // site's peer identity.
+    let certs = std::env::temp_dir().join(format!("netns-certs-{id}"));
+    let _ = std::fs::remove_dir_all(&certs);
+    let made = Command::new(bin("remote-site"))
+        .args(["certs", "--out"])
+        .arg(&certs)
+        .args(["--host", "10.231.7.1"])
+        .output()
+        .unwrap();
+    assert!(
+        made.status.success(),
+        "{}",
+        String::from_utf8_lossy(&made.stderr)
+    );
+    let tls = |site: &str, peer: &str| -> Vec<String> {
+        let c = |f: &str| certs.join(f).display().to_string();
+        vec![
+            "--tls-ca".into(),
+            c("ca.pem"),
+            "--tls-cert".into(),
+            c(&format!("{site}.pem")),
+            "--tls-key".into(),
+            c(&format!("{site}-key.pem")),
+            "--peer-identity".into(),
+            peer.into(),
+        ]
+    };
     let repo = teleop_tests::repo();
     let tmp = std::env::temp_dir();
     let (rs, os) = (
@@ -149,7 +178,7 @@ fn sites_in_separate_network_namespaces_joined_by_a_veth_pair() {
         .args([
             "run",
             "--listen",
-            "tcp/10.231.7.1:7447",
+            "tls/10.231.7.1:7447",
             "--duration",
             "8",
             "--scenario",
@@ -159,6 +188,7 @@ fn sites_in_separate_network_namespaces_joined_by_a_veth_pair() {
             "--summary",
         ])
         .arg(&rs)
+        .args(tls("remote", "operator"))
         .stdout(std::process::Stdio::null())
         .spawn()
         .unwrap();
@@ -169,7 +199,7 @@ fn sites_in_separate_network_namespaces_joined_by_a_veth_pair() {
         .args([
             "run",
             "--connect",
-            "tcp/10.231.7.1:7447",
+            "tls/10.231.7.1:7447",
             "--duration",
             "6.5",
             "--scenario",
@@ -179,10 +209,12 @@ fn sites_in_separate_network_namespaces_joined_by_a_veth_pair() {
             "--summary",
         ])
         .arg(&os)
+        .args(tls("operator", "remote"))
         .output()
         .unwrap();
     let remote_status = remote.wait().unwrap();
     cleanup(&nsr, &nso);
+    let _ = std::fs::remove_dir_all(&certs);
     assert!(
         operator.status.success(),
         "{}",
@@ -203,6 +235,15 @@ fn sites_in_separate_network_namespaces_joined_by_a_veth_pair() {
         "the scenario completed against the wall"
     );
     assert!(r["rejected"]["accepted"].as_u64().unwrap() > 3000);
+    assert!(
+        o["security"].as_str().unwrap().contains("mutual TLS"),
+        "{}",
+        o["security"]
+    );
+    assert_eq!(
+        o["slave_stiffness"][0], 1000.0,
+        "gains from the remote over TLS"
+    );
     let _ = std::fs::remove_file(os);
     let _ = std::fs::remove_file(rs);
 }
@@ -353,14 +394,16 @@ fn killed_operator_leaves_the_slave_holding_and_a_restart_resumes_without_a_jump
         r["hold_stopping_max_m"].as_f64().unwrap() < 0.01,
         "stopped within 1 cm"
     );
-    // The watchdog's part is exact: no tick follows a command older than T_w = 50 ms. On the
-    // wall clock the hold comes at most one tick period plus the worst stall of the remote's
-    // loop later (this VM stalls for up to ~130 ms a few times a minute).
+    // No tick followed a command older than T_w = 50 ms, its age measured
+    // from its send time on the operator's clock (mapped by the remote's
+    // offset estimate). On the wall clock the hold comes at most one tick
+    // period plus the worst stall of the remote's loop later (this VM stalls
+    // for up to ~180 ms a few times a minute).
     assert!(
         reaction > 0.05,
         "a hold began because the commands stopped (reaction {reaction} s)"
     );
-    let followed = r["hold_followed_stale_max_s"].as_f64().unwrap();
+    let followed = r["followed_command_age_max_s"].as_f64().unwrap();
     assert!(
         followed <= 0.05 + 1e-9,
         "followed a {followed} s old command"
@@ -381,24 +424,26 @@ fn killed_operator_leaves_the_slave_holding_and_a_restart_resumes_without_a_jump
     let _ = std::fs::remove_file(rs);
 }
 
-/// Runs a remote and an operator process on the circle, optionally with an attacker publishing
-/// `bad` malformed master commands into the remote's session; returns (operator, remote) summaries.
+/// Runs a remote and an operator process on the circle, optionally with an
+/// attacker publishing `bad` malformed master commands into the remote's
+/// session. Each bad message is a copy of the live operator's newest command
+/// (its session id, the next sequence number, its send time) damaged in one
+/// way, so that only the decoder can refuse it: were it let through, the
+/// stream filter would accept it. Returns (operator, remote) summaries.
 fn circle_run(bad: usize) -> (serde_json::Value, serde_json::Value) {
     use rand::{Rng, SeedableRng};
-    use teleop_common::messages::MasterCommand;
-    use teleop_common::wire::{encode_master, MASTER_LEN};
-    let repo = teleop_tests::repo();
+    use teleop_common::wire::{decode_master, encode_master, MASTER_LEN};
+    use teleop_tests::{args, SiteProcess};
     let port = teleop_common::transport::free_port().unwrap();
     let endpoint = format!("tcp/127.0.0.1:{port}");
-    let prefix = format!("teleop/bad-{}-{bad}", std::process::id());
-    let tmp = std::env::temp_dir();
-    let (rs, os) = (
-        tmp.join(format!("{}-r.json", prefix.replace('/', "_"))),
-        tmp.join(format!("{}-o.json", prefix.replace('/', "_"))),
+    let op_listen = format!(
+        "tcp/127.0.0.1:{}",
+        teleop_common::transport::free_port().unwrap()
     );
-    let mut remote = Command::new(bin("remote-site"))
-        .current_dir(&repo)
-        .args([
+    let prefix = format!("teleop/bad-{}-{bad}", std::process::id());
+    let remote = SiteProcess::start(
+        "remote-site",
+        &args(&[
             "run",
             "--listen",
             &endpoint,
@@ -406,37 +451,48 @@ fn circle_run(bad: usize) -> (serde_json::Value, serde_json::Value) {
             "8.5",
             "--prefix",
             &prefix,
-            "--summary",
-        ])
-        .arg(&rs)
-        .stdout(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
-    let mut operator = Command::new(bin("operator-site"))
-        .current_dir(&repo)
-        .args([
+        ]),
+        &format!("bad-{bad}"),
+    );
+    let operator = SiteProcess::start(
+        "operator-site",
+        &args(&[
             "run",
             "--connect",
             &endpoint,
+            "--listen",
+            &op_listen,
             "--prefix",
             &prefix,
             "--scenario",
             "config/scenarios/circle.toml",
             "--duration",
             "7.5",
-            "--summary",
-        ])
-        .arg(&os)
-        .stdout(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
+        ]),
+        &format!("bad-{bad}"),
+    );
     if bad > 0 {
-        let session = teleop_common::transport::open(&teleop_common::transport::SessionSettings {
-            connect: vec![endpoint.clone()],
-            ..Default::default()
-        })
-        .unwrap();
         use zenoh::Wait;
+        let open = || {
+            teleop_common::transport::open(&teleop_common::transport::SessionSettings {
+                connect: vec![endpoint.clone(), op_listen.clone()],
+                ..Default::default()
+            })
+            .unwrap()
+        };
+        // One session reads the operator's stream, the other sends (a session hears its own puts).
+        let (reader, session) = (open(), open());
+        let live = std::sync::Arc::new(std::sync::Mutex::new(None));
+        let l = live.clone();
+        let _sniff = reader
+            .declare_subscriber(format!("{prefix}/master"))
+            .callback(move |s| {
+                if let Ok(m) = decode_master(&s.payload().to_bytes()) {
+                    *l.lock().unwrap() = Some(m);
+                }
+            })
+            .wait()
+            .unwrap();
         // Blocking congestion control: every bad message reaches the remote site.
         let tx = session
             .declare_publisher(format!("{prefix}/master"))
@@ -444,20 +500,10 @@ fn circle_run(bad: usize) -> (serde_json::Value, serde_json::Value) {
             .wait()
             .unwrap();
         let mut rng = rand::rngs::StdRng::seed_from_u64(9);
-        std::thread::sleep(std::time::Duration::from_millis(800));
-        let valid = MasterCommand {
-            seq: 1,
-            time: 0.0,
-            pose: nalgebra::IsometryMatrix3::translation(0.4, 0.0, 0.4),
-            twist: teleop_common::Twist::default(),
-            elbow: None,
-            engaged: true,
-            enabled: true,
-            session: 77,
-            energy_in: 0.0,
-            passivity: false,
-        };
+        std::thread::sleep(std::time::Duration::from_millis(1500));
         for k in 0..bad {
+            let mut valid = live.lock().unwrap().expect("the operator's stream");
+            valid.seq += 1;
             let mut b = [0u8; MASTER_LEN];
             encode_master(&valid, &mut b);
             let msg: Vec<u8> = match k % 5 {
@@ -483,61 +529,56 @@ fn circle_run(bad: usize) -> (serde_json::Value, serde_json::Value) {
             std::thread::sleep(std::time::Duration::from_micros(350));
         }
     }
-    operator.wait().unwrap();
-    remote.wait().unwrap();
-    let o = serde_json::from_str(&std::fs::read_to_string(&os).unwrap()).unwrap();
-    let r = serde_json::from_str(&std::fs::read_to_string(&rs).unwrap()).unwrap();
-    let _ = std::fs::remove_file(os);
-    let _ = std::fs::remove_file(rs);
-    (o, r)
+    (operator.finish(), remote.finish())
 }
 
 #[test]
 fn ten_thousand_bad_messages_through_zenoh_are_rejected_and_change_nothing() {
     let _serial = serial();
-    let (clean_o, _) = circle_run(0);
+    let (clean_o, clean_r) = circle_run(0);
     let (o, r) = circle_run(10_000);
     println!("clean {clean_o}\nattacked {o}\nremote {r}");
     let rej = &r["rejected"];
-    let refused: u64 = ["malformed", "version", "non_finite", "absurd"]
-        .iter()
-        .map(|k| rej[k].as_u64().unwrap())
-        .sum();
-    assert!(refused >= 10_000, "every bad message counted ({refused})");
-    // None of them was applied: the remote accepted no more commands than the
-    // operator sent (7 500 ticks), and the run looks like the clean one. The
-    // comparison is loose because both runs share two cores with the
-    // attacker, so timing noise (late ticks) moves the tracking error as much.
-    let accepted = rej["accepted"].as_u64().unwrap();
-    assert!(
-        accepted <= o["ticks"].as_u64().unwrap(),
-        "no bad message accepted ({accepted})"
+    let n = |k: &str| rej[k].as_u64().unwrap();
+    // Each class refused by the decoder and counted as itself: garbage and
+    // truncated messages as malformed, then 2 000 of each other class.
+    assert_eq!(n("malformed"), 4000, "{rej}");
+    assert_eq!(n("version"), 2000, "{rej}");
+    assert_eq!(n("non_finite"), 2000, "{rej}");
+    assert_eq!(n("absurd"), 2000, "{rej}");
+    assert_eq!(n("other_sender"), 0, "the live session was used");
+    assert_eq!(
+        n("future") + n("seq_jump"),
+        0,
+        "none reached the stream filter"
     );
-    let (a, b) = (
-        clean_o["tracking_rms_m"].as_f64().unwrap(),
-        o["tracking_rms_m"].as_f64().unwrap(),
-    );
-    println!("tracking rms: clean {a:.4} m, attacked {b:.4} m");
-    assert!(
-        b < 5e-3,
-        "tracking rms bounded: clean {a} m, attacked {b} m"
-    );
-    // The largest error: 2 cm, plus what the tool travels during the run's
-    // worst stall (a 150 ms stall of this VM while the hand moves at 0.18 m/s
-    // is 2.7 cm by itself; a bad command applied would be metres).
-    let stall = [&o, &r]
+    // The attacked run against the clean one, with allowances from constants
+    // (the hand's speed, the watchdog) times the worse run's longest stall,
+    // never from the attacked run's own motion: a bad command applied would be
+    // metres off.
+    let stall = [&o, &r, &clean_o, &clean_r]
         .iter()
         .map(|s| s["worst_lateness_ms"].as_f64().unwrap() * 1e-3)
         .fold(0.0, f64::max);
-    let allowed = 0.02 + r["tool_speed_max"].as_f64().unwrap() * stall;
-    let max = o["tracking_max_m"].as_f64().unwrap();
+    let f = |v: &serde_json::Value, k: &str| v[k].as_f64().unwrap();
+    let (a, b) = (f(&clean_o, "tracking_rms_m"), f(&o, "tracking_rms_m"));
+    println!("tracking rms: clean {a:.4} m, attacked {b:.4} m; worst stall {stall} s");
+    assert!(b <= a + 2e-3, "tracking rms: clean {a} m, attacked {b} m");
+    let (a, b) = (f(&clean_o, "tracking_max_m"), f(&o, "tracking_max_m"));
     assert!(
-        max < allowed,
-        "tracking max {max} m, allowed {allowed} m (worst stall {stall} s)"
+        b <= a + 0.2 * stall + 5e-3,
+        "tracking max: clean {a} m, attacked {b} m (worst stall {stall} s)"
     );
+    let held = |v: &serde_json::Value| v["holding_ticks"].as_u64().unwrap() as f64;
     assert!(
-        r["holding_ticks"].as_u64().unwrap() < 2500,
-        "the slave kept following"
+        held(&r) <= held(&clean_r) + 2.0 * (1e3 * stall) + 100.0,
+        "holding: clean {}, attacked {}",
+        held(&clean_r),
+        held(&r)
+    );
+    assert_eq!(
+        r["faults"], clean_r["faults"],
+        "no bad reference reached the controller"
     );
 }
 

@@ -101,12 +101,13 @@ fn security_args(s: &SecuritySettings) -> Vec<String> {
 }
 
 /// Runs the remote site (8.5 s) and the operator site (circle, 7 s) as processes; `attack`
-/// runs meanwhile with the endpoint. Returns (operator summary, remote summary, attack's result).
+/// runs meanwhile with both sites' endpoints (the remote's, then the
+/// operator's). Returns (operator summary, remote summary, attack's result).
 fn run_sites<T>(
     tag: &str,
     remote: &SecuritySettings,
     operator: &SecuritySettings,
-    attack: impl FnOnce(&str, &str) -> T,
+    attack: impl FnOnce(&[String], &str) -> T,
 ) -> (serde_json::Value, serde_json::Value, T) {
     let repo = teleop_tests::repo();
     let port = transport::free_port().unwrap();
@@ -126,9 +127,18 @@ fn run_sites<T>(
         .stdout(Stdio::null())
         .spawn()
         .unwrap();
+    let op_listen = format!("{scheme}/localhost:{}", transport::free_port().unwrap());
     let mut o = Command::new(bin("operator-site"))
         .current_dir(&repo)
-        .args(["run", "--connect", &listen, "--prefix", &prefix])
+        .args([
+            "run",
+            "--connect",
+            &listen,
+            "--listen",
+            &op_listen,
+            "--prefix",
+            &prefix,
+        ])
         .args([
             "--scenario",
             "config/scenarios/circle.toml",
@@ -141,7 +151,7 @@ fn run_sites<T>(
         .stdout(Stdio::null())
         .spawn()
         .unwrap();
-    let result = attack(&listen, &prefix);
+    let result = attack(&[listen.clone(), op_listen], &prefix);
     let (os_, rs_) = (o.wait().unwrap(), r.wait().unwrap());
     assert!(os_.success(), "operator site: {os_:?}");
     assert!(rs_.success(), "remote site: {rs_:?}");
@@ -153,19 +163,22 @@ fn run_sites<T>(
     (read(&os), read(&rs), result)
 }
 
-/// A well-formed command of another session that would pull the slave 0.2 m off the circle.
-fn hostile_command(seq: u64) -> [u8; MASTER_LEN] {
+/// A well-formed command that would pull the slave 0.2 m off the circle,
+/// forged on the live operator's newest command `live`: its session id, and
+/// one of three kinds: far-future time with the next sequence number (`k % 3
+/// == 0`), a sequence jump with the live time (1), or the next twentieth
+/// sequence number with the live time, a perfect copy but for the pose (2).
+fn hostile_command(live: &MasterCommand, k: u64) -> [u8; MASTER_LEN] {
+    let (seq, time) = match k % 3 {
+        0 => (live.seq + 1, 1e9),
+        1 => (live.seq + 1_000_000, live.time),
+        _ => (live.seq + 20, live.time),
+    };
     let cmd = MasterCommand {
         seq,
-        time: 0.0,
+        time,
         pose: nalgebra::IsometryMatrix3::translation(0.45, 0.2, 0.35),
-        twist: teleop_common::Twist::default(),
-        elbow: None,
-        engaged: true,
-        enabled: true,
-        session: 0xBAD,
-        energy_in: 0.0,
-        passivity: false,
+        ..*live
     };
     let mut b = [0u8; MASTER_LEN];
     encode_master(&cmd, &mut b);
@@ -197,20 +210,37 @@ fn counting_subscriber(
 struct Watch {
     peers: usize,
     states_seen: usize,
-    commands_sent: usize,
+    /// Hostile commands of each kind of [`hostile_command`].
+    sent: [u64; 3],
 }
 
-/// A peer with a valid certificate of another identity: watches the slave's
-/// states, and publishes 2 000 hostile commands while the operator runs.
-fn watcher(pki: &Pki, endpoint: &str, prefix: &str) -> Watch {
-    let session = transport::open(&SessionSettings {
-        connect: vec![endpoint.to_string()],
-        security: pki.tls("watcher"),
-        prefix: prefix.to_string(),
-        ..Default::default()
-    })
-    .unwrap();
-    let (_sub, seen) = counting_subscriber(&session, format!("{prefix}/slave"));
+/// A peer with a valid certificate of another identity, connected to both
+/// sites: watches the slave's states, reads the operator's commands, and
+/// publishes hostile commands forged on them while the operator runs.
+fn watcher(pki: &Pki, endpoints: &[String], prefix: &str) -> Watch {
+    let open = || {
+        transport::open(&SessionSettings {
+            connect: endpoints.to_vec(),
+            security: pki.tls("watcher"),
+            prefix: prefix.to_string(),
+            ..Default::default()
+        })
+        .unwrap()
+    };
+    // One session reads, one forges (a session hears its own puts).
+    let (reader, session) = (open(), open());
+    let (_sub, seen) = counting_subscriber(&reader, format!("{prefix}/slave"));
+    let live = std::sync::Arc::new(std::sync::Mutex::new(None));
+    let l = live.clone();
+    let _commands = reader
+        .declare_subscriber(format!("{prefix}/master"))
+        .callback(move |s| {
+            if let Ok(m) = teleop_common::wire::decode_master(&s.payload().to_bytes()) {
+                *l.lock().unwrap() = Some(m);
+            }
+        })
+        .wait()
+        .unwrap();
     let tx = session
         .declare_publisher(format!("{prefix}/master"))
         .congestion_control(zenoh::qos::CongestionControl::Block)
@@ -221,9 +251,15 @@ fn watcher(pki: &Pki, endpoint: &str, prefix: &str) -> Watch {
         peers: session.info().peers_zid().wait().count(),
         ..Default::default()
     };
-    for k in 0..2000 {
-        tx.put(hostile_command(k + 1).to_vec()).wait().unwrap();
-        w.commands_sent += 1;
+    for k in 0..2000u64 {
+        // Copies (kind 2) one in forty: each one the remote accepts holds it ~20 ms.
+        let kind = if k % 40 == 2 { 2 } else { k % 2 };
+        let m = live
+            .lock()
+            .unwrap()
+            .expect("the watcher reads the operator's commands");
+        tx.put(hostile_command(&m, kind).to_vec()).wait().unwrap();
+        w.sent[kind as usize] += 1;
         std::thread::sleep(Duration::from_millis(1));
     }
     w.states_seen = seen.load(std::sync::atomic::Ordering::Relaxed);
@@ -264,18 +300,24 @@ fn the_sites_run_over_mutual_tls_and_a_watcher_sees_but_cannot_move_the_slave() 
     };
     let (o, r, w) = run_sites("acl", &remote, &operator, |e, p| watcher(&pki, e, p));
     println!("operator {o}\nremote {r}\nwatcher {w:?}");
-    assert_eq!(o["slave_gains_from"], "remote", "session start over TLS");
     assert_slave_followed_the_operator(&o, &r);
     assert!(w.peers >= 1, "a valid certificate gets in");
     assert!(w.states_seen > 500, "observers may watch: {w:?}");
     // Zenoh's access control dropped every hostile command before the remote
-    // site's code saw it: nothing from another session reached its filter.
-    assert_eq!(r["rejected"]["other_sender"], 0);
-    assert!(r["rejected"]["accepted"].as_u64().unwrap() > 3000);
+    // site's code saw it. They carried the live session id, so had any got
+    // through it would show as future, a sequence jump, or a reference jump.
+    let c = &r["link"]["counts"];
+    assert_eq!(c["future"], 0, "{c}");
+    assert_eq!(c["seq_jump"], 0, "{c}");
+    assert_eq!(c["other_sender"], 0, "{c}");
+    assert_eq!(r["faults"]["reference_jump"], 0, "{}", r["faults"]);
+    assert!(c["accepted"].as_u64().unwrap() > 3000);
+    // The slave's gains came over TLS from the remote: the shipped config's.
+    assert_eq!(o["slave_stiffness"][0], 1000.0);
 }
 
 #[test]
-fn without_access_control_the_single_operator_check_refuses_and_counts_a_second_sender() {
+fn without_access_control_forged_commands_reach_the_remote_and_are_refused_there() {
     let _s = serial();
     let pki = Pki::new("open");
     let (o, r, w) = run_sites("open", &pki.tls("remote"), &pki.tls("operator"), |e, p| {
@@ -283,13 +325,20 @@ fn without_access_control_the_single_operator_check_refuses_and_counts_a_second_
     });
     println!("operator {o}\nremote {r}\nwatcher {w:?}");
     assert_slave_followed_the_operator(&o, &r);
-    // The same 2 000 commands now reach the remote site's filter, which
-    // refuses them (another session while the operator's is live) and counts them.
-    let refused = r["rejected"]["other_sender"].as_u64().unwrap();
+    // The same commands now reach the remote site, with the live session id:
+    // the stream filter refuses the far-future and jumping ones, each counted
+    // as itself; the copies pass it and the controller refuses their 0.2 m
+    // step (the slave holds a tick, then the operator's next command, near
+    // the tool, lets it follow again).
+    let c = &r["link"]["counts"];
+    assert_eq!(c["future"].as_u64().unwrap(), w.sent[0], "{c}");
+    assert_eq!(c["seq_jump"].as_u64().unwrap(), w.sent[1], "{c}");
+    assert_eq!(c["other_sender"], 0, "{c}");
+    let jumps = r["faults"]["reference_jump"].as_u64().unwrap();
     assert!(
-        refused as f64 > 0.9 * w.commands_sent as f64,
-        "refused {refused} of {}",
-        w.commands_sent
+        jumps >= 10,
+        "copies refused by the step bound: {jumps} of {}",
+        w.sent[2]
     );
 }
 
@@ -350,8 +399,21 @@ fn try_peer_at(l: &Listener, mut config: zenoh::Config, endpoint: &str) -> (usiz
         .declare_publisher(format!("{}/master", l.prefix))
         .wait()
         .unwrap();
+    let any = MasterCommand {
+        seq: 0,
+        time: 0.0,
+        pose: nalgebra::IsometryMatrix3::identity(),
+        twist: teleop_common::Twist::default(),
+        elbow: None,
+        engaged: true,
+        enabled: true,
+        session: 0xBAD,
+        energy_in: 0.0,
+        passivity: false,
+    };
     for k in 0..100 {
-        tx.put(hostile_command(k + 1).to_vec()).wait().unwrap();
+        let cmd = MasterCommand { seq: k + 1, ..any };
+        tx.put(hostile_command(&cmd, 2).to_vec()).wait().unwrap();
         std::thread::sleep(Duration::from_millis(2));
     }
     std::thread::sleep(Duration::from_millis(300));
@@ -550,4 +612,138 @@ fn certs_writes_a_ca_and_both_sites_and_never_overwrites_a_ca() {
         "the CA is kept"
     );
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// An impostor with a valid certificate of another name, listening where the
+/// operator connects: it answers `<prefix>/info` with gains of its choosing
+/// and publishes slave states of its own session. Runs the remote and an
+/// operator with `operator_security`; returns the operator's summary.
+fn impostor_run(tag: &str, pki: &Pki, operator_security: &SecuritySettings) -> serde_json::Value {
+    use teleop_common::messages::{SlaveInfo, SlaveState};
+    use teleop_common::wire::{encode_info, encode_slave, INFO_LEN, SLAVE_LEN};
+    use teleop_tests::{args, SiteProcess};
+    let prefix = format!("teleop/impostor-{}-{tag}", std::process::id());
+    let remote_at = format!("tls/localhost:{}", transport::free_port().unwrap());
+    let impostor_at = format!("tls/localhost:{}", transport::free_port().unwrap());
+    let remote_security = SecuritySettings {
+        peer_identity: Some("operator".into()),
+        ..pki.tls("remote")
+    };
+    let mut a = args(&[
+        "run",
+        "--listen",
+        &remote_at,
+        "--duration",
+        "9",
+        "--prefix",
+        &prefix,
+    ]);
+    a.extend(security_args(&remote_security));
+    let remote = SiteProcess::start("remote-site", &a, &format!("impostor-r-{tag}"));
+    let impostor = transport::open(&SessionSettings {
+        listen: vec![impostor_at.clone()],
+        security: pki.tls("watcher"),
+        prefix: prefix.clone(),
+        ..Default::default()
+    })
+    .unwrap();
+    let pose = nalgebra::IsometryMatrix3::translation(0.4, 0.0, 0.4);
+    let mut info = [0u8; INFO_LEN];
+    encode_info(
+        &SlaveInfo {
+            stiffness: nalgebra::Vector6::repeat(5000.0),
+            damping: nalgebra::Vector6::repeat(10.0),
+            inertia: nalgebra::Vector6::repeat(1.0),
+            start_pose: pose,
+            session: 0xBAD,
+        },
+        &mut info,
+    );
+    let _queryable = transport::serve(&impostor, &format!("{prefix}/info"), info.to_vec()).unwrap();
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let stop_pub = stop.clone();
+    let states = impostor
+        .declare_publisher(format!("{prefix}/slave"))
+        .wait()
+        .unwrap();
+    let publisher = std::thread::spawn(move || {
+        let start = Instant::now();
+        let mut seq = 0;
+        while !stop_pub.load(std::sync::atomic::Ordering::Relaxed) {
+            seq += 1;
+            let s = SlaveState {
+                seq,
+                time: start.elapsed().as_secs_f64(),
+                pose,
+                twist: teleop_common::Twist::default(),
+                wrench: teleop_common::Wrench::new(
+                    nalgebra::Vector3::new(60.0, 0.0, 0.0),
+                    nalgebra::Vector3::zeros(),
+                ),
+                holding: false,
+                fault: 0,
+                last_master_seq: 0,
+                last_master_time: 0.0,
+                last_master_received: 0.0,
+                energy_in: 0.0,
+                passivity: false,
+                session: 0xBAD,
+            };
+            let mut b = [0u8; SLAVE_LEN];
+            encode_slave(&s, &mut b);
+            let _ = states.put(b.to_vec()).wait();
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    });
+    std::thread::sleep(Duration::from_millis(500));
+    let mut a = args(&[
+        "run",
+        "--connect",
+        &remote_at,
+        "--connect",
+        &impostor_at,
+        "--prefix",
+        &prefix,
+        "--scenario",
+        "config/scenarios/circle.toml",
+        "--duration",
+        "7",
+    ]);
+    a.extend(security_args(operator_security));
+    let o = SiteProcess::start("operator-site", &a, &format!("impostor-o-{tag}")).finish();
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    publisher.join().unwrap();
+    let _ = remote.finish();
+    o
+}
+
+#[test]
+fn with_identities_the_operator_takes_gains_and_states_only_from_the_remote() {
+    let _s = serial();
+    let pki = Pki::new("impostor");
+    let trusting = SecuritySettings {
+        peer_identity: Some("remote".into()),
+        ..pki.tls("operator")
+    };
+    let o = impostor_run("acl", &pki, &trusting);
+    println!("with --peer-identity remote: {o}");
+    // The gains the remote serves (the shipped config), never the impostor's 5 000.
+    assert_eq!(o["slave_stiffness"][0], 1000.0, "{}", o["slave_stiffness"]);
+    let c = &o["link"]["counts"];
+    assert_eq!(
+        c["other_sender"], 0,
+        "no impostor state reached the filter: {c}"
+    );
+    assert!(c["accepted"].as_u64().unwrap() > 3000, "{c}");
+    assert!(
+        o["felt_peak_n"].as_f64().unwrap() < 20.0,
+        "the impostor's 60 N never felt"
+    );
+    // The same impostor against an operator without access control: its
+    // states reach the operator's filter, which refuses them as another
+    // session. (So the run above shows the access control, not a silent impostor.)
+    let o = impostor_run("open", &pki, &pki.tls("operator"));
+    let c = &o["link"]["counts"];
+    println!("without: {c}");
+    assert!(c["other_sender"].as_u64().unwrap() > 1000, "{c}");
 }

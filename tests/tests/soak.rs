@@ -48,20 +48,40 @@ fn a_short_soak_reports_every_interval_and_stays_flat() {
             assert_eq!(r["refused"], 0, "{site}: nothing bad on the link");
             assert!(r["rss_kib"].as_u64().unwrap() > 1000, "{site}: memory read");
         }
-        // Memory after the first interval (start-up) moves by less than 4 MiB.
+        // Memory from the end of the second interval to the end of the
+        // fourth grows by less than 512 KiB (a leak of 100 B a message, 2 kHz,
+        // would add 2 MiB).
         let rss: Vec<u64> = rows
             .iter()
             .map(|r| r["rss_kib"].as_u64().unwrap())
             .collect();
-        let (lo, hi) = (
-            *rss[1..].iter().min().unwrap(),
-            *rss[1..].iter().max().unwrap(),
+        assert!(
+            rss[3].saturating_sub(rss[1]) < 512,
+            "{site}: memory {rss:?} KiB"
         );
-        assert!(hi - lo < 4096, "{site}: memory {rss:?} KiB");
-        // Tracking stays in the range of a clean run with inserted jitter and loss.
-        for r in &rows[1..] {
+        // The link is alive in every interval after the first: with ±2 ms of
+        // jitter and 2 % loss about 60 % of the messages are the newest when
+        // due; a dead link accepts none, holds every tick and tracks none.
+        for r in &rows[1..4] {
+            let ticks = r["ticks"].as_u64().unwrap() as f64;
+            let at = &r["t_s"];
+            let accepted = r["accepted"].as_u64().unwrap() as f64;
+            assert!(
+                accepted >= 0.4 * ticks,
+                "{site} at {at}: accepted {accepted} of {ticks}"
+            );
+            let holding = r["holding_ticks"].as_u64().unwrap() as f64;
+            assert!(
+                holding <= 0.1 * ticks,
+                "{site} at {at}: holding {holding} of {ticks}"
+            );
+            let tracked = r["tracked_ticks"].as_u64().unwrap() as f64;
+            assert!(
+                tracked >= 0.8 * ticks,
+                "{site} at {at}: tracked {tracked} of {ticks}"
+            );
             let rms = r["tracking_rms_mm"].as_f64().unwrap();
-            assert!(rms < 10.0, "{site}: tracking rms {rms} mm at {}", r["t_s"]);
+            assert!(rms < 10.0, "{site}: tracking rms {rms} mm at {at}");
         }
     }
     assert!(

@@ -47,12 +47,17 @@ pub struct SlaveReference {
     pub twist: Twist,
     /// Operator's elbow position x_eᴰ for elbow tracking (eq. 2.18), if sent.
     pub elbow: Option<Vector3<f64>>,
+    /// The command's send time on the operator's clock (s): the step between
+    /// two references is bounded over the time between their commands (or
+    /// the ticks between them, whichever is longer; 0 when unknown).
+    pub time: f64,
 }
 
 /// Why the controller is holding. Small and `Copy` for the control loop.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Fault {
-    /// q or q̇ not finite or of the wrong length: zero torque (the drives' brakes hold).
+    /// q or q̇ not finite or of the wrong length, or the arm gave no state:
+    /// the last good gravity torque for `safety.invalid_state_grace`, then a stop.
     InvalidState,
     /// A reference with a non-finite number.
     NonFiniteReference,
@@ -62,10 +67,22 @@ pub enum Fault {
     TargetTooFar,
     /// The reference twist is faster than `safety.max_reference_speed`.
     ReferenceTooFast,
-    /// The wrist reading is non-finite or above `safety.max_wrench_force`; it is not used.
+    /// The wrist reading is non-finite or above `safety.max_wrench_force` /
+    /// `max_wrench_torque`; it is not used.
     BadWrench,
-    /// The computed torque was not finite; zero torque was output.
+    /// The computed torque was not finite: gravity compensation and joint
+    /// damping instead (a stop if those are not finite either).
     NonFiniteTorque,
+    /// The target's orientation is farther from the tool's than `safety.max_target_angle`.
+    TargetAngleTooFar,
+    /// The reference moved farther since the previous one than its speed
+    /// limits allow over the time between them.
+    ReferenceJump,
+    /// The first reference after a hold is farther from the tool than
+    /// `safety.max_engage_distance` / `max_engage_angle`: the operator must re-index.
+    EngageTooFar,
+    /// A joint moves faster than its URDF velocity limit × `safety.joint_velocity_scale`.
+    JointTooFast,
 }
 
 /// What the controller reports after each step.
@@ -85,11 +102,20 @@ pub struct ControllerStatus {
     pub tool_pose: IsometryMatrix3<f64>,
     /// Tool twist ẋ_s.
     pub tool_twist: Twist,
+    /// The arm must be stopped (brakes, drives' safe stop): the state has
+    /// been invalid for longer than `safety.invalid_state_grace`, or no
+    /// finite torque could be computed.
+    pub stop: bool,
 }
 
 /// A slave controller for one arm (see the module table for the five laws).
 #[derive(Debug)]
 pub struct SlaveController {
+    /// Bound each reference against the previous one and the first after a
+    /// hold against the tool (`ReferenceJump`, `EngageTooFar`) [true]. These
+    /// guard a live link; an analysis rig that steps references on purpose
+    /// turns them off.
+    pub reference_rate_checks: bool,
     pub kind: ControllerKind,
     pub config: RemoteConfig,
     pub model: Arc<Model>,
@@ -100,6 +126,15 @@ pub struct SlaveController {
     pub status: ControllerStatus,
     opspace: OpSpaceSettings,
     effort: DVector<f64>,
+    /// |q̇ᵢ| above this is a fault (URDF velocity × `safety.joint_velocity_scale`).
+    velocity_limit: DVector<f64>,
+    /// g(q) of the last tick with a valid state.
+    last_gravity: DVector<f64>,
+    /// Time the state has been invalid (s), while it is.
+    invalid_since: Option<f64>,
+    /// The last reference followed, the ticks' time since it changed (s),
+    /// and its command's send time (s).
+    previous_reference: Option<(IsometryMatrix3<f64>, f64, f64)>,
     hold_pose: Option<IsometryMatrix3<f64>>,
     sensor_frame: Option<usize>,
     tool_inertia: Inertia,
@@ -251,6 +286,7 @@ impl SlaveController {
             )
         };
         Ok(Self {
+            reference_rate_checks: true,
             kind,
             opspace: OpSpaceSettings {
                 lambda_threshold: config.controller.lambda_threshold,
@@ -268,7 +304,19 @@ impl SlaveController {
                 wrench: Wrench::default(),
                 tool_pose: IsometryMatrix3::identity(),
                 tool_twist: Twist::default(),
+                stop: false,
             },
+            velocity_limit: DVector::from_fn(n, |i, _| {
+                let v = model.joints[i].limits.velocity;
+                if v.is_finite() && v > 0.0 {
+                    v * config.safety.joint_velocity_scale
+                } else {
+                    f64::INFINITY
+                }
+            }),
+            last_gravity: DVector::zeros(n),
+            invalid_since: None,
+            previous_reference: None,
             effort,
             hold_pose: None,
             sensor_frame,
@@ -322,12 +370,9 @@ impl SlaveController {
         self.status.fault = None;
         self.status.saturated = false;
         if q.len() != n || qd.len() != n || !q.iter().chain(qd.iter()).all(|x| x.is_finite()) {
-            self.tau.fill(0.0);
-            self.status.fault = Some(Fault::InvalidState);
-            self.status.holding = true;
-            self.hold_pose = None;
-            return &self.tau;
+            return self.invalid_state(dt);
         }
+        self.invalid_since = None;
         let model = self.model.clone();
         let model = &*model;
         // Kinematics and dynamics this law needs.
@@ -345,6 +390,9 @@ impl SlaveController {
             compute_tip_jacobian(model, &mut self.data);
             rnea_pass(model, &mut self.data, None, None, true);
             self.data.gravity_torque.copy_from(&self.data.tau);
+        }
+        if self.data.gravity_torque.iter().all(|g| g.is_finite()) {
+            self.last_gravity.copy_from(&self.data.gravity_torque);
         }
         let x_s = self.data.base_from_tip;
         let xd_s = jacobian_times(&self.data.jacobian, qd);
@@ -364,14 +412,25 @@ impl SlaveController {
             self.update_tool_inertia(model, &xd_s);
         }
 
+        // Joint speeds within the URDF's limits, whatever the reference.
+        if (0..n).any(|i| qd[i].abs() > self.velocity_limit[i]) {
+            self.status.fault = Some(Fault::JointTooFast);
+        }
         // Reference, checked; or hold.
-        let checked = reference.and_then(|r| match self.check_reference(r, &x_s) {
+        let checked = reference.and_then(|r| match self.check_reference(r, &x_s, dt) {
             Ok(()) => Some(*r),
             Err(f) => {
                 self.status.fault = Some(f);
                 None
             }
         });
+        self.previous_reference = match (checked, self.status.fault) {
+            (Some(r), None) => match self.previous_reference {
+                Some((p, age, sent)) if p == r.pose => Some((p, age + dt, sent)),
+                _ => Some((r.pose, 0.0, r.time)),
+            },
+            _ => None,
+        };
         let reference = match (checked, self.status.fault) {
             (Some(r), None) => {
                 self.hold_pose = None;
@@ -385,6 +444,7 @@ impl SlaveController {
                     pose,
                     twist: Twist::default(),
                     elbow: None,
+                    time: 0.0,
                 }
             }
         };
@@ -435,13 +495,46 @@ impl SlaveController {
             }
         }
         if !self.tau.iter().all(|t| t.is_finite()) {
-            self.tau.fill(0.0);
             self.status.fault = Some(Fault::NonFiniteTorque);
+            self.status.holding = true;
+            self.hold_pose = None;
+            self.previous_reference = None;
+            // Gravity compensation and joint damping: τ = g(q) − D q̇.
+            let d = self.config.safety.fault_damping;
+            for i in 0..n {
+                let lim = self.effort[i];
+                self.tau[i] = (self.data.gravity_torque[i] - d * qd[i]).clamp(-lim, lim);
+            }
+            if !self.tau.iter().all(|t| t.is_finite()) {
+                self.tau.copy_from(&self.last_gravity);
+                self.status.stop = true;
+            }
         }
         &self.tau
     }
 
-    fn check_reference(&self, r: &SlaveReference, x_s: &IsometryMatrix3<f64>) -> Result<(), Fault> {
+    /// A tick without a valid state: the last good gravity torque while the
+    /// grace lasts, then a stop (the loop calls `ArmIo::stop`).
+    pub fn invalid_state(&mut self, dt: f64) -> &DVector<f64> {
+        let since = self.invalid_since.get_or_insert(0.0);
+        *since += dt;
+        let expired = *since > self.config.safety.invalid_state_grace;
+        self.tau.copy_from(&self.last_gravity);
+        self.status.fault = Some(Fault::InvalidState);
+        self.status.holding = true;
+        self.status.saturated = false;
+        self.status.stop |= expired;
+        self.hold_pose = None;
+        self.previous_reference = None;
+        &self.tau
+    }
+
+    fn check_reference(
+        &self,
+        r: &SlaveReference,
+        x_s: &IsometryMatrix3<f64>,
+        dt: f64,
+    ) -> Result<(), Fault> {
         let finite = r.pose.translation.vector.iter().all(|x| x.is_finite())
             && r.pose.rotation.matrix().iter().all(|x| x.is_finite())
             && r.twist.is_finite()
@@ -457,8 +550,40 @@ impl SlaveController {
         if (p - x_s.translation.vector).norm() > s.max_target_distance {
             return Err(Fault::TargetTooFar);
         }
-        if r.twist.linear.norm() > s.max_reference_speed {
+        if r.twist.linear.norm() > s.max_reference_speed
+            || r.twist.angular.norm() > s.max_reference_angular_speed
+        {
             return Err(Fault::ReferenceTooFast);
+        }
+        let angle = |a: &IsometryMatrix3<f64>, b: &IsometryMatrix3<f64>| {
+            (a.rotation * b.rotation.inverse()).angle()
+        };
+        if angle(&r.pose, x_s) > s.max_target_angle {
+            return Err(Fault::TargetAngleTooFar);
+        }
+        if !self.reference_rate_checks {
+            return Ok(());
+        }
+        match self.previous_reference {
+            // Following: the step since the previous reference, at most what
+            // the speed limits cover over the time since it (one tick at least).
+            Some((prev, age, sent)) => {
+                let t = (age + dt).max(r.time - sent);
+                let dp = (r.pose.translation.vector - prev.translation.vector).norm();
+                if dp > s.max_reference_speed * t + 1e-3
+                    || angle(&r.pose, &prev) > s.max_reference_angular_speed * t + 1e-3
+                {
+                    return Err(Fault::ReferenceJump);
+                }
+            }
+            // Leaving a hold: the reference must start where the tool is.
+            None => {
+                if (p - x_s.translation.vector).norm() > s.max_engage_distance
+                    || angle(&r.pose, x_s) > s.max_engage_angle
+                {
+                    return Err(Fault::EngageTooFar);
+                }
+            }
         }
         Ok(())
     }
@@ -474,7 +599,11 @@ impl SlaveController {
         w: &WristWrench,
     ) -> Option<Vector6<f64>> {
         let ws = w.wrench_in_sensor;
-        if !ws.is_finite() || ws.force.norm() > self.config.safety.max_wrench_force {
+        let safety = &self.config.safety;
+        if !ws.is_finite()
+            || ws.force.norm() > safety.max_wrench_force
+            || ws.torque.norm() > safety.max_wrench_torque
+        {
             return None;
         }
         let base_from_sensor = frame_pose(model, &self.data, frame);

@@ -66,7 +66,7 @@ fuzz_target!(|data: &[u8]| {
         assert!(finite(&m.twist.to_vector().as_slice()));
         let zero = DVector::zeros(s.slave_q.len());
         let q = s.slave_q.clone();
-        s.remote.receive(&m, now);
+        s.remote.receive(&m, now, now);
         s.remote.step(now, &q, &zero, None);
         assert!(
             finite(s.remote.controller.tau.as_slice()),
@@ -84,7 +84,7 @@ fuzz_target!(|data: &[u8]| {
         );
         let zero = DVector::zeros(s.master_q.len());
         let q = s.master_q.clone();
-        s.operator.receive(&st, now);
+        s.operator.receive(&st, now, now);
         s.operator.step(now, &q, &zero, &Default::default());
         assert!(
             finite(s.operator.master.tau.as_slice()),

@@ -1,0 +1,554 @@
+//! What two machines do to the link, with both sites as processes over real
+//! Zenoh sessions on loopback: clocks that differ and drift, a lasting
+//! latency step on the wire, one-way cuts, forged messages with the live
+//! session identities, a remote killed and restarted, and the refusal to
+//! run exposed without mutual TLS.
+//!
+//! The assertions are on what the code controls (counts, states, command
+//! ages on the sender's clock), not on wall-clock reaction times, which this
+//! VM's 75–180 ms stalls would decide.
+
+use std::time::Duration;
+
+use teleop_tests::{args, SiteProcess};
+
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// A fresh loopback endpoint and key prefix.
+fn link(tag: &str) -> (u16, String, String) {
+    let port = teleop_common::transport::free_port().unwrap();
+    (
+        port,
+        format!("tcp/127.0.0.1:{port}"),
+        format!("teleop/two-{tag}-{}", std::process::id()),
+    )
+}
+
+fn remote(endpoint: &str, prefix: &str, duration: f64, extra: &[&str], tag: &str) -> SiteProcess {
+    let mut a = args(&["run", "--listen", endpoint, "--prefix", prefix]);
+    a.extend(args(&["--duration", &duration.to_string()]));
+    a.extend(args(extra));
+    SiteProcess::start("remote-site", &a, tag)
+}
+
+fn operator(
+    endpoint: &str,
+    prefix: &str,
+    scenario: &str,
+    duration: f64,
+    extra: &[&str],
+    tag: &str,
+) -> SiteProcess {
+    let mut a = args(&["run", "--connect", endpoint, "--prefix", prefix]);
+    a.extend(args(&[
+        "--scenario",
+        scenario,
+        "--duration",
+        &duration.to_string(),
+    ]));
+    a.extend(args(extra));
+    SiteProcess::start("operator-site", &a, tag)
+}
+
+fn f(v: &serde_json::Value) -> f64 {
+    v.as_f64().unwrap_or_else(|| panic!("not a number: {v}"))
+}
+
+fn u(v: &serde_json::Value) -> u64 {
+    v.as_u64().unwrap_or_else(|| panic!("not a count: {v}"))
+}
+
+/// The interval rows a site wrote with `--stats`.
+fn rows(path: &std::path::Path) -> Vec<teleop_common::interval_stats::IntervalRow> {
+    let r = teleop_common::interval_stats::read_rows(path).unwrap();
+    let _ = std::fs::remove_file(path);
+    r
+}
+
+#[test]
+fn five_thousand_ppm_of_drift_for_thirty_seconds_keeps_both_streams_alive() {
+    // 30 s at 5 000 ppm moves the offset 150 ms: the only-falling estimate
+    // made one direction stale for good after 10 s (50 ms / 5 000 ppm).
+    let _s = serial();
+    let (_, e, p) = link("drift");
+    let tmp = std::env::temp_dir();
+    let (rstats, ostats) = (
+        tmp.join(format!("drift-r-{}.jsonl", std::process::id())),
+        tmp.join(format!("drift-o-{}.jsonl", std::process::id())),
+    );
+    let r = remote(
+        &e,
+        &p,
+        32.0,
+        &[
+            "--clock-offset-ms",
+            "250000",
+            "--clock-drift-ppm",
+            "5000",
+            "--stats",
+            rstats.to_str().unwrap(),
+            "--stats-every",
+            "5",
+        ],
+        "drift",
+    );
+    let o = operator(
+        &e,
+        &p,
+        "config/scenarios/circle.toml",
+        30.0,
+        &["--stats", ostats.to_str().unwrap(), "--stats-every", "5"],
+        "drift",
+    );
+    let (o, r) = (o.finish(), r.finish());
+    println!("operator {}\nremote {}", o["link"], r["link"]);
+    // In each site's last whole interval (from 20 s on, past 100 ms of
+    // offset growth), nearly every tick's message was accepted: each
+    // interval's shortfall is at most what its worst stall can explain (a
+    // stalled receiver reads a stall's worth of messages late, and stale).
+    for (site, rows) in [("remote", rows(&rstats)), ("operator", rows(&ostats))] {
+        let last: Vec<_> = rows
+            .iter()
+            .filter(|r| r.t_s > 20.0 && r.ticks > 4000)
+            .collect();
+        assert!(!last.is_empty(), "{site}: intervals {rows:?}");
+        for row in last {
+            let ticks = row.ticks as f64;
+            let stalled = row.worst_lateness_ms.ceil();
+            println!(
+                "{site} at {:.0} s: accepted {} of {} ticks (worst stall {stalled} ms)",
+                row.t_s, row.accepted, row.ticks
+            );
+            assert!(
+                row.accepted as f64 >= (0.99 * ticks).min(ticks - 2.0 * stalled),
+                "{site}: {row:?}"
+            );
+        }
+    }
+    // Each site estimated the drift, in opposite signs.
+    let dr = f(&r["link"]["clock"]["drift_ppm"]);
+    let dop = f(&o["link"]["clock"]["drift_ppm"]);
+    assert!((dr - 5000.0).abs() < 250.0, "remote sees {dr} ppm");
+    assert!((dop + 5000.0).abs() < 250.0, "operator sees {dop} ppm");
+    // The operator's four-timestamp offset and the remote's windowed minimum
+    // are two estimates of one quantity (plus the fastest one-way delay).
+    let theta = f(&o["clock_sync"]["remote_offset_ms"]);
+    let window = f(&r["link"]["clock"]["offset_ms"]);
+    assert!(
+        (theta - window).abs() < 20.0,
+        "θ {theta} ms against the remote's estimate {window} ms"
+    );
+    assert!(
+        theta > 250_000.0,
+        "the injected 250 s offset shows: {theta}"
+    );
+    assert!(
+        f(&o["tracking_rms_m"]) < 5e-3,
+        "tracking {}",
+        o["tracking_rms_m"]
+    );
+    assert_eq!(u(&o["link"]["counts"]["future"]), 0);
+    assert_eq!(u(&r["link"]["counts"]["future"]), 0);
+}
+
+#[test]
+fn a_lasting_latency_step_on_the_wire_is_followed_and_the_slave_re_engages() {
+    // 60 ms more from the operator to the remote, from 3 s on, for good.
+    let _s = serial();
+    let (port, e, p) = link("step");
+    let proxy = teleop_tests::LatencyStepProxy::start(
+        port,
+        Duration::from_secs(3),
+        Duration::from_millis(60),
+    );
+    let r = remote(&e, &p, 11.0, &[], "step");
+    std::thread::sleep(Duration::from_millis(300));
+    let via = format!("tcp/127.0.0.1:{}", proxy.port);
+    let o = operator(&via, &p, "config/scenarios/circle.toml", 9.5, &[], "step");
+    let (o, r) = (o.finish(), r.finish());
+    println!("operator {o}\nremote {r}");
+    let c = &r["link"]["counts"];
+    // Stale while the offset window still remembered the fast path (≈ 2 s),
+    // then accepted again: a filter that never lets its offset rise would
+    // refuse every command after the step.
+    let stale = u(&c["stale"]);
+    assert!(stale > 1000 && stale < 3000, "stale {stale}");
+    assert!(u(&c["accepted"]) > 5000, "accepted {}", c["accepted"]);
+    // The slave held while the commands were stale, then re-engaged: its
+    // hold made it refuse a target that had moved on (`engage_too_far`),
+    // the operator re-indexed, and it followed the circle again.
+    assert!(u(&r["faults"]["engage_too_far"]) >= 1, "{}", r["faults"]);
+    let following = u(&r["ticks"]) - u(&r["holding_ticks"]);
+    assert!(following > 6000, "followed {following} ticks");
+    assert!(
+        f(&r["tool_speed_max"]) < 0.35,
+        "no jump: {}",
+        r["tool_speed_max"]
+    );
+    assert!(f(&o["tracking_rms_m"]) < 5e-3);
+    assert!(f(&r["followed_command_age_max_s"]) <= 0.05 + 1e-9);
+}
+
+/// The wall scenario with a cut at 2.5 s (in contact) at `site`.
+fn cut_run(site: &str) -> (serde_json::Value, serde_json::Value) {
+    let (_, e, p) = link(&format!("cut-{site}"));
+    let cut = ["--cut-after", "2.5"];
+    let r = remote(
+        &e,
+        &p,
+        8.0,
+        &[
+            &["--scenario", "config/scenarios/wall.toml"][..],
+            if site == "remote" { &cut[..] } else { &[] },
+        ]
+        .concat(),
+        &format!("cut-{site}"),
+    );
+    let o = operator(
+        &e,
+        &p,
+        "config/scenarios/wall.toml",
+        6.5,
+        if site == "operator" { &cut[..] } else { &[] },
+        &format!("cut-{site}"),
+    );
+    let (o, r) = (o.finish(), r.finish());
+    println!("operator {o}\nremote {r}");
+    (o, r)
+}
+
+#[test]
+fn a_remote_that_stops_hearing_the_operator_holds_and_pushes_no_harder() {
+    let _s = serial();
+    let (_, r) = cut_run("remote");
+    let c = &r["cut"];
+    assert!(
+        f(&c["contact_at_cut_n"]) > 1.0,
+        "in contact at the cut: {c}"
+    );
+    // No tick after the cut followed a command older than T_w: the last
+    // following tick came at most T_w after the cut (the last command heard
+    // arrived before it), and every later tick held.
+    let at = f(&c["at_s"]);
+    if let Some(last) = c["last_follow_s"].as_f64() {
+        assert!(
+            last <= at + 0.05 + 1e-6,
+            "followed at {last} s, cut at {at} s"
+        );
+    }
+    assert!(c["first_hold_s"].as_f64().is_some(), "the slave held: {c}");
+    assert!(f(&r["followed_command_age_max_s"]) <= 0.05 + 1e-9);
+    // The hold does not push into the wall: the contact force stays at most
+    // what it was at the cut.
+    assert!(
+        f(&c["contact_max_after_n"]) <= f(&c["contact_at_cut_n"]) + 0.5,
+        "contact {c}"
+    );
+    assert!(f(&r["hold_contact_rise_max_n"]) <= 0.5);
+    assert!(u(&r["link"]["cut"]) > 3000, "the cut dropped the commands");
+}
+
+#[test]
+fn an_operator_that_stops_hearing_the_slave_disengages_it() {
+    // Only the remote → operator direction is lost (the review's H2): the
+    // operator must not keep the slave following a handle that feels nothing.
+    let _s = serial();
+    let (o, r) = cut_run("operator");
+    let c = &o["cut"];
+    let at = f(&c["at_s"]);
+    // The last command that engaged the slave left at most T_w after the
+    // cut, on the operator's own clock; none did after.
+    let last = f(&c["last_follow_s"]);
+    assert!(
+        last <= at + 0.05 + 1e-6,
+        "engaged at {last} s, cut at {at} s"
+    );
+    assert!(f(&o["engaged_state_age_max_s"]) <= 0.05 + 1e-9);
+    // The remote heard the disengaging commands and held until the end,
+    // pushing no harder than when the hold began.
+    assert!(u(&r["holding_ticks"]) > 3500, "held {}", r["holding_ticks"]);
+    assert!(
+        f(&r["hold_contact_rise_max_n"]) <= 0.5,
+        "{}",
+        r["hold_contact_rise_max_n"]
+    );
+    assert!(u(&o["link"]["cut"]) > 3000);
+}
+
+/// The newest message seen on `key`, decoded.
+struct Sniffer<T> {
+    latest: std::sync::Arc<std::sync::Mutex<Option<T>>>,
+    _sub: zenoh::pubsub::Subscriber<()>,
+}
+
+fn sniff<T: Send + 'static>(
+    session: &zenoh::Session,
+    key: String,
+    decode: fn(&[u8]) -> Result<T, teleop_common::wire::Reject>,
+) -> Sniffer<T> {
+    use zenoh::Wait;
+    let latest = std::sync::Arc::new(std::sync::Mutex::new(None));
+    let l = latest.clone();
+    let sub = session
+        .declare_subscriber(key)
+        .callback(move |s| {
+            if let Ok(m) = decode(&s.payload().to_bytes()) {
+                *l.lock().unwrap() = Some(m);
+            }
+        })
+        .wait()
+        .unwrap();
+    Sniffer { latest, _sub: sub }
+}
+
+#[test]
+fn forged_messages_with_the_live_session_ids_are_refused_and_counted() {
+    use teleop_common::wire::*;
+    use zenoh::Wait;
+    let _s = serial();
+    let (_, e, p) = link("forge");
+    let op_port = teleop_common::transport::free_port().unwrap();
+    let op_listen = format!("tcp/127.0.0.1:{op_port}");
+    let r = remote(&e, &p, 9.0, &[], "forge");
+    let o = operator(
+        &e,
+        &p,
+        "config/scenarios/circle.toml",
+        7.5,
+        &["--listen", &op_listen],
+        "forge",
+    );
+    // The attacker reaches both sites (no access control: the default on
+    // loopback) and reads both streams to copy their session ids.
+    // Two sessions: one reads, one forges (a session hears its own puts).
+    let attacker = || {
+        teleop_common::transport::open(&teleop_common::transport::SessionSettings {
+            connect: vec![e.clone(), op_listen.clone()],
+            ..Default::default()
+        })
+        .unwrap()
+    };
+    let (reader, session) = (attacker(), attacker());
+    let masters = sniff(&reader, format!("{p}/master"), decode_master);
+    let slaves = sniff(&reader, format!("{p}/slave"), decode_slave);
+    let block = zenoh::qos::CongestionControl::Block;
+    let to_remote = session
+        .declare_publisher(format!("{p}/master"))
+        .congestion_control(block)
+        .wait()
+        .unwrap();
+    let to_operator = session
+        .declare_publisher(format!("{p}/slave"))
+        .congestion_control(block)
+        .wait()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(2500));
+    let n = 100;
+    for k in 0..3 * n {
+        let m = masters
+            .latest
+            .lock()
+            .unwrap()
+            .expect("the operator's stream");
+        let s = slaves.latest.lock().unwrap().expect("the remote's stream");
+        // Far future with the next sequence number; a sequence jump with a
+        // current time; far past with the next sequence number.
+        let (dseq, time) = match k % 3 {
+            0 => (1, 1e9),
+            1 => (1_000_000, 0.0),
+            _ => (1, -1e9),
+        };
+        let mut mb = [0u8; MASTER_LEN];
+        encode_master(
+            &teleop_common::messages::MasterCommand {
+                seq: m.seq + dseq,
+                time: if k % 3 == 1 { m.time } else { time },
+                pose: nalgebra::IsometryMatrix3::translation(0.45, 0.2, 0.35),
+                ..m
+            },
+            &mut mb,
+        );
+        to_remote.put(mb.to_vec()).wait().unwrap();
+        let mut sb = [0u8; SLAVE_LEN];
+        encode_slave(
+            &teleop_common::messages::SlaveState {
+                seq: s.seq + dseq,
+                time: if k % 3 == 1 { s.time } else { time },
+                wrench: teleop_common::Wrench::new(
+                    nalgebra::Vector3::new(80.0, 0.0, 0.0),
+                    nalgebra::Vector3::zeros(),
+                ),
+                ..s
+            },
+            &mut sb,
+        );
+        to_operator.put(sb.to_vec()).wait().unwrap();
+        std::thread::sleep(Duration::from_millis(3));
+    }
+    let (o, r) = (o.finish(), r.finish());
+    println!("operator {}\nremote {}", o["link"], r["link"]);
+    for (site, v) in [("remote", &r), ("operator", &o)] {
+        let c = &v["link"]["counts"];
+        assert_eq!(u(&c["future"]), n, "{site}: far-future forgeries {c}");
+        assert_eq!(u(&c["seq_jump"]), n, "{site}: sequence jumps {c}");
+        assert!(u(&c["stale"]) >= n, "{site}: far-past forgeries {c}");
+        assert_eq!(
+            u(&c["other_sender"]),
+            0,
+            "{site}: the live session ids were used"
+        );
+        assert!(
+            u(&c["accepted"]) > 6000,
+            "{site}: the real stream went on {c}"
+        );
+    }
+    assert!(f(&o["tracking_rms_m"]) < 5e-3);
+    // An 80 N forged wrench was never felt.
+    assert!(f(&o["felt_peak_n"]) < 20.0, "felt {}", o["felt_peak_n"]);
+    assert_eq!(u(&r["faults"]["target_too_far"]), 0);
+}
+
+#[test]
+fn a_remote_killed_and_restarted_mid_run_does_not_move_the_slave() {
+    let _s = serial();
+    let (_, e, p) = link("restart");
+    // Three quarters of a circle, then the hand holds still: the old
+    // target is centimetres from the restarted slave's home.
+    let sc = std::env::temp_dir().join(format!("restart-{}.toml", std::process::id()));
+    std::fs::write(
+        &sc,
+        "name = \"restart\"\nduration = 11.0\nseed = 1\n\
+         circle = { radius = 0.03, period = 3.0, start = 0.5, end = 2.75 }\n",
+    )
+    .unwrap();
+    let mut first = remote(&e, &p, 30.0, &[], "restart-1");
+    std::thread::sleep(Duration::from_millis(300));
+    let o = operator(&e, &p, sc.to_str().unwrap(), 11.0, &[], "restart");
+    std::thread::sleep(Duration::from_millis(4000));
+    first.kill();
+    std::thread::sleep(Duration::from_millis(300));
+    let second = remote(&e, &p, 5.5, &[], "restart-2");
+    let (r, o) = (second.finish(), o.finish());
+    let _ = std::fs::remove_file(&sc);
+    println!("operator {o}\nrestarted remote {r}");
+    assert_eq!(
+        u(&o["remote_restarts"]),
+        1,
+        "the operator noticed the new session"
+    );
+    assert_eq!(o["remote_session"], r["session"], "and follows it");
+    assert!(
+        o["coupling_refused"].is_null(),
+        "eq. 3.15 re-checked and held"
+    );
+    // The restarted slave did not move toward the old target in its first second.
+    let moved = f(&r["start_displacement_max_m"]);
+    assert!(moved < 5e-3, "moved {moved} m in the first second");
+    // It followed the operator again (re-indexed), and never jumped.
+    let following = u(&r["ticks"]) - u(&r["holding_ticks"]);
+    assert!(following > 3000, "followed {following} ticks");
+    assert!(
+        f(&r["tool_speed_max"]) < 0.05,
+        "speed {}",
+        r["tool_speed_max"]
+    );
+}
+
+#[test]
+fn an_exposed_listener_without_mutual_tls_is_refused_unless_insecure() {
+    let _s = serial();
+    let port = teleop_common::transport::free_port().unwrap();
+    let open = format!("tcp/0.0.0.0:{port}");
+    let base = [
+        "run",
+        "--listen",
+        &open,
+        "--duration",
+        "0.5",
+        "--prefix",
+        "teleop/exposed",
+    ];
+    let (status, err) = SiteProcess::start("remote-site", &args(&base), "exposed").exit();
+    println!("{err}");
+    assert!(!status.success(), "refused");
+    assert!(err.contains(&open) && err.contains("--insecure") && err.contains("remote-site certs"));
+    // The operator site applies the same rule to its own endpoints.
+    let (status, err) = SiteProcess::start(
+        "operator-site",
+        &args(&[
+            "run",
+            "--listen",
+            &open,
+            "--connect",
+            "tcp/127.0.0.1:9",
+            "--duration",
+            "0.5",
+        ]),
+        "exposed-op",
+    )
+    .exit();
+    assert!(!status.success() && err.contains("--insecure"), "{err}");
+    // With --insecure it runs, and says so at start and in its summary.
+    let mut a = args(&base);
+    a.push("--insecure".into());
+    let summary = SiteProcess::start("remote-site", &a, "insecure").finish();
+    assert_eq!(summary["insecure"], true);
+    assert!(summary["security"].as_str().unwrap().contains("INSECURE"));
+}
+
+#[test]
+fn endpoints_from_a_zenoh_config_file_obey_the_same_rules() {
+    let _s = serial();
+    let dir = std::env::temp_dir().join(format!("zcfg-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let port = teleop_common::transport::free_port().unwrap();
+    // An exposed listener hidden in the file, none on the command line.
+    let exposed = dir.join("exposed.json5");
+    std::fs::write(
+        &exposed,
+        format!("{{ listen: {{ endpoints: [\"tcp/0.0.0.0:{port}\"] }} }}"),
+    )
+    .unwrap();
+    let (status, err) = SiteProcess::start(
+        "operator-site",
+        &args(&[
+            "run",
+            "--zenoh-config",
+            exposed.to_str().unwrap(),
+            "--connect",
+            "tcp/127.0.0.1:9",
+            "--duration",
+            "0.5",
+        ]),
+        "zcfg",
+    )
+    .exit();
+    assert!(!status.success(), "refused");
+    assert!(err.contains(&format!("tcp/0.0.0.0:{port}")), "{err}");
+    // A per-mode list counts too.
+    std::fs::write(
+        &exposed,
+        format!("{{ listen: {{ endpoints: {{ peer: [\"tcp/0.0.0.0:{port}\"] }} }} }}"),
+    )
+    .unwrap();
+    let (status, err) = SiteProcess::start(
+        "operator-site",
+        &args(&[
+            "run",
+            "--zenoh-config",
+            exposed.to_str().unwrap(),
+            "--connect",
+            "tcp/127.0.0.1:9",
+            "--duration",
+            "0.5",
+        ]),
+        "zcfg2",
+    )
+    .exit();
+    assert!(!status.success() && err.contains("0.0.0.0"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
