@@ -192,8 +192,13 @@ mod tests {
                 assert_eq!(p, 42);
                 assert_eq!(now, Some((1, 42)));
             }
-            // Not allowed here: time-shared, and the reason is given.
+            // Not allowed here: time-shared, and the reason is given. CI runs
+            // as root, where FIFO must be had: there this branch is a failure.
             Scheduling::Normal(why) => {
+                assert!(
+                    std::env::var("CI").map_or(true, |v| v != "true"),
+                    "SCHED_FIFO refused under CI=true: {why:?}"
+                );
                 assert!(why.is_some());
                 assert_eq!(now, Some((0, 0)));
             }

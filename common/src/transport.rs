@@ -62,7 +62,9 @@ pub fn open(settings: &SessionSettings) -> anyhow::Result<zenoh::Session> {
         "scouting/multicast/enabled",
         settings.multicast.to_string(),
     )?;
-    if !settings.listen.is_empty() {
+    // Zenoh's peer default listens on every interface (`tcp/[::]:0`): with
+    // no --listen and no file, this site listens nowhere.
+    if !settings.listen.is_empty() || settings.config_file.is_none() {
         set(&mut c, "listen/endpoints", json_list(&settings.listen))?;
     }
     if !settings.connect.is_empty() {

@@ -294,7 +294,13 @@ impl OperatorNode {
             // The slave will not leave its hold for a target this far away: re-index.
             self.indexed = false;
         }
-        if state.last_master_seq > 0 && state.last_master_received != 0.0 {
+        // A round trip is a new echo: a slave that stopped hearing us keeps
+        // echoing its last command, and that age is not a round trip.
+        let new_echo = state.last_master_seq > 0
+            && self
+                .last_slave
+                .is_none_or(|s| s.last_master_seq != state.last_master_seq);
+        if new_echo && state.last_master_received != 0.0 {
             self.clock.exchange(
                 state.last_master_time,
                 state.last_master_received,
@@ -303,7 +309,7 @@ impl OperatorNode {
             );
         }
         self.master.passivity.receive_other(state.energy_in);
-        if state.last_master_seq > 0 {
+        if new_echo {
             let rtt = (at - state.last_master_time).max(0.0);
             let a = (self.config.period.0 / 0.1).min(1.0);
             self.round_trip += a * (rtt - self.round_trip);

@@ -323,8 +323,11 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
         }
         let now = clock.at(t);
         if let Some(a) = rx.take(now) {
+            let new_echo = node
+                .last_slave()
+                .is_none_or(|s| s.last_master_seq != a.msg.last_master_seq);
             node.receive(&a.msg, a.sent_here(), a.at);
-            if a.msg.last_master_seq > 0 && rtt.len() < rtt.capacity() {
+            if new_echo && a.msg.last_master_seq > 0 && rtt.len() < rtt.capacity() {
                 rtt.push(a.at - a.msg.last_master_time);
             }
             summary.linked_ticks += 1;

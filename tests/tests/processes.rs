@@ -709,7 +709,7 @@ fn only_the_control_thread_runs_real_time() {
             err.contains("--realtime require") && err.contains("CAP_SYS_NICE"),
             "{err}"
         );
-        eprintln!("SCHED_FIFO not allowed for this user: checked the refusal only");
+        teleop_tests::skip("SCHED_FIFO not allowed for this user: checked the refusal only");
         return;
     }
     let mut child = site("require").spawn().unwrap();

@@ -297,9 +297,7 @@ fn the_demo_leaves_one_recording_of_both_arms_with_arrows_plots_and_the_true_tip
 fn both_sites_as_processes_stream_into_one_headless_receiver() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let Ok(probe) = Command::new("rerun").arg("--version").output() else {
-        println!(
-            "skipped: no `rerun` CLI on PATH (pip install rerun-sdk==0.36.3; .ci/run installs it)"
-        );
+        teleop_tests::skip("no `rerun` CLI on PATH (pip install rerun-sdk==0.36.3)");
         return;
     };
     assert!(probe.status.success());

@@ -165,19 +165,22 @@ fn run_sites<T>(
 
 /// A well-formed command that would pull the slave 0.2 m off the circle,
 /// forged on the live operator's newest command `live`: its session id, and
-/// one of three kinds: far-future time with the next sequence number (`k % 3
-/// == 0`), a sequence jump with the live time (1), or the next twentieth
-/// sequence number with the live time, a perfect copy but for the pose (2).
+/// one of three kinds: far-future time 30 sequence numbers ahead (`k % 3 ==
+/// 0`; ahead of the real stream when it lands), a sequence jump with the live
+/// time (1), or 20 ahead with the live time, a perfect copy but for the pose (2).
 fn hostile_command(live: &MasterCommand, k: u64) -> [u8; MASTER_LEN] {
     let (seq, time) = match k % 3 {
-        0 => (live.seq + 1, 1e9),
+        0 => (live.seq + 30, 1e9),
         1 => (live.seq + 1_000_000, live.time),
         _ => (live.seq + 20, live.time),
     };
+    // The live orientation, 0.2 m to the side: only the step bound can tell.
+    let mut pose = live.pose;
+    pose.translation.vector.y += 0.2;
     let cmd = MasterCommand {
         seq,
         time,
-        pose: nalgebra::IsometryMatrix3::translation(0.45, 0.2, 0.35),
+        pose,
         ..*live
     };
     let mut b = [0u8; MASTER_LEN];
@@ -564,7 +567,7 @@ fn bad_security_settings_are_refused_at_start_naming_the_field() {
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
-        err.contains("tcp/0.0.0.0:7447") && err.contains("tls/"),
+        err.contains("tcp/127.0.0.1:7447") && err.contains("tls/"),
         "{err}"
     );
 }

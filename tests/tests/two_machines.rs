@@ -355,12 +355,13 @@ fn forged_messages_with_the_live_session_ids_are_refused_and_counted() {
             .unwrap()
             .expect("the operator's stream");
         let s = slaves.latest.lock().unwrap().expect("the remote's stream");
-        // Far future with the next sequence number; a sequence jump with a
-        // current time; far past with the next sequence number.
+        // Far future, 30 sequence numbers ahead (within the jump allowance,
+        // and ahead of the real stream when it lands: the copy is a few ms
+        // old); a sequence jump with a current time; far past, 30 ahead.
         let (dseq, time) = match k % 3 {
-            0 => (1, 1e9),
+            0 => (30, 1e9),
             1 => (1_000_000, 0.0),
-            _ => (1, -1e9),
+            _ => (30, -1e9),
         };
         let mut mb = [0u8; MASTER_LEN];
         encode_master(
