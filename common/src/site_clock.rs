@@ -123,6 +123,14 @@ pub struct CutReport {
 }
 
 impl CutReport {
+    /// The report to keep when `faults` cut this site's receive path.
+    pub fn for_faults(faults: &LinkFaults) -> Option<Self> {
+        faults.cut_after.map(|at_s| Self {
+            at_s,
+            ..Default::default()
+        })
+    }
+
     /// Books one tick at run time `t`.
     pub fn tick(&mut self, t: f64, holding: bool, contact_n: f64) {
         if t < self.at_s {
@@ -135,6 +143,40 @@ impl CutReport {
         } else {
             self.last_follow_s = Some(t);
         }
+    }
+}
+
+/// Checks a cell's key prefix: non-empty key chunks without Zenoh's
+/// wildcard or reserved characters (a wildcard would widen the access-control
+/// policy to other cells).
+pub fn validate_prefix(prefix: &str) -> Result<(), String> {
+    let bad = |why: &str| {
+        Err(format!(
+            "--prefix {prefix:?}: {why} (e.g. teleop/cell1: words joined by /)"
+        ))
+    };
+    if prefix.is_empty() {
+        return bad("must not be empty");
+    }
+    if prefix.split('/').any(str::is_empty) {
+        return bad("has an empty part (a leading, trailing or double /)");
+    }
+    if let Some(c) = prefix
+        .chars()
+        .find(|c| matches!(c, '*' | '$' | '?' | '#' | ' '))
+    {
+        return bad(&format!("must not contain {c:?}"));
+    }
+    Ok(())
+}
+
+/// Checks a run length (`--duration`): a positive, finite number of seconds.
+pub fn validate_duration(duration: Option<f64>) -> Result<(), String> {
+    match duration {
+        Some(d) if !(d.is_finite() && d > 0.0) => Err(format!(
+            "--duration {d}: must be a positive number of seconds"
+        )),
+        _ => Ok(()),
     }
 }
 
@@ -151,6 +193,17 @@ mod tests {
         };
         assert!((c.at(10.0) - (10.05 + 2.0)).abs() < 1e-12);
         assert!((c.at(0.0) - 2.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn prefixes_with_wildcards_or_empty_parts_are_refused() {
+        assert!(validate_prefix("teleop/cell1").is_ok());
+        for p in ["", "teleop/**", "a/*/b", "/a", "a/", "a//b", "a$b", "a b"] {
+            assert!(validate_prefix(p).unwrap_err().contains("--prefix"), "{p}");
+        }
+        assert!(validate_duration(Some(f64::NAN)).is_err());
+        assert!(validate_duration(Some(-1.0)).is_err());
+        assert!(validate_duration(Some(2.0)).is_ok() && validate_duration(None).is_ok());
     }
 
     #[test]

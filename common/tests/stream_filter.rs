@@ -75,21 +75,28 @@ fn the_only_falling_estimate_would_have_failed_the_drift_test() {
     assert_eq!(stale_late, 1000);
 }
 
-#[test]
-fn a_lasting_latency_step_up_is_followed_within_the_window() {
+/// 20 s at 1 kHz whose latency steps from `before` to `after` (s) at 10 s;
+/// returns the filter and how many of the last 1 000 messages it accepted.
+fn latency_step(before: f64, after: f64) -> (StreamFilter, usize) {
     let mut f = StreamFilter::new(0.05);
     let mut late_accepted = 0;
     stream(
         &mut f,
         20_000,
         |t| t,
-        |k| if k < 10_000 { 0.002 } else { 0.062 },
+        |k| if k < 10_000 { before } else { after },
         |k, r| {
             if k > 19_000 && r.is_ok() {
                 late_accepted += 1;
             }
         },
     );
+    (f, late_accepted)
+}
+
+#[test]
+fn a_lasting_latency_step_up_is_followed_within_the_window() {
+    let (f, late_accepted) = latency_step(0.002, 0.062);
     assert!(late_accepted > 900, "{late_accepted} of the last 1000");
     // Stale for about one window after the step, then accepted again.
     assert!(
@@ -101,19 +108,7 @@ fn a_lasting_latency_step_up_is_followed_within_the_window() {
 
 #[test]
 fn a_lasting_latency_step_down_resynchronises_after_half_a_second() {
-    let mut f = StreamFilter::new(0.05);
-    let mut late_accepted = 0;
-    stream(
-        &mut f,
-        20_000,
-        |t| t,
-        |k| if k < 10_000 { 0.062 } else { 0.002 },
-        |k, r| {
-            if k > 19_000 && r.is_ok() {
-                late_accepted += 1;
-            }
-        },
-    );
+    let (f, late_accepted) = latency_step(0.062, 0.002);
     assert_eq!(late_accepted, 1000);
     assert_eq!(f.resyncs, 1);
     // Future until half a second has passed both since the first future

@@ -99,8 +99,8 @@ pub struct ClockSync {
 
 impl ClockSync {
     fn exchange(&mut self, t1: f64, t2: f64, t3: f64, t4: f64) {
-        let theta = 0.5 * ((t2 - t1) + (t3 - t4));
-        let delta = (t4 - t1) - (t3 - t2);
+        let theta = 0.5 * ((t2 - t1) + (t3 - t4)); // offset θ [RFC 5905 §8]
+        let delta = (t4 - t1) - (t3 - t2); // round-trip delay δ [RFC 5905 §8]
         self.exchanges += 1;
         let (start, best_delta, best_theta, up, down, n) = &mut self.block;
         if n == &0.0 {

@@ -295,13 +295,7 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
         .into(),
         security: o.session.security.describe(),
         insecure: o.session.security.insecure,
-        cut: o
-            .faults
-            .cut_after
-            .map(|at_s| teleop_common::site_clock::CutReport {
-                at_s,
-                ..Default::default()
-            }),
+        cut: teleop_common::site_clock::CutReport::for_faults(&o.faults),
         ..Default::default()
     };
     let (mut sq, mut n) = (0.0, 0.0);

@@ -97,3 +97,76 @@ fn remote_node_tick_with_the_passivity_controller_does_not_allocate() {
     assert!(node.passivity.active_steps > 0, "the controller acted");
     assert_eq!(info.count_total, 0);
 }
+
+/// The remote's whole tick over the arm interface (read, step, write, the
+/// fault reactions) allocates nothing, including ticks whose state is
+/// invalid. The arm stands behind `ArmIo`; its own physics is not measured.
+#[test]
+fn the_remote_tick_over_arm_io_does_not_allocate() {
+    use teleop_common::arm_io::{ArmFault, ArmIo, JointState};
+    use teleop_common::messages::MasterCommand;
+    /// A fixed state, with NaN readings on some ticks.
+    struct Still {
+        q: DVector<f64>,
+        reads: u64,
+    }
+    impl ArmIo for Still {
+        fn dof(&self) -> usize {
+            self.q.len()
+        }
+        fn read_state(&mut self, state: &mut JointState) -> Result<(), ArmFault> {
+            self.reads += 1;
+            state.q.copy_from(&self.q);
+            state.qd.fill(0.0);
+            if self.reads % 97 == 0 {
+                state.q[1] = f64::NAN;
+            }
+            Ok(())
+        }
+        fn read_wrist_wrench(&mut self) -> Option<WristWrench> {
+            None
+        }
+        fn write_torques(&mut self, _tau: &DVector<f64>) -> Result<(), ArmFault> {
+            Ok(())
+        }
+        fn stop(&mut self) -> Result<(), ArmFault> {
+            Ok(())
+        }
+    }
+    let q0 = slave_home();
+    let mut node =
+        remote_site::node::RemoteNode::new(default_slave(), RemoteConfig::default(), &q0).unwrap();
+    let mut arm = Still {
+        q: q0.clone(),
+        reads: 0,
+    };
+    let mut state = JointState::zeros(7);
+    let start = node.tick(0.0, &mut arm, &mut state);
+    let mut cmd = MasterCommand {
+        seq: 0,
+        time: 0.0,
+        pose: start.pose,
+        twist: Twist::default(),
+        elbow: None,
+        engaged: true,
+        enabled: true,
+        session: 3,
+        energy_in: 0.0,
+        passivity: false,
+    };
+    let info = allocation_counter::measure(|| {
+        for k in 1..5_000u64 {
+            let now = k as f64 * 0.001;
+            cmd.seq = k;
+            cmd.time = now;
+            node.receive(&cmd, now, now);
+            std::hint::black_box(node.tick(now, &mut arm, &mut state));
+        }
+    });
+    assert!(
+        node.arm.invalid_state_ticks > 40,
+        "invalid ticks ran: {:?}",
+        node.arm
+    );
+    assert_eq!(info.count_total, 0);
+}

@@ -507,49 +507,95 @@ fn endpoints_from_a_zenoh_config_file_obey_the_same_rules() {
     let dir = std::env::temp_dir().join(format!("zcfg-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let port = teleop_common::transport::free_port().unwrap();
-    // An exposed listener hidden in the file, none on the command line.
+    // An exposed listener hidden in the file, none on the command line; as a
+    // list, and as a per-mode object.
     let exposed = dir.join("exposed.json5");
-    std::fs::write(
-        &exposed,
-        format!("{{ listen: {{ endpoints: [\"tcp/0.0.0.0:{port}\"] }} }}"),
+    for (tag, endpoints) in [
+        ("list", format!("[\"tcp/0.0.0.0:{port}\"]")),
+        ("per-mode", format!("{{ peer: [\"tcp/0.0.0.0:{port}\"] }}")),
+    ] {
+        std::fs::write(
+            &exposed,
+            format!("{{ listen: {{ endpoints: {endpoints} }} }}"),
+        )
+        .unwrap();
+        let (status, err) = SiteProcess::start(
+            "operator-site",
+            &args(&[
+                "run",
+                "--zenoh-config",
+                exposed.to_str().unwrap(),
+                "--connect",
+                "tcp/127.0.0.1:9",
+                "--duration",
+                "0.5",
+            ]),
+            &format!("zcfg-{tag}"),
+        )
+        .exit();
+        assert!(!status.success(), "{tag}: refused");
+        assert!(err.contains(&format!("tcp/0.0.0.0:{port}")), "{tag}: {err}");
+    }
+    // With mutual TLS on, a clear-text endpoint in the file is refused
+    // (the review's M5: only the command line's were checked).
+    let certs = dir.join("certs");
+    teleop_common::security::certs::first_setup(
+        &certs,
+        "test CA",
+        &[("remote", "remote")],
+        &["localhost".to_string()],
     )
     .unwrap();
+    let side_door = dir.join("side-door.json5");
+    std::fs::write(
+        &side_door,
+        format!("{{ connect: {{ endpoints: [\"tcp/127.0.0.1:{port}\"] }} }}"),
+    )
+    .unwrap();
+    let c = |f: &str| certs.join(f).display().to_string();
+    let tls_port = teleop_common::transport::free_port().unwrap();
     let (status, err) = SiteProcess::start(
-        "operator-site",
+        "remote-site",
         &args(&[
             "run",
+            "--listen",
+            &format!("tls/localhost:{tls_port}"),
             "--zenoh-config",
-            exposed.to_str().unwrap(),
-            "--connect",
-            "tcp/127.0.0.1:9",
+            side_door.to_str().unwrap(),
+            "--tls-ca",
+            &c("ca.pem"),
+            "--tls-cert",
+            &c("remote.pem"),
+            "--tls-key",
+            &c("remote-key.pem"),
             "--duration",
             "0.5",
         ]),
-        "zcfg",
+        "zcfg-tls",
     )
     .exit();
     assert!(!status.success(), "refused");
-    assert!(err.contains(&format!("tcp/0.0.0.0:{port}")), "{err}");
-    // A per-mode list counts too.
-    std::fs::write(
-        &exposed,
-        format!("{{ listen: {{ endpoints: {{ peer: [\"tcp/0.0.0.0:{port}\"] }} }} }}"),
-    )
-    .unwrap();
-    let (status, err) = SiteProcess::start(
-        "operator-site",
-        &args(&[
-            "run",
-            "--zenoh-config",
-            exposed.to_str().unwrap(),
-            "--connect",
-            "tcp/127.0.0.1:9",
-            "--duration",
-            "0.5",
-        ]),
-        "zcfg2",
-    )
-    .exit();
-    assert!(!status.success() && err.contains("0.0.0.0"), "{err}");
+    assert!(
+        err.contains(&format!("tcp/127.0.0.1:{port}")) && err.contains("tls/"),
+        "{err}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_prefix_with_wildcards_and_a_duration_that_is_not_a_number_are_refused() {
+    let _s = serial();
+    for (extra, want) in [
+        (["--prefix", "teleop/**"], "--prefix"),
+        (["--duration", "NaN"], "--duration"),
+    ] {
+        let mut a = args(&["run", "--duration", "0.5"]);
+        a.extend(args(&extra));
+        let (status, err) = SiteProcess::start("remote-site", &a, "bad-arg").exit();
+        assert!(!status.success() && err.contains(want), "{extra:?}: {err}");
+        let mut a = args(&["run", "--connect", "tcp/127.0.0.1:9", "--duration", "0.5"]);
+        a.extend(args(&extra));
+        let (status, err) = SiteProcess::start("operator-site", &a, "bad-arg").exit();
+        assert!(!status.success() && err.contains(want), "{extra:?}: {err}");
+    }
 }
