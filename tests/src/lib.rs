@@ -885,3 +885,46 @@ pub fn skip(reason: &str) {
     }
     println!("skipped: {reason}");
 }
+
+/// A helper program started by a test in its own process group, killed as
+/// a group when dropped (panics included). A launcher such as pyenv's
+/// `rerun` shim starts the real program as its child: killing the launcher
+/// alone leaves the server running.
+#[derive(Debug)]
+pub struct ProcessGroup(Option<std::process::Child>);
+
+impl ProcessGroup {
+    pub fn spawn(cmd: &mut std::process::Command) -> std::io::Result<Self> {
+        use std::os::unix::process::CommandExt;
+        cmd.process_group(0).spawn().map(|c| Self(Some(c)))
+    }
+
+    /// Stops every process of the group: SIGINT (a server flushes what it
+    /// writes), then SIGKILL for whatever is left after 5 s; reaps the leader.
+    pub fn kill(&mut self) {
+        let Some(mut c) = self.0.take() else { return };
+        let group = format!("-{}", c.id());
+        let signal = |s: &str| {
+            std::process::Command::new("kill")
+                .args([s, "--", &group])
+                .stderr(std::process::Stdio::null())
+                .status()
+                .is_ok_and(|st| st.success())
+        };
+        signal("-INT");
+        let t0 = std::time::Instant::now();
+        while signal("-0") && t0.elapsed() < std::time::Duration::from_secs(5) {
+            let _ = c.try_wait();
+            std::thread::sleep(std::time::Duration::from_millis(50));
+        }
+        signal("-KILL");
+        let _ = c.kill();
+        let _ = c.wait();
+    }
+}
+
+impl Drop for ProcessGroup {
+    fn drop(&mut self) {
+        self.kill();
+    }
+}

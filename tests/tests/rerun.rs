@@ -306,13 +306,15 @@ fn both_sites_as_processes_stream_into_one_headless_receiver() {
     std::fs::create_dir_all(&dir).unwrap();
     let port = teleop_common::transport::free_port().unwrap();
     let file = dir.join("live.rrd");
-    let mut receiver = Command::new("rerun")
-        .args(["--port", &port.to_string(), "--bind", "127.0.0.1", "--save"])
-        .arg(&file)
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
+    // Its own process group, killed as one when the test ends or fails.
+    let mut receiver = teleop_tests::ProcessGroup::spawn(
+        Command::new("rerun")
+            .args(["--port", &port.to_string(), "--bind", "127.0.0.1", "--save"])
+            .arg(&file)
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null()),
+    )
+    .unwrap();
     // The receiver is up when its port accepts.
     let t0 = std::time::Instant::now();
     while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
@@ -358,8 +360,7 @@ fn both_sites_as_processes_stream_into_one_headless_receiver() {
         .unwrap();
     let remote_status = remote.wait().unwrap();
     std::thread::sleep(std::time::Duration::from_secs(2));
-    let _ = receiver.kill();
-    let _ = receiver.wait();
+    receiver.kill();
     assert!(
         operator.status.success(),
         "{}",
