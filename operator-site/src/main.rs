@@ -357,6 +357,14 @@ fn main() -> Result<()> {
                 "  late ticks              operator {}, remote {}",
                 s.late_ticks, remote["late_ticks"]
             );
+            let c = &s.clock_sync;
+            if let (Some(theta), Some(up), Some(down)) =
+                (c.remote_offset_ms, c.up_delay_ms, c.down_delay_ms)
+            {
+                println!(
+                    "  clocks and delays       remote clock {theta:+.1} ms from ours; one way {up:.1} ms out, {down:.1} ms back (NTP exchange)"
+                );
+            }
             let remote_rejected: u64 = remote["rejected"]
                 .as_object()
                 .map(|m| {

@@ -151,6 +151,9 @@ pub struct OperatorNode {
     pub coupling_refused: Option<String>,
     /// Offset to the remote's clock and the one-way delays.
     pub clock: ClockSync,
+    /// Times the map was indexed on the slave's pose (engaging, the clutch,
+    /// states returning after a silence, a new remote session).
+    pub reindexes: u64,
     /// Whether the target was clipped by the boundary on the last tick.
     pub at_boundary: bool,
     /// This operator session's identity in every command (drawn at start).
@@ -211,6 +214,7 @@ impl OperatorNode {
             remote_restarts: 0,
             coupling_refused: None,
             clock: ClockSync::default(),
+            reindexes: 0,
             at_boundary: false,
             session: teleop_common::messages::session_id(),
             round_trip: 0.0,
@@ -361,6 +365,7 @@ impl OperatorNode {
             if let Some(s) = &self.last_slave {
                 self.map.engage(&x_m, &s.pose);
                 self.indexed = true;
+                self.reindexes += 1;
             }
         }
         self.was_engaged = engaged && fresh;

@@ -127,6 +127,9 @@ pub struct RunSummary {
     pub link: teleop_common::transport::StreamReport,
     /// The four-timestamp estimate of the remote's clock offset and both one-way delays.
     pub clock_sync: crate::node::ClockSync,
+    /// Times the map was indexed on the slave's pose: each after a silence
+    /// keeps whatever tracking error the slave had then as an offset.
+    pub reindexes: u64,
     /// With `--cut-after`: when commands stopped engaging the slave.
     pub cut: Option<teleop_common::site_clock::CutReport>,
     /// Arm reads and writes that failed (a tick without a state sends no command).
@@ -494,6 +497,7 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
     summary.remote_session = node.last_slave().map(|s| s.session);
     summary.coupling_refused = node.coupling_refused.clone();
     summary.clock_sync = node.clock;
+    summary.reindexes = node.reindexes;
     if let Some(st) = &mut stats {
         // The last, partial interval.
         let now = epoch.elapsed().as_secs_f64();

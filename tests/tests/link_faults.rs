@@ -188,6 +188,8 @@ fn states_that_return_re_engage_without_a_jump() {
             lost_from.get_or_insert(t);
         }
     }
+    // Once at the start, once when the states came back.
+    assert_eq!(run.operator.reindexes, 2);
     let s = run.finish();
     println!("held from {lost_from:?}; largest tool step per tick {worst_step} m");
     assert!(lost_from.is_some_and(|t| t < 2.1), "the slave held");
