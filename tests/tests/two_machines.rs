@@ -599,3 +599,44 @@ fn a_prefix_with_wildcards_and_a_duration_that_is_not_a_number_are_refused() {
         assert!(!status.success() && err.contains(want), "{extra:?}: {err}");
     }
 }
+
+#[test]
+fn oversized_payloads_are_dropped_before_they_are_copied() {
+    use zenoh::Wait;
+    let _s = serial();
+    let (_, e, p) = link("oversize");
+    let r = remote(&e, &p, 8.0, &[], "oversize");
+    let o = operator(&e, &p, "config/scenarios/circle.toml", 7.0, &[], "oversize");
+    std::thread::sleep(Duration::from_millis(1500));
+    let session = teleop_common::transport::open(&teleop_common::transport::SessionSettings {
+        connect: vec![e.clone()],
+        ..Default::default()
+    })
+    .unwrap();
+    let tx = session
+        .declare_publisher(format!("{p}/master"))
+        .congestion_control(zenoh::qos::CongestionControl::Block)
+        .wait()
+        .unwrap();
+    // Over our 1 KiB limit, under Zenoh's 64 KiB: refused by the callback
+    // before it is copied, counted as malformed.
+    for _ in 0..100 {
+        tx.put(vec![0x54u8; 2048]).wait().unwrap();
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    // Over Zenoh's 64 KiB: they never reach the site's code (not counted),
+    // and the operator's link goes on. (They did not arrive either with the
+    // limit removed from both sessions: what drops them in Zenoh was not
+    // isolated, so this checks the outcome, not the setting.)
+    for size in [200 << 10, 10 << 20] {
+        let sent = tx.put(vec![0u8; size]).wait();
+        println!("put {size} bytes: {sent:?}");
+        std::thread::sleep(Duration::from_millis(300));
+    }
+    let (o, r) = (o.finish(), r.finish());
+    let c = &r["link"]["counts"];
+    println!("remote {c}");
+    assert_eq!(u(&c["malformed"]), 100, "{c}");
+    assert!(u(&c["accepted"]) > 5000, "the operator's link went on: {c}");
+    assert!(f(&o["tracking_rms_m"]) < 5e-3);
+}
