@@ -385,6 +385,30 @@ impl SecuritySettings {
     }
 }
 
+/// Checks a cell's key prefix: non-empty key chunks without Zenoh's
+/// wildcard or reserved characters (a wildcard would widen the access-control
+/// policy to other cells).
+pub fn validate_prefix(prefix: &str) -> Result<(), String> {
+    let bad = |why: &str| {
+        Err(format!(
+            "--prefix {prefix:?}: {why} (e.g. teleop/cell1: words joined by /)"
+        ))
+    };
+    if prefix.is_empty() {
+        return bad("must not be empty");
+    }
+    if prefix.split('/').any(str::is_empty) {
+        return bad("has an empty part (a leading, trailing or double /)");
+    }
+    if let Some(c) = prefix
+        .chars()
+        .find(|c| matches!(c, '*' | '$' | '?' | '#' | ' '))
+    {
+        return bad(&format!("must not contain {c:?}"));
+    }
+    Ok(())
+}
+
 /// Whether only this machine can reach `endpoint`: loopback addresses,
 /// `localhost` and Unix sockets.
 pub fn is_local_endpoint(endpoint: &str) -> bool {

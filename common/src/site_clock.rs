@@ -146,30 +146,6 @@ impl CutReport {
     }
 }
 
-/// Checks a cell's key prefix: non-empty key chunks without Zenoh's
-/// wildcard or reserved characters (a wildcard would widen the access-control
-/// policy to other cells).
-pub fn validate_prefix(prefix: &str) -> Result<(), String> {
-    let bad = |why: &str| {
-        Err(format!(
-            "--prefix {prefix:?}: {why} (e.g. teleop/cell1: words joined by /)"
-        ))
-    };
-    if prefix.is_empty() {
-        return bad("must not be empty");
-    }
-    if prefix.split('/').any(str::is_empty) {
-        return bad("has an empty part (a leading, trailing or double /)");
-    }
-    if let Some(c) = prefix
-        .chars()
-        .find(|c| matches!(c, '*' | '$' | '?' | '#' | ' '))
-    {
-        return bad(&format!("must not contain {c:?}"));
-    }
-    Ok(())
-}
-
 /// Checks a run length (`--duration`): a positive, finite number of seconds.
 pub fn validate_duration(duration: Option<f64>) -> Result<(), String> {
     match duration {
@@ -196,11 +172,13 @@ mod tests {
     }
 
     #[test]
-    fn prefixes_with_wildcards_or_empty_parts_are_refused() {
-        assert!(validate_prefix("teleop/cell1").is_ok());
+    fn prefixes_with_wildcards_and_bad_durations_are_refused() {
         for p in ["", "teleop/**", "a/*/b", "/a", "a/", "a//b", "a$b", "a b"] {
-            assert!(validate_prefix(p).unwrap_err().contains("--prefix"), "{p}");
+            assert!(crate::security::validate_prefix(p)
+                .unwrap_err()
+                .contains("--prefix"));
         }
+        assert!(crate::security::validate_prefix("teleop/cell1").is_ok());
         assert!(validate_duration(Some(f64::NAN)).is_err());
         assert!(validate_duration(Some(-1.0)).is_err());
         assert!(validate_duration(Some(2.0)).is_ok() && validate_duration(None).is_ok());

@@ -75,6 +75,10 @@ pub const SLAVE_LEN: usize = 216;
 pub const INFO_LEN: usize = 232;
 /// Largest gain an info message may carry (N/m, N·s/m, kg and their rotational kin).
 pub const MAX_GAIN: f64 = 1e7;
+/// Slave-state fault code: the slave refuses to leave its hold for a target
+/// this far from its tool; the operator re-indexes on it (the other codes
+/// are in `remote_site::node::fault_code`).
+pub const FAULT_ENGAGE_TOO_FAR: u8 = 10;
 
 /// Plausibility limits: beyond them a finite number is still refused.
 pub const MAX_POSITION: f64 = 100.0; // m

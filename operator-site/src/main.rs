@@ -149,7 +149,7 @@ fn options(a: &RunArgs) -> Result<operator_site::run::RunOptions> {
     };
     delay.validate().map_err(anyhow::Error::msg)?;
     a.faults.validate().map_err(anyhow::Error::msg)?;
-    teleop_common::site_clock::validate_prefix(&a.prefix).map_err(anyhow::Error::msg)?;
+    teleop_common::security::validate_prefix(&a.prefix).map_err(anyhow::Error::msg)?;
     teleop_common::site_clock::validate_duration(a.duration).map_err(anyhow::Error::msg)?;
     let viz = teleop_common::viz::VizSettings {
         sink: a

@@ -53,12 +53,6 @@ use crate::config::{check_coupling, gains_from_alpha, Coupling, OperatorConfig};
 use crate::mapping::TaskMap;
 use crate::master::{MappedSlave, ProbeMaster};
 
-/// The remote's fault codes the operator acts on (the wire's fault byte).
-pub mod remote_site_fault {
-    /// The slave refuses to leave its hold for a target this far from its tool.
-    pub const ENGAGE_TOO_FAR: u8 = 10;
-}
-
 /// Operator inputs besides the arm: clutch and enable switches, the elbow.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct OperatorInput {
@@ -94,7 +88,21 @@ pub struct ClockSync {
     /// Exchanges seen.
     pub exchanges: u64,
     #[serde(skip)]
-    block: (f64, f64, f64, f64, f64, f64),
+    second: SyncSecond,
+}
+
+/// The exchanges of the second under way.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+struct SyncSecond {
+    /// t₄ of its first exchange (s).
+    start: f64,
+    /// The fastest exchange's δ and θ (s).
+    best_delta: f64,
+    best_theta: f64,
+    /// Sums of t₂ − t₁ and t₄ − t₃ (s), and how many.
+    up: f64,
+    down: f64,
+    n: u32,
 }
 
 impl ClockSync {
@@ -102,25 +110,28 @@ impl ClockSync {
         let theta = 0.5 * ((t2 - t1) + (t3 - t4)); // offset θ [RFC 5905 §8]
         let delta = (t4 - t1) - (t3 - t2); // round-trip delay δ [RFC 5905 §8]
         self.exchanges += 1;
-        let (start, best_delta, best_theta, up, down, n) = &mut self.block;
-        if n == &0.0 {
-            *start = t4;
-            *best_delta = f64::INFINITY;
+        let b = &mut self.second;
+        if b.n == 0 {
+            *b = SyncSecond {
+                start: t4,
+                best_delta: f64::INFINITY,
+                ..Default::default()
+            };
         }
-        if delta < *best_delta {
-            *best_delta = delta;
-            *best_theta = theta;
+        if delta < b.best_delta {
+            b.best_delta = delta;
+            b.best_theta = theta;
         }
-        *up += t2 - t1;
-        *down += t4 - t3;
-        *n += 1.0;
-        if t4 - *start >= 1.0 {
-            let th = *best_theta;
+        b.up += t2 - t1;
+        b.down += t4 - t3;
+        b.n += 1;
+        if t4 - b.start >= 1.0 {
+            let (th, n) = (b.best_theta, b.n as f64);
             self.remote_offset_ms = Some(1e3 * th);
-            self.round_trip_min_ms = Some(1e3 * *best_delta);
-            self.up_delay_ms = Some(1e3 * (*up / *n - th));
-            self.down_delay_ms = Some(1e3 * (*down / *n + th));
-            self.block = Default::default();
+            self.round_trip_min_ms = Some(1e3 * b.best_delta);
+            self.up_delay_ms = Some(1e3 * (b.up / n - th));
+            self.down_delay_ms = Some(1e3 * (b.down / n + th));
+            self.second = SyncSecond::default();
         }
     }
 }
@@ -274,7 +285,8 @@ impl OperatorNode {
 
     /// A slave state arrived at `at` (our clock), already checked by the
     /// transport, which puts its send time at `sent_here` on our clock.
-    pub fn receive(&mut self, state: &SlaveState, sent_here: f64, at: f64) {
+    /// Returns the round trip it measured (s), if it echoes a new command.
+    pub fn receive(&mut self, state: &SlaveState, sent_here: f64, at: f64) -> Option<f64> {
         let new_session = self.last_slave.is_some_and(|s| s.session != state.session);
         if new_session || self.last_slave.is_some_and(|s| state.seq < s.seq) {
             // The remote site restarted: its energy books start over, so must ours.
@@ -294,7 +306,7 @@ impl OperatorNode {
             self.pending_session = Some(state.session);
             self.indexed = false;
         }
-        if state.fault == remote_site_fault::ENGAGE_TOO_FAR {
+        if state.fault == teleop_common::wire::FAULT_ENGAGE_TOO_FAR {
             // The slave will not leave its hold for a target this far away: re-index.
             self.indexed = false;
         }
@@ -313,13 +325,14 @@ impl OperatorNode {
             );
         }
         self.master.passivity.receive_other(state.energy_in);
-        if new_echo {
-            let rtt = (at - state.last_master_time).max(0.0);
+        let rtt = new_echo.then(|| (at - state.last_master_time).max(0.0));
+        if let Some(rtt) = rtt {
             let a = (self.config.period.0 / 0.1).min(1.0);
             self.round_trip += a * (rtt - self.round_trip);
         }
         self.last_slave = Some(*state);
         self.last_slave_sent_here = sent_here;
+        rtt
     }
 
     /// The last slave state's send time on this site's clock (s).

@@ -320,12 +320,9 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
         }
         let now = clock.at(t);
         if let Some(a) = rx.take(now) {
-            let new_echo = node
-                .last_slave()
-                .is_none_or(|s| s.last_master_seq != a.msg.last_master_seq);
-            node.receive(&a.msg, a.sent_here(), a.at);
-            if new_echo && a.msg.last_master_seq > 0 && rtt.len() < rtt.capacity() {
-                rtt.push(a.at - a.msg.last_master_time);
+            let sample = node.receive(&a.msg, a.sent_here(), a.at);
+            if let Some(r) = sample.filter(|_| rtt.len() < rtt.capacity()) {
+                rtt.push(r);
             }
             summary.linked_ticks += 1;
         }

@@ -183,7 +183,7 @@ fn main() -> Result<()> {
             };
             delay.validate().map_err(anyhow::Error::msg)?;
             a.faults.validate().map_err(anyhow::Error::msg)?;
-            teleop_common::site_clock::validate_prefix(&a.prefix).map_err(anyhow::Error::msg)?;
+            teleop_common::security::validate_prefix(&a.prefix).map_err(anyhow::Error::msg)?;
             teleop_common::site_clock::validate_duration(a.duration).map_err(anyhow::Error::msg)?;
             let recording_id = a.recording_id.clone().unwrap_or_else(|| a.prefix.clone());
             let options = remote_site::run::RunOptions {

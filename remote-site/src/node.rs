@@ -132,13 +132,10 @@ pub fn fault_code(f: Option<Fault>) -> u8 {
         Some(Fault::NonFiniteTorque) => 7,
         Some(Fault::TargetAngleTooFar) => 8,
         Some(Fault::ReferenceJump) => 9,
-        Some(Fault::EngageTooFar) => 10,
+        Some(Fault::EngageTooFar) => teleop_common::wire::FAULT_ENGAGE_TOO_FAR,
         Some(Fault::JointTooFast) => 11,
     }
 }
-
-/// The wire code of [`Fault::EngageTooFar`]: the operator re-indexes on it.
-pub const FAULT_ENGAGE_TOO_FAR: u8 = 10;
 
 impl RemoteNode {
     pub fn new(model: Arc<Model>, config: RemoteConfig, q0: &DVector<f64>) -> Result<Self, String> {

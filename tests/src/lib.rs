@@ -79,20 +79,30 @@ impl<const N: usize> Link<N> {
         }
     }
 
-    /// The messages due at harness time `t`, each with its age as the
-    /// receiver's filter sees it at receiver time `now` (None: refused).
-    fn deliver(
+    /// The messages due at harness time `t`, decoded with `decode` (which
+    /// also gives the sender session, sequence number and send time) and
+    /// checked by the filter at the receiver's time `now`; each accepted one
+    /// goes to `accept` with its send time on the receiver's clock.
+    fn deliver<T>(
         &mut self,
         t: f64,
         now: f64,
-        mut each: impl FnMut(&[u8; N], &mut StreamFilter, f64),
+        decode: impl Fn(&[u8]) -> Result<(T, u32, u64, f64), teleop_common::wire::Reject>,
+        mut accept: impl FnMut(&T, f64),
     ) {
         let (filter, cut, cut_after) = (&mut self.filter, &mut self.cut, self.cut_after);
         self.line.drain_due(t, |bytes| {
             if cut_after.is_some_and(|c| t >= c) {
                 *cut += 1;
-            } else {
-                each(&bytes, filter, now);
+                return;
+            }
+            match decode(&bytes) {
+                Ok((msg, session, seq, sent)) => {
+                    if let Ok(age) = filter.check(session, seq, sent, now) {
+                        accept(&msg, now - age);
+                    }
+                }
+                Err(_) => filter.counts.malformed += 1,
             }
         });
     }
@@ -375,15 +385,14 @@ impl CoupledRun {
         // Operator site, on its own clock.
         let t_o = self.operator_clock.at(t);
         let op = &mut self.operator;
-        self.to_operator
-            .deliver(t, t_o, |bytes, filter, now| match decode_slave(bytes) {
-                Ok(s) => {
-                    if let Ok(age) = filter.check(s.session, s.seq, s.time, now) {
-                        op.receive(&s, now - age, now);
-                    }
-                }
-                Err(_) => filter.counts.malformed += 1,
-            });
+        self.to_operator.deliver(
+            t,
+            t_o,
+            |b| decode_slave(b).map(|s| (s, s.session, s.seq, s.time)),
+            |s, sent_here| {
+                op.receive(s, sent_here, t_o);
+            },
+        );
         if let Some(want) = self.operator.needs_info() {
             // The session-start answer, from the remote now running.
             if want == self.remote.session {
@@ -410,15 +419,12 @@ impl CoupledRun {
         let t_r = self.remote_clock.at(t);
         let state = if self.remote_running {
             let remote = &mut self.remote;
-            self.to_remote
-                .deliver(t, t_r, |bytes, filter, now| match decode_master(bytes) {
-                    Ok(c) => {
-                        if let Ok(age) = filter.check(c.session, c.seq, c.time, now) {
-                            remote.receive(&c, now - age, now);
-                        }
-                    }
-                    Err(_) => filter.counts.malformed += 1,
-                });
+            self.to_remote.deliver(
+                t,
+                t_r,
+                |b| decode_master(b).map(|c| (c, c.session, c.seq, c.time)),
+                |c, sent_here| remote.receive(c, sent_here, t_r),
+            );
             let state = self
                 .remote
                 .tick(t_r, &mut self.slave_arm, &mut self.slave_state);
