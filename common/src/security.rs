@@ -266,7 +266,7 @@ impl SecuritySettings {
                     allowed: "another machine can reach it, so mutual TLS and a peer identity \
                         are required: `remote-site certs --out certs --host THIS_HOST` makes \
                         the files and prints both sites' options (--tls-ca/--tls-cert/--tls-key, \
-                        tls/ endpoints, --peer-identity; README \"Two machines\"). \
+                        tls/ endpoints, --peer-identity; docs/TWO_MACHINES.md). \
                         Or pass --insecure to run without them on a network you trust"
                         .into(),
                 });
