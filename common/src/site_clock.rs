@@ -84,30 +84,6 @@ impl LinkFaults {
         }
         Ok(())
     }
-
-    /// Whether anything is injected.
-    pub fn any(&self) -> bool {
-        *self != Self::default()
-    }
-
-    /// Whether the receive path is cut at run time `t`.
-    pub fn cut_at(&self, t: f64) -> bool {
-        self.cut_after.is_some_and(|c| t >= c)
-    }
-
-    /// The same options as command-line arguments (the demo passes them on).
-    pub fn to_args(&self) -> Vec<String> {
-        let mut v = vec![
-            "--clock-offset-ms".into(),
-            self.clock_offset_ms.to_string(),
-            "--clock-drift-ppm".into(),
-            self.clock_drift_ppm.to_string(),
-        ];
-        if let Some(c) = self.cut_after {
-            v.extend(["--cut-after".into(), c.to_string()]);
-        }
-        v
-    }
 }
 
 /// What a site did after `--cut-after` (run times, s; forces, N): at the

@@ -58,23 +58,6 @@ fn five_thousand_ppm_either_way_for_thirty_seconds_loses_nothing() {
     }
 }
 
-#[test]
-fn the_only_falling_estimate_would_have_failed_the_drift_test() {
-    // The same stream judged against the smallest lag ever seen (the old
-    // filter's rule): most of the last minutes would be stale. This is what
-    // the windowed minimum fixes, shown on the same numbers.
-    let (mut min_lag, mut stale_late) = (f64::INFINITY, 0);
-    for k in 1..=30_000u64 {
-        let t = k as f64 * 1e-3;
-        let lag = t + 0.001 - t * (1.0 - 5000e-6);
-        min_lag = f64::min(min_lag, lag);
-        if k > 29_000 && lag - min_lag > 0.05 {
-            stale_late += 1;
-        }
-    }
-    assert_eq!(stale_late, 1000);
-}
-
 /// 20 s at 1 kHz whose latency steps from `before` to `after` (s) at 10 s;
 /// returns the filter and how many of the last 1 000 messages it accepted.
 fn latency_step(before: f64, after: f64) -> (StreamFilter, usize) {
