@@ -6,8 +6,8 @@ use std::sync::Arc;
 use criterion::{criterion_group, criterion_main, Criterion};
 use nalgebra::{DVector, IsometryMatrix3, Vector3};
 use operator_site::{OperatorConfig, OperatorInput, OperatorNode};
-use teleop_common::messages::SlaveState;
-use teleop_common::{ChainSpec, Model, Twist, Wrench};
+use teleop_core::{ChainSpec, Model, Twist, Wrench};
+use teleop_link::messages::SlaveState;
 
 fn bench(c: &mut Criterion) {
     let model = Arc::new(
@@ -45,8 +45,8 @@ fn bench(c: &mut Criterion) {
     // The passivity layer off, then on with no credit from the slave (its
     // controller acts on every tick that hands the operator energy).
     for mode in [
-        teleop_common::passivity::PassivityMode::Off,
-        teleop_common::passivity::PassivityMode::On,
+        teleop_link::passivity::PassivityMode::Off,
+        teleop_link::passivity::PassivityMode::On,
     ] {
         n.config.passivity.mode = mode;
         c.bench_function(

@@ -4,7 +4,7 @@
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
-pub use teleop_common::passivity::PassivitySettings;
+pub use teleop_link::passivity::PassivitySettings;
 
 /// `[master]`: the probe-method master controller (report §3.2).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -108,10 +108,10 @@ pub struct OperatorConfig {
     pub period: Period,
     /// Scenario the simulated operator runs (a file under config/scenarios/) [none: a hand at rest].
     pub scenario: Option<String>,
-    /// The master port of the passivity layer (see teleop_common::passivity).
+    /// The master port of the passivity layer (see teleop_link::passivity).
     pub passivity: PassivitySettings,
-    /// TLS, login and access control of the link (see teleop_common::security).
-    pub security: teleop_common::security::SecuritySettings,
+    /// TLS, login and access control of the link (see teleop_link::security).
+    pub security: teleop_link::security::SecuritySettings,
 }
 
 /// A control period in seconds (newtype for the default).
@@ -125,23 +125,23 @@ impl Default for Period {
     }
 }
 
-pub use teleop_common::config_file::ConfigError;
+pub use teleop_site::config_file::ConfigError;
 
 impl OperatorConfig {
     /// Reads, parses and validates a file; relative paths in `[security]` are
     /// taken from the file's folder.
     pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
-        let text = teleop_common::config_file::read(path)?;
+        let text = teleop_site::config_file::read(path)?;
         let origin = path.display().to_string();
-        let mut cfg: OperatorConfig = teleop_common::config_file::parse_toml(&text, &origin)?;
+        let mut cfg: OperatorConfig = teleop_site::config_file::parse_toml(&text, &origin)?;
         let dir = path.parent().unwrap_or(Path::new("."));
-        teleop_common::security::resolve_paths(&mut cfg.security, dir);
+        teleop_link::security::resolve_paths(&mut cfg.security, dir);
         cfg.validate(&origin)?;
         Ok(cfg)
     }
 
     pub fn from_toml(text: &str, origin: &str) -> Result<Self, ConfigError> {
-        let cfg: OperatorConfig = teleop_common::config_file::parse_toml(text, origin)?;
+        let cfg: OperatorConfig = teleop_site::config_file::parse_toml(text, origin)?;
         cfg.validate(origin)?;
         Ok(cfg)
     }

@@ -11,8 +11,8 @@ use std::process::{Command as Process, Stdio};
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};
 use operator_site::OperatorConfig;
-use teleop_common::delay::DelaySettings;
-use teleop_common::transport::SessionSettings;
+use teleop_link::delay::DelaySettings;
+use teleop_link::transport::SessionSettings;
 
 #[derive(Parser, Debug)]
 #[command(
@@ -96,13 +96,13 @@ struct RunArgs {
     #[arg(long)]
     recording_id: Option<String>,
     #[command(flatten)]
-    stats: teleop_common::interval_stats::StatsArgs,
+    stats: teleop_site::interval_stats::StatsArgs,
     #[command(flatten)]
-    security: teleop_common::security::SecurityArgs,
+    security: teleop_site::cli::SecurityArgs,
     #[command(flatten)]
-    realtime: teleop_common::realtime::RealtimeArgs,
+    realtime: teleop_site::realtime::RealtimeArgs,
     #[command(flatten)]
-    faults: teleop_common::site_clock::LinkFaults,
+    faults: teleop_link::site_clock::LinkFaults,
 }
 
 #[derive(Subcommand, Debug)]
@@ -123,7 +123,7 @@ enum Command {
 fn options(a: &RunArgs) -> Result<operator_site::run::RunOptions> {
     let mut config = OperatorConfig::from_file(&a.config)?;
     if let Some(m) = &a.passivity {
-        config.passivity.mode = teleop_common::passivity::PassivityMode::parse(m)
+        config.passivity.mode = teleop_link::passivity::PassivityMode::parse(m)
             .map_err(|e| anyhow::anyhow!("--passivity: {e}"))?;
     }
     let security = a.security.over_file(&config.security, &a.config)?;
@@ -149,9 +149,9 @@ fn options(a: &RunArgs) -> Result<operator_site::run::RunOptions> {
     };
     delay.validate().map_err(anyhow::Error::msg)?;
     a.faults.validate().map_err(anyhow::Error::msg)?;
-    teleop_common::security::validate_prefix(&a.prefix).map_err(anyhow::Error::msg)?;
-    teleop_common::site_clock::validate_duration(a.duration).map_err(anyhow::Error::msg)?;
-    let viz = teleop_common::viz::VizSettings {
+    teleop_link::security::validate_prefix(&a.prefix).map_err(anyhow::Error::msg)?;
+    teleop_link::site_clock::validate_duration(a.duration).map_err(anyhow::Error::msg)?;
+    let viz = teleop_site::viz::VizSettings {
         sink: a
             .rerun
             .as_deref()
@@ -231,20 +231,20 @@ fn main() -> Result<()> {
             }
         }
         Command::Demo(mut a) => {
-            let port = teleop_common::transport::free_port()?;
+            let port = teleop_link::transport::free_port()?;
             let endpoint = format!("tcp/127.0.0.1:{port}");
             a.connect = vec![endpoint.clone()];
             a.prefix = format!("teleop/demo-{}", std::process::id());
             // Rerun: each site writes its own file (one recording id: the
             // viewer opening both shows one scene), or both talk to one viewer.
-            let requested: teleop_common::viz::Sink = a
+            let requested: teleop_site::viz::Sink = a
                 .rerun
                 .as_deref()
                 .unwrap_or("save=demo.rrd")
                 .parse()
                 .map_err(anyhow::Error::msg)?;
             let (operator_sink, remote_sink, files) = match &requested {
-                teleop_common::viz::Sink::Save(p) => {
+                teleop_site::viz::Sink::Save(p) => {
                     let stem = p.with_extension("");
                     let f = |site: &str| format!("{}-{site}.rrd", stem.display());
                     (
@@ -253,14 +253,12 @@ fn main() -> Result<()> {
                         Some((f("operator"), f("remote"))),
                     )
                 }
-                teleop_common::viz::Sink::Spawn => ("spawn".into(), "connect".into(), None),
-                teleop_common::viz::Sink::Connect(None) => {
-                    ("connect".into(), "connect".into(), None)
-                }
-                teleop_common::viz::Sink::Connect(Some(u)) => {
+                teleop_site::viz::Sink::Spawn => ("spawn".into(), "connect".into(), None),
+                teleop_site::viz::Sink::Connect(None) => ("connect".into(), "connect".into(), None),
+                teleop_site::viz::Sink::Connect(Some(u)) => {
                     (format!("connect={u}"), format!("connect={u}"), None)
                 }
-                teleop_common::viz::Sink::Off => ("off".into(), "off".into(), None),
+                teleop_site::viz::Sink::Off => ("off".into(), "off".into(), None),
             };
             a.rerun = Some(operator_sink);
             let recording_id = a

@@ -10,7 +10,7 @@
 //! master pose equals the slave's current pose: nothing jumps.
 
 use nalgebra::{IsometryMatrix3, Rotation3, Translation3, Vector3};
-use teleop_common::{Twist, Wrench};
+use teleop_core::{Twist, Wrench};
 
 use crate::config::MappingConfig;
 
@@ -112,8 +112,8 @@ mod tests {
         );
         map.engage(&master, &slave);
         let t = map.pose_to_task(&master);
-        assert!(teleop_common::pose_error(&slave, &t).norm() < 1e-12);
-        assert!(teleop_common::pose_error(&master, &map.pose_to_master(&t)).norm() < 1e-12);
+        assert!(teleop_core::pose_error(&slave, &t).norm() < 1e-12);
+        assert!(teleop_core::pose_error(&master, &map.pose_to_master(&t)).norm() < 1e-12);
         // A master displacement maps scaled and rotated.
         let moved = IsometryMatrix3::from_parts(
             Translation3::from(master.translation.vector + Vector3::new(0.01, 0.0, 0.0)),

@@ -13,7 +13,7 @@
 //! norm and per axis before it reaches the joints, whatever the slave reports.
 //! The pose error x_s − x_m is taken on SE(3) (position difference, SO(3) log).
 //!
-//! Passivity (master port of [`teleop_common::passivity`]): F_r + K_pm e +
+//! Passivity (master port of [`teleop_link::passivity`]): F_r + K_pm e +
 //! K_vm ė is what the channel puts on the handle; when the controller is
 //! on and the port would hand the operator energy the slave has not put in,
 //! that force is damped along ẋ_m before the limits (the handle's own
@@ -22,11 +22,11 @@
 use std::sync::Arc;
 
 use nalgebra::{DVector, IsometryMatrix3, Vector6};
-use teleop_common::jacobian::compute_tip_jacobian;
-use teleop_common::kinematics::{forward_kinematics, update_body_inertias};
-use teleop_common::passivity::{PassivitySettings, PortEnergy};
-use teleop_common::rnea::rnea_pass;
-use teleop_common::{pose_error, Data, Model, Twist, Wrench};
+use teleop_core::jacobian::compute_tip_jacobian;
+use teleop_core::kinematics::{forward_kinematics, update_body_inertias};
+use teleop_core::rnea::rnea_pass;
+use teleop_core::{pose_error, Data, Model, Twist, Wrench};
+use teleop_link::passivity::{PassivitySettings, PortEnergy};
 
 use crate::config::MasterGains;
 

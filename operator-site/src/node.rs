@@ -32,7 +32,7 @@
 //! ```
 //! taken at the smallest δ of each second ([`ClockSync`]).
 //!
-//! Passivity: the master port of [`teleop_common::passivity`] (in
+//! Passivity: the master port of [`teleop_link::passivity`] (in
 //! [`ProbeMaster`]). Auto mode turns its controller (and, through the
 //! command's flag, the slave's) on when the measured round trip, or the
 //! delay this site was told to expect, exceeds the threshold.
@@ -45,9 +45,9 @@
 use std::sync::Arc;
 
 use nalgebra::{DVector, Vector3, Vector6};
-use teleop_common::messages::{MasterCommand, SlaveState};
-use teleop_common::passivity::{PassivityMode, PortEnergy};
-use teleop_common::{Model, Twist};
+use teleop_core::{Model, Twist};
+use teleop_link::messages::{MasterCommand, SlaveState};
+use teleop_link::passivity::{PassivityMode, PortEnergy};
 
 use crate::config::{check_coupling, gains_from_alpha, Coupling, OperatorConfig};
 use crate::mapping::TaskMap;
@@ -227,7 +227,7 @@ impl OperatorNode {
             clock: ClockSync::default(),
             reindexes: 0,
             at_boundary: false,
-            session: teleop_common::messages::session_id(),
+            session: teleop_link::messages::session_id(),
             round_trip: 0.0,
             expected_round_trip: 0.0,
             config,
@@ -306,7 +306,7 @@ impl OperatorNode {
             self.pending_session = Some(state.session);
             self.indexed = false;
         }
-        if state.fault == teleop_common::wire::FAULT_ENGAGE_TOO_FAR {
+        if state.fault == teleop_link::wire::FAULT_ENGAGE_TOO_FAR {
             // The slave will not leave its hold for a target this far away: re-index.
             self.indexed = false;
         }

@@ -11,12 +11,12 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use nalgebra::DVector;
 use serde::Serialize;
-use teleop_common::arm_io::{ArmIo, JointState};
-use teleop_common::delay::DelaySettings;
-use teleop_common::site_clock::SiteClock;
-use teleop_common::transport::{self, ReceivePath, Receiver, Sender, SessionSettings};
-use teleop_common::wire::{decode_info, decode_slave, encode_master, RejectCounts, MASTER_LEN};
-use teleop_common::{ChainSpec, Model};
+use teleop_core::arm_io::{ArmIo, JointState};
+use teleop_core::{ChainSpec, Model};
+use teleop_link::delay::DelaySettings;
+use teleop_link::site_clock::SiteClock;
+use teleop_link::transport::{self, ReceivePath, Receiver, Sender, SessionSettings};
+use teleop_link::wire::{decode_info, decode_slave, encode_master, RejectCounts, MASTER_LEN};
 use teleop_sim::{Environment, Hand, Scenario, SimArm, SimArmSettings};
 
 use crate::config::OperatorConfig;
@@ -40,16 +40,16 @@ pub struct RunOptions {
     pub duration: Option<f64>,
     pub delay: DelaySettings,
     /// Rerun logging (off by default).
-    pub viz: teleop_common::viz::VizSettings,
+    pub viz: teleop_site::viz::VizSettings,
     /// Per-interval statistics (soak runs): `--stats FILE --stats-every S`.
-    pub stats: teleop_common::interval_stats::StatsArgs,
+    pub stats: teleop_site::interval_stats::StatsArgs,
     /// Scheduling of the control thread (`--realtime`, default: SCHED_FIFO when allowed).
-    pub realtime: teleop_common::realtime::RealtimeArgs,
+    pub realtime: teleop_site::realtime::RealtimeArgs,
     /// Injected clock offset and drift, and a one-way cut of what this site receives.
-    pub faults: teleop_common::site_clock::LinkFaults,
+    pub faults: teleop_link::site_clock::LinkFaults,
 }
 
-/// Names of the operator site's plots, in [`teleop_common::viz::Sample::scalars`] order.
+/// Names of the operator site's plots, in [`teleop_site::viz::Sample::scalars`] order.
 const PLOTS: [&str; 17] = [
     "forces/felt_force_n",
     "forces/reflected_force_n",
@@ -108,7 +108,7 @@ pub struct RunSummary {
     pub slave_damping: [f64; 6],
     pub slave_gains_from: String,
     /// The master port's passivity books (task joules) and the mode it ran in.
-    pub passivity: teleop_common::passivity::PortEnergy,
+    pub passivity: teleop_link::passivity::PortEnergy,
     pub passivity_mode: &'static str,
     /// Ticks on which the passivity controllers were requested.
     pub passivity_active_ticks: u64,
@@ -124,14 +124,14 @@ pub struct RunSummary {
     pub engaged_state_age_max_s: f64,
     /// What the slave-state stream saw: counts, the remote clock's offset and
     /// drift as estimated here, restarts, messages cut.
-    pub link: teleop_common::transport::StreamReport,
+    pub link: teleop_link::transport::StreamReport,
     /// The four-timestamp estimate of the remote's clock offset and both one-way delays.
     pub clock_sync: crate::node::ClockSync,
     /// Times the map was indexed on the slave's pose: each after a silence
     /// keeps whatever tracking error the slave had then as an offset.
     pub reindexes: u64,
     /// With `--cut-after`: when commands stopped engaging the slave.
-    pub cut: Option<teleop_common::site_clock::CutReport>,
+    pub cut: Option<teleop_link::site_clock::CutReport>,
     /// Arm reads and writes that failed (a tick without a state sends no command).
     pub arm_read_failures: u64,
     pub arm_write_failures: u64,
@@ -148,7 +148,7 @@ fn info_worker(
     timeout: std::time::Duration,
 ) -> (
     std::sync::mpsc::Sender<u32>,
-    std::sync::mpsc::Receiver<Result<teleop_common::messages::SlaveInfo>>,
+    std::sync::mpsc::Receiver<Result<teleop_link::messages::SlaveInfo>>,
 ) {
     let (ask, asked) = std::sync::mpsc::channel::<u32>();
     let (reply, replies) = std::sync::mpsc::channel();
@@ -251,9 +251,9 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
             .unwrap_or_default(),
         &handle0,
     );
-    let viz = teleop_common::viz::Viz::start(
+    let viz = teleop_site::viz::Viz::start(
         &o.viz,
-        teleop_common::viz::SiteScene {
+        teleop_site::viz::SiteScene {
             site: "operator".into(),
             arm: "master".into(),
             model: model.clone(),
@@ -263,13 +263,13 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
             arrow_names: vec!["reflected_force", "felt_force"],
             boxes: Vec::new(),
             elbow_frame: None,
-            kinetic_energy: Some(teleop_common::viz::KineticEnergyPlot {
+            kinetic_energy: Some(teleop_site::viz::KineticEnergyPlot {
                 index: MASTER_KINETIC,
                 add_to: Some(LIAPUNOV_TOTAL),
             }),
         },
     )?;
-    let mut sample = teleop_common::viz::Sample::default();
+    let mut sample = teleop_site::viz::Sample::default();
     let mut rejected_seen = 0u64;
     let _presence =
         transport::declare_presence(&session, &format!("{}/presence/operator", o.prefix))?;
@@ -298,7 +298,7 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
         .into(),
         security: o.session.security.describe(),
         insecure: o.session.security.insecure,
-        cut: teleop_common::site_clock::CutReport::for_faults(&o.faults),
+        cut: teleop_link::site_clock::CutReport::for_faults(&o.faults),
         ..Default::default()
     };
     let (mut sq, mut n) = (0.0, 0.0);
@@ -306,12 +306,12 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
     let mut bytes = [0u8; MASTER_LEN];
     let duration = o.duration.or(scenario.as_ref().map(|s| s.duration));
     // Last, so that every thread made above stays time-shared (threads
-    // inherit their creator's policy; see teleop_common::realtime).
-    summary.scheduling = teleop_common::realtime::enter(&o.realtime)?.label();
+    // inherit their creator's policy; see teleop_site::realtime).
+    summary.scheduling = teleop_site::realtime::enter(&o.realtime)?.label();
     eprintln!("operator site: control thread {}", summary.scheduling);
-    let mut rate = transport::RateLoop::new(epoch, period);
+    let mut rate = teleop_site::rate_loop::RateLoop::new(epoch, period);
     let mut viz_samples = 0u64;
-    let mut stats = teleop_common::interval_stats::IntervalStats::open("operator", &o.stats)?;
+    let mut stats = teleop_site::interval_stats::IntervalStats::open("operator", &o.stats)?;
     let mut holding_ticks = 0u64;
     loop {
         let t = rate.wait_next();
@@ -416,17 +416,17 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
                 sample.q[i] = state.q[i];
                 sample.qd[i] = state.qd[i];
             }
-            sample.target = Some(teleop_common::viz::pose7(&cmd.pose));
+            sample.target = Some(teleop_site::viz::pose7(&cmd.pose));
             let st = &node.master.status;
             let at: [f64; 3] = cmd.pose.translation.vector.into();
             let to_task =
                 |f: &nalgebra::Vector3<f64>| -> [f64; 3] { (map.rotation * f * 0.02).into() };
-            sample.arrows[0] = teleop_common::viz::Arrow {
+            sample.arrows[0] = teleop_site::viz::Arrow {
                 origin: at,
                 vector: to_task(&st.reflected.force),
                 shown: st.reflected.force.norm() > 0.05,
             };
-            sample.arrows[1] = teleop_common::viz::Arrow {
+            sample.arrows[1] = teleop_site::viz::Arrow {
                 origin: at,
                 vector: to_task(&st.felt.force),
                 shown: st.felt.force.norm() > 0.05,

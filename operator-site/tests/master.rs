@@ -5,8 +5,8 @@ use std::sync::Arc;
 
 use nalgebra::{DVector, IsometryMatrix3, Vector3};
 use operator_site::{OperatorConfig, OperatorInput, OperatorNode};
-use teleop_common::messages::SlaveState;
-use teleop_common::{ChainSpec, Model, Twist, Wrench};
+use teleop_core::{ChainSpec, Model, Twist, Wrench};
+use teleop_link::messages::SlaveState;
 
 fn master() -> Arc<Model> {
     Arc::new(
@@ -122,7 +122,7 @@ fn reflected_force_ramps_to_zero_when_the_slave_falls_silent() {
 fn master_tick_does_not_allocate() {
     let mut n = node();
     // The passivity controller on, so its path is counted too.
-    n.config.passivity.mode = teleop_common::passivity::PassivityMode::On;
+    n.config.passivity.mode = teleop_link::passivity::PassivityMode::On;
     let q = DVector::from_element(6, 0.1);
     let qd = DVector::from_element(6, 0.05);
     let s = slave_state(

@@ -6,8 +6,8 @@ use nalgebra::{DVector, Vector3};
 use remote_site::lockstep::{default_slave, slave_home};
 use remote_site::{ControllerKind, RemoteConfig, SlaveController, SlaveReference};
 use std::hint::black_box;
-use teleop_common::arm_io::WristWrench;
-use teleop_common::{Twist, Wrench};
+use teleop_core::arm_io::WristWrench;
+use teleop_core::{Twist, Wrench};
 
 fn bench(c: &mut Criterion) {
     let model = default_slave();
@@ -21,8 +21,8 @@ fn bench(c: &mut Criterion) {
         cfg.controller.kind = kind;
         let mut ctl = SlaveController::new(model.clone(), cfg, &q0).unwrap();
         let qd = DVector::from_element(7, 0.05);
-        let mut data = teleop_common::Data::new(&model);
-        teleop_common::kinematics::forward_kinematics(&model, &mut data, &q0);
+        let mut data = teleop_core::Data::new(&model);
+        teleop_core::kinematics::forward_kinematics(&model, &mut data, &q0);
         let reference = SlaveReference {
             pose: data.base_from_tip,
             twist: Twist::new(Vector3::new(0.01, 0.0, 0.0), Vector3::zeros()),
@@ -48,8 +48,8 @@ fn bench(c: &mut Criterion) {
     // passivity layer off and on (no credit from the operator: it acts).
     let mut g = c.benchmark_group("slave7_node");
     for mode in [
-        teleop_common::passivity::PassivityMode::Off,
-        teleop_common::passivity::PassivityMode::On,
+        teleop_link::passivity::PassivityMode::Off,
+        teleop_link::passivity::PassivityMode::On,
     ] {
         let mut cfg = RemoteConfig {
             redundancy: remote_site::lockstep::every_objective(),
@@ -62,7 +62,7 @@ fn bench(c: &mut Criterion) {
             wrench_in_sensor: Wrench::new(Vector3::new(f, f, f), Vector3::zeros()),
         });
         let qd = DVector::from_element(7, 0.02);
-        let mut cmd = teleop_common::messages::MasterCommand {
+        let mut cmd = teleop_link::messages::MasterCommand {
             seq: 0,
             time: 0.0,
             pose: s0.pose,

@@ -5,7 +5,7 @@
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
-pub use teleop_common::passivity::PassivitySettings;
+pub use teleop_link::passivity::PassivitySettings;
 
 /// Which slave controller runs (report §4).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -267,10 +267,10 @@ pub struct RemoteConfig {
     pub joint: JointGains,
     pub redundancy: RedundancyConfig,
     pub safety: SafetyConfig,
-    /// The slave port of the passivity layer (see teleop_common::passivity).
+    /// The slave port of the passivity layer (see teleop_link::passivity).
     pub passivity: PassivitySettings,
-    /// TLS, login and access control of the link (see teleop_common::security).
-    pub security: teleop_common::security::SecuritySettings,
+    /// TLS, login and access control of the link (see teleop_link::security).
+    pub security: teleop_link::security::SecuritySettings,
 }
 
 impl Default for RemoteConfig {
@@ -296,7 +296,7 @@ pub struct ControllerSection {
     pub kind: ControllerKind,
     /// Control period (s) [0.001].
     pub period: f64,
-    /// Regularisation threshold of Λ (see teleop_common::opspace) [1e-4].
+    /// Regularisation threshold of Λ (see teleop_core::opspace) [1e-4].
     pub lambda_threshold: f64,
     /// Damping of the least-squares pseudo-inverse J⁺ (m) [0.01].
     pub pinv_damping: f64,
@@ -313,25 +313,25 @@ impl Default for ControllerSection {
     }
 }
 
-pub use teleop_common::config_file::ConfigError;
+pub use teleop_site::config_file::ConfigError;
 
 impl RemoteConfig {
     /// Reads and validates a TOML file.
     /// Reads, parses and validates a file; relative paths in `[security]` are
     /// taken from the file's folder.
     pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
-        let text = teleop_common::config_file::read(path)?;
+        let text = teleop_site::config_file::read(path)?;
         let origin = path.display().to_string();
-        let mut cfg: RemoteConfig = teleop_common::config_file::parse_toml(&text, &origin)?;
+        let mut cfg: RemoteConfig = teleop_site::config_file::parse_toml(&text, &origin)?;
         let dir = path.parent().unwrap_or(Path::new("."));
-        teleop_common::security::resolve_paths(&mut cfg.security, dir);
+        teleop_link::security::resolve_paths(&mut cfg.security, dir);
         cfg.validate(&origin)?;
         Ok(cfg)
     }
 
     /// Parses and validates TOML text; `origin` names it in errors.
     pub fn from_toml(text: &str, origin: &str) -> Result<Self, ConfigError> {
-        let cfg: RemoteConfig = teleop_common::config_file::parse_toml(text, origin)?;
+        let cfg: RemoteConfig = teleop_site::config_file::parse_toml(text, origin)?;
         cfg.validate(origin)?;
         Ok(cfg)
     }

@@ -4,8 +4,8 @@
 use std::sync::Arc;
 
 use nalgebra::{DVector, IsometryMatrix3};
-use teleop_common::arm_io::{ArmIo, JointState};
-use teleop_common::{ChainSpec, Model, Twist, Wrench};
+use teleop_core::arm_io::{ArmIo, JointState};
+use teleop_core::{ChainSpec, Model, Twist, Wrench};
 use teleop_sim::{Environment, FtSensorSettings, SimArm, SimArmSettings};
 
 use crate::config::{ControllerKind, RemoteConfig};

@@ -11,7 +11,7 @@ use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 use remote_site::table2::{self, report_row, Options};
 use remote_site::RemoteConfig;
-use teleop_common::{ChainSpec, Model};
+use teleop_core::{ChainSpec, Model};
 
 #[derive(Parser, Debug)]
 #[command(
@@ -148,13 +148,13 @@ struct RunArgs {
     #[arg(long)]
     recording_id: Option<String>,
     #[command(flatten)]
-    stats: teleop_common::interval_stats::StatsArgs,
+    stats: teleop_site::interval_stats::StatsArgs,
     #[command(flatten)]
-    security: teleop_common::security::SecurityArgs,
+    security: teleop_site::cli::SecurityArgs,
     #[command(flatten)]
-    realtime: teleop_common::realtime::RealtimeArgs,
+    realtime: teleop_site::realtime::RealtimeArgs,
     #[command(flatten)]
-    faults: teleop_common::site_clock::LinkFaults,
+    faults: teleop_link::site_clock::LinkFaults,
 }
 
 fn main() -> Result<()> {
@@ -165,7 +165,7 @@ fn main() -> Result<()> {
                 config.redundancy.elbow_frame = e;
             }
             if let Some(m) = &a.passivity {
-                config.passivity.mode = teleop_common::passivity::PassivityMode::parse(m)
+                config.passivity.mode = teleop_link::passivity::PassivityMode::parse(m)
                     .map_err(|e| anyhow::anyhow!("--passivity: {e}"))?;
             }
             let security = a.security.over_file(&config.security, &a.config)?;
@@ -175,7 +175,7 @@ fn main() -> Result<()> {
                 })?),
                 None => None,
             };
-            let delay = teleop_common::delay::DelaySettings {
+            let delay = teleop_link::delay::DelaySettings {
                 delay_ms: a.delay_ms,
                 jitter_ms: a.jitter_ms,
                 loss: a.loss,
@@ -183,8 +183,8 @@ fn main() -> Result<()> {
             };
             delay.validate().map_err(anyhow::Error::msg)?;
             a.faults.validate().map_err(anyhow::Error::msg)?;
-            teleop_common::security::validate_prefix(&a.prefix).map_err(anyhow::Error::msg)?;
-            teleop_common::site_clock::validate_duration(a.duration).map_err(anyhow::Error::msg)?;
+            teleop_link::security::validate_prefix(&a.prefix).map_err(anyhow::Error::msg)?;
+            teleop_link::site_clock::validate_duration(a.duration).map_err(anyhow::Error::msg)?;
             let recording_id = a.recording_id.clone().unwrap_or_else(|| a.prefix.clone());
             let options = remote_site::run::RunOptions {
                 config,
@@ -192,7 +192,7 @@ fn main() -> Result<()> {
                 base: a.base,
                 tip: a.tip,
                 controller,
-                session: teleop_common::transport::SessionSettings {
+                session: teleop_link::transport::SessionSettings {
                     listen: a.listen,
                     connect: a.connect,
                     config_file: a.zenoh_config,
@@ -203,7 +203,7 @@ fn main() -> Result<()> {
                 prefix: a.prefix,
                 duration: a.duration,
                 delay,
-                viz: teleop_common::viz::VizSettings {
+                viz: teleop_site::viz::VizSettings {
                     sink: a.rerun.parse().map_err(anyhow::Error::msg)?,
                     recording_id,
                     ..Default::default()
@@ -242,7 +242,7 @@ fn main() -> Result<()> {
             for (stem, cn) in stems.iter().zip(&observer) {
                 sites.push((stem.as_str(), cn.as_str()));
             }
-            let w = teleop_common::security::certs::first_setup(&out, "teleop CA", &sites, &hosts)?;
+            let w = teleop_link::security::certs::first_setup(&out, "teleop CA", &sites, &hosts)?;
             for f in &w.files {
                 println!("wrote {}", f.display());
             }

@@ -13,7 +13,7 @@
 //! arm through [`ArmIo::stop`]; a refused torque command is counted, and
 //! `MAX_WRITE_FAILURES` in a row stop the arm. Once stopped, it stays stopped.
 //!
-//! Passivity (slave port of [`teleop_common::passivity`]): the port is the
+//! Passivity (slave port of [`teleop_link::passivity`]): the port is the
 //! contact. The observer books the power the environment exchanges with the
 //! tool, F_s·ẋ_s (the environment is the passive termination); the
 //! controller's output is the reference twist, which yields along F_s when
@@ -28,10 +28,10 @@
 use std::sync::Arc;
 
 use nalgebra::{DVector, Rotation3, Vector3, Vector6};
-use teleop_common::arm_io::{ArmFault, ArmIo, JointState, WristWrench};
-use teleop_common::messages::{MasterCommand, SlaveInfo, SlaveState};
-use teleop_common::passivity::{PassivityMode, PortEnergy};
-use teleop_common::Model;
+use teleop_core::arm_io::{ArmFault, ArmIo, JointState, WristWrench};
+use teleop_core::Model;
+use teleop_link::messages::{MasterCommand, SlaveInfo, SlaveState};
+use teleop_link::passivity::{PassivityMode, PortEnergy};
 
 use crate::config::{ControllerKind, RemoteConfig};
 use crate::controller::{Fault, SlaveController, SlaveReference};
@@ -132,7 +132,7 @@ pub fn fault_code(f: Option<Fault>) -> u8 {
         Some(Fault::NonFiniteTorque) => 7,
         Some(Fault::TargetAngleTooFar) => 8,
         Some(Fault::ReferenceJump) => 9,
-        Some(Fault::EngageTooFar) => teleop_common::wire::FAULT_ENGAGE_TOO_FAR,
+        Some(Fault::EngageTooFar) => teleop_link::wire::FAULT_ENGAGE_TOO_FAR,
         Some(Fault::JointTooFast) => 11,
     }
 }
@@ -146,7 +146,7 @@ impl RemoteNode {
             command_sent_here: f64::NEG_INFINITY,
             command_received_at: 0.0,
             seq: 0,
-            session: teleop_common::messages::session_id(),
+            session: teleop_link::messages::session_id(),
             arm: ArmReport::default(),
             faults: FaultCounts::default(),
             write_failures_in_a_row: 0,
@@ -286,7 +286,7 @@ impl RemoteNode {
                 pose.rotation = Rotation3::new(Vector3::new(d[3], d[4], d[5])) * pose.rotation;
                 Some(SlaveReference {
                     pose,
-                    twist: teleop_common::Twist::from_vector(&Vector6::from(v)),
+                    twist: teleop_core::Twist::from_vector(&Vector6::from(v)),
                     elbow: c.elbow,
                     time: c.time,
                 })

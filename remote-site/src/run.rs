@@ -11,14 +11,14 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use nalgebra::DVector;
 use serde::Serialize;
-use teleop_common::arm_io::JointState;
-use teleop_common::delay::DelaySettings;
-use teleop_common::site_clock::SiteClock;
-use teleop_common::transport::{self, ReceivePath, Receiver, Sender, SessionSettings};
-use teleop_common::wire::{
+use teleop_core::arm_io::JointState;
+use teleop_core::{ChainSpec, Model};
+use teleop_link::delay::DelaySettings;
+use teleop_link::site_clock::SiteClock;
+use teleop_link::transport::{self, ReceivePath, Receiver, Sender, SessionSettings};
+use teleop_link::wire::{
     decode_master, encode_info, encode_slave, RejectCounts, INFO_LEN, SLAVE_LEN,
 };
-use teleop_common::{ChainSpec, Model};
 use teleop_sim::{Environment, FtSensorSettings, Scenario, SimArm, SimArmSettings};
 
 use crate::config::{ControllerKind, RemoteConfig};
@@ -43,13 +43,13 @@ pub struct RunOptions {
     /// Start configuration [slave7's home for the shipped slave, else mid-range].
     pub start: Option<DVector<f64>>,
     /// Rerun logging (off by default).
-    pub viz: teleop_common::viz::VizSettings,
+    pub viz: teleop_site::viz::VizSettings,
     /// Per-interval statistics (soak runs): `--stats FILE --stats-every S`.
-    pub stats: teleop_common::interval_stats::StatsArgs,
+    pub stats: teleop_site::interval_stats::StatsArgs,
     /// Scheduling of the control thread (`--realtime`, default: SCHED_FIFO when allowed).
-    pub realtime: teleop_common::realtime::RealtimeArgs,
+    pub realtime: teleop_site::realtime::RealtimeArgs,
     /// Injected clock offset and drift, and a one-way cut of what this site receives.
-    pub faults: teleop_common::site_clock::LinkFaults,
+    pub faults: teleop_link::site_clock::LinkFaults,
 }
 
 /// Names of the remote site's plots, in [`Sample::scalars`] order.
@@ -76,7 +76,7 @@ const PLOTS: [&str; 19] = [
 ];
 
 /// The environment's shapes as boxes for the viewer.
-fn scene_boxes(env: &Environment) -> Vec<teleop_common::viz::SceneBox> {
+fn scene_boxes(env: &Environment) -> Vec<teleop_site::viz::SceneBox> {
     use nalgebra::{Rotation3, UnitQuaternion, Vector3};
     use teleop_sim::environment::Shape;
     let quat = |r: &Rotation3<f64>| {
@@ -93,7 +93,7 @@ fn scene_boxes(env: &Environment) -> Vec<teleop_common::viz::SceneBox> {
                     Rotation3::from_axis_angle(&Vector3::z_axis(), std::f64::consts::PI)
                 });
                 let c = Vector3::from(*point) - n * 0.005;
-                teleop_common::viz::SceneBox {
+                teleop_site::viz::SceneBox {
                     name: format!("wall {k}"),
                     center: c.into(),
                     half_size: [0.005, 0.25, 0.25],
@@ -104,13 +104,13 @@ fn scene_boxes(env: &Environment) -> Vec<teleop_common::viz::SceneBox> {
                 center,
                 half_extents,
                 rpy,
-            } => teleop_common::viz::SceneBox {
+            } => teleop_site::viz::SceneBox {
                 name: format!("box {k}"),
                 center: *center,
                 half_size: *half_extents,
                 rotation: quat(&Rotation3::from_euler_angles(rpy[0], rpy[1], rpy[2])),
             },
-            Shape::Sphere { center, radius } => teleop_common::viz::SceneBox {
+            Shape::Sphere { center, radius } => teleop_site::viz::SceneBox {
                 name: format!("sphere {k}"),
                 center: *center,
                 half_size: [*radius; 3],
@@ -152,11 +152,11 @@ pub struct RunSummary {
     pub session: u32,
     /// What the command stream saw: counts, the operator clock's offset and
     /// drift as estimated here, operator restarts, messages cut.
-    pub link: teleop_common::transport::StreamReport,
+    pub link: teleop_link::transport::StreamReport,
     /// With `--cut-after`: the cut's run time, the run time of the first
     /// holding tick and of the last following tick after it (s), and the
     /// contact force at the cut and its largest value after (N).
-    pub cut: Option<teleop_common::site_clock::CutReport>,
+    pub cut: Option<teleop_link::site_clock::CutReport>,
     /// Arm I/O faults and the stop, if there was one.
     pub arm: crate::node::ArmReport,
     /// Ticks per controller fault (each held the slave, or ignored a reading).
@@ -177,7 +177,7 @@ pub struct RunSummary {
     pub viz_frames: u64,
     pub viz_dropped: u64,
     /// The slave port's passivity books (task joules) and the mode it ran in.
-    pub passivity: teleop_common::passivity::PortEnergy,
+    pub passivity: teleop_link::passivity::PortEnergy,
     pub passivity_mode: &'static str,
     /// The largest reference offset the passivity controller accumulated (m).
     pub passivity_offset_max_m: f64,
@@ -218,9 +218,9 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
         let tool = arm.tool_pose().translation.vector;
         arm.environment = sc.environment(&tool, arm.settings.tool_radius);
     }
-    let viz = teleop_common::viz::Viz::start(
+    let viz = teleop_site::viz::Viz::start(
         &o.viz,
-        teleop_common::viz::SiteScene {
+        teleop_site::viz::SiteScene {
             site: "remote".into(),
             arm: "slave".into(),
             model: model.clone(),
@@ -233,7 +233,7 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
             kinetic_energy: None,
         },
     )?;
-    let mut sample = teleop_common::viz::Sample::default();
+    let mut sample = teleop_site::viz::Sample::default();
     let mut rejected_seen = 0u64;
     // The access-control policy covers this run's keys, whatever the settings say.
     let session = transport::open(&SessionSettings {
@@ -262,7 +262,7 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
         session: node.session,
         security: o.session.security.describe(),
         insecure: o.session.security.insecure,
-        cut: teleop_common::site_clock::CutReport::for_faults(&o.faults),
+        cut: teleop_link::site_clock::CutReport::for_faults(&o.faults),
         ..Default::default()
     };
     let mut bytes = [0u8; SLAVE_LEN];
@@ -273,12 +273,12 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
     let start_position = arm.tool_pose().translation.vector;
     let mut hold_contact_start = 0.0;
     // Last, so that every thread made above stays time-shared (threads
-    // inherit their creator's policy; see teleop_common::realtime).
-    summary.scheduling = teleop_common::realtime::enter(&o.realtime)?.label();
+    // inherit their creator's policy; see teleop_site::realtime).
+    summary.scheduling = teleop_site::realtime::enter(&o.realtime)?.label();
     eprintln!("remote site: control thread {}", summary.scheduling);
-    let mut rate = transport::RateLoop::new(epoch, period);
+    let mut rate = teleop_site::rate_loop::RateLoop::new(epoch, period);
     let mut viz_samples = 0u64;
-    let mut stats = teleop_common::interval_stats::IntervalStats::open("remote", &o.stats)?;
+    let mut stats = teleop_site::interval_stats::IntervalStats::open("remote", &o.stats)?;
     loop {
         let t = rate.wait_next();
         if o.duration.is_some_and(|d| t >= d) {
@@ -372,7 +372,7 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
             }
             let e = &st.pose_error;
             sample.target = (!s.holding).then(|| {
-                let mut t = teleop_common::viz::pose7(&s.pose);
+                let mut t = teleop_site::viz::pose7(&s.pose);
                 for i in 0..3 {
                     t[i] += e[i];
                 }
@@ -380,12 +380,12 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
             });
             let f = arm.contact.wrench_at_tool;
             let origin: [f64; 3] = p.into();
-            sample.arrows[0] = teleop_common::viz::Arrow {
+            sample.arrows[0] = teleop_site::viz::Arrow {
                 origin,
                 vector: (f.force * 0.01).into(),
                 shown: arm.contact.active,
             };
-            sample.arrows[1] = teleop_common::viz::Arrow {
+            sample.arrows[1] = teleop_site::viz::Arrow {
                 origin,
                 vector: (f.torque * 0.1).into(),
                 shown: arm.contact.active,

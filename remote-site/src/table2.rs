@@ -26,7 +26,7 @@ use std::time::Instant;
 use nalgebra::{DVector, IsometryMatrix3, Rotation3, Translation3, Vector3};
 use rand::{Rng, SeedableRng};
 use serde::Serialize;
-use teleop_common::{
+use teleop_core::{
     aba::aba, jacobian::tip_jacobian, opspace::sigma_min_from_transpose, pose_error, Data, Model,
     Wrench,
 };
@@ -48,7 +48,7 @@ pub fn spread_configurations(model: &Arc<Model>, count: usize, seed: u64) -> Vec
         let q = DVector::from_iterator(
             model.nv(),
             model.joints.iter().map(|j| {
-                let (lo, hi) = teleop_common::model::finite_range(&j.limits, std::f64::consts::PI);
+                let (lo, hi) = teleop_core::model::finite_range(&j.limits, std::f64::consts::PI);
                 let margin = (0.3f64).min(0.25 * (hi - lo));
                 rng.random_range(lo + margin..=hi - margin)
             }),
@@ -235,10 +235,10 @@ pub fn settle(
     let mut last_outside = 0.0;
     let mut ticks = Vec::new();
     let period = r.period;
-    let mut state = teleop_common::arm_io::JointState::zeros(q.len());
+    let mut state = teleop_core::arm_io::JointState::zeros(q.len());
     let steps = (SETTLE_WINDOW / period) as usize;
     for _ in 0..steps {
-        use teleop_common::arm_io::ArmIo;
+        use teleop_core::arm_io::ArmIo;
         let _ = r.arm.read_state(&mut state);
         let w = r.arm.read_wrist_wrench();
         let start = Instant::now();

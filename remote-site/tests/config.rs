@@ -60,7 +60,7 @@ fn wrong_values_name_the_field_and_the_range() {
 fn security_paths_are_taken_from_the_config_files_folder_and_checked_at_load() {
     let dir = std::env::temp_dir().join(format!("teleop-sec-config-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    teleop_common::security::certs::first_setup(
+    teleop_link::security::certs::first_setup(
         &dir,
         "test CA",
         &[("remote", "remote")],

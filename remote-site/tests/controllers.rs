@@ -5,7 +5,7 @@ use nalgebra::{DVector, IsometryMatrix3, Translation3, Vector3};
 use remote_site::lockstep::{default_slave, fixed, slave_home, SlaveRig};
 use remote_site::table2::spread_configurations;
 use remote_site::{ControllerKind, Fault, RemoteConfig, SlaveReference};
-use teleop_common::{Twist, Wrench};
+use teleop_core::{Twist, Wrench};
 use teleop_sim::{Environment, Obstacle, Shape};
 
 fn rig(kind: ControllerKind, env: Environment) -> SlaveRig {
@@ -35,7 +35,7 @@ fn every_controller_converges_from_a_perturbed_state() {
         r.arm.reset(&q, &DVector::zeros(7));
         let trace = r.run(3.0, |_| Some(fixed(target)));
         let last = trace.last().unwrap();
-        let e = teleop_common::pose_error(&target, &last.tool_pose);
+        let e = teleop_core::pose_error(&target, &last.tool_pose);
         println!(
             "{kind:?}: final error {:.2e} m {:.2e} rad",
             e.fixed_rows::<3>(0).norm(),
@@ -262,7 +262,7 @@ fn impedance_closed_loop_in_contact_obeys_the_target_impedance() {
 
 #[test]
 fn bad_references_and_readings_hold_with_finite_torques() {
-    use teleop_common::arm_io::WristWrench;
+    use teleop_core::arm_io::WristWrench;
     let mut r = rig(ControllerKind::Impedance, Environment::default());
     let home = r.arm.tool_pose();
     let q = slave_home();

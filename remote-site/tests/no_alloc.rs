@@ -4,8 +4,8 @@
 use nalgebra::{DVector, Vector3};
 use remote_site::lockstep::{default_slave, slave_home};
 use remote_site::{ControllerKind, RemoteConfig, SlaveController, SlaveReference};
-use teleop_common::arm_io::WristWrench;
-use teleop_common::{Twist, Wrench};
+use teleop_core::arm_io::WristWrench;
+use teleop_core::{Twist, Wrench};
 
 #[test]
 fn controller_ticks_do_not_allocate() {
@@ -19,8 +19,8 @@ fn controller_ticks_do_not_allocate() {
         };
         cfg.controller.kind = kind;
         let mut ctl = SlaveController::new(model.clone(), cfg, &q0).unwrap();
-        let mut data = teleop_common::Data::new(&model);
-        teleop_common::kinematics::forward_kinematics(&model, &mut data, &q0);
+        let mut data = teleop_core::Data::new(&model);
+        teleop_core::kinematics::forward_kinematics(&model, &mut data, &q0);
         let reference = SlaveReference {
             pose: data.base_from_tip,
             twist: Twist::new(Vector3::new(0.01, 0.0, 0.0), Vector3::zeros()),
@@ -56,14 +56,14 @@ fn controller_ticks_do_not_allocate() {
 
 #[test]
 fn remote_node_tick_with_the_passivity_controller_does_not_allocate() {
-    use teleop_common::messages::MasterCommand;
+    use teleop_link::messages::MasterCommand;
     let model = default_slave();
     let q0 = slave_home();
     let mut cfg = RemoteConfig {
         redundancy: remote_site::lockstep::every_objective(),
         ..Default::default()
     };
-    cfg.passivity.mode = teleop_common::passivity::PassivityMode::On;
+    cfg.passivity.mode = teleop_link::passivity::PassivityMode::On;
     let mut node = remote_site::node::RemoteNode::new(model.clone(), cfg, &q0).unwrap();
     let start = node.step(0.0, &q0, &DVector::zeros(7), None);
     // The contact force flips each tick: half of them draw energy the operator
@@ -103,8 +103,8 @@ fn remote_node_tick_with_the_passivity_controller_does_not_allocate() {
 /// invalid. The arm stands behind `ArmIo`; its own physics is not measured.
 #[test]
 fn the_remote_tick_over_arm_io_does_not_allocate() {
-    use teleop_common::arm_io::{ArmFault, ArmIo, JointState};
-    use teleop_common::messages::MasterCommand;
+    use teleop_core::arm_io::{ArmFault, ArmIo, JointState};
+    use teleop_link::messages::MasterCommand;
     /// A fixed state, with NaN readings on some ticks.
     struct Still {
         q: DVector<f64>,

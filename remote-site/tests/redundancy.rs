@@ -8,7 +8,7 @@ use remote_site::lockstep::{default_slave, fixed, SlaveRig};
 use remote_site::redundancy::{joint_limits, transmission, Redundancy};
 use remote_site::table2::spread_configurations;
 use remote_site::{ControllerKind, RemoteConfig, SlaveReference};
-use teleop_common::{
+use teleop_core::{
     jacobian::tip_jacobian,
     manipulability::{force_transmission_ratio, velocity_transmission_ratio},
     opspace::{operational_space, OpSpaceSettings},
@@ -136,7 +136,7 @@ fn transmission_gradients_match_finite_differences() {
     };
     let u_v = |data: &mut Data, q: &DVector<f64>| {
         tip_jacobian(&model, data, q);
-        let jjt = teleop_common::manipulability::jjt(&data.jacobian);
+        let jjt = teleop_core::manipulability::jjt(&data.jacobian);
         0.5 * u.dot(&jjt.cholesky().unwrap().solve(&u))
     };
     for q in spread_configurations(&model, 20, 3) {
@@ -291,12 +291,8 @@ fn elbow_tracking_cuts_the_elbow_error_fivefold() {
         });
         let elbow = r.controller.redundancy.elbow_frame;
         let mut data = Data::new(&r.controller.model);
-        teleop_common::kinematics::forward_kinematics(
-            &r.controller.model,
-            &mut data,
-            &r.arm.state.q,
-        );
-        (teleop_common::kinematics::frame_pose(&r.controller.model, &data, elbow)
+        teleop_core::kinematics::forward_kinematics(&r.controller.model, &mut data, &r.arm.state.q);
+        (teleop_core::kinematics::frame_pose(&r.controller.model, &data, elbow)
             .translation
             .vector
             - target)

@@ -7,9 +7,9 @@ use nalgebra::{DVector, IsometryMatrix3, Rotation3, Translation3, Vector3};
 use remote_site::lockstep::{default_slave, fixed, slave_home, SlaveRig};
 use remote_site::node::RemoteNode;
 use remote_site::{ControllerKind, Fault, RemoteConfig, SlaveReference};
-use teleop_common::arm_io::{ArmFault, ArmIo, JointState, WristWrench};
-use teleop_common::messages::MasterCommand;
-use teleop_common::{Twist, Wrench};
+use teleop_core::arm_io::{ArmFault, ArmIo, JointState, WristWrench};
+use teleop_core::{Twist, Wrench};
+use teleop_link::messages::MasterCommand;
 use teleop_sim::{Environment, SimArm};
 
 /// A rig whose controller checks references as on a live link.

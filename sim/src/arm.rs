@@ -23,15 +23,15 @@ use nalgebra::{DVector, Matrix6xX, Vector3};
 use rand::{rngs::StdRng, SeedableRng};
 use serde::{Deserialize, Serialize};
 
-use teleop_common::arm_io::{ArmFault, ArmIo, JointState, WristWrench};
-use teleop_common::spatial::Force;
-use teleop_common::{
+use teleop_core::arm_io::{ArmFault, ArmIo, JointState, WristWrench};
+use teleop_core::spatial::Force;
+use teleop_core::{
     aba::aba,
     crba::crba,
     jacobian::point_jacobian,
     kinematics::{forward_kinematics, frame_pose},
 };
-use teleop_common::{Data, Model, Twist, Wrench};
+use teleop_core::{Data, Model, Twist, Wrench};
 
 use crate::environment::{Contact, Environment};
 use crate::ft_sensor::{FtSensor, FtSensorSettings};

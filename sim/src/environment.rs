@@ -13,7 +13,7 @@
 use nalgebra::{Rotation3, Vector3};
 use serde::{Deserialize, Serialize};
 
-use teleop_common::Wrench;
+use teleop_core::Wrench;
 
 /// One obstacle shape, in the base frame of the arm that touches it.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -17,8 +17,8 @@ use rand::rngs::StdRng;
 use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 
-use teleop_common::spatial::{Force, Inertia, Motion};
-use teleop_common::{Model, Wrench};
+use teleop_core::spatial::{Force, Inertia, Motion};
+use teleop_core::{Model, Wrench};
 
 /// Sensor settings (units SI).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -12,8 +12,8 @@
 
 use nalgebra::{IsometryMatrix3, Rotation3, Vector3};
 use serde::{Deserialize, Serialize};
-use teleop_common::pose::rotation_log;
-use teleop_common::{Twist, Wrench};
+use teleop_core::pose::rotation_log;
+use teleop_core::{Twist, Wrench};
 
 /// Hand and arm parameters (SI units).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

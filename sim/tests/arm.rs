@@ -3,7 +3,7 @@
 use std::sync::Arc;
 
 use nalgebra::{DVector, Vector3};
-use teleop_common::{arm_io::ArmIo, rnea::gravity_torque, ChainSpec, Data, Model};
+use teleop_core::{arm_io::ArmIo, rnea::gravity_torque, ChainSpec, Data, Model};
 use teleop_sim::{Environment, FtSensorSettings, Obstacle, Shape, SimArm, SimArmSettings};
 
 fn slave() -> Arc<Model> {
@@ -73,7 +73,7 @@ fn sensor_sees_contact_force_transported_to_its_frame() {
     // tool does not accelerate: the sensor then sees contact minus weight.
     let mut data = Data::new(&model);
     let g = gravity_torque(&model, &mut data, &home()).clone();
-    teleop_common::jacobian::tip_jacobian(&model, &mut data, &home());
+    teleop_core::jacobian::tip_jacobian(&model, &mut data, &home());
     let push = nalgebra::Vector6::new(0.0, 0.0, 10.0, 0.0, 0.0, 0.0);
     let tau = g - data.jacobian.tr_mul(&push);
     arm.write_torques(&tau).unwrap();
@@ -156,7 +156,7 @@ fn free_motion_without_friction_keeps_energy() {
     arm.reset(&home(), &qd);
     let mut data = Data::new(&model);
     let energy = |arm: &SimArm, data: &mut Data| {
-        let mm = teleop_common::crba::crba(&model, data, &arm.state.q).clone();
+        let mm = teleop_core::crba::crba(&model, data, &arm.state.q).clone();
         0.5 * arm.state.qd.dot(&(&mm * &arm.state.qd))
     };
     let e0 = energy(&arm, &mut data);

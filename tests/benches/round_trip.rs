@@ -29,15 +29,15 @@ use nalgebra::{DVector, Vector3};
 use remote_site::lockstep::{default_slave, every_objective, slave_home};
 use remote_site::node::RemoteNode;
 use remote_site::RemoteConfig;
-use teleop_common::arm_io::WristWrench;
-use teleop_common::delay::DelaySettings;
-use teleop_common::messages::MasterCommand;
-use teleop_common::security::SecuritySettings;
-use teleop_common::site_clock::{LinkFaults, SiteClock};
-use teleop_common::transport::{self, ReceivePath, Receiver, Sender, SessionSettings};
-use teleop_common::wire::{decode_master, decode_slave, encode_master, encode_slave};
-use teleop_common::wire::{MASTER_LEN, SLAVE_LEN};
-use teleop_common::{Twist, Wrench};
+use teleop_core::arm_io::WristWrench;
+use teleop_core::{Twist, Wrench};
+use teleop_link::delay::DelaySettings;
+use teleop_link::messages::MasterCommand;
+use teleop_link::security::SecuritySettings;
+use teleop_link::site_clock::{LinkFaults, SiteClock};
+use teleop_link::transport::{self, ReceivePath, Receiver, Sender, SessionSettings};
+use teleop_link::wire::{decode_master, decode_slave, encode_master, encode_slave};
+use teleop_link::wire::{MASTER_LEN, SLAVE_LEN};
 use zenoh::Wait;
 
 const PREFIX: &str = "bench/round_trip";
@@ -53,7 +53,7 @@ struct Rig {
 fn mtls() -> (SecuritySettings, SecuritySettings, std::path::PathBuf) {
     let dir = std::env::temp_dir().join(format!("teleop-bench-certs-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    teleop_common::security::certs::first_setup(
+    teleop_link::security::certs::first_setup(
         &dir,
         "bench CA",
         &[("remote", "remote"), ("operator", "operator")],

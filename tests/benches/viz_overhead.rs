@@ -11,7 +11,7 @@
 use std::time::{Duration, Instant};
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use teleop_common::viz::{Sample, Sink, Viz, VizSettings};
+use teleop_site::viz::{Sample, Sink, Viz, VizSettings};
 use teleop_tests::tick_rig::Rig;
 
 fn percentile(v: &mut [f64], p: f64) -> f64 {
@@ -43,14 +43,14 @@ fn bench(c: &mut Criterion) {
     // control thread's scheduling of a site run. First, on a fresh logger
     // (the unpaced loop below leaves it a backlog).
     let viz = start_viz(&file);
-    let realtime = teleop_common::realtime::RealtimeArgs {
+    let realtime = teleop_site::realtime::RealtimeArgs {
         realtime: match std::env::var("REALTIME").as_deref() {
-            Ok("off") => teleop_common::realtime::RealtimeMode::Off,
-            _ => teleop_common::realtime::RealtimeMode::Auto,
+            Ok("off") => teleop_site::realtime::RealtimeMode::Off,
+            _ => teleop_site::realtime::RealtimeMode::Auto,
         },
         ..Default::default()
     };
-    let scheduling = teleop_common::realtime::enter(&realtime).unwrap().label();
+    let scheduling = teleop_site::realtime::enter(&realtime).unwrap().label();
     println!(
         "remote tick at 1 kHz, control thread {scheduling}; {REPEATS} repeats of 10 000 ticks \
          with logging off and 10 000 on, alternating every 250:"

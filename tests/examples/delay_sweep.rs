@@ -5,8 +5,8 @@
 //! shipped arms and gains). Prints a Markdown table; `--quick` runs fewer
 //! delays, `--json` writes every run's numbers.
 
-use teleop_common::delay::DelaySettings;
-use teleop_common::passivity::PassivityMode;
+use teleop_link::delay::DelaySettings;
+use teleop_link::passivity::PassivityMode;
 use teleop_tests::{delay_run, DelayRun};
 
 fn main() {

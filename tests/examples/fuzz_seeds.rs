@@ -5,8 +5,8 @@
 //! cargo run -p teleop-tests --example fuzz_seeds -- tests/fuzz/corpus/wire
 //! ```
 
-use teleop_common::messages::{MasterCommand, SlaveInfo, SlaveState};
-use teleop_common::wire::{
+use teleop_link::messages::{MasterCommand, SlaveInfo, SlaveState};
+use teleop_link::wire::{
     encode_info, encode_master, encode_slave, INFO_LEN, MASTER_LEN, SLAVE_LEN,
 };
 
@@ -22,7 +22,7 @@ fn main() -> std::io::Result<()> {
         seq: 7,
         time: 1.25,
         pose,
-        twist: teleop_common::Twist::default(),
+        twist: teleop_core::Twist::default(),
         elbow: Some(nalgebra::Vector3::new(0.2, 0.1, 0.5)),
         engaged: true,
         enabled: true,
@@ -37,8 +37,8 @@ fn main() -> std::io::Result<()> {
         seq: 9,
         time: 2.5,
         pose,
-        twist: teleop_common::Twist::default(),
-        wrench: teleop_common::Wrench::default(),
+        twist: teleop_core::Twist::default(),
+        wrench: teleop_core::Wrench::default(),
         holding: false,
         fault: 0,
         last_master_seq: 7,

@@ -8,7 +8,7 @@
 //! p99 ≈ 60 µs for both queues; with 16 or 256 slots ≈ 1 µs; a plain copy
 //! or a sleeping neighbour ≈ 1 µs.
 use std::time::{Duration, Instant};
-use teleop_common::viz::Sample;
+use teleop_site::viz::Sample;
 
 fn report(name: &str, mut v: Vec<f64>) {
     v.sort_by(f64::total_cmp);
@@ -23,8 +23,8 @@ fn report(name: &str, mut v: Vec<f64>) {
 }
 
 fn main() {
-    let realtime = teleop_common::realtime::RealtimeArgs {
-        realtime: teleop_common::realtime::RealtimeMode::Require,
+    let realtime = teleop_site::realtime::RealtimeArgs {
+        realtime: teleop_site::realtime::RealtimeMode::Require,
         realtime_priority: 80,
     };
     let cap: usize = std::env::args()
@@ -55,7 +55,7 @@ fn main() {
     });
     println!(
         "{}",
-        teleop_common::realtime::enter(&realtime).unwrap().label()
+        teleop_site::realtime::enter(&realtime).unwrap().label()
     );
     let sample = Sample::default();
     for round in 0..3 {

@@ -15,8 +15,8 @@ use std::sync::atomic::{AtomicU8, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use teleop_common::realtime::stat_field;
-use teleop_common::viz::{Sample, Sink, Viz, VizSettings};
+use teleop_site::realtime::stat_field;
+use teleop_site::viz::{Sample, Sink, Viz, VizSettings};
 use teleop_tests::tick_rig::Rig;
 
 fn interrupts() -> Vec<(String, Vec<u64>)> {
@@ -109,14 +109,14 @@ fn main() {
         Rig::scene(),
     )
     .unwrap();
-    let realtime = teleop_common::realtime::RealtimeArgs {
+    let realtime = teleop_site::realtime::RealtimeArgs {
         realtime: match std::env::args().nth(2).as_deref() {
-            Some("fifo") => teleop_common::realtime::RealtimeMode::Require,
-            _ => teleop_common::realtime::RealtimeMode::Off,
+            Some("fifo") => teleop_site::realtime::RealtimeMode::Require,
+            _ => teleop_site::realtime::RealtimeMode::Off,
         },
         realtime_priority: 80,
     };
-    let scheduling = teleop_common::realtime::enter(&realtime).unwrap();
+    let scheduling = teleop_site::realtime::enter(&realtime).unwrap();
     if pinned {
         pin(1);
     }

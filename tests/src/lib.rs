@@ -15,15 +15,15 @@ use operator_site::{OperatorConfig, OperatorInput, OperatorNode};
 use remote_site::node::RemoteNode;
 use remote_site::RemoteConfig;
 use serde::Serialize;
-use teleop_common::arm_io::{ArmIo, JointState};
-use teleop_common::delay::{DelayLine, DelaySettings};
-use teleop_common::messages::{MasterCommand, SlaveState};
-use teleop_common::opspace::{operational_space, OpSpaceSettings};
-use teleop_common::site_clock::{LinkFaults, SiteClock};
-use teleop_common::wire::{
+use teleop_core::arm_io::{ArmIo, JointState};
+use teleop_core::opspace::{operational_space, OpSpaceSettings};
+use teleop_core::{pose_error, ChainSpec, Data, Model};
+use teleop_link::delay::{DelayLine, DelaySettings};
+use teleop_link::messages::{MasterCommand, SlaveState};
+use teleop_link::site_clock::{LinkFaults, SiteClock};
+use teleop_link::wire::{
     decode_master, decode_slave, encode_master, encode_slave, StreamFilter, MASTER_LEN, SLAVE_LEN,
 };
-use teleop_common::{pose_error, ChainSpec, Data, Model};
 use teleop_sim::{Environment, FtSensorSettings, Hand, Scenario, SimArm, SimArmSettings};
 
 /// The repository's root folder.
@@ -87,7 +87,7 @@ impl<const N: usize> Link<N> {
         &mut self,
         t: f64,
         now: f64,
-        decode: impl Fn(&[u8]) -> Result<(T, u32, u64, f64), teleop_common::wire::Reject>,
+        decode: impl Fn(&[u8]) -> Result<(T, u32, u64, f64), teleop_link::wire::Reject>,
         mut accept: impl FnMut(&T, f64),
     ) {
         let (filter, cut, cut_after) = (&mut self.filter, &mut self.cut, self.cut_after);
@@ -144,8 +144,8 @@ pub struct Summary {
     /// Median round trip (s).
     pub round_trip_p50: f64,
     /// Both ports' passivity books at the end of the run.
-    pub passivity_master: teleop_common::passivity::PortEnergy,
-    pub passivity_slave: teleop_common::passivity::PortEnergy,
+    pub passivity_master: teleop_link::passivity::PortEnergy,
+    pub passivity_slave: teleop_link::passivity::PortEnergy,
     /// Net energy the channel created, at the end and its largest value over the run (J).
     pub channel_created: f64,
     pub channel_created_max: f64,
@@ -478,7 +478,7 @@ impl CoupledRun {
         };
         let contact = self.slave_arm.contact;
         let f_env = contact.wrench_at_tool.force.norm();
-        let created = teleop_common::passivity::channel_created(
+        let created = teleop_link::passivity::channel_created(
             &self.operator.master.passivity,
             &self.remote.passivity,
         );
@@ -576,7 +576,7 @@ impl CoupledRun {
         }
         self.summary.passivity_master = self.operator.master.passivity;
         self.summary.passivity_slave = self.remote.passivity;
-        self.summary.channel_created = teleop_common::passivity::channel_created(
+        self.summary.channel_created = teleop_link::passivity::channel_created(
             &self.operator.master.passivity,
             &self.remote.passivity,
         );
@@ -603,8 +603,8 @@ pub struct DelayRun {
     pub dissipated_master: f64,
     pub master_gain_max: f64,
     pub slave_gain_max: f64,
-    pub master_books: teleop_common::passivity::PortEnergy,
-    pub slave_books: teleop_common::passivity::PortEnergy,
+    pub master_books: teleop_link::passivity::PortEnergy,
+    pub slave_books: teleop_link::passivity::PortEnergy,
     pub tracking_rms: f64,
     pub stable: bool,
     /// |F| every 10 ms (t, N).
@@ -639,7 +639,7 @@ pub const CREATED_LIMIT: f64 = 0.01;
 /// both directions and both sites' passivity mode.
 pub fn delay_run(
     name: &str,
-    mode: teleop_common::passivity::PassivityMode,
+    mode: teleop_link::passivity::PassivityMode,
     delay: DelaySettings,
 ) -> DelayRun {
     let mut setup = Setup::default_pair();

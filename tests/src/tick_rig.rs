@@ -7,10 +7,10 @@ use nalgebra::{DVector, Vector3};
 use remote_site::lockstep::{default_slave, every_objective, slave_home};
 use remote_site::node::RemoteNode;
 use remote_site::RemoteConfig;
-use teleop_common::arm_io::WristWrench;
-use teleop_common::messages::{MasterCommand, SlaveState};
-use teleop_common::viz::{Sample, SiteScene, Viz};
-use teleop_common::{Twist, Wrench};
+use teleop_core::arm_io::WristWrench;
+use teleop_core::{Twist, Wrench};
+use teleop_link::messages::{MasterCommand, SlaveState};
+use teleop_site::viz::{Sample, SiteScene, Viz};
 
 #[derive(Debug)]
 pub struct Rig {
@@ -98,7 +98,7 @@ impl Rig {
         for i in 0..7 {
             sample.q[i] = self.q[i];
         }
-        sample.target = Some(teleop_common::viz::pose7(&s.pose));
+        sample.target = Some(teleop_site::viz::pose7(&s.pose));
         sample.arrows[0].vector = (s.wrench.force * 0.01).into();
         sample.arrows[0].shown = true;
         let e = &self.node.controller.status.pose_error;

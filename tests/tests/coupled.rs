@@ -141,7 +141,7 @@ fn coupled_runs_are_deterministic() {
 fn inserted_delay_adds_to_the_round_trip() {
     let base = run(Setup::default_pair(), "free_motion");
     let mut setup = Setup::default_pair();
-    setup.delay = teleop_common::delay::DelaySettings {
+    setup.delay = teleop_link::delay::DelaySettings {
         delay_ms: 20.0,
         jitter_ms: 0.0,
         loss: 0.0,

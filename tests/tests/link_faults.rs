@@ -2,8 +2,8 @@
 //! clock offset and drift, one-way cuts, a remote restart. Deterministic; the
 //! process tests (`two_machines.rs`) show the same over Zenoh.
 
-use teleop_common::delay::DelaySettings;
-use teleop_common::site_clock::LinkFaults;
+use teleop_link::delay::DelaySettings;
+use teleop_link::site_clock::LinkFaults;
 use teleop_sim::Scenario;
 use teleop_tests::{scenario, CoupledRun, Setup};
 

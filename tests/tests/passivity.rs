@@ -4,8 +4,8 @@
 //! milliseconds; with it the channel creates no energy, the contact force
 //! stays bounded and oscillations die out, up to 700 ms.
 
-use teleop_common::delay::DelaySettings;
-use teleop_common::passivity::PassivityMode;
+use teleop_link::delay::DelaySettings;
+use teleop_link::passivity::PassivityMode;
 use teleop_tests::{delay_run, DelayRun, OSCILLATION_LIMIT};
 
 fn delayed(round_trip_ms: f64) -> DelaySettings {

@@ -254,7 +254,7 @@ fn the_operator_takes_the_slave_gains_from_the_remote_site_at_session_start() {
     let repo = teleop_tests::repo();
     let id = std::process::id();
     // Nobody answers: a clear refusal after --info-timeout, no run.
-    let port = teleop_common::transport::free_port().unwrap();
+    let port = teleop_link::transport::free_port().unwrap();
     let endpoint = format!("tcp/127.0.0.1:{port}");
     let alone = Command::new(bin("operator-site"))
         .current_dir(&repo)
@@ -336,7 +336,7 @@ fn the_operator_takes_the_slave_gains_from_the_remote_site_at_session_start() {
 fn killed_operator_leaves_the_slave_holding_and_a_restart_resumes_without_a_jump() {
     let _serial = serial();
     let repo = teleop_tests::repo();
-    let port = teleop_common::transport::free_port().unwrap();
+    let port = teleop_link::transport::free_port().unwrap();
     let endpoint = format!("tcp/127.0.0.1:{port}");
     let prefix = format!("teleop/kill-{}", std::process::id());
     let rs = std::env::temp_dir().join(format!("kill-remote-{}.json", std::process::id()));
@@ -432,13 +432,13 @@ fn killed_operator_leaves_the_slave_holding_and_a_restart_resumes_without_a_jump
 /// stream filter would accept it. Returns (operator, remote) summaries.
 fn circle_run(bad: usize) -> (serde_json::Value, serde_json::Value) {
     use rand::{Rng, SeedableRng};
-    use teleop_common::wire::{decode_master, encode_master, MASTER_LEN};
+    use teleop_link::wire::{decode_master, encode_master, MASTER_LEN};
     use teleop_tests::{args, SiteProcess};
-    let port = teleop_common::transport::free_port().unwrap();
+    let port = teleop_link::transport::free_port().unwrap();
     let endpoint = format!("tcp/127.0.0.1:{port}");
     let op_listen = format!(
         "tcp/127.0.0.1:{}",
-        teleop_common::transport::free_port().unwrap()
+        teleop_link::transport::free_port().unwrap()
     );
     let prefix = format!("teleop/bad-{}-{bad}", std::process::id());
     let remote = SiteProcess::start(
@@ -474,7 +474,7 @@ fn circle_run(bad: usize) -> (serde_json::Value, serde_json::Value) {
     if bad > 0 {
         use zenoh::Wait;
         let open = || {
-            teleop_common::transport::open(&teleop_common::transport::SessionSettings {
+            teleop_link::transport::open(&teleop_link::transport::SessionSettings {
                 connect: vec![endpoint.clone(), op_listen.clone()],
                 ..Default::default()
             })
@@ -586,7 +586,7 @@ fn ten_thousand_bad_messages_through_zenoh_are_rejected_and_change_nothing() {
 fn a_second_operator_does_not_take_over_a_running_session() {
     let _serial = serial();
     let repo = teleop_tests::repo();
-    let port = teleop_common::transport::free_port().unwrap();
+    let port = teleop_link::transport::free_port().unwrap();
     let endpoint = format!("tcp/127.0.0.1:{port}");
     let prefix = format!("teleop/second-{}", std::process::id());
     let tmp = std::env::temp_dir();
@@ -664,10 +664,10 @@ fn thread_policies(pid: u32) -> Vec<(u32, String, u32, u32)> {
         let Ok(stat) = std::fs::read_to_string(task.path().join("stat")) else {
             continue; // the thread ended meanwhile
         };
-        let name = teleop_common::realtime::stat_field(&stat, 2)
+        let name = teleop_site::realtime::stat_field(&stat, 2)
             .unwrap()
             .to_string();
-        let (policy, priority) = teleop_common::realtime::policy_from_stat(&stat).unwrap();
+        let (policy, priority) = teleop_site::realtime::policy_from_stat(&stat).unwrap();
         let tid = task.file_name().to_string_lossy().parse().unwrap();
         out.push((tid, name, policy, priority));
     }
@@ -679,12 +679,12 @@ fn only_the_control_thread_runs_real_time() {
     let _serial = serial();
     // Whether this process may use SCHED_FIFO at all (root, CAP_SYS_NICE, rtprio).
     let allowed = std::thread::spawn(|| {
-        teleop_common::realtime::enter(&teleop_common::realtime::RealtimeArgs::default()).unwrap()
+        teleop_site::realtime::enter(&teleop_site::realtime::RealtimeArgs::default()).unwrap()
     })
     .join()
     .unwrap();
     let repo = teleop_tests::repo();
-    let port = teleop_common::transport::free_port().unwrap();
+    let port = teleop_link::transport::free_port().unwrap();
     let dir = std::env::temp_dir().join(format!("teleop-rt-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let site = |realtime: &str| {
@@ -700,7 +700,7 @@ fn only_the_control_thread_runs_real_time() {
             .stderr(std::process::Stdio::piped());
         cmd
     };
-    if !matches!(allowed, teleop_common::realtime::Scheduling::Fifo(_)) {
+    if !matches!(allowed, teleop_site::realtime::Scheduling::Fifo(_)) {
         // Not allowed here: `require` refuses to start and says why, `auto` runs time-shared.
         let out = site("require").output().unwrap();
         assert!(!out.status.success());

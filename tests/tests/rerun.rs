@@ -125,7 +125,7 @@ fn check(entities: &BTreeMap<String, Entity>, duration: f64, final_tool: [f64; 3
     let slave = teleop_tests::load("robots/slave7.urdf");
     let master = teleop_tests::load("robots/master6.urdf");
     for (model, root) in [(&slave, "remote/slave"), (&master, "operator/master")] {
-        let (base, bodies) = teleop_common::viz::body_paths(model, root);
+        let (base, bodies) = teleop_site::viz::body_paths(model, root);
         for p in std::iter::once(&base).chain(&bodies) {
             let e = entities.get(p).unwrap_or_else(|| {
                 panic!(
@@ -154,7 +154,7 @@ fn check(entities: &BTreeMap<String, Entity>, duration: f64, final_tool: [f64; 3
         assert_eq!(visuals, model.visuals.len(), "{root}: every visual placed");
     }
     // The slave's tip from the recorded chain at the last frame = the simulated tool.
-    let (base, bodies) = teleop_common::viz::body_paths(&slave, "remote/slave");
+    let (base, bodies) = teleop_site::viz::body_paths(&slave, "remote/slave");
     let last = |p: &str| {
         let (_, t, q) = entities[p].transforms.last().unwrap();
         iso(t, q)
@@ -304,7 +304,7 @@ fn both_sites_as_processes_stream_into_one_headless_receiver() {
     let repo = teleop_tests::repo();
     let dir = std::env::temp_dir().join(format!("teleop-rrd-live-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    let port = teleop_common::transport::free_port().unwrap();
+    let port = teleop_link::transport::free_port().unwrap();
     let file = dir.join("live.rrd");
     // Its own process group, killed as one when the test ends or fails.
     let mut receiver = teleop_tests::ProcessGroup::spawn(
@@ -322,7 +322,7 @@ fn both_sites_as_processes_stream_into_one_headless_receiver() {
         std::thread::sleep(std::time::Duration::from_millis(100));
     }
     let url = format!("connect=rerun+http://127.0.0.1:{port}/proxy");
-    let zport = teleop_common::transport::free_port().unwrap();
+    let zport = teleop_link::transport::free_port().unwrap();
     let endpoint = format!("tcp/127.0.0.1:{zport}");
     let prefix = format!("teleop/rrd-{}", std::process::id());
     let rs = dir.join("remote.json");

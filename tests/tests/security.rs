@@ -7,10 +7,10 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use teleop_common::messages::MasterCommand;
-use teleop_common::security::{certs, SecuritySettings};
-use teleop_common::transport::{self, SessionSettings};
-use teleop_common::wire::{encode_master, MASTER_LEN};
+use teleop_link::messages::MasterCommand;
+use teleop_link::security::{certs, SecuritySettings};
+use teleop_link::transport::{self, SessionSettings};
+use teleop_link::wire::{encode_master, MASTER_LEN};
 use teleop_tests::bin;
 use zenoh::Wait;
 
@@ -238,7 +238,7 @@ fn watcher(pki: &Pki, endpoints: &[String], prefix: &str) -> Watch {
     let _commands = reader
         .declare_subscriber(format!("{prefix}/master"))
         .callback(move |s| {
-            if let Ok(m) = teleop_common::wire::decode_master(&s.payload().to_bytes()) {
+            if let Ok(m) = teleop_link::wire::decode_master(&s.payload().to_bytes()) {
                 *l.lock().unwrap() = Some(m);
             }
         })
@@ -406,7 +406,7 @@ fn try_peer_at(l: &Listener, mut config: zenoh::Config, endpoint: &str) -> (usiz
         seq: 0,
         time: 0.0,
         pose: nalgebra::IsometryMatrix3::identity(),
-        twist: teleop_common::Twist::default(),
+        twist: teleop_core::Twist::default(),
         elbow: None,
         engaged: true,
         enabled: true,
@@ -622,8 +622,8 @@ fn certs_writes_a_ca_and_both_sites_and_never_overwrites_a_ca() {
 /// and publishes slave states of its own session. Runs the remote and an
 /// operator with `operator_security`; returns the operator's summary.
 fn impostor_run(tag: &str, pki: &Pki, operator_security: &SecuritySettings) -> serde_json::Value {
-    use teleop_common::messages::{SlaveInfo, SlaveState};
-    use teleop_common::wire::{encode_info, encode_slave, INFO_LEN, SLAVE_LEN};
+    use teleop_link::messages::{SlaveInfo, SlaveState};
+    use teleop_link::wire::{encode_info, encode_slave, INFO_LEN, SLAVE_LEN};
     use teleop_tests::{args, SiteProcess};
     let prefix = format!("teleop/impostor-{}-{tag}", std::process::id());
     let remote_at = format!("tls/localhost:{}", transport::free_port().unwrap());
@@ -678,8 +678,8 @@ fn impostor_run(tag: &str, pki: &Pki, operator_security: &SecuritySettings) -> s
                 seq,
                 time: start.elapsed().as_secs_f64(),
                 pose,
-                twist: teleop_common::Twist::default(),
-                wrench: teleop_common::Wrench::new(
+                twist: teleop_core::Twist::default(),
+                wrench: teleop_core::Wrench::new(
                     nalgebra::Vector3::new(60.0, 0.0, 0.0),
                     nalgebra::Vector3::zeros(),
                 ),

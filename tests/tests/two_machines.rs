@@ -20,7 +20,7 @@ fn serial() -> std::sync::MutexGuard<'static, ()> {
 
 /// A fresh loopback endpoint and key prefix.
 fn link(tag: &str) -> (u16, String, String) {
-    let port = teleop_common::transport::free_port().unwrap();
+    let port = teleop_link::transport::free_port().unwrap();
     (
         port,
         format!("tcp/127.0.0.1:{port}"),
@@ -63,8 +63,8 @@ fn u(v: &serde_json::Value) -> u64 {
 }
 
 /// The interval rows a site wrote with `--stats`.
-fn rows(path: &std::path::Path) -> Vec<teleop_common::interval_stats::IntervalRow> {
-    let r = teleop_common::interval_stats::read_rows(path).unwrap();
+fn rows(path: &std::path::Path) -> Vec<teleop_site::interval_stats::IntervalRow> {
+    let r = teleop_site::interval_stats::read_rows(path).unwrap();
     let _ = std::fs::remove_file(path);
     r
 }
@@ -288,7 +288,7 @@ struct Sniffer<T> {
 fn sniff<T: Send + 'static>(
     session: &zenoh::Session,
     key: String,
-    decode: fn(&[u8]) -> Result<T, teleop_common::wire::Reject>,
+    decode: fn(&[u8]) -> Result<T, teleop_link::wire::Reject>,
 ) -> Sniffer<T> {
     use zenoh::Wait;
     let latest = std::sync::Arc::new(std::sync::Mutex::new(None));
@@ -307,11 +307,11 @@ fn sniff<T: Send + 'static>(
 
 #[test]
 fn forged_messages_with_the_live_session_ids_are_refused_and_counted() {
-    use teleop_common::wire::*;
+    use teleop_link::wire::*;
     use zenoh::Wait;
     let _s = serial();
     let (_, e, p) = link("forge");
-    let op_port = teleop_common::transport::free_port().unwrap();
+    let op_port = teleop_link::transport::free_port().unwrap();
     let op_listen = format!("tcp/127.0.0.1:{op_port}");
     let r = remote(&e, &p, 9.0, &[], "forge");
     let o = operator(
@@ -326,7 +326,7 @@ fn forged_messages_with_the_live_session_ids_are_refused_and_counted() {
     // loopback) and reads both streams to copy their session ids.
     // Two sessions: one reads, one forges (a session hears its own puts).
     let attacker = || {
-        teleop_common::transport::open(&teleop_common::transport::SessionSettings {
+        teleop_link::transport::open(&teleop_link::transport::SessionSettings {
             connect: vec![e.clone(), op_listen.clone()],
             ..Default::default()
         })
@@ -365,7 +365,7 @@ fn forged_messages_with_the_live_session_ids_are_refused_and_counted() {
         };
         let mut mb = [0u8; MASTER_LEN];
         encode_master(
-            &teleop_common::messages::MasterCommand {
+            &teleop_link::messages::MasterCommand {
                 seq: m.seq + dseq,
                 time: if k % 3 == 1 { m.time } else { time },
                 pose: nalgebra::IsometryMatrix3::translation(0.45, 0.2, 0.35),
@@ -376,10 +376,10 @@ fn forged_messages_with_the_live_session_ids_are_refused_and_counted() {
         to_remote.put(mb.to_vec()).wait().unwrap();
         let mut sb = [0u8; SLAVE_LEN];
         encode_slave(
-            &teleop_common::messages::SlaveState {
+            &teleop_link::messages::SlaveState {
                 seq: s.seq + dseq,
                 time: if k % 3 == 1 { s.time } else { time },
-                wrench: teleop_common::Wrench::new(
+                wrench: teleop_core::Wrench::new(
                     nalgebra::Vector3::new(80.0, 0.0, 0.0),
                     nalgebra::Vector3::zeros(),
                 ),
@@ -462,7 +462,7 @@ fn a_remote_killed_and_restarted_mid_run_does_not_move_the_slave() {
 #[test]
 fn an_exposed_listener_without_mutual_tls_is_refused_unless_insecure() {
     let _s = serial();
-    let port = teleop_common::transport::free_port().unwrap();
+    let port = teleop_link::transport::free_port().unwrap();
     let open = format!("tcp/0.0.0.0:{port}");
     let base = [
         "run",
@@ -506,7 +506,7 @@ fn endpoints_from_a_zenoh_config_file_obey_the_same_rules() {
     let _s = serial();
     let dir = std::env::temp_dir().join(format!("zcfg-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    let port = teleop_common::transport::free_port().unwrap();
+    let port = teleop_link::transport::free_port().unwrap();
     // An exposed listener hidden in the file, none on the command line; as a
     // list, and as a per-mode object.
     let exposed = dir.join("exposed.json5");
@@ -539,7 +539,7 @@ fn endpoints_from_a_zenoh_config_file_obey_the_same_rules() {
     // With mutual TLS on, a clear-text endpoint in the file is refused
     // (the review's M5: only the command line's were checked).
     let certs = dir.join("certs");
-    teleop_common::security::certs::first_setup(
+    teleop_link::security::certs::first_setup(
         &certs,
         "test CA",
         &[("remote", "remote")],
@@ -553,7 +553,7 @@ fn endpoints_from_a_zenoh_config_file_obey_the_same_rules() {
     )
     .unwrap();
     let c = |f: &str| certs.join(f).display().to_string();
-    let tls_port = teleop_common::transport::free_port().unwrap();
+    let tls_port = teleop_link::transport::free_port().unwrap();
     let (status, err) = SiteProcess::start(
         "remote-site",
         &args(&[
@@ -608,7 +608,7 @@ fn oversized_payloads_are_dropped_before_they_are_copied() {
     let r = remote(&e, &p, 8.0, &[], "oversize");
     let o = operator(&e, &p, "config/scenarios/circle.toml", 7.0, &[], "oversize");
     std::thread::sleep(Duration::from_millis(1500));
-    let session = teleop_common::transport::open(&teleop_common::transport::SessionSettings {
+    let session = teleop_link::transport::open(&teleop_link::transport::SessionSettings {
         connect: vec![e.clone()],
         ..Default::default()
     })

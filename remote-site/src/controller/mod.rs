@@ -26,14 +26,14 @@ pub mod stiffness;
 use std::sync::Arc;
 
 use nalgebra::{DMatrix, DVector, IsometryMatrix3, Matrix6, MatrixXx6, Vector3, Vector6};
-use teleop_common::arm_io::WristWrench;
-use teleop_common::crba::crba_pass;
-use teleop_common::jacobian::compute_tip_jacobian;
-use teleop_common::kinematics::{forward_kinematics, frame_pose, update_body_inertias};
-use teleop_common::opspace::{operational_space, OpSpaceSettings};
-use teleop_common::rnea::rnea_pass;
-use teleop_common::spatial::Inertia;
-use teleop_common::{pose_error, Data, Model, Twist, Wrench};
+use teleop_core::arm_io::WristWrench;
+use teleop_core::crba::crba_pass;
+use teleop_core::jacobian::compute_tip_jacobian;
+use teleop_core::kinematics::{forward_kinematics, frame_pose, update_body_inertias};
+use teleop_core::opspace::{operational_space, OpSpaceSettings};
+use teleop_core::rnea::rnea_pass;
+use teleop_core::spatial::Inertia;
+use teleop_core::{pose_error, Data, Model, Twist, Wrench};
 
 use crate::config::{ControllerKind, RemoteConfig};
 use crate::redundancy::Redundancy;
@@ -188,7 +188,7 @@ pub(crate) fn jacobian_transpose_times(
 
 /// Damped least-squares pseudo-inverse J⁺ = Jᵀ (J Jᵀ + λ² I)⁻¹ into `out` (n×6).
 pub(crate) fn pseudo_inverse(j: &nalgebra::Matrix6xX<f64>, damping: f64, out: &mut MatrixXx6<f64>) {
-    let mut jjt: Matrix6<f64> = teleop_common::manipulability::jjt(j);
+    let mut jjt: Matrix6<f64> = teleop_core::manipulability::jjt(j);
     for i in 0..6 {
         jjt[(i, i)] += damping * damping;
     }
@@ -236,8 +236,8 @@ impl SlaveController {
         let mut data = Data::new(&model);
         // Joint gains: configured, or diag(Jᵀ K J), diag(Jᵀ D J) at q0, capped below.
         let (joint_stiffness, joint_damping) = if config.joint.stiffness.is_empty() {
-            let m = teleop_common::crba::crba(&model, &mut data, q0).clone();
-            teleop_common::jacobian::tip_jacobian(&model, &mut data, q0);
+            let m = teleop_core::crba::crba(&model, &mut data, q0).clone();
+            teleop_core::jacobian::tip_jacobian(&model, &mut data, q0);
             let j = &data.jacobian;
             let k = Vector6::from_row_slice(&config.stiffness.stiffness);
             let d = Vector6::from_row_slice(&config.stiffness.damping);
@@ -646,8 +646,8 @@ impl SlaveController {
         }
         let v = Vector3::new(xd[0], xd[1], xd[2]);
         let w = Vector3::new(xd[3], xd[4], xd[5]);
-        let twist = teleop_common::spatial::Motion::new(w, v);
-        let mut b = ip.mul_motion(&teleop_common::spatial::Motion::new(
+        let twist = teleop_core::spatial::Motion::new(w, v);
+        let mut b = ip.mul_motion(&teleop_core::spatial::Motion::new(
             Vector3::zeros(),
             -w.cross(&v),
         ));

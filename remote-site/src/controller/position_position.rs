@@ -15,9 +15,9 @@
 //! Hold freezes q_D at q.
 
 use nalgebra::DVector;
-use teleop_common::jacobian::tip_jacobian;
-use teleop_common::pose_error;
-use teleop_common::Model;
+use teleop_core::jacobian::tip_jacobian;
+use teleop_core::pose_error;
+use teleop_core::Model;
 
 use super::{pseudo_inverse, SlaveController, SlaveReference};
 

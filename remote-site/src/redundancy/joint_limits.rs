@@ -11,7 +11,7 @@
 //! d is floored at t/100 so the torque stays finite beyond a limit.
 
 use nalgebra::DVector;
-use teleop_common::Model;
+use teleop_core::Model;
 
 /// Adds `scale`·∇U to `out` (scale = −weight gives Γ₀ = −weight ∇U) and returns U.
 pub fn add_gradient(

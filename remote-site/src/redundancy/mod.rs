@@ -15,7 +15,7 @@ pub mod null_damping;
 pub mod transmission;
 
 use nalgebra::{DVector, Matrix6xX, Vector3, Vector6};
-use teleop_common::{jacobian::frame_jacobian, Data, Model};
+use teleop_core::{jacobian::frame_jacobian, Data, Model};
 
 use crate::config::RedundancyConfig;
 
@@ -115,7 +115,7 @@ impl Redundancy {
                 &Vector3::zeros(),
                 &mut self.elbow_jacobian,
             );
-            let p = teleop_common::kinematics::frame_pose(model, data, self.elbow_frame)
+            let p = teleop_core::kinematics::frame_pose(model, data, self.elbow_frame)
                 .translation
                 .vector;
             if let (true, Some(target)) = (c.elbow_tracking_weight > 0.0, elbow_target) {

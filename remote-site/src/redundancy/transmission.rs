@@ -8,11 +8,11 @@
 //! Descending U_m raises the force transmission ratio α along u_m; descending
 //! U_v raises the velocity ratio β along u_v. The report's weighting matrices
 //! are taken as identity (J_m = J_v = J). ∂J/∂q_i is analytic
-//! (teleop_common::jacobian_derivative).
+//! (teleop_core::jacobian_derivative).
 
 use nalgebra::{DVector, Matrix6, Matrix6xX, Vector3, Vector6};
-use teleop_common::jacobian_derivative::point_jacobian_partial;
-use teleop_common::spatial::Motion;
+use teleop_core::jacobian_derivative::point_jacobian_partial;
+use teleop_core::spatial::Motion;
 
 fn jt_times(j: &Matrix6xX<f64>, u: &Vector6<f64>, k: usize) -> f64 {
     (0..6).map(|r| j[(r, k)] * u[r]).sum()
@@ -73,7 +73,7 @@ pub fn add_velocity_ratio(
     partial: &mut Matrix6xX<f64>,
     out: &mut DVector<f64>,
 ) -> f64 {
-    let jjt = teleop_common::manipulability::jjt(jacobian);
+    let jjt = teleop_core::manipulability::jjt(jacobian);
     let Some(chol) = Matrix6::cholesky(jjt) else {
         return 0.0;
     };

@@ -7,7 +7,7 @@ use std::sync::{Arc, OnceLock};
 
 use libfuzzer_sys::fuzz_target;
 use nalgebra::DVector;
-use teleop_common::{ChainSpec, Model};
+use teleop_core::{ChainSpec, Model};
 
 fn slave() -> &'static Arc<Model> {
     static M: OnceLock<Arc<Model>> = OnceLock::new();

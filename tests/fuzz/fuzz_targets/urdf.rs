@@ -5,7 +5,7 @@
 
 use libfuzzer_sys::fuzz_target;
 use nalgebra::DVector;
-use teleop_common::{ChainSpec, Data, Model};
+use teleop_core::{ChainSpec, Data, Model};
 
 fuzz_target!(|data: &[u8]| {
     let Ok(text) = std::str::from_utf8(data) else {
@@ -17,12 +17,12 @@ fuzz_target!(|data: &[u8]| {
     let mut d = Data::new(&model);
     let q = model.neutral_configuration();
     let zero = DVector::zeros(model.nv());
-    let tau = teleop_common::rnea::rnea(&model, &mut d, &q, &zero, &zero).clone();
+    let tau = teleop_core::rnea::rnea(&model, &mut d, &q, &zero, &zero).clone();
     assert!(
         tau.iter().all(|t| t.is_finite()),
         "gravity torques of an accepted URDF: {tau}"
     );
-    teleop_common::crba::crba(&model, &mut d, &q);
+    teleop_core::crba::crba(&model, &mut d, &q);
     assert!(
         d.mass_matrix.iter().all(|m| m.is_finite()),
         "mass matrix of an accepted URDF"

@@ -7,8 +7,8 @@ use std::sync::{Arc, Mutex, OnceLock};
 
 use libfuzzer_sys::fuzz_target;
 use nalgebra::DVector;
-use teleop_common::wire::{decode_info, decode_master, decode_slave};
-use teleop_common::{ChainSpec, Model};
+use teleop_link::wire::{decode_info, decode_master, decode_slave};
+use teleop_core::{ChainSpec, Model};
 
 struct Sites {
     remote: remote_site::node::RemoteNode,

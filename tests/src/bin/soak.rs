@@ -17,7 +17,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
 use clap::Parser;
-use teleop_common::interval_stats::{read_rows, IntervalRow};
+use teleop_site::interval_stats::{read_rows, IntervalRow};
 
 #[derive(Parser, Debug)]
 #[command(
@@ -179,7 +179,7 @@ fn main() -> Result<()> {
         std::env::temp_dir().join(format!("teleop-soak-{}", std::process::id()))
     });
     std::fs::create_dir_all(&out).with_context(|| format!("creating {out:?}"))?;
-    let port = teleop_common::transport::free_port()?;
+    let port = teleop_link::transport::free_port()?;
     let endpoint = format!("tcp/127.0.0.1:{port}");
     let prefix = format!("teleop/soak-{}", std::process::id());
     // What both sites get: the link's faults, where their statistics and summary go.

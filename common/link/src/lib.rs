@@ -1,0 +1,25 @@
+//! What crosses the network between the teleoperation sites.
+//!
+//! - [`messages`]: the command, the slave state and the session-start
+//!   answer as typed values; [`wire`]: their fixed-size byte layout
+//!   (docs/WIRE.md); [`stream_filter`]: the checks every received message
+//!   passes (session, sequence, send time, age).
+//! - [`delay`]: delay, jitter and loss inserted in a receive path, for tests.
+//! - [`passivity`]: the time-domain passivity two-port whose energies travel
+//!   in every message (report §5; docs/COMPONENTS.md).
+//! - [`site_clock`]: each site's clock, with injected offset and drift.
+//! - [`security`]: TLS, login and access control of the link; with the
+//!   `zenoh` feature, [`transport`] opens the sessions and carries the bytes.
+//!
+//! Needs no Zenoh without its `zenoh` feature: the lock-step harness and the
+//! fuzz targets use the link in memory.
+
+pub mod delay;
+pub mod messages;
+pub mod passivity;
+pub mod security;
+pub mod site_clock;
+pub mod stream_filter;
+#[cfg(feature = "zenoh")]
+pub mod transport;
+pub mod wire;

@@ -1,0 +1,97 @@
+//! The messages the two sites exchange, independent of the transport (an
+//! in-memory link in lock-step runs, Zenoh between machines). Only
+//! task-space quantities cross: the arms are kinematically dissimilar.
+//!
+//! All poses, twists and wrenches are in the **shared task frame**, which is
+//! the slave's base frame: the operator site maps its master into it.
+
+use nalgebra::{IsometryMatrix3, Vector3, Vector6};
+
+use teleop_core::{Twist, Wrench};
+
+/// Operator → remote, every control tick.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MasterCommand {
+    /// Sequence number, +1 per message.
+    pub seq: u64,
+    /// Send time on the operator's clock (s).
+    pub time: f64,
+    /// Target pose of the slave tool x_m (task frame).
+    pub pose: IsometryMatrix3<f64>,
+    /// Target twist ẋ_m (task frame).
+    pub twist: Twist,
+    /// The operator's elbow position for elbow tracking, if measured (task frame).
+    pub elbow: Option<Vector3<f64>>,
+    /// Clutch engaged: the slave follows. Open: the slave holds still.
+    pub engaged: bool,
+    /// Operator enable (dead-man switch). False: the slave holds.
+    pub enabled: bool,
+    /// Random identity of this operator session (drawn at start): the remote
+    /// site follows one session at a time.
+    pub session: u32,
+    /// E_in of the master port so far (task J), for the slave's passivity
+    /// observer ([`crate::passivity`]).
+    pub energy_in: f64,
+    /// The operator site asks for the passivity controllers (mode on, or auto
+    /// with delay above the threshold).
+    pub passivity: bool,
+}
+
+/// Remote → operator, every control tick.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SlaveState {
+    pub seq: u64,
+    /// Send time on the remote's clock (s).
+    pub time: f64,
+    /// Slave tool pose x_s (task frame).
+    pub pose: IsometryMatrix3<f64>,
+    /// Slave tool twist ẋ_s (task frame).
+    pub twist: Twist,
+    /// F_s: the environment's wrench on the slave tool (task frame, about the tool centre).
+    pub wrench: Wrench,
+    /// Whether the slave is holding (no fresh command, clutch open, or a fault).
+    pub holding: bool,
+    /// A fault code (0: none); see `remote_site::Fault`.
+    pub fault: u8,
+    /// Sequence number of the last master command applied (round-trip measurement).
+    pub last_master_seq: u64,
+    /// Send time of that command, echoed (operator clock), for round trips.
+    pub last_master_time: f64,
+    /// When that command arrived (remote clock; 0 when none): with the two
+    /// times above and this state's receive time, the four timestamps of an
+    /// NTP exchange (clock offset and both one-way delays).
+    pub last_master_received: f64,
+    /// E_in of the slave port so far (task J), for the master's passivity observer.
+    pub energy_in: f64,
+    /// The slave's passivity controller is acting.
+    pub passivity: bool,
+    /// Random identity of this remote session (drawn at start): the operator
+    /// follows one remote session at a time and notices a restart.
+    pub session: u32,
+}
+
+/// What the remote site tells the operator at session start.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SlaveInfo {
+    /// The slave's task stiffness K_ps (N/m ×3, N·m/rad ×3), for eq. 3.15.
+    pub stiffness: Vector6<f64>,
+    /// The slave's task damping (N·s/m ×3, N·m·s/rad ×3).
+    pub damping: Vector6<f64>,
+    /// The slave's desired inertia M_d (kg ×3, kg·m² ×3).
+    pub inertia: Vector6<f64>,
+    /// Slave tool pose at start (task frame).
+    pub start_pose: IsometryMatrix3<f64>,
+    /// The remote session this answer is from (the states' `session`).
+    pub session: u32,
+}
+
+/// A session identity from the clock and the process id (not a secret:
+/// authentication is the transport's job). Never 0.
+pub fn session_id() -> u32 {
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_nanos())
+        .unwrap_or(0);
+    let mixed = (nanos as u64) ^ ((std::process::id() as u64) << 32);
+    (mixed ^ (mixed >> 29)).wrapping_mul(0x9E37_79B9_7F4A_7C15) as u32 | 1
+}

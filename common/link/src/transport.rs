@@ -1,0 +1,454 @@
+//! Zenoh sessions and links between the sites (feature `zenoh`).
+//!
+//! - Peers: the remote site listens, the operator site connects; multicast
+//!   scouting is off unless asked for; TLS, login and access control come
+//!   from [`crate::security`]; any other setting (routers…) from a Zenoh
+//!   JSON5 file passed through.
+//! - Publishers are declared once, `express`, `Priority::RealTime`,
+//!   `CongestionControl::Drop` (with a 100 µs wait before dropping).
+//! - Receiving never blocks the control loop: a subscriber callback decodes
+//!   and checks each sample (wire::StreamFilter) on Zenoh's thread and leaves
+//!   the newest accepted message in a one-slot mailbox; the loop takes it with
+//!   `try_lock` and skips a tick's read rather than wait. Rejections are
+//!   counted there.
+//! - Delay, jitter and loss can be inserted in the receive path (delay::DelayLine).
+
+use std::sync::{Arc, Mutex};
+
+use zenoh::qos::{CongestionControl, Priority};
+use zenoh::Wait;
+
+use crate::delay::{DelayLine, DelaySettings};
+pub use zenoh::Session;
+
+use crate::site_clock::SiteClock;
+use crate::wire::{RejectCounts, StreamFilter};
+
+/// Where and how to connect.
+#[derive(Clone, Debug, Default)]
+pub struct SessionSettings {
+    /// Endpoints to listen on, e.g. `tcp/0.0.0.0:7447`.
+    pub listen: Vec<String>,
+    /// Endpoints to connect to, e.g. `tcp/192.168.1.20:7447`.
+    pub connect: Vec<String>,
+    /// A Zenoh JSON5 configuration file read first (TLS, routers, access control…).
+    pub config_file: Option<std::path::PathBuf>,
+    /// Enable multicast scouting (off by default).
+    pub multicast: bool,
+    /// TLS, login and access control (see [`crate::security`]); all off by default.
+    pub security: crate::security::SecuritySettings,
+    /// The key prefix of this cell: the space the access-control policy covers.
+    pub prefix: String,
+}
+
+fn json_list(v: &[String]) -> String {
+    serde_json::to_string(v).expect("strings serialise")
+}
+
+/// Opens a peer session.
+pub fn open(settings: &SessionSettings) -> anyhow::Result<zenoh::Session> {
+    let mut c = match &settings.config_file {
+        Some(p) => zenoh::Config::from_file(p)
+            .map_err(|e| anyhow::anyhow!("reading the Zenoh config {p:?}: {e}"))?,
+        None => zenoh::Config::default(),
+    };
+    let set = |c: &mut zenoh::Config, key: &str, value: String| {
+        c.insert_json5(key, &value)
+            .map_err(|e| anyhow::anyhow!("Zenoh config `{key}` = {value}: {e}"))
+    };
+    set(&mut c, "mode", "\"peer\"".into())?;
+    set(
+        &mut c,
+        "scouting/multicast/enabled",
+        settings.multicast.to_string(),
+    )?;
+    // Zenoh's peer default listens on every interface (`tcp/[::]:0`): with
+    // no --listen and no file, this site listens nowhere.
+    if !settings.listen.is_empty() || settings.config_file.is_none() {
+        set(&mut c, "listen/endpoints", json_list(&settings.listen))?;
+    }
+    if !settings.connect.is_empty() {
+        set(&mut c, "connect/endpoints", json_list(&settings.connect))?;
+    }
+    set(
+        &mut c,
+        "transport/link/tx/queue/congestion_control/drop/wait_before_drop",
+        "100".into(),
+    )?;
+    // Input limits: the sites exchange messages of at most 224 bytes, so a
+    // reassembled message may be 64 KiB (Zenoh's default is 1 GiB), and a
+    // site has one peer plus a few observers (Zenoh's default: 1 000 sessions).
+    set(
+        &mut c,
+        "transport/link/rx/max_message_size",
+        MAX_MESSAGE_SIZE.to_string(),
+    )?;
+    set(
+        &mut c,
+        "transport/unicast/max_sessions",
+        MAX_SESSIONS.to_string(),
+    )?;
+    let sec = &settings.security;
+    sec.validate("security").map_err(anyhow::Error::msg)?;
+    if sec.peer_identity.is_some() && settings.prefix.is_empty() {
+        anyhow::bail!("access control needs the cell's key prefix");
+    }
+    for (key, value) in sec
+        .zenoh_entries(&settings.prefix)
+        .map_err(|e| anyhow::anyhow!("security: {e}"))?
+    {
+        set(&mut c, &key, value)?;
+    }
+    // Every endpoint the session will use, the JSON5 file's included.
+    let mut endpoints = endpoints_of(&c, "listen/endpoints")?;
+    endpoints.extend(endpoints_of(&c, "connect/endpoints")?);
+    sec.check_endpoints(&endpoints)
+        .map_err(anyhow::Error::msg)?;
+    sec.check_exposure(&endpoints).map_err(anyhow::Error::msg)?;
+    zenoh::open(c).wait().map_err(anyhow::Error::from_boxed)
+}
+
+/// Largest message a site accepts after reassembly (bytes).
+pub const MAX_MESSAGE_SIZE: usize = 65_536;
+/// Most sessions a site accepts (its peer, observers, a router).
+pub const MAX_SESSIONS: usize = 8;
+
+/// The endpoints under `key` of a merged configuration: a list, or a
+/// per-mode object whose `peer` list applies (the sites are peers).
+fn endpoints_of(c: &zenoh::Config, key: &str) -> anyhow::Result<Vec<String>> {
+    let text = c
+        .get_json(key)
+        .map_err(|e| anyhow::anyhow!("Zenoh config `{key}`: {e}"))?;
+    let v: serde_json::Value = serde_json::from_str(&text)
+        .map_err(|e| anyhow::anyhow!("Zenoh config `{key}` = {text}: {e}"))?;
+    let list = match &v {
+        serde_json::Value::Object(m) => m.get("peer").cloned().unwrap_or_default(),
+        other => other.clone(),
+    };
+    Ok(list
+        .as_array()
+        .map(|a| {
+            a.iter()
+                .filter_map(|e| e.as_str().map(str::to_string))
+                .collect()
+        })
+        .unwrap_or_default())
+}
+
+/// A real-time publisher of fixed-size messages.
+pub struct Sender {
+    publisher: zenoh::pubsub::Publisher<'static>,
+}
+
+impl std::fmt::Debug for Sender {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("Sender")
+    }
+}
+
+impl Sender {
+    pub fn new(session: &zenoh::Session, key: &str) -> anyhow::Result<Self> {
+        let publisher = session
+            .declare_publisher(key.to_string())
+            .express(true)
+            .priority(Priority::RealTime)
+            .congestion_control(CongestionControl::Drop)
+            .wait()
+            .map_err(anyhow::Error::from_boxed)?;
+        Ok(Self { publisher })
+    }
+
+    /// Publishes; a full queue drops the message (never blocks for long).
+    pub fn send(&self, bytes: &[u8]) -> bool {
+        self.publisher.put(bytes.to_vec()).wait().is_ok()
+    }
+}
+
+/// How one receive path treats what arrives.
+#[derive(Clone, Copy, Debug)]
+pub struct ReceivePath {
+    /// Delay, jitter and loss inserted (tests, demonstrations).
+    pub delay: DelaySettings,
+    /// The stream filter's `max_age` before jitter (s) [0.05].
+    pub max_age: f64,
+    /// The site's clock: arrivals are read on it.
+    pub clock: SiteClock,
+    /// From this run time on (s), everything received is dropped (`--cut-after`).
+    pub cut_after: Option<f64>,
+}
+
+impl ReceivePath {
+    pub fn new(delay: DelaySettings, clock: SiteClock) -> Self {
+        Self {
+            delay,
+            max_age: 0.05,
+            clock,
+            cut_after: None,
+        }
+    }
+}
+
+/// A message the filter accepted.
+#[derive(Clone, Copy, Debug)]
+pub struct Arrival<T> {
+    pub msg: T,
+    /// When it was handed on (site clock, s).
+    pub at: f64,
+    /// Its age beyond the fastest delivery (s): `at − age` is its send time
+    /// on this site's clock, plus the fastest delivery.
+    pub age: f64,
+}
+
+impl<T> Arrival<T> {
+    /// The send time on this site's clock (plus the fastest delivery).
+    pub fn sent_here(&self) -> f64 {
+        self.at - self.age
+    }
+}
+
+/// Payloads longer than this are refused before they are copied (bytes).
+pub const MAX_PAYLOAD: usize = 1024;
+
+/// The receive side of one stream: checks in Zenoh's callback, a one-slot mailbox for the loop.
+#[derive(Debug)]
+pub struct MailboxState<T> {
+    pub filter: StreamFilter,
+    /// Decoded messages with their sender session, sequence number and send time, in the inserted delay.
+    pub delay: DelayLine<(T, u32, u64, f64)>,
+    /// The newest accepted message not yet taken.
+    pub latest: Option<Arrival<T>>,
+    /// Malformed samples (undecodable), counted with the filter's counts.
+    pub counts: RejectCounts,
+    /// Samples dropped by `--cut-after`.
+    pub cut: u64,
+}
+
+/// A subscriber whose callback decodes with `decode` (returning the message,
+/// its sender session, sequence number and send time) into a mailbox.
+pub struct Receiver<T> {
+    pub mailbox: Arc<Mutex<MailboxState<T>>>,
+    _subscriber: zenoh::pubsub::Subscriber<()>,
+}
+
+impl<T> std::fmt::Debug for Receiver<T> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("Receiver")
+    }
+}
+
+type Decoder<T> = dyn Fn(&[u8]) -> Result<(T, u32, u64, f64), crate::wire::Reject> + Send + Sync;
+
+impl<T: Copy + Send + 'static> Receiver<T> {
+    pub fn new(
+        session: &zenoh::Session,
+        key: &str,
+        path: ReceivePath,
+        decode: impl Fn(&[u8]) -> Result<(T, u32, u64, f64), crate::wire::Reject>
+            + Send
+            + Sync
+            + 'static,
+    ) -> anyhow::Result<Self> {
+        Self::with_wake(session, key, path, Box::new(decode), None)
+    }
+
+    /// As [`Receiver::new`], and `wake` is unparked whenever a message is
+    /// accepted into the mailbox: for a thread that answers each message as
+    /// it comes (the round-trip bench) instead of polling at a fixed rate.
+    pub fn with_wake(
+        session: &zenoh::Session,
+        key: &str,
+        path: ReceivePath,
+        decode: Box<Decoder<T>>,
+        wake: Option<std::thread::Thread>,
+    ) -> anyhow::Result<Self> {
+        let mailbox = Arc::new(Mutex::new(MailboxState {
+            filter: StreamFilter::new(path.max_age + 2e-3 * path.delay.jitter_ms),
+            delay: DelayLine::new(path.delay, 4096),
+            latest: None,
+            counts: RejectCounts::default(),
+            cut: 0,
+        }));
+        let m = mailbox.clone();
+        let clock = path.clock;
+        let cut_after = path.cut_after;
+        let subscriber = session
+            .declare_subscriber(key.to_string())
+            .callback(move |sample| {
+                if cut_after.is_some_and(|c| clock.run_time() >= c) {
+                    if let Ok(mut state) = m.lock() {
+                        state.cut += 1;
+                    }
+                    return;
+                }
+                let now = clock.now();
+                // Length first: an oversized payload is never copied.
+                let payload = sample.payload();
+                let decoded = if payload.len() > MAX_PAYLOAD {
+                    Err(crate::wire::Reject::Length)
+                } else {
+                    // Decode outside the lock: the control loop's try_lock rarely finds it held.
+                    decode(&payload.to_bytes())
+                };
+                let Ok(mut state) = m.lock() else { return };
+                match decoded {
+                    Ok(msg) => state.delay.push(now, msg),
+                    Err(r) => state.counts.count(r),
+                }
+                deliver(&mut state, now);
+                if state.latest.is_some() {
+                    if let Some(t) = &wake {
+                        t.unpark();
+                    }
+                }
+            })
+            .wait()
+            .map_err(anyhow::Error::from_boxed)?;
+        Ok(Self {
+            mailbox,
+            _subscriber: subscriber,
+        })
+    }
+
+    /// Takes the newest accepted message due by `now` (site clock), without
+    /// blocking (None if the mailbox is busy this instant or empty).
+    pub fn take(&self, now: f64) -> Option<Arrival<T>> {
+        let mut state = self.mailbox.try_lock().ok()?;
+        deliver(&mut state, now);
+        state.latest.take()
+    }
+
+    /// As [`Receiver::take`], but waits for the mailbox if Zenoh's callback
+    /// holds it: for an event-driven reader woken by `with_wake`, never for
+    /// the control loop.
+    pub fn take_waiting(&self, now: f64) -> Option<Arrival<T>> {
+        let mut state = self.mailbox.lock().ok()?;
+        deliver(&mut state, now);
+        state.latest.take()
+    }
+
+    /// Counts so far (filter and malformed together).
+    pub fn counts(&self) -> RejectCounts {
+        let s = self.mailbox.lock().expect("mailbox");
+        sum_counts(&s)
+    }
+
+    /// As [`Receiver::counts`] without waiting (None if the mailbox is busy): for the control loop.
+    pub fn try_counts(&self) -> Option<RejectCounts> {
+        self.mailbox.try_lock().ok().map(|s| sum_counts(&s))
+    }
+
+    /// The end-of-run view of the stream: counts, clock estimate, restarts, cut samples.
+    pub fn report(&self) -> StreamReport {
+        let s = self.mailbox.lock().expect("mailbox");
+        StreamReport {
+            counts: sum_counts(&s),
+            clock: s.filter.clock(),
+            restarts: s.filter.restarts,
+            cut: s.cut,
+        }
+    }
+}
+
+/// What a receive path saw over a run (for summaries).
+#[derive(Clone, Copy, Debug, Default, serde::Serialize)]
+pub struct StreamReport {
+    pub counts: RejectCounts,
+    pub clock: crate::stream_filter::ClockEstimate,
+    pub restarts: u64,
+    /// Samples dropped by `--cut-after`.
+    pub cut: u64,
+}
+
+fn sum_counts<T>(s: &MailboxState<T>) -> RejectCounts {
+    let mut c = s.filter.counts;
+    c.add_decoder(&s.counts);
+    c
+}
+
+fn deliver<T: Copy>(state: &mut MailboxState<T>, now: f64) {
+    let MailboxState {
+        filter,
+        delay,
+        latest,
+        ..
+    } = state;
+    delay.drain_due(now, |(msg, session, seq, sent)| {
+        if let Ok(age) = filter.check(session, seq, sent, now) {
+            *latest = Some(Arrival { msg, at: now, age });
+        }
+    });
+}
+
+/// Answers every query on `key` with `payload`: the session-start exchange
+/// (the remote site serves its [`crate::messages::SlaveInfo`] on
+/// `<prefix>/info`). Keep the handle: dropping it undeclares the queryable.
+pub fn serve(
+    session: &zenoh::Session,
+    key: &str,
+    payload: Vec<u8>,
+) -> anyhow::Result<zenoh::query::Queryable<()>> {
+    let reply_key = key.to_string();
+    session
+        .declare_queryable(key.to_string())
+        .complete(true)
+        .callback(move |query| {
+            let _ = query.reply(reply_key.clone(), payload.clone()).wait();
+        })
+        .wait()
+        .map_err(anyhow::Error::from_boxed)
+}
+
+/// Asks `key` until a reply that `accept` takes arrives, or `timeout` passes.
+/// Queries are repeated: right after `open` the link to the other site, or
+/// its queryable's declaration, may not have arrived yet, and a query sent
+/// then finishes at once with no reply.
+pub fn fetch<T>(
+    session: &zenoh::Session,
+    key: &str,
+    timeout: std::time::Duration,
+    accept: impl Fn(&[u8]) -> Result<T, crate::wire::Reject>,
+) -> anyhow::Result<T> {
+    let start = std::time::Instant::now();
+    let mut refused = None;
+    while start.elapsed() < timeout {
+        let replies = session
+            .get(key.to_string())
+            .timeout(std::time::Duration::from_millis(500))
+            .wait()
+            .map_err(anyhow::Error::from_boxed)?;
+        while let Ok(reply) = replies.recv() {
+            if let Ok(sample) = reply.result() {
+                match accept(&sample.payload().to_bytes()) {
+                    Ok(v) => return Ok(v),
+                    Err(r) => refused = Some(r),
+                }
+            }
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    match refused {
+        Some(r) => anyhow::bail!("`{key}` answered, but the reply was refused ({r:?})"),
+        None => anyhow::bail!(
+            "no answer on `{key}` within {timeout:?}: is the other site running and reachable?"
+        ),
+    }
+}
+
+/// A liveliness token marking this site's presence under `key`.
+pub fn declare_presence(
+    session: &zenoh::Session,
+    key: &str,
+) -> anyhow::Result<zenoh::liveliness::LivelinessToken> {
+    session
+        .liveliness()
+        .declare_token(key.to_string())
+        .wait()
+        .map_err(anyhow::Error::from_boxed)
+}
+
+/// A free TCP port on loopback (bind, read, release), for tests and the demo.
+pub fn free_port() -> std::io::Result<u16> {
+    Ok(std::net::TcpListener::bind("127.0.0.1:0")?
+        .local_addr()?
+        .port())
+}

@@ -1,0 +1,22 @@
+//! The site runtime of the teleoperation stack: what both site programs
+//! run on, and nothing the control laws need.
+//!
+//! - [`cli`]: the command-line groups both programs flatten, each flag once.
+//! - [`config_file`]: reading and checking TOML configuration.
+//! - [`shipped`]: the repository's configuration and robots, found on disk
+//!   or embedded, so the programs run from any folder.
+//! - [`rate_loop`]: the fixed-rate control clock; [`realtime`]: SCHED_FIFO
+//!   for the control thread.
+//! - [`interval_stats`]: per-interval statistics of long runs.
+//! - [`logging`]: diagnostics through `tracing` (`RUST_LOG`).
+//! - [`viz`] (feature `viz`): the Rerun logger of both arms.
+
+pub mod cli;
+pub mod config_file;
+pub mod interval_stats;
+pub mod logging;
+pub mod rate_loop;
+pub mod realtime;
+pub mod shipped;
+#[cfg(feature = "viz")]
+pub mod viz;

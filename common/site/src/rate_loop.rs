@@ -1,0 +1,74 @@
+//! The sites' control clock: a fixed-rate loop on the wall clock.
+
+/// A fixed-rate loop on the wall clock: sleeps to each tick's deadline and
+/// counts late ticks (started more than one period after their deadline).
+#[derive(Debug)]
+pub struct RateLoop {
+    epoch: std::time::Instant,
+    period: f64,
+    tick: u64,
+    consecutive: u64,
+    pub late_ticks: u64,
+    pub max_consecutive_late: u64,
+    /// The largest lateness seen (s) and the tick time (s) it happened at.
+    pub worst_lateness: f64,
+    pub worst_lateness_at: f64,
+    /// The same two since [`RateLoop::take_interval`] was last called.
+    interval_worst_lateness: f64,
+    interval_max_consecutive_late: u64,
+}
+
+impl RateLoop {
+    pub fn new(epoch: std::time::Instant, period: f64) -> Self {
+        Self {
+            epoch,
+            period,
+            tick: 0,
+            consecutive: 0,
+            late_ticks: 0,
+            max_consecutive_late: 0,
+            worst_lateness: 0.0,
+            worst_lateness_at: 0.0,
+            interval_worst_lateness: 0.0,
+            interval_max_consecutive_late: 0,
+        }
+    }
+
+    /// The worst lateness (s) and the longest run of late ticks since the last call; resets both.
+    pub fn take_interval(&mut self) -> (f64, u64) {
+        let r = (
+            self.interval_worst_lateness,
+            self.interval_max_consecutive_late,
+        );
+        self.interval_worst_lateness = 0.0;
+        self.interval_max_consecutive_late = self.consecutive;
+        r
+    }
+
+    /// Waits for the next tick; returns its time since the epoch (s).
+    pub fn wait_next(&mut self) -> f64 {
+        let deadline =
+            self.epoch + std::time::Duration::from_secs_f64(self.tick as f64 * self.period);
+        let now = std::time::Instant::now();
+        if now < deadline {
+            std::thread::sleep(deadline - now);
+            self.consecutive = 0;
+        } else if now - deadline > std::time::Duration::from_secs_f64(self.period) {
+            let late = (now - deadline).as_secs_f64();
+            if late > self.worst_lateness {
+                self.worst_lateness = late;
+                self.worst_lateness_at = self.tick as f64 * self.period;
+            }
+            self.interval_worst_lateness = self.interval_worst_lateness.max(late);
+            self.late_ticks += 1;
+            self.consecutive += 1;
+            self.max_consecutive_late = self.max_consecutive_late.max(self.consecutive);
+            self.interval_max_consecutive_late =
+                self.interval_max_consecutive_late.max(self.consecutive);
+        } else {
+            self.consecutive = 0;
+        }
+        self.tick += 1;
+        self.epoch.elapsed().as_secs_f64()
+    }
+}

@@ -1,0 +1,157 @@
+//! The repository's shipped configuration and robots: found on disk, or
+//! embedded in the program, so `operator-site demo` runs from any folder and
+//! after `cargo install`.
+//!
+//! A relative path is looked up (1) as given, from the working folder; (2) in
+//! the repository the program was built from; (3) among the files embedded
+//! at build time (`config/…`, `robots/…`). An absolute path is read as is.
+
+use std::borrow::Cow;
+use std::path::{Path, PathBuf};
+
+/// The repository this program was built from.
+pub fn repository() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+/// Every shipped file, by its path in the repository.
+pub const FILES: &[(&str, &str)] = &[
+    (
+        "config/operator.toml",
+        include_str!("../../../config/operator.toml"),
+    ),
+    (
+        "config/remote.toml",
+        include_str!("../../../config/remote.toml"),
+    ),
+    (
+        "config/scenarios/circle.toml",
+        include_str!("../../../config/scenarios/circle.toml"),
+    ),
+    (
+        "config/scenarios/clutch.toml",
+        include_str!("../../../config/scenarios/clutch.toml"),
+    ),
+    (
+        "config/scenarios/free_motion.toml",
+        include_str!("../../../config/scenarios/free_motion.toml"),
+    ),
+    (
+        "config/scenarios/joint_limit.toml",
+        include_str!("../../../config/scenarios/joint_limit.toml"),
+    ),
+    (
+        "config/scenarios/release.toml",
+        include_str!("../../../config/scenarios/release.toml"),
+    ),
+    (
+        "config/scenarios/soak.toml",
+        include_str!("../../../config/scenarios/soak.toml"),
+    ),
+    (
+        "config/scenarios/wall.toml",
+        include_str!("../../../config/scenarios/wall.toml"),
+    ),
+    (
+        "config/joints/geared_joint.toml",
+        include_str!("../../../config/joints/geared_joint.toml"),
+    ),
+    (
+        "robots/master6.urdf",
+        include_str!("../../../robots/master6.urdf"),
+    ),
+    (
+        "robots/slave7.urdf",
+        include_str!("../../../robots/slave7.urdf"),
+    ),
+];
+
+/// A file's text and where it was found.
+#[derive(Clone, Debug)]
+pub struct Source {
+    pub text: Cow<'static, str>,
+    /// The file read, or `embedded:<path>` for an embedded one.
+    pub origin: String,
+    /// The folder relative paths inside the file are resolved against.
+    pub dir: PathBuf,
+}
+
+/// Why a file could not be had.
+#[derive(Debug, thiserror::Error)]
+pub enum ShippedError {
+    #[error("{path}: {source}")]
+    Read {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("{path}: no such file (looked in the working folder and in {repository}; not a shipped file either)")]
+    Missing { path: String, repository: String },
+}
+
+/// Where `path` is on disk ((1) and (2) of the module doc), if it is.
+pub fn locate(path: &Path) -> Option<PathBuf> {
+    if path.is_file() || path.is_absolute() {
+        return path.is_file().then(|| path.to_path_buf());
+    }
+    let in_repo = repository().join(path);
+    in_repo.is_file().then_some(in_repo)
+}
+
+/// The embedded text of a shipped file (`config/operator.toml`, …).
+pub fn embedded(path: &Path) -> Option<&'static str> {
+    let key = path.to_str()?.trim_start_matches("./");
+    FILES.iter().find(|(p, _)| *p == key).map(|(_, t)| *t)
+}
+
+/// Reads `path` as the module doc says.
+pub fn read(path: &Path) -> Result<Source, ShippedError> {
+    if let Some(found) = locate(path) {
+        let text = std::fs::read_to_string(&found).map_err(|source| ShippedError::Read {
+            path: found.display().to_string(),
+            source,
+        })?;
+        let dir = found.parent().map(Path::to_path_buf).unwrap_or_default();
+        return Ok(Source {
+            text: Cow::Owned(text),
+            origin: found.display().to_string(),
+            dir,
+        });
+    }
+    match embedded(path) {
+        Some(text) => Ok(Source {
+            text: Cow::Borrowed(text),
+            origin: format!("embedded:{}", path.display()),
+            dir: std::env::current_dir().unwrap_or_default(),
+        }),
+        None => Err(ShippedError::Missing {
+            path: path.display().to_string(),
+            repository: repository().display().to_string(),
+        }),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_shipped_file_is_embedded_as_it_is_on_disk() {
+        for (path, text) in FILES {
+            let on_disk = std::fs::read_to_string(repository().join(path)).unwrap();
+            assert_eq!(&on_disk, text, "{path}");
+        }
+        assert!(embedded(Path::new("config/operator.toml")).is_some());
+        assert!(embedded(Path::new("robots/slave7.urdf")).is_some());
+    }
+
+    #[test]
+    fn a_missing_file_names_where_it_was_looked_for() {
+        let e = read(Path::new("config/nowhere.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("config/nowhere.toml") && e.contains("working folder"),
+            "{e}"
+        );
+    }
+}
