@@ -1,11 +1,13 @@
-//! One operator-site tick (probe-method master + mapping) on master6.
+//! One operator-site tick (`OperatorNode::tick`: state in, arm read, the
+//! probe-method master and the map, torques out, command out) on master6,
+//! over an arm that stands still.
 //! Usage: cargo bench -p operator-site --bench master_tick
 
 use std::sync::Arc;
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use nalgebra::{DVector, IsometryMatrix3, Vector3};
-use operator_site::{OperatorConfig, OperatorInput, OperatorNode};
+use operator_site::{OperatorConfig, OperatorNode};
 use teleop_core::{ChainSpec, Model, Twist, Wrench};
 use teleop_link::messages::SlaveState;
 
@@ -24,8 +26,12 @@ fn bench(c: &mut Criterion) {
         &[109.5, 109.5, 109.5, 7.75, 7.75, 7.75],
     )
     .unwrap();
-    let q = DVector::from_element(6, 0.1);
-    let qd = DVector::from_element(6, 0.05);
+    let mut arm = teleop_sim::StillArm {
+        q: DVector::from_element(6, 0.1),
+        qd: DVector::from_element(6, 0.05),
+        wrench: None,
+    };
+    let mut state = teleop_core::arm_io::JointState::zeros(6);
     let s = SlaveState {
         seq: 1,
         time: 0.0,
@@ -54,8 +60,12 @@ fn bench(c: &mut Criterion) {
             |b| {
                 b.iter(|| {
                     now += 0.001;
-                    n.receive(&s, now, now);
-                    std::hint::black_box(n.step(now, &q, &qd, &OperatorInput::default()))
+                    let arrival = teleop_link::stream_filter::Arrival {
+                        msg: s,
+                        at: now,
+                        age: 0.0,
+                    };
+                    std::hint::black_box(n.tick(now, Some(&arrival), &mut arm, &mut state))
                 })
             },
         );

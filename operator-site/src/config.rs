@@ -101,6 +101,8 @@ impl Default for BoundaryConfig {
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct OperatorConfig {
+    /// The master arm's driver.
+    pub arm: ArmSection,
     pub master: MasterGains,
     pub mapping: MappingConfig,
     pub boundary: BoundaryConfig,
@@ -125,18 +127,18 @@ impl Default for Period {
     }
 }
 
-pub use teleop_site::config_file::ConfigError;
+pub use teleop_site::config_file::{ArmDriver, ArmSection, ConfigError};
 
 impl OperatorConfig {
-    /// Reads, parses and validates a file; relative paths in `[security]` are
-    /// taken from the file's folder.
+    /// Reads (from the working folder, the repository or the shipped
+    /// copies), parses and validates a file; relative paths in `[security]`
+    /// are taken from the file's folder.
     pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
-        let text = teleop_site::config_file::read(path)?;
-        let origin = path.display().to_string();
-        let mut cfg: OperatorConfig = teleop_site::config_file::parse_toml(&text, &origin)?;
-        let dir = path.parent().unwrap_or(Path::new("."));
-        teleop_link::security::resolve_paths(&mut cfg.security, dir);
-        cfg.validate(&origin)?;
+        let file = teleop_site::config_file::read(path)?;
+        let mut cfg: OperatorConfig =
+            teleop_site::config_file::parse_toml(&file.text, &file.origin)?;
+        teleop_link::security::resolve_paths(&mut cfg.security, &file.dir);
+        cfg.validate(&file.origin)?;
         Ok(cfg)
     }
 
@@ -224,99 +226,4 @@ impl OperatorConfig {
     }
 }
 
-/// The outcome of the coupling check of report eq. 3.15.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Coupling {
-    /// α (same on every axis).
-    pub alpha: f64,
-    /// K_pm in use.
-    pub stiffness: [f64; 6],
-    /// K_vm in use.
-    pub damping: [f64; 6],
-}
-
-/// Checks K_pm = α K_ps (eq. 3.15) and K_vm = α K_vs given both gain sets.
-///
-/// Derivation (stated here because the report's proof uses absolute
-/// damping, eq. 3.10–3.11, while the laws 3.4 and 4.14 damp relative
-/// velocity): with L = ½α ẋ_sᵀ M_d ẋ_s + ½ ẋ_mᵀ M_m ẋ_m + ½ eᵀ K_pm e and both
-/// damping terms on ẋ_m − ẋ_s, the position terms of L̇ cancel when
-/// K_pm = α K_ps, and the damping terms are
-/// −[ẋ_s; ẋ_m]ᵀ [[αD, −(αD + K_vm)/2], [·, K_vm]] [ẋ_s; ẋ_m], which is ≤ 0 for
-/// every velocity only when K_vm = α D, giving L̇ = −α ėᵀ D ė ≤ 0.
-/// Translational gains compare in the task frame: K_pm/s² against K_ps
-/// (s the position scale). Errors name the offending axes.
-pub fn check_coupling(
-    master_stiffness: &[f64; 6],
-    master_damping: &[f64; 6],
-    slave_stiffness: &[f64; 6],
-    slave_damping: &[f64; 6],
-    position_scale: f64,
-) -> Result<Coupling, String> {
-    const AXES: [&str; 6] = ["x", "y", "z", "rx", "ry", "rz"];
-    let scale = |i: usize| {
-        if i < 3 {
-            position_scale * position_scale
-        } else {
-            1.0
-        }
-    };
-    let ratios: Vec<f64> = (0..6)
-        .map(|i| master_stiffness[i] / scale(i) / slave_stiffness[i])
-        .collect();
-    let alpha = ratios[0];
-    let bad: Vec<String> = (0..6)
-        .filter(|&i| !(ratios[i] > 0.0 && ((ratios[i] - alpha) / alpha).abs() < 1e-6))
-        .map(|i| format!("{} (K_pm/K_ps = {:.5})", AXES[i], ratios[i]))
-        .collect();
-    if !bad.is_empty() || alpha.is_nan() || alpha <= 0.0 {
-        return Err(format!(
-            "master stiffness is not a positive multiple of the slave's (report eq. 3.15, α = {alpha:.5} on x): offending axes {}",
-            bad.join(", ")
-        ));
-    }
-    let bad_d: Vec<String> = (0..6)
-        .filter(|&i| {
-            let r = master_damping[i] / scale(i) / slave_damping[i];
-            ((r - alpha) / alpha).abs() >= 1e-6 || r.is_nan()
-        })
-        .map(|i| {
-            format!(
-                "{} (K_vm/K_vs = {:.5})",
-                AXES[i],
-                master_damping[i] / scale(i) / slave_damping[i]
-            )
-        })
-        .collect();
-    if !bad_d.is_empty() {
-        return Err(format!(
-            "master damping is not α = {alpha:.5} times the slave's (needed for L̇ ≤ 0 with relative damping): offending axes {}",
-            bad_d.join(", ")
-        ));
-    }
-    Ok(Coupling {
-        alpha,
-        stiffness: *master_stiffness,
-        damping: *master_damping,
-    })
-}
-
-/// K_pm and K_vm from α and the slave's gains (the inverse of [`check_coupling`]).
-pub fn gains_from_alpha(
-    alpha: f64,
-    slave_stiffness: &[f64; 6],
-    slave_damping: &[f64; 6],
-    position_scale: f64,
-) -> ([f64; 6], [f64; 6]) {
-    let scale = |i: usize| {
-        if i < 3 {
-            position_scale * position_scale
-        } else {
-            1.0
-        }
-    };
-    (
-        std::array::from_fn(|i| alpha * slave_stiffness[i] * scale(i)),
-        std::array::from_fn(|i| alpha * slave_damping[i] * scale(i)),
-    )
-}
+pub use crate::coupling::{check_coupling, gains_from_alpha, Coupling};

@@ -2,14 +2,21 @@
 //! the map between dissimilar arms with clutch, and the node that ties them
 //! to the messages exchanged with the remote site.
 
+#[cfg(feature = "site")]
+pub mod cli;
 pub mod config;
+pub mod coupling;
+#[cfg(feature = "site")]
+pub mod demo;
 pub mod mapping;
 pub mod master;
 pub mod node;
 #[cfg(feature = "site")]
 pub mod run;
+#[cfg(feature = "site")]
+pub mod telemetry;
 
 pub use config::{check_coupling, OperatorConfig};
 pub use mapping::TaskMap;
 pub use master::{MappedSlave, ProbeMaster};
-pub use node::{OperatorInput, OperatorNode};
+pub use node::{OperatorInput, OperatorNode, OperatorTick};

@@ -22,7 +22,7 @@
 use std::sync::Arc;
 
 use nalgebra::{DVector, IsometryMatrix3, Vector6};
-use teleop_core::jacobian::compute_tip_jacobian;
+use teleop_core::jacobian::{compute_tip_jacobian, jacobian_times, jacobian_transpose_times};
 use teleop_core::kinematics::{forward_kinematics, update_body_inertias};
 use teleop_core::rnea::rnea_pass;
 use teleop_core::{pose_error, Data, Model, Twist, Wrench};
@@ -106,14 +106,9 @@ impl ProbeMaster {
         let model = &*self.model;
         forward_kinematics(model, &mut self.data, q);
         compute_tip_jacobian(model, &mut self.data);
-        self.status.handle_pose = self.data.base_from_tip;
-        let mut v = Vector6::zeros();
-        for k in 0..model.nv() {
-            for r in 0..6 {
-                v[r] += self.data.jacobian[(r, k)] * qd[k];
-            }
-        }
-        self.status.handle_twist = Twist::from_vector(&v);
+        self.status.handle_pose = self.data.base_from_tip; // x_m
+        let xd_m = jacobian_times(&self.data.jacobian, qd); // ẋ_m = J_m q̇
+        self.status.handle_twist = Twist::from_vector(&xd_m);
     }
 
     /// One step after [`ProbeMaster::update_kinematics`]: `slave` None (clutch
@@ -127,20 +122,21 @@ impl ProbeMaster {
     ) -> &DVector<f64> {
         let model = &*self.model;
         update_body_inertias(model, &mut self.data);
-        rnea_pass(model, &mut self.data, None, None, true);
+        rnea_pass(model, &mut self.data, None, None, true); // τ_grav in data.tau
         let xd_m = self.status.handle_twist.to_vector();
-        let mut f = *boundary;
-        let mut reflected = Vector6::zeros();
+        let mut f = *boundary; // F = F_b + …
+        let mut f_r = Vector6::zeros();
         match slave {
             Some(s) => {
-                let e = pose_error(&s.pose, &self.status.handle_pose); // x_s − x_m
+                let e = pose_error(&s.pose, &self.status.handle_pose); // e = x_s − x_m (3.4)
                 self.status.coupling_potential =
-                    0.5 * (0..6).map(|i| self.stiffness[i] * e[i] * e[i]).sum::<f64>();
-                let ed = s.twist.to_vector() - xd_m;
-                reflected = s.wrench.to_vector() * ramp.clamp(0.0, 1.0);
+                    0.5 * (0..6).map(|i| self.stiffness[i] * e[i] * e[i]).sum::<f64>(); // ½ eᵀ K_pm e (3.12)
+                let ed = s.twist.to_vector() - xd_m; // ė = ẋ_s − ẋ_m
+                f_r = s.wrench.to_vector() * ramp.clamp(0.0, 1.0); // F_r = ρ σ F_s (3.1), σ in the map
                 let mut channel = [0.0; 6];
                 for i in 0..6 {
-                    channel[i] = reflected[i] + self.stiffness[i] * e[i] + self.damping[i] * ed[i];
+                    // F_r + K_pm e + K_vm ė: what the channel puts on the handle (3.1), (3.4)
+                    channel[i] = f_r[i] + self.stiffness[i] * e[i] + self.damping[i] * ed[i];
                 }
                 let v: [f64; 6] = xd_m.into();
                 self.passivity.limit_force(
@@ -151,13 +147,14 @@ impl ProbeMaster {
                     self.passivity_active,
                 );
                 for i in 0..6 {
+                    // F = F_b + F_r + F_c, with the handle's damping −D_h ẋ_m in F_c (3.4)
                     f[i] += channel[i] - self.gains.handle_damping[i] * xd_m[i];
                 }
             }
             None => {
                 self.status.coupling_potential = 0.0;
                 for i in 0..6 {
-                    f[i] -= self.gains.free_damping[i] * xd_m[i];
+                    f[i] -= self.gains.free_damping[i] * xd_m[i]; // F_c = −D_free ẋ_m
                 }
             }
         }
@@ -182,16 +179,10 @@ impl ProbeMaster {
             f.fill(0.0);
             limited = true;
         }
-        // τ_m = J_mᵀ F + g
-        for k in 0..model.nv() {
-            let mut t = self.data.tau[k];
-            for r in 0..6 {
-                t += self.data.jacobian[(r, k)] * f[r];
-            }
-            self.tau[k] = t;
-        }
+        self.tau.copy_from(&self.data.tau);
+        jacobian_transpose_times(&self.data.jacobian, &f, &mut self.tau, true); // τ_m = J_mᵀ F + τ_grav (3.2)
         self.status.felt = Wrench::from_vector(&f);
-        self.status.reflected = Wrench::from_vector(&reflected);
+        self.status.reflected = Wrench::from_vector(&f_r);
         self.status.limited = limited;
         &self.tau
     }

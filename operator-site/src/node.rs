@@ -45,9 +45,12 @@
 use std::sync::Arc;
 
 use nalgebra::{DVector, Vector3, Vector6};
+use teleop_core::arm_io::{ArmIo, ArmReport, JointState, MAX_FAILURES_IN_A_ROW};
+use teleop_core::jacobian::jacobian_transpose_times;
 use teleop_core::{Model, Twist};
 use teleop_link::messages::{MasterCommand, SlaveState};
 use teleop_link::passivity::{PassivityMode, PortEnergy};
+use teleop_link::stream_filter::Arrival;
 
 use crate::config::{check_coupling, gains_from_alpha, Coupling, OperatorConfig};
 use crate::mapping::TaskMap;
@@ -136,6 +139,15 @@ impl ClockSync {
     }
 }
 
+/// What one operator tick gives: the command to send (None: no state from
+/// the master, or the master stopped) and the round trip the arriving state
+/// measured, if it echoed a new command (s).
+#[derive(Clone, Copy, Debug)]
+pub struct OperatorTick {
+    pub command: Option<MasterCommand>,
+    pub round_trip: Option<f64>,
+}
+
 /// The operator site's logic, transport-agnostic.
 #[derive(Debug)]
 pub struct OperatorNode {
@@ -173,6 +185,9 @@ pub struct OperatorNode {
     pub round_trip: f64,
     /// Round trip (s) this site was told to expect (e.g. inserted delay), for auto passivity.
     pub expected_round_trip: f64,
+    /// What the master's interface reported, and the stop if there was one.
+    pub arm: ArmReport,
+    failures_in_a_row: u32,
 }
 
 impl OperatorNode {
@@ -230,6 +245,8 @@ impl OperatorNode {
             session: teleop_link::messages::session_id(),
             round_trip: 0.0,
             expected_round_trip: 0.0,
+            arm: ArmReport::default(),
+            failures_in_a_row: 0,
             config,
         }
     }
@@ -352,7 +369,84 @@ impl OperatorNode {
         self.last_slave.as_ref()
     }
 
-    /// One tick at time `now`: torques in `self.master.tau`, and the command to send.
+    /// The operator site's tick, the only copy (the program, the lock-step
+    /// harness and the benches run this): takes the slave state that
+    /// arrived, if one did; reads the master's state and switches; steps the
+    /// node ([`OperatorNode::step`]: the map, the probe master of §3.2, the
+    /// passivity port of §5); writes the torques; ends the arm's tick.
+    /// `state` is the caller's buffer (no allocation).
+    ///
+    /// Arm faults: a failed read sends no command (the remote's watchdog
+    /// holds the slave) and a refused torque write is counted; either
+    /// [`MAX_FAILURES_IN_A_ROW`] times in a row stops the master
+    /// ([`ArmIo::stop`]), and a stopped master sends nothing until restarted.
+    pub fn tick(
+        &mut self,
+        now: f64,
+        slave: Option<&Arrival<SlaveState>>,
+        arm: &mut dyn ArmIo,
+        state: &mut JointState,
+    ) -> OperatorTick {
+        let round_trip = slave.and_then(|a| self.receive(&a.msg, a.sent_here(), a.at));
+        let period = self.config.period.0;
+        let command = self.control(now, arm, state);
+        arm.finish_tick(period);
+        OperatorTick {
+            command,
+            round_trip,
+        }
+    }
+
+    /// Read, step and write, with the fault reactions of [`OperatorNode::tick`].
+    fn control(
+        &mut self,
+        now: f64,
+        arm: &mut dyn ArmIo,
+        state: &mut JointState,
+    ) -> Option<MasterCommand> {
+        if self.arm.stopped_at.is_some() {
+            return None;
+        }
+        if arm.read_state(state).is_err() {
+            self.arm.read_failures += 1;
+            self.arm.invalid_state_ticks += 1;
+            self.failures_in_a_row += 1;
+            if self.failures_in_a_row >= MAX_FAILURES_IN_A_ROW {
+                self.stop_arm(now, arm, "no joint state from the master");
+            }
+            return None;
+        }
+        let input = arm
+            .read_switches()
+            .map(|s| OperatorInput {
+                engaged: s.clutch_closed,
+                enabled: s.enabled,
+                elbow: None,
+            })
+            .unwrap_or_default();
+        let command = self.step(now, &state.q, &state.qd, &input);
+        match arm.write_torques(&self.master.tau) {
+            Ok(()) => self.failures_in_a_row = 0,
+            Err(_) => {
+                self.arm.write_failures += 1;
+                self.failures_in_a_row += 1;
+                if self.failures_in_a_row >= MAX_FAILURES_IN_A_ROW {
+                    self.stop_arm(now, arm, "the master refused torque commands");
+                    return None;
+                }
+            }
+        }
+        Some(command)
+    }
+
+    fn stop_arm(&mut self, now: f64, arm: &mut dyn ArmIo, why: &'static str) {
+        // A stop the driver refuses leaves nothing more to do here: it is reported.
+        self.arm.stop_refused = arm.stop().is_err();
+        self.arm.stopped_at = Some(now);
+        self.arm.stop_reason = Some(why);
+    }
+
+    /// One step at time `now`: torques in `self.master.tau`, and the command to send.
     pub fn step(
         &mut self,
         now: f64,
@@ -432,16 +526,11 @@ impl OperatorNode {
             (None, Some(f)) => {
                 // x_s = x_m, ẋ_s = ẋ_m: only the fading reflection acts, plus free damping below.
                 self.master.step(Some(&f), self.ramp, &boundary);
-                let d = self.config.master.free_damping;
+                let d = Vector6::from(self.config.master.free_damping);
                 let v = self.master.status.handle_twist.to_vector();
+                let f_free = -d.component_mul(&v); // F_c = −D_free ẋ_m
                 let j = &self.master.data.jacobian;
-                for k in 0..self.master.tau.len() {
-                    let mut t = 0.0;
-                    for r in 0..6 {
-                        t -= j[(r, k)] * d[r] * v[r];
-                    }
-                    self.master.tau[k] += t;
-                }
+                jacobian_transpose_times(j, &f_free, &mut self.master.tau, true); // τ_m += J_mᵀ F_c (3.2)
                 &self.master.tau
             }
             (None, None) => self.master.step(None, 0.0, &boundary),

@@ -44,8 +44,9 @@ fn bench(c: &mut Criterion) {
     }
     g.finish();
 
-    // The remote node's tick (command in, controller, state out) with the
-    // passivity layer off and on (no credit from the operator: it acts).
+    // The remote site's tick (`RemoteNode::tick`: command in, arm read,
+    // controller, torques out, state out) with the passivity layer off and on
+    // (no credit from the operator: it acts), over an arm that stands still.
     let mut g = c.benchmark_group("slave7_node");
     for mode in [
         teleop_link::passivity::PassivityMode::Off,
@@ -61,7 +62,12 @@ fn bench(c: &mut Criterion) {
         let wrenches = [-8.0, 8.0].map(|f| WristWrench {
             wrench_in_sensor: Wrench::new(Vector3::new(f, f, f), Vector3::zeros()),
         });
-        let qd = DVector::from_element(7, 0.02);
+        let mut arm = teleop_sim::StillArm {
+            q: q0.clone(),
+            qd: DVector::from_element(7, 0.02),
+            wrench: None,
+        };
+        let mut state = teleop_core::arm_io::JointState::zeros(7);
         let mut cmd = teleop_link::messages::MasterCommand {
             seq: 0,
             time: 0.0,
@@ -83,8 +89,13 @@ fn bench(c: &mut Criterion) {
                     let now = k as f64 * 0.001;
                     cmd.seq = k;
                     cmd.time = now;
-                    node.receive(&cmd, now, now);
-                    black_box(node.step(now, &q0, &qd, Some(&wrenches[(k % 2) as usize])));
+                    arm.wrench = Some(wrenches[(k % 2) as usize]);
+                    let arrival = teleop_link::stream_filter::Arrival {
+                        msg: cmd,
+                        at: now,
+                        age: 0.0,
+                    };
+                    black_box(node.tick(now, Some(&arrival), &mut arm, &mut state));
                 })
             },
         );

@@ -8,8 +8,9 @@ use serde::{Deserialize, Serialize};
 pub use teleop_link::passivity::PassivitySettings;
 
 /// Which slave controller runs (report §4).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "snake_case")]
+#[value(rename_all = "snake_case")]
 pub enum ControllerKind {
     /// Report eq. 4.2–4.3.
     PositionPosition,
@@ -261,6 +262,8 @@ impl Default for SafetyConfig {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RemoteConfig {
+    /// The slave arm's driver.
+    pub arm: ArmSection,
     pub controller: ControllerSection,
     pub impedance: ImpedanceGains,
     pub stiffness: TaskGains,
@@ -276,6 +279,7 @@ pub struct RemoteConfig {
 impl Default for RemoteConfig {
     fn default() -> Self {
         Self {
+            arm: Default::default(),
             controller: Default::default(),
             impedance: Default::default(),
             stiffness: Default::default(),
@@ -313,19 +317,17 @@ impl Default for ControllerSection {
     }
 }
 
-pub use teleop_site::config_file::ConfigError;
+pub use teleop_site::config_file::{ArmDriver, ArmSection, ConfigError};
 
 impl RemoteConfig {
-    /// Reads and validates a TOML file.
-    /// Reads, parses and validates a file; relative paths in `[security]` are
-    /// taken from the file's folder.
+    /// Reads (from the working folder, the repository or the shipped
+    /// copies), parses and validates a file; relative paths in `[security]`
+    /// are taken from the file's folder.
     pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
-        let text = teleop_site::config_file::read(path)?;
-        let origin = path.display().to_string();
-        let mut cfg: RemoteConfig = teleop_site::config_file::parse_toml(&text, &origin)?;
-        let dir = path.parent().unwrap_or(Path::new("."));
-        teleop_link::security::resolve_paths(&mut cfg.security, dir);
-        cfg.validate(&origin)?;
+        let file = teleop_site::config_file::read(path)?;
+        let mut cfg: RemoteConfig = teleop_site::config_file::parse_toml(&file.text, &file.origin)?;
+        teleop_link::security::resolve_paths(&mut cfg.security, &file.dir);
+        cfg.validate(&file.origin)?;
         Ok(cfg)
     }
 

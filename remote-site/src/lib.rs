@@ -1,6 +1,8 @@
 //! The remote site: the slave controllers of report §4, the redundancy
 //! resolution of report §2 (Table 1), safety checks, and the Table 2 analysis.
 
+#[cfg(feature = "site")]
+pub mod cli;
 pub mod config;
 pub mod controller;
 pub mod lockstep;
@@ -9,6 +11,8 @@ pub mod redundancy;
 #[cfg(feature = "site")]
 pub mod run;
 pub mod table2;
+#[cfg(feature = "site")]
+pub mod telemetry;
 
 pub use config::{ControllerKind, RemoteConfig};
 pub use controller::{ControllerStatus, Fault, SlaveController, SlaveReference};

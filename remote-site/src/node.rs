@@ -18,20 +18,18 @@
 //! tool, F_s·ẋ_s (the environment is the passive termination); the
 //! controller's output is the reference twist, which yields along F_s when
 //! the observer runs short, the yield accumulating in a pose offset δ added
-//! to the commanded pose. Two choices that do not work, tried and measured:
-//! booking F_s·v_r (the reference's velocity) lets a bouncing contact run
-//! on — the soft impedance (≈ 3 Hz with M_d) lags the reference at the
-//! bounce frequency, so v_r is not the contact's velocity; booking the
-//! coupling force K e + D ė makes free motion cost energy the light master
-//! coupling never supplies, and the slave stops following.
+//! to the commanded pose (the two bookings tried and rejected:
+//! docs/DECISIONS.md, "What the slave port books").
 
 use std::sync::Arc;
 
 use nalgebra::{DVector, Rotation3, Vector3, Vector6};
-use teleop_core::arm_io::{ArmFault, ArmIo, JointState, WristWrench};
+pub use teleop_core::arm_io::ArmReport;
+use teleop_core::arm_io::{ArmIo, JointState, WristWrench};
 use teleop_core::Model;
 use teleop_link::messages::{MasterCommand, SlaveInfo, SlaveState};
 use teleop_link::passivity::{PassivityMode, PortEnergy};
+use teleop_link::stream_filter::Arrival;
 
 use crate::config::{ControllerKind, RemoteConfig};
 use crate::controller::{Fault, SlaveController, SlaveReference};
@@ -64,20 +62,6 @@ pub struct RemoteNode {
     /// F_s and ẋ_s of the last tick (task frame).
     last_wrench: [f64; 6],
     last_tool_twist: [f64; 6],
-}
-
-/// What the arm interface reported over a run.
-#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
-pub struct ArmReport {
-    pub read_failures: u64,
-    pub write_failures: u64,
-    /// Ticks without a valid joint state (failed reads and invalid readings).
-    pub invalid_state_ticks: u64,
-    /// Ticks whose control torque was not finite (gravity and damping were sent instead).
-    pub non_finite_torque_ticks: u64,
-    /// The arm was stopped (`ArmIo::stop`) at this time (s), and why.
-    pub stopped_at: Option<f64>,
-    pub stop_reason: Option<&'static str>,
 }
 
 /// Ticks on which each fault held the slave (or, for `BadWrench`, ignored the reading).
@@ -117,7 +101,7 @@ impl FaultCounts {
 }
 
 /// Torque writes refused in a row before the arm is stopped.
-pub const MAX_WRITE_FAILURES: u32 = 20;
+pub const MAX_WRITE_FAILURES: u32 = teleop_core::arm_io::MAX_FAILURES_IN_A_ROW;
 
 /// Fault as a wire code (0: none).
 pub fn fault_code(f: Option<Fault>) -> u8 {
@@ -204,10 +188,31 @@ impl RemoteNode {
         now - self.command_sent_here
     }
 
-    /// One tick over the arm at `now`: reads the state and wrench, steps,
-    /// writes the torques, and reacts to arm faults (module doc). `state` is
-    /// the caller's buffer (no allocation).
-    pub fn tick(&mut self, now: f64, arm: &mut dyn ArmIo, state: &mut JointState) -> SlaveState {
+    /// The remote site's tick, the only copy (the program, the lock-step
+    /// harness, the benches and the tests run this): takes the command that
+    /// arrived, if one did; reads the arm's state and wrench; steps the node
+    /// ([`RemoteNode::step`]: reference or hold, the slave law of §4, the
+    /// null-space torques of §2, the passivity port of §5); writes the
+    /// torques; reacts to arm faults (module doc); ends the arm's tick.
+    /// Returns the state to send. `state` is the caller's buffer (no
+    /// allocation).
+    pub fn tick(
+        &mut self,
+        now: f64,
+        command: Option<&Arrival<MasterCommand>>,
+        arm: &mut dyn ArmIo,
+        state: &mut JointState,
+    ) -> SlaveState {
+        if let Some(a) = command {
+            self.receive(&a.msg, a.sent_here(), a.at);
+        }
+        let s = self.control(now, arm, state);
+        arm.finish_tick(self.controller.config.controller.period);
+        s
+    }
+
+    /// Read, step and write, with the fault reactions of the module doc.
+    fn control(&mut self, now: f64, arm: &mut dyn ArmIo, state: &mut JointState) -> SlaveState {
         let period = self.controller.config.controller.period;
         let read = arm.read_state(state);
         if read.is_err() {
@@ -247,7 +252,8 @@ impl RemoteNode {
     }
 
     fn stop_arm(&mut self, now: f64, arm: &mut dyn ArmIo, why: &'static str) {
-        let _: Result<(), ArmFault> = arm.stop();
+        // A stop the driver refuses leaves nothing more to do here: it is reported.
+        self.arm.stop_refused = arm.stop().is_err();
         self.arm.stopped_at = Some(now);
         self.arm.stop_reason = Some(why);
     }

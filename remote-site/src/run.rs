@@ -1,17 +1,20 @@
-//! The remote site as a Zenoh node: the control loop on its own thread at a
-//! fixed rate, the simulated slave standing in for the robot, commands from
+//! The remote site as a Zenoh node: the slave arm behind [`ArmIo`], the
+//! site loop at a fixed rate on its own thread, commands from
 //! `<prefix>/master`, state to `<prefix>/slave`, presence as a liveliness
 //! token `<prefix>/presence/remote`, and the slave's gains and start pose
 //! answered on `<prefix>/info` (the session-start exchange).
+//!
+//! Each period: [`RemoteNode::tick`] (the only copy of the tick), the send,
+//! then [`Telemetry::observe`] (the bookkeeping).
 
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Instant;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use nalgebra::DVector;
 use serde::Serialize;
-use teleop_core::arm_io::JointState;
+use teleop_core::arm_io::{ArmIo, JointState};
 use teleop_core::{ChainSpec, Model};
 use teleop_link::delay::DelaySettings;
 use teleop_link::site_clock::SiteClock;
@@ -20,18 +23,18 @@ use teleop_link::wire::{
     decode_master, encode_info, encode_slave, RejectCounts, INFO_LEN, SLAVE_LEN,
 };
 use teleop_sim::{Environment, FtSensorSettings, Scenario, SimArm, SimArmSettings};
+use teleop_site::site_loop::{LoopSummary, SiteLoop};
 
-use crate::config::{ControllerKind, RemoteConfig};
+use crate::config::{ArmDriver, RemoteConfig};
 use crate::node::RemoteNode;
+use crate::telemetry::{RemotePlots, Telemetry};
 
-/// Everything the remote node needs to start.
+/// Everything the remote site needs to start.
 #[derive(Clone, Debug)]
 pub struct RunOptions {
     pub config: RemoteConfig,
     pub urdf: PathBuf,
-    pub base: Option<String>,
-    pub tip: Option<String>,
-    pub controller: Option<ControllerKind>,
+    pub chain: ChainSpec,
     /// Where and how to connect; its `prefix` is taken from `prefix` below.
     pub session: SessionSettings,
     pub prefix: String,
@@ -39,7 +42,7 @@ pub struct RunOptions {
     pub duration: Option<f64>,
     pub delay: DelaySettings,
     /// Scenario whose walls stand in front of the simulated slave.
-    pub scenario: Option<PathBuf>,
+    pub scenario: Option<Scenario>,
     /// Start configuration [slave7's home for the shipped slave, else mid-range].
     pub start: Option<DVector<f64>>,
     /// Rerun logging (off by default).
@@ -51,29 +54,6 @@ pub struct RunOptions {
     /// Injected clock offset and drift, and a one-way cut of what this site receives.
     pub faults: teleop_link::site_clock::LinkFaults,
 }
-
-/// Names of the remote site's plots, in [`Sample::scalars`] order.
-const PLOTS: [&str; 19] = [
-    "tracking/position_error_mm",
-    "tracking/orientation_error_deg",
-    "forces/contact_force_n",
-    "link/command_age_ms",
-    "link/late_ticks",
-    "link/rejected_messages",
-    "link/holding",
-    "passivity/passivity_observed_j",
-    "passivity/passivity_energy_in_j",
-    "passivity/passivity_energy_out_j",
-    "passivity/passivity_yield_mm",
-    "passivity/passivity_active",
-    "tracking/tool_speed_mm_s",
-    "redundancy/joint_limit_potential",
-    "redundancy/elbow_tracking_potential",
-    "redundancy/elbow_error_mm",
-    "redundancy/elbow_obstacle_potential",
-    "redundancy/force_transmission_ratio",
-    "redundancy/velocity_transmission_ratio",
-];
 
 /// The environment's shapes as boxes for the viewer.
 fn scene_boxes(env: &Environment) -> Vec<teleop_site::viz::SceneBox> {
@@ -120,17 +100,43 @@ fn scene_boxes(env: &Environment) -> Vec<teleop_site::viz::SceneBox> {
         .collect()
 }
 
+/// The slave arm the configuration names, and what the viewer draws around it.
+struct SlaveArm {
+    io: Box<dyn ArmIo + Send>,
+    tool_pose: nalgebra::IsometryMatrix3<f64>,
+    boxes: Vec<teleop_site::viz::SceneBox>,
+}
+
+fn open_arm(o: &RunOptions, model: &Arc<Model>, start: &DVector<f64>) -> Result<SlaveArm> {
+    match o.config.arm.driver {
+        ArmDriver::Sim => {
+            let settings = SimArmSettings {
+                sensor: model
+                    .frame_index("slave_ft_sensor")
+                    .map(|_| FtSensorSettings::default()),
+                ..Default::default()
+            };
+            let mut arm = SimArm::new(model.clone(), settings, Environment::default(), start)
+                .map_err(anyhow::Error::msg)?;
+            if let Some(sc) = &o.scenario {
+                let tool = arm.tool_pose().translation.vector;
+                arm.environment = sc.environment(&tool, arm.settings.tool_radius);
+            }
+            Ok(SlaveArm {
+                tool_pose: arm.tool_pose(),
+                boxes: scene_boxes(&arm.environment),
+                io: Box::new(arm),
+            })
+        }
+    }
+}
+
 /// What a run reports.
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct RunSummary {
-    /// How the control thread was scheduled: `fifo 80`, `normal`, `normal (refused: …)`.
-    pub scheduling: String,
-    pub ticks: u64,
-    pub late_ticks: u64,
-    pub max_consecutive_late: u64,
-    /// The largest lateness of a tick (ms) and when it happened (s into the run).
-    pub worst_lateness_ms: f64,
-    pub worst_lateness_at_s: f64,
+    /// The loop: scheduling, ticks, late ticks.
+    #[serde(flatten)]
+    pub run: LoopSummary,
     pub holding_ticks: u64,
     pub contact_peak_n: f64,
     pub rejected: RejectCounts,
@@ -183,20 +189,9 @@ pub struct RunSummary {
     pub passivity_offset_max_m: f64,
 }
 
-/// Runs the node until the duration ends.
+/// Runs the site until the duration ends.
 pub fn run(o: RunOptions) -> Result<RunSummary> {
-    let model = Arc::new(
-        Model::from_urdf_file(
-            &o.urdf,
-            &ChainSpec::new(o.base.as_deref(), o.tip.as_deref()),
-        )
-        .with_context(|| format!("loading {:?}", o.urdf))?,
-    );
-    let mut config = o.config.clone();
-    if let Some(k) = o.controller {
-        config.controller.kind = k;
-    }
-    let period = config.controller.period;
+    let model = Arc::new(teleop_site::shipped::load_model(&o.urdf, &o.chain)?);
     let start = o.start.clone().unwrap_or_else(|| {
         if model.name == "slave7" {
             crate::lockstep::slave_home()
@@ -204,20 +199,13 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
             model.neutral_configuration()
         }
     });
-    let mut node = RemoteNode::new(model.clone(), config, &start).map_err(anyhow::Error::msg)?;
-    let settings = SimArmSettings {
-        sensor: model
-            .frame_index("slave_ft_sensor")
-            .map(|_| FtSensorSettings::default()),
-        ..Default::default()
-    };
-    let mut arm = SimArm::new(model.clone(), settings, Environment::default(), &start)
-        .map_err(anyhow::Error::msg)?;
-    if let Some(path) = &o.scenario {
-        let sc = Scenario::from_file(path).map_err(anyhow::Error::msg)?;
-        let tool = arm.tool_pose().translation.vector;
-        arm.environment = sc.environment(&tool, arm.settings.tool_radius);
-    }
+    let mut node =
+        RemoteNode::new(model.clone(), o.config.clone(), &start).map_err(anyhow::Error::msg)?;
+    let SlaveArm {
+        io: mut arm,
+        tool_pose,
+        boxes,
+    } = open_arm(&o, &model, &start)?;
     let viz = teleop_site::viz::Viz::start(
         &o.viz,
         teleop_site::viz::SiteScene {
@@ -226,15 +214,13 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
             model: model.clone(),
             base_scale: 1.0,
             rgba: [230, 230, 235, 255],
-            scalar_names: PLOTS.to_vec(),
+            scalar_names: RemotePlots::names(),
             arrow_names: vec!["contact_force", "contact_torque"],
-            boxes: scene_boxes(&arm.environment),
+            boxes,
             elbow_frame: Some(node.controller.redundancy.elbow_frame),
             kinetic_energy: None,
         },
     )?;
-    let mut sample = teleop_site::viz::Sample::default();
-    let mut rejected_seen = 0u64;
     // The access-control policy covers this run's keys, whatever the settings say.
     let session = transport::open(&SessionSettings {
         prefix: o.prefix.clone(),
@@ -243,10 +229,9 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
     let _presence =
         transport::declare_presence(&session, &format!("{}/presence/remote", o.prefix))?;
     let mut info = [0u8; INFO_LEN];
-    encode_info(&node.info(arm.tool_pose()), &mut info);
+    encode_info(&node.info(tool_pose), &mut info);
     let _info = transport::serve(&session, &format!("{}/info", o.prefix), info.to_vec())?;
-    let epoch = Instant::now();
-    let clock = SiteClock::new(epoch, &o.faults);
+    let clock = SiteClock::new(Instant::now(), &o.faults);
     let rx = Receiver::new(
         &session,
         &format!("{}/master", o.prefix),
@@ -258,195 +243,49 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
     )?;
     let tx = Sender::new(&session, &format!("{}/slave", o.prefix))?;
     let mut state = JointState::zeros(model.nv());
-    let mut summary = RunSummary {
+    let mut telemetry = Telemetry::new(RunSummary {
         session: node.session,
         security: o.session.security.describe(),
         insecure: o.session.security.insecure,
         cut: teleop_link::site_clock::CutReport::for_faults(&o.faults),
         ..Default::default()
-    };
+    });
     let mut bytes = [0u8; SLAVE_LEN];
-    let mut hold_start: Option<(nalgebra::Vector3<f64>, f64)> = None;
-    let mut hold_settled: Option<nalgebra::Vector3<f64>> = None;
-    let mut last_fresh = f64::NEG_INFINITY;
-    let mut was_holding = true;
-    let start_position = arm.tool_pose().translation.vector;
-    let mut hold_contact_start = 0.0;
-    // Last, so that every thread made above stays time-shared (threads
-    // inherit their creator's policy; see teleop_site::realtime).
-    summary.scheduling = teleop_site::realtime::enter(&o.realtime)?.label();
-    eprintln!("remote site: control thread {}", summary.scheduling);
-    let mut rate = teleop_site::rate_loop::RateLoop::new(epoch, period);
-    let mut viz_samples = 0u64;
-    let mut stats = teleop_site::interval_stats::IntervalStats::open("remote", &o.stats)?;
-    loop {
-        let t = rate.wait_next();
-        if o.duration.is_some_and(|d| t >= d) {
-            break;
-        }
-        let now = clock.at(t);
-        if let Some(a) = rx.take(now) {
-            node.receive(&a.msg, a.sent_here(), a.at);
-            last_fresh = a.sent_here();
-        }
-        let s = node.tick(now, &mut arm, &mut state);
-        arm.step(period);
-        if !s.holding {
-            summary.followed_command_age_max_s = summary
-                .followed_command_age_max_s
-                .max(node.command_age(now));
-        }
-        if let Some(c) = &mut summary.cut {
-            c.tick(t, s.holding, arm.contact.wrench_at_tool.force.norm());
-        }
+    let period = o.config.controller.period;
+    let mut site = SiteLoop::start("remote", period, clock, o.duration, &o.stats, &o.realtime)?;
+    while let Some(tick) = site.wait_tick() {
+        // The tick.
+        let command = rx.take(tick.now);
+        let s = node.tick(tick.now, command.as_ref(), arm.as_mut(), &mut state);
         encode_slave(&s, &mut bytes);
         tx.send(&bytes);
-        summary.ticks += 1;
-        summary.holding_ticks += s.holding as u64;
-        let p = s.pose.translation.vector;
-        if t < 1.0 {
-            summary.start_displacement_max_m = summary
-                .start_displacement_max_m
-                .max((p - start_position).norm());
+        // The bookkeeping.
+        telemetry.observe(
+            tick,
+            &s,
+            &node,
+            &state,
+            command.map(|a| a.sent_here()),
+            arm.contact_wrench(),
+            site.rate.late_ticks,
+            &viz,
+            || rx.try_counts().map(|c| c.rejected() + c.other_sender),
+        );
+        if !s.holding {
+            let e = &node.controller.status.pose_error;
+            site.track((e[0] * e[0] + e[1] * e[1] + e[2] * e[2]).sqrt());
         }
-        let contact = arm.contact.wrench_at_tool.force.norm();
-        if s.holding {
-            if !was_holding {
-                hold_contact_start = contact;
-            }
-            summary.hold_contact_rise_max_n = summary
-                .hold_contact_rise_max_n
-                .max(contact - hold_contact_start);
-        }
-        if s.holding {
-            if !was_holding && last_fresh.is_finite() {
-                summary.hold_reaction_max_s = summary.hold_reaction_max_s.max(now - last_fresh);
-            }
-            let (start_p, start_t) = *hold_start.get_or_insert((p, now));
-            if now - start_t < 0.2 {
-                summary.hold_stopping_max_m = summary.hold_stopping_max_m.max((p - start_p).norm());
-            } else {
-                let from = *hold_settled.get_or_insert(p);
-                summary.hold_drift_max_m = summary.hold_drift_max_m.max((p - from).norm());
-            }
-        } else {
-            hold_start = None;
-            hold_settled = None;
-        }
-        was_holding = s.holding;
-        if let Some(st) = &mut stats {
-            if !s.holding {
-                let e = &node.controller.status.pose_error;
-                st.track((e[0] * e[0] + e[1] * e[1] + e[2] * e[2]).sqrt());
-            }
-            if st.due(t) {
-                st.emit_run(
-                    t,
-                    summary.ticks,
-                    summary.holding_ticks,
-                    &mut rate,
-                    rx.try_counts(),
-                );
-            }
-        }
-        summary.tool_speed_max = summary.tool_speed_max.max(s.twist.linear.norm());
-        let d = &node.passivity_offset;
-        summary.passivity_offset_max_m = summary
-            .passivity_offset_max_m
-            .max((d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt());
-        summary.contact_peak_n = summary
-            .contact_peak_n
-            .max(arm.contact.wrench_at_tool.force.norm());
-        if viz.wants(t) {
-            viz_samples += 1;
-            if viz_samples % 20 == 1 {
-                if let Some(c) = rx.try_counts() {
-                    rejected_seen = c.rejected() + c.other_sender;
-                }
-            }
-            let st = &node.controller.status;
-            sample.sim_time = t;
-            sample.base = Some([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]);
-            for i in 0..model.nv() {
-                sample.q[i] = state.q[i];
-            }
-            let e = &st.pose_error;
-            sample.target = (!s.holding).then(|| {
-                let mut t = teleop_site::viz::pose7(&s.pose);
-                for i in 0..3 {
-                    t[i] += e[i];
-                }
-                t
-            });
-            let f = arm.contact.wrench_at_tool;
-            let origin: [f64; 3] = p.into();
-            sample.arrows[0] = teleop_site::viz::Arrow {
-                origin,
-                vector: (f.force * 0.01).into(),
-                shown: arm.contact.active,
-            };
-            sample.arrows[1] = teleop_site::viz::Arrow {
-                origin,
-                vector: (f.torque * 0.1).into(),
-                shown: arm.contact.active,
-            };
-            let d = &node.passivity_offset;
-            let ov = &node.controller.redundancy.values;
-            sample.elbow_target = node.elbow_target().map(|e| e.into());
-            let values = [
-                1e3 * (e[0] * e[0] + e[1] * e[1] + e[2] * e[2]).sqrt(),
-                (e[3] * e[3] + e[4] * e[4] + e[5] * e[5])
-                    .sqrt()
-                    .to_degrees(),
-                f.force.norm(),
-                if last_fresh.is_finite() {
-                    1e3 * (now - last_fresh)
-                } else {
-                    f64::NAN
-                },
-                rate.late_ticks as f64,
-                rejected_seen as f64,
-                s.holding as u8 as f64,
-                node.passivity.observed(),
-                node.passivity.energy_in,
-                node.passivity.energy_out,
-                1e3 * (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt(),
-                s.passivity as u8 as f64,
-                1e3 * s.twist.linear.norm(),
-                ov.joint_limit_potential,
-                ov.elbow_tracking_potential,
-                1e3 * ov.elbow_error,
-                ov.elbow_obstacle_potential,
-                ov.force_transmission_ratio,
-                ov.velocity_transmission_ratio,
-            ];
-            sample.scalars[..values.len()].copy_from_slice(&values);
-            viz.offer(&sample);
-        }
+        site.observed(tick.t, telemetry.summary.holding_ticks, || rx.try_counts());
     }
+    let mut summary = telemetry.summary;
     summary.link = rx.report();
     summary.rejected = summary.link.counts;
+    summary.run = site.finish(summary.holding_ticks, summary.rejected);
     summary.arm = node.arm;
     summary.faults = node.faults;
-    if let Some(st) = &mut stats {
-        // The last, partial interval.
-        let now = epoch.elapsed().as_secs_f64();
-        st.emit_run(
-            now,
-            summary.ticks,
-            summary.holding_ticks,
-            &mut rate,
-            Some(summary.rejected),
-        );
-    }
     summary.viz_dropped = viz.dropped();
     summary.viz_frames = viz.finish()?;
-    summary.late_ticks = rate.late_ticks;
-    summary.max_consecutive_late = rate.max_consecutive_late;
-    summary.worst_lateness_ms = rate.worst_lateness * 1e3;
-    summary.worst_lateness_at_s = rate.worst_lateness_at;
     summary.operator_restarts = summary.link.restarts;
-    summary.final_tool_position = arm.tool_pose().translation.vector.into();
     summary.passivity = node.passivity;
     summary.passivity_mode = node.controller.config.passivity.mode.name();
     Ok(summary)

@@ -324,3 +324,67 @@ pub fn run(
     }
     out
 }
+
+/// `remote-site table2`: measures the table on `model` and prints it with
+/// its legend (progress on standard error); writes it as JSON to `json` too.
+pub fn print_report(
+    model: &Arc<Model>,
+    options: &Options,
+    json: Option<&std::path::Path>,
+) -> anyhow::Result<()> {
+    use anyhow::Context;
+    anyhow::ensure!(
+        options.configurations >= 2,
+        "--configs must be at least 2 (got {})",
+        options.configurations
+    );
+    tracing::info!(
+        "measuring Table 2 on {} ({} joints), {} configurations…",
+        model.name,
+        model.nv(),
+        options.configurations
+    );
+    let start = Instant::now();
+    let rows = run(model, options, |msg| tracing::info!("  {msg}"));
+    println!();
+    println!("{:<18} {:>12} {:>9} {:>14} {:>9} {:>9} {:>9}   report: decoupled / stability / constant stiffness / complexity",
+        "controller", "stiffness_cv", "coupling", "mean_eig_sprd", "converged", "settle_s", "tick_ns");
+    for (kind, r) in &rows {
+        let rep = report_row(*kind);
+        println!(
+            "{:<18} {:>12.4} {:>9.4} {:>14.4} {:>9} {:>9.3} {:>9.0}   {} / {} / {} / {}",
+            kind.name(),
+            r.stiffness_cv,
+            r.coupling,
+            r.mean_eigenvalue_spread,
+            r.converged,
+            r.settle_s,
+            r.tick_ns,
+            rep[0],
+            rep[1],
+            rep[2],
+            rep[3]
+        );
+    }
+    println!();
+    println!("stiffness_cv: coefficient of variation across configurations of the tip stiffness along x, y, z (5 N probe, steady state), mean of the axes");
+    println!("coupling: peak motion along the other axes / commanded step (1 cm along x, y, z; 0.05 rad about x, y, z), largest over steps and configurations");
+    println!("mean_eig_sprd: (max − min)/|mean| of the mean eigenvalue trace(A)/2n of the closed loop linearised at rest (eq. 4.6 / 4.13)");
+    println!("converged, settle_s: from a start perturbed ≤ 0.08 rad per joint, every configuration inside 1 mm / 0.01 rad and at rest for the last 0.5 s of 5 s, and the latest time the error left that band");
+    println!("tick_ns: median wall time of one controller step on this machine");
+    tracing::info!("done in {:.1} s", start.elapsed().as_secs_f64());
+    if let Some(path) = json {
+        let map: serde_json::Map<String, serde_json::Value> = rows
+            .iter()
+            .map(|(k, r)| {
+                (
+                    k.name().to_string(),
+                    serde_json::to_value(r).expect("rows serialise"),
+                )
+            })
+            .collect();
+        std::fs::write(path, serde_json::to_string_pretty(&map)?)
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    Ok(())
+}

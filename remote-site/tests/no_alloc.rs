@@ -6,6 +6,7 @@ use remote_site::lockstep::{default_slave, slave_home};
 use remote_site::{ControllerKind, RemoteConfig, SlaveController, SlaveReference};
 use teleop_core::arm_io::WristWrench;
 use teleop_core::{Twist, Wrench};
+use teleop_link::stream_filter::Arrival;
 
 #[test]
 fn controller_ticks_do_not_allocate() {
@@ -141,7 +142,7 @@ fn the_remote_tick_over_arm_io_does_not_allocate() {
         reads: 0,
     };
     let mut state = JointState::zeros(7);
-    let start = node.tick(0.0, &mut arm, &mut state);
+    let start = node.tick(0.0, None, &mut arm, &mut state);
     let mut cmd = MasterCommand {
         seq: 0,
         time: 0.0,
@@ -159,8 +160,16 @@ fn the_remote_tick_over_arm_io_does_not_allocate() {
             let now = k as f64 * 0.001;
             cmd.seq = k;
             cmd.time = now;
-            node.receive(&cmd, now, now);
-            std::hint::black_box(node.tick(now, &mut arm, &mut state));
+            std::hint::black_box(node.tick(
+                now,
+                Some(&Arrival {
+                    msg: cmd,
+                    at: now,
+                    age: 0.0,
+                }),
+                &mut arm,
+                &mut state,
+            ));
         }
     });
     assert!(

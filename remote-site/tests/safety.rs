@@ -10,6 +10,7 @@ use remote_site::{ControllerKind, Fault, RemoteConfig, SlaveReference};
 use teleop_core::arm_io::{ArmFault, ArmIo, JointState, WristWrench};
 use teleop_core::{Twist, Wrench};
 use teleop_link::messages::MasterCommand;
+use teleop_link::stream_filter::Arrival;
 use teleop_sim::{Environment, SimArm};
 
 /// A rig whose controller checks references as on a live link.
@@ -257,8 +258,16 @@ fn closed_loop(mut arm: FaultyArm, ticks: usize) -> (f64, RemoteNode, FaultyArm)
             energy_in: 0.0,
             passivity: false,
         };
-        node.receive(&cmd, now, now);
-        node.tick(now, &mut arm, &mut state);
+        node.tick(
+            now,
+            Some(&Arrival {
+                msg: cmd,
+                at: now,
+                age: 0.0,
+            }),
+            &mut arm,
+            &mut state,
+        );
         arm.arm.step(1e-3);
         let p = arm.arm.tool_pose().translation.vector;
         moved = moved.max((p - home.translation.vector).norm());

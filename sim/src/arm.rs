@@ -129,7 +129,7 @@ impl SimArm {
         let tool_frame = match &settings.tool_frame {
             Some(name) => model
                 .frame_index(name)
-                .ok_or_else(|| format!("tool_frame {name:?} is not a link of the model"))?,
+                .ok_or_else(|| format!("tool_frame `{name}` is not a link of the model"))?,
             None => model
                 .frame_index(&model.tip_link)
                 .expect("the tip is a frame"),
@@ -376,5 +376,14 @@ impl ArmIo for SimArm {
         self.stopped = true;
         self.command.fill(0.0);
         Ok(())
+    }
+
+    /// One period of physics under the torques written.
+    fn finish_tick(&mut self, period: f64) {
+        self.step(period);
+    }
+
+    fn contact_wrench(&self) -> Option<teleop_core::Wrench> {
+        Some(self.contact.wrench_at_tool)
     }
 }

@@ -64,7 +64,7 @@ impl FtSensor {
     pub fn new(model: &Model, settings: FtSensorSettings) -> Result<Self, String> {
         let frame = model.frame_index(&settings.frame).ok_or_else(|| {
             format!(
-                "F/T sensor frame {:?} is not a link of the model",
+                "F/T sensor frame `{}` is not a link of the model",
                 settings.frame
             )
         })?;
@@ -72,7 +72,7 @@ impl FtSensor {
         let f = &model.frames[frame];
         if f.body != Some(last) || !f.on_chain {
             return Err(format!(
-                "F/T sensor frame {:?} must be on the chain after the last joint",
+                "F/T sensor frame `{}` must be on the chain after the last joint",
                 settings.frame
             ));
         }

@@ -102,31 +102,67 @@ pub struct Scenario {
     pub measure_window: Option<[f64; 2]>,
 }
 
+/// Why a scenario could not be had: the file, and the field and what it allows.
+#[derive(Debug, thiserror::Error)]
+pub enum ScenarioError {
+    #[error("cannot read {path}: {source}")]
+    Read {
+        path: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{origin}: {message}")]
+    Parse { origin: String, message: String },
+    #[error("{origin}: field `{field}` = {value}: {allowed}")]
+    Invalid {
+        origin: String,
+        field: String,
+        value: String,
+        allowed: &'static str,
+    },
+}
+
 impl Scenario {
-    pub fn from_file(path: &Path) -> Result<Self, String> {
-        let text =
-            std::fs::read_to_string(path).map_err(|e| format!("cannot read {path:?}: {e}"))?;
+    pub fn from_file(path: &Path) -> Result<Self, ScenarioError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Read {
+            path: path.display().to_string(),
+            source,
+        })?;
         Self::from_toml(&text, &path.display().to_string())
     }
 
-    pub fn from_toml(text: &str, origin: &str) -> Result<Self, String> {
-        let s: Scenario = toml::from_str(text).map_err(|e| format!("{origin}: {e}"))?;
-        s.validate().map_err(|e| format!("{origin}: {e}"))?;
+    /// Parses and checks TOML text; `origin` names it in errors.
+    pub fn from_toml(text: &str, origin: &str) -> Result<Self, ScenarioError> {
+        let s: Scenario = toml::from_str(text).map_err(|e| ScenarioError::Parse {
+            origin: origin.into(),
+            message: e.to_string(),
+        })?;
+        s.validate(origin)?;
         Ok(s)
     }
 
-    pub fn validate(&self) -> Result<(), String> {
+    /// Checks every field's range; `origin` names the scenario in errors.
+    pub fn validate(&self, origin: &str) -> Result<(), ScenarioError> {
+        let bad = |field: String, value: String, allowed: &'static str| ScenarioError::Invalid {
+            origin: origin.into(),
+            field,
+            value,
+            allowed,
+        };
         if !(self.duration.is_finite() && self.duration > 0.0 && self.duration <= 3600.0) {
-            return Err(format!(
-                "field `duration` = {}: must be in (0, 3600] s",
-                self.duration
+            return Err(bad(
+                "duration".into(),
+                self.duration.to_string(),
+                "must be in (0, 3600] s",
             ));
         }
         let mut last = f64::NEG_INFINITY;
         for (i, w) in self.intent.iter().enumerate() {
             if !(w.t.is_finite() && w.t >= last && w.offset.iter().all(|x| x.is_finite())) {
-                return Err(format!(
-                    "field `intent[{i}]`: times must be finite and increasing, offsets finite"
+                return Err(bad(
+                    format!("intent[{i}]"),
+                    format!("t {}, offset {:?}", w.t, w.offset),
+                    "times must be finite and increasing, offsets finite",
                 ));
             }
             last = w.t;
@@ -139,7 +175,14 @@ impl Scenario {
                 && w.damping >= 0.0
                 && w.friction >= 0.0)
             {
-                return Err(format!("field `walls[{i}]`: direction non-zero, distance finite, stiffness > 0, damping and friction ≥ 0"));
+                return Err(bad(
+                    format!("walls[{i}]"),
+                    format!(
+                        "direction {:?}, distance {}, stiffness {}, damping {}, friction {}",
+                        w.direction, w.distance, w.stiffness, w.damping, w.friction
+                    ),
+                    "direction non-zero, distance finite, stiffness > 0, damping and friction ≥ 0",
+                ));
             }
         }
         let h = &self.hand;
@@ -149,7 +192,7 @@ impl Scenario {
             ("hand.grip_stiffness", h.grip_stiffness),
         ] {
             if !(v.is_finite() && v > 0.0) {
-                return Err(format!("field `{f}` = {v}: must be > 0"));
+                return Err(bad(f.into(), v.to_string(), "must be > 0"));
             }
         }
         Ok(())

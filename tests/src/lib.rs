@@ -11,20 +11,21 @@ use std::sync::Arc;
 
 use nalgebra::DVector;
 use operator_site::config::{check_coupling, Coupling};
-use operator_site::{OperatorConfig, OperatorInput, OperatorNode};
+use operator_site::{OperatorConfig, OperatorNode};
 use remote_site::node::RemoteNode;
 use remote_site::RemoteConfig;
 use serde::Serialize;
-use teleop_core::arm_io::{ArmIo, JointState};
+use teleop_core::arm_io::JointState;
 use teleop_core::opspace::{operational_space, OpSpaceSettings};
 use teleop_core::{pose_error, ChainSpec, Data, Model};
 use teleop_link::delay::{DelayLine, DelaySettings};
 use teleop_link::messages::{MasterCommand, SlaveState};
 use teleop_link::site_clock::{LinkFaults, SiteClock};
+use teleop_link::stream_filter::Arrival;
 use teleop_link::wire::{
     decode_master, decode_slave, encode_master, encode_slave, StreamFilter, MASTER_LEN, SLAVE_LEN,
 };
-use teleop_sim::{Environment, FtSensorSettings, Hand, Scenario, SimArm, SimArmSettings};
+use teleop_sim::{Environment, FtSensorSettings, Scenario, SimArm, SimArmSettings, SimMaster};
 
 /// The repository's root folder.
 pub fn repo() -> PathBuf {
@@ -81,16 +82,16 @@ impl<const N: usize> Link<N> {
 
     /// The messages due at harness time `t`, decoded with `decode` (which
     /// also gives the sender session, sequence number and send time) and
-    /// checked by the filter at the receiver's time `now`; each accepted one
-    /// goes to `accept` with its send time on the receiver's clock.
-    fn deliver<T>(
+    /// checked by the filter at the receiver's time `now`; the newest one
+    /// accepted, as the program's one-slot mailbox keeps it.
+    fn deliver<T: Copy>(
         &mut self,
         t: f64,
         now: f64,
         decode: impl Fn(&[u8]) -> Result<(T, u32, u64, f64), teleop_link::wire::Reject>,
-        mut accept: impl FnMut(&T, f64),
-    ) {
+    ) -> Option<Arrival<T>> {
         let (filter, cut, cut_after) = (&mut self.filter, &mut self.cut, self.cut_after);
+        let mut newest = None;
         self.line.drain_due(t, |bytes| {
             if cut_after.is_some_and(|c| t >= c) {
                 *cut += 1;
@@ -99,12 +100,13 @@ impl<const N: usize> Link<N> {
             match decode(&bytes) {
                 Ok((msg, session, seq, sent)) => {
                     if let Ok(age) = filter.check(session, seq, sent, now) {
-                        accept(&msg, now - age);
+                        newest = Some(Arrival { msg, at: now, age });
                     }
                 }
                 Err(_) => filter.counts.malformed += 1,
             }
         });
+        newest
     }
 }
 
@@ -158,9 +160,9 @@ pub struct Summary {
 #[derive(Debug)]
 pub struct CoupledRun {
     pub scenario: Scenario,
-    pub master_arm: SimArm,
+    /// The master arm with the simulated operator's hand on it (as the program runs it).
+    pub master: SimMaster,
     pub slave_arm: SimArm,
-    pub hand: Hand,
     pub operator: OperatorNode,
     pub remote: RemoteNode,
     pub to_remote: Link<MASTER_LEN>,
@@ -169,11 +171,9 @@ pub struct CoupledRun {
     pub period: f64,
     master_state: JointState,
     slave_state: JointState,
-    handle_start: nalgebra::Vector3<f64>,
     alpha: f64,
     master_data: Data,
     pub summary: Summary,
-    released_at: Option<f64>,
     last_l: Option<f64>,
     track_sq: f64,
     track_n: f64,
@@ -256,14 +256,12 @@ impl CoupledRun {
         )?;
         let tool_start = slave_arm.tool_pose().translation.vector;
         slave_arm.environment = scenario.environment(&tool_start, slave_arm.settings.tool_radius);
-        let mut master_arm = SimArm::new(
+        let master_arm = SimArm::new(
             setup.master.clone(),
             SimArmSettings::default(),
             Environment::default(),
             &setup.master_q0,
         )?;
-        let handle = master_arm.tool_pose();
-        let hand = Hand::new(scenario.hand.clone(), &handle);
         let mut remote =
             RemoteNode::new(setup.slave.clone(), setup.remote.clone(), &setup.slave_q0)?;
         remote.session = 2; // deterministic runs
@@ -304,12 +302,10 @@ impl CoupledRun {
                 coupling_violation: violation,
                 ..Default::default()
             },
-            handle_start: handle.translation.vector,
+            master: SimMaster::new(master_arm, Some(scenario.clone())),
             scenario,
             master_data: Data::new(&setup.master),
-            master_arm,
             slave_arm,
-            hand,
             operator,
             remote,
             to_remote: Link {
@@ -330,7 +326,6 @@ impl CoupledRun {
             master_state: JointState::zeros(n_m),
             slave_state: JointState::zeros(n_s),
             alpha,
-            released_at: None,
             last_l: None,
             track_sq: 0.0,
             track_n: 0.0,
@@ -357,77 +352,51 @@ impl CoupledRun {
         self.tick as f64 * self.period
     }
 
-    /// One tick of everything.
+    /// One tick of everything: each site's own tick (the programs' code:
+    /// [`OperatorNode::tick`], [`RemoteNode::tick`]), each on its own clock,
+    /// the link in between.
     pub fn step(&mut self) {
         let t = self.time();
-        let dt = self.period;
-        // Events.
-        for e in &self.scenario.events {
-            if (e.time() - t).abs() < 0.5 * dt {
-                match e {
-                    teleop_sim::scenario::Event::Release { .. } => {
-                        self.hand.release();
-                        self.released_at = Some(t);
-                    }
-                    teleop_sim::scenario::Event::Grasp { .. } => {
-                        let h = self.master_arm.tool_pose();
-                        self.hand.grasp(&h);
-                    }
-                    teleop_sim::scenario::Event::Impedance {
-                        stiffness, damping, ..
-                    } => {
-                        self.hand.settings.arm_stiffness = *stiffness;
-                        self.hand.settings.arm_damping = *damping;
-                    }
-                }
-            }
-        }
-        // Operator site, on its own clock.
+        // Operator site.
         let t_o = self.operator_clock.at(t);
-        let op = &mut self.operator;
-        self.to_operator.deliver(
-            t,
+        let arrival = self.to_operator.deliver(t, t_o, |b| {
+            decode_slave(b).map(|s| (s, s.session, s.seq, s.time))
+        });
+        let out = self.operator.tick(
             t_o,
-            |b| decode_slave(b).map(|s| (s, s.session, s.seq, s.time)),
-            |s, sent_here| {
-                op.receive(s, sent_here, t_o);
-            },
+            arrival.as_ref(),
+            &mut self.master,
+            &mut self.master_state,
         );
-        if let Some(want) = self.operator.needs_info() {
-            // The session-start answer, from the remote now running.
-            if want == self.remote.session {
-                let i = self.remote.info(self.slave_arm.tool_pose());
-                let _ =
-                    self.operator
-                        .confirm_remote(i.session, &i.stiffness.into(), &i.damping.into());
-            }
-        }
-        let _ = self.master_arm.read_state(&mut self.master_state);
-        let input = OperatorInput {
-            engaged: !self.scenario.clutch_open_at(t),
-            ..Default::default()
-        };
-        let cmd = self
-            .operator
-            .step(t_o, &self.master_state.q, &self.master_state.qd, &input);
-        let _ = self.master_arm.write_torques(&self.operator.master.tau);
+        let cmd = out
+            .command
+            .expect("the simulated master always has a state");
         let mut bytes = [0u8; MASTER_LEN];
         encode_master(&cmd, &mut bytes);
         self.to_remote.line.push(t, bytes);
         self.last_command = Some(cmd);
-        // Remote site, on its own clock.
+        if let Some(want) = self.operator.needs_info() {
+            // The session-start answer, from the remote now running.
+            if want == self.remote.session {
+                let i = self.remote.info(self.slave_arm.tool_pose());
+                // A refusal is kept in `coupling_refused`; the slave stays disengaged.
+                self.operator
+                    .confirm_remote(i.session, &i.stiffness.into(), &i.damping.into())
+                    .ok();
+            }
+        }
+        // Remote site.
         let t_r = self.remote_clock.at(t);
         let state = if self.remote_running {
-            let remote = &mut self.remote;
-            self.to_remote.deliver(
-                t,
+            let command = self.to_remote.deliver(t, t_r, |b| {
+                decode_master(b).map(|c| (c, c.session, c.seq, c.time))
+            });
+            let state = self.remote.tick(
                 t_r,
-                |b| decode_master(b).map(|c| (c, c.session, c.seq, c.time)),
-                |c, sent_here| remote.receive(c, sent_here, t_r),
+                command.as_ref(),
+                &mut self.slave_arm,
+                &mut self.slave_state,
             );
-            let state = self
-                .remote
-                .tick(t_r, &mut self.slave_arm, &mut self.slave_state);
             let mut bytes = [0u8; SLAVE_LEN];
             encode_slave(&state, &mut bytes);
             self.to_operator.line.push(t, bytes);
@@ -440,15 +409,6 @@ impl CoupledRun {
             if s.last_master_seq > 0 {
                 self.summary.round_trip.push(t_o - s.last_master_time);
             }
-        }
-        // Hand and physics.
-        let handle = self.master_arm.tool_pose();
-        let handle_twist = self.master_arm.tool_twist();
-        let intent = self.handle_start + self.scenario.intent_offset(t);
-        self.master_arm.external_wrench = self.hand.step(dt, &intent, &handle, &handle_twist);
-        self.master_arm.step(dt);
-        if self.remote_running {
-            self.slave_arm.step(dt);
         }
         self.tick += 1;
         if let Some(state) = state {
@@ -489,7 +449,7 @@ impl CoupledRun {
         self.summary.contact_peak = self.summary.contact_peak.max(f_env);
         let felt = self.operator.master.status.felt;
         self.summary.master_force_max = self.summary.master_force_max.max(felt.force.norm());
-        if cmd.engaged && self.hand.grasped && !state.holding && t > 0.5 {
+        if cmd.engaged && self.master.operator.hand.grasped && !state.holding && t > 0.5 {
             let e = (cmd.pose.translation.vector - state.pose.translation.vector).norm();
             self.track_sq += e * e;
             self.track_n += 1.0;
@@ -510,7 +470,12 @@ impl CoupledRun {
         if self.tick % 10 == 0 {
             let l = self.liapunov(cmd, state);
             self.summary.liapunov.push((t, l));
-            if self.released_at.is_some_and(|r| t > r + 0.05) {
+            if self
+                .master
+                .operator
+                .released_at
+                .is_some_and(|r| t > r + 0.05)
+            {
                 if let Some(prev) = self.last_l {
                     self.summary.liapunov_max_increase =
                         self.summary.liapunov_max_increase.max(l - prev);
@@ -529,8 +494,8 @@ impl CoupledRun {
         operational_space(
             &model,
             &mut self.master_data,
-            &self.master_arm.state.q,
-            &self.master_arm.state.qd,
+            &self.master.arm.state.q,
+            &self.master.arm.state.qd,
             &OpSpaceSettings {
                 sigma_min: false,
                 ..Default::default()

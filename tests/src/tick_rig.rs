@@ -1,24 +1,26 @@
-//! The remote node's control tick on its own, for the benchmarks and
-//! diagnostics that measure it: impedance with every redundancy objective,
-//! a command arriving each tick, a constant joint state and wrist wrench,
-//! and, when logging is on, the sample the remote site's loop fills.
+//! The remote site's tick on its own ([`RemoteNode::tick`], the program's
+//! code), for the benchmarks and diagnostics that measure it: impedance with
+//! every redundancy objective, a command arriving each tick, an arm that
+//! reports a constant joint state and wrist wrench, and, when logging is on,
+//! the sample the remote site's loop fills.
 
 use nalgebra::{DVector, Vector3};
 use remote_site::lockstep::{default_slave, every_objective, slave_home};
 use remote_site::node::RemoteNode;
 use remote_site::RemoteConfig;
-use teleop_core::arm_io::WristWrench;
+use teleop_core::arm_io::{JointState, WristWrench};
 use teleop_core::{Twist, Wrench};
 use teleop_link::messages::{MasterCommand, SlaveState};
+use teleop_link::stream_filter::Arrival;
+use teleop_sim::StillArm;
 use teleop_site::viz::{Sample, SiteScene, Viz};
 
 #[derive(Debug)]
 pub struct Rig {
     pub node: RemoteNode,
     cmd: MasterCommand,
-    q: DVector<f64>,
-    qd: DVector<f64>,
-    wrench: WristWrench,
+    arm: StillArm,
+    state: JointState,
     k: u64,
 }
 
@@ -51,11 +53,14 @@ impl Rig {
                 energy_in: 0.0,
                 passivity: false,
             },
-            qd: DVector::from_element(7, 0.02),
-            q,
-            wrench: WristWrench {
-                wrench_in_sensor: Wrench::new(Vector3::new(1.0, -2.0, 3.0), Vector3::zeros()),
+            arm: StillArm {
+                qd: DVector::from_element(7, 0.02),
+                q,
+                wrench: Some(WristWrench {
+                    wrench_in_sensor: Wrench::new(Vector3::new(1.0, -2.0, 3.0), Vector3::zeros()),
+                }),
             },
+            state: JointState::zeros(7),
             k: 0,
         }
     }
@@ -82,8 +87,14 @@ impl Rig {
         let now = self.k as f64 * 0.001;
         self.cmd.seq = self.k;
         self.cmd.time = now;
-        self.node.receive(&self.cmd, now, now);
-        let s = self.node.step(now, &self.q, &self.qd, Some(&self.wrench));
+        let arrival = Arrival {
+            msg: self.cmd,
+            at: now,
+            age: 0.0,
+        };
+        let s = self
+            .node
+            .tick(now, Some(&arrival), &mut self.arm, &mut self.state);
         (now, s)
     }
 
@@ -96,7 +107,7 @@ impl Rig {
         sample.sim_time = now;
         sample.base = Some([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]);
         for i in 0..7 {
-            sample.q[i] = self.q[i];
+            sample.q[i] = self.state.q[i];
         }
         sample.target = Some(teleop_site::viz::pose7(&s.pose));
         sample.arrows[0].vector = (s.wrench.force * 0.01).into();

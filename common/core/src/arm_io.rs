@@ -46,7 +46,40 @@ pub struct WristWrench {
     pub wrench_in_sensor: Wrench,
 }
 
+/// What a site's tick saw of its arm over a run, and how it reacted
+/// (docs/ARCHITECTURE.md, "Arm faults").
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct ArmReport {
+    pub read_failures: u64,
+    pub write_failures: u64,
+    /// Ticks without a valid joint state (failed reads and invalid readings).
+    pub invalid_state_ticks: u64,
+    /// Ticks whose control torque was not finite (a safe torque was sent instead).
+    pub non_finite_torque_ticks: u64,
+    /// The arm was stopped ([`ArmIo::stop`]) at this time (s), and why.
+    pub stopped_at: Option<f64>,
+    pub stop_reason: Option<&'static str>,
+    /// The driver refused the stop itself.
+    pub stop_refused: bool,
+}
+
+/// Failed reads, or refused torque commands, in a row before a site stops its arm.
+pub const MAX_FAILURES_IN_A_ROW: u32 = 20;
+
+/// The operator's switches on a master device (a slave arm has none).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Switches {
+    /// Clutch closed: the slave follows the handle.
+    pub clutch_closed: bool,
+    /// Dead-man switch held.
+    pub enabled: bool,
+}
+
 /// Read state and wrench, write torques: the arm as the control loop sees it.
+///
+/// Each tick a site calls, in this order: [`read_state`](ArmIo::read_state)
+/// (and the wrist wrench or the switches), [`write_torques`](ArmIo::write_torques),
+/// then [`finish_tick`](ArmIo::finish_tick).
 pub trait ArmIo {
     /// Number of joints.
     fn dof(&self) -> usize;
@@ -60,4 +93,17 @@ pub trait ArmIo {
     /// own safe stop. Called when no valid state or torque can be had; the
     /// arm stays stopped until the program restarts.
     fn stop(&mut self) -> Result<(), ArmFault>;
+    /// The operator's switches, on a master device that has them [none].
+    fn read_switches(&mut self) -> Option<Switches> {
+        None
+    }
+    /// The end of a tick, after the torques are written. A simulated arm
+    /// advances its world by `period` here; a real arm's world moves on its
+    /// own and its driver does nothing [nothing].
+    fn finish_tick(&mut self, _period: f64) {}
+    /// The true contact wrench at the tool, where the arm knows it (a
+    /// simulation): summaries and the viewer show it [unknown].
+    fn contact_wrench(&self) -> Option<crate::Wrench> {
+        None
+    }
 }

@@ -9,7 +9,7 @@ use std::path::PathBuf;
 #[derive(Debug, thiserror::Error)]
 pub enum ModelError {
     /// The file could not be read at all.
-    #[error("cannot read URDF file {path:?}: {source}")]
+    #[error("cannot read URDF file {}: {source}", path.display())]
     Io {
         path: PathBuf,
         #[source]
@@ -25,19 +25,19 @@ pub enum ModelError {
     #[error("the URDF has no links")]
     NoLinks,
     /// Two links or two joints share a name.
-    #[error("the URDF names {kind} {name:?} twice")]
+    #[error("the URDF names {kind} `{name}` twice")]
     DuplicateName { kind: &'static str, name: String },
     /// A joint names a link that does not exist.
-    #[error("joint {joint:?} refers to link {link:?}, which the URDF does not define")]
+    #[error("joint `{joint}` refers to link `{link}`, which the URDF does not define")]
     DanglingJoint { joint: String, link: String },
     /// A link is the child of more than one joint, or the joints form a loop.
-    #[error("link {link:?} has more than one parent joint (the URDF must be a tree)")]
+    #[error("link `{link}` has more than one parent joint (the URDF must be a tree)")]
     NotATree { link: String },
     /// The links do not have exactly one root.
-    #[error("the URDF must have exactly one root link; found {roots:?}")]
+    #[error("the URDF must have exactly one root link; found {}", names(.roots))]
     RootCount { roots: Vec<String> },
     /// The requested base or tip is not a link of the robot.
-    #[error("unknown {role} link {name:?}; available links: {available:?}")]
+    #[error("unknown {role} link `{name}`; available links: {}", names(.available))]
     UnknownLink {
         role: &'static str,
         name: String,
@@ -45,7 +45,7 @@ pub enum ModelError {
     },
     /// No tip was given and the base has several leaves below it.
     #[error(
-        "the tip link is ambiguous: {candidates:?} are all leaves below {base:?}; choose one with --tip"
+        "the tip link is ambiguous: {} are all leaves below `{base}`; choose one with --tip", names(.candidates)
     )]
     AmbiguousTip {
         base: String,
@@ -81,7 +81,7 @@ pub enum ModelError {
     },
     /// A rotational inertia is not positive (semi-)definite or breaks the triangle inequality.
     #[error(
-        "{what} {name:?}: rotational inertia with principal moments {principal:?} kg·m² {problem}"
+        "{what} `{name}`: rotational inertia with principal moments {} {} {} kg·m² {problem}", .principal[0], .principal[1], .principal[2]
     )]
     BadInertia {
         what: &'static str,
@@ -90,7 +90,7 @@ pub enum ModelError {
         problem: &'static str,
     },
     /// Joint limits are inconsistent.
-    #[error("joint {joint:?}: {problem} (lower {lower}, upper {upper}, velocity {velocity}, effort {effort})")]
+    #[error("joint `{joint}`: {problem} (lower {lower}, upper {upper}, velocity {velocity}, effort {effort})")]
     BadLimits {
         joint: String,
         problem: &'static str,
@@ -103,7 +103,13 @@ pub enum ModelError {
 
 fn source_name(path: &Option<PathBuf>) -> String {
     match path {
-        Some(p) => format!(" in {p:?}"),
+        Some(p) => format!(" in {}", p.display()),
         None => String::new(),
     }
+}
+
+/// Names as `a`, `b`, `c`, for messages.
+fn names(list: &[String]) -> String {
+    let quoted: Vec<String> = list.iter().map(|n| format!("`{n}`")).collect();
+    quoted.join(", ")
 }

@@ -8,7 +8,7 @@
 //! ```
 //! (revolute: ω_k = z_k, v_k + ω_k × p = z_k × (p − o_k); prismatic: (z_k, 0)).
 
-use nalgebra::{DVector, Matrix6xX, Vector3};
+use nalgebra::{DVector, Matrix6xX, Vector3, Vector6};
 
 use crate::kinematics::{forward_kinematics, frame_pose};
 use crate::spatial::Motion;
@@ -74,4 +74,31 @@ pub fn frame_jacobian(
         &p.coords,
         out,
     );
+}
+
+/// ẋ = J q̇ into a Vector6 without allocating.
+pub fn jacobian_times(j: &Matrix6xX<f64>, v: &DVector<f64>) -> Vector6<f64> {
+    let mut out = Vector6::zeros();
+    for k in 0..j.ncols() {
+        for r in 0..6 {
+            out[r] += j[(r, k)] * v[k];
+        }
+    }
+    out
+}
+
+/// out = Jᵀ f (n) without allocating; `add` accumulates.
+pub fn jacobian_transpose_times(
+    j: &Matrix6xX<f64>,
+    f: &Vector6<f64>,
+    out: &mut DVector<f64>,
+    add: bool,
+) {
+    for k in 0..j.ncols() {
+        let mut s = 0.0;
+        for r in 0..6 {
+            s += j[(r, k)] * f[r];
+        }
+        out[k] = if add { out[k] + s } else { s };
+    }
 }

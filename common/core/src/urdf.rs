@@ -419,7 +419,7 @@ fn build(
                 };
                 if j.mimic.is_some() {
                     warnings.push(format!(
-                        "joint {:?} is a mimic joint on the chain; it is treated as an independent joint",
+                        "joint `{}` is a mimic joint on the chain; it is treated as an independent joint",
                         j.name
                     ));
                 }
@@ -646,7 +646,7 @@ fn parse_limits(
         _ if l.lower > l.upper => return bad("lower limit must not exceed upper limit"),
         _ if l.lower == l.upper => {
             warnings.push(format!(
-                "joint {:?} has no position range (lower = upper = {}); treated as unlimited",
+                "joint `{}` has no position range (lower = upper = {}); treated as unlimited",
                 j.name, l.lower
             ));
             (f64::NEG_INFINITY, f64::INFINITY)
@@ -656,7 +656,7 @@ fn parse_limits(
     let unlimited_if_zero = |v: f64, what: &str, warnings: &mut Vec<String>| {
         if v == 0.0 {
             warnings.push(format!(
-                "joint {:?} has a zero {what} limit; treated as unlimited",
+                "joint `{}` has a zero {what} limit; treated as unlimited",
                 j.name
             ));
             f64::INFINITY
@@ -709,7 +709,7 @@ fn collect_visuals(
                     let resolved = resolve_mesh(filename, mesh_root);
                     if resolved.is_none() {
                         warnings.push(format!(
-                            "link {:?}: mesh {:?} not found (it will not be drawn)",
+                            "link `{}`: mesh `{}` not found (it will not be drawn)",
                             link.name, filename
                         ));
                     }

@@ -76,7 +76,7 @@ fn unknown_base_or_tip_lists_links() {
             }
             other => panic!("{other}"),
         }
-        assert!(err.to_string().contains("\"l2\""));
+        assert!(err.to_string().contains("`l2`"));
     }
 }
 

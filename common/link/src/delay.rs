@@ -41,24 +41,28 @@ impl Default for DelaySettings {
 }
 
 impl DelaySettings {
-    pub fn validate(&self) -> Result<(), String> {
+    /// Checks the ranges; the error names the option.
+    pub fn validate(&self) -> Result<(), crate::Invalid> {
+        use crate::Invalid;
         if !(self.delay_ms.is_finite() && (0.0..=10_000.0).contains(&self.delay_ms)) {
-            return Err(format!(
-                "delay_ms = {}: must be in [0, 10000]",
-                self.delay_ms
+            return Err(Invalid::new(
+                "--delay-ms",
+                self.delay_ms,
+                "must be in [0, 10000]",
             ));
         }
         if !(self.jitter_ms.is_finite()
             && self.jitter_ms >= 0.0
             && self.jitter_ms <= self.delay_ms.max(0.0) + 1000.0)
         {
-            return Err(format!(
-                "jitter_ms = {}: must be ≥ 0 and finite",
-                self.jitter_ms
+            return Err(Invalid::new(
+                "--jitter-ms",
+                self.jitter_ms,
+                "must be ≥ 0 and at most the delay + 1000",
             ));
         }
         if !(self.loss.is_finite() && (0.0..1.0).contains(&self.loss)) {
-            return Err(format!("loss = {}: must be in [0, 1)", self.loss));
+            return Err(Invalid::new("--loss", self.loss, "must be in [0, 1)"));
         }
         Ok(())
     }

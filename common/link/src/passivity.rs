@@ -51,6 +51,7 @@ use serde::{Deserialize, Serialize};
 
 /// When the passivity controllers act (the observers always run).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "snake_case")]
 pub enum PassivityMode {
     /// On when delay is configured, or the measured round trip exceeds the threshold.
@@ -169,7 +170,7 @@ impl Default for PassivitySettings {
 }
 
 /// One port's observer and controller state (energies in task joules).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct PortEnergy {
     /// Energy that entered the channel at this port.
     pub energy_in: f64,

@@ -150,7 +150,7 @@ impl SecuritySettings {
             (Some(u), _) if u.trim().is_empty() || u.contains(':') => {
                 return Err(err(
                     "user",
-                    format!("{u:?}"),
+                    format!("`{u}`"),
                     "must be non-empty without ':'",
                 ))
             }
@@ -191,12 +191,12 @@ impl SecuritySettings {
         }
         if let Some(id) = &self.peer_identity {
             if id.trim().is_empty() {
-                return Err(err("peer_identity", format!("{id:?}"), "must be non-empty"));
+                return Err(err("peer_identity", format!("`{id}`"), "must be non-empty"));
             }
             if !self.tls() && self.credentials_file.is_none() {
                 return Err(err(
                     "peer_identity",
-                    format!("{id:?}"),
+                    format!("`{id}`"),
                     "access control needs an authenticated identity: set tls_ca/tls_cert/tls_key or credentials_file",
                 ));
             }
@@ -355,14 +355,14 @@ impl SecuritySettings {
             parts.push("mutual TLS".to_string());
         }
         if let Some(u) = &self.user {
-            parts.push(format!("login as {u:?}"));
+            parts.push(format!("login as `{u}`"));
         }
         if self.credentials_file.is_some() {
             parts.push("peers must log in".into());
         }
         match &self.peer_identity {
             Some(id) => parts.push(format!(
-                "only {id:?} may publish here{}",
+                "only `{id}` may publish here{}",
                 if self.observers {
                     ", others may watch"
                 } else {
@@ -388,10 +388,12 @@ impl SecuritySettings {
 /// Checks a cell's key prefix: non-empty key chunks without Zenoh's
 /// wildcard or reserved characters (a wildcard would widen the access-control
 /// policy to other cells).
-pub fn validate_prefix(prefix: &str) -> Result<(), String> {
+pub fn validate_prefix(prefix: &str) -> Result<(), crate::Invalid> {
     let bad = |why: &str| {
-        Err(format!(
-            "--prefix {prefix:?}: {why} (e.g. teleop/cell1: words joined by /)"
+        Err(crate::Invalid::new(
+            "--prefix",
+            format!("`{prefix}`"),
+            &format!("{why} (e.g. teleop/cell1: words joined by /)"),
         ))
     };
     if prefix.is_empty() {
@@ -404,7 +406,7 @@ pub fn validate_prefix(prefix: &str) -> Result<(), String> {
         .chars()
         .find(|c| matches!(c, '*' | '$' | '?' | '#' | ' '))
     {
-        return bad(&format!("must not contain {c:?}"));
+        return bad(&format!("must not contain '{c}'"));
     }
     Ok(())
 }

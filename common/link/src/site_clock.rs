@@ -48,6 +48,7 @@ impl SiteClock {
 
 /// Link faults injected at one site (`--clock-offset-ms`, `--clock-drift-ppm`, `--cut-after`).
 #[cfg_attr(feature = "cli", derive(clap::Args))]
+#[cfg_attr(feature = "cli", command(next_help_heading = "Fault injection"))]
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct LinkFaults {
     /// Fault injection: offset X of this site's clock (ms); the site stamps
@@ -71,22 +72,29 @@ pub struct LinkFaults {
 
 impl LinkFaults {
     /// Checks the ranges; the error names the option.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), crate::Invalid> {
+        use crate::Invalid;
         if !(self.clock_offset_ms.is_finite() && self.clock_offset_ms.abs() <= 1e9) {
-            return Err(format!(
-                "--clock-offset-ms {}: must be a number of milliseconds within ±1e9",
-                self.clock_offset_ms
+            return Err(Invalid::new(
+                "--clock-offset-ms",
+                self.clock_offset_ms,
+                "must be a number of milliseconds within ±1e9",
             ));
         }
         if !(self.clock_drift_ppm.is_finite() && self.clock_drift_ppm.abs() <= 1e5) {
-            return Err(format!(
-                "--clock-drift-ppm {}: must be within ±100000",
-                self.clock_drift_ppm
+            return Err(Invalid::new(
+                "--clock-drift-ppm",
+                self.clock_drift_ppm,
+                "must be within ±100000",
             ));
         }
         if let Some(c) = self.cut_after {
             if !(c.is_finite() && c >= 0.0) {
-                return Err(format!("--cut-after {c}: must be a number of seconds ≥ 0"));
+                return Err(Invalid::new(
+                    "--cut-after",
+                    c,
+                    "must be a number of seconds ≥ 0",
+                ));
             }
         }
         Ok(())
@@ -129,16 +137,6 @@ impl CutReport {
     }
 }
 
-/// Checks a run length (`--duration`): a positive, finite number of seconds.
-pub fn validate_duration(duration: Option<f64>) -> Result<(), String> {
-    match duration {
-        Some(d) if !(d.is_finite() && d > 0.0) => Err(format!(
-            "--duration {d}: must be a positive number of seconds"
-        )),
-        _ => Ok(()),
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -155,16 +153,14 @@ mod tests {
     }
 
     #[test]
-    fn prefixes_with_wildcards_and_bad_durations_are_refused() {
+    fn prefixes_with_wildcards_are_refused() {
         for p in ["", "teleop/**", "a/*/b", "/a", "a/", "a//b", "a$b", "a b"] {
-            assert!(crate::security::validate_prefix(p)
-                .unwrap_err()
-                .contains("--prefix"));
+            assert_eq!(
+                crate::security::validate_prefix(p).unwrap_err().field,
+                "--prefix"
+            );
         }
         assert!(crate::security::validate_prefix("teleop/cell1").is_ok());
-        assert!(validate_duration(Some(f64::NAN)).is_err());
-        assert!(validate_duration(Some(-1.0)).is_err());
-        assert!(validate_duration(Some(2.0)).is_ok() && validate_duration(None).is_ok());
     }
 
     #[test]
@@ -173,12 +169,12 @@ mod tests {
             clock_drift_ppm: f64::NAN,
             ..Default::default()
         };
-        assert!(f.validate().unwrap_err().contains("--clock-drift-ppm"));
+        assert_eq!(f.validate().unwrap_err().field, "--clock-drift-ppm");
         let f = LinkFaults {
             cut_after: Some(-1.0),
             ..Default::default()
         };
-        assert!(f.validate().unwrap_err().contains("--cut-after"));
+        assert_eq!(f.validate().unwrap_err().field, "--cut-after");
         assert!(LinkFaults::default().validate().is_ok());
     }
 }

@@ -39,7 +39,7 @@
 pub const BUCKETS: usize = 8;
 
 /// Counts of what a receiver accepted and refused.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct RejectCounts {
     pub accepted: u64,
     pub malformed: u64,
@@ -344,5 +344,23 @@ impl StreamFilter {
         fresh.age_max = self.age_max;
         (fresh.counts, fresh.restarts, fresh.resyncs) = keep;
         *self = fresh;
+    }
+}
+
+/// A message the filter accepted.
+#[derive(Clone, Copy, Debug)]
+pub struct Arrival<T> {
+    pub msg: T,
+    /// When it was handed on (site clock, s).
+    pub at: f64,
+    /// Its age beyond the fastest delivery (s): `at − age` is its send time
+    /// on this site's clock, plus the fastest delivery.
+    pub age: f64,
+}
+
+impl<T> Arrival<T> {
+    /// The send time on this site's clock (plus the fastest delivery).
+    pub fn sent_here(&self) -> f64 {
+        self.at - self.age
     }
 }

@@ -22,6 +22,7 @@ use crate::delay::{DelayLine, DelaySettings};
 pub use zenoh::Session;
 
 use crate::site_clock::SiteClock;
+pub use crate::stream_filter::Arrival;
 use crate::wire::{RejectCounts, StreamFilter};
 
 /// Where and how to connect.
@@ -49,7 +50,7 @@ fn json_list(v: &[String]) -> String {
 pub fn open(settings: &SessionSettings) -> anyhow::Result<zenoh::Session> {
     let mut c = match &settings.config_file {
         Some(p) => zenoh::Config::from_file(p)
-            .map_err(|e| anyhow::anyhow!("reading the Zenoh config {p:?}: {e}"))?,
+            .map_err(|e| anyhow::anyhow!("reading the Zenoh config {}: {e}", p.display()))?,
         None => zenoh::Config::default(),
     };
     let set = |c: &mut zenoh::Config, key: &str, value: String| {
@@ -185,24 +186,6 @@ impl ReceivePath {
             clock,
             cut_after: None,
         }
-    }
-}
-
-/// A message the filter accepted.
-#[derive(Clone, Copy, Debug)]
-pub struct Arrival<T> {
-    pub msg: T,
-    /// When it was handed on (site clock, s).
-    pub at: f64,
-    /// Its age beyond the fastest delivery (s): `at − age` is its send time
-    /// on this site's clock, plus the fastest delivery.
-    pub age: f64,
-}
-
-impl<T> Arrival<T> {
-    /// The send time on this site's clock (plus the fastest delivery).
-    pub fn sent_here(&self) -> f64 {
-        self.at - self.age
     }
 }
 
@@ -427,9 +410,10 @@ pub fn fetch<T>(
         std::thread::sleep(std::time::Duration::from_millis(50));
     }
     match refused {
-        Some(r) => anyhow::bail!("`{key}` answered, but the reply was refused ({r:?})"),
+        Some(r) => anyhow::bail!("`{key}` answered, but the reply was refused ({r})"),
         None => anyhow::bail!(
-            "no answer on `{key}` within {timeout:?}: is the other site running and reachable?"
+            "no answer on `{key}` within {} s: is the other site running and reachable?",
+            timeout.as_secs_f64()
         ),
     }
 }

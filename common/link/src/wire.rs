@@ -107,6 +107,25 @@ pub enum Reject {
     OtherSender,
 }
 
+impl std::fmt::Display for Reject {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Reject::Length => "wrong length",
+            Reject::Magic => "not a teleop message",
+            Reject::Version => "another wire version",
+            Reject::Kind => "another message kind",
+            Reject::NonFinite => "a field is not finite",
+            Reject::Absurd => "a field is out of range",
+            Reject::Duplicate => "a duplicate",
+            Reject::OutOfOrder => "out of order",
+            Reject::Stale => "too old",
+            Reject::Future => "sent in the future",
+            Reject::SeqJump => "a sequence jump",
+            Reject::OtherSender => "from another sender session",
+        })
+    }
+}
+
 struct Writer<'a> {
     buf: &'a mut [u8],
     at: usize,

@@ -1,13 +1,223 @@
 //! The command-line groups both site programs flatten (zenoh's `CommonArgs`
-//! pattern): each flag is declared once, here.
+//! pattern): each flag is declared once, here. Where the two sites differ in
+//! a default (the URDF, the configuration, which side listens), the group
+//! leaves it unset and [`SiteDefaults`] fills it in.
 
 use std::path::{Path, PathBuf};
 
+use clap::Args;
+use teleop_link::delay::DelaySettings;
+use teleop_link::passivity::PassivityMode;
 use teleop_link::security::SecuritySettings;
+use teleop_link::site_clock::LinkFaults;
+use teleop_link::Invalid;
+
+use crate::interval_stats::StatsArgs;
+use crate::realtime::RealtimeArgs;
+
+/// What differs between the two sites' defaults.
+#[derive(Clone, Copy, Debug)]
+pub struct SiteDefaults {
+    /// `operator` or `remote`: names the site in logs.
+    pub site: &'static str,
+    pub config: &'static str,
+    pub urdf: &'static str,
+    pub listen: &'static [&'static str],
+    pub connect: &'static [&'static str],
+}
+
+/// Every option of `run` both programs share.
+#[derive(Args, Clone, Debug, Default)]
+pub struct SiteArgs {
+    #[command(flatten)]
+    pub run: RunSpec,
+    #[command(flatten)]
+    pub arm: ArmArgs,
+    #[command(flatten)]
+    pub link: LinkArgs,
+    #[cfg(feature = "viz")]
+    #[command(flatten)]
+    pub viz: VizArgs,
+    #[command(flatten)]
+    pub security: SecurityArgs,
+    #[command(flatten)]
+    pub stats: StatsArgs,
+    #[command(flatten)]
+    pub realtime: RealtimeArgs,
+    #[command(flatten)]
+    pub faults: LinkFaults,
+}
+
+impl SiteArgs {
+    /// Checks every range the groups have; an error names the option.
+    pub fn validate(&self) -> anyhow::Result<()> {
+        self.link.delay().validate()?;
+        self.faults.validate()?;
+        teleop_link::security::validate_prefix(&self.link.prefix)?;
+        validate_duration(self.run.duration)?;
+        Ok(())
+    }
+}
+
+/// The run: configuration, scenario, length, summary.
+#[derive(Args, Clone, Debug, Default)]
+pub struct RunSpec {
+    /// Site configuration (TOML) [config/operator.toml at the operator site,
+    /// config/remote.toml at the remote site].
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Scenario (TOML): the simulated operator's hand at the operator site
+    /// [the config's `scenario`], the walls in front of the slave at the
+    /// remote site [none].
+    #[arg(long, value_name = "FILE")]
+    pub scenario: Option<PathBuf>,
+    /// Run length (s) [operator: the scenario's; remote: until killed].
+    #[arg(long, value_name = "SECONDS")]
+    pub duration: Option<f64>,
+    /// Also write the run's summary (JSON) to this file.
+    #[arg(long, value_name = "FILE")]
+    pub summary: Option<PathBuf>,
+}
+
+impl RunSpec {
+    pub fn config_path(&self, d: &SiteDefaults) -> PathBuf {
+        self.config.clone().unwrap_or_else(|| d.config.into())
+    }
+}
+
+/// The arm: its URDF and the chain in it.
+#[derive(Args, Clone, Debug, Default)]
+#[command(next_help_heading = "Arm")]
+pub struct ArmArgs {
+    /// Arm URDF [robots/master6.urdf at the operator site, robots/slave7.urdf
+    /// at the remote site].
+    #[arg(long, value_name = "FILE")]
+    pub urdf: Option<PathBuf>,
+    /// Base link [the URDF root].
+    #[arg(long, value_name = "LINK")]
+    pub base: Option<String>,
+    /// Tip link: the tool or the handle [the only leaf].
+    #[arg(long, value_name = "LINK")]
+    pub tip: Option<String>,
+}
+
+impl ArmArgs {
+    pub fn urdf_path(&self, d: &SiteDefaults) -> PathBuf {
+        self.urdf.clone().unwrap_or_else(|| d.urdf.into())
+    }
+}
+
+/// The link: Zenoh endpoints, the cell's key prefix, inserted faults, passivity.
+#[derive(Args, Clone, Debug, Default)]
+#[command(next_help_heading = "Link")]
+pub struct LinkArgs {
+    /// Zenoh endpoints to listen on [remote: tcp/127.0.0.1:7447, this machine
+    /// only; operator: none]. For an operator on another machine listen on
+    /// e.g. tls/0.0.0.0:7447 with --tls-ca/--tls-cert/--tls-key and
+    /// --peer-identity (or pass --insecure).
+    #[arg(long, value_name = "ENDPOINT")]
+    pub listen: Vec<String>,
+    /// Zenoh endpoints to connect to: the other site or a router [operator:
+    /// tcp/127.0.0.1:7447; remote: none].
+    #[arg(long, value_name = "ENDPOINT")]
+    pub connect: Vec<String>,
+    /// Zenoh JSON5 configuration read first (routers, anything the options
+    /// here do not set).
+    #[arg(long, value_name = "FILE")]
+    pub zenoh_config: Option<PathBuf>,
+    /// Key-expression prefix of this cell (both sites use the same).
+    #[arg(long, default_value = "teleop/cell1")]
+    pub prefix: String,
+    /// Enable multicast scouting.
+    #[arg(long)]
+    pub multicast: bool,
+    /// Delay inserted in this site's receive path (ms), 0..10000.
+    #[arg(long, default_value_t = 0.0, value_name = "MS")]
+    pub delay_ms: f64,
+    /// Jitter half-width inserted in the receive path (ms).
+    #[arg(long, default_value_t = 0.0, value_name = "MS")]
+    pub jitter_ms: f64,
+    /// Loss probability inserted in the receive path, 0..1.
+    #[arg(long, default_value_t = 0.0)]
+    pub loss: f64,
+    /// Seed of the inserted jitter and loss.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Passivity layer of this site's port: auto (operator: on when the delay
+    /// or the measured round trip exceeds `passivity.auto_threshold_ms`;
+    /// remote: as the operator requests), on, off [the config's].
+    #[arg(long, value_enum)]
+    pub passivity: Option<PassivityMode>,
+}
+
+impl LinkArgs {
+    /// The delay, jitter and loss to insert.
+    pub fn delay(&self) -> DelaySettings {
+        DelaySettings {
+            delay_ms: self.delay_ms,
+            jitter_ms: self.jitter_ms,
+            loss: self.loss,
+            seed: self.seed,
+        }
+    }
+
+    /// The endpoints, the site's defaults where none are given.
+    pub fn endpoints(&self, d: &SiteDefaults) -> (Vec<String>, Vec<String>) {
+        let or = |given: &Vec<String>, default: &[&str]| {
+            if given.is_empty() {
+                default.iter().map(|s| s.to_string()).collect()
+            } else {
+                given.clone()
+            }
+        };
+        (or(&self.listen, d.listen), or(&self.connect, d.connect))
+    }
+}
+
+/// The Rerun viewer.
+#[cfg(feature = "viz")]
+#[derive(Args, Clone, Debug, Default)]
+#[command(next_help_heading = "Viewer")]
+pub struct VizArgs {
+    /// Rerun: off, spawn (start a viewer), connect[=URL] (a running viewer,
+    /// default the local one), save=FILE.rrd [run: off; demo: save=demo.rrd,
+    /// written as demo-operator.rrd and demo-remote.rrd].
+    #[arg(long, value_name = "SINK")]
+    pub rerun: Option<crate::viz::Sink>,
+    /// Rerun recording id shared by both sites, so one viewer shows one scene [the prefix].
+    #[arg(long, value_name = "ID")]
+    pub recording_id: Option<String>,
+}
+
+#[cfg(feature = "viz")]
+impl VizArgs {
+    /// The logger's settings: the sink (off unless asked), the recording id
+    /// (the cell's prefix unless given).
+    pub fn settings(&self, prefix: &str) -> crate::viz::VizSettings {
+        crate::viz::VizSettings {
+            sink: self.rerun.clone().unwrap_or(crate::viz::Sink::Off),
+            recording_id: self.recording_id.clone().unwrap_or_else(|| prefix.into()),
+            ..Default::default()
+        }
+    }
+}
+
+/// Checks a run length (`--duration`): a positive, finite number of seconds.
+pub fn validate_duration(duration: Option<f64>) -> Result<(), Invalid> {
+    match duration {
+        Some(d) if !(d.is_finite() && d > 0.0) => Err(Invalid::new(
+            "--duration",
+            d,
+            "must be a positive number of seconds",
+        )),
+        _ => Ok(()),
+    }
+}
 
 /// The security options of both programs (`--tls-ca` …); each overrides the
 /// configuration file's `[security]` field of the same name.
 #[derive(Clone, Debug, Default, clap::Args)]
+#[command(next_help_heading = "Security")]
 pub struct SecurityArgs {
     /// CA certificate (PEM) that signed both sites' certificates: turns on mutual TLS
     /// (needs --tls-cert and --tls-key, and tls/ endpoints) [config's security.tls_ca].
@@ -79,5 +289,35 @@ impl SecurityArgs {
         }
         s.insecure = self.insecure;
         s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bad_durations_are_refused_naming_the_option() {
+        assert_eq!(
+            validate_duration(Some(f64::NAN)).unwrap_err().field,
+            "--duration"
+        );
+        assert!(validate_duration(Some(-1.0)).is_err());
+        assert!(validate_duration(Some(2.0)).is_ok() && validate_duration(None).is_ok());
+    }
+
+    #[test]
+    fn endpoints_default_per_site_and_given_ones_replace_them() {
+        let d = SiteDefaults {
+            site: "remote",
+            config: "config/remote.toml",
+            urdf: "robots/slave7.urdf",
+            listen: &["tcp/127.0.0.1:7447"],
+            connect: &[],
+        };
+        let mut l = LinkArgs::default();
+        assert_eq!(l.endpoints(&d), (vec!["tcp/127.0.0.1:7447".into()], vec![]));
+        l.listen = vec!["tcp/127.0.0.1:9000".into()];
+        assert_eq!(l.endpoints(&d).0, vec!["tcp/127.0.0.1:9000".to_string()]);
     }
 }

@@ -6,11 +6,8 @@ use std::path::Path;
 /// A configuration error: file, field and what is allowed.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
-    #[error("cannot read {path:?}: {source}")]
-    Io {
-        path: std::path::PathBuf,
-        source: std::io::Error,
-    },
+    #[error(transparent)]
+    Read(#[from] crate::shipped::ShippedError),
     #[error("{path}: {message}")]
     Parse { path: String, message: String },
     #[error("{path}: field `{field}` = {value}: {allowed}")]
@@ -34,10 +31,27 @@ pub fn parse_toml<T: serde::de::DeserializeOwned>(
     })
 }
 
-/// Reads a file to a string, or an error naming it.
-pub fn read(path: &Path) -> Result<String, ConfigError> {
-    std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
-        path: path.to_path_buf(),
-        source,
-    })
+/// Reads a configuration file, from the working folder, the repository or
+/// the shipped copies ([`crate::shipped::read`]), or an error naming it.
+pub fn read(path: &Path) -> Result<crate::shipped::Source, ConfigError> {
+    Ok(crate::shipped::read(path)?)
+}
+
+/// Which arm a site drives (`[arm] driver`): the loop talks to it through
+/// `teleop_core::arm_io::ArmIo` and does not know which.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ArmDriver {
+    /// The simulated arm of `teleop-sim` (at the operator site with the
+    /// simulated operator's hand on it).
+    #[default]
+    Sim,
+}
+
+/// `[arm]`.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ArmSection {
+    /// The arm's driver [sim].
+    pub driver: ArmDriver,
 }

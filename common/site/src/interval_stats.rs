@@ -210,7 +210,7 @@ impl IntervalStats {
                 && f.write_all(b"\n").is_ok()
                 && f.flush().is_ok();
             if !ok {
-                eprintln!(
+                tracing::warn!(
                     "{}: cannot write the interval statistics; stopped writing them",
                     self.site
                 );

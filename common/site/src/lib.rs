@@ -5,7 +5,8 @@
 //! - [`config_file`]: reading and checking TOML configuration.
 //! - [`shipped`]: the repository's configuration and robots, found on disk
 //!   or embedded, so the programs run from any folder.
-//! - [`rate_loop`]: the fixed-rate control clock; [`realtime`]: SCHED_FIFO
+//! - [`site_loop`]: the fixed-rate loop of both programs, tick then
+//!   bookkeeping; [`rate_loop`]: its clock; [`realtime`]: SCHED_FIFO
 //!   for the control thread.
 //! - [`interval_stats`]: per-interval statistics of long runs.
 //! - [`logging`]: diagnostics through `tracing` (`RUST_LOG`).
@@ -18,5 +19,6 @@ pub mod logging;
 pub mod rate_loop;
 pub mod realtime;
 pub mod shipped;
+pub mod site_loop;
 #[cfg(feature = "viz")]
 pub mod viz;

@@ -1,9 +1,8 @@
 //! Real-time scheduling of a site's control thread.
 //!
 //! A 1 kHz control loop on a time-shared Linux thread waits behind every
-//! other runnable thread of the machine, its own process's included (with
-//! Rerun logging on, the tick's median rose 17 % time-shared and 4.6 %
-//! under FIFO in one measurement, `tests/examples/tick_interference.rs`).
+//! other runnable thread of the machine, its own process's included
+//! (measured: docs/DECISIONS.md, "SCHED_FIFO for the control thread").
 //! Robot controllers run their loop under `SCHED_FIFO` for that reason, and
 //! so do the sites: [`enter`] moves the *calling* thread (the control loop)
 //! to `SCHED_FIFO` at the given priority. Call it last, after the Zenoh
@@ -122,7 +121,7 @@ fn fifo(priority: u8) -> Result<(), String> {
     )
     .map_err(|e| match e {
         thread_priority::Error::OS(code) => std::io::Error::from_raw_os_error(code).to_string(),
-        other => format!("{other:?}"),
+        other => other.to_string(),
     })
 }
 
@@ -197,7 +196,8 @@ mod tests {
             Scheduling::Normal(why) => {
                 assert!(
                     std::env::var("CI").map_or(true, |v| v != "true"),
-                    "SCHED_FIFO refused under CI=true: {why:?}"
+                    "SCHED_FIFO refused under CI=true: {}",
+                    why.as_deref().unwrap_or("no reason given")
                 );
                 assert!(why.is_some());
                 assert_eq!(now, Some((0, 0)));

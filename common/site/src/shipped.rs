@@ -103,6 +103,42 @@ pub fn embedded(path: &Path) -> Option<&'static str> {
     FILES.iter().find(|(p, _)| *p == key).map(|(_, t)| *t)
 }
 
+/// Loads a robot model from `path` as the module doc says; an error names
+/// the file and what is wrong in it.
+pub fn load_model(
+    path: &Path,
+    chain: &teleop_core::ChainSpec,
+) -> Result<teleop_core::Model, ModelLoadError> {
+    let named = |source| ModelLoadError {
+        path: path.display().to_string(),
+        source,
+    };
+    match locate(path) {
+        Some(found) => teleop_core::Model::from_urdf_file(&found, chain).map_err(named),
+        None => match embedded(path) {
+            Some(text) => teleop_core::Model::from_urdf_str(text, chain, None).map_err(named),
+            None => Err(named(teleop_core::ModelError::Io {
+                path: path.to_path_buf(),
+                source: std::io::Error::new(
+                    std::io::ErrorKind::NotFound,
+                    format!(
+                        "no such file (looked in the working folder and in {}; not a shipped file either)",
+                        repository().display()
+                    ),
+                ),
+            })),
+        },
+    }
+}
+
+/// A model that could not be loaded, and from which file.
+#[derive(Debug, thiserror::Error)]
+#[error("loading {path}: {source}")]
+pub struct ModelLoadError {
+    pub path: String,
+    pub source: teleop_core::ModelError,
+}
+
 /// Reads `path` as the module doc says.
 pub fn read(path: &Path) -> Result<Source, ShippedError> {
     if let Some(found) = locate(path) {

@@ -7,13 +7,7 @@
 //!   every tick; no allocation, no waiting; a full queue drops the sample
 //!   (counted). The queue is short on purpose (16 samples, 80 ms at
 //!   200 Hz; the logger drains it every 4 ms), so that its slots are
-//!   rewritten often: memory left untouched for a second or more is slow
-//!   to write again on the development VM. With 2 048 slots (10 s) one
-//!   hand-over in a hundred took 60–130 µs instead of 0.5 µs, with 16–256
-//!   slots written at 1 kHz the 99th percentile was 1 µs, for std's channel
-//!   and a wait-free SPSC ring alike (`tests/examples/queue_latency.rs`);
-//!   in the paced tick bench (`viz_overhead`) 128 slots left the p99 of
-//!   ticks that hand a sample over at 83–177 µs, 16 slots at 47–111 µs.
+//!   rewritten often (why: docs/DECISIONS.md, "The viewer's queue").
 //! - A logging thread owns the Rerun stream: it poses the arm from our own
 //!   forward kinematics at `pose_rate_hz` (default 60) and logs the plots at
 //!   `plot_rate_hz` (default 200, sent in columns every 0.1 s), on two timelines: `sim_time` (the
@@ -77,10 +71,23 @@ impl std::str::FromStr for Sink {
                     }
                 } else {
                     Err(format!(
-                        "--rerun {s:?}: one of off, spawn, connect, connect=URL (e.g. rerun+http://127.0.0.1:9876/proxy), save=FILE.rrd"
+                        "--rerun `{s}`: one of off, spawn, connect, connect=URL (e.g. rerun+http://127.0.0.1:9876/proxy), save=FILE.rrd"
                     ))
                 }
             }
+        }
+    }
+}
+
+impl std::fmt::Display for Sink {
+    /// The `--rerun` value that parses back to this sink.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Off => write!(f, "off"),
+            Self::Spawn => write!(f, "spawn"),
+            Self::Connect(None) => write!(f, "connect"),
+            Self::Connect(Some(url)) => write!(f, "connect={url}"),
+            Self::Save(p) => write!(f, "save={}", p.display()),
         }
     }
 }
@@ -326,7 +333,7 @@ fn open_sink(settings: &VizSettings) -> anyhow::Result<RecordingStream> {
         Sink::Off => anyhow::bail!("rerun: no sink"),
         Sink::Save(p) => builder
             .save(p)
-            .map_err(|e| anyhow::anyhow!("rerun: writing {p:?}: {e}"))?,
+            .map_err(|e| anyhow::anyhow!("rerun: writing {}: {e}", p.display()))?,
         Sink::Spawn => builder.spawn().map_err(|e| {
             anyhow::anyhow!(
                 "rerun: starting a viewer (is `rerun` on PATH? pip install rerun-sdk==0.36.3): {e}"
@@ -434,10 +441,13 @@ fn log_static_arm(rec: &RecordingStream, scene: &SiteScene, root: &str) -> anyho
             } => match resolved {
                 Some(file) => match rerun::Asset3D::from_file_path(file) {
                     Ok(asset) => rec.log_static(path.as_str(), &asset)?,
-                    Err(e) => eprintln!("rerun: mesh {file:?} of {}: {e}", frame.name),
+                    Err(e) => {
+                        tracing::warn!("rerun: mesh {} of {}: {e}", file.display(), frame.name)
+                    }
                 },
-                None => eprintln!(
-                    "rerun: mesh {mesh:?} of {} not found; link drawn without it",
+                None => tracing::warn!(
+                    "rerun: mesh `{}` of {} not found; link drawn without it",
+                    mesh,
                     frame.name
                 ),
             },

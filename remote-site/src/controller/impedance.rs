@@ -46,24 +46,24 @@ impl SlaveController {
         let g = &self.config.impedance;
         let mut rhs = Vector6::zeros();
         for i in 0..6 {
-            rhs[i] = g.stiffness[i] * e[i] + g.damping[i] * ed[i];
+            rhs[i] = g.stiffness[i] * e[i] + g.damping[i] * ed[i]; // K e + D ė (4.14)
         }
         if !g.wrench_feedback {
-            let a = Vector6::from_fn(|i, _| rhs[i] / g.inertia[i]);
+            let a = Vector6::from_fn(|i, _| rhs[i] / g.inertia[i]); // a* = M_d⁻¹ (K e + D ė)
             return (a, Vector6::zeros());
         }
         if !compensate_tool {
-            let a = Vector6::from_fn(|i, _| (rhs[i] + w_s[i]) / g.inertia[i]);
+            let a = Vector6::from_fn(|i, _| (rhs[i] + w_s[i]) / g.inertia[i]); // a* = M_d⁻¹ (K e + D ė + F_s) (4.14)
             return (a, *w_s);
         }
-        rhs += w_s + self.tool_bias;
+        rhs += w_s + self.tool_bias; // K e + D ė + W_s + b
         let m =
             Matrix6::from_diagonal(&Vector6::from_row_slice(&g.inertia)) - self.tool_inertia_task;
         let a = m
             .cholesky()
             .map(|c| c.solve(&rhs))
-            .unwrap_or_else(|| Vector6::from_fn(|i, _| rhs[i] / g.inertia[i]));
-        let f_hat = w_s + self.tool_inertia_task * a + self.tool_bias;
+            .unwrap_or_else(|| Vector6::from_fn(|i, _| rhs[i] / g.inertia[i])); // (M_d − I_t) a* = …
+        let f_hat = w_s + self.tool_inertia_task * a + self.tool_bias; // F̂_s = W_s + I_t a* + b
         (a, f_hat)
     }
 
@@ -76,14 +76,15 @@ impl SlaveController {
     ) {
         let (a, f_hat) = self.desired_acceleration(e, ed, f_s, true);
         let d = &self.data;
+        // F = Λ (a* − J̇ q̇) − F̂_s (4.14 with errata 3; the bias term is −Jᵀ Λ J̇ q̇ below)
         let mut force = d.lambda * (a - d.bias_acceleration);
         if self.config.impedance.wrench_feedback {
             force -= f_hat;
         }
-        jacobian_transpose_times(&d.jacobian, &force, &mut self.tau, false);
-        self.tau += &d.coriolis_torque;
-        self.tau += &d.gravity_torque;
-        d.nullspace.mul_to(&self.redundancy.gamma, &mut self.vec_b);
+        jacobian_transpose_times(&d.jacobian, &force, &mut self.tau, false); // Jᵀ F
+        self.tau += &d.coriolis_torque; // + C q̇
+        self.tau += &d.gravity_torque; // + g
+        d.nullspace.mul_to(&self.redundancy.gamma, &mut self.vec_b); // N Γ₀, N = I − Jᵀ J̄ᵀ (2.11, errata 4)
         self.tau += &self.vec_b;
     }
 }

@@ -159,32 +159,7 @@ pub struct SlaveController {
     vec_b: DVector<f64>,
 }
 
-/// ẋ = J q̇ into a Vector6 without allocating.
-pub(crate) fn jacobian_times(j: &nalgebra::Matrix6xX<f64>, v: &DVector<f64>) -> Vector6<f64> {
-    let mut out = Vector6::zeros();
-    for k in 0..j.ncols() {
-        for r in 0..6 {
-            out[r] += j[(r, k)] * v[k];
-        }
-    }
-    out
-}
-
-/// out = Jᵀ f (n) without allocating; `add` accumulates.
-pub(crate) fn jacobian_transpose_times(
-    j: &nalgebra::Matrix6xX<f64>,
-    f: &Vector6<f64>,
-    out: &mut DVector<f64>,
-    add: bool,
-) {
-    for k in 0..j.ncols() {
-        let mut s = 0.0;
-        for r in 0..6 {
-            s += j[(r, k)] * f[r];
-        }
-        out[k] = if add { out[k] + s } else { s };
-    }
-}
+pub(crate) use teleop_core::jacobian::{jacobian_times, jacobian_transpose_times};
 
 /// Damped least-squares pseudo-inverse J⁺ = Jᵀ (J Jᵀ + λ² I)⁻¹ into `out` (n×6).
 pub(crate) fn pseudo_inverse(j: &nalgebra::Matrix6xX<f64>, damping: f64, out: &mut MatrixXx6<f64>) {

@@ -1,6 +1,7 @@
-//! Any bytes through the three decoders; whatever they accept goes through a
-//! remote-site node (master commands) or an operator-site node (slave states)
-//! for one control tick: no panic, every decoded field finite, finite torques.
+//! Any bytes through the three decoders; whatever they accept goes through
+//! the site's own tick (`RemoteNode::tick` for master commands,
+//! `OperatorNode::tick` for slave states) over a simulated arm: no panic,
+//! every decoded field finite, finite torques.
 #![no_main]
 
 use std::sync::{Arc, Mutex, OnceLock};
@@ -8,13 +9,18 @@ use std::sync::{Arc, Mutex, OnceLock};
 use libfuzzer_sys::fuzz_target;
 use nalgebra::DVector;
 use teleop_link::wire::{decode_info, decode_master, decode_slave};
+use teleop_core::arm_io::JointState;
 use teleop_core::{ChainSpec, Model};
+use teleop_link::stream_filter::Arrival;
+use teleop_sim::{Environment, SimArm};
 
 struct Sites {
     remote: remote_site::node::RemoteNode,
     operator: operator_site::OperatorNode,
-    slave_q: DVector<f64>,
-    master_q: DVector<f64>,
+    slave_arm: SimArm,
+    master_arm: SimArm,
+    slave_state: JointState,
+    master_state: JointState,
     now: f64,
 }
 
@@ -38,12 +44,17 @@ fn sites() -> &'static Mutex<Sites> {
         let d: [f64; 6] = rc.impedance.damping;
         let remote = remote_site::node::RemoteNode::new(slave, rc, &slave_q).unwrap();
         let operator =
-            operator_site::OperatorNode::new(master, Default::default(), &k, &d).unwrap();
+            operator_site::OperatorNode::new(master.clone(), Default::default(), &k, &d).unwrap();
+        let arm = |m: &Arc<Model>, q: &DVector<f64>| {
+            SimArm::new(m.clone(), Default::default(), Environment::default(), q).unwrap()
+        };
         Mutex::new(Sites {
+            slave_arm: arm(&remote.controller.model, &slave_q),
+            master_arm: arm(&master, &master_q),
+            slave_state: JointState::zeros(slave_q.len()),
+            master_state: JointState::zeros(master_q.len()),
             remote,
             operator,
-            slave_q,
-            master_q,
             now: 0.0,
         })
     })
@@ -64,10 +75,10 @@ fuzz_target!(|data: &[u8]| {
                 && finite(m.pose.rotation.matrix().as_slice())
         );
         assert!(finite(&m.twist.to_vector().as_slice()));
-        let zero = DVector::zeros(s.slave_q.len());
-        let q = s.slave_q.clone();
-        s.remote.receive(&m, now, now);
-        s.remote.step(now, &q, &zero, None);
+        let s = &mut *s;
+        let arrival = Arrival { msg: m, at: now, age: 0.0 };
+        s.remote
+            .tick(now, Some(&arrival), &mut s.slave_arm, &mut s.slave_state);
         assert!(
             finite(s.remote.controller.tau.as_slice()),
             "non-finite slave torque"
@@ -82,10 +93,10 @@ fuzz_target!(|data: &[u8]| {
         assert!(
             finite(st.wrench.to_vector().as_slice()) && finite(st.twist.to_vector().as_slice())
         );
-        let zero = DVector::zeros(s.master_q.len());
-        let q = s.master_q.clone();
-        s.operator.receive(&st, now, now);
-        s.operator.step(now, &q, &zero, &Default::default());
+        let s = &mut *s;
+        let arrival = Arrival { msg: st, at: now, age: 0.0 };
+        s.operator
+            .tick(now, Some(&arrival), &mut s.master_arm, &mut s.master_state);
         assert!(
             finite(s.operator.master.tau.as_slice()),
             "non-finite master torque"

@@ -1,0 +1,158 @@
+//! The operator site's command line: the shared groups of `teleop-site`
+//! and what only the operator site has.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use clap::{Args, Parser, Subcommand};
+use teleop_core::ChainSpec;
+use teleop_link::transport::SessionSettings;
+use teleop_site::cli::{SiteArgs, SiteDefaults};
+
+use crate::config::OperatorConfig;
+use crate::run::RunOptions;
+
+/// The operator site's defaults for the shared groups.
+pub const DEFAULTS: SiteDefaults = SiteDefaults {
+    site: "operator",
+    config: "config/operator.toml",
+    urdf: "robots/master6.urdf",
+    listen: &[],
+    connect: &["tcp/127.0.0.1:7447"],
+};
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "operator-site",
+    version,
+    about = "The operator site: probe-method master, mapping between dissimilar arms, clutch",
+    after_help = "`operator-site demo` runs both sites on this machine; docs/TWO_MACHINES.md for two."
+)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Run the operator site with the simulated master and operator.
+    Run(Box<RunArgs>),
+    /// One command, both sites on this machine as separate Zenoh sessions over
+    /// loopback TCP (the remote site as a child process): the shipped arms,
+    /// the wall scenario; prints and writes the summary.
+    Demo(Box<RunArgs>),
+    /// Load and validate an operator-site configuration file, then print it with every default filled in.
+    CheckConfig {
+        /// TOML file, e.g. config/operator.toml.
+        file: PathBuf,
+    },
+}
+
+/// Options of `operator-site run` and `demo`.
+#[derive(Args, Debug, Clone)]
+pub struct RunArgs {
+    #[command(flatten)]
+    pub site: SiteArgs,
+    /// Take the slave's task gains (eq. 3.15) from this remote-site
+    /// configuration instead of asking the remote site at session start.
+    #[arg(long, value_name = "FILE")]
+    pub remote_config: Option<PathBuf>,
+    /// How long to wait for the remote site's session-start answer (s).
+    #[arg(long, default_value_t = 10.0, value_name = "SECONDS")]
+    pub info_timeout: f64,
+}
+
+impl RunArgs {
+    /// The scenario to run: `--scenario`, else the configuration's.
+    pub fn scenario_path(&self, config: &OperatorConfig) -> Option<PathBuf> {
+        self.site
+            .run
+            .scenario
+            .clone()
+            .or(config.scenario.clone().map(PathBuf::from))
+    }
+
+    /// The configuration file with the options laid over it, checked.
+    pub fn options(&self) -> Result<RunOptions> {
+        let a = &self.site;
+        a.validate()?;
+        anyhow::ensure!(
+            self.info_timeout.is_finite() && self.info_timeout > 0.0,
+            "--info-timeout {}: must be a positive number of seconds",
+            self.info_timeout
+        );
+        let config_path = a.run.config_path(&DEFAULTS);
+        let mut config = OperatorConfig::from_file(&config_path)?;
+        if let Some(m) = a.link.passivity {
+            config.passivity.mode = m;
+        }
+        let security = a.security.over_file(&config.security, &config_path)?;
+        let slave_gains = self
+            .remote_config
+            .as_deref()
+            .map(remote_gains)
+            .transpose()?;
+        let scenario = match self.scenario_path(&config) {
+            Some(p) => {
+                let file = teleop_site::shipped::read(&p)?;
+                Some(teleop_sim::Scenario::from_toml(&file.text, &file.origin)?)
+            }
+            None => None,
+        };
+        let (listen, connect) = a.link.endpoints(&DEFAULTS);
+        Ok(RunOptions {
+            config,
+            urdf: a.arm.urdf_path(&DEFAULTS),
+            chain: ChainSpec::new(a.arm.base.as_deref(), a.arm.tip.as_deref()),
+            slave_gains,
+            info_timeout: self.info_timeout,
+            scenario,
+            session: SessionSettings {
+                listen,
+                connect,
+                config_file: a.link.zenoh_config.clone(),
+                multicast: a.link.multicast,
+                security,
+                ..Default::default()
+            },
+            prefix: a.link.prefix.clone(),
+            duration: a.run.duration,
+            delay: a.link.delay(),
+            viz: a.viz.settings(&a.link.prefix),
+            stats: a.stats.clone(),
+            realtime: a.realtime.clone(),
+            faults: a.faults,
+        })
+    }
+}
+
+/// The slave's impedance gains from its configuration file (`--remote-config`).
+fn remote_gains(path: &Path) -> Result<([f64; 6], [f64; 6])> {
+    #[derive(serde::Deserialize)]
+    struct Imp {
+        impedance: Gains,
+    }
+    #[derive(serde::Deserialize)]
+    struct Gains {
+        stiffness: [f64; 6],
+        damping: [f64; 6],
+    }
+    let file = teleop_site::shipped::read(path)?;
+    let v: toml::Value =
+        toml::from_str(&file.text).with_context(|| format!("parsing {}", file.origin))?;
+    let imp: Imp = v
+        .try_into()
+        .with_context(|| format!("{}: [impedance] stiffness and damping", file.origin))?;
+    Ok((imp.impedance.stiffness, imp.impedance.damping))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_command_line_is_consistent() {
+        // clap's own checks: unique names and groups, valid defaults.
+        <Cli as clap::CommandFactory>::command().debug_assert();
+    }
+}

@@ -1,0 +1,271 @@
+//! The operator site's bookkeeping, after each tick (copper's
+//! `postprocess`): the run summary's figures, the plots and poses handed to
+//! the Rerun logger. Nothing here feeds back into control.
+
+use teleop_core::arm_io::JointState;
+use teleop_link::messages::MasterCommand;
+use teleop_site::site_loop::Tick;
+use teleop_site::viz::{Arrow, Sample, Viz};
+
+use crate::node::OperatorNode;
+use crate::run::RunSummary;
+
+/// The operator site's plots, by name. The Liapunov function of eq. 3.12
+/// term by term: L = ½ ẋ_mᵀ Λ_m ẋ_m + ½ α ẋ_sᵀ M_d ẋ_s + ½ eᵀ K_pm e; the
+/// master's kinetic energy is taken in joint space, ½ q̇ᵀ M q̇, by the
+/// logger thread (equal to the task-space form for a square master away
+/// from singularities); without M_d (gains from `--remote-config`) the
+/// slave's term and the total are not plotted.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct OperatorPlots {
+    pub felt_force_n: f64,
+    pub reflected_force_n: f64,
+    pub round_trip_ms: f64,
+    pub slave_state_age_ms: f64,
+    pub late_ticks: f64,
+    pub rejected_messages: f64,
+    pub tracking_error_mm: f64,
+    pub passivity_observed_j: f64,
+    pub passivity_energy_in_j: f64,
+    pub passivity_energy_out_j: f64,
+    pub passivity_dissipated_j: f64,
+    pub passivity_damping: f64,
+    pub passivity_active: f64,
+    /// Left NaN here: the logger's ½ q̇ᵀ M q̇.
+    pub master_kinetic_j: f64,
+    pub slave_kinetic_j: f64,
+    pub coupling_potential_j: f64,
+    /// The slave's and the coupling's terms; the logger adds the master's.
+    pub liapunov_total_j: f64,
+}
+
+/// The plot the logger fills with the master's kinetic energy, and the one it adds it to.
+pub const MASTER_KINETIC: &str = "liapunov/master_kinetic_j";
+pub const LIAPUNOV_TOTAL: &str = "liapunov/total_j";
+
+impl OperatorPlots {
+    /// Each plot's path in the viewer and its value.
+    pub fn pairs(&self) -> [(&'static str, f64); 17] {
+        [
+            ("forces/felt_force_n", self.felt_force_n),
+            ("forces/reflected_force_n", self.reflected_force_n),
+            ("link/round_trip_ms", self.round_trip_ms),
+            ("link/slave_state_age_ms", self.slave_state_age_ms),
+            ("link/late_ticks", self.late_ticks),
+            ("link/rejected_messages", self.rejected_messages),
+            ("tracking/tracking_error_mm", self.tracking_error_mm),
+            ("passivity/passivity_observed_j", self.passivity_observed_j),
+            (
+                "passivity/passivity_energy_in_j",
+                self.passivity_energy_in_j,
+            ),
+            (
+                "passivity/passivity_energy_out_j",
+                self.passivity_energy_out_j,
+            ),
+            (
+                "passivity/passivity_dissipated_j",
+                self.passivity_dissipated_j,
+            ),
+            ("passivity/passivity_damping", self.passivity_damping),
+            ("passivity/passivity_active", self.passivity_active),
+            (MASTER_KINETIC, self.master_kinetic_j),
+            ("liapunov/slave_kinetic_j", self.slave_kinetic_j),
+            ("liapunov/coupling_potential_j", self.coupling_potential_j),
+            (LIAPUNOV_TOTAL, self.liapunov_total_j),
+        ]
+    }
+
+    /// The plots' paths, in the logger's order.
+    pub fn names() -> Vec<&'static str> {
+        Self::default().pairs().iter().map(|(n, _)| *n).collect()
+    }
+
+    /// Where the logger finds `name` among the plots.
+    pub fn index(name: &str) -> Option<usize> {
+        Self::names().iter().position(|n| *n == name)
+    }
+}
+
+/// What the bookkeeping carries from tick to tick.
+#[derive(Debug)]
+pub struct Telemetry {
+    pub summary: RunSummary,
+    /// The slave's desired inertia M_d (for the Liapunov plot), when the remote said it.
+    pub slave_inertia: Option<[f64; 6]>,
+    /// Round trips measured (s), kept up to the capacity given at start.
+    pub round_trips: Vec<f64>,
+    pub holding_ticks: u64,
+    sample: Sample,
+    viz_samples: u64,
+    rejected_seen: u64,
+    track_sq: f64,
+    track_n: f64,
+}
+
+impl Telemetry {
+    pub fn new(summary: RunSummary, slave_inertia: Option<[f64; 6]>) -> Self {
+        Self {
+            summary,
+            slave_inertia,
+            round_trips: Vec::with_capacity(1 << 16),
+            holding_ticks: 0,
+            sample: Sample::default(),
+            viz_samples: 0,
+            rejected_seen: 0,
+            track_sq: 0.0,
+            track_n: 0.0,
+        }
+    }
+
+    /// One tick's bookkeeping: `cmd` the command sent (None: none this tick),
+    /// `arrived` whether a slave state arrived, `round_trip` what it measured.
+    /// Returns the tracking error while the slave followed (m).
+    pub fn observe(
+        &mut self,
+        tick: Tick,
+        cmd: Option<&MasterCommand>,
+        arrived: bool,
+        round_trip: Option<f64>,
+        node: &OperatorNode,
+        state: &JointState,
+        late_ticks: u64,
+        viz: &Viz,
+        rejected: impl FnOnce() -> Option<u64>,
+    ) -> Option<f64> {
+        let (t, now) = (tick.t, tick.now);
+        let sum = &mut self.summary;
+        if let Some(r) = round_trip.filter(|_| self.round_trips.len() < self.round_trips.capacity())
+        {
+            self.round_trips.push(r);
+        }
+        sum.linked_ticks += arrived as u64;
+        let cmd = cmd?;
+        if cmd.engaged {
+            sum.engaged_state_age_max_s = sum
+                .engaged_state_age_max_s
+                .max(now - node.last_slave_sent_here());
+        }
+        if let Some(c) = &mut sum.cut {
+            let contact = node.last_slave().map_or(0.0, |s| s.wrench.force.norm());
+            c.tick(t, !cmd.engaged, contact);
+        }
+        let mut tracking = None;
+        if let Some(s) = node.last_slave() {
+            if cmd.engaged && !s.holding {
+                let e = (cmd.pose.translation.vector - s.pose.translation.vector).norm();
+                self.track_sq += e * e;
+                self.track_n += 1.0;
+                sum.tracking_max_m = sum.tracking_max_m.max(e);
+                tracking = Some(e);
+            }
+            self.holding_ticks += s.holding as u64;
+            sum.contact_peak_n = sum.contact_peak_n.max(s.wrench.force.norm());
+        }
+        sum.passivity_active_ticks += cmd.passivity as u64;
+        sum.felt_peak_n = sum.felt_peak_n.max(node.master.status.felt.force.norm());
+        sum.tracking_rms_m = if self.track_n > 0.0 {
+            (self.track_sq / self.track_n).sqrt()
+        } else {
+            0.0
+        };
+        if viz.wants(t) {
+            self.log(t, now, cmd, node, state, late_ticks, viz, rejected);
+        }
+        tracking
+    }
+
+    /// Fills the logger's sample and hands it over (it never waits).
+    fn log(
+        &mut self,
+        t: f64,
+        now: f64,
+        cmd: &MasterCommand,
+        node: &OperatorNode,
+        state: &JointState,
+        late_ticks: u64,
+        viz: &Viz,
+        rejected: impl FnOnce() -> Option<u64>,
+    ) {
+        self.viz_samples += 1;
+        if self.viz_samples % 20 == 1 {
+            if let Some(r) = rejected() {
+                self.rejected_seen = r;
+            }
+        }
+        let map = &node.map;
+        let sample = &mut self.sample;
+        sample.sim_time = t;
+        let q = nalgebra::UnitQuaternion::from_rotation_matrix(&map.rotation);
+        sample.base = Some([map.offset.x, map.offset.y, map.offset.z, q.w, q.i, q.j, q.k]);
+        for i in 0..state.q.len() {
+            sample.q[i] = state.q[i];
+            sample.qd[i] = state.qd[i];
+        }
+        sample.target = Some(teleop_site::viz::pose7(&cmd.pose));
+        let st = &node.master.status;
+        let at: [f64; 3] = cmd.pose.translation.vector.into();
+        let to_task = |f: &nalgebra::Vector3<f64>| -> [f64; 3] { (map.rotation * f * 0.02).into() };
+        sample.arrows[0] = Arrow {
+            origin: at,
+            vector: to_task(&st.reflected.force),
+            shown: st.reflected.force.norm() > 0.05,
+        };
+        sample.arrows[1] = Arrow {
+            origin: at,
+            vector: to_task(&st.felt.force),
+            shown: st.felt.force.norm() > 0.05,
+        };
+        let pe = &node.master.passivity;
+        let slave_kinetic = match (node.last_slave(), &self.slave_inertia) {
+            (Some(s), Some(m_d)) => {
+                let v = s.twist.to_vector();
+                0.5 * node.coupling.alpha * (0..6).map(|i| m_d[i] * v[i] * v[i]).sum::<f64>()
+            }
+            _ => f64::NAN,
+        };
+        let plots = OperatorPlots {
+            felt_force_n: st.felt.force.norm(),
+            reflected_force_n: st.reflected.force.norm(),
+            round_trip_ms: 1e3 * node.round_trip,
+            slave_state_age_ms: if node.last_slave_sent_here().is_finite() {
+                1e3 * (now - node.last_slave_sent_here())
+            } else {
+                f64::NAN
+            },
+            late_ticks: late_ticks as f64,
+            rejected_messages: self.rejected_seen as f64,
+            tracking_error_mm: node
+                .last_slave()
+                .map(|s| 1e3 * (cmd.pose.translation.vector - s.pose.translation.vector).norm())
+                .unwrap_or(f64::NAN),
+            passivity_observed_j: pe.observed(),
+            passivity_energy_in_j: pe.energy_in,
+            passivity_energy_out_j: pe.energy_out,
+            passivity_dissipated_j: pe.dissipated,
+            passivity_damping: pe.gain,
+            passivity_active: cmd.passivity as u8 as f64,
+            master_kinetic_j: f64::NAN,
+            slave_kinetic_j: slave_kinetic,
+            coupling_potential_j: st.coupling_potential,
+            liapunov_total_j: slave_kinetic + st.coupling_potential,
+        };
+        for (slot, (_, v)) in sample.scalars.iter_mut().zip(plots.pairs()) {
+            *slot = v;
+        }
+        viz.offer(sample);
+    }
+
+    /// The round-trip percentiles (ms) of what was measured.
+    pub fn round_trip_percentiles(&mut self) -> (f64, f64) {
+        let rtt = &mut self.round_trips;
+        rtt.sort_by(|a, b| a.total_cmp(b));
+        let pct = |p: f64| {
+            rtt.get(((rtt.len() as f64 * p) as usize).min(rtt.len().saturating_sub(1)))
+                .copied()
+                .unwrap_or(0.0)
+                * 1e3
+        };
+        (pct(0.5), pct(0.99))
+    }
+}

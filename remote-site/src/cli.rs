@@ -1,0 +1,195 @@
+//! The remote site's command line: the shared groups of `teleop-site` and
+//! what only the remote site has.
+
+use std::path::PathBuf;
+
+use anyhow::Result;
+use clap::{Args, Parser, Subcommand};
+use teleop_core::ChainSpec;
+use teleop_link::transport::SessionSettings;
+use teleop_site::cli::{SiteArgs, SiteDefaults};
+
+use crate::config::{ControllerKind, RemoteConfig};
+use crate::run::RunOptions;
+
+/// The remote site's defaults for the shared groups.
+pub const DEFAULTS: SiteDefaults = SiteDefaults {
+    site: "remote",
+    config: "config/remote.toml",
+    urdf: "robots/slave7.urdf",
+    listen: &["tcp/127.0.0.1:7447"],
+    connect: &[],
+};
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "remote-site",
+    version,
+    about = "The remote (robot) site: slave controllers, redundancy resolution, analysis",
+    after_help = "Run `remote-site run` with no options for the shipped slave on this machine only; \
+                  docs/TWO_MACHINES.md for an operator on another machine."
+)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Run the remote site with the simulated slave (the shipped arm and settings run as is).
+    Run(Box<RunArgs>),
+    /// Reproduce the report's Table 2 by measurement: the five controllers in
+    /// simulation over configurations spread across the workspace.
+    Table2(Table2Args),
+    /// Create a CA and certificates for both sites (and optional observers) for a first
+    /// mutual-TLS setup; prints which file goes where.
+    Certs(CertsArgs),
+    /// Load and validate a remote-site configuration file, then print it with every default filled in.
+    CheckConfig {
+        /// TOML file, e.g. config/remote.toml.
+        file: PathBuf,
+    },
+}
+
+/// Options of `remote-site run`.
+#[derive(Args, Debug)]
+pub struct RunArgs {
+    #[command(flatten)]
+    pub site: SiteArgs,
+    /// Controller [the config's `controller.kind`].
+    #[arg(long, value_enum)]
+    pub controller: Option<ControllerKind>,
+    /// Elbow link for elbow tracking [the config's `redundancy.elbow_frame`].
+    #[arg(long, value_name = "LINK")]
+    pub elbow: Option<String>,
+}
+
+impl RunArgs {
+    /// The configuration file with the options laid over it, checked.
+    pub fn options(&self) -> Result<RunOptions> {
+        let a = &self.site;
+        a.validate()?;
+        let config_path = a.run.config_path(&DEFAULTS);
+        let mut config = RemoteConfig::from_file(&config_path)?;
+        if let Some(k) = self.controller {
+            config.controller.kind = k;
+        }
+        if let Some(e) = &self.elbow {
+            config.redundancy.elbow_frame = e.clone();
+        }
+        if let Some(m) = a.link.passivity {
+            config.passivity.mode = m;
+        }
+        let security = a.security.over_file(&config.security, &config_path)?;
+        let scenario = match &a.run.scenario {
+            Some(p) => {
+                let file = teleop_site::shipped::read(p)?;
+                Some(teleop_sim::Scenario::from_toml(&file.text, &file.origin)?)
+            }
+            None => None,
+        };
+        let (listen, connect) = a.link.endpoints(&DEFAULTS);
+        Ok(RunOptions {
+            config,
+            urdf: a.arm.urdf_path(&DEFAULTS),
+            chain: ChainSpec::new(a.arm.base.as_deref(), a.arm.tip.as_deref()),
+            session: SessionSettings {
+                listen,
+                connect,
+                config_file: a.link.zenoh_config.clone(),
+                multicast: a.link.multicast,
+                security,
+                ..Default::default()
+            },
+            prefix: a.link.prefix.clone(),
+            duration: a.run.duration,
+            delay: a.link.delay(),
+            scenario,
+            start: None,
+            viz: a.viz.settings(&a.link.prefix),
+            stats: a.stats.clone(),
+            realtime: a.realtime.clone(),
+            faults: a.faults,
+        })
+    }
+}
+
+/// Options of `remote-site table2`.
+#[derive(Args, Debug)]
+pub struct Table2Args {
+    #[command(flatten)]
+    pub arm: teleop_site::cli::ArmArgs,
+    /// Number of configurations.
+    #[arg(long, default_value_t = 20)]
+    pub configs: usize,
+    /// Seed of the configurations and perturbations.
+    #[arg(long, default_value_t = 2)]
+    pub seed: u64,
+    /// Also write the table as JSON (one object per controller).
+    #[arg(long, value_name = "FILE")]
+    pub json: Option<PathBuf>,
+}
+
+/// Options of `remote-site certs`.
+#[derive(Args, Debug)]
+pub struct CertsArgs {
+    /// Folder to write into (created; an existing CA there is never overwritten).
+    #[arg(long, default_value = "certs")]
+    pub out: PathBuf,
+    /// Host names and addresses the certificates are valid for (the names the
+    /// operator dials, e.g. remote.lab.example or 10.0.0.2).
+    #[arg(long = "host", default_values_t = ["localhost".to_string(), "127.0.0.1".to_string()])]
+    pub hosts: Vec<String>,
+    /// Common name (identity) of the operator site's certificate.
+    #[arg(long, default_value = "operator")]
+    pub operator: String,
+    /// Common name (identity) of the remote site's certificate.
+    #[arg(long, default_value = "remote")]
+    pub remote: String,
+    /// Also issue a certificate for an observer with this common name (repeatable).
+    #[arg(long)]
+    pub observer: Vec<String>,
+}
+
+impl CertsArgs {
+    /// Writes the CA and the certificates, and says which file goes where.
+    pub fn write(&self) -> Result<()> {
+        let mut sites = vec![
+            ("remote", self.remote.as_str()),
+            ("operator", self.operator.as_str()),
+        ];
+        let stems: Vec<String> = self
+            .observer
+            .iter()
+            .map(|o| format!("observer-{o}"))
+            .collect();
+        for (stem, cn) in stems.iter().zip(&self.observer) {
+            sites.push((stem.as_str(), cn.as_str()));
+        }
+        let w =
+            teleop_link::security::certs::first_setup(&self.out, "teleop CA", &sites, &self.hosts)?;
+        for f in &w.files {
+            println!("wrote {}", f.display());
+        }
+        let d = self.out.display();
+        let (operator, remote) = (&self.operator, &self.remote);
+        println!(
+            "\nremote site: --tls-ca {d}/ca.pem --tls-cert {d}/remote.pem --tls-key {d}/remote-key.pem \\\n    --listen tls/0.0.0.0:7447 --peer-identity {operator}\n\
+             operator site: --tls-ca {d}/ca.pem --tls-cert {d}/operator.pem --tls-key {d}/operator-key.pem \\\n    --connect tls/{}:7447 --peer-identity {remote}\n\
+             Copy ca.pem and operator*.pem to the operator's machine; keep ca-key.pem offline (it signs new certificates).",
+            self.hosts.first().map(String::as_str).unwrap_or("localhost")
+        );
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_command_line_is_consistent() {
+        // clap's own checks: unique names and groups, valid defaults.
+        <Cli as clap::CommandFactory>::command().debug_assert();
+    }
+}

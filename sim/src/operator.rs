@@ -1,0 +1,140 @@
+//! The simulated operator at the master: a hand holding the handle, moving
+//! toward the scenario's intent, working the clutch, releasing and grasping
+//! at the scenario's events. [`SimMaster`] is the master arm with that hand
+//! on it, as the operator site's loop sees it through [`ArmIo`]; the program
+//! and the lock-step harness both use it, so scenario events happen in both.
+
+use nalgebra::{DVector, Vector3};
+use teleop_core::arm_io::{ArmFault, ArmIo, JointState, Switches, WristWrench};
+use teleop_core::Wrench;
+
+use crate::scenario::Event;
+use crate::{Hand, Scenario, SimArm};
+
+/// The hand, its scenario and the scenario's clock.
+#[derive(Clone, Debug)]
+pub struct SimOperator {
+    pub hand: Hand,
+    /// None: free motion, the hand holds the handle where it started.
+    pub scenario: Option<Scenario>,
+    /// The handle's start position: intents are offsets from it (master frame).
+    pub handle_start: Vector3<f64>,
+    /// Scenario time (s): the ticks finished times the period (a product,
+    /// not a sum, so that it lands on the scenario's times exactly).
+    pub time: f64,
+    ticks: u64,
+    /// When the hand let go, if it did.
+    pub released_at: Option<f64>,
+}
+
+impl SimOperator {
+    /// A hand on the handle of `arm` as it stands.
+    pub fn new(scenario: Option<Scenario>, arm: &mut SimArm) -> Self {
+        let handle = arm.tool_pose();
+        let settings = scenario
+            .as_ref()
+            .map(|s| s.hand.clone())
+            .unwrap_or_default();
+        Self {
+            hand: Hand::new(settings, &handle),
+            scenario,
+            handle_start: handle.translation.vector,
+            time: 0.0,
+            ticks: 0,
+            released_at: None,
+        }
+    }
+
+    /// The clutch and dead-man switch now.
+    pub fn switches(&self) -> Switches {
+        Switches {
+            clutch_closed: !self
+                .scenario
+                .as_ref()
+                .is_some_and(|s| s.clutch_open_at(self.time)),
+            enabled: true,
+        }
+    }
+
+    /// One period `dt` of the hand on `arm`: the events due now, then the
+    /// hand's pull toward the intent, set as the arm's external wrench.
+    pub fn step(&mut self, dt: f64, arm: &mut SimArm) {
+        let t = self.time;
+        if let Some(scenario) = &self.scenario {
+            for e in &scenario.events {
+                if (e.time() - t).abs() < 0.5 * dt {
+                    match e {
+                        Event::Release { .. } => {
+                            self.hand.release();
+                            self.released_at = Some(t);
+                        }
+                        Event::Grasp { .. } => {
+                            let h = arm.tool_pose();
+                            self.hand.grasp(&h);
+                        }
+                        Event::Impedance {
+                            stiffness, damping, ..
+                        } => {
+                            self.hand.settings.arm_stiffness = *stiffness;
+                            self.hand.settings.arm_damping = *damping;
+                        }
+                    }
+                }
+            }
+        }
+        let handle = arm.tool_pose();
+        let twist = arm.tool_twist();
+        let intent = self.handle_start
+            + self
+                .scenario
+                .as_ref()
+                .map(|s| s.intent_offset(t))
+                .unwrap_or_default();
+        arm.external_wrench = self.hand.step(dt, &intent, &handle, &twist);
+        self.ticks += 1;
+        self.time = self.ticks as f64 * dt;
+    }
+}
+
+/// The simulated master: the arm with the simulated operator's hand on it.
+#[derive(Debug)]
+pub struct SimMaster {
+    pub arm: SimArm,
+    pub operator: SimOperator,
+}
+
+impl SimMaster {
+    pub fn new(mut arm: SimArm, scenario: Option<Scenario>) -> Self {
+        let operator = SimOperator::new(scenario, &mut arm);
+        Self { arm, operator }
+    }
+}
+
+impl ArmIo for SimMaster {
+    fn dof(&self) -> usize {
+        self.arm.dof()
+    }
+    fn read_state(&mut self, state: &mut JointState) -> Result<(), ArmFault> {
+        self.arm.read_state(state)
+    }
+    fn read_wrist_wrench(&mut self) -> Option<WristWrench> {
+        self.arm.read_wrist_wrench()
+    }
+    fn write_torques(&mut self, tau: &DVector<f64>) -> Result<(), ArmFault> {
+        self.arm.write_torques(tau)
+    }
+    fn stop(&mut self) -> Result<(), ArmFault> {
+        self.arm.stop()
+    }
+    fn read_switches(&mut self) -> Option<Switches> {
+        Some(self.operator.switches())
+    }
+    /// The hand acts for one period, then the arm's physics runs it.
+    fn finish_tick(&mut self, period: f64) {
+        self.operator.step(period, &mut self.arm);
+        self.arm.step(period);
+    }
+    fn contact_wrench(&self) -> Option<Wrench> {
+        self.arm.contact_wrench()
+    }
+}
