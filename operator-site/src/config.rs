@@ -226,4 +226,4 @@ impl OperatorConfig {
     }
 }
 
-pub use crate::coupling::{check_coupling, gains_from_alpha, Coupling};
+pub use crate::coupling::{check_coupling, gains_from_alpha, Coupling, CouplingError};

@@ -14,6 +14,27 @@ pub struct Coupling {
 
 /// Checks K_pm = α K_ps (eq. 3.15) and K_vm = α K_vs given both gain sets.
 ///
+/// The task axes, in the order of the gains.
+const AXES: [&str; 6] = ["x", "y", "z", "rx", "ry", "rz"];
+
+/// Why the master's gains break eq. 3.15: α and each offending axis with
+/// its ratio (the master's gain over the slave's, translation over s²).
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum CouplingError {
+    #[error("master stiffness is not a positive multiple of the slave's (report eq. 3.15, α = {alpha:.5} on x): offending axes {}", axes_list(.axes, "K_pm/K_ps"))]
+    Stiffness { alpha: f64, axes: Vec<(usize, f64)> },
+    #[error("master damping is not α = {alpha:.5} times the slave's (needed for L̇ ≤ 0 with relative damping): offending axes {}", axes_list(.axes, "K_vm/K_vs"))]
+    Damping { alpha: f64, axes: Vec<(usize, f64)> },
+}
+
+fn axes_list(axes: &[(usize, f64)], ratio: &str) -> String {
+    let items: Vec<String> = axes
+        .iter()
+        .map(|(i, r)| format!("{} ({ratio} = {r:.5})", AXES[*i]))
+        .collect();
+    items.join(", ")
+}
+
 /// Derivation (stated here because the report's proof uses absolute
 /// damping, eq. 3.10–3.11, while the laws 3.4 and 4.14 damp relative
 /// velocity): with L = ½α ẋ_sᵀ M_d ẋ_s + ½ ẋ_mᵀ M_m ẋ_m + ½ eᵀ K_pm e and both
@@ -29,8 +50,7 @@ pub fn check_coupling(
     slave_stiffness: &[f64; 6],
     slave_damping: &[f64; 6],
     position_scale: f64,
-) -> Result<Coupling, String> {
-    const AXES: [&str; 6] = ["x", "y", "z", "rx", "ry", "rz"];
+) -> Result<Coupling, CouplingError> {
     let scale = |i: usize| {
         if i < 3 {
             position_scale * position_scale
@@ -42,34 +62,19 @@ pub fn check_coupling(
         .map(|i| master_stiffness[i] / scale(i) / slave_stiffness[i])
         .collect();
     let alpha = ratios[0];
-    let bad: Vec<String> = (0..6)
+    let bad: Vec<(usize, f64)> = (0..6)
         .filter(|&i| !(ratios[i] > 0.0 && ((ratios[i] - alpha) / alpha).abs() < 1e-6))
-        .map(|i| format!("{} (K_pm/K_ps = {:.5})", AXES[i], ratios[i]))
+        .map(|i| (i, ratios[i]))
         .collect();
     if !bad.is_empty() || alpha.is_nan() || alpha <= 0.0 {
-        return Err(format!(
-            "master stiffness is not a positive multiple of the slave's (report eq. 3.15, α = {alpha:.5} on x): offending axes {}",
-            bad.join(", ")
-        ));
+        return Err(CouplingError::Stiffness { alpha, axes: bad });
     }
-    let bad_d: Vec<String> = (0..6)
-        .filter(|&i| {
-            let r = master_damping[i] / scale(i) / slave_damping[i];
-            ((r - alpha) / alpha).abs() >= 1e-6 || r.is_nan()
-        })
-        .map(|i| {
-            format!(
-                "{} (K_vm/K_vs = {:.5})",
-                AXES[i],
-                master_damping[i] / scale(i) / slave_damping[i]
-            )
-        })
+    let bad_d: Vec<(usize, f64)> = (0..6)
+        .map(|i| (i, master_damping[i] / scale(i) / slave_damping[i]))
+        .filter(|&(_, r)| ((r - alpha) / alpha).abs() >= 1e-6 || r.is_nan())
         .collect();
     if !bad_d.is_empty() {
-        return Err(format!(
-            "master damping is not α = {alpha:.5} times the slave's (needed for L̇ ≤ 0 with relative damping): offending axes {}",
-            bad_d.join(", ")
-        ));
+        return Err(CouplingError::Damping { alpha, axes: bad_d });
     }
     Ok(Coupling {
         alpha,

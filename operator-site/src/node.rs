@@ -53,6 +53,7 @@ use teleop_link::passivity::{PassivityMode, PortEnergy};
 use teleop_link::stream_filter::Arrival;
 
 use crate::config::{check_coupling, gains_from_alpha, Coupling, OperatorConfig};
+use crate::coupling::CouplingError;
 use crate::mapping::TaskMap;
 use crate::master::{MappedSlave, ProbeMaster};
 
@@ -199,7 +200,7 @@ impl OperatorNode {
         config: OperatorConfig,
         slave_stiffness: &[f64; 6],
         slave_damping: &[f64; 6],
-    ) -> Result<Self, String> {
+    ) -> Result<Self, CouplingError> {
         let s = config.mapping.position_scale;
         let (k, d) = if config.master.alpha > 0.0 {
             gains_from_alpha(config.master.alpha, slave_stiffness, slave_damping, s)
@@ -273,7 +274,7 @@ impl OperatorNode {
         session: u32,
         slave_stiffness: &[f64; 6],
         slave_damping: &[f64; 6],
-    ) -> Result<(), String> {
+    ) -> Result<(), CouplingError> {
         let s = self.config.mapping.position_scale;
         let (k, d) = if self.config.master.alpha > 0.0 {
             gains_from_alpha(self.config.master.alpha, slave_stiffness, slave_damping, s)
@@ -294,7 +295,7 @@ impl OperatorNode {
                 Ok(())
             }
             Err(e) => {
-                self.coupling_refused = Some(e.clone());
+                self.coupling_refused = Some(e.to_string());
                 Err(e)
             }
         }
@@ -373,7 +374,7 @@ impl OperatorNode {
     /// harness and the benches run this): takes the slave state that
     /// arrived, if one did; reads the master's state and switches; steps the
     /// node ([`OperatorNode::step`]: the map, the probe master of §3.2, the
-    /// passivity port of §5); writes the torques; ends the arm's tick.
+    /// master port of the passivity layer); writes the torques; ends the arm's tick.
     /// `state` is the caller's buffer (no allocation).
     ///
     /// Arm faults: a failed read sends no command (the remote's watchdog

@@ -192,7 +192,7 @@ impl RemoteNode {
     /// harness, the benches and the tests run this): takes the command that
     /// arrived, if one did; reads the arm's state and wrench; steps the node
     /// ([`RemoteNode::step`]: reference or hold, the slave law of §4, the
-    /// null-space torques of §2, the passivity port of §5); writes the
+    /// null-space torques of §2, the slave port of the passivity layer); writes the
     /// torques; reacts to arm faults (module doc); ends the arm's tick.
     /// Returns the state to send. `state` is the caller's buffer (no
     /// allocation).

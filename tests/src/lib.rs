@@ -271,11 +271,14 @@ impl CoupledRun {
         let s = setup.operator.mapping.position_scale;
         let (operator, violation) = match setup.master_gains {
             None => (
-                OperatorNode::new(setup.master.clone(), setup.operator.clone(), &k, &d)?,
+                OperatorNode::new(setup.master.clone(), setup.operator.clone(), &k, &d)
+                    .map_err(|e| e.to_string())?,
                 None,
             ),
             Some((km, dm)) => {
-                let violation = check_coupling(&km, &dm, &k, &d, s).err();
+                let violation = check_coupling(&km, &dm, &k, &d, s)
+                    .err()
+                    .map(|e| e.to_string());
                 let alpha = km[0] / (s * s) / k[0];
                 let node = OperatorNode::with_gains(
                     setup.master.clone(),

@@ -52,9 +52,14 @@ fn gains_that_break_eq_3_15_are_reported() {
         &[110.0; 6],
     )
     .unwrap_err();
+    let why = err.to_string();
     assert!(
-        err.contains("eq. 3.15") && err.contains("offending axes"),
-        "{err}"
+        matches!(&err, operator_site::config::CouplingError::Stiffness { axes, .. } if axes.iter().any(|&(i, _)| i == 2)),
+        "{why}"
+    );
+    assert!(
+        why.contains("eq. 3.15") && why.contains("offending axes"),
+        "{why}"
     );
 }
 

@@ -56,6 +56,35 @@ fn demo_runs_both_sites_as_separate_processes() {
     let _ = std::fs::remove_file(summary);
 }
 
+#[test]
+fn demo_runs_from_any_folder_on_the_shipped_files_built_in() {
+    // A folder with no config/ or robots/, and no repository to fall back
+    // on: both programs must take the files built into them.
+    let _serial = serial();
+    let dir = std::env::temp_dir().join(format!("teleop-anywhere-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let out = Command::new(bin("operator-site"))
+        .current_dir(&dir)
+        .env("TELEOP_REPOSITORY", dir.join("no-repository"))
+        .args(["demo", "--rerun", "off"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("demo-summary.json")).unwrap())
+            .unwrap();
+    assert_eq!(v["remote_exit"], 0);
+    // The shipped configuration names the wall scenario: the slave met the wall.
+    assert!(v["operator"]["linked_ticks"].as_u64().unwrap() > 3000);
+    assert!(v["operator"]["contact_peak_n"].as_f64().unwrap() > 1.0);
+    std::fs::remove_dir_all(&dir).ok();
+}
+
 fn demo(extra: &[&str]) -> serde_json::Value {
     let repo = teleop_tests::repo();
     let summary = std::env::temp_dir().join(format!(

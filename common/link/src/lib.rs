@@ -6,7 +6,7 @@
 //!   passes (session, sequence, send time, age).
 //! - [`delay`]: delay, jitter and loss inserted in a receive path, for tests.
 //! - [`passivity`]: the time-domain passivity two-port whose energies travel
-//!   in every message (report §5; docs/COMPONENTS.md).
+//!   in every message (TDPA, beyond the report, for delay; docs/COMPONENTS.md).
 //! - [`site_clock`]: each site's clock, with injected offset and drift.
 //! - [`security`]: TLS, login and access control of the link; with the
 //!   `zenoh` feature, [`transport`] opens the sessions and carries the bytes.

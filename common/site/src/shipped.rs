@@ -3,15 +3,20 @@
 //! after `cargo install`.
 //!
 //! A relative path is looked up (1) as given, from the working folder; (2) in
-//! the repository the program was built from; (3) among the files embedded
-//! at build time (`config/…`, `robots/…`). An absolute path is read as is.
+//! the repository the program was built from (or `$TELEOP_REPOSITORY`);
+//! (3) among the files embedded at build time (`config/…`, `robots/…`). An
+//! absolute path is read as is.
 
 use std::borrow::Cow;
 use std::path::{Path, PathBuf};
 
-/// The repository this program was built from.
+/// The repository this program was built from, or `$TELEOP_REPOSITORY`
+/// when set (a folder laid out like it: `config/`, `robots/`).
 pub fn repository() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+    match std::env::var_os("TELEOP_REPOSITORY") {
+        Some(dir) => PathBuf::from(dir),
+        None => Path::new(env!("CARGO_MANIFEST_DIR")).join("../.."),
+    }
 }
 
 /// Every shipped file, by its path in the repository.
@@ -172,9 +177,23 @@ mod tests {
 
     #[test]
     fn every_shipped_file_is_embedded_as_it_is_on_disk() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
         for (path, text) in FILES {
-            let on_disk = std::fs::read_to_string(repository().join(path)).unwrap();
+            let on_disk = std::fs::read_to_string(root.join(path)).unwrap();
             assert_eq!(&on_disk, text, "{path}");
+        }
+        // And every file of those folders is embedded.
+        for dir in ["config", "config/scenarios", "config/joints", "robots"] {
+            for entry in std::fs::read_dir(root.join(dir)).unwrap() {
+                let p = entry.unwrap().path();
+                if p.is_file() {
+                    let name = format!("{dir}/{}", p.file_name().unwrap().to_string_lossy());
+                    assert!(
+                        FILES.iter().any(|(f, _)| *f == name),
+                        "{name} is not in shipped::FILES"
+                    );
+                }
+            }
         }
         assert!(embedded(Path::new("config/operator.toml")).is_some());
         assert!(embedded(Path::new("robots/slave7.urdf")).is_some());
