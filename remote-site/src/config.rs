@@ -41,9 +41,6 @@ impl ControllerKind {
             ControllerKind::Roic => "roic",
         }
     }
-    pub fn from_name(name: &str) -> Option<Self> {
-        Self::ALL.into_iter().find(|k| k.name() == name)
-    }
 }
 
 /// Task-space impedance: M_d ë + D ė + K e = F_s (impedance and ROIC).

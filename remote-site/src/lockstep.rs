@@ -76,7 +76,8 @@ impl SlaveRig {
         config.controller.kind = kind;
         let arm = SimArm::new(model.clone(), settings, environment, q0)?;
         let period = config.controller.period;
-        let mut controller = SlaveController::new(model.clone(), config, q0)?;
+        let mut controller =
+            SlaveController::new(model.clone(), config, q0).map_err(|e| e.to_string())?;
         // Analysis steps its references on purpose (steps, perturbed starts).
         controller.reference_rate_checks = false;
         Ok(Self {

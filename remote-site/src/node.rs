@@ -103,26 +103,17 @@ impl FaultCounts {
 /// Torque writes refused in a row before the arm is stopped.
 pub const MAX_WRITE_FAILURES: u32 = teleop_core::arm_io::MAX_FAILURES_IN_A_ROW;
 
-/// Fault as a wire code (0: none).
+/// Fault as a wire code (0: none; else [`Fault`]'s discriminant).
 pub fn fault_code(f: Option<Fault>) -> u8 {
-    match f {
-        None => 0,
-        Some(Fault::InvalidState) => 1,
-        Some(Fault::NonFiniteReference) => 2,
-        Some(Fault::TargetOutsideWorkspace) => 3,
-        Some(Fault::TargetTooFar) => 4,
-        Some(Fault::ReferenceTooFast) => 5,
-        Some(Fault::BadWrench) => 6,
-        Some(Fault::NonFiniteTorque) => 7,
-        Some(Fault::TargetAngleTooFar) => 8,
-        Some(Fault::ReferenceJump) => 9,
-        Some(Fault::EngageTooFar) => teleop_link::wire::FAULT_ENGAGE_TOO_FAR,
-        Some(Fault::JointTooFast) => 11,
-    }
+    f.map_or(0, |f| f as u8)
 }
 
 impl RemoteNode {
-    pub fn new(model: Arc<Model>, config: RemoteConfig, q0: &DVector<f64>) -> Result<Self, String> {
+    pub fn new(
+        model: Arc<Model>,
+        config: RemoteConfig,
+        q0: &DVector<f64>,
+    ) -> Result<Self, crate::controller::SetupError> {
         Ok(Self {
             controller: SlaveController::new(model, config, q0)?,
             timeout: 0.05,

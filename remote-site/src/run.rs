@@ -199,8 +199,7 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
             model.neutral_configuration()
         }
     });
-    let mut node =
-        RemoteNode::new(model.clone(), o.config.clone(), &start).map_err(anyhow::Error::msg)?;
+    let mut node = RemoteNode::new(model.clone(), o.config.clone(), &start)?;
     let SlaveArm {
         io: mut arm,
         tool_pose,

@@ -263,7 +263,8 @@ impl CoupledRun {
             &setup.master_q0,
         )?;
         let mut remote =
-            RemoteNode::new(setup.slave.clone(), setup.remote.clone(), &setup.slave_q0)?;
+            RemoteNode::new(setup.slave.clone(), setup.remote.clone(), &setup.slave_q0)
+                .map_err(|e| e.to_string())?;
         remote.session = 2; // deterministic runs
         let info = remote.info(slave_arm.tool_pose());
         let k: [f64; 6] = info.stiffness.into();
@@ -344,7 +345,8 @@ impl CoupledRun {
     /// session (the arm stays where it is), a new receive filter.
     pub fn restart_remote(&mut self) -> Result<(), String> {
         let q = self.slave_arm.state.q.clone();
-        let mut remote = RemoteNode::new(self.setup.slave.clone(), self.setup.remote.clone(), &q)?;
+        let mut remote = RemoteNode::new(self.setup.slave.clone(), self.setup.remote.clone(), &q)
+            .map_err(|e| e.to_string())?;
         remote.session = self.remote.session + 1;
         self.remote = remote;
         self.to_remote.filter = StreamFilter::new(self.to_remote.filter.max_age);

@@ -77,7 +77,7 @@ pub const INFO_LEN: usize = 232;
 pub const MAX_GAIN: f64 = 1e7;
 /// Slave-state fault code: the slave refuses to leave its hold for a target
 /// this far from its tool; the operator re-indexes on it (the other codes
-/// are in `remote_site::node::fault_code`).
+/// are `remote_site::Fault`'s discriminants).
 pub const FAULT_ENGAGE_TOO_FAR: u8 = 10;
 
 /// Plausibility limits: beyond them a finite number is still refused.

@@ -53,36 +53,58 @@ pub struct SlaveReference {
     pub time: f64,
 }
 
-/// Why the controller is holding. Small and `Copy` for the control loop.
+/// A configuration that does not fit the arm it is given (found when the
+/// controller is built): the field, its value and what the arm allows.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("{field} = {value}: {allowed}")]
+pub struct SetupError {
+    pub field: String,
+    pub value: String,
+    pub allowed: String,
+}
+
+impl SetupError {
+    pub fn new(field: &str, value: String, allowed: String) -> Self {
+        Self {
+            field: field.into(),
+            value,
+            allowed,
+        }
+    }
+}
+
+/// Why the controller is holding. Small and `Copy` for the control loop;
+/// the discriminant is the slave state's wire fault code (0: none).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[repr(u8)]
 pub enum Fault {
     /// q or q̇ not finite or of the wrong length, or the arm gave no state:
     /// the last good gravity torque for `safety.invalid_state_grace`, then a stop.
-    InvalidState,
+    InvalidState = 1,
     /// A reference with a non-finite number.
-    NonFiniteReference,
+    NonFiniteReference = 2,
     /// The target lies outside the configured workspace box.
-    TargetOutsideWorkspace,
+    TargetOutsideWorkspace = 3,
     /// The target is farther from the tool than `safety.max_target_distance`.
-    TargetTooFar,
+    TargetTooFar = 4,
     /// The reference twist is faster than `safety.max_reference_speed`.
-    ReferenceTooFast,
+    ReferenceTooFast = 5,
     /// The wrist reading is non-finite or above `safety.max_wrench_force` /
     /// `max_wrench_torque`; it is not used.
-    BadWrench,
+    BadWrench = 6,
     /// The computed torque was not finite: gravity compensation and joint
     /// damping instead (a stop if those are not finite either).
-    NonFiniteTorque,
+    NonFiniteTorque = 7,
     /// The target's orientation is farther from the tool's than `safety.max_target_angle`.
-    TargetAngleTooFar,
+    TargetAngleTooFar = 8,
     /// The reference moved farther since the previous one than its speed
     /// limits allow over the time between them.
-    ReferenceJump,
+    ReferenceJump = 9,
     /// The first reference after a hold is farther from the tool than
     /// `safety.max_engage_distance` / `max_engage_angle`: the operator must re-index.
-    EngageTooFar,
+    EngageTooFar = teleop_link::wire::FAULT_ENGAGE_TOO_FAR,
     /// A joint moves faster than its URDF velocity limit × `safety.joint_velocity_scale`.
-    JointTooFast,
+    JointTooFast = 11,
 }
 
 /// What the controller reports after each step.
@@ -185,7 +207,11 @@ pub(crate) fn pseudo_inverse(j: &nalgebra::Matrix6xX<f64>, damping: f64, out: &m
 
 impl SlaveController {
     /// Builds the controller for `model` at the start configuration `q0`.
-    pub fn new(model: Arc<Model>, config: RemoteConfig, q0: &DVector<f64>) -> Result<Self, String> {
+    pub fn new(
+        model: Arc<Model>,
+        config: RemoteConfig,
+        q0: &DVector<f64>,
+    ) -> Result<Self, SetupError> {
         let n = model.nv();
         let kind = config.controller.kind;
         let redundancy = Redundancy::new(&model, config.redundancy.clone())?;
@@ -201,9 +227,13 @@ impl SlaveController {
         if config.impedance.wrench_feedback
             && (0..3).any(|i| config.impedance.inertia[i] <= tool_inertia.mass)
         {
-            return Err(format!(
-                "impedance.inertia {:?} must exceed the mass of the tool below the wrist sensor ({} kg) on every axis",
-                config.impedance.inertia, tool_inertia.mass
+            return Err(SetupError::new(
+                "impedance.inertia",
+                format!("{:?}", config.impedance.inertia),
+                format!(
+                    "must exceed the mass of the tool below the wrist sensor ({} kg) on every axis",
+                    tool_inertia.mass
+                ),
             ));
         }
         let scale = config.safety.torque_limit_scale;
@@ -250,9 +280,10 @@ impl SlaveController {
             (kq, dq)
         } else {
             if config.joint.stiffness.len() != n {
-                return Err(format!(
-                    "joint.stiffness has {} entries; the arm has {n} joints",
-                    config.joint.stiffness.len()
+                return Err(SetupError::new(
+                    "joint.stiffness",
+                    format!("{} entries", config.joint.stiffness.len()),
+                    format!("one per joint: the arm has {n}"),
                 ));
             }
             (

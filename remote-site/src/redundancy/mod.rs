@@ -50,17 +50,21 @@ pub struct Redundancy {
 }
 
 impl Redundancy {
-    pub fn new(model: &Model, config: RedundancyConfig) -> Result<Self, String> {
+    pub fn new(
+        model: &Model,
+        config: RedundancyConfig,
+    ) -> Result<Self, crate::controller::SetupError> {
         let n = model.nv();
         let elbow_frame = model.frame_index(&config.elbow_frame).ok_or_else(|| {
-            format!(
-                "redundancy.elbow_frame {:?} is not a link of the model; links: {:?}",
-                config.elbow_frame,
-                model
-                    .frames
-                    .iter()
-                    .map(|f| f.name.as_str())
-                    .collect::<Vec<_>>()
+            let links: Vec<String> = model
+                .frames
+                .iter()
+                .map(|f| format!("`{}`", f.name))
+                .collect();
+            crate::controller::SetupError::new(
+                "redundancy.elbow_frame",
+                format!("`{}`", config.elbow_frame),
+                format!("must be a link of the model: {}", links.join(", ")),
             )
         })?;
         Ok(Self {
