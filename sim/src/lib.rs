@@ -5,6 +5,7 @@ pub mod arm;
 pub mod environment;
 pub mod ft_sensor;
 pub mod hand;
+#[cfg(feature = "joint-analysis")]
 pub mod joint;
 pub mod operator;
 pub mod scenario;
