@@ -67,8 +67,7 @@ fn open_arm(o: &RunOptions, model: &Arc<Model>) -> Result<Box<dyn ArmIo + Send>>
                 SimArmSettings::default(),
                 Environment::default(),
                 &q0,
-            )
-            .map_err(anyhow::Error::msg)?;
+            )?;
             Ok(Box::new(SimMaster::new(arm, o.scenario.clone())))
         }
     }
@@ -205,8 +204,7 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
         }
     };
     // Eq. 3.15 is checked here against the slave's own gains: a mismatch is refused.
-    let mut node = OperatorNode::new(model.clone(), o.config.clone(), &stiffness, &damping)
-        .map_err(anyhow::Error::msg)?;
+    let mut node = OperatorNode::new(model.clone(), o.config.clone(), &stiffness, &damping)?;
     if let Some((_, remote_session)) = slave_inertia {
         node.set_remote_session(remote_session);
     }

@@ -116,8 +116,7 @@ fn open_arm(o: &RunOptions, model: &Arc<Model>, start: &DVector<f64>) -> Result<
                     .map(|_| FtSensorSettings::default()),
                 ..Default::default()
             };
-            let mut arm = SimArm::new(model.clone(), settings, Environment::default(), start)
-                .map_err(anyhow::Error::msg)?;
+            let mut arm = SimArm::new(model.clone(), settings, Environment::default(), start)?;
             if let Some(sc) = &o.scenario {
                 let tool = arm.tool_pose().translation.vector;
                 arm.environment = sc.environment(&tool, arm.settings.tool_radius);

@@ -23,6 +23,7 @@ use nalgebra::{DVector, Matrix6xX, Vector3};
 use rand::{rngs::StdRng, SeedableRng};
 use serde::{Deserialize, Serialize};
 
+use crate::SimError;
 use teleop_core::arm_io::{ArmFault, ArmIo, JointState, WristWrench};
 use teleop_core::spatial::Force;
 use teleop_core::{
@@ -117,19 +118,25 @@ impl SimArm {
         settings: SimArmSettings,
         environment: Environment,
         q0: &DVector<f64>,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, SimError> {
         let n = model.nv();
         validate(&settings, n)?;
         environment.validate()?;
         if q0.len() != n || !q0.iter().all(|x| x.is_finite()) {
-            return Err(format!(
-                "initial configuration must have {n} finite entries"
+            return Err(SimError::new(
+                "initial configuration",
+                format!("{} entries", q0.len()),
+                &format!("must have {n} finite entries"),
             ));
         }
         let tool_frame = match &settings.tool_frame {
-            Some(name) => model
-                .frame_index(name)
-                .ok_or_else(|| format!("tool_frame `{name}` is not a link of the model"))?,
+            Some(name) => model.frame_index(name).ok_or_else(|| {
+                SimError::new(
+                    "tool_frame",
+                    format!("`{name}`"),
+                    "must be a link of the model",
+                )
+            })?,
             None => model
                 .frame_index(&model.tip_link)
                 .expect("the tip is a frame"),
@@ -298,12 +305,13 @@ impl SimArm {
     }
 }
 
-fn validate(s: &SimArmSettings, n: usize) -> Result<(), String> {
+fn validate(s: &SimArmSettings, n: usize) -> Result<(), SimError> {
     let positive = |v: f64| v.is_finite() && v > 0.0;
     if !(positive(s.physics_dt) && s.physics_dt <= 0.01) {
-        return Err(format!(
-            "physics_dt must be in (0, 0.01] s, got {}",
-            s.physics_dt
+        return Err(SimError::new(
+            "physics_dt",
+            s.physics_dt,
+            "must be in (0, 0.01] s",
         ));
     }
     for (name, v) in [
@@ -311,26 +319,43 @@ fn validate(s: &SimArmSettings, n: usize) -> Result<(), String> {
         ("coulomb_friction", &s.coulomb_friction),
     ] {
         if !(v.is_empty() || v.len() == n) {
-            return Err(format!(
-                "{name} must be empty or have {n} entries, got {}",
-                v.len()
+            return Err(SimError::new(
+                name,
+                format!("{} entries", v.len()),
+                &format!("must be empty or have {n} entries"),
             ));
         }
         if !v.iter().all(|x| x.is_finite() && *x >= 0.0) {
-            return Err(format!("{name} entries must be finite and ≥ 0"));
+            return Err(SimError::new(
+                name,
+                format!("{v:?}"),
+                "entries must be finite and ≥ 0",
+            ));
         }
     }
     if !positive(s.coulomb_smoothing) {
-        return Err("coulomb_smoothing must be > 0 rad/s".into());
+        return Err(SimError::new(
+            "coulomb_smoothing",
+            s.coulomb_smoothing,
+            "must be > 0 rad/s",
+        ));
     }
-    if !(positive(s.limit_frequency_hz)
-        && s.limit_damping_ratio.is_finite()
-        && s.limit_damping_ratio >= 0.0)
-    {
-        return Err("limit_frequency_hz must be > 0 and limit_damping_ratio ≥ 0".into());
+    if !positive(s.limit_frequency_hz) {
+        return Err(SimError::new(
+            "limit_frequency_hz",
+            s.limit_frequency_hz,
+            "must be > 0",
+        ));
+    }
+    if !(s.limit_damping_ratio.is_finite() && s.limit_damping_ratio >= 0.0) {
+        return Err(SimError::new(
+            "limit_damping_ratio",
+            s.limit_damping_ratio,
+            "must be ≥ 0",
+        ));
     }
     if !(s.tool_radius.is_finite() && s.tool_radius >= 0.0) {
-        return Err("tool_radius must be ≥ 0 m".into());
+        return Err(SimError::new("tool_radius", s.tool_radius, "must be ≥ 0 m"));
     }
     if let Some(sensor) = &s.sensor {
         FtSensor::validate(sensor)?;

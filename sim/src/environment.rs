@@ -15,6 +15,8 @@ use serde::{Deserialize, Serialize};
 
 use teleop_core::Wrench;
 
+use crate::SimError;
+
 /// One obstacle shape, in the base frame of the arm that touches it.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
@@ -145,24 +147,33 @@ impl Environment {
     }
 
     /// Checks every number and range; names the obstacle and field on error.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), SimError> {
         for (i, o) in self.obstacles.iter().enumerate() {
-            let bad =
-                |field: &str, range: &str| Err(format!("obstacles[{i}].{field} must be {range}"));
+            let bad = |field: &str, value: String, range: &str| {
+                Err(SimError::new(
+                    format!("obstacles[{i}].{field}"),
+                    value,
+                    &format!("must be {range}"),
+                ))
+            };
             if !(o.stiffness.is_finite() && o.stiffness > 0.0) {
-                return bad("stiffness", "finite and > 0 (N/m)");
+                return bad("stiffness", o.stiffness.to_string(), "finite and > 0 (N/m)");
             }
             if !(o.damping.is_finite() && o.damping >= 0.0) {
-                return bad("damping", "finite and ≥ 0 (N·s/m)");
+                return bad("damping", o.damping.to_string(), "finite and ≥ 0 (N·s/m)");
             }
             if !(o.friction.is_finite() && (0.0..=2.0).contains(&o.friction)) {
-                return bad("friction", "in [0, 2]");
+                return bad("friction", o.friction.to_string(), "in [0, 2]");
             }
             let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
             match &o.shape {
                 Shape::Plane { point, normal } => {
                     if !finite(point) || !finite(normal) || Vector3::from(*normal).norm() < 1e-9 {
-                        return bad("normal", "finite and non-zero (point finite)");
+                        return bad(
+                            "normal",
+                            format!("{normal:?} at {point:?}"),
+                            "finite and non-zero (point finite)",
+                        );
                     }
                 }
                 Shape::Box {
@@ -174,12 +185,20 @@ impl Environment {
                         || !finite(rpy)
                         || !half_extents.iter().all(|h| h.is_finite() && *h > 0.0)
                     {
-                        return bad("half_extents", "finite and > 0 (m), centre and rpy finite");
+                        return bad(
+                            "half_extents",
+                            format!("{half_extents:?}"),
+                            "finite and > 0 (m), centre and rpy finite",
+                        );
                     }
                 }
                 Shape::Sphere { center, radius } => {
                     if !(finite(center) && radius.is_finite() && *radius > 0.0) {
-                        return bad("radius", "finite and > 0 (m), centre finite");
+                        return bad(
+                            "radius",
+                            radius.to_string(),
+                            "finite and > 0 (m), centre finite",
+                        );
                     }
                 }
             }

@@ -17,6 +17,7 @@ use rand::rngs::StdRng;
 use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 
+use crate::SimError;
 use teleop_core::spatial::{Force, Inertia, Motion};
 use teleop_core::{Model, Wrench};
 
@@ -61,19 +62,21 @@ pub struct FtSensor {
 
 impl FtSensor {
     /// Binds the sensor to `model`; the frame must be on the chain after the last joint.
-    pub fn new(model: &Model, settings: FtSensorSettings) -> Result<Self, String> {
+    pub fn new(model: &Model, settings: FtSensorSettings) -> Result<Self, SimError> {
         let frame = model.frame_index(&settings.frame).ok_or_else(|| {
-            format!(
-                "F/T sensor frame `{}` is not a link of the model",
-                settings.frame
+            SimError::new(
+                "sensor.frame",
+                format!("`{}`", settings.frame),
+                "must be a link of the model",
             )
         })?;
         let last = model.nv() - 1;
         let f = &model.frames[frame];
         if f.body != Some(last) || !f.on_chain {
-            return Err(format!(
-                "F/T sensor frame `{}` must be on the chain after the last joint",
-                settings.frame
+            return Err(SimError::new(
+                "sensor.frame",
+                format!("`{}`", settings.frame),
+                "must be on the chain after the last joint",
             ));
         }
         let mut distal = Inertia::ZERO;
@@ -143,19 +146,31 @@ impl FtSensor {
     }
 
     /// Validates the settings' numbers.
-    pub fn validate(settings: &FtSensorSettings) -> Result<(), String> {
+    pub fn validate(settings: &FtSensorSettings) -> Result<(), SimError> {
         if !settings.bias.iter().all(|b| b.is_finite()) {
-            return Err("sensor.bias must be finite".into());
+            return Err(SimError::new(
+                "sensor.bias",
+                format!("{:?}", settings.bias),
+                "must be finite",
+            ));
         }
         if !settings
             .noise_std
             .iter()
             .all(|s| s.is_finite() && *s >= 0.0)
         {
-            return Err("sensor.noise_std must be finite and ≥ 0".into());
+            return Err(SimError::new(
+                "sensor.noise_std",
+                format!("{:?}", settings.noise_std),
+                "must be finite and ≥ 0",
+            ));
         }
         if !(settings.cutoff_hz.is_finite() && settings.cutoff_hz >= 0.0) {
-            return Err("sensor.cutoff_hz must be finite and ≥ 0 (0: no filter)".into());
+            return Err(SimError::new(
+                "sensor.cutoff_hz",
+                settings.cutoff_hz,
+                "must be finite and ≥ 0 (0: no filter)",
+            ));
         }
         Ok(())
     }

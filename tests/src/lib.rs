@@ -253,7 +253,8 @@ impl CoupledRun {
             },
             Environment::default(),
             &setup.slave_q0,
-        )?;
+        )
+        .map_err(|e| e.to_string())?;
         let tool_start = slave_arm.tool_pose().translation.vector;
         slave_arm.environment = scenario.environment(&tool_start, slave_arm.settings.tool_radius);
         let master_arm = SimArm::new(
@@ -261,7 +262,8 @@ impl CoupledRun {
             SimArmSettings::default(),
             Environment::default(),
             &setup.master_q0,
-        )?;
+        )
+        .map_err(|e| e.to_string())?;
         let mut remote =
             RemoteNode::new(setup.slave.clone(), setup.remote.clone(), &setup.slave_q0)
                 .map_err(|e| e.to_string())?;
