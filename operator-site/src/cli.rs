@@ -6,7 +6,6 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};
 use teleop_core::ChainSpec;
-use teleop_link::transport::SessionSettings;
 use teleop_site::cli::{SiteArgs, SiteDefaults};
 
 use crate::config::OperatorConfig;
@@ -51,8 +50,6 @@ pub enum Command {
 /// Options of `operator-site run` and `demo`.
 #[derive(Args, Debug, Clone)]
 pub struct RunArgs {
-    #[command(flatten)]
-    pub site: SiteArgs,
     /// Take the slave's task gains (eq. 3.15) from this remote-site
     /// configuration instead of asking the remote site at session start.
     #[arg(long, value_name = "FILE")]
@@ -60,6 +57,10 @@ pub struct RunArgs {
     /// How long to wait for the remote site's session-start answer (s).
     #[arg(long, default_value_t = 10.0, value_name = "SECONDS")]
     pub info_timeout: f64,
+    /// The options both sites share (last, so that `--help` lists this
+    /// site's own first, under Options).
+    #[command(flatten)]
+    pub site: SiteArgs,
 }
 
 impl RunArgs {
@@ -99,7 +100,6 @@ impl RunArgs {
             }
             None => None,
         };
-        let (listen, connect) = a.link.endpoints(&DEFAULTS);
         Ok(RunOptions {
             config,
             urdf: a.arm.urdf_path(&DEFAULTS),
@@ -107,14 +107,7 @@ impl RunArgs {
             slave_gains,
             info_timeout: self.info_timeout,
             scenario,
-            session: SessionSettings {
-                listen,
-                connect,
-                config_file: a.link.zenoh_config.clone(),
-                multicast: a.link.multicast,
-                security,
-                ..Default::default()
-            },
+            session: a.link.session(&DEFAULTS, security),
             prefix: a.link.prefix.clone(),
             duration: a.run.duration,
             delay: a.link.delay(),

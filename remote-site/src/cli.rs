@@ -6,7 +6,6 @@ use std::path::PathBuf;
 use anyhow::Result;
 use clap::{Args, Parser, Subcommand};
 use teleop_core::ChainSpec;
-use teleop_link::transport::SessionSettings;
 use teleop_site::cli::{SiteArgs, SiteDefaults};
 
 use crate::config::{ControllerKind, RemoteConfig};
@@ -54,14 +53,16 @@ pub enum Command {
 /// Options of `remote-site run`.
 #[derive(Args, Debug)]
 pub struct RunArgs {
-    #[command(flatten)]
-    pub site: SiteArgs,
     /// Controller [the config's `controller.kind`].
     #[arg(long, value_enum)]
     pub controller: Option<ControllerKind>,
     /// Elbow link for elbow tracking [the config's `redundancy.elbow_frame`].
     #[arg(long, value_name = "LINK")]
     pub elbow: Option<String>,
+    /// The options both sites share (last, so that `--help` lists this
+    /// site's own first, under Options).
+    #[command(flatten)]
+    pub site: SiteArgs,
 }
 
 impl RunArgs {
@@ -88,19 +89,11 @@ impl RunArgs {
             }
             None => None,
         };
-        let (listen, connect) = a.link.endpoints(&DEFAULTS);
         Ok(RunOptions {
             config,
             urdf: a.arm.urdf_path(&DEFAULTS),
             chain: ChainSpec::new(a.arm.base.as_deref(), a.arm.tip.as_deref()),
-            session: SessionSettings {
-                listen,
-                connect,
-                config_file: a.link.zenoh_config.clone(),
-                multicast: a.link.multicast,
-                security,
-                ..Default::default()
-            },
+            session: a.link.session(&DEFAULTS, security),
             prefix: a.link.prefix.clone(),
             duration: a.run.duration,
             delay: a.link.delay(),

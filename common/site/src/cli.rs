@@ -174,6 +174,27 @@ impl LinkArgs {
     }
 }
 
+#[cfg(feature = "zenoh")]
+impl LinkArgs {
+    /// The Zenoh session's settings: the endpoints (the site's defaults
+    /// where none are given), the Zenoh file, multicast, and `security`.
+    pub fn session(
+        &self,
+        d: &SiteDefaults,
+        security: SecuritySettings,
+    ) -> teleop_link::transport::SessionSettings {
+        let (listen, connect) = self.endpoints(d);
+        teleop_link::transport::SessionSettings {
+            listen,
+            connect,
+            config_file: self.zenoh_config.clone(),
+            multicast: self.multicast,
+            security,
+            ..Default::default()
+        }
+    }
+}
+
 /// The Rerun viewer.
 #[cfg(feature = "viz")]
 #[derive(Args, Clone, Debug, Default)]

@@ -14,6 +14,7 @@ use serde::{Deserialize, Serialize};
 
 /// `--stats FILE --stats-every S`, the same on both site programs.
 #[derive(Clone, Debug, clap::Args)]
+#[command(next_help_heading = "Statistics")]
 pub struct StatsArgs {
     /// Append one JSON line of statistics (memory, late ticks, messages, tracking) per
     /// interval to this file (soak runs).

@@ -16,8 +16,11 @@ use tracing_subscriber::fmt::{FmtContext, FormatEvent, FormatFields};
 use tracing_subscriber::registry::LookupSpan;
 use tracing_subscriber::EnvFilter;
 
-/// The filter used when `RUST_LOG` is not set.
-pub const DEFAULT_FILTER: &str = "info,zenoh=warn,zenoh_transport=warn,zenoh_link_tls=warn";
+/// The filter used when `RUST_LOG` is not set. Zenoh's "scouting delay
+/// elapsed" warning is routine for a peer whose other site is not up yet
+/// (the sites say themselves when the other does not answer), so it is off.
+pub const DEFAULT_FILTER: &str = "info,zenoh=warn,zenoh_transport=warn,zenoh_link_tls=warn,\
+zenoh::net::runtime::orchestrator=error";
 
 /// The crates whose events print without their target.
 const OURS: [&str; 6] = [
@@ -73,4 +76,15 @@ pub fn init() {
         .event_format(Short)
         .try_init()
         .ok();
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_default_filter_parses() {
+        // A directive that does not parse would be dropped without a word.
+        assert!(EnvFilter::try_new(DEFAULT_FILTER).is_ok());
+    }
 }

@@ -34,6 +34,7 @@ pub enum RealtimeMode {
 
 /// `--realtime MODE --realtime-priority P`, the same on both site programs.
 #[derive(Clone, Debug, clap::Args)]
+#[command(next_help_heading = "Real time")]
 pub struct RealtimeArgs {
     /// Scheduling of the control thread: `auto` uses SCHED_FIFO when allowed
     /// (root, CAP_SYS_NICE or an rtprio limit) and says so when not; `require`

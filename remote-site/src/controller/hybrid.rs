@@ -25,10 +25,11 @@ impl SlaveController {
                 dq += self.pinv[(i, k)] * e[k];
                 dqd += self.pinv[(i, k)] * ed[k];
             }
+            // τ = K_ps J⁺ e + K_vs J⁺ ė + g (4.7)
             self.tau[i] = self.joint_stiffness[i] * dq
                 + self.joint_damping[i] * dqd
                 + self.data.gravity_torque[i];
         }
-        self.add_report_nullspace_torque();
+        self.add_report_nullspace_torque(); // + (I − J⁺J) Γ₀ (4.7)
     }
 }

@@ -38,8 +38,8 @@ impl SlaveController {
         }
         if !self.status.holding {
             tip_jacobian(model, &mut self.desired_data, &self.q_desired);
-            let e_d = pose_error(&reference.pose, &self.desired_data.base_from_tip);
-            let v = reference.twist.to_vector() + e_d * self.config.joint.clik_gain;
+            let e_d = pose_error(&reference.pose, &self.desired_data.base_from_tip); // e_D = x_m ⊖ x(q_D)
+            let v = reference.twist.to_vector() + e_d * self.config.joint.clik_gain; // ẋ_m + k_clik e_D
             pseudo_inverse(
                 &self.desired_data.jacobian,
                 self.config.controller.pinv_damping,
@@ -62,13 +62,14 @@ impl SlaveController {
                     }
                     null -= jpj * self.vec_a[c];
                 }
-                self.qd_desired[r] = s + null;
+                self.qd_desired[r] = s + null; // q̇_D = J⁺ (ẋ_m + k_clik e_D) + (I − J⁺J) K_q⁻¹ Γ₀ (4.3a, amended)
             }
             for i in 0..n {
-                self.q_desired[i] += self.qd_desired[i] * dt;
+                self.q_desired[i] += self.qd_desired[i] * dt; // q_D = ∫ q̇_D dt (4.3b)
             }
         }
         for i in 0..n {
+            // τ = K_ps (q_D − q) + K_vs (q̇_D − q̇) + g (4.2)
             self.tau[i] = self.joint_stiffness[i] * (self.q_desired[i] - q[i])
                 + self.joint_damping[i] * (self.qd_desired[i] - qd[i])
                 + self.data.gravity_torque[i];

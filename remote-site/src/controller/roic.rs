@@ -27,8 +27,8 @@ impl SlaveController {
         // removal of the tool's inertia does not apply (measured: it makes
         // the ROIC worse).
         let feedback = self.config.impedance.wrench_feedback;
-        let (mut b, f_hat) = self.desired_acceleration(e, ed, f_s, false);
-        // b −= J M̃⁻¹ Γ₀
+        let (mut b, f_hat) = self.desired_acceleration(e, ed, f_s, false); // a* = M_d⁻¹ (K e + D ė + F_s)
+                                                                           // b = a* − J M̃⁻¹ Γ₀ (4.18)
         let j = &self.data.jacobian;
         for k in 0..n {
             let w = self.redundancy.gamma[k] / self.mass_diag[(k, k)];
@@ -36,6 +36,7 @@ impl SlaveController {
                 b[r] -= j[(r, k)] * w;
             }
         }
+        // z = arg min zᵀ M̃ z subject to J z = b (4.19–4.21, errata 5)
         minimum_inertia_solution(
             j,
             &self.mass_diag,
@@ -46,12 +47,13 @@ impl SlaveController {
             &mut self.vec_b,
         );
         for i in 0..n {
+            // τ = M̃ z + g + Γ₀ (4.22, errata 6)
             self.tau[i] = self.mass_diag[(i, i)] * self.vec_a[i]
                 + self.data.gravity_torque[i]
                 + self.redundancy.gamma[i];
         }
         if feedback {
-            jacobian_transpose_times(j, &(-f_hat), &mut self.tau, true);
+            jacobian_transpose_times(j, &(-f_hat), &mut self.tau, true); // − Jᵀ F_s (4.22)
         }
     }
 }

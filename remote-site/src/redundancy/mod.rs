@@ -100,6 +100,7 @@ impl Redundancy {
             ..Default::default()
         };
         if c.joint_limit_weight > 0.0 {
+            // Γ₀ += −w_jl ∂U_q/∂q (2.16–2.17, errata 7)
             self.values.joint_limit_potential = joint_limits::add_gradient(
                 model,
                 q,
@@ -123,6 +124,7 @@ impl Redundancy {
                 .translation
                 .vector;
             if let (true, Some(target)) = (c.elbow_tracking_weight > 0.0, elbow_target) {
+                // Γ₀ += −J_e,vᵀ K_s (x_e − x_eᴰ) (2.18–2.19)
                 let (u, err) = elbow_tracking::add_torque(
                     &self.elbow_jacobian,
                     &p,
@@ -134,6 +136,7 @@ impl Redundancy {
                 self.values.elbow_error = err;
             }
             if c.elbow_obstacle_weight > 0.0 {
+                // Γ₀ += −J_e,vᵀ ∇U, the barrier around each region (§2)
                 self.values.elbow_obstacle_potential = elbow_obstacles::add_torque(
                     &self.elbow_jacobian,
                     &p,
@@ -148,6 +151,7 @@ impl Redundancy {
         let p_tip = data.base_from_tip.translation.vector;
         if c.mechanical_advantage_weight > 0.0 {
             let u = Vector6::from_row_slice(&c.mechanical_advantage_direction);
+            // Γ₀,i += −k (Jᵀu_m)ᵀ (∂J/∂q_i)ᵀ u_m (2.20)
             self.values.force_transmission_ratio = transmission::add_mechanical_advantage(
                 &data.motion_subspace,
                 &data.jacobian,
@@ -160,6 +164,7 @@ impl Redundancy {
         }
         if c.velocity_ratio_weight > 0.0 {
             let u = Vector6::from_row_slice(&c.velocity_ratio_direction);
+            // Γ₀,i += −k ∂U_v/∂q_i (2.21)
             self.values.velocity_transmission_ratio = transmission::add_velocity_ratio(
                 &data.motion_subspace,
                 &data.jacobian,
@@ -172,6 +177,7 @@ impl Redundancy {
         }
         if null_damping && c.null_damping > 0.0 {
             null_damping::add_torque(mass, qd, c.null_damping, &mut self.scratch, &mut self.gamma);
+            // Γ₀ += −k_null M q̇ (2.22)
         }
     }
 }
