@@ -1,5 +1,5 @@
 //! The soak command, short: both sites as processes for 20 s with jitter and
-//! loss, statistics every 5 s; the full hour's figures are in the README.
+//! loss, statistics every 5 s; the full hour's figures are in docs/OPERATIONS.md.
 
 use std::process::Command;
 
