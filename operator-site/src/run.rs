@@ -158,7 +158,7 @@ fn info_worker(
                                 i.session
                             ))
                         }
-                        Err(e) => break Err(e),
+                        Err(e) => break Err(e.into()),
                     }
                 };
                 if reply.send(answer).is_err() {

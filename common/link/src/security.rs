@@ -571,29 +571,44 @@ pub mod certs {
         ca_name: &str,
         sites: &[(&str, &str)],
         hosts: &[String],
-    ) -> anyhow::Result<Written> {
-        std::fs::create_dir_all(dir)?;
+    ) -> Result<Written, CertError> {
+        let io = |path: &Path| {
+            let path = path.display().to_string();
+            move |source| CertError::Io { path, source }
+        };
+        std::fs::create_dir_all(dir).map_err(io(dir))?;
         let ca_path = dir.join("ca.pem");
         if ca_path.exists() {
-            anyhow::bail!(
-                "{}: a CA is already there; remove the folder or pick another --out",
-                ca_path.display()
-            );
+            return Err(CertError::CaExists(ca_path.display().to_string()));
         }
         let ca = Authority::new(ca_name)?;
         let mut files = vec![ca_path.clone(), dir.join("ca-key.pem")];
-        write(&ca_path, &ca.cert_pem, false)?;
-        write(&files[1], &ca.key_pem, true)?;
+        write(&ca_path, &ca.cert_pem, false).map_err(io(&ca_path))?;
+        write(&files[1], &ca.key_pem, true).map_err(io(&files[1]))?;
         for (stem, cn) in sites {
             let leaf = ca.issue(cn, hosts)?;
             let cert = dir.join(format!("{stem}.pem"));
             let key = dir.join(format!("{stem}-key.pem"));
-            write(&cert, &leaf.cert_pem, false)?;
-            write(&key, &leaf.key_pem, true)?;
+            write(&cert, &leaf.cert_pem, false).map_err(io(&cert))?;
+            write(&key, &leaf.key_pem, true).map_err(io(&key))?;
             files.push(cert);
             files.push(key);
         }
         Ok(Written { files })
+    }
+
+    /// Why the certificates could not be made.
+    #[derive(Debug, thiserror::Error)]
+    pub enum CertError {
+        #[error("{0}: a CA is already there; remove the folder or pick another --out")]
+        CaExists(String),
+        #[error("{path}: {source}")]
+        Io {
+            path: String,
+            source: std::io::Error,
+        },
+        #[error("making a certificate: {0}")]
+        Certificate(#[from] rcgen::Error),
     }
 }
 

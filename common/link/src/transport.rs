@@ -46,16 +46,48 @@ fn json_list(v: &[String]) -> String {
     serde_json::to_string(v).expect("strings serialise")
 }
 
+/// Why a session, a sender, a receiver or a query could not be had.
+#[derive(Debug, thiserror::Error)]
+pub enum TransportError {
+    #[error("reading the Zenoh config {path}: {message}")]
+    ConfigFile { path: String, message: String },
+    #[error("Zenoh config `{key}` = {value}: {message}")]
+    ConfigKey {
+        key: String,
+        value: String,
+        message: String,
+    },
+    #[error(transparent)]
+    Security(#[from] crate::security::SecurityError),
+    #[error("security: {0}")]
+    AccessControl(String),
+    #[error("`{key}` answered, but the reply was refused ({reason})")]
+    Refused {
+        key: String,
+        reason: crate::wire::Reject,
+    },
+    #[error("no answer on `{key}` within {seconds} s: is the other site running and reachable?")]
+    NoAnswer { key: String, seconds: f64 },
+    #[error("Zenoh: {0}")]
+    Zenoh(#[source] zenoh::Error),
+}
+
 /// Opens a peer session.
-pub fn open(settings: &SessionSettings) -> anyhow::Result<zenoh::Session> {
+pub fn open(settings: &SessionSettings) -> Result<zenoh::Session, TransportError> {
     let mut c = match &settings.config_file {
-        Some(p) => zenoh::Config::from_file(p)
-            .map_err(|e| anyhow::anyhow!("reading the Zenoh config {}: {e}", p.display()))?,
+        Some(p) => zenoh::Config::from_file(p).map_err(|e| TransportError::ConfigFile {
+            path: p.display().to_string(),
+            message: e.to_string(),
+        })?,
         None => zenoh::Config::default(),
     };
     let set = |c: &mut zenoh::Config, key: &str, value: String| {
         c.insert_json5(key, &value)
-            .map_err(|e| anyhow::anyhow!("Zenoh config `{key}` = {value}: {e}"))
+            .map_err(|e| TransportError::ConfigKey {
+                key: key.into(),
+                value: value.clone(),
+                message: e.to_string(),
+            })
     };
     set(&mut c, "mode", "\"peer\"".into())?;
     set(
@@ -90,23 +122,24 @@ pub fn open(settings: &SessionSettings) -> anyhow::Result<zenoh::Session> {
         MAX_SESSIONS.to_string(),
     )?;
     let sec = &settings.security;
-    sec.validate("security").map_err(anyhow::Error::msg)?;
+    sec.validate("security")?;
     if sec.peer_identity.is_some() && settings.prefix.is_empty() {
-        anyhow::bail!("access control needs the cell's key prefix");
+        return Err(TransportError::AccessControl(
+            "access control needs the cell's key prefix".into(),
+        ));
     }
     for (key, value) in sec
         .zenoh_entries(&settings.prefix)
-        .map_err(|e| anyhow::anyhow!("security: {e}"))?
+        .map_err(TransportError::AccessControl)?
     {
         set(&mut c, &key, value)?;
     }
     // Every endpoint the session will use, the JSON5 file's included.
     let mut endpoints = endpoints_of(&c, "listen/endpoints")?;
     endpoints.extend(endpoints_of(&c, "connect/endpoints")?);
-    sec.check_endpoints(&endpoints)
-        .map_err(anyhow::Error::msg)?;
-    sec.check_exposure(&endpoints).map_err(anyhow::Error::msg)?;
-    zenoh::open(c).wait().map_err(anyhow::Error::from_boxed)
+    sec.check_endpoints(&endpoints)?;
+    sec.check_exposure(&endpoints)?;
+    zenoh::open(c).wait().map_err(TransportError::Zenoh)
 }
 
 /// Largest message a site accepts after reassembly (bytes).
@@ -116,12 +149,15 @@ pub const MAX_SESSIONS: usize = 8;
 
 /// The endpoints under `key` of a merged configuration: a list, or a
 /// per-mode object whose `peer` list applies (the sites are peers).
-fn endpoints_of(c: &zenoh::Config, key: &str) -> anyhow::Result<Vec<String>> {
-    let text = c
-        .get_json(key)
-        .map_err(|e| anyhow::anyhow!("Zenoh config `{key}`: {e}"))?;
-    let v: serde_json::Value = serde_json::from_str(&text)
-        .map_err(|e| anyhow::anyhow!("Zenoh config `{key}` = {text}: {e}"))?;
+fn endpoints_of(c: &zenoh::Config, key: &str) -> Result<Vec<String>, TransportError> {
+    let bad = |value: &str, message: String| TransportError::ConfigKey {
+        key: key.into(),
+        value: value.into(),
+        message,
+    };
+    let text = c.get_json(key).map_err(|e| bad("?", e.to_string()))?;
+    let v: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| bad(&text, e.to_string()))?;
     let list = match &v {
         serde_json::Value::Object(m) => m.get("peer").cloned().unwrap_or_default(),
         other => other.clone(),
@@ -148,14 +184,14 @@ impl std::fmt::Debug for Sender {
 }
 
 impl Sender {
-    pub fn new(session: &zenoh::Session, key: &str) -> anyhow::Result<Self> {
+    pub fn new(session: &zenoh::Session, key: &str) -> Result<Self, TransportError> {
         let publisher = session
             .declare_publisher(key.to_string())
             .express(true)
             .priority(Priority::RealTime)
             .congestion_control(CongestionControl::Drop)
             .wait()
-            .map_err(anyhow::Error::from_boxed)?;
+            .map_err(TransportError::Zenoh)?;
         Ok(Self { publisher })
     }
 
@@ -230,7 +266,7 @@ impl<T: Copy + Send + 'static> Receiver<T> {
             + Send
             + Sync
             + 'static,
-    ) -> anyhow::Result<Self> {
+    ) -> Result<Self, TransportError> {
         Self::with_wake(session, key, path, Box::new(decode), None)
     }
 
@@ -243,7 +279,7 @@ impl<T: Copy + Send + 'static> Receiver<T> {
         path: ReceivePath,
         decode: Box<Decoder<T>>,
         wake: Option<std::thread::Thread>,
-    ) -> anyhow::Result<Self> {
+    ) -> Result<Self, TransportError> {
         let mailbox = Arc::new(Mutex::new(MailboxState {
             filter: StreamFilter::new(path.max_age + 2e-3 * path.delay.jitter_ms),
             delay: DelayLine::new(path.delay, 4096),
@@ -285,7 +321,7 @@ impl<T: Copy + Send + 'static> Receiver<T> {
                 }
             })
             .wait()
-            .map_err(anyhow::Error::from_boxed)?;
+            .map_err(TransportError::Zenoh)?;
         Ok(Self {
             mailbox,
             _subscriber: subscriber,
@@ -369,7 +405,7 @@ pub fn serve(
     session: &zenoh::Session,
     key: &str,
     payload: Vec<u8>,
-) -> anyhow::Result<zenoh::query::Queryable<()>> {
+) -> Result<zenoh::query::Queryable<()>, TransportError> {
     let reply_key = key.to_string();
     session
         .declare_queryable(key.to_string())
@@ -378,7 +414,7 @@ pub fn serve(
             let _ = query.reply(reply_key.clone(), payload.clone()).wait();
         })
         .wait()
-        .map_err(anyhow::Error::from_boxed)
+        .map_err(TransportError::Zenoh)
 }
 
 /// Asks `key` until a reply that `accept` takes arrives, or `timeout` passes.
@@ -390,7 +426,7 @@ pub fn fetch<T>(
     key: &str,
     timeout: std::time::Duration,
     accept: impl Fn(&[u8]) -> Result<T, crate::wire::Reject>,
-) -> anyhow::Result<T> {
+) -> Result<T, TransportError> {
     let start = std::time::Instant::now();
     let mut refused = None;
     while start.elapsed() < timeout {
@@ -398,7 +434,7 @@ pub fn fetch<T>(
             .get(key.to_string())
             .timeout(std::time::Duration::from_millis(500))
             .wait()
-            .map_err(anyhow::Error::from_boxed)?;
+            .map_err(TransportError::Zenoh)?;
         while let Ok(reply) = replies.recv() {
             if let Ok(sample) = reply.result() {
                 match accept(&sample.payload().to_bytes()) {
@@ -409,25 +445,28 @@ pub fn fetch<T>(
         }
         std::thread::sleep(std::time::Duration::from_millis(50));
     }
-    match refused {
-        Some(r) => anyhow::bail!("`{key}` answered, but the reply was refused ({r})"),
-        None => anyhow::bail!(
-            "no answer on `{key}` within {} s: is the other site running and reachable?",
-            timeout.as_secs_f64()
-        ),
-    }
+    Err(match refused {
+        Some(reason) => TransportError::Refused {
+            key: key.into(),
+            reason,
+        },
+        None => TransportError::NoAnswer {
+            key: key.into(),
+            seconds: timeout.as_secs_f64(),
+        },
+    })
 }
 
 /// A liveliness token marking this site's presence under `key`.
 pub fn declare_presence(
     session: &zenoh::Session,
     key: &str,
-) -> anyhow::Result<zenoh::liveliness::LivelinessToken> {
+) -> Result<zenoh::liveliness::LivelinessToken, TransportError> {
     session
         .liveliness()
         .declare_token(key.to_string())
         .wait()
-        .map_err(anyhow::Error::from_boxed)
+        .map_err(TransportError::Zenoh)
 }
 
 /// A free TCP port on loopback (bind, read, release), for tests and the demo.
