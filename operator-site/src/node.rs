@@ -413,7 +413,7 @@ impl OperatorNode {
             self.arm.invalid_state_ticks += 1;
             self.failures_in_a_row += 1;
             if self.failures_in_a_row >= MAX_FAILURES_IN_A_ROW {
-                self.stop_arm(now, arm, "no joint state from the master");
+                self.arm.stop(arm, now, "no joint state from the master");
             }
             return None;
         }
@@ -432,19 +432,13 @@ impl OperatorNode {
                 self.arm.write_failures += 1;
                 self.failures_in_a_row += 1;
                 if self.failures_in_a_row >= MAX_FAILURES_IN_A_ROW {
-                    self.stop_arm(now, arm, "the master refused torque commands");
+                    self.arm
+                        .stop(arm, now, "the master refused torque commands");
                     return None;
                 }
             }
         }
         Some(command)
-    }
-
-    fn stop_arm(&mut self, now: f64, arm: &mut dyn ArmIo, why: &'static str) {
-        // A stop the driver refuses leaves nothing more to do here: it is reported.
-        self.arm.stop_refused = arm.stop().is_err();
-        self.arm.stopped_at = Some(now);
-        self.arm.stop_reason = Some(why);
     }
 
     /// One step at time `now`: torques in `self.master.tau`, and the command to send.

@@ -313,11 +313,9 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
         }
         site.observed(tick.t, telemetry.holding_ticks, || rx.try_counts());
     }
-    let (p50, p99) = telemetry.round_trip_percentiles();
+    telemetry.finish();
     let holding_ticks = telemetry.holding_ticks;
     let mut summary = telemetry.summary;
-    summary.round_trip_p50_ms = p50;
-    summary.round_trip_p99_ms = p99;
     summary.link = rx.report();
     summary.rejected = summary.link.counts;
     summary.run = site.finish(holding_ticks, summary.rejected);

@@ -164,11 +164,6 @@ impl Telemetry {
         }
         sum.passivity_active_ticks += cmd.passivity as u64;
         sum.felt_peak_n = sum.felt_peak_n.max(node.master.status.felt.force.norm());
-        sum.tracking_rms_m = if self.track_n > 0.0 {
-            (self.track_sq / self.track_n).sqrt()
-        } else {
-            0.0
-        };
         if viz.wants(t) {
             self.log(t, now, cmd, node, state, late_ticks, viz, rejected);
         }
@@ -256,8 +251,13 @@ impl Telemetry {
         viz.offer(sample);
     }
 
-    /// The round-trip percentiles (ms) of what was measured.
-    pub fn round_trip_percentiles(&mut self) -> (f64, f64) {
+    /// The run's figures kept as sums and samples: the tracking rms and
+    /// the round-trip percentiles (ms) into the summary, after the run.
+    pub fn finish(&mut self) {
+        let sum = &mut self.summary;
+        if self.track_n > 0.0 {
+            sum.tracking_rms_m = (self.track_sq / self.track_n).sqrt();
+        }
         let rtt = &mut self.round_trips;
         rtt.sort_by(|a, b| a.total_cmp(b));
         let pct = |p: f64| {
@@ -266,6 +266,7 @@ impl Telemetry {
                 .unwrap_or(0.0)
                 * 1e3
         };
-        (pct(0.5), pct(0.99))
+        sum.round_trip_p50_ms = pct(0.5);
+        sum.round_trip_p99_ms = pct(0.99);
     }
 }

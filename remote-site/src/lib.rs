@@ -15,4 +15,4 @@ pub mod table2;
 pub mod telemetry;
 
 pub use config::{ControllerKind, RemoteConfig};
-pub use controller::{ControllerStatus, Fault, SetupError, SlaveController, SlaveReference};
+pub use controller::{ControllerStatus, Fault, SlaveController, SlaveReference};

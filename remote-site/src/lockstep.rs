@@ -22,16 +22,6 @@ pub fn slave_home() -> DVector<f64> {
     DVector::from_vec(vec![0.0, -0.3, 0.0, -2.2, 0.0, 1.9, 0.785])
 }
 
-/// Why a rig could not be built: the simulated arm's settings or the
-/// controller's configuration.
-#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
-pub enum RigError {
-    #[error(transparent)]
-    Arm(#[from] teleop_sim::SimError),
-    #[error(transparent)]
-    Controller(#[from] crate::controller::SetupError),
-}
-
 /// One sample of a run.
 #[derive(Clone, Debug)]
 pub struct Sample {
@@ -65,7 +55,7 @@ impl SlaveRig {
         kind: ControllerKind,
         q0: &DVector<f64>,
         environment: Environment,
-    ) -> Result<Self, RigError> {
+    ) -> Result<Self, teleop_core::Invalid> {
         let has_sensor = model.frame_index("slave_ft_sensor").is_some();
         let settings = SimArmSettings {
             sensor: has_sensor.then(FtSensorSettings::default),
@@ -82,7 +72,7 @@ impl SlaveRig {
         q0: &DVector<f64>,
         environment: Environment,
         settings: SimArmSettings,
-    ) -> Result<Self, RigError> {
+    ) -> Result<Self, teleop_core::Invalid> {
         config.controller.kind = kind;
         let arm = SimArm::new(model.clone(), settings, environment, q0)?;
         let period = config.controller.period;

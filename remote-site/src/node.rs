@@ -11,7 +11,7 @@
 //! Arm faults ([`RemoteNode::tick`]): no state, or an invalid one, holds the
 //! last good gravity torque for `safety.invalid_state_grace`, then stops the
 //! arm through [`ArmIo::stop`]; a refused torque command is counted, and
-//! `MAX_WRITE_FAILURES` in a row stop the arm. Once stopped, it stays stopped.
+//! `MAX_FAILURES_IN_A_ROW` in a row stop the arm. Once stopped, it stays stopped.
 //!
 //! Passivity (slave port of [`teleop_link::passivity`]): the port is the
 //! contact. The observer books the power the environment exchanges with the
@@ -25,7 +25,7 @@ use std::sync::Arc;
 
 use nalgebra::{DVector, Rotation3, Vector3, Vector6};
 pub use teleop_core::arm_io::ArmReport;
-use teleop_core::arm_io::{ArmIo, JointState, WristWrench};
+use teleop_core::arm_io::{ArmIo, JointState, WristWrench, MAX_FAILURES_IN_A_ROW};
 use teleop_core::Model;
 use teleop_link::messages::{MasterCommand, SlaveInfo, SlaveState};
 use teleop_link::passivity::{PassivityMode, PortEnergy};
@@ -100,9 +100,6 @@ impl FaultCounts {
     }
 }
 
-/// Torque writes refused in a row before the arm is stopped.
-pub const MAX_WRITE_FAILURES: u32 = teleop_core::arm_io::MAX_FAILURES_IN_A_ROW;
-
 /// Fault as a wire code (0: none; else [`Fault`]'s discriminant).
 pub fn fault_code(f: Option<Fault>) -> u8 {
     f.map_or(0, |f| f as u8)
@@ -113,7 +110,7 @@ impl RemoteNode {
         model: Arc<Model>,
         config: RemoteConfig,
         q0: &DVector<f64>,
-    ) -> Result<Self, crate::controller::SetupError> {
+    ) -> Result<Self, teleop_core::Invalid> {
         Ok(Self {
             controller: SlaveController::new(model, config, q0)?,
             timeout: 0.05,
@@ -225,28 +222,21 @@ impl RemoteNode {
         }
         if self.arm.stopped_at.is_none() {
             if self.controller.status.stop {
-                self.stop_arm(now, arm, "no valid joint state or torque");
+                self.arm.stop(arm, now, "no valid joint state or torque");
             } else {
                 match arm.write_torques(&self.controller.tau) {
                     Ok(()) => self.write_failures_in_a_row = 0,
                     Err(_) => {
                         self.arm.write_failures += 1;
                         self.write_failures_in_a_row += 1;
-                        if self.write_failures_in_a_row >= MAX_WRITE_FAILURES {
-                            self.stop_arm(now, arm, "the arm refused torque commands");
+                        if self.write_failures_in_a_row >= MAX_FAILURES_IN_A_ROW {
+                            self.arm.stop(arm, now, "the arm refused torque commands");
                         }
                     }
                 }
             }
         }
         s
-    }
-
-    fn stop_arm(&mut self, now: f64, arm: &mut dyn ArmIo, why: &'static str) {
-        // A stop the driver refuses leaves nothing more to do here: it is reported.
-        self.arm.stop_refused = arm.stop().is_err();
-        self.arm.stopped_at = Some(now);
-        self.arm.stop_reason = Some(why);
     }
 
     /// One tick at `now`: torques in `self.controller.tau`, and the state to send.

@@ -319,7 +319,7 @@ fn an_arm_that_refuses_torque_commands_is_stopped() {
     let (_, node, arm) = closed_loop(faulty(usize::MAX, 0, true), 100);
     assert_eq!(
         node.arm.write_failures,
-        remote_site::node::MAX_WRITE_FAILURES as u64
+        teleop_core::arm_io::MAX_FAILURES_IN_A_ROW as u64
     );
     assert!(arm.arm.stopped);
     assert_eq!(

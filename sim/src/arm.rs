@@ -23,9 +23,9 @@ use nalgebra::{DVector, Matrix6xX, Vector3};
 use rand::{rngs::StdRng, SeedableRng};
 use serde::{Deserialize, Serialize};
 
-use crate::SimError;
 use teleop_core::arm_io::{ArmFault, ArmIo, JointState, WristWrench};
 use teleop_core::spatial::Force;
+use teleop_core::Invalid;
 use teleop_core::{
     aba::aba,
     crba::crba,
@@ -118,20 +118,20 @@ impl SimArm {
         settings: SimArmSettings,
         environment: Environment,
         q0: &DVector<f64>,
-    ) -> Result<Self, SimError> {
+    ) -> Result<Self, Invalid> {
         let n = model.nv();
         validate(&settings, n)?;
         environment.validate()?;
         if q0.len() != n || !q0.iter().all(|x| x.is_finite()) {
-            return Err(SimError::new(
+            return Err(Invalid::new(
                 "initial configuration",
                 format!("{} entries", q0.len()),
-                &format!("must have {n} finite entries"),
+                format!("must have {n} finite entries"),
             ));
         }
         let tool_frame = match &settings.tool_frame {
             Some(name) => model.frame_index(name).ok_or_else(|| {
-                SimError::new(
+                Invalid::new(
                     "tool_frame",
                     format!("`{name}`"),
                     "must be a link of the model",
@@ -305,10 +305,10 @@ impl SimArm {
     }
 }
 
-fn validate(s: &SimArmSettings, n: usize) -> Result<(), SimError> {
+fn validate(s: &SimArmSettings, n: usize) -> Result<(), Invalid> {
     let positive = |v: f64| v.is_finite() && v > 0.0;
     if !(positive(s.physics_dt) && s.physics_dt <= 0.01) {
-        return Err(SimError::new(
+        return Err(Invalid::new(
             "physics_dt",
             s.physics_dt,
             "must be in (0, 0.01] s",
@@ -319,14 +319,14 @@ fn validate(s: &SimArmSettings, n: usize) -> Result<(), SimError> {
         ("coulomb_friction", &s.coulomb_friction),
     ] {
         if !(v.is_empty() || v.len() == n) {
-            return Err(SimError::new(
+            return Err(Invalid::new(
                 name,
                 format!("{} entries", v.len()),
-                &format!("must be empty or have {n} entries"),
+                format!("must be empty or have {n} entries"),
             ));
         }
         if !v.iter().all(|x| x.is_finite() && *x >= 0.0) {
-            return Err(SimError::new(
+            return Err(Invalid::new(
                 name,
                 format!("{v:?}"),
                 "entries must be finite and ≥ 0",
@@ -334,28 +334,28 @@ fn validate(s: &SimArmSettings, n: usize) -> Result<(), SimError> {
         }
     }
     if !positive(s.coulomb_smoothing) {
-        return Err(SimError::new(
+        return Err(Invalid::new(
             "coulomb_smoothing",
             s.coulomb_smoothing,
             "must be > 0 rad/s",
         ));
     }
     if !positive(s.limit_frequency_hz) {
-        return Err(SimError::new(
+        return Err(Invalid::new(
             "limit_frequency_hz",
             s.limit_frequency_hz,
             "must be > 0",
         ));
     }
     if !(s.limit_damping_ratio.is_finite() && s.limit_damping_ratio >= 0.0) {
-        return Err(SimError::new(
+        return Err(Invalid::new(
             "limit_damping_ratio",
             s.limit_damping_ratio,
             "must be ≥ 0",
         ));
     }
     if !(s.tool_radius.is_finite() && s.tool_radius >= 0.0) {
-        return Err(SimError::new("tool_radius", s.tool_radius, "must be ≥ 0 m"));
+        return Err(Invalid::new("tool_radius", s.tool_radius, "must be ≥ 0 m"));
     }
     if let Some(sensor) = &s.sensor {
         FtSensor::validate(sensor)?;

@@ -15,7 +15,7 @@ use serde::{Deserialize, Serialize};
 
 use teleop_core::Wrench;
 
-use crate::SimError;
+use teleop_core::Invalid;
 
 /// One obstacle shape, in the base frame of the arm that touches it.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -147,13 +147,13 @@ impl Environment {
     }
 
     /// Checks every number and range; names the obstacle and field on error.
-    pub fn validate(&self) -> Result<(), SimError> {
+    pub fn validate(&self) -> Result<(), Invalid> {
         for (i, o) in self.obstacles.iter().enumerate() {
             let bad = |field: &str, value: String, range: &str| {
-                Err(SimError::new(
+                Err(Invalid::new(
                     format!("obstacles[{i}].{field}"),
                     value,
-                    &format!("must be {range}"),
+                    format!("must be {range}"),
                 ))
             };
             if !(o.stiffness.is_finite() && o.stiffness > 0.0) {

@@ -17,8 +17,8 @@ use rand::rngs::StdRng;
 use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 
-use crate::SimError;
 use teleop_core::spatial::{Force, Inertia, Motion};
+use teleop_core::Invalid;
 use teleop_core::{Model, Wrench};
 
 /// Sensor settings (units SI).
@@ -62,9 +62,9 @@ pub struct FtSensor {
 
 impl FtSensor {
     /// Binds the sensor to `model`; the frame must be on the chain after the last joint.
-    pub fn new(model: &Model, settings: FtSensorSettings) -> Result<Self, SimError> {
+    pub fn new(model: &Model, settings: FtSensorSettings) -> Result<Self, Invalid> {
         let frame = model.frame_index(&settings.frame).ok_or_else(|| {
-            SimError::new(
+            Invalid::new(
                 "sensor.frame",
                 format!("`{}`", settings.frame),
                 "must be a link of the model",
@@ -73,7 +73,7 @@ impl FtSensor {
         let last = model.nv() - 1;
         let f = &model.frames[frame];
         if f.body != Some(last) || !f.on_chain {
-            return Err(SimError::new(
+            return Err(Invalid::new(
                 "sensor.frame",
                 format!("`{}`", settings.frame),
                 "must be on the chain after the last joint",
@@ -146,9 +146,9 @@ impl FtSensor {
     }
 
     /// Validates the settings' numbers.
-    pub fn validate(settings: &FtSensorSettings) -> Result<(), SimError> {
+    pub fn validate(settings: &FtSensorSettings) -> Result<(), Invalid> {
         if !settings.bias.iter().all(|b| b.is_finite()) {
-            return Err(SimError::new(
+            return Err(Invalid::new(
                 "sensor.bias",
                 format!("{:?}", settings.bias),
                 "must be finite",
@@ -159,14 +159,14 @@ impl FtSensor {
             .iter()
             .all(|s| s.is_finite() && *s >= 0.0)
         {
-            return Err(SimError::new(
+            return Err(Invalid::new(
                 "sensor.noise_std",
                 format!("{:?}", settings.noise_std),
                 "must be finite and ≥ 0",
             ));
         }
         if !(settings.cutoff_hz.is_finite() && settings.cutoff_hz >= 0.0) {
-            return Err(SimError::new(
+            return Err(Invalid::new(
                 "sensor.cutoff_hz",
                 settings.cutoff_hz,
                 "must be finite and ≥ 0 (0: no filter)",

@@ -3,7 +3,6 @@
 
 pub mod arm;
 pub mod environment;
-pub mod error;
 pub mod ft_sensor;
 pub mod hand;
 #[cfg(feature = "joint-analysis")]
@@ -14,7 +13,6 @@ pub mod still;
 
 pub use arm::{SimArm, SimArmSettings};
 pub use environment::{Environment, Obstacle, Shape};
-pub use error::SimError;
 pub use ft_sensor::{FtSensor, FtSensorSettings};
 pub use hand::{Hand, HandSettings};
 pub use operator::{SimMaster, SimOperator};

@@ -79,6 +79,21 @@ fn demo_runs_from_any_folder_on_the_shipped_files_built_in() {
         serde_json::from_str(&std::fs::read_to_string(dir.join("demo-summary.json")).unwrap())
             .unwrap();
     assert_eq!(v["remote_exit"], 0);
+    // The built-in copies were what ran (the operator site's, at least;
+    // the remote's stderr goes to the demo's child).
+    let err = String::from_utf8_lossy(&out.stderr);
+    for file in [
+        "config/operator.toml",
+        "robots/master6.urdf",
+        "config/scenarios/wall.toml",
+    ] {
+        assert!(
+            err.contains(&format!(
+                "{file}: not found on disk; using the copy built into the program"
+            )),
+            "{file}: {err}"
+        );
+    }
     // The shipped configuration names the wall scenario: the slave met the wall.
     assert!(v["operator"]["linked_ticks"].as_u64().unwrap() > 3000);
     assert!(v["operator"]["contact_peak_n"].as_f64().unwrap() > 1.0);

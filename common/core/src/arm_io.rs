@@ -63,6 +63,16 @@ pub struct ArmReport {
     pub stop_refused: bool,
 }
 
+impl ArmReport {
+    /// Stops `arm` at `now` for `why` and books it; a stop the driver
+    /// refuses leaves nothing more to do: it is reported.
+    pub fn stop(&mut self, arm: &mut dyn ArmIo, now: f64, why: &'static str) {
+        self.stop_refused = arm.stop().is_err();
+        self.stopped_at = Some(now);
+        self.stop_reason = Some(why);
+    }
+}
+
 /// Failed reads, or refused torque commands, in a row before a site stops its arm.
 pub const MAX_FAILURES_IN_A_ROW: u32 = 20;
 

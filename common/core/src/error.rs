@@ -113,3 +113,30 @@ fn names(list: &[String]) -> String {
     let quoted: Vec<String> = list.iter().map(|n| format!("`{n}`")).collect();
     quoted.join(", ")
 }
+
+/// A value outside what is allowed: the option or field, its value, and
+/// what is allowed. The one shape of the stack's range checks (the link's
+/// options, the simulated arm's settings, a configuration that does not
+/// fit the arm).
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("{field} = {value}: {allowed}")]
+pub struct Invalid {
+    /// The option (`--delay-ms`) or field (`sensor.frame`).
+    pub field: String,
+    pub value: String,
+    pub allowed: String,
+}
+
+impl Invalid {
+    pub fn new(
+        field: impl Into<String>,
+        value: impl std::fmt::Display,
+        allowed: impl Into<String>,
+    ) -> Self {
+        Self {
+            field: field.into(),
+            value: value.to_string(),
+            allowed: allowed.into(),
+        }
+    }
+}

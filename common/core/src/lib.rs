@@ -57,7 +57,7 @@ pub mod spatial;
 pub mod urdf;
 
 pub use data::Data;
-pub use error::ModelError;
+pub use error::{Invalid, ModelError};
 pub use model::Model;
 pub use pose::{pose_error, Twist, Wrench};
 pub use urdf::ChainSpec;

@@ -24,23 +24,4 @@ pub mod stream_filter;
 pub mod transport;
 pub mod wire;
 
-/// A value outside what is allowed: the option or field, the value, and
-/// what is allowed. The one shape of the link's option checks.
-#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
-#[error("{field} {value}: {allowed}")]
-pub struct Invalid {
-    /// The option (`--delay-ms`) or field (`security.user`).
-    pub field: String,
-    pub value: String,
-    pub allowed: String,
-}
-
-impl Invalid {
-    pub fn new(field: &str, value: impl std::fmt::Display, allowed: &str) -> Self {
-        Self {
-            field: field.into(),
-            value: value.to_string(),
-            allowed: allowed.into(),
-        }
-    }
-}
+pub use teleop_core::Invalid;

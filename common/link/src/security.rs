@@ -393,7 +393,7 @@ pub fn validate_prefix(prefix: &str) -> Result<(), crate::Invalid> {
         Err(crate::Invalid::new(
             "--prefix",
             format!("`{prefix}`"),
-            &format!("{why} (e.g. teleop/cell1: words joined by /)"),
+            format!("{why} (e.g. teleop/cell1: words joined by /)"),
         ))
     };
     if prefix.is_empty() {

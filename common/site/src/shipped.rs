@@ -108,6 +108,16 @@ pub fn embedded(path: &Path) -> Option<&'static str> {
     FILES.iter().find(|(p, _)| *p == key).map(|(_, t)| *t)
 }
 
+/// [`embedded`], saying so: the user learns which copy a run used.
+fn built_in(path: &Path) -> Option<&'static str> {
+    let text = embedded(path)?;
+    tracing::info!(
+        "{}: not found on disk; using the copy built into the program",
+        path.display()
+    );
+    Some(text)
+}
+
 /// Loads a robot model from `path` as the module doc says; an error names
 /// the file and what is wrong in it.
 pub fn load_model(
@@ -120,7 +130,7 @@ pub fn load_model(
     };
     match locate(path) {
         Some(found) => teleop_core::Model::from_urdf_file(&found, chain).map_err(named),
-        None => match embedded(path) {
+        None => match built_in(path) {
             Some(text) => teleop_core::Model::from_urdf_str(text, chain, None).map_err(named),
             None => Err(named(teleop_core::ModelError::Io {
                 path: path.to_path_buf(),
@@ -158,7 +168,7 @@ pub fn read(path: &Path) -> Result<Source, ShippedError> {
             dir,
         });
     }
-    match embedded(path) {
+    match built_in(path) {
         Some(text) => Ok(Source {
             text: Cow::Borrowed(text),
             origin: format!("embedded:{}", path.display()),

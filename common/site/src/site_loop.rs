@@ -99,11 +99,6 @@ impl SiteLoop {
         })
     }
 
-    /// Ticks run so far.
-    pub fn ticks(&self) -> u64 {
-        self.summary.ticks
-    }
-
     /// Feeds the interval statistics the tracking error of a tick that had one.
     pub fn track(&mut self, error: f64) {
         if let Some(s) = &mut self.stats {

@@ -33,7 +33,7 @@ use teleop_core::kinematics::{forward_kinematics, frame_pose, update_body_inerti
 use teleop_core::opspace::{operational_space, OpSpaceSettings};
 use teleop_core::rnea::rnea_pass;
 use teleop_core::spatial::Inertia;
-use teleop_core::{pose_error, Data, Model, Twist, Wrench};
+use teleop_core::{pose_error, Data, Invalid, Model, Twist, Wrench};
 
 use crate::config::{ControllerKind, RemoteConfig};
 use crate::redundancy::Redundancy;
@@ -51,26 +51,6 @@ pub struct SlaveReference {
     /// two references is bounded over the time between their commands (or
     /// the ticks between them, whichever is longer; 0 when unknown).
     pub time: f64,
-}
-
-/// A configuration that does not fit the arm it is given (found when the
-/// controller is built): the field, its value and what the arm allows.
-#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
-#[error("{field} = {value}: {allowed}")]
-pub struct SetupError {
-    pub field: String,
-    pub value: String,
-    pub allowed: String,
-}
-
-impl SetupError {
-    pub fn new(field: &str, value: String, allowed: String) -> Self {
-        Self {
-            field: field.into(),
-            value,
-            allowed,
-        }
-    }
 }
 
 /// Why the controller is holding. Small and `Copy` for the control loop;
@@ -211,7 +191,7 @@ impl SlaveController {
         model: Arc<Model>,
         config: RemoteConfig,
         q0: &DVector<f64>,
-    ) -> Result<Self, SetupError> {
+    ) -> Result<Self, Invalid> {
         let n = model.nv();
         let kind = config.controller.kind;
         let redundancy = Redundancy::new(&model, config.redundancy.clone())?;
@@ -227,7 +207,7 @@ impl SlaveController {
         if config.impedance.wrench_feedback
             && (0..3).any(|i| config.impedance.inertia[i] <= tool_inertia.mass)
         {
-            return Err(SetupError::new(
+            return Err(Invalid::new(
                 "impedance.inertia",
                 format!("{:?}", config.impedance.inertia),
                 format!(
@@ -280,7 +260,7 @@ impl SlaveController {
             (kq, dq)
         } else {
             if config.joint.stiffness.len() != n {
-                return Err(SetupError::new(
+                return Err(Invalid::new(
                     "joint.stiffness",
                     format!("{} entries", config.joint.stiffness.len()),
                     format!("one per joint: the arm has {n}"),

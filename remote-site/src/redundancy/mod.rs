@@ -50,10 +50,7 @@ pub struct Redundancy {
 }
 
 impl Redundancy {
-    pub fn new(
-        model: &Model,
-        config: RedundancyConfig,
-    ) -> Result<Self, crate::controller::SetupError> {
+    pub fn new(model: &Model, config: RedundancyConfig) -> Result<Self, teleop_core::Invalid> {
         let n = model.nv();
         let elbow_frame = model.frame_index(&config.elbow_frame).ok_or_else(|| {
             let links: Vec<String> = model
@@ -61,7 +58,7 @@ impl Redundancy {
                 .iter()
                 .map(|f| format!("`{}`", f.name))
                 .collect();
-            crate::controller::SetupError::new(
+            teleop_core::Invalid::new(
                 "redundancy.elbow_frame",
                 format!("`{}`", config.elbow_frame),
                 format!("must be a link of the model: {}", links.join(", ")),
