@@ -40,11 +40,60 @@ pub enum Command {
     /// loopback TCP (the remote site as a child process): the shipped arms,
     /// the wall scenario; prints and writes the summary.
     Demo(Box<RunArgs>),
-    /// Load and validate an operator-site configuration file, then print it with every default filled in.
-    CheckConfig {
-        /// TOML file, e.g. config/operator.toml.
-        file: PathBuf,
-    },
+    /// Load and validate an operator-site configuration file for a master
+    /// arm, then print what the site would run with: every default filled
+    /// in, the start chosen from the arm and why (the scale and the
+    /// boundary follow from the slave's reach at session start).
+    CheckConfig(CheckConfigArgs),
+}
+
+/// Options of `operator-site check-config`.
+#[derive(Args, Debug)]
+pub struct CheckConfigArgs {
+    /// TOML file, e.g. config/operator.toml.
+    pub file: PathBuf,
+    #[command(flatten)]
+    pub arm: teleop_site::cli::ArmArgs,
+}
+
+impl CheckConfigArgs {
+    /// The configuration with the master's start written in, and a header
+    /// that says where each choice came from.
+    pub fn report(&self) -> Result<String> {
+        let mut config = OperatorConfig::from_file(&self.file)?;
+        let urdf = self.arm.urdf_path(&DEFAULTS);
+        let chain = ChainSpec::new(self.arm.base.as_deref(), self.arm.tip.as_deref());
+        let model = teleop_site::shipped::load_model(&urdf, &chain)?;
+        let master = crate::arm_setup::MasterArm::resolve(&model, &config)
+            .map_err(|e| anyhow::anyhow!("{} with {}: {e}", self.file.display(), urdf.display()))?;
+        config.arm.start = master.start.as_slice().to_vec();
+        let mut out = format!(
+            "# {} for master `{}` ({}, {} joints from {} to {}):\n",
+            self.file.display(),
+            model.name,
+            urdf.display(),
+            model.nv(),
+            model.base_link,
+            model.tip_link
+        );
+        for line in master.to_string().lines() {
+            out += &format!("#   {line}\n");
+        }
+        let open = |set: bool| {
+            if set {
+                "from the configuration"
+            } else {
+                "set at session start from the slave's reach and shoulder"
+            }
+        };
+        out += &format!(
+            "#   scale      {}\n#   boundary   {}\n",
+            open(config.mapping.position_scale.is_some()),
+            open(config.boundary.center.is_some() && config.boundary.radius.is_some())
+        );
+        out += &toml::to_string_pretty(&config)?;
+        Ok(out)
+    }
 }
 
 /// Options of `operator-site run` and `demo`.
@@ -133,9 +182,14 @@ fn remote_gains(path: &Path) -> Result<([f64; 6], [f64; 6])> {
     let file = teleop_site::shipped::read(path)?;
     let v: toml::Value =
         toml::from_str(&file.text).with_context(|| format!("parsing {}", file.origin))?;
-    let imp: Imp = v
-        .try_into()
-        .with_context(|| format!("{}: [impedance] stiffness and damping", file.origin))?;
+    let imp: Imp = v.try_into().with_context(|| {
+        format!(
+            "{}: --remote-config needs [impedance] stiffness and damping written in the file \
+             (the remote site derives them from its arm otherwise; \
+             `remote-site check-config FILE --urdf …` prints them)",
+            file.origin
+        )
+    })?;
     Ok((imp.impedance.stiffness, imp.impedance.damping))
 }
 

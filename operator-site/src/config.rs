@@ -36,6 +36,9 @@ pub struct MasterGains {
     pub axis_limit: [f64; 6],
     /// Time over which the reflected force ramps to zero when the slave falls silent (s) [0.2].
     pub reflection_ramp: f64,
+    /// Fraction of the URDF's joint friction the master cancels, in [0, 1]
+    /// [1]: a master with geared joints then moves under the operator's hand.
+    pub friction_compensation: f64,
 }
 
 impl Default for MasterGains {
@@ -49,6 +52,7 @@ impl Default for MasterGains {
             force_limit: 10.0,
             axis_limit: [8.0, 8.0, 8.0, 0.8, 0.8, 0.8],
             reflection_ramp: 0.2,
+            friction_compensation: 1.0,
         }
     }
 }
@@ -59,17 +63,30 @@ impl Default for MasterGains {
 pub struct MappingConfig {
     /// R_map as roll, pitch, yaw (rad): the master base axes in the task frame [0, 0, 0].
     pub rotation_rpy: [f64; 3],
-    /// Position scale s (task metres per master metre), > 0 [1.5].
-    pub position_scale: f64,
+    /// Position scale s (task metres per master metre), > 0 [the slave's
+    /// reach over the master's, from the remote site's session-start
+    /// answer; 1.5 when the slave's reach is not known].
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub position_scale: Option<f64>,
     /// Force scale σ of eq. 3.1 (master newtons per slave newton), > 0 [0.5].
     pub force_scale: f64,
+}
+
+/// s when neither the configuration nor the slave says it.
+pub const FALLBACK_POSITION_SCALE: f64 = 1.5;
+
+impl MappingConfig {
+    /// s in use: the configuration's or the one resolved at session start.
+    pub fn scale(&self) -> f64 {
+        self.position_scale.unwrap_or(FALLBACK_POSITION_SCALE)
+    }
 }
 
 impl Default for MappingConfig {
     fn default() -> Self {
         Self {
             rotation_rpy: [0.0, 0.0, 0.0],
-            position_scale: 1.5,
+            position_scale: None,
             force_scale: 0.5,
         }
     }
@@ -79,19 +96,36 @@ impl Default for MappingConfig {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct BoundaryConfig {
-    /// Centre (m, task frame) [0, 0, 0.333]: the slave's shoulder.
-    pub center: [f64; 3],
-    /// Radius (m) [0.78]: inside the slave's reach.
-    pub radius: f64,
+    /// Centre (m, task frame) [the slave's shoulder, from its session-start
+    /// answer; 0, 0, 0.333 when not known].
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub center: Option<[f64; 3]>,
+    /// Radius (m) [0.75 × the slave's reach; 0.78 when not known].
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub radius: Option<f64>,
     /// Stiffness of the virtual wall felt at the handle (N/m of master motion) [300].
     pub stiffness: f64,
+}
+
+/// The boundary radius over the slave's reach (slave7: 0.78 m of 1.05 m).
+pub const BOUNDARY_REACH_FRACTION: f64 = 0.75;
+
+impl BoundaryConfig {
+    /// The centre in use.
+    pub fn center(&self) -> [f64; 3] {
+        self.center.unwrap_or([0.0, 0.0, 0.333])
+    }
+    /// The radius in use.
+    pub fn radius(&self) -> f64 {
+        self.radius.unwrap_or(0.78)
+    }
 }
 
 impl Default for BoundaryConfig {
     fn default() -> Self {
         Self {
-            center: [0.0, 0.0, 0.333],
-            radius: 0.78,
+            center: None,
+            radius: None,
             stiffness: 300.0,
         }
     }
@@ -185,6 +219,14 @@ impl OperatorConfig {
         }
         positive("master.force_limit".into(), m.force_limit)?;
         positive("master.reflection_ramp".into(), m.reflection_ramp)?;
+        if !(m.friction_compensation.is_finite() && (0.0..=1.0).contains(&m.friction_compensation))
+        {
+            return Err(err(
+                "master.friction_compensation".into(),
+                m.friction_compensation,
+                "must be in [0, 1]",
+            ));
+        }
         for (i, v) in self.mapping.rotation_rpy.iter().enumerate() {
             if !v.is_finite() {
                 return Err(err(
@@ -194,11 +236,28 @@ impl OperatorConfig {
                 ));
             }
         }
-        positive("mapping.position_scale".into(), self.mapping.position_scale)?;
+        if let Some(s) = self.mapping.position_scale {
+            positive("mapping.position_scale".into(), s)?;
+        }
         positive("mapping.force_scale".into(), self.mapping.force_scale)?;
-        positive("boundary.radius".into(), self.boundary.radius)?;
+        if let Some(r) = self.boundary.radius {
+            positive("boundary.radius".into(), r)?;
+        }
         positive("boundary.stiffness".into(), self.boundary.stiffness)?;
-        for (i, v) in self.boundary.center.iter().enumerate() {
+        for (i, v) in self.arm.start.iter().enumerate() {
+            if !v.is_finite() {
+                return Err(err(format!("arm.start[{i}]"), *v, "must be finite"));
+            }
+        }
+        if let Some(f) = &self.arm.sensor_frame {
+            return Err(ConfigError::Invalid {
+                path: origin.to_string(),
+                field: "arm.sensor_frame".into(),
+                value: format!("`{f}`"),
+                allowed: "the master has no wrist sensor: leave it out".into(),
+            });
+        }
+        for (i, v) in self.boundary.center.iter().flatten().enumerate() {
             if !v.is_finite() {
                 return Err(err(
                     format!("boundary.center[{i}]"),

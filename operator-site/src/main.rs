@@ -3,20 +3,16 @@
 //! Usage:
 //!   operator-site demo                          # both sites over loopback TCP, the wall scenario
 //!   operator-site run --connect tcp/HOST:7447   # the operator site alone
-//!   operator-site check-config config/operator.toml
+//!   operator-site check-config config/operator.toml [--urdf FILE --tip LINK]
 
 use anyhow::{Context, Result};
 use clap::Parser;
 use operator_site::cli::{Cli, Command};
-use operator_site::OperatorConfig;
 
 fn main() -> Result<()> {
     teleop_site::logging::init();
     match Cli::parse().command {
-        Command::CheckConfig { file } => {
-            let cfg = OperatorConfig::from_file(&file)?;
-            println!("{}", toml::to_string_pretty(&cfg)?);
-        }
+        Command::CheckConfig(c) => print!("{}", c.report()?),
         Command::Run(a) => {
             let o = a.options()?;
             tracing::info!(

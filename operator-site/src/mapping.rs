@@ -37,7 +37,7 @@ impl TaskMap {
                 c.rotation_rpy[1],
                 c.rotation_rpy[2],
             ),
-            position_scale: c.position_scale,
+            position_scale: c.scale(),
             force_scale: c.force_scale,
             offset: Vector3::zeros(),
             index: Rotation3::identity(),
@@ -99,7 +99,7 @@ mod tests {
     fn engage_maps_master_onto_slave_and_round_trips() {
         let mut map = TaskMap::new(&MappingConfig {
             rotation_rpy: [0.1, -0.2, 0.7],
-            position_scale: 1.7,
+            position_scale: Some(1.7),
             force_scale: 0.4,
         });
         let master = IsometryMatrix3::from_parts(

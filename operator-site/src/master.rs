@@ -67,6 +67,10 @@ pub struct ProbeMaster {
     pub passivity_active: bool,
     /// Control period (s), for the energy books.
     pub period: f64,
+    /// The joint friction cancelled (`master.friction_compensation` of the URDF's).
+    pub friction: teleop_core::friction::FrictionModel,
+    /// q̇ of the last [`ProbeMaster::update_kinematics`].
+    qd: DVector<f64>,
 }
 
 /// The slave's state mapped into the master frame.
@@ -90,13 +94,19 @@ impl ProbeMaster {
             data: Data::new(&model),
             stiffness,
             damping,
-            gains,
             tau: DVector::zeros(n),
             status: MasterStatus::default(),
             passivity: PortEnergy::new(1.0),
             passivity_settings: PassivitySettings::master(),
             passivity_active: false,
             period: 0.001,
+            friction: teleop_core::friction::FrictionModel::from_urdf(
+                &model,
+                gains.friction_compensation,
+            )
+            .keeping_viscous(gains.friction_compensation * crate::node::MASTER_KEPT_VISCOUS),
+            qd: DVector::zeros(n),
+            gains,
             model,
         }
     }
@@ -108,6 +118,7 @@ impl ProbeMaster {
         compute_tip_jacobian(model, &mut self.data);
         self.status.handle_pose = self.data.base_from_tip; // x_m
         let xd_m = jacobian_times(&self.data.jacobian, qd); // ẋ_m = J_m q̇
+        self.qd.copy_from(qd);
         self.status.handle_twist = Twist::from_vector(&xd_m);
     }
 
@@ -181,6 +192,7 @@ impl ProbeMaster {
         }
         self.tau.copy_from(&self.data.tau);
         jacobian_transpose_times(&self.data.jacobian, &f, &mut self.tau, true); // τ_m = J_mᵀ F + τ_grav (3.2)
+        self.friction.add_to(&self.qd, &mut self.tau); // + the joints' own friction, cancelled
         self.status.felt = Wrench::from_vector(&f);
         self.status.reflected = Wrench::from_vector(&f_r);
         self.status.limited = limited;

@@ -191,6 +191,12 @@ pub struct OperatorNode {
     failures_in_a_row: u32,
 }
 
+/// Viscous friction (N·m·s/rad) each master joint keeps uncompensated: the
+/// sampled coupling leaks a little energy that the joints' own friction
+/// absorbs (with master6's 0.002 cancelled, L rose by a fifth after the
+/// operator let go; kept, it does not rise).
+pub const MASTER_KEPT_VISCOUS: f64 = 0.1;
+
 impl OperatorNode {
     /// Builds the node for the master `model`, checking eq. 3.15 against the
     /// slave's gains (K_ps, K_vs): with `master.alpha` > 0 the master gains
@@ -201,7 +207,7 @@ impl OperatorNode {
         slave_stiffness: &[f64; 6],
         slave_damping: &[f64; 6],
     ) -> Result<Self, CouplingError> {
-        let s = config.mapping.position_scale;
+        let s = config.mapping.scale();
         let (k, d) = if config.master.alpha > 0.0 {
             gains_from_alpha(config.master.alpha, slave_stiffness, slave_damping, s)
         } else {
@@ -221,8 +227,7 @@ impl OperatorNode {
             coupling.stiffness,
             coupling.damping,
         );
-        master.passivity =
-            PortEnergy::new(config.mapping.position_scale / config.mapping.force_scale);
+        master.passivity = PortEnergy::new(config.mapping.scale() / config.mapping.force_scale);
         master.passivity_settings = config.passivity.clone();
         master.period = config.period.0;
         Self {
@@ -275,7 +280,7 @@ impl OperatorNode {
         slave_stiffness: &[f64; 6],
         slave_damping: &[f64; 6],
     ) -> Result<(), CouplingError> {
-        let s = self.config.mapping.position_scale;
+        let s = self.config.mapping.scale();
         let (k, d) = if self.config.master.alpha > 0.0 {
             gains_from_alpha(self.config.master.alpha, slave_stiffness, slave_damping, s)
         } else {
@@ -482,15 +487,15 @@ impl OperatorNode {
         // Target in the task frame, clipped to the boundary.
         let mut target = self.map.pose_to_task(&x_m);
         let mut boundary = Vector6::zeros();
-        let c = Vector3::from(self.config.boundary.center);
+        let c = Vector3::from(self.config.boundary.center());
         let rel = target.translation.vector - c;
         let dist = rel.norm();
-        self.at_boundary = dist > self.config.boundary.radius;
+        self.at_boundary = dist > self.config.boundary.radius();
         if self.at_boundary {
             let n = rel / dist;
-            target.translation.vector = c + n * self.config.boundary.radius;
+            target.translation.vector = c + n * self.config.boundary.radius();
             // Spring on the master's overshoot, in master units.
-            let overshoot_m = (dist - self.config.boundary.radius) / self.map.position_scale;
+            let overshoot_m = (dist - self.config.boundary.radius()) / self.map.position_scale;
             let f =
                 self.map.rotation.inverse() * (-n * (self.config.boundary.stiffness * overshoot_m));
             boundary[0] = f.x;

@@ -25,9 +25,11 @@ use teleop_link::wire::{decode_info, decode_slave, encode_master, RejectCounts, 
 use teleop_sim::{Environment, Scenario, SimArm, SimArmSettings, SimMaster};
 use teleop_site::site_loop::{LoopSummary, SiteLoop};
 
+use crate::arm_setup::{limit_alpha, map_to_slave, MasterArm, SlaveGeometry};
 use crate::config::{ArmDriver, OperatorConfig};
 use crate::node::OperatorNode;
 use crate::telemetry::{OperatorPlots, Telemetry, LIAPUNOV_TOTAL, MASTER_KINETIC};
+use teleop_core::arm_defaults::Workspace;
 
 #[derive(Clone, Debug)]
 pub struct RunOptions {
@@ -58,16 +60,25 @@ pub struct RunOptions {
 }
 
 /// The master arm the configuration names.
-fn open_arm(o: &RunOptions, model: &Arc<Model>) -> Result<Box<dyn ArmIo + Send>> {
+fn open_arm(
+    o: &RunOptions,
+    model: &Arc<Model>,
+    start: &DVector<f64>,
+) -> Result<Box<dyn ArmIo + Send>> {
     match o.config.arm.driver {
         ArmDriver::Sim => {
-            let q0 = DVector::zeros(model.nv());
             let arm = SimArm::new(
                 model.clone(),
                 SimArmSettings::default(),
                 Environment::default(),
-                &q0,
+                start,
             )?;
+            let (h, why) = arm.physics_step_limit();
+            tracing::info!(
+                "operator site: simulated master, physics step ≤ {:.1} µs ({})",
+                h * 1e6,
+                why.describe()
+            );
             Ok(Box::new(SimMaster::new(arm, o.scenario.clone())))
         }
     }
@@ -171,8 +182,17 @@ fn info_worker(
 }
 
 /// Runs the site until the duration ends.
-pub fn run(o: RunOptions) -> Result<RunSummary> {
+pub fn run(mut o: RunOptions) -> Result<RunSummary> {
     let model = Arc::new(teleop_site::shipped::load_model(&o.urdf, &o.chain)?);
+    let master = MasterArm::resolve(&model, &o.config)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", o.urdf.display()))?;
+    tracing::info!(
+        "operator site: master `{}`, {} joints from {} to {}:\n{master}",
+        model.name,
+        model.nv(),
+        model.base_link,
+        model.tip_link
+    );
     // The access-control policy covers this run's keys, whatever the settings say.
     let session = transport::open(&SessionSettings {
         prefix: o.prefix.clone(),
@@ -180,8 +200,8 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
     })?;
     // The slave's desired inertia M_d (for the Liapunov plot): known when
     // the remote site says it at session start.
-    let (stiffness, damping, slave_inertia) = match o.slave_gains {
-        Some((k, d)) => (k, d, None),
+    let (stiffness, damping, slave_inertia, slave_workspace) = match o.slave_gains {
+        Some((k, d)) => (k, d, None, None),
         None => {
             let key = format!("{}/info", o.prefix);
             let info = transport::fetch(
@@ -200,9 +220,27 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
                 info.stiffness.into(),
                 info.damping.into(),
                 Some((<[f64; 6]>::from(info.inertia), info.session)),
+                Some(SlaveGeometry {
+                    workspace: Workspace {
+                        shoulder: info.shoulder,
+                        reach: info.reach,
+                    },
+                    tool_start: info.start_pose.translation.vector,
+                }),
             )
         }
     };
+    let pair = map_to_slave(&mut o.config, &master.workspace, slave_workspace.as_ref());
+    tracing::info!(
+        "operator site: map to the slave:\n{}",
+        pair.describe(&o.config)
+    );
+    match limit_alpha(&mut o.config, &model, &master.start, &stiffness, &damping) {
+        (alpha, Some(configured)) => tracing::info!(
+            "operator site: α = {alpha:.5} (the configured {configured} would make the master's coupling chatter on this arm)"
+        ),
+        (alpha, None) => tracing::info!("operator site: α = {alpha}"),
+    }
     // Eq. 3.15 is checked here against the slave's own gains: a mismatch is refused.
     let mut node = OperatorNode::new(model.clone(), o.config.clone(), &stiffness, &damping)?;
     if let Some((_, remote_session)) = slave_inertia {
@@ -215,14 +253,14 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
         std::time::Duration::from_secs_f64(o.info_timeout),
     );
     let mut info_asked: Option<u32> = None;
-    let mut arm = open_arm(&o, &model)?;
+    let mut arm = open_arm(&o, &model, &master.start)?;
     let viz = teleop_site::viz::Viz::start(
         &o.viz,
         teleop_site::viz::SiteScene {
             site: "operator".into(),
             arm: "master".into(),
             model: model.clone(),
-            base_scale: o.config.mapping.position_scale,
+            base_scale: o.config.mapping.scale(),
             rgba: [90, 140, 230, 200],
             scalar_names: OperatorPlots::names(),
             arrow_names: vec!["reflected_force", "felt_force"],
@@ -279,6 +317,9 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
         if let Some(cmd) = &out.command {
             encode_master(cmd, &mut bytes);
             tx.send(&bytes);
+        }
+        if let Some(why) = arm.failure() {
+            anyhow::bail!("master arm ({}): {why}", model.name);
         }
         // A new remote session: its gains are fetched off this thread and checked here.
         match (node.needs_info(), o.slave_gains) {

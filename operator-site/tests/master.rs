@@ -166,7 +166,7 @@ fn wrong_configuration_values_are_refused_with_field_and_range() {
             "force_limit = 0.0",
             "master.force_limit",
         ),
-        ("radius = 0.78", "radius = nan", "boundary.radius"),
+        ("# radius = 0.78", "radius = nan", "boundary.radius"),
         ("period = 0.001", "period = 5.0", "period"),
         ("[boundary]", "[boundary]\nextra = 1", "extra"),
     ] {

@@ -43,11 +43,47 @@ pub enum Command {
     /// Create a CA and certificates for both sites (and optional observers) for a first
     /// mutual-TLS setup; prints which file goes where.
     Certs(CertsArgs),
-    /// Load and validate a remote-site configuration file, then print it with every default filled in.
-    CheckConfig {
-        /// TOML file, e.g. config/remote.toml.
-        file: PathBuf,
-    },
+    /// Load and validate a remote-site configuration file for an arm, then
+    /// print what the site would run with: every default filled in, and what
+    /// was chosen from the arm (start, elbow, sensor, gains) and why.
+    CheckConfig(CheckConfigArgs),
+}
+
+/// Options of `remote-site check-config`.
+#[derive(Args, Debug)]
+pub struct CheckConfigArgs {
+    /// TOML file, e.g. config/remote.toml.
+    pub file: PathBuf,
+    #[command(flatten)]
+    pub arm: teleop_site::cli::ArmArgs,
+}
+
+impl CheckConfigArgs {
+    /// The configuration with every choice for the arm written in, and a
+    /// header that says where each came from.
+    pub fn report(&self) -> Result<String> {
+        let mut config = RemoteConfig::from_file(&self.file)?;
+        let urdf = self.arm.urdf_path(&DEFAULTS);
+        let chain = ChainSpec::new(self.arm.base.as_deref(), self.arm.tip.as_deref());
+        let model = teleop_site::shipped::load_model(&urdf, &chain)?;
+        let setup = crate::arm_setup::SlaveSetup::resolve(&model, &config, None)
+            .map_err(|e| anyhow::anyhow!("{} with {}: {e}", self.file.display(), urdf.display()))?;
+        setup.pin(&mut config);
+        let mut out = format!(
+            "# {} for slave `{}` ({}, {} joints from {} to {}):\n",
+            self.file.display(),
+            model.name,
+            urdf.display(),
+            model.nv(),
+            model.base_link,
+            model.tip_link
+        );
+        for line in setup.to_string().lines() {
+            out += &format!("#   {line}\n");
+        }
+        out += &toml::to_string_pretty(&config)?;
+        Ok(out)
+    }
 }
 
 /// Options of `remote-site run`.
@@ -56,7 +92,7 @@ pub struct RunArgs {
     /// Controller [the config's `controller.kind`].
     #[arg(long, value_enum)]
     pub controller: Option<ControllerKind>,
-    /// Elbow link for elbow tracking [the config's `redundancy.elbow_frame`].
+    /// Elbow link for the elbow objectives [the config's `redundancy.elbow_frame`, else chosen from the arm].
     #[arg(long, value_name = "LINK")]
     pub elbow: Option<String>,
     /// The options both sites share (last, so that `--help` lists this
@@ -76,7 +112,7 @@ impl RunArgs {
             config.controller.kind = k;
         }
         if let Some(e) = &self.elbow {
-            config.redundancy.elbow_frame = e.clone();
+            config.redundancy.elbow_frame = Some(e.clone());
         }
         if let Some(m) = a.link.passivity {
             config.passivity.mode = m;

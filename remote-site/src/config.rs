@@ -44,53 +44,50 @@ impl ControllerKind {
 }
 
 /// Task-space impedance: M_d ë + D ė + K e = F_s (impedance and ROIC).
+/// Gains left out are derived from the arm at its start configuration
+/// ([`crate::arm_setup`]): M_d from the apparent inertia Λ, K for the
+/// shipped slave's bandwidth within the torque limits, D for ζ = 1.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ImpedanceGains {
-    /// K, translation then rotation (N/m ×3, N·m/rad ×3) [1000 ×3, 30 ×3].
-    pub stiffness: [f64; 6],
-    /// D (N·s/m ×3, N·m·s/rad ×3) [critically damped for K and M_d: 110 ×3, 7.7 ×3].
-    pub damping: [f64; 6],
-    /// Desired inertia M_d (kg ×3, kg·m² ×3) [3 ×3, 0.5 ×3]. Close to the
-    /// arm's own apparent inertia, so that a step of the master does not
-    /// call for more torque than the joints have (saturation breaks the
-    /// decoupled closed loop).
-    pub inertia: [f64; 6],
+    /// K, translation then rotation (N/m ×3, N·m/rad ×3) [derived; 1000 ×3, 30 ×3 for slave7].
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub stiffness: Option<[f64; 6]>,
+    /// D (N·s/m ×3, N·m·s/rad ×3) [derived: 2√(K M_d), critical damping].
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub damping: Option<[f64; 6]>,
+    /// Desired inertia M_d (kg ×3, kg·m² ×3) [derived; 3 ×3, 0.5 ×3 for
+    /// slave7]. Close to the arm's own apparent inertia, so that a step of
+    /// the master does not call for more torque than the joints have
+    /// (saturation breaks the decoupled closed loop).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub inertia: Option<[f64; 6]>,
     /// Feed the wrist F/T measurement back (errata 3) [true].
     pub wrench_feedback: bool,
 }
 
 impl Default for ImpedanceGains {
     fn default() -> Self {
-        let stiffness: [f64; 6] = [1000.0, 1000.0, 1000.0, 30.0, 30.0, 30.0];
-        let inertia: [f64; 6] = [3.0, 3.0, 3.0, 0.5, 0.5, 0.5];
-        let damping = std::array::from_fn(|i| 2.0 * (stiffness[i] * inertia[i]).sqrt());
         Self {
-            stiffness,
-            damping,
-            inertia,
+            stiffness: None,
+            damping: None,
+            inertia: None,
             wrench_feedback: true,
         }
     }
 }
 
-/// Task-space stiffness control gains K_ps, K_vs (report eq. 4.10).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+/// Task-space stiffness control gains K_ps, K_vs (report eq. 4.10); left
+/// out: the impedance gains' K and D.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TaskGains {
-    /// K_ps (N/m ×3, N·m/rad ×3) [1000 ×3, 30 ×3].
-    pub stiffness: [f64; 6],
-    /// K_vs (N·s/m ×3, N·m·s/rad ×3) [110 ×3, 7.7 ×3].
-    pub damping: [f64; 6],
-}
-
-impl Default for TaskGains {
-    fn default() -> Self {
-        Self {
-            stiffness: [1000.0, 1000.0, 1000.0, 30.0, 30.0, 30.0],
-            damping: [110.0, 110.0, 110.0, 7.7, 7.7, 7.7],
-        }
-    }
+    /// K_ps (N/m ×3, N·m/rad ×3) [the impedance K].
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub stiffness: Option<[f64; 6]>,
+    /// K_vs (N·s/m ×3, N·m·s/rad ×3) [the impedance D].
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub damping: Option<[f64; 6]>,
 }
 
 /// Joint-space gains of position-position (eq. 4.2) and hybrid (eq. 4.7).
@@ -134,8 +131,10 @@ pub struct Region {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RedundancyConfig {
-    /// Link whose origin is the elbow ["slave_elbow"].
-    pub elbow_frame: String,
+    /// Link whose origin is the elbow [chosen from the arm: the body
+    /// farthest from the base–tip line at the start].
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub elbow_frame: Option<String>,
     /// Null-motion damping k_null of eq. 2.22 (1/s) [5]; always on for a redundant arm.
     pub null_damping: f64,
     /// Joint-limit avoidance (eq. 2.17, continuous form): weight [1].
@@ -177,7 +176,7 @@ pub struct RedundancyConfig {
 impl Default for RedundancyConfig {
     fn default() -> Self {
         Self {
-            elbow_frame: "slave_elbow".into(),
+            elbow_frame: None,
             null_damping: 5.0,
             joint_limit_weight: 1.0,
             joint_limit_eta: 0.05,
@@ -301,6 +300,9 @@ pub struct ControllerSection {
     pub lambda_threshold: f64,
     /// Damping of the least-squares pseudo-inverse J⁺ (m) [0.01].
     pub pinv_damping: f64,
+    /// Fraction of the URDF's joint friction (`<dynamics damping friction>`)
+    /// the controller cancels, in [0, 1] [1].
+    pub friction_compensation: f64,
 }
 
 impl Default for ControllerSection {
@@ -310,6 +312,7 @@ impl Default for ControllerSection {
             period: 0.001,
             lambda_threshold: 1e-4,
             pinv_damping: 0.01,
+            friction_compensation: 1.0,
         }
     }
 }
@@ -367,27 +370,33 @@ impl RemoteConfig {
         }
         positive("controller.lambda_threshold", c.lambda_threshold)?;
         non_negative("controller.pinv_damping", c.pinv_damping)?;
-        for i in 0..6 {
-            positive(
-                &format!("impedance.stiffness[{i}]"),
-                self.impedance.stiffness[i],
-            )?;
-            positive(
-                &format!("impedance.damping[{i}]"),
-                self.impedance.damping[i],
-            )?;
-            positive(
-                &format!("impedance.inertia[{i}]"),
-                self.impedance.inertia[i],
-            )?;
-            positive(
-                &format!("stiffness.stiffness[{i}]"),
-                self.stiffness.stiffness[i],
-            )?;
-            positive(
-                &format!("stiffness.damping[{i}]"),
-                self.stiffness.damping[i],
-            )?;
+        if !(c.friction_compensation.is_finite() && (0.0..=1.0).contains(&c.friction_compensation))
+        {
+            return Err(err(
+                "controller.friction_compensation",
+                c.friction_compensation.to_string(),
+                "must be in [0, 1]",
+            ));
+        }
+        for (name, gains) in [
+            ("impedance.stiffness", &self.impedance.stiffness),
+            ("impedance.damping", &self.impedance.damping),
+            ("impedance.inertia", &self.impedance.inertia),
+            ("stiffness.stiffness", &self.stiffness.stiffness),
+            ("stiffness.damping", &self.stiffness.damping),
+        ] {
+            for (i, v) in gains.iter().flatten().enumerate() {
+                positive(&format!("{name}[{i}]"), *v)?;
+            }
+        }
+        for (i, v) in self.arm.start.iter().enumerate() {
+            if !v.is_finite() {
+                return Err(err(
+                    &format!("arm.start[{i}]"),
+                    v.to_string(),
+                    "must be finite",
+                ));
+            }
         }
         for (i, v) in self.joint.stiffness.iter().enumerate() {
             positive(&format!("joint.stiffness[{i}]"), *v)?;

@@ -1,6 +1,7 @@
 //! The remote site: the slave controllers of report §4, the redundancy
 //! resolution of report §2 (Table 1), safety checks, and the Table 2 analysis.
 
+pub mod arm_setup;
 #[cfg(feature = "site")]
 pub mod cli;
 pub mod config;

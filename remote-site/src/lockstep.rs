@@ -48,7 +48,8 @@ pub struct SlaveRig {
 
 impl SlaveRig {
     /// `kind` overrides the configuration's controller. The simulated arm
-    /// has the URDF's joint friction and a wrist sensor if the model has one.
+    /// has the URDF's joint friction and a wrist sensor at the link the
+    /// controller chose ([`crate::arm_setup::SlaveSetup`]).
     pub fn new(
         model: Arc<Model>,
         config: RemoteConfig,
@@ -56,9 +57,12 @@ impl SlaveRig {
         q0: &DVector<f64>,
         environment: Environment,
     ) -> Result<Self, teleop_core::Invalid> {
-        let has_sensor = model.frame_index("slave_ft_sensor").is_some();
+        let setup = crate::arm_setup::SlaveSetup::resolve(&model, &config, Some(q0))?;
         let settings = SimArmSettings {
-            sensor: has_sensor.then(FtSensorSettings::default),
+            sensor: Some(FtSensorSettings {
+                frame: setup.sensor,
+                ..Default::default()
+            }),
             ..Default::default()
         };
         Self::with_arm_settings(model, config, kind, q0, environment, settings)
@@ -77,6 +81,20 @@ impl SlaveRig {
         let arm = SimArm::new(model.clone(), settings, environment, q0)?;
         let period = config.controller.period;
         let mut controller = SlaveController::new(model.clone(), config, q0)?;
+        // The controller cancels the friction this plant has (the URDF's
+        // unless the settings replace it), in the configured fraction.
+        let fraction = controller.config.controller.friction_compensation;
+        let plant = |given: &Vec<f64>, urdf: &dyn Fn(usize) -> f64| {
+            DVector::from_fn(model.nv(), |i, _| {
+                fraction * if given.is_empty() { urdf(i) } else { given[i] }
+            })
+        };
+        controller.friction = teleop_core::friction::FrictionModel {
+            viscous: plant(&arm.settings.viscous_friction, &|i| model.joints[i].damping),
+            coulomb: plant(&arm.settings.coulomb_friction, &|i| {
+                model.joints[i].friction
+            }),
+        };
         // Analysis steps its references on purpose (steps, perturbed starts).
         controller.reference_rate_checks = false;
         Ok(Self {

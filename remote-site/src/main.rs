@@ -4,12 +4,11 @@
 //!   remote-site run                      # the simulated slave, listening on this machine
 //!   remote-site table2 [--urdf FILE --tip LINK] [--json FILE]
 //!   remote-site certs --host remote.lab.example
-//!   remote-site check-config config/remote.toml
+//!   remote-site check-config config/remote.toml [--urdf FILE --tip LINK]
 
 use anyhow::{Context, Result};
 use clap::Parser;
 use remote_site::cli::{Cli, Command, DEFAULTS};
-use remote_site::RemoteConfig;
 use teleop_core::ChainSpec;
 
 fn main() -> Result<()> {
@@ -46,10 +45,7 @@ fn main() -> Result<()> {
             };
             remote_site::table2::print_report(&model, &options, t.json.as_deref())?;
         }
-        Command::CheckConfig { file } => {
-            let cfg = RemoteConfig::from_file(&file)?;
-            println!("{}", toml::to_string_pretty(&cfg)?);
-        }
+        Command::CheckConfig(c) => print!("{}", c.report()?),
     }
     Ok(())
 }

@@ -133,14 +133,14 @@ impl RemoteNode {
     /// What the operator must know: the task gains the master's α refers to
     /// (impedance gains for impedance and ROIC, stiffness gains otherwise).
     pub fn info(&self, start_pose: nalgebra::IsometryMatrix3<f64>) -> SlaveInfo {
-        let c = &self.controller.config;
-        let (k, d, m) = match c.controller.kind {
+        let g = &self.controller.setup.gains;
+        let (k, d, m) = match self.controller.config.controller.kind {
             ControllerKind::Impedance | ControllerKind::Roic => (
-                c.impedance.stiffness,
-                c.impedance.damping,
-                c.impedance.inertia,
+                g.impedance.stiffness,
+                g.impedance.damping,
+                g.impedance.inertia,
             ),
-            _ => (c.stiffness.stiffness, c.stiffness.damping, [1.0; 6]),
+            _ => (g.task_stiffness, g.task_damping, [1.0; 6]),
         };
         SlaveInfo {
             stiffness: Vector6::from_row_slice(&k),
@@ -148,6 +148,8 @@ impl RemoteNode {
             inertia: Vector6::from_row_slice(&m),
             start_pose,
             session: self.session,
+            shoulder: self.controller.setup.workspace.shoulder,
+            reach: self.controller.setup.workspace.reach,
         }
     }
 

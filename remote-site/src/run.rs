@@ -25,6 +25,7 @@ use teleop_link::wire::{
 use teleop_sim::{Environment, FtSensorSettings, Scenario, SimArm, SimArmSettings};
 use teleop_site::site_loop::{LoopSummary, SiteLoop};
 
+use crate::arm_setup::SlaveSetup;
 use crate::config::{ArmDriver, RemoteConfig};
 use crate::node::RemoteNode;
 use crate::telemetry::{RemotePlots, Telemetry};
@@ -43,7 +44,7 @@ pub struct RunOptions {
     pub delay: DelaySettings,
     /// Scenario whose walls stand in front of the simulated slave.
     pub scenario: Option<Scenario>,
-    /// Start configuration [slave7's home for the shipped slave, else mid-range].
+    /// Start configuration [the configuration's `[arm] start`, else chosen from the arm].
     pub start: Option<DVector<f64>>,
     /// Rerun logging (off by default).
     pub viz: teleop_site::viz::VizSettings,
@@ -107,20 +108,32 @@ struct SlaveArm {
     boxes: Vec<teleop_site::viz::SceneBox>,
 }
 
-fn open_arm(o: &RunOptions, model: &Arc<Model>, start: &DVector<f64>) -> Result<SlaveArm> {
+fn open_arm(o: &RunOptions, model: &Arc<Model>, setup: &SlaveSetup) -> Result<SlaveArm> {
     match o.config.arm.driver {
         ArmDriver::Sim => {
             let settings = SimArmSettings {
-                sensor: model
-                    .frame_index("slave_ft_sensor")
-                    .map(|_| FtSensorSettings::default()),
+                sensor: Some(FtSensorSettings {
+                    frame: setup.sensor.clone(),
+                    ..Default::default()
+                }),
                 ..Default::default()
             };
-            let mut arm = SimArm::new(model.clone(), settings, Environment::default(), start)?;
+            let mut arm = SimArm::new(
+                model.clone(),
+                settings,
+                Environment::default(),
+                &setup.start,
+            )?;
             if let Some(sc) = &o.scenario {
                 let tool = arm.tool_pose().translation.vector;
                 arm.environment = sc.environment(&tool, arm.settings.tool_radius);
             }
+            let (h, why) = arm.physics_step_limit();
+            tracing::info!(
+                "remote site: simulated slave, physics step ≤ {:.1} µs ({})",
+                h * 1e6,
+                why.describe()
+            );
             Ok(SlaveArm {
                 tool_pose: arm.tool_pose(),
                 boxes: scene_boxes(&arm.environment),
@@ -191,19 +204,21 @@ pub struct RunSummary {
 /// Runs the site until the duration ends.
 pub fn run(o: RunOptions) -> Result<RunSummary> {
     let model = Arc::new(teleop_site::shipped::load_model(&o.urdf, &o.chain)?);
-    let start = o.start.clone().unwrap_or_else(|| {
-        if model.name == "slave7" {
-            crate::lockstep::slave_home()
-        } else {
-            model.neutral_configuration()
-        }
-    });
-    let mut node = RemoteNode::new(model.clone(), o.config.clone(), &start)?;
+    let setup = SlaveSetup::resolve(&model, &o.config, o.start.as_ref())
+        .map_err(|e| anyhow::anyhow!("{}: {e}", o.urdf.display()))?;
+    tracing::info!(
+        "remote site: slave `{}`, {} joints from {} to {}:\n{setup}",
+        model.name,
+        model.nv(),
+        model.base_link,
+        model.tip_link
+    );
+    let mut node = RemoteNode::new(model.clone(), o.config.clone(), &setup.start)?;
     let SlaveArm {
         io: mut arm,
         tool_pose,
         boxes,
-    } = open_arm(&o, &model, &start)?;
+    } = open_arm(&o, &model, &setup)?;
     let viz = teleop_site::viz::Viz::start(
         &o.viz,
         teleop_site::viz::SiteScene {
@@ -257,6 +272,9 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
         let s = node.tick(tick.now, command.as_ref(), arm.as_mut(), &mut state);
         encode_slave(&s, &mut bytes);
         tx.send(&bytes);
+        if let Some(why) = arm.failure() {
+            anyhow::bail!("slave arm ({}): {why}", model.name);
+        }
         // The bookkeeping.
         telemetry.observe(
             tick,

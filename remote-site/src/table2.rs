@@ -101,12 +101,16 @@ impl Default for Options {
     }
 }
 
+/// The arm's own setup (its chosen start's gains, elbow and sensor), pinned
+/// so that every configuration runs with the same gains; the wrench
+/// feedback only on an arm with a sensor link of its own.
 fn config_for(model: &Model) -> RemoteConfig {
     let mut cfg = RemoteConfig::default();
-    if model.frame_index(&cfg.redundancy.elbow_frame).is_none() {
-        cfg.redundancy.elbow_frame = model.joints[model.nv() / 2].child_link.clone();
+    if let Ok(setup) = crate::arm_setup::SlaveSetup::resolve(model, &cfg, None) {
+        setup.pin(&mut cfg);
+        cfg.arm.start.clear();
     }
-    if model.frame_index("slave_ft_sensor").is_none() {
+    if !crate::arm_setup::SlaveSetup::has_named_sensor(model) {
         cfg.impedance.wrench_feedback = false;
     }
     cfg
@@ -119,18 +123,19 @@ fn config_for(model: &Model) -> RemoteConfig {
 /// unmodelled dynamics, the subject of report §6.)
 fn rig(model: &Arc<Model>, kind: ControllerKind, q: &DVector<f64>) -> SlaveRig {
     let n = model.nv();
+    let config = config_for(model);
     let settings = SimArmSettings {
         viscous_friction: vec![0.0; n],
         coulomb_friction: vec![0.0; n],
-        sensor: model
-            .frame_index("slave_ft_sensor")
-            .is_some()
-            .then(FtSensorSettings::default),
+        sensor: config.impedance.wrench_feedback.then(|| FtSensorSettings {
+            frame: config.arm.sensor_frame.clone().unwrap_or_default(),
+            ..Default::default()
+        }),
         ..Default::default()
     };
     SlaveRig::with_arm_settings(
         model.clone(),
-        config_for(model),
+        config,
         kind,
         q,
         Environment::default(),

@@ -47,13 +47,26 @@ fn every_controller_converges_from_a_perturbed_state() {
     }
 }
 
+/// slave7's gains as derived at its home, written into the configuration
+/// so that every configuration of a sweep runs the same K (left open, the
+/// gains are derived anew at each start).
+fn pinned_gains() -> RemoteConfig {
+    let mut cfg = RemoteConfig::default();
+    let s =
+        remote_site::arm_setup::SlaveSetup::resolve(&default_slave(), &cfg, Some(&slave_home()))
+            .unwrap();
+    s.pin(&mut cfg);
+    cfg.arm.start.clear();
+    cfg
+}
+
 /// Steady-state tip stiffness along x, y, z under a 5 N probe force.
 fn tip_stiffness(kind: ControllerKind, q0: &DVector<f64>) -> [f64; 3] {
     let mut out = [0.0; 3];
     for axis in 0..3 {
         let mut r = SlaveRig::new(
             default_slave(),
-            RemoteConfig::default(),
+            pinned_gains(),
             kind,
             q0,
             Environment::default(),
@@ -161,11 +174,13 @@ fn impedance_closed_loop_in_contact_obeys_the_target_impedance() {
     // M_d ë + D ė + K e = −F_s (e = x_m − x_s) along the wall normal, with ë by
     // central differences of the sampled motion and F_s the true contact force.
     let cfg = RemoteConfig::default();
-    let (m, d, k) = (
-        cfg.impedance.inertia[0],
-        cfg.impedance.damping[0],
-        cfg.impedance.stiffness[0],
-    );
+    // The gains the controller derives for slave7 at its home.
+    let g =
+        remote_site::arm_setup::SlaveSetup::resolve(&default_slave(), &cfg, Some(&slave_home()))
+            .unwrap()
+            .gains
+            .impedance;
+    let (m, d, k) = (g.inertia[0], g.damping[0], g.stiffness[0]);
     // Ideal joints (no friction): the closed loop is a claim about the rigid-body model.
     let settings = teleop_sim::SimArmSettings {
         viscous_friction: vec![0.0; 7],

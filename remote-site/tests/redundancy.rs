@@ -64,7 +64,7 @@ fn every_objective_causes_no_tip_acceleration() {
         ("all", all_on()),
     ];
     for (name, cfg) in objectives {
-        let mut red = Redundancy::new(&model, cfg).unwrap();
+        let mut red = Redundancy::new(&model, cfg, "slave_elbow").unwrap();
         let mut largest: f64 = 0.0;
         for q in &configs {
             let qd = DVector::from_fn(7, |i, _| 0.3 * ((i as f64) - 3.0));
@@ -274,6 +274,7 @@ fn elbow_tracking_cuts_the_elbow_error_fivefold() {
     let run = |weight: f64| {
         let mut r = impedance_rig_at(
             RedundancyConfig {
+                elbow_frame: Some("slave_elbow".into()),
                 elbow_tracking_weight: weight,
                 elbow_tracking_stiffness: 400.0,
                 ..Default::default()

@@ -15,11 +15,31 @@
 //! stable for stiff contact while ω h < 2, and its state change per step is
 //! a single evaluation of the contact law, which keeps contact events crisp.
 //! The default step, 0.25 ms (4 kHz), gives ω h = 0.25 for a 1 kg tool on a
-//! 10⁴ N/m wall; joint-limit springs are sized per joint so that ω h ≤ 0.16.
+//! 10⁴ N/m wall; joint-limit springs are sized per joint (ω = 2π·100 Hz on
+//! the joint's effective inertia 1/(M⁻¹)_ii at q0).
+//!
+//! **The step is chosen from the arm.** Damping and springs are explicit, so
+//! a light distal link with the URDF's friction, or a stiff wall against a
+//! light tool, needs a smaller step than a heavy arm. At start the arm's
+//! stiffest modes are taken from M at q0:
+//! ```text
+//! h ≤ 1 / λ_max(M⁻¹ B)                 B = diag(viscous friction), on every joint at once
+//! h ≤ 0.5 / ω_l, 1 / (2ζ_l ω_l)         a joint-limit spring (one joint), ω_l = 2π·limit_frequency_hz
+//! h ≤ 0.5 / √(K_E / m_min), m_min / B_E  the stiffest wall on the lightest apparent tool mass
+//! ```
+//! (each at most half the stability bound of the explicit update, with
+//! room for M to change with the configuration), and each control period
+//! is split into the fewest equal steps no longer than that and
+//! `physics_dt`.
+//!
+//! **A diverged state stops the arm.** After every step each joint's
+//! position and velocity must be finite and the speed below ten times the
+//! URDF's velocity limit (at least 20 rad/s or m/s): otherwise the step is
+//! undone, the brakes hold, and [`ArmIo::failure`] names the joint.
 
 use std::sync::Arc;
 
-use nalgebra::{DVector, Matrix6xX, Vector3};
+use nalgebra::{DMatrix, DVector, Matrix6xX, Vector3};
 use rand::{rngs::StdRng, SeedableRng};
 use serde::{Deserialize, Serialize};
 
@@ -41,7 +61,8 @@ use crate::ft_sensor::{FtSensor, FtSensorSettings};
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SimArmSettings {
-    /// Physics step (s) [0.00025].
+    /// Largest physics step (s) [0.00025]; the arm's stiffest mode may ask
+    /// for a smaller one (module documentation).
     pub physics_dt: f64,
     /// Viscous joint friction per joint (N·m·s/rad); empty: the URDF's damping.
     pub viscous_friction: Vec<f64>,
@@ -109,6 +130,41 @@ pub struct SimArm {
     rng: StdRng,
     /// Stopped by [`ArmIo::stop`]: brakes hold every joint where it is.
     pub stopped: bool,
+    /// The largest stable step for the arm itself, and what sets it.
+    arm_step: (f64, StepLimit),
+    /// 1 / λ_max(J_v M⁻¹ J_vᵀ) at q0: the lightest apparent tool mass (kg).
+    lightest_tool_mass: f64,
+    /// Speeds beyond which a joint's state counts as diverged.
+    speed_bound: DVector<f64>,
+    /// The state before the last physics step (restored on divergence).
+    previous: JointState,
+    /// Set when the simulation diverged: the message names the joint.
+    failure: Option<String>,
+}
+
+/// What limits the physics step.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StepLimit {
+    /// `physics_dt` itself.
+    Setting,
+    /// The joint damping (URDF friction and the limit springs' damping) on a light mode.
+    JointDamping,
+    /// The joint-limit springs.
+    LimitSprings,
+    /// A wall of the environment against the lightest apparent tool mass.
+    Contact,
+}
+
+impl StepLimit {
+    pub fn describe(self) -> &'static str {
+        match self {
+            StepLimit::Setting => "the physics_dt setting",
+            StepLimit::JointDamping => "joint damping on the arm's lightest mode",
+            StepLimit::LimitSprings => "the joint-limit springs",
+            StepLimit::Contact => "the stiffest wall against the lightest apparent tool mass",
+        }
+    }
 }
 
 impl SimArm {
@@ -146,18 +202,90 @@ impl SimArm {
         };
         let viscous = per_joint(&settings.viscous_friction, &|i| model.joints[i].damping);
         let coulomb = per_joint(&settings.coulomb_friction, &|i| model.joints[i].friction);
-        // Limit springs sized on each joint's own inertia at q0.
+        // Limit springs sized on each joint's effective inertia at q0,
+        // 1 / (M⁻¹)_ii: what the joint feels with the others free to move
+        // (on a joint whose axis lines up with another's, far less than M_ii).
         let mut data = Data::new(&model);
         let m = crba(&model, &mut data, q0).clone();
+        let m_inv = m
+            .clone()
+            .cholesky()
+            .map(|c| c.inverse())
+            .unwrap_or_else(|| DMatrix::from_diagonal(&m.diagonal().map(|x| 1.0 / x)));
         let w = 2.0 * std::f64::consts::PI * settings.limit_frequency_hz;
-        let limit_stiffness = DVector::from_fn(n, |i, _| m[(i, i)] * w * w);
-        let limit_damping =
-            DVector::from_fn(n, |i, _| 2.0 * settings.limit_damping_ratio * m[(i, i)] * w);
+        let effective = DVector::from_fn(n, |i, _| 1.0 / m_inv[(i, i)]);
+        let limit_stiffness = effective.map(|i| i * w * w);
+        let limit_damping = effective.map(|i| 2.0 * settings.limit_damping_ratio * i * w);
         let sensor = match &settings.sensor {
             Some(s) => Some(FtSensor::new(&model, s.clone())?),
             None => None,
         };
+        // The stiffest modes at q0 (module documentation). Viscous friction
+        // acts on every joint at once: its bound is modal. A limit spring acts
+        // on one joint: by its sizing its mode is at ω with damping 2ζω.
+        // (Coulomb friction is left out: tanh bounds it by F_c, so its steep
+        // slope inside ±v_c can chatter there but never grow.)
+        let lambda_b = match m.clone().cholesky() {
+            Some(chol) => {
+                let l_inv = chol
+                    .l()
+                    .try_inverse()
+                    .unwrap_or_else(|| DMatrix::identity(n, n));
+                (&l_inv * DMatrix::from_diagonal(&viscous) * l_inv.transpose())
+                    .symmetric_eigenvalues()
+                    .max()
+            }
+            None => f64::INFINITY,
+        };
+        let mut arm_step = (settings.physics_dt, StepLimit::Setting);
+        for (h, why) in [
+            (1.0 / lambda_b, StepLimit::JointDamping),
+            (
+                (0.5 / w).min(1.0 / (2.0 * settings.limit_damping_ratio * w)),
+                StepLimit::LimitSprings,
+            ),
+        ] {
+            if h < arm_step.0 {
+                arm_step = (h, why);
+            }
+        }
+        let lightest_tool_mass = {
+            forward_kinematics(&model, &mut data, q0);
+            let p = frame_pose(&model, &data, tool_frame).translation.vector;
+            let mut jac = Matrix6xX::zeros(n);
+            point_jacobian(
+                &data.motion_subspace,
+                model.frames[tool_frame].body,
+                &p,
+                &mut jac,
+            );
+            let jv = jac.rows(0, 3).into_owned();
+            match m.clone().cholesky() {
+                Some(chol) => {
+                    let minv_jvt = chol.solve(&jv.transpose());
+                    let inv = &jv * minv_jvt;
+                    1.0 / inv.symmetric_eigenvalues().max()
+                }
+                None => 0.0,
+            }
+        };
+        let speed_bound = DVector::from_fn(n, |i, _| {
+            let v = model.joints[i].limits.velocity;
+            if v.is_finite() && v > 0.0 {
+                (10.0 * v).max(20.0)
+            } else {
+                100.0
+            }
+        });
         Ok(Self {
+            arm_step,
+            lightest_tool_mass,
+            speed_bound,
+            previous: JointState {
+                q: q0.clone(),
+                qd: DVector::zeros(n),
+            },
+            failure: None,
             rng: StdRng::seed_from_u64(settings.seed),
             data,
             state: JointState {
@@ -185,13 +313,35 @@ impl SimArm {
         })
     }
 
-    /// Advances the simulation by `duration` (a whole number of physics steps).
+    /// The largest physics step for this arm in its environment, and what sets it.
+    pub fn physics_step_limit(&self) -> (f64, StepLimit) {
+        let mut limit = self.arm_step;
+        let (k, b) = self.environment.stiffest();
+        let m = self.lightest_tool_mass;
+        if k > 0.0 && m > 0.0 {
+            let h = (0.5 / (k / m).sqrt()).min(if b > 0.0 { m / b } else { f64::INFINITY });
+            if h < limit.0 {
+                limit = (h, StepLimit::Contact);
+            }
+        }
+        limit
+    }
+
+    /// Advances the simulation by `duration`, in the fewest equal physics
+    /// steps no longer than [`SimArm::physics_step_limit`]. A diverged arm
+    /// stays where it stopped.
     pub fn step(&mut self, duration: f64) {
-        let h = self.settings.physics_dt;
-        let steps = (duration / h).round().max(1.0) as usize;
+        let h_max = self.physics_step_limit().0;
+        let steps = ((duration / h_max) - 1e-9).ceil().max(1.0) as usize;
+        let h = duration / steps as f64;
         for _ in 0..steps {
             self.physics_step(h);
         }
+    }
+
+    /// Why the simulation stopped, if it diverged.
+    pub fn divergence(&self) -> Option<&str> {
+        self.failure.as_deref()
     }
 
     fn physics_step(&mut self, h: f64) {
@@ -263,11 +413,40 @@ impl SimArm {
             self.reading = Some(sensor.sample(&ideal, h, &mut self.rng));
         }
         // Semi-implicit Euler.
+        self.previous.q.copy_from(q);
+        self.previous.qd.copy_from(qd);
         for i in 0..n {
             qd[i] += h * self.data.qdd[i];
             q[i] += h * qd[i];
         }
         self.time += h;
+        if let Some(i) = (0..n).find(|&i| !(q[i].is_finite() && qd[i].abs() <= self.speed_bound[i]))
+        {
+            self.diverged(i, h);
+        }
+    }
+
+    /// Undoes the last step, holds the arm and records why (allocates, once).
+    #[cold]
+    fn diverged(&mut self, joint: usize, h: f64) {
+        let j = &self.model.joints[joint];
+        let unit = if j.kind.is_prismatic() {
+            "m/s"
+        } else {
+            "rad/s"
+        };
+        let (q, qd) = (self.state.q[joint], self.state.qd[joint]);
+        self.failure = Some(format!(
+            "the simulation diverged at joint {} (q = {q:.3e}, q̇ = {qd:.3e} {unit}, beyond {:.1} {unit}) at t = {:.4} s with a physics step of {:.1} µs; the arm is stopped",
+            j.name,
+            self.speed_bound[joint],
+            self.time,
+            h * 1e6,
+        ));
+        self.state.q.copy_from(&self.previous.q);
+        self.state.qd.fill(0.0);
+        self.stopped = true;
+        self.command.fill(0.0);
     }
 
     /// Torques actually applied at the last step (after saturation).
@@ -410,5 +589,9 @@ impl ArmIo for SimArm {
 
     fn contact_wrench(&self) -> Option<teleop_core::Wrench> {
         Some(self.contact.wrench_at_tool)
+    }
+
+    fn failure(&self) -> Option<&str> {
+        self.failure.as_deref()
     }
 }

@@ -118,6 +118,14 @@ impl Environment {
         Self { obstacles }
     }
 
+    /// The largest contact stiffness K_E (N/m) and damping B_E (N·s/m) of
+    /// any obstacle (0 when there are none): what sets the physics step.
+    pub fn stiffest(&self) -> (f64, f64) {
+        self.obstacles.iter().fold((0.0, 0.0), |(k, b), o| {
+            (f64::max(k, o.stiffness), f64::max(b, o.damping))
+        })
+    }
+
     /// Contact of a tool sphere of radius `radius` at `p` moving with `v` (base frame).
     pub fn contact(&self, p: &Vector3<f64>, v: &Vector3<f64>, radius: f64) -> Contact {
         let mut out = Contact::default();

@@ -11,7 +11,7 @@ pub mod operator;
 pub mod scenario;
 pub mod still;
 
-pub use arm::{SimArm, SimArmSettings};
+pub use arm::{SimArm, SimArmSettings, StepLimit};
 pub use environment::{Environment, Obstacle, Shape};
 pub use ft_sensor::{FtSensor, FtSensorSettings};
 pub use hand::{Hand, HandSettings};

@@ -11,6 +11,10 @@ use teleop_core::Wrench;
 use crate::scenario::Event;
 use crate::{Hand, Scenario, SimArm};
 
+/// The stiffest a simulated wrist holds a handle's orientation (N·m/rad):
+/// a person's wrist, braced, is of this order.
+pub const MAX_WRIST_STIFFNESS: f64 = 5.0;
+
 /// The hand, its scenario and the scenario's clock.
 #[derive(Clone, Debug)]
 pub struct SimOperator {
@@ -28,13 +32,34 @@ pub struct SimOperator {
 }
 
 impl SimOperator {
-    /// A hand on the handle of `arm` as it stands.
+    /// A hand on the handle of `arm` as it stands. The wrist's grip on a
+    /// handle heavier to turn than the shipped master's is firmed up to hold
+    /// it: K_r at least λ_min(Λ_ω) (2π·8 Hz)², at most [`MAX_WRIST_STIFFNESS`],
+    /// B_r at least critical damping of that (Λ_ω the handle's apparent
+    /// rotational inertia at the start; master6's gives less than the
+    /// default 0.5 N·m/rad, which is kept).
     pub fn new(scenario: Option<Scenario>, arm: &mut SimArm) -> Self {
         let handle = arm.tool_pose();
-        let settings = scenario
+        let mut settings = scenario
             .as_ref()
             .map(|s| s.hand.clone())
             .unwrap_or_default();
+        let mut data = teleop_core::Data::new(&arm.model);
+        let q = arm.state.q.clone();
+        if let Some((_, lw)) =
+            teleop_core::arm_defaults::apparent_inertia(&arm.model, &mut data, &q)
+        {
+            // The lightest axis: the grip acts on every axis alike, and held
+            // over a control period it must stay slow against that one.
+            let inertia = lw.symmetric_eigenvalues().min();
+            if inertia.is_finite() && inertia > 0.0 {
+                let w = 2.0 * std::f64::consts::PI * 8.0;
+                let k = (inertia * w * w).min(MAX_WRIST_STIFFNESS);
+                settings.grip_rotational_stiffness = settings.grip_rotational_stiffness.max(k);
+                let b = 2.0 * (settings.grip_rotational_stiffness * inertia).sqrt();
+                settings.grip_rotational_damping = settings.grip_rotational_damping.max(b);
+            }
+        }
         Self {
             hand: Hand::new(settings, &handle),
             scenario,
@@ -136,5 +161,8 @@ impl ArmIo for SimMaster {
     }
     fn contact_wrench(&self) -> Option<Wrench> {
         self.arm.contact_wrench()
+    }
+    fn failure(&self) -> Option<&str> {
+        self.arm.failure()
     }
 }

@@ -57,6 +57,8 @@ fn main() -> std::io::Result<()> {
         inertia: nalgebra::Vector6::repeat(3.0),
         start_pose: pose,
         session: 5,
+        shoulder: nalgebra::Vector3::new(0.0, 0.0, 0.333),
+        reach: 1.0,
     };
     let mut b = [0u8; INFO_LEN];
     encode_info(&i, &mut b);

@@ -4,6 +4,7 @@
 //! can delay them by whole ticks). The sites do not depend on each other;
 //! only this crate sees both.
 
+pub mod pairs;
 pub mod tick_rig;
 
 use std::path::{Path, PathBuf};
@@ -49,6 +50,18 @@ pub fn load(urdf: &str) -> Arc<Model> {
 pub fn scenario(name: &str) -> Scenario {
     Scenario::from_file(&repo().join("config/scenarios").join(format!("{name}.toml")))
         .expect("shipped scenario")
+}
+
+/// The impedance stiffness the remote-site program serves for the shipped
+/// slave and configuration: derived at its chosen start, as the program does.
+pub fn served_slave_stiffness() -> [f64; 6] {
+    let remote =
+        RemoteConfig::from_file(&repo().join("config/remote.toml")).expect("config/remote.toml");
+    remote_site::arm_setup::SlaveSetup::resolve(&load("robots/slave7.urdf"), &remote, None)
+        .expect("the shipped slave")
+        .gains
+        .impedance
+        .stiffness
 }
 
 /// Start configuration of master6: handle in front, wrist level.
@@ -154,6 +167,12 @@ pub struct Summary {
     /// |F| of the contact on the slave tool every 10 ticks (t, N).
     #[serde(skip)]
     pub contact_series: Vec<(f64, f64)>,
+    /// Ticks at which the slave controller's torque reached a joint's limit.
+    pub slave_saturated_ticks: u64,
+    /// Largest |τ_i| / τ_max,i the slave controller commanded (after its clamp: ≤ 1).
+    pub slave_torque_peak_fraction: f64,
+    /// The run stopped early: an arm's simulation diverged (the message names the joint).
+    pub failure: Option<String>,
 }
 
 /// One coupled run.
@@ -227,12 +246,56 @@ impl Setup {
         }
     }
 
+    /// Any pair with the shipped configurations and nothing tuned: each
+    /// start, the slave's elbow, sensor and gains, the scale and the
+    /// boundary chosen from the two arms as the programs choose them.
+    pub fn from_arms(master: Arc<Model>, slave: Arc<Model>) -> Result<Self, String> {
+        let mut operator = OperatorConfig::from_file(&repo().join("config/operator.toml"))
+            .map_err(|e| e.to_string())?;
+        let remote = RemoteConfig::from_file(&repo().join("config/remote.toml"))
+            .map_err(|e| e.to_string())?;
+        let slave_setup = remote_site::arm_setup::SlaveSetup::resolve(&slave, &remote, None)
+            .map_err(|e| format!("slave {}: {e}", slave.name))?;
+        let master_arm = operator_site::arm_setup::MasterArm::resolve(&master, &operator)
+            .map_err(|e| format!("master {}: {e}", master.name))?;
+        let mut data = Data::new(&slave);
+        teleop_core::kinematics::forward_kinematics(&slave, &mut data, &slave_setup.start);
+        operator_site::arm_setup::map_to_slave(
+            &mut operator,
+            &master_arm.workspace,
+            Some(&operator_site::arm_setup::SlaveGeometry {
+                workspace: slave_setup.workspace,
+                tool_start: data.base_from_tip.translation.vector,
+            }),
+        );
+        let g = &slave_setup.gains.impedance;
+        operator_site::arm_setup::limit_alpha(
+            &mut operator,
+            &master,
+            &master_arm.start,
+            &g.stiffness,
+            &g.damping,
+        );
+        Ok(Self {
+            master,
+            slave,
+            master_q0: master_arm.start,
+            slave_q0: slave_setup.start,
+            operator,
+            remote,
+            master_gains: None,
+            delay: DelaySettings::default(),
+            operator_faults: LinkFaults::default(),
+            remote_faults: LinkFaults::default(),
+        })
+    }
+
     /// The slave arm used as its own master (identical kinematics), scale 1.
     pub fn identical_pair() -> Self {
         let mut s = Self::default_pair();
         s.master = s.slave.clone();
         s.master_q0 = s.slave_q0.clone();
-        s.operator.mapping.position_scale = 1.0;
+        s.operator.mapping.position_scale = Some(1.0);
         s.operator.boundary.stiffness = 300.0;
         s
     }
@@ -241,13 +304,17 @@ impl Setup {
 impl CoupledRun {
     pub fn new(setup: Setup, scenario: Scenario) -> Result<Self, String> {
         let period = setup.operator.period.0;
+        let mut remote =
+            RemoteNode::new(setup.slave.clone(), setup.remote.clone(), &setup.slave_q0)
+                .map_err(|e| e.to_string())?;
+        remote.session = 2; // deterministic runs
         let mut slave_arm = SimArm::new(
             setup.slave.clone(),
             SimArmSettings {
-                sensor: setup
-                    .slave
-                    .frame_index("slave_ft_sensor")
-                    .map(|_| FtSensorSettings::default()),
+                sensor: Some(FtSensorSettings {
+                    frame: remote.controller.setup.sensor.clone(),
+                    ..Default::default()
+                }),
                 seed: scenario.seed,
                 ..Default::default()
             },
@@ -264,14 +331,10 @@ impl CoupledRun {
             &setup.master_q0,
         )
         .map_err(|e| e.to_string())?;
-        let mut remote =
-            RemoteNode::new(setup.slave.clone(), setup.remote.clone(), &setup.slave_q0)
-                .map_err(|e| e.to_string())?;
-        remote.session = 2; // deterministic runs
         let info = remote.info(slave_arm.tool_pose());
         let k: [f64; 6] = info.stiffness.into();
         let d: [f64; 6] = info.damping.into();
-        let s = setup.operator.mapping.position_scale;
+        let s = setup.operator.mapping.scale();
         let (operator, violation) = match setup.master_gains {
             None => (
                 OperatorNode::new(setup.master.clone(), setup.operator.clone(), &k, &d)
@@ -422,6 +485,14 @@ impl CoupledRun {
             self.record(t, &cmd, &state);
             self.last_state = Some(state);
         }
+        use teleop_core::arm_io::ArmIo;
+        if self.summary.failure.is_none() {
+            if let Some(why) = self.slave_arm.failure() {
+                self.summary.failure = Some(format!("slave: {why}"));
+            } else if let Some(why) = self.master.arm.failure() {
+                self.summary.failure = Some(format!("master: {why}"));
+            }
+        }
     }
 
     fn record(&mut self, t: f64, cmd: &MasterCommand, state: &SlaveState) {
@@ -443,6 +514,15 @@ impl CoupledRun {
         } else {
             self.summary.slave_joint_margin.min(margin)
         };
+        let c = &self.remote.controller;
+        if c.status.saturated {
+            self.summary.slave_saturated_ticks += 1;
+        }
+        for (i, j) in c.model.joints.iter().enumerate() {
+            let f = c.tau[i].abs() / j.limits.effort;
+            self.summary.slave_torque_peak_fraction =
+                self.summary.slave_torque_peak_fraction.max(f);
+        }
         let contact = self.slave_arm.contact;
         let f_env = contact.wrench_at_tool.force.norm();
         let created = teleop_link::passivity::channel_created(
@@ -524,11 +604,14 @@ impl CoupledRun {
         master_ke + slave_ke + pe
     }
 
-    /// Runs the whole scenario and returns the summary.
+    /// Runs the whole scenario and returns the summary; a diverged arm ends it early.
     pub fn run(mut self) -> Summary {
         let ticks = (self.scenario.duration / self.period).round() as usize;
         for _ in 0..ticks {
             self.step();
+            if self.summary.failure.is_some() {
+                break;
+            }
         }
         self.finish()
     }
@@ -664,14 +747,18 @@ pub fn colgate_brown_round_trip() -> (f64, f64) {
     let setup = Setup::default_pair();
     let sc = scenario("wall");
     let k_wall = sc.walls[0].stiffness;
-    let k_ps = setup.remote.impedance.stiffness[0];
+    let slave = remote_site::arm_setup::SlaveSetup::resolve(
+        &setup.slave,
+        &setup.remote,
+        Some(&setup.slave_q0),
+    )
+    .expect("the shipped slave");
+    let k_ps = slave.gains.impedance.stiffness[0];
     let k_eff = k_ps * k_wall / (k_ps + k_wall);
     let m = &setup.operator.mapping;
-    let k = m.force_scale * m.position_scale * k_eff;
-    let k_vm = setup.operator.master.alpha
-        * m.position_scale
-        * m.position_scale
-        * setup.remote.impedance.damping[0];
+    let k = m.force_scale * m.scale() * k_eff;
+    let k_vm =
+        setup.operator.master.alpha * m.scale() * m.scale() * slave.gains.impedance.damping[0];
     let b = setup.operator.master.handle_damping[0] + k_vm;
     let half = setup.operator.period.0 / 2.0;
     (b / k - half, (b + sc.hand.arm_damping) / k - half)

@@ -120,7 +120,7 @@ fn clutch_reindexing_does_not_move_the_slave() {
 fn boundary_keeps_the_target_reachable() {
     // A boundary of 0.55 m around the slave's shoulder, inside what the master can reach.
     let mut setup = Setup::default_pair();
-    setup.operator.boundary.radius = 0.55;
+    setup.operator.boundary.radius = Some(0.55);
     let s = run(setup, "joint_limit");
     assert!(s.reached_boundary, "the scenario drives past the boundary");
     assert!(

@@ -315,8 +315,12 @@ fn the_sites_run_over_mutual_tls_and_a_watcher_sees_but_cannot_move_the_slave() 
     assert_eq!(c["other_sender"], 0, "{c}");
     assert_eq!(r["faults"]["reference_jump"], 0, "{}", r["faults"]);
     assert!(c["accepted"].as_u64().unwrap() > 3000);
-    // The slave's gains came over TLS from the remote: the shipped config's.
-    assert_eq!(o["slave_stiffness"][0], 1000.0);
+    // The slave's gains came over TLS from the remote: those it derives for slave7.
+    let k = o["slave_stiffness"][0].as_f64().unwrap();
+    assert!(
+        (k - teleop_tests::served_slave_stiffness()[0]).abs() < 1e-9 * k,
+        "{k}"
+    );
 }
 
 #[test]
@@ -659,6 +663,8 @@ fn impostor_run(tag: &str, pki: &Pki, operator_security: &SecuritySettings) -> s
             inertia: nalgebra::Vector6::repeat(1.0),
             start_pose: pose,
             session: 0xBAD,
+            shoulder: nalgebra::Vector3::zeros(),
+            reach: 1.0,
         },
         &mut info,
     );
@@ -730,8 +736,13 @@ fn with_identities_the_operator_takes_gains_and_states_only_from_the_remote() {
     };
     let o = impostor_run("acl", &pki, &trusting);
     println!("with --peer-identity remote: {o}");
-    // The gains the remote serves (the shipped config), never the impostor's 5 000.
-    assert_eq!(o["slave_stiffness"][0], 1000.0, "{}", o["slave_stiffness"]);
+    // The gains the remote serves (derived for slave7), never the impostor's 5 000.
+    let k = o["slave_stiffness"][0].as_f64().unwrap();
+    assert!(
+        (k - teleop_tests::served_slave_stiffness()[0]).abs() < 1e-9 * k,
+        "{}",
+        o["slave_stiffness"]
+    );
     let c = &o["link"]["counts"];
     assert_eq!(
         c["other_sender"], 0,

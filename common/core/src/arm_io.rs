@@ -116,4 +116,10 @@ pub trait ArmIo {
     fn contact_wrench(&self) -> Option<crate::Wrench> {
         None
     }
+    /// A failure that ends the run: the arm cannot go on and has stopped
+    /// (a simulation that diverged names the joint). Sites check it after
+    /// each tick and end with it as their error [none].
+    fn failure(&self) -> Option<&str> {
+        None
+    }
 }

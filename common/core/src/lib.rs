@@ -38,12 +38,14 @@
 //! ```
 
 pub mod aba;
+pub mod arm_defaults;
 pub mod arm_io;
 pub mod bias_acceleration;
 pub mod coriolis;
 pub mod crba;
 pub mod data;
 pub mod error;
+pub mod friction;
 pub mod jacobian;
 pub mod jacobian_derivative;
 pub mod kinematics;

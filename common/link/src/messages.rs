@@ -83,6 +83,11 @@ pub struct SlaveInfo {
     pub start_pose: IsometryMatrix3<f64>,
     /// The remote session this answer is from (the states' `session`).
     pub session: u32,
+    /// The slave's shoulder (task frame, m): the centre of its workspace.
+    pub shoulder: Vector3<f64>,
+    /// The slave's reach from the shoulder (m), for the operator's default
+    /// position scale and workspace boundary.
+    pub reach: f64,
 }
 
 /// A session identity from the clock and the process id (not a secret:

@@ -66,13 +66,13 @@ use teleop_core::{Twist, Wrench};
 pub use crate::stream_filter::{ClockEstimate, RejectCounts, StreamFilter};
 
 pub const MAGIC: [u8; 2] = *b"TP";
-pub const VERSION: u8 = 3;
+pub const VERSION: u8 = 4;
 pub const KIND_MASTER: u8 = 1;
 pub const KIND_SLAVE: u8 = 2;
 pub const KIND_INFO: u8 = 3;
 pub const MASTER_LEN: usize = 168;
 pub const SLAVE_LEN: usize = 216;
-pub const INFO_LEN: usize = 232;
+pub const INFO_LEN: usize = 264;
 /// Largest gain an info message may carry (N/m, N·s/m, kg and their rotational kin).
 pub const MAX_GAIN: f64 = 1e7;
 /// Slave-state fault code: the slave refuses to leave its hold for a target
@@ -212,6 +212,11 @@ pub fn encode_info(i: &SlaveInfo, buf: &mut [u8; INFO_LEN]) {
     }
     w.pose(&i.start_pose);
     buf[224..228].copy_from_slice(&i.session.to_le_bytes());
+    let mut w = Writer { buf, at: 232 };
+    for x in i.shoulder.iter() {
+        w.f64(*x);
+    }
+    w.f64(i.reach);
 }
 
 /// Decodes and checks slave info: every gain finite, ≥ 0 and ≤ [`MAX_GAIN`],
@@ -231,12 +236,22 @@ pub fn decode_info(buf: &[u8]) -> Result<SlaveInfo, Reject> {
     if m.iter().any(|x| *x <= 0.0) || buf[228..232].iter().any(|b| *b != 0) {
         return Err(Reject::Absurd);
     }
+    let shoulder = nalgebra::Vector3::new(f64_at(buf, 232), f64_at(buf, 240), f64_at(buf, 248));
+    let reach = f64_at(buf, 256);
+    if !(shoulder.iter().all(|x| x.is_finite()) && reach.is_finite()) {
+        return Err(Reject::NonFinite);
+    }
+    if shoulder.norm() > 100.0 || !(reach > 0.0 && reach <= 100.0) {
+        return Err(Reject::Absurd);
+    }
     Ok(SlaveInfo {
         stiffness: k,
         damping: d,
         inertia: m,
         start_pose: pose_at(buf, 168)?,
         session: u32::from_le_bytes(buf[224..228].try_into().expect("4 bytes")),
+        shoulder,
+        reach,
     })
 }
 

@@ -54,7 +54,7 @@ fn round_trips_and_layout() {
     let m = master(7);
     let mut buf = [0u8; MASTER_LEN];
     encode_master(&m, &mut buf);
-    assert_eq!(&buf[0..4], &[b'T', b'P', 3, 1]);
+    assert_eq!(&buf[0..4], &[b'T', b'P', 4, 1]);
     assert_eq!(u32::from_le_bytes(buf[4..8].try_into().unwrap()), 168);
     assert_eq!(u64::from_le_bytes(buf[8..16].try_into().unwrap()), 7);
     assert_eq!(f64::from_le_bytes(buf[24..32].try_into().unwrap()), 0.4);
@@ -100,11 +100,15 @@ fn slave_info_round_trips_and_bad_gains_are_refused() {
         inertia: nalgebra::Vector6::new(2.0, 2.0, 2.0, 0.05, 0.05, 0.05),
         start_pose: slave(1).pose,
         session: 5,
+        shoulder: nalgebra::Vector3::new(0.0, 0.0, 0.333),
+        reach: 1.05,
     };
     let mut buf = [0u8; INFO_LEN];
     encode_info(&i, &mut buf);
-    assert_eq!(&buf[0..4], &[b'T', b'P', 3, 3]);
-    assert_eq!(u32::from_le_bytes(buf[4..8].try_into().unwrap()), 232);
+    assert_eq!(&buf[0..4], &[b'T', b'P', 4, 3]);
+    assert_eq!(u32::from_le_bytes(buf[4..8].try_into().unwrap()), 264);
+    assert_eq!(f64::from_le_bytes(buf[248..256].try_into().unwrap()), 0.333);
+    assert_eq!(f64::from_le_bytes(buf[256..264].try_into().unwrap()), 1.05);
     assert_eq!(u32::from_le_bytes(buf[224..228].try_into().unwrap()), 5);
     assert_eq!(f64::from_le_bytes(buf[24..32].try_into().unwrap()), 800.0);
     assert_eq!(f64::from_le_bytes(buf[72..80].try_into().unwrap()), 60.0);
@@ -115,6 +119,7 @@ fn slave_info_round_trips_and_bad_gains_are_refused() {
     assert_eq!(back.damping, i.damping);
     assert_eq!(back.inertia, i.inertia);
     assert_eq!(back.session, 5);
+    assert_eq!((back.shoulder, back.reach), (i.shoulder, i.reach));
     assert!(teleop_core::pose_error(&i.start_pose, &back.start_pose).norm() < 1e-12);
     // A master command or a slave state is not info, nor is a truncated info.
     let mut mb = [0u8; MASTER_LEN];
@@ -126,6 +131,9 @@ fn slave_info_round_trips_and_bad_gains_are_refused() {
         (80, -1.0, Reject::Absurd),
         (96, 1e9, Reject::Absurd),
         (120, 0.0, Reject::Absurd),
+        (232, f64::INFINITY, Reject::NonFinite),
+        (256, 0.0, Reject::Absurd),
+        (256, 1e3, Reject::Absurd),
     ] {
         let mut b = buf;
         b[at..at + 8].copy_from_slice(&f64::to_le_bytes(v));

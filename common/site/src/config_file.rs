@@ -48,10 +48,17 @@ pub enum ArmDriver {
     Sim,
 }
 
-/// `[arm]`.
+/// `[arm]`: the driver, and what is otherwise chosen from the arm's URDF.
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ArmSection {
     /// The arm's driver [sim].
     pub driver: ArmDriver,
+    /// Start configuration, one entry per joint (rad or m) [empty: chosen
+    /// from the arm, well-conditioned and inside its limits with margin].
+    pub start: Vec<f64>,
+    /// Link of the wrist force/torque sensor (remote site) [a link named
+    /// `*ft_sensor*` on the chain, else the tip].
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub sensor_frame: Option<String>,
 }

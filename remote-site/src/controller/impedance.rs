@@ -43,12 +43,13 @@ impl SlaveController {
         w_s: &Vector6<f64>,
         compensate_tool: bool,
     ) -> (Vector6<f64>, Vector6<f64>) {
-        let g = &self.config.impedance;
+        let g = &self.setup.gains.impedance;
+        let feedback = self.config.impedance.wrench_feedback;
         let mut rhs = Vector6::zeros();
         for i in 0..6 {
             rhs[i] = g.stiffness[i] * e[i] + g.damping[i] * ed[i]; // K e + D ė (4.14)
         }
-        if !g.wrench_feedback {
+        if !feedback {
             let a = Vector6::from_fn(|i, _| rhs[i] / g.inertia[i]); // a* = M_d⁻¹ (K e + D ė)
             return (a, Vector6::zeros());
         }

@@ -35,6 +35,7 @@ use teleop_core::rnea::rnea_pass;
 use teleop_core::spatial::Inertia;
 use teleop_core::{pose_error, Data, Invalid, Model, Twist, Wrench};
 
+use crate::arm_setup::SlaveSetup;
 use crate::config::{ControllerKind, RemoteConfig};
 use crate::redundancy::Redundancy;
 
@@ -120,6 +121,11 @@ pub struct SlaveController {
     pub reference_rate_checks: bool,
     pub kind: ControllerKind,
     pub config: RemoteConfig,
+    /// What the arm runs with: the configuration's values or those chosen from the arm.
+    pub setup: SlaveSetup,
+    /// The joint friction the controller cancels (`controller.friction_compensation`
+    /// of the URDF's); a rig whose plant has other friction sets its own.
+    pub friction: teleop_core::friction::FrictionModel,
     pub model: Arc<Model>,
     pub data: Data,
     pub redundancy: Redundancy,
@@ -194,22 +200,18 @@ impl SlaveController {
     ) -> Result<Self, Invalid> {
         let n = model.nv();
         let kind = config.controller.kind;
-        let redundancy = Redundancy::new(&model, config.redundancy.clone())?;
-        let sensor_frame = model.frame_index("slave_ft_sensor").or_else(|| {
-            model
-                .frames
-                .iter()
-                .position(|f| f.on_chain && f.name.contains("ft_sensor"))
-        });
+        let setup = SlaveSetup::resolve(&model, &config, Some(q0))?;
+        let redundancy = Redundancy::new(&model, config.redundancy.clone(), &setup.elbow)?;
+        let sensor_frame = model.frame_index(&setup.sensor);
         let tool_inertia = sensor_frame
             .map(|f| model.distal_inertia(f))
             .unwrap_or(Inertia::ZERO);
         if config.impedance.wrench_feedback
-            && (0..3).any(|i| config.impedance.inertia[i] <= tool_inertia.mass)
+            && (0..3).any(|i| setup.gains.impedance.inertia[i] <= tool_inertia.mass)
         {
             return Err(Invalid::new(
                 "impedance.inertia",
-                format!("{:?}", config.impedance.inertia),
+                format!("{:?}", setup.gains.impedance.inertia),
                 format!(
                     "must exceed the mass of the tool below the wrist sensor ({} kg) on every axis",
                     tool_inertia.mass
@@ -224,8 +226,8 @@ impl SlaveController {
             let m = teleop_core::crba::crba(&model, &mut data, q0).clone();
             teleop_core::jacobian::tip_jacobian(&model, &mut data, q0);
             let j = &data.jacobian;
-            let k = Vector6::from_row_slice(&config.stiffness.stiffness);
-            let d = Vector6::from_row_slice(&config.stiffness.damping);
+            let k = Vector6::from_row_slice(&setup.gains.task_stiffness);
+            let d = Vector6::from_row_slice(&setup.gains.task_damping);
             let diag = |g: &Vector6<f64>, floor: f64| {
                 DVector::from_fn(n, |c, _| {
                     (0..6)
@@ -319,7 +321,12 @@ impl SlaveController {
             mass_diag: DMatrix::zeros(n, n),
             vec_a: DVector::zeros(n),
             vec_b: DVector::zeros(n),
+            friction: teleop_core::friction::FrictionModel::from_urdf(
+                &model,
+                config.controller.friction_compensation,
+            ),
             config,
+            setup,
             model,
         })
     }
@@ -472,6 +479,8 @@ impl SlaveController {
             ControllerKind::Roic => self.roic_torque(&e, &ed, &f_s),
         }
 
+        // The joints' own friction, as the URDF gives it, cancelled.
+        self.friction.add_to(qd, &mut self.tau);
         // Saturation and a last check.
         for i in 0..n {
             let lim = self.effort[i];

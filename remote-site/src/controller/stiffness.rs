@@ -14,8 +14,8 @@ use super::{jacobian_transpose_times, SlaveController};
 
 impl SlaveController {
     pub(crate) fn stiffness_torque(&mut self, e: &Vector6<f64>, ed: &Vector6<f64>) {
-        let g = &self.config.stiffness;
-        let f = Vector6::from_fn(|i, _| g.stiffness[i] * e[i] + g.damping[i] * ed[i]); // K_ps e + K_vs ė
+        let g = &self.setup.gains;
+        let f = Vector6::from_fn(|i, _| g.task_stiffness[i] * e[i] + g.task_damping[i] * ed[i]); // K_ps e + K_vs ė
         jacobian_transpose_times(&self.data.jacobian, &f, &mut self.tau, false); // τ = Jᵀ [K_ps e + K_vs ė] (4.10)
         self.tau += &self.data.gravity_torque; // + g (4.10)
         self.add_report_nullspace_torque();

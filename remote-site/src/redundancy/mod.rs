@@ -50,9 +50,15 @@ pub struct Redundancy {
 }
 
 impl Redundancy {
-    pub fn new(model: &Model, config: RedundancyConfig) -> Result<Self, teleop_core::Invalid> {
+    /// The objectives of `config` with the elbow at link `elbow` (chosen by
+    /// [`crate::arm_setup::SlaveSetup`] when the configuration names none).
+    pub fn new(
+        model: &Model,
+        config: RedundancyConfig,
+        elbow: &str,
+    ) -> Result<Self, teleop_core::Invalid> {
         let n = model.nv();
-        let elbow_frame = model.frame_index(&config.elbow_frame).ok_or_else(|| {
+        let elbow_frame = model.frame_index(elbow).ok_or_else(|| {
             let links: Vec<String> = model
                 .frames
                 .iter()
@@ -60,7 +66,7 @@ impl Redundancy {
                 .collect();
             teleop_core::Invalid::new(
                 "redundancy.elbow_frame",
-                format!("`{}`", config.elbow_frame),
+                format!("`{elbow}`"),
                 format!("must be a link of the model: {}", links.join(", ")),
             )
         })?;

@@ -40,9 +40,9 @@ fn sites() -> &'static Mutex<Sites> {
         let slave_q = remote_site::lockstep::slave_home();
         let master_q = master.neutral_configuration();
         let rc = remote_site::RemoteConfig::default();
-        let k: [f64; 6] = rc.impedance.stiffness;
-        let d: [f64; 6] = rc.impedance.damping;
         let remote = remote_site::node::RemoteNode::new(slave, rc, &slave_q).unwrap();
+        let k: [f64; 6] = remote.controller.setup.gains.impedance.stiffness;
+        let d: [f64; 6] = remote.controller.setup.gains.impedance.damping;
         let operator =
             operator_site::OperatorNode::new(master.clone(), Default::default(), &k, &d).unwrap();
         let arm = |m: &Arc<Model>, q: &DVector<f64>| {

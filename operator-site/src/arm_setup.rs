@@ -1,0 +1,240 @@
+//! What the operator site runs its master with: the configuration's values
+//! where it gives them, otherwise chosen from the two arms. The master's
+//! start configuration comes from the master itself
+//! ([`teleop_core::arm_defaults::start_configuration`]); the position scale
+//! and the workspace boundary from the slave's shoulder and reach, which the
+//! remote site says in its session-start answer:
+//!
+//! ```text
+//! s = reach_slave / reach_master        boundary: centre = shoulder_slave, radius = 0.75 reach_slave
+//! ```
+//! The offset between the two start poses is the clutch's: engaging maps
+//! the handle onto the slave's tool (see [`crate::mapping`]).
+
+use std::fmt;
+
+use nalgebra::{DVector, Vector3};
+use teleop_core::arm_defaults::{self, StartChoice, Workspace};
+use teleop_core::{Data, Invalid, Model};
+
+use crate::config::{OperatorConfig, BOUNDARY_REACH_FRACTION};
+
+/// Where a value came from.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Source {
+    /// The configuration file.
+    Config,
+    /// Chosen; the text says how.
+    Chosen(String),
+}
+
+impl fmt::Display for Source {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Source::Config => write!(f, "from the configuration"),
+            Source::Chosen(why) => write!(f, "chosen: {why}"),
+        }
+    }
+}
+
+/// The master's start configuration and workspace.
+#[derive(Clone, Debug)]
+pub struct MasterArm {
+    pub start: DVector<f64>,
+    pub start_source: Source,
+    pub workspace: Workspace,
+}
+
+impl MasterArm {
+    /// The configuration's `[arm] start`, else chosen from the arm.
+    pub fn resolve(model: &Model, config: &OperatorConfig) -> Result<Self, Invalid> {
+        let n = model.nv();
+        let (start, start_source) = if config.arm.start.is_empty() {
+            let StartChoice {
+                q,
+                manipulability,
+                limit_margin,
+                tightest_joint,
+            } = arm_defaults::start_configuration(model);
+            let why = format!(
+                "manipulability {manipulability:.3}, {limit_margin:.2} from the nearest limit ({})",
+                model.joints[tightest_joint].name
+            );
+            (q, Source::Chosen(why))
+        } else {
+            let q = &config.arm.start;
+            if q.len() != n {
+                return Err(Invalid::new(
+                    "arm.start",
+                    format!("{} entries", q.len()),
+                    format!("one per joint: `{}` has {n}", model.name),
+                ));
+            }
+            for (i, j) in model.joints.iter().enumerate() {
+                if !(j.limits.lower..=j.limits.upper).contains(&q[i]) {
+                    return Err(Invalid::new(
+                        format!("arm.start[{i}]"),
+                        q[i],
+                        format!(
+                            "must lie within joint {}'s limits [{}, {}]",
+                            j.name, j.limits.lower, j.limits.upper
+                        ),
+                    ));
+                }
+            }
+            (DVector::from_column_slice(q), Source::Config)
+        };
+        let mut data = Data::new(model);
+        let workspace = arm_defaults::workspace(model, &mut data, &start);
+        Ok(Self {
+            start,
+            start_source,
+            workspace,
+        })
+    }
+}
+
+/// The map between the two arms: what was set, and why.
+#[derive(Clone, Debug)]
+pub struct PairMap {
+    pub scale_source: Source,
+    pub boundary_source: Source,
+}
+
+/// What the operator knows of the slave's geometry from its session-start answer.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SlaveGeometry {
+    pub workspace: Workspace,
+    /// The tool's position at start (task frame, m).
+    pub tool_start: Vector3<f64>,
+}
+
+/// Fills the configuration's open `[mapping] position_scale` and
+/// `[boundary] center`, `radius` from the slave's geometry (None: the
+/// slave's gains came from a file, its reach is not known; the fallbacks of
+/// [`crate::config`] stay). The boundary always holds the tool's start
+/// with 5 cm to spare, within the reach.
+pub fn map_to_slave(
+    config: &mut OperatorConfig,
+    master: &Workspace,
+    slave: Option<&SlaveGeometry>,
+) -> PairMap {
+    let scale_source = match (config.mapping.position_scale, slave.map(|s| &s.workspace)) {
+        (Some(_), _) => Source::Config,
+        (None, Some(s)) if master.reach > 0.0 => {
+            config.mapping.position_scale = Some(s.reach / master.reach); // s = reach_s / reach_m
+            Source::Chosen(format!(
+                "the slave's reach {:.3} m over the master's {:.3} m",
+                s.reach, master.reach
+            ))
+        }
+        (None, _) => Source::Chosen("the slave's reach is not known: the fallback".into()),
+    };
+    let boundary_source = match (config.boundary.center, config.boundary.radius, slave) {
+        (Some(_), Some(_), _) => Source::Config,
+        (center, radius, Some(g)) => {
+            let s = &g.workspace;
+            let start_out = (g.tool_start - s.shoulder).norm() + 0.05;
+            config.boundary.center = Some(center.unwrap_or(s.shoulder.into()));
+            config.boundary.radius = Some(
+                radius.unwrap_or((BOUNDARY_REACH_FRACTION * s.reach).max(start_out.min(s.reach))),
+            );
+            Source::Chosen(format!(
+                "the slave's shoulder, {BOUNDARY_REACH_FRACTION} × its reach (at least its tool's start + 5 cm)"
+            ))
+        }
+        (_, _, None) => Source::Chosen("the slave's workspace is not known: the fallback".into()),
+    };
+    PairMap {
+        scale_source,
+        boundary_source,
+    }
+}
+
+/// The bound on the master's sampled coupling: on each task axis the
+/// coupling damping over the master's lightest apparent inertia along it,
+/// K_vm h / Λ_min ≤ 0.5, and the stiffness K_pm h² / Λ_min ≤ 0.1 (the joint
+/// gains of the slave obey the same; beyond them the handle chatters at the
+/// Nyquist rate, as measured on master6 at α = 0.012).
+pub const MASTER_DAMPING_BOUND: f64 = 0.5;
+pub const MASTER_STIFFNESS_BOUND: f64 = 0.1;
+
+/// α lowered, where needed, so that the gains it derives (K_pm = α s² K_ps,
+/// K_vm = α s² K_vs, rotation without s²) fit this master's apparent
+/// inertia at its start within [`MASTER_DAMPING_BOUND`] and
+/// [`MASTER_STIFFNESS_BOUND`]. Returns the α used and, when it was lowered,
+/// the configured one. A configured α of 0 (gains given by hand) is kept.
+pub fn limit_alpha(
+    config: &mut OperatorConfig,
+    model: &Model,
+    start: &DVector<f64>,
+    slave_stiffness: &[f64; 6],
+    slave_damping: &[f64; 6],
+) -> (f64, Option<f64>) {
+    let alpha = config.master.alpha;
+    if alpha <= 0.0 {
+        return (alpha, None);
+    }
+    let mut data = Data::new(model);
+    let Some((lv, lw)) = arm_defaults::apparent_inertia(model, &mut data, start) else {
+        return (alpha, None);
+    };
+    let lightest = |m: &nalgebra::Matrix3<f64>| m.symmetric_eigenvalues().min();
+    let (h, s) = (config.period.0, config.mapping.scale());
+    let mut limit = f64::INFINITY;
+    for i in 0..6 {
+        let (lambda, s2) = if i < 3 {
+            (lightest(&lv), s * s)
+        } else {
+            (lightest(&lw), 1.0)
+        };
+        if !(lambda.is_finite() && lambda > 0.0) {
+            continue;
+        }
+        limit = limit
+            .min(MASTER_DAMPING_BOUND * lambda / (s2 * slave_damping[i] * h))
+            .min(MASTER_STIFFNESS_BOUND * lambda / (s2 * slave_stiffness[i] * h * h));
+    }
+    if limit < alpha {
+        config.master.alpha = limit;
+        (limit, Some(alpha))
+    } else {
+        (alpha, None)
+    }
+}
+
+fn list(v: &[f64]) -> String {
+    let items: Vec<String> = v.iter().map(|x| format!("{x:.4}")).collect();
+    format!("[{}]", items.join(", "))
+}
+
+impl fmt::Display for MasterArm {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        writeln!(
+            f,
+            "start      {} ({})",
+            list(self.start.as_slice()),
+            self.start_source
+        )?;
+        write!(
+            f,
+            "workspace  shoulder {} m, reach {:.3} m",
+            list(self.workspace.shoulder.as_slice()),
+            self.workspace.reach
+        )
+    }
+}
+
+impl PairMap {
+    /// Two lines: the scale and the boundary in use.
+    pub fn describe(&self, config: &OperatorConfig) -> String {
+        format!(
+            "scale      s = {:.4} ({})\nboundary   centre {}, radius {:.3} m ({})",
+            config.mapping.scale(),
+            self.scale_source,
+            list(&config.boundary.center()),
+            config.boundary.radius(),
+            self.boundary_source
+        )
+    }
+}
