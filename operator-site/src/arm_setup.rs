@@ -151,6 +151,27 @@ pub fn map_to_slave(
     }
 }
 
+/// Refuses a boundary that does not hold the slave's tool at its start (by
+/// 1 cm): every target would be clipped away from the tool and the slave
+/// would refuse to engage, forever (seen with a configured radius, and
+/// before the start search kept the tip in, with a Kinova).
+pub fn check_engageable(config: &OperatorConfig, slave: &SlaveGeometry) -> Result<(), Invalid> {
+    let c = Vector3::from(config.boundary.center());
+    let d = (slave.tool_start - c).norm();
+    let r = config.boundary.radius();
+    if d > r - 0.01 {
+        return Err(Invalid::new(
+            "boundary.radius",
+            r,
+            format!(
+                "must hold the slave's tool, which starts {d:.3} m from the boundary's centre {:?}: no target could reach it",
+                config.boundary.center()
+            ),
+        ));
+    }
+    Ok(())
+}
+
 /// The bound on the master's sampled coupling: on each task axis the
 /// coupling damping over the master's lightest apparent inertia along it,
 /// K_vm h / Λ_min ≤ 0.5, and the stiffness K_pm h² / Λ_min ≤ 0.1 (the joint
@@ -236,5 +257,52 @@ impl PairMap {
             config.boundary.radius(),
             self.boundary_source
         )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn slave() -> SlaveGeometry {
+        SlaveGeometry {
+            workspace: Workspace {
+                shoulder: Vector3::new(0.0, 0.0, 0.3),
+                reach: 1.0,
+            },
+            tool_start: Vector3::new(0.7, 0.0, 0.3),
+        }
+    }
+
+    #[test]
+    fn the_derived_boundary_holds_the_tool_and_a_small_one_is_refused() {
+        let master = Workspace {
+            shoulder: Vector3::zeros(),
+            reach: 0.5,
+        };
+        let mut config = OperatorConfig::default();
+        map_to_slave(&mut config, &master, Some(&slave()));
+        assert_eq!(config.mapping.position_scale, Some(2.0));
+        // 0.75 × 1 m would leave the tool (0.7 m out) 5 cm inside: kept.
+        assert!((config.boundary.radius() - 0.75).abs() < 1e-12);
+        check_engageable(&config, &slave()).unwrap();
+        // A tool farther out than 0.75 of the reach widens the boundary.
+        let far = SlaveGeometry {
+            tool_start: Vector3::new(0.9, 0.0, 0.3),
+            ..slave()
+        };
+        let mut wide = OperatorConfig::default();
+        map_to_slave(&mut wide, &master, Some(&far));
+        assert!((wide.boundary.radius() - 0.95).abs() < 1e-12);
+        check_engageable(&wide, &far).unwrap();
+        // A configured radius that leaves the tool out: refused, naming the field.
+        let mut small = OperatorConfig::default();
+        small.boundary.radius = Some(0.5);
+        map_to_slave(&mut small, &master, Some(&slave()));
+        let err = check_engageable(&small, &slave()).unwrap_err().to_string();
+        assert!(
+            err.contains("boundary.radius") && err.contains("0.700 m"),
+            "{err}"
+        );
     }
 }

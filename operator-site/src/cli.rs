@@ -37,9 +37,10 @@ pub enum Command {
     /// Run the operator site with the simulated master and operator.
     Run(Box<RunArgs>),
     /// One command, both sites on this machine as separate Zenoh sessions over
-    /// loopback TCP (the remote site as a child process): the shipped arms,
-    /// the wall scenario; prints and writes the summary.
-    Demo(Box<RunArgs>),
+    /// loopback TCP (the remote site as a child process): the shipped arms
+    /// (or --urdf for the master, --slave-urdf for the slave), the wall
+    /// scenario; prints and writes the summary.
+    Demo(Box<DemoArgs>),
     /// Load and validate an operator-site configuration file for a master
     /// arm, then print what the site would run with: every default filled
     /// in, the start chosen from the arm and why (the scale and the
@@ -94,6 +95,20 @@ impl CheckConfigArgs {
         out += &toml::to_string_pretty(&config)?;
         Ok(out)
     }
+}
+
+/// Options of `operator-site demo`: those of `run` (`--urdf` and `--tip`
+/// name the master), and the slave the remote site is started with.
+#[derive(Args, Debug, Clone)]
+pub struct DemoArgs {
+    /// The slave's URDF for the remote site [robots/slave7.urdf].
+    #[arg(long, value_name = "FILE")]
+    pub slave_urdf: Option<PathBuf>,
+    /// The slave's tip link [the only leaf].
+    #[arg(long, value_name = "LINK")]
+    pub slave_tip: Option<String>,
+    #[command(flatten)]
+    pub run: RunArgs,
 }
 
 /// Options of `operator-site run` and `demo`.

@@ -10,7 +10,7 @@ use teleop_link::passivity::PortEnergy;
 use teleop_link::wire::RejectCounts;
 use teleop_site::viz::Sink;
 
-use crate::cli::RunArgs;
+use crate::cli::DemoArgs;
 use crate::run::RunSummary;
 
 /// What the demo reads back from the remote site's summary (the operator
@@ -42,8 +42,13 @@ fn sinks(requested: &Sink) -> (Sink, Sink, Option<(PathBuf, PathBuf)>) {
     }
 }
 
-/// Runs the demo with `a` (its endpoints and prefix are the demo's own).
-pub fn run(mut a: RunArgs) -> Result<()> {
+/// Runs the demo with `d` (its endpoints and prefix are the demo's own).
+pub fn run(d: DemoArgs) -> Result<()> {
+    let DemoArgs {
+        slave_urdf,
+        slave_tip,
+        run: mut a,
+    } = d;
     let port = teleop_link::transport::free_port()?;
     let endpoint = format!("tcp/127.0.0.1:{port}");
     let pid = std::process::id();
@@ -98,6 +103,12 @@ pub fn run(mut a: RunArgs) -> Result<()> {
     }
     if let Some(s) = &scenario {
         cmd.arg("--scenario").arg(s);
+    }
+    if let Some(u) = &slave_urdf {
+        cmd.arg("--urdf").arg(u);
+    }
+    if let Some(t) = &slave_tip {
+        cmd.args(["--tip", t]);
     }
     let mut child = cmd
         .spawn()

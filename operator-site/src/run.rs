@@ -25,7 +25,7 @@ use teleop_link::wire::{decode_info, decode_slave, encode_master, RejectCounts, 
 use teleop_sim::{Environment, Scenario, SimArm, SimArmSettings, SimMaster};
 use teleop_site::site_loop::{LoopSummary, SiteLoop};
 
-use crate::arm_setup::{limit_alpha, map_to_slave, MasterArm, SlaveGeometry};
+use crate::arm_setup::{check_engageable, limit_alpha, map_to_slave, MasterArm, SlaveGeometry};
 use crate::config::{ArmDriver, OperatorConfig};
 use crate::node::OperatorNode;
 use crate::telemetry::{OperatorPlots, Telemetry, LIAPUNOV_TOTAL, MASTER_KINETIC};
@@ -235,6 +235,9 @@ pub fn run(mut o: RunOptions) -> Result<RunSummary> {
         "operator site: map to the slave:\n{}",
         pair.describe(&o.config)
     );
+    if let Some(g) = &slave_workspace {
+        check_engageable(&o.config, g).map_err(|e| anyhow::anyhow!("operator site: {e}"))?;
+    }
     match limit_alpha(&mut o.config, &model, &master.start, &stiffness, &damping) {
         (alpha, Some(configured)) => tracing::info!(
             "operator site: α = {alpha:.5} (the configured {configured} would make the master's coupling chatter on this arm)"

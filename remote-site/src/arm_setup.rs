@@ -297,6 +297,28 @@ impl SlaveSetup {
 }
 
 impl SlaveSetup {
+    /// Refuses a start whose tool lies outside the safety box
+    /// (`safety.workspace_min`, `workspace_max`): every target would be
+    /// refused and the slave would hold forever. The programs check it at
+    /// start (analysis rigs start anywhere on purpose).
+    pub fn check_start(&self, model: &Model, config: &RemoteConfig) -> Result<(), Invalid> {
+        let mut data = Data::new(model);
+        teleop_core::kinematics::forward_kinematics(model, &mut data, &self.start);
+        let tool = data.base_from_tip.translation.vector;
+        let (lo, hi) = (config.safety.workspace_min, config.safety.workspace_max);
+        if (0..3).any(|i| !(lo[i] < tool[i] && tool[i] < hi[i])) {
+            return Err(Invalid::new(
+                "safety.workspace_min / workspace_max",
+                format!("{lo:?} .. {hi:?}"),
+                format!(
+                    "must hold the tool, which starts at [{:.3}, {:.3}, {:.3}] m: every target would be refused",
+                    tool.x, tool.y, tool.z
+                ),
+            ));
+        }
+        Ok(())
+    }
+
     /// Writes every choice into `config`, so that it names them explicitly
     /// (`check-config --urdf` prints the result; an analysis keeps one
     /// gain set over many configurations).

@@ -67,6 +67,7 @@ impl CheckConfigArgs {
         let chain = ChainSpec::new(self.arm.base.as_deref(), self.arm.tip.as_deref());
         let model = teleop_site::shipped::load_model(&urdf, &chain)?;
         let setup = crate::arm_setup::SlaveSetup::resolve(&model, &config, None)
+            .and_then(|s| s.check_start(&model, &config).map(|()| s))
             .map_err(|e| anyhow::anyhow!("{} with {}: {e}", self.file.display(), urdf.display()))?;
         setup.pin(&mut config);
         let mut out = format!(

@@ -205,6 +205,7 @@ pub struct RunSummary {
 pub fn run(o: RunOptions) -> Result<RunSummary> {
     let model = Arc::new(teleop_site::shipped::load_model(&o.urdf, &o.chain)?);
     let setup = SlaveSetup::resolve(&model, &o.config, o.start.as_ref())
+        .and_then(|s| s.check_start(&model, &o.config).map(|()| s))
         .map_err(|e| anyhow::anyhow!("{}: {e}", o.urdf.display()))?;
     tracing::info!(
         "remote site: slave `{}`, {} joints from {} to {}:\n{setup}",

@@ -85,6 +85,21 @@ fn configured_values_win_and_wrong_links_are_named() {
 }
 
 #[test]
+fn a_start_outside_the_safety_box_is_refused() {
+    // slave7's tool starts about 0.37 m up at its home: a box ending at 0.2 m cannot hold it.
+    let model = default_slave();
+    let mut cfg = RemoteConfig::default();
+    let s = SlaveSetup::resolve(&model, &cfg, Some(&slave_home())).unwrap();
+    s.check_start(&model, &cfg).unwrap();
+    cfg.safety.workspace_max[2] = 0.2;
+    let err = s.check_start(&model, &cfg).unwrap_err().to_string();
+    assert!(
+        err.contains("safety.workspace_min / workspace_max") && err.contains("0.37"),
+        "{err}"
+    );
+}
+
+#[test]
 fn a_slave_of_five_joints_is_refused_at_start() {
     // slave7 cut at its fifth joint's link.
     let p = concat!(env!("CARGO_MANIFEST_DIR"), "/../robots/slave7.urdf");

@@ -255,19 +255,23 @@ impl Setup {
         let remote = RemoteConfig::from_file(&repo().join("config/remote.toml"))
             .map_err(|e| e.to_string())?;
         let slave_setup = remote_site::arm_setup::SlaveSetup::resolve(&slave, &remote, None)
+            .and_then(|s| s.check_start(&slave, &remote).map(|()| s))
             .map_err(|e| format!("slave {}: {e}", slave.name))?;
         let master_arm = operator_site::arm_setup::MasterArm::resolve(&master, &operator)
             .map_err(|e| format!("master {}: {e}", master.name))?;
         let mut data = Data::new(&slave);
         teleop_core::kinematics::forward_kinematics(&slave, &mut data, &slave_setup.start);
+        let geometry = operator_site::arm_setup::SlaveGeometry {
+            workspace: slave_setup.workspace,
+            tool_start: data.base_from_tip.translation.vector,
+        };
         operator_site::arm_setup::map_to_slave(
             &mut operator,
             &master_arm.workspace,
-            Some(&operator_site::arm_setup::SlaveGeometry {
-                workspace: slave_setup.workspace,
-                tool_start: data.base_from_tip.translation.vector,
-            }),
+            Some(&geometry),
         );
+        operator_site::arm_setup::check_engageable(&operator, &geometry)
+            .map_err(|e| format!("operator: {e}"))?;
         let g = &slave_setup.gains.impedance;
         operator_site::arm_setup::limit_alpha(
             &mut operator,
