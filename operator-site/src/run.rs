@@ -106,6 +106,9 @@ pub struct RunSummary {
     pub slave_stiffness: [f64; 6],
     pub slave_damping: [f64; 6],
     pub slave_gains_from: String,
+    /// s in use (task metres per master metre) and α of eq. 3.15.
+    pub position_scale: f64,
+    pub alpha: f64,
     /// The master port's passivity books (task joules) and the mode it ran in.
     pub passivity: teleop_link::passivity::PortEnergy,
     pub passivity_mode: &'static str,
@@ -294,6 +297,8 @@ pub fn run(mut o: RunOptions) -> Result<RunSummary> {
     let mut state = JointState::zeros(model.nv());
     let mut telemetry = Telemetry::new(
         RunSummary {
+            position_scale: o.config.mapping.scale(),
+            alpha: o.config.master.alpha,
             slave_stiffness: stiffness,
             slave_damping: damping,
             slave_gains_from: if o.slave_gains.is_some() {

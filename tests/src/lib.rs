@@ -64,6 +64,19 @@ pub fn served_slave_stiffness() -> [f64; 6] {
         .stiffness
 }
 
+/// The tracking bound the program tests hold at the operator's hand: the
+/// task-frame error over the position scale s (which the operator now
+/// derives from the two reaches, 2.24 for the shipped pair), against the
+/// 5 mm these tests held in the task frame at the hand-set s = 1.5.
+pub const HAND_TRACKING_BOUND: f64 = 5e-3 / 1.5;
+
+/// An operator summary's tracking error at the hand (m): its task-frame
+/// RMS over its position scale.
+pub fn hand_tracking(o: &serde_json::Value) -> f64 {
+    o["tracking_rms_m"].as_f64().expect("tracking_rms_m")
+        / o["position_scale"].as_f64().expect("position_scale")
+}
+
 /// Start configuration of master6: handle in front, wrist level.
 pub fn master_home() -> DVector<f64> {
     DVector::from_vec(vec![0.0, 0.0, 0.0, 0.0, 0.0, 0.0])

@@ -694,8 +694,9 @@ fn a_second_operator_does_not_take_over_a_running_session() {
         "the second operator is refused and reported"
     );
     assert!(
-        o["tracking_rms_m"].as_f64().unwrap() < 5e-3,
-        "the first operator keeps the slave"
+        teleop_tests::hand_tracking(&o) < teleop_tests::HAND_TRACKING_BOUND,
+        "the first operator keeps the slave: {}",
+        o["tracking_rms_m"]
     );
     let _ = std::fs::remove_file(rs);
     let _ = std::fs::remove_file(oa);
