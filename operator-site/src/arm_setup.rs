@@ -14,7 +14,7 @@
 use std::fmt;
 
 use nalgebra::{DVector, Vector3};
-use teleop_core::arm_defaults::{self, StartChoice, Workspace};
+use teleop_core::arm_defaults::{self, Workspace};
 use teleop_core::{Data, Invalid, Model};
 
 use crate::config::{OperatorConfig, BOUNDARY_REACH_FRACTION};
@@ -48,41 +48,9 @@ pub struct MasterArm {
 impl MasterArm {
     /// The configuration's `[arm] start`, else chosen from the arm.
     pub fn resolve(model: &Model, config: &OperatorConfig) -> Result<Self, Invalid> {
-        let n = model.nv();
-        let (start, start_source) = if config.arm.start.is_empty() {
-            let StartChoice {
-                q,
-                manipulability,
-                limit_margin,
-                tightest_joint,
-            } = arm_defaults::start_configuration(model);
-            let why = format!(
-                "manipulability {manipulability:.3}, {limit_margin:.2} from the nearest limit ({})",
-                model.joints[tightest_joint].name
-            );
-            (q, Source::Chosen(why))
-        } else {
-            let q = &config.arm.start;
-            if q.len() != n {
-                return Err(Invalid::new(
-                    "arm.start",
-                    format!("{} entries", q.len()),
-                    format!("one per joint: `{}` has {n}", model.name),
-                ));
-            }
-            for (i, j) in model.joints.iter().enumerate() {
-                if !(j.limits.lower..=j.limits.upper).contains(&q[i]) {
-                    return Err(Invalid::new(
-                        format!("arm.start[{i}]"),
-                        q[i],
-                        format!(
-                            "must lie within joint {}'s limits [{}, {}]",
-                            j.name, j.limits.lower, j.limits.upper
-                        ),
-                    ));
-                }
-            }
-            (DVector::from_column_slice(q), Source::Config)
+        let (start, start_source) = match arm_defaults::start_or_chosen(model, &config.arm.start)? {
+            (q, None) => (q, Source::Config),
+            (q, Some(why)) => (q, Source::Chosen(why)),
         };
         let mut data = Data::new(model);
         let workspace = arm_defaults::workspace(model, &mut data, &start);

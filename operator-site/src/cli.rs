@@ -68,18 +68,13 @@ impl CheckConfigArgs {
         let master = crate::arm_setup::MasterArm::resolve(&model, &config)
             .map_err(|e| anyhow::anyhow!("{} with {}: {e}", self.file.display(), urdf.display()))?;
         config.arm.start = master.start.as_slice().to_vec();
-        let mut out = format!(
-            "# {} for master `{}` ({}, {} joints from {} to {}):\n",
-            self.file.display(),
-            model.name,
-            urdf.display(),
-            model.nv(),
-            model.base_link,
-            model.tip_link
+        let mut out = teleop_site::cli::check_config_header(
+            &self.file,
+            "master",
+            &urdf,
+            &model,
+            &master.to_string(),
         );
-        for line in master.to_string().lines() {
-            out += &format!("#   {line}\n");
-        }
         let open = |set: bool| {
             if set {
                 "from the configuration"

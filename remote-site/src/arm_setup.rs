@@ -14,7 +14,7 @@
 use std::fmt;
 
 use nalgebra::DVector;
-use teleop_core::arm_defaults::{self, DerivedGains, GainTargets, StartChoice, Workspace};
+use teleop_core::arm_defaults::{self, DerivedGains, GainTargets, Workspace};
 use teleop_core::{Data, Invalid, Model};
 
 use crate::config::RemoteConfig;
@@ -137,42 +137,10 @@ impl SlaveSetup {
         }
         let (start, start_source) = match start {
             Some(q) => (q.clone(), Source::Given),
-            None if !config.arm.start.is_empty() => {
-                let q = &config.arm.start;
-                if q.len() != n {
-                    return Err(Invalid::new(
-                        "arm.start",
-                        format!("{} entries", q.len()),
-                        format!("one per joint: `{}` has {n}", model.name),
-                    ));
-                }
-                for (i, j) in model.joints.iter().enumerate() {
-                    if !(j.limits.lower..=j.limits.upper).contains(&q[i]) {
-                        return Err(Invalid::new(
-                            format!("arm.start[{i}]"),
-                            q[i],
-                            format!(
-                                "must lie within joint {}'s limits [{}, {}]",
-                                j.name, j.limits.lower, j.limits.upper
-                            ),
-                        ));
-                    }
-                }
-                (DVector::from_column_slice(q), Source::Config)
-            }
-            None => {
-                let StartChoice {
-                    q,
-                    manipulability,
-                    limit_margin,
-                    tightest_joint,
-                } = arm_defaults::start_configuration(model);
-                let why = format!(
-                    "manipulability {manipulability:.3}, {limit_margin:.2} from the nearest limit ({})",
-                    model.joints[tightest_joint].name
-                );
-                (q, Source::Chosen(why))
-            }
+            None => match arm_defaults::start_or_chosen(model, &config.arm.start)? {
+                (q, None) => (q, Source::Config),
+                (q, Some(why)) => (q, Source::Chosen(why)),
+            },
         };
         let (elbow, elbow_source) = match &config.redundancy.elbow_frame {
             Some(name) => {

@@ -70,18 +70,13 @@ impl CheckConfigArgs {
             .and_then(|s| s.check_start(&model, &config).map(|()| s))
             .map_err(|e| anyhow::anyhow!("{} with {}: {e}", self.file.display(), urdf.display()))?;
         setup.pin(&mut config);
-        let mut out = format!(
-            "# {} for slave `{}` ({}, {} joints from {} to {}):\n",
-            self.file.display(),
-            model.name,
-            urdf.display(),
-            model.nv(),
-            model.base_link,
-            model.tip_link
+        let mut out = teleop_site::cli::check_config_header(
+            &self.file,
+            "slave",
+            &urdf,
+            &model,
+            &setup.to_string(),
         );
-        for line in setup.to_string().lines() {
-            out += &format!("#   {line}\n");
-        }
         out += &toml::to_string_pretty(&config)?;
         Ok(out)
     }

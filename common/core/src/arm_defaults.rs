@@ -188,6 +188,44 @@ pub fn start_configuration(model: &Model) -> StartChoice {
     }
 }
 
+/// The start a site runs with: `configured` (a configuration's `arm.start`,
+/// one entry per joint within its limits) with None, or, when it is empty,
+/// [`start_configuration`] with why it was chosen.
+pub fn start_or_chosen(
+    model: &Model,
+    configured: &[f64],
+) -> Result<(DVector<f64>, Option<String>), crate::Invalid> {
+    let n = model.nv();
+    if configured.is_empty() {
+        let s = start_configuration(model);
+        let why = format!(
+            "manipulability {:.3}, {:.2} from the nearest limit ({})",
+            s.manipulability, s.limit_margin, model.joints[s.tightest_joint].name
+        );
+        return Ok((s.q, Some(why)));
+    }
+    if configured.len() != n {
+        return Err(crate::Invalid::new(
+            "arm.start",
+            format!("{} entries", configured.len()),
+            format!("one per joint: `{}` has {n}", model.name),
+        ));
+    }
+    for (i, j) in model.joints.iter().enumerate() {
+        if !(j.limits.lower..=j.limits.upper).contains(&configured[i]) {
+            return Err(crate::Invalid::new(
+                format!("arm.start[{i}]"),
+                configured[i],
+                format!(
+                    "must lie within joint {}'s limits [{}, {}]",
+                    j.name, j.limits.lower, j.limits.upper
+                ),
+            ));
+        }
+    }
+    Ok((DVector::from_column_slice(configured), None))
+}
+
 /// The elbow: the chain link (a body's own frame, neither the first body
 /// nor the last) whose origin is farthest from the line through the base
 /// origin and the tip at `q`; with the distance (m). None for arms of

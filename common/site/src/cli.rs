@@ -313,6 +313,31 @@ impl SecurityArgs {
     }
 }
 
+/// The header `check-config --urdf` prints above the configuration it
+/// resolved: the file, the arm (`role`: master or slave) and its chain,
+/// then `choices` (one choice per line) as comments.
+pub fn check_config_header(
+    file: &std::path::Path,
+    role: &str,
+    urdf: &std::path::Path,
+    model: &teleop_core::Model,
+    choices: &str,
+) -> String {
+    let mut out = format!(
+        "# {} for {role} `{}` ({}, {} joints from {} to {}):\n",
+        file.display(),
+        model.name,
+        urdf.display(),
+        model.nv(),
+        model.base_link,
+        model.tip_link
+    );
+    for line in choices.lines() {
+        out += &format!("#   {line}\n");
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
