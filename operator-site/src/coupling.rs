@@ -25,6 +25,44 @@ pub enum CouplingError {
     Stiffness { alpha: f64, axes: Vec<(usize, f64)> },
     #[error("master damping is not α = {alpha:.5} times the slave's (needed for L̇ ≤ 0 with relative damping): offending axes {}", axes_list(.axes, "K_vm/K_vs"))]
     Damping { alpha: f64, axes: Vec<(usize, f64)> },
+    #[error("the slave's {block} gains {gains:?} are not the same on every axis, and `mapping.rotation_rpy` turns them off the master's axes: R_mapᵀ K R_map is not diagonal, so no diagonal master gain satisfies eq. 3.15 (make that block isotropic or the rotation a permutation of axes)")]
+    RotatedAnisotropic {
+        block: &'static str,
+        gains: [f64; 3],
+    },
+}
+
+/// The slave's task gains (stiffness or damping, task axes) seen in the
+/// master's axes: the master's error is e_m = R_mapᵀ e (translation also
+/// divided by s), so the energy ½ eᵀ K e is ½ e_mᵀ (R_mapᵀ K R_map) e_m and
+/// eq. 3.15 compares the master's diagonal with R_mapᵀ K R_map. Each 3×3
+/// block must stay diagonal (isotropic gains, or a rotation that permutes
+/// axes); otherwise the error says which block.
+pub fn in_master_axes(
+    rotation: &nalgebra::Rotation3<f64>,
+    gains: &[f64; 6],
+) -> Result<[f64; 6], CouplingError> {
+    let mut out = [0.0; 6];
+    for (b, block) in ["translational", "rotational"].into_iter().enumerate() {
+        let k = nalgebra::Vector3::new(gains[3 * b], gains[3 * b + 1], gains[3 * b + 2]);
+        let r = rotation.matrix();
+        let m = r.transpose() * nalgebra::Matrix3::from_diagonal(&k) * r; // R_mapᵀ K R_map
+        let off = (0..3)
+            .flat_map(|i| (0..3).map(move |j| (i, j)))
+            .filter(|(i, j)| i != j)
+            .map(|(i, j)| m[(i, j)].abs())
+            .fold(0.0, f64::max);
+        if off > 1e-9 * k.amax().max(f64::MIN_POSITIVE) {
+            return Err(CouplingError::RotatedAnisotropic {
+                block,
+                gains: k.into(),
+            });
+        }
+        for i in 0..3 {
+            out[3 * b + i] = m[(i, i)];
+        }
+    }
+    Ok(out)
 }
 
 fn axes_list(axes: &[(usize, f64)], ratio: &str) -> String {

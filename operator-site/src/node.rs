@@ -197,6 +197,27 @@ pub struct OperatorNode {
 /// operator let go; kept, it does not rise).
 pub const MASTER_KEPT_VISCOUS: f64 = 0.1;
 
+/// The master's gains against the slave's (task axes) under eq. 3.15: the
+/// slave's turned into the master's axes by the map's rotation first
+/// ([`crate::coupling::in_master_axes`]); derived from `master.alpha` when
+/// it is set, else the configured gains checked.
+fn coupling_for(
+    config: &OperatorConfig,
+    slave_stiffness: &[f64; 6],
+    slave_damping: &[f64; 6],
+) -> Result<Coupling, CouplingError> {
+    let s = config.mapping.scale();
+    let rotation = TaskMap::new(&config.mapping).rotation;
+    let k_s = crate::coupling::in_master_axes(&rotation, slave_stiffness)?;
+    let d_s = crate::coupling::in_master_axes(&rotation, slave_damping)?;
+    let (k, d) = if config.master.alpha > 0.0 {
+        gains_from_alpha(config.master.alpha, &k_s, &d_s, s)
+    } else {
+        (config.master.stiffness, config.master.damping)
+    };
+    check_coupling(&k, &d, &k_s, &d_s, s)
+}
+
 impl OperatorNode {
     /// Builds the node for the master `model`, checking eq. 3.15 against the
     /// slave's gains (K_ps, K_vs): with `master.alpha` > 0 the master gains
@@ -207,13 +228,7 @@ impl OperatorNode {
         slave_stiffness: &[f64; 6],
         slave_damping: &[f64; 6],
     ) -> Result<Self, CouplingError> {
-        let s = config.mapping.scale();
-        let (k, d) = if config.master.alpha > 0.0 {
-            gains_from_alpha(config.master.alpha, slave_stiffness, slave_damping, s)
-        } else {
-            (config.master.stiffness, config.master.damping)
-        };
-        let coupling = check_coupling(&k, &d, slave_stiffness, slave_damping, s)?;
+        let coupling = coupling_for(&config, slave_stiffness, slave_damping)?;
         Ok(Self::with_gains(model, config, coupling))
     }
 
@@ -280,13 +295,7 @@ impl OperatorNode {
         slave_stiffness: &[f64; 6],
         slave_damping: &[f64; 6],
     ) -> Result<(), CouplingError> {
-        let s = self.config.mapping.scale();
-        let (k, d) = if self.config.master.alpha > 0.0 {
-            gains_from_alpha(self.config.master.alpha, slave_stiffness, slave_damping, s)
-        } else {
-            (self.config.master.stiffness, self.config.master.damping)
-        };
-        match check_coupling(&k, &d, slave_stiffness, slave_damping, s) {
+        match coupling_for(&self.config, slave_stiffness, slave_damping) {
             Ok(c) => {
                 self.master.stiffness = c.stiffness;
                 self.master.damping = c.damping;

@@ -212,8 +212,11 @@ impl Telemetry {
             shown: st.felt.force.norm() > 0.05,
         };
         let pe = &node.master.passivity;
+        // ½ α ẋ_sᵀ M_d ẋ_s of eq. 3.12 needs the slave's desired inertia:
+        // a slave law without one (M_d = 0 in the info) has no such term
+        // here (its kinetic energy is the arm's own, not sent), so no L.
         let slave_kinetic = match (node.last_slave(), &self.slave_inertia) {
-            (Some(s), Some(m_d)) => {
+            (Some(s), Some(m_d)) if m_d.iter().all(|m| *m > 0.0) => {
                 let v = s.twist.to_vector();
                 0.5 * node.coupling.alpha * (0..6).map(|i| m_d[i] * v[i] * v[i]).sum::<f64>()
             }

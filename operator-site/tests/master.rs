@@ -181,3 +181,35 @@ fn wrong_configuration_values_are_refused_with_field_and_range() {
     }
     assert_eq!(config().master.alpha, 0.004);
 }
+
+/// Eq. 3.15 is an energy match: α ½ eᵀ K_ps e (slave, task axes) equals
+/// ½ e_mᵀ K_pm e_m (master) for e_m = R_mapᵀ e, translation over s. With the
+/// map turned 90° about z, anisotropic slave gains must land on the master's
+/// swapped axes; turned 45°, no diagonal master gain exists and the node
+/// refuses, naming the setting.
+#[test]
+fn coupling_gains_follow_the_maps_rotation() {
+    let k_s = [800.0, 1200.0, 1000.0, 20.0, 40.0, 30.0];
+    let d_s = [90.0, 110.0, 100.0, 6.0, 9.0, 7.0];
+    let mut cfg = config();
+    cfg.mapping.rotation_rpy = [0.0, 0.0, std::f64::consts::FRAC_PI_2];
+    let node = OperatorNode::new(master(), cfg.clone(), &k_s, &d_s).unwrap();
+    let map = operator_site::mapping::TaskMap::new(&cfg.mapping);
+    let (alpha, s) = (node.coupling.alpha, cfg.mapping.scale());
+    for seed in 0..5 {
+        let e = nalgebra::Vector6::from_fn(|i, _| ((seed * 6 + i) as f64 * 1.7).sin());
+        let slave_energy = 0.5 * alpha * (0..6).map(|i| k_s[i] * e[i] * e[i]).sum::<f64>();
+        let lin = map.rotation.inverse() * Vector3::new(e[0], e[1], e[2]) / s;
+        let ang = map.rotation.inverse() * Vector3::new(e[3], e[4], e[5]);
+        let e_m = [lin.x, lin.y, lin.z, ang.x, ang.y, ang.z];
+        let k_m = node.coupling.stiffness;
+        let master_energy = 0.5 * (0..6).map(|i| k_m[i] * e_m[i] * e_m[i]).sum::<f64>();
+        assert!(
+            (slave_energy - master_energy).abs() < 1e-9 * slave_energy,
+            "α·slave {slave_energy} vs master {master_energy} (K_pm {k_m:?})"
+        );
+    }
+    cfg.mapping.rotation_rpy = [0.0, 0.0, std::f64::consts::FRAC_PI_4];
+    let err = OperatorNode::new(master(), cfg, &k_s, &d_s).err().unwrap();
+    assert!(err.to_string().contains("mapping.rotation_rpy"), "{err}");
+}

@@ -135,7 +135,10 @@ pub struct RedundancyConfig {
     /// farthest from the base–tip line at the start].
     #[serde(skip_serializing_if = "Option::is_none")]
     pub elbow_frame: Option<String>,
-    /// Null-motion damping k_null of eq. 2.22 (1/s) [5]; always on for a redundant arm.
+    /// Null-motion damping k_null of eq. 2.22 (1/s) [5]; always on for a
+    /// redundant arm. Impedance and ROIC apply −k M q̇ under N; stiffness
+    /// and hybrid −k_v q̇ under I − J⁺J (eq. 5.2, 5.33) with k_v = k × the
+    /// mean joint inertia at the start (both dissipative).
     pub null_damping: f64,
     /// Joint-limit avoidance (eq. 2.17, continuous form): weight [1].
     pub joint_limit_weight: f64,

@@ -140,7 +140,7 @@ impl RemoteNode {
                 g.impedance.damping,
                 g.impedance.inertia,
             ),
-            _ => (g.task_stiffness, g.task_damping, [1.0; 6]),
+            _ => (g.task_stiffness, g.task_damping, [0.0; 6]),
         };
         SlaveInfo {
             stiffness: Vector6::from_row_slice(&k),

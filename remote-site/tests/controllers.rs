@@ -365,3 +365,29 @@ fn holding_keeps_the_pose_when_the_reference_stops() {
         assert!(drift < 1e-3, "{kind:?} drifted {drift} m while holding");
     }
 }
+
+/// A held arm keeps its pose against a load: 8 N on the tool during a hold
+/// moves it by about F/K and then stops (a controller that re-captured its
+/// target every hold tick — position-position's q_D did — is a pure damper
+/// and keeps sliding at F/D).
+#[test]
+fn holding_resists_a_load() {
+    for kind in ControllerKind::ALL {
+        let mut r = rig(kind, Environment::default());
+        let home = r.arm.tool_pose();
+        r.run(0.3, |_| Some(fixed(home)));
+        r.arm.external_wrench = Wrench::new(Vector3::new(0.0, 8.0, 0.0), Vector3::zeros());
+        let first = r.run(1.5, |_| None);
+        let second = r.run(1.0, |_| None);
+        let at = |s: &remote_site::lockstep::Sample| s.tool_pose.translation.vector;
+        let moved = (at(first.last().unwrap()) - home.translation.vector).norm();
+        let creep = (at(second.last().unwrap()) - at(first.last().unwrap())).norm();
+        println!("{kind:?}: moved {moved:.4} m under 8 N, then {creep:.2e} m in 1 s");
+        assert!(second.iter().all(|s| s.holding));
+        assert!(moved < 0.05, "{kind:?} gave way {moved} m under 8 N");
+        assert!(
+            creep < 1e-3,
+            "{kind:?} kept sliding: {creep} m in the last second"
+        );
+    }
+}

@@ -77,7 +77,7 @@ fn every_objective_causes_no_tip_acceleration() {
                 q,
                 &qd,
                 Some(&elbow),
-                true,
+                remote_site::redundancy::NullDamping::Inertial,
             );
             let minv = data.mass_matrix.clone().cholesky().unwrap().inverse();
             let acc = &data.jacobian * (&minv * (&data.nullspace * &red.gamma));

@@ -205,6 +205,7 @@ pub struct CoupledRun {
     slave_state: JointState,
     alpha: f64,
     master_data: Data,
+    slave_data: Data,
     pub summary: Summary,
     last_l: Option<f64>,
     track_sq: f64,
@@ -391,6 +392,7 @@ impl CoupledRun {
             master: SimMaster::new(master_arm, Some(scenario.clone())),
             scenario,
             master_data: Data::new(&setup.master),
+            slave_data: Data::new(&setup.slave),
             slave_arm,
             operator,
             remote,
@@ -592,7 +594,8 @@ impl CoupledRun {
     }
 
     /// L = ½α ẋ_sᵀ M_d ẋ_s + ½ ẋ_mᵀ Λ_m ẋ_m + ½ eᵀ K_pm e (eq. 3.12 with the
-    /// slave's desired inertia; see operator_site::config::check_coupling).
+    /// slave's desired inertia; see operator_site::config::check_coupling);
+    /// for a slave without M_d, α ½ q̇ᵀ M q̇ of the slave arm instead.
     pub fn liapunov(&mut self, _cmd: &MasterCommand, state: &SlaveState) -> f64 {
         let model = self.operator.master.model.clone();
         operational_space(
@@ -609,11 +612,23 @@ impl CoupledRun {
         let master_ke = 0.5 * xd_m.dot(&(self.master_data.lambda * xd_m));
         let info = self.remote.info(state.pose);
         let xd_s = state.twist.to_vector();
-        let slave_ke = 0.5
-            * self.alpha
-            * (0..6)
-                .map(|i| info.inertia[i] * xd_s[i] * xd_s[i])
-                .sum::<f64>();
+        // The slave's kinetic term: M_d for the laws that shape it
+        // (impedance, ROIC), else the arm's own ½ q̇ᵀ M q̇ (eq. 5.3's).
+        let slave_ke = if info.inertia.iter().all(|m| *m > 0.0) {
+            0.5 * self.alpha
+                * (0..6)
+                    .map(|i| info.inertia[i] * xd_s[i] * xd_s[i])
+                    .sum::<f64>()
+        } else {
+            let arm = &self.slave_arm;
+            self.alpha
+                * teleop_core::kinetic_energy::kinetic_energy(
+                    &arm.model,
+                    &mut self.slave_data,
+                    &arm.state.q,
+                    &arm.state.qd,
+                )
+        };
         let x_sm = self.operator.map.pose_to_master(&state.pose);
         let e = pose_error(&self.operator.master.status.handle_pose, &x_sm);
         let k = self.operator.coupling.stiffness;

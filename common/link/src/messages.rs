@@ -77,7 +77,8 @@ pub struct SlaveInfo {
     pub stiffness: Vector6<f64>,
     /// The slave's task damping (N·s/m ×3, N·m·s/rad ×3).
     pub damping: Vector6<f64>,
-    /// The slave's desired inertia M_d (kg ×3, kg·m² ×3).
+    /// The slave's desired inertia M_d (kg ×3, kg·m² ×3); all zero for a
+    /// law without one (its closed loop has the arm's own inertia Λ(q)).
     pub inertia: Vector6<f64>,
     /// Slave tool pose at start (task frame).
     pub start_pose: IsometryMatrix3<f64>,

@@ -66,7 +66,7 @@ use teleop_core::{Twist, Wrench};
 pub use crate::stream_filter::{ClockEstimate, RejectCounts, StreamFilter};
 
 pub const MAGIC: [u8; 2] = *b"TP";
-pub const VERSION: u8 = 4;
+pub const VERSION: u8 = 5;
 pub const KIND_MASTER: u8 = 1;
 pub const KIND_SLAVE: u8 = 2;
 pub const KIND_INFO: u8 = 3;
@@ -219,8 +219,9 @@ pub fn encode_info(i: &SlaveInfo, buf: &mut [u8; INFO_LEN]) {
     w.f64(i.reach);
 }
 
-/// Decodes and checks slave info: every gain finite, ≥ 0 and ≤ [`MAX_GAIN`],
-/// inertias > 0.
+/// Decodes and checks slave info: every gain finite, ≥ 0 and ≤ [`MAX_GAIN`];
+/// the desired inertia either > 0 on every axis or 0 on every axis (a slave
+/// law without one: stiffness, position-position, hybrid).
 pub fn decode_info(buf: &[u8]) -> Result<SlaveInfo, Reject> {
     check_header(buf, KIND_INFO, INFO_LEN)?;
     let v6 = |at: usize| nalgebra::Vector6::from_fn(|r, _| f64_at(buf, at + 8 * r));
@@ -233,7 +234,8 @@ pub fn decode_info(buf: &[u8]) -> Result<SlaveInfo, Reject> {
             return Err(Reject::Absurd);
         }
     }
-    if m.iter().any(|x| *x <= 0.0) || buf[228..232].iter().any(|b| *b != 0) {
+    let inertia_ok = m.iter().all(|x| *x > 0.0) || m.iter().all(|x| *x == 0.0);
+    if !inertia_ok || buf[228..232].iter().any(|b| *b != 0) {
         return Err(Reject::Absurd);
     }
     let shoulder = nalgebra::Vector3::new(f64_at(buf, 232), f64_at(buf, 240), f64_at(buf, 248));

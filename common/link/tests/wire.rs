@@ -54,7 +54,7 @@ fn round_trips_and_layout() {
     let m = master(7);
     let mut buf = [0u8; MASTER_LEN];
     encode_master(&m, &mut buf);
-    assert_eq!(&buf[0..4], &[b'T', b'P', 4, 1]);
+    assert_eq!(&buf[0..4], &[b'T', b'P', 5, 1]);
     assert_eq!(u32::from_le_bytes(buf[4..8].try_into().unwrap()), 168);
     assert_eq!(u64::from_le_bytes(buf[8..16].try_into().unwrap()), 7);
     assert_eq!(f64::from_le_bytes(buf[24..32].try_into().unwrap()), 0.4);
@@ -105,7 +105,7 @@ fn slave_info_round_trips_and_bad_gains_are_refused() {
     };
     let mut buf = [0u8; INFO_LEN];
     encode_info(&i, &mut buf);
-    assert_eq!(&buf[0..4], &[b'T', b'P', 4, 3]);
+    assert_eq!(&buf[0..4], &[b'T', b'P', 5, 3]);
     assert_eq!(u32::from_le_bytes(buf[4..8].try_into().unwrap()), 264);
     assert_eq!(f64::from_le_bytes(buf[248..256].try_into().unwrap()), 0.333);
     assert_eq!(f64::from_le_bytes(buf[256..264].try_into().unwrap()), 1.05);
@@ -121,6 +121,14 @@ fn slave_info_round_trips_and_bad_gains_are_refused() {
     assert_eq!(back.session, 5);
     assert_eq!((back.shoulder, back.reach), (i.shoulder, i.reach));
     assert!(teleop_core::pose_error(&i.start_pose, &back.start_pose).norm() < 1e-12);
+    // A law without a desired inertia sends zeros on every axis.
+    let none = SlaveInfo {
+        inertia: nalgebra::Vector6::zeros(),
+        ..i
+    };
+    encode_info(&none, &mut buf);
+    assert_eq!(decode_info(&buf).unwrap().inertia, none.inertia);
+    encode_info(&i, &mut buf);
     // A master command or a slave state is not info, nor is a truncated info.
     let mut mb = [0u8; MASTER_LEN];
     encode_master(&master(1), &mut mb);
@@ -308,7 +316,7 @@ proptest! {
             },
             _ => if let Ok(i) = decode_info(&msg) {
                 prop_assert_eq!(trim, 0);
-                prop_assert!(i.inertia.iter().all(|x| *x > 0.0 && *x <= 1e7));
+                prop_assert!(i.inertia.iter().all(|x| *x > 0.0 && *x <= 1e7) || i.inertia.iter().all(|x| *x == 0.0));
                 prop_assert!(i.stiffness.iter().chain(i.damping.iter()).all(|x| (0.0..=1e7).contains(x)));
             },
         }

@@ -37,7 +37,7 @@ use teleop_core::{pose_error, Data, Invalid, Model, Twist, Wrench};
 
 use crate::arm_setup::SlaveSetup;
 use crate::config::{ControllerKind, RemoteConfig};
-use crate::redundancy::Redundancy;
+use crate::redundancy::{NullDamping, Redundancy};
 
 /// The master's command in the slave's base frame (the shared task frame mapped in).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -144,6 +144,12 @@ pub struct SlaveController {
     /// and its command's send time (s).
     previous_reference: Option<(IsometryMatrix3<f64>, f64, f64)>,
     hold_pose: Option<IsometryMatrix3<f64>>,
+    /// This tick entered the hold (position-position freezes q_D on it).
+    hold_began: bool,
+    /// k_v of the joint-space null damping −k_v q̇ (eq. 5.2, 5.33) that
+    /// stiffness and hybrid control use: `redundancy.null_damping` × the
+    /// mean joint inertia tr M(q₀)/n (N·m·s/rad).
+    null_joint_damping: f64,
     sensor_frame: Option<usize>,
     tool_inertia: Inertia,
     /// Spatial inertia of the tool below the sensor about the tool point,
@@ -221,6 +227,9 @@ impl SlaveController {
         let scale = config.safety.torque_limit_scale;
         let effort = DVector::from_fn(n, |i, _| model.joints[i].limits.effort * scale);
         let mut data = Data::new(&model);
+        let null_joint_damping = config.redundancy.null_damping
+            * teleop_core::crba::crba(&model, &mut data, q0).trace()
+            / n as f64;
         // Joint gains: configured, or diag(Jᵀ K J), diag(Jᵀ D J) at q0, capped below.
         let (joint_stiffness, joint_damping) = if config.joint.stiffness.is_empty() {
             let m = teleop_core::crba::crba(&model, &mut data, q0).clone();
@@ -307,6 +316,8 @@ impl SlaveController {
             previous_reference: None,
             effort,
             hold_pose: None,
+            hold_began: false,
+            null_joint_damping,
             sensor_frame,
             tool_inertia,
             tool_inertia_task: Matrix6::zeros(),
@@ -431,6 +442,7 @@ impl SlaveController {
                 r
             }
             _ => {
+                self.hold_began = self.hold_pose.is_none();
                 let pose = *self.hold_pose.get_or_insert(x_s);
                 self.status.holding = true;
                 SlaveReference {
@@ -458,7 +470,21 @@ impl SlaveController {
         } else {
             &self.data.mass_matrix
         };
-        let damping = !matches!(self.kind, ControllerKind::PositionPosition);
+        // Null-motion damping (eq. 2.22): −k M q̇ under the dynamically
+        // consistent N (impedance, ROIC, or when set everywhere), where
+        // q̇ᵀ N M q̇ = q̇ᵀ (M − JᵀΛJ) q̇ ≥ 0; −k_v q̇ under I − J⁺J (stiffness,
+        // hybrid: eq. 5.2, 5.33), where q̇ᵀ (I − J⁺J) q̇ ≥ 0 (J⁺J is symmetric,
+        // damped or not). −k (I − J⁺J) M q̇ is neither (D2 of the fidelity
+        // review): not used. Position-position: the joint PD damps.
+        let damping = match self.kind {
+            ControllerKind::PositionPosition => NullDamping::Off,
+            ControllerKind::Stiffness | ControllerKind::Hybrid
+                if !self.config.redundancy.dynamically_consistent_everywhere =>
+            {
+                NullDamping::Joint(self.null_joint_damping)
+            }
+            _ => NullDamping::Inertial,
+        };
         self.redundancy.evaluate(
             model,
             &self.data,

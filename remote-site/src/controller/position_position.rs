@@ -12,7 +12,8 @@
 //! pose. The null-space term is a velocity here: Γ₀ divided by the joint
 //! stiffness, so that a torque objective becomes the joint displacement
 //! rate that would produce it. Null-motion damping is left to the joint PD.
-//! Hold freezes q_D at q.
+//! Hold freezes q_D at the q of the tick the hold began (a held arm keeps
+//! its joint stiffness against a load).
 
 use nalgebra::DVector;
 use teleop_core::jacobian::tip_jacobian;
@@ -31,7 +32,8 @@ impl SlaveController {
         dt: f64,
     ) {
         let n = model.nv();
-        if !self.q_desired_ready || self.status.holding {
+        // q_D = q when the hold begins, then frozen while it lasts (and at the first tick).
+        if !self.q_desired_ready || (self.status.holding && self.hold_began) {
             self.q_desired.copy_from(q);
             self.qd_desired.fill(0.0);
             self.q_desired_ready = true;

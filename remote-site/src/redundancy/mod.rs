@@ -36,6 +36,18 @@ pub struct ObjectiveValues {
     pub velocity_transmission_ratio: f64,
 }
 
+/// Which null-motion damping Γ₀ carries (eq. 2.22 and its §5 variants).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum NullDamping {
+    /// None (position-position: the joint PD damps).
+    Off,
+    /// −k M q̇ (eq. 2.22), k = `null_damping` (1/s): dissipative under the
+    /// dynamically consistent projector N.
+    Inertial,
+    /// −k_v q̇ (eq. 5.2, 5.33), k_v in N·m·s/rad: dissipative under I − J⁺J.
+    Joint(f64),
+}
+
 /// Buffers of the redundancy objectives, sized once.
 #[derive(Clone, Debug)]
 pub struct Redundancy {
@@ -83,8 +95,8 @@ impl Redundancy {
 
     /// Evaluates Γ₀ into `self.gamma`, after forward kinematics, the tip
     /// Jacobian and the mass matrix are in `data` (`mass` is M or, for the
-    /// ROIC, its diagonal approximation). `null_damping` false leaves out
-    /// eq. 2.22 (for position-position, whose joint PD damps instead).
+    /// ROIC, its diagonal approximation); `null_damping` chooses the
+    /// damping term (see [`NullDamping`]).
     #[allow(clippy::too_many_arguments)]
     pub fn evaluate(
         &mut self,
@@ -94,7 +106,7 @@ impl Redundancy {
         q: &DVector<f64>,
         qd: &DVector<f64>,
         elbow_target: Option<&Vector3<f64>>,
-        null_damping: bool,
+        null_damping: NullDamping,
     ) {
         let c = &self.config;
         self.gamma.fill(0.0);
@@ -178,9 +190,21 @@ impl Redundancy {
                 &mut self.gamma,
             );
         }
-        if null_damping && c.null_damping > 0.0 {
-            null_damping::add_torque(mass, qd, c.null_damping, &mut self.scratch, &mut self.gamma);
-            // Γ₀ += −k_null M q̇ (2.22)
+        match null_damping {
+            NullDamping::Inertial if c.null_damping > 0.0 => {
+                null_damping::add_torque(
+                    mass,
+                    qd,
+                    c.null_damping,
+                    &mut self.scratch,
+                    &mut self.gamma,
+                );
+                // Γ₀ += −k_null M q̇ (2.22)
+            }
+            NullDamping::Joint(k) if k > 0.0 => {
+                self.gamma.axpy(-k, qd, 1.0); // Γ₀ += −k_vnull q̇ (5.2, 5.33)
+            }
+            _ => {}
         }
     }
 }
