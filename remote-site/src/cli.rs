@@ -150,6 +150,10 @@ pub struct Table2Args {
     /// Seed of the configurations and perturbations.
     #[arg(long, default_value_t = 2)]
     pub seed: u64,
+    /// Starts perturbed by 0.5–1 rad per joint, per configuration (the
+    /// global-stability proxy; 10 s of simulation each).
+    #[arg(long, default_value_t = 4)]
+    pub large_perturbations: usize,
     /// Also write the table as JSON (one object per controller).
     #[arg(long, value_name = "FILE")]
     pub json: Option<PathBuf>,

@@ -138,8 +138,13 @@ pub struct RedundancyConfig {
     /// Null-motion damping k_null of eq. 2.22 (1/s) [5]; always on for a
     /// redundant arm. Impedance and ROIC apply −k M q̇ under N; stiffness
     /// and hybrid −k_v q̇ under I − J⁺J (eq. 5.2, 5.33) with k_v = k × the
-    /// mean joint inertia at the start (both dissipative).
+    /// self-motion inertia at the start (both dissipative, both damping
+    /// self-motion at k there).
     pub null_damping: f64,
+    /// k_v of stiffness and hybrid control's −k_v q̇ (N·m·s/rad) [chosen:
+    /// `null_damping` × λ_max(P M P) at the start, P = I − J⁺J].
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub null_joint_damping: Option<f64>,
     /// Joint-limit avoidance (eq. 2.17, continuous form): weight [1].
     pub joint_limit_weight: f64,
     /// η of eq. 2.17 (N·m·rad) [0.05].
@@ -181,6 +186,7 @@ impl Default for RedundancyConfig {
         Self {
             elbow_frame: None,
             null_damping: 5.0,
+            null_joint_damping: None,
             joint_limit_weight: 1.0,
             joint_limit_eta: 0.05,
             joint_limit_threshold: 0.3,
@@ -418,6 +424,10 @@ impl RemoteConfig {
         let r = &self.redundancy;
         for (f, v) in [
             ("redundancy.null_damping", r.null_damping),
+            (
+                "redundancy.null_joint_damping",
+                r.null_joint_damping.unwrap_or(0.0),
+            ),
             ("redundancy.joint_limit_weight", r.joint_limit_weight),
             ("redundancy.joint_limit_eta", r.joint_limit_eta),
             ("redundancy.elbow_tracking_weight", r.elbow_tracking_weight),

@@ -42,6 +42,7 @@ fn main() -> Result<()> {
             let options = remote_site::table2::Options {
                 configurations: t.configs,
                 seed: t.seed,
+                large_perturbations: t.large_perturbations,
             };
             remote_site::table2::print_report(&model, &options, t.json.as_deref())?;
         }

@@ -12,18 +12,40 @@
 //!   each axis (1 s each), the largest over steps and configurations;
 //! - `mean_eigenvalue_spread`: (max − min)/|mean| across configurations of the
 //!   mean eigenvalue σ = trace(A)/(2n) of the closed loop linearised at rest
-//!   (report eq. 4.6 / 4.13), with trace(A) = Σ ∂q̈_i/∂q̇_i by central
-//!   differences of controller + forward dynamics;
+//!   (report eq. 4.6 / 4.13);
+//! - `local_stable` / `max_eigenvalue_real`: the eigenvalues of the whole
+//!   linearised closed loop A (2n × 2n, state (q, q̇), reference fixed at
+//!   the configuration's own tool pose, A by central differences of
+//!   controller + forward dynamics) at every configuration: locally stable
+//!   when every eigenvalue has a negative real part, except the n − 6 zero
+//!   eigenvalues of a redundant arm's self-motion (a manifold of equilibria:
+//!   moving along it changes no task error, and the laws that leave it
+//!   undriven have exactly 0 there; they are counted, not judged). The
+//!   worst real part over configurations is reported;
+//! - `large_perturbation_converged_fraction`: a global proxy: from starts
+//!   perturbed by 0.5–1 rad on every joint (random sign, inside the URDF's
+//!   limits; several seeds per configuration), the fraction of runs whose
+//!   tool reaches 1 mm / 0.01 rad of the fixed target and rests there for
+//!   the last second of 10 s, on the arm as the report's analysis has it:
+//!   no joint stops, no torque or speed limits (see [`converges_from_far`]),
+//!   the loop at 4 kHz, the controller's safety limits off. The runs that
+//!   fail are counted: diverged, stopped at a singular configuration, other;
 //! - `converged` / `settle_s`: from a start perturbed by up to 0.08 rad per
 //!   joint with the reference fixed, whether every configuration reaches
 //!   1 mm and 0.01 rad within a 5 s run (and stays, at rest, for its last
-//!   0.5 s), and the largest time after which the error stays inside that band;
+//!   0.5 s), and the largest time after which the error stays inside that
+//!   band. This is a local test, evidence for "Local", not for "Global";
 //! - `tick_ns`: median wall time of one controller step (this machine).
+//!
+//! Every configuration runs one gain set: the arm's own setup at its chosen
+//! start (task gains, the joint gains of position-position and hybrid, and
+//! their null damping), so that the spread of σ is eq. 4.6's M(q) effect
+//! alone.
 
 use std::sync::Arc;
 use std::time::Instant;
 
-use nalgebra::{DVector, IsometryMatrix3, Rotation3, Translation3, Vector3};
+use nalgebra::{Complex, DMatrix, DVector, IsometryMatrix3, Rotation3, Translation3, Vector3};
 use rand::{Rng, SeedableRng};
 use serde::Serialize;
 use teleop_core::{
@@ -69,6 +91,15 @@ pub struct Row {
     pub stiffness_cv: f64,
     pub coupling: f64,
     pub mean_eigenvalue_spread: f64,
+    pub local_stable: bool,
+    pub max_eigenvalue_real: f64,
+    pub large_perturbation_converged_fraction: f64,
+    /// Runs from far that diverged (a joint past 100 rad/s), stopped away
+    /// from the target at a singular configuration (σ_min(J) < 0.02), or
+    /// otherwise failed (stopped elsewhere, or still moving after 10 s).
+    pub large_perturbation_diverged: usize,
+    pub large_perturbation_singular_stalls: usize,
+    pub large_perturbation_other_failures: usize,
     pub converged: bool,
     pub settle_s: f64,
     pub tick_ns: f64,
@@ -90,6 +121,8 @@ pub fn report_row(kind: ControllerKind) -> [&'static str; 4] {
 pub struct Options {
     pub configurations: usize,
     pub seed: u64,
+    /// Large-perturbation starts per configuration.
+    pub large_perturbations: usize,
 }
 
 impl Default for Options {
@@ -97,17 +130,27 @@ impl Default for Options {
         Self {
             configurations: 20,
             seed: 2,
+            large_perturbations: 4,
         }
     }
 }
 
-/// The arm's own setup (its chosen start's gains, elbow and sensor), pinned
-/// so that every configuration runs with the same gains; the wrench
-/// feedback only on an arm with a sensor link of its own.
-fn config_for(model: &Model) -> RemoteConfig {
+/// The arm's own setup (its chosen start's gains, elbow and sensor) and the
+/// joint gains and null damping derived there, pinned so that every
+/// configuration runs with the same gains; the wrench feedback only on an
+/// arm with a sensor link of its own.
+pub fn config_for(model: &Arc<Model>) -> RemoteConfig {
     let mut cfg = RemoteConfig::default();
     if let Ok(setup) = crate::arm_setup::SlaveSetup::resolve(model, &cfg, None) {
         setup.pin(&mut cfg);
+        if let Ok(c) =
+            crate::controller::SlaveController::new(model.clone(), cfg.clone(), &setup.start)
+        {
+            let (k, d) = c.joint_gains();
+            cfg.joint.stiffness = k.as_slice().to_vec();
+            cfg.joint.damping = d.as_slice().to_vec();
+            cfg.redundancy.null_joint_damping = Some(c.null_joint_damping());
+        }
         cfg.arm.start.clear();
     }
     if !crate::arm_setup::SlaveSetup::has_named_sensor(model) {
@@ -121,9 +164,14 @@ fn config_for(model: &Model) -> RemoteConfig {
 /// of uncompensated viscous friction, near-singular configurations show
 /// large cross-axis rotation even under impedance control: friction is
 /// unmodelled dynamics, the subject of report §6.)
-fn rig(model: &Arc<Model>, kind: ControllerKind, q: &DVector<f64>) -> SlaveRig {
+pub fn rig(
+    model: &Arc<Model>,
+    config: &RemoteConfig,
+    kind: ControllerKind,
+    q: &DVector<f64>,
+) -> SlaveRig {
     let n = model.nv();
-    let config = config_for(model);
+    let config = config.clone();
     let settings = SimArmSettings {
         viscous_friction: vec![0.0; n],
         coulomb_friction: vec![0.0; n],
@@ -144,8 +192,14 @@ fn rig(model: &Arc<Model>, kind: ControllerKind, q: &DVector<f64>) -> SlaveRig {
     .expect("a rig for a validated model")
 }
 
-fn stiffness_along(model: &Arc<Model>, kind: ControllerKind, q: &DVector<f64>, axis: usize) -> f64 {
-    let mut r = rig(model, kind, q);
+fn stiffness_along(
+    model: &Arc<Model>,
+    cfg: &RemoteConfig,
+    kind: ControllerKind,
+    q: &DVector<f64>,
+    axis: usize,
+) -> f64 {
+    let mut r = rig(model, cfg, kind, q);
     let target = r.arm.tool_pose();
     let mut f = Vector3::zeros();
     f[axis] = 5.0;
@@ -157,11 +211,12 @@ fn stiffness_along(model: &Arc<Model>, kind: ControllerKind, q: &DVector<f64>, a
 
 pub fn coupling_of_step(
     model: &Arc<Model>,
+    cfg: &RemoteConfig,
     kind: ControllerKind,
     q: &DVector<f64>,
     step: usize,
 ) -> f64 {
-    let mut r = rig(model, kind, q);
+    let mut r = rig(model, cfg, kind, q);
     let start = r.arm.tool_pose();
     let (amount, target) = if step < 3 {
         let mut d = Vector3::zeros();
@@ -197,30 +252,265 @@ pub fn coupling_of_step(
     peak / amount
 }
 
-/// In free space the impedance law's wrench estimate F̂_s is zero in closed
-/// loop (the sensor sees −(I_t ẍ + b), removed exactly); with no sensor
-/// reading in this linearisation the feedback is switched off to match.
-fn mean_eigenvalue(model: &Arc<Model>, kind: ControllerKind, q: &DVector<f64>) -> f64 {
+/// The closed loop linearised at rest at `q` (reference: the tool's pose
+/// there, held): A = [[0, I], [∂q̈/∂q, ∂q̈/∂q̇]] (2n × 2n) by central
+/// differences (step 1e-6) of controller + forward dynamics (ABA). The
+/// controller first enters its hold at `q` (so position-position's q_D and
+/// every law's target are x(q)), then sees the perturbed state. In free
+/// space the impedance law's wrench estimate F̂_s is zero in closed loop
+/// (the sensor sees −(I_t ẍ + b), removed exactly); with no sensor reading
+/// here the feedback is switched off to match. Continuous time: the
+/// sampling at the control period is not in A (the runs have it).
+pub fn linearisation(
+    model: &Arc<Model>,
+    cfg: &RemoteConfig,
+    kind: ControllerKind,
+    q: &DVector<f64>,
+) -> DMatrix<f64> {
     let n = model.nv();
     let mut data = Data::new(model);
-    let h = 1e-5;
-    let mut trace = 0.0;
+    let h = 1e-6;
+    let mut a = DMatrix::zeros(2 * n, 2 * n);
     for i in 0..n {
-        let mut acc = [0.0; 2];
-        for (slot, sign) in [(0, 1.0), (1, -1.0)] {
-            let mut r = rig(model, kind, q);
-            r.controller.config.impedance.wrench_feedback = false;
-            let mut qd = DVector::zeros(n);
-            // Enter hold at the current pose first (so the target is x(q)).
-            r.controller.step(q, &qd, None, None, r.period);
-            qd[i] = sign * h;
-            let tau = r.controller.step(q, &qd, None, None, r.period).clone();
-            acc[slot] = aba(model, &mut data, q, &qd, &tau)[i];
-        }
-        trace += (acc[0] - acc[1]) / (2.0 * h);
+        a[(i, n + i)] = 1.0;
     }
-    trace / (2.0 * n as f64)
+    let mut cfg = cfg.clone();
+    cfg.impedance.wrench_feedback = false;
+    let mut rest = rig(model, &cfg, kind, q);
+    let zero = DVector::zeros(n);
+    rest.controller.step(q, &zero, None, None, rest.period);
+    for col in 0..2 * n {
+        let mut acc = [DVector::zeros(n), DVector::zeros(n)];
+        for (slot, sign) in [(0, 1.0), (1, -1.0)] {
+            let mut c = rest.controller.clone();
+            let (mut qp, mut qdp) = (q.clone(), zero.clone());
+            if col < n {
+                qp[col] += sign * h;
+            } else {
+                qdp[col - n] += sign * h;
+            }
+            let tau = c.step(&qp, &qdp, None, None, rest.period).clone();
+            acc[slot] = aba(model, &mut data, &qp, &qdp, &tau).clone();
+        }
+        for r in 0..n {
+            a[(n + r, col)] = (acc[0][r] - acc[1][r]) / (2.0 * h);
+        }
+    }
+    a
 }
+
+/// The eigenvalues of `a` sorted by real part, largest first, and how many
+/// of them are the self-motion zeros (at most `zeros_allowed`, each of
+/// modulus below 1e-6 of the largest).
+pub fn spectrum(a: &DMatrix<f64>, zeros_allowed: usize) -> (Vec<Complex<f64>>, usize) {
+    let mut ev: Vec<Complex<f64>> = a.complex_eigenvalues().iter().copied().collect();
+    let scale = ev.iter().map(|e| e.norm()).fold(0.0, f64::max);
+    ev.sort_by(|x, y| x.norm().total_cmp(&y.norm()));
+    let zeros = ev
+        .iter()
+        .take(zeros_allowed)
+        .take_while(|e| e.norm() < 1e-6 * scale)
+        .count();
+    let mut rest = ev.split_off(zeros);
+    rest.sort_by(|x, y| y.re.total_cmp(&x.re));
+    (rest, zeros)
+}
+
+/// The local verdict at one configuration: the largest real part of an
+/// eigenvalue of A other than the self-motion zeros, the number of those,
+/// and σ = trace(A)/2n (eq. 4.6 / 4.13).
+pub fn local_analysis(
+    model: &Arc<Model>,
+    cfg: &RemoteConfig,
+    kind: ControllerKind,
+    q: &DVector<f64>,
+) -> (f64, usize, f64) {
+    let n = model.nv();
+    let a = linearisation(model, cfg, kind, q);
+    let zeros_allowed = match kind {
+        ControllerKind::PositionPosition => 0,
+        _ => n.saturating_sub(6),
+    };
+    let (ev, zeros) = spectrum(&a, zeros_allowed);
+    (ev[0].re, zeros, a.trace() / (2.0 * n as f64))
+}
+
+/// The local matrix of report eq. 5.32 (position-position, M δq̈ = −K δq − D δq̇)
+/// and of eq. 5.37 (hybrid, M δq̈ = −K J⁺J δq − (D J⁺J + k_v (I − J⁺J)) δq̇,
+/// the report's 5.35 with δq̇ in its damping term and the null damping of
+/// 5.33), from M(q), J(q), the damped J⁺ and the controller's joint gains.
+pub fn report_local_matrix(
+    model: &Arc<Model>,
+    cfg: &RemoteConfig,
+    kind: ControllerKind,
+    q: &DVector<f64>,
+) -> DMatrix<f64> {
+    let n = model.nv();
+    let r = rig(model, cfg, kind, q);
+    let (k, d) = r.controller.joint_gains();
+    let mut data = Data::new(model);
+    let m_inv = teleop_core::crba::crba(model, &mut data, q)
+        .clone()
+        .cholesky()
+        .expect("M is positive definite")
+        .inverse();
+    tip_jacobian(model, &mut data, q);
+    let mut pinv = nalgebra::MatrixXx6::zeros(n);
+    crate::controller::pseudo_inverse(&data.jacobian, cfg.controller.pinv_damping, &mut pinv);
+    let jpj = &pinv * &data.jacobian; // J⁺J
+    let (kq, dq) = match kind {
+        ControllerKind::PositionPosition => (DMatrix::from_diagonal(k), DMatrix::from_diagonal(d)),
+        ControllerKind::Hybrid => {
+            let kv = r.controller.null_joint_damping();
+            let p = DMatrix::identity(n, n) - &jpj;
+            (
+                DMatrix::from_diagonal(k) * &jpj,
+                DMatrix::from_diagonal(d) * &jpj + p * kv,
+            )
+        }
+        _ => panic!("eq. 5.32 and 5.37 are position-position's and hybrid's"),
+    };
+    let mut a = DMatrix::zeros(2 * n, 2 * n);
+    a.view_mut((0, n), (n, n)).fill_with_identity();
+    a.view_mut((n, 0), (n, n)).copy_from(&(-&m_inv * kq));
+    a.view_mut((n, n), (n, n)).copy_from(&(-&m_inv * dq));
+    a
+}
+
+/// The closed forms of the mean eigenvalue: σ = −tr(M⁻¹ K_v)/2n with K_v the
+/// joint damping (position-position, eq. 4.6) or D J⁺J + k_v (I − J⁺J)
+/// (hybrid, eq. 4.13 with the null damping of 5.33).
+pub fn mean_eigenvalue_closed_form(
+    model: &Arc<Model>,
+    cfg: &RemoteConfig,
+    kind: ControllerKind,
+    q: &DVector<f64>,
+) -> f64 {
+    report_local_matrix(model, cfg, kind, q).trace() / (2.0 * model.nv() as f64)
+}
+
+/// How a run from far ended.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum FarOutcome {
+    /// At the target (1 mm, 0.01 rad), at rest, for the last second.
+    Converged,
+    /// At rest away from the target, the smallest singular value of J there
+    /// (a stall at a singular configuration has σ_min ≈ 0).
+    Stalled { error_m: f64, sigma_min: f64 },
+    /// Still moving at the end (the error and the fastest joint speed, rad/s).
+    Moving {
+        error_m: f64,
+        error_rad: f64,
+        speed: f64,
+    },
+    /// The simulation diverged (a joint past 100 rad/s) at `time`, σ_min(J) then.
+    Diverged { time: f64, sigma_min: f64 },
+}
+
+/// A run from a start perturbed by 0.5–1 rad on every joint, reference
+/// fixed at the configuration's tool pose, over [`LARGE_WINDOW`]: converged
+/// when the tool is within 1 mm / 0.01 rad and at rest (q̇ < 0.05 rad/s)
+/// for the last second.
+pub fn converges_from_far(
+    model: &Arc<Model>,
+    cfg: &RemoteConfig,
+    kind: ControllerKind,
+    q: &DVector<f64>,
+    seed: u64,
+) -> FarOutcome {
+    let mut cfg = cfg.clone();
+    let s = &mut cfg.safety;
+    s.workspace_min = [-1e3; 3];
+    s.workspace_max = [1e3; 3];
+    s.max_target_distance = 1e3;
+    s.max_target_angle = 4.0;
+    s.max_reference_speed = 1e3;
+    s.max_reference_angular_speed = 1e3;
+    s.joint_velocity_scale = 1e3;
+    // The law's basin, as the report's "Global" means it (§4.7, §5: rigid
+    // bodies, ideal actuators, no joint limits), not the hardware's: with
+    // the URDF's limits nearly every far start ends braked by the
+    // simulator's speed guard (torque-saturated wrist joints pass 10× their
+    // speed limit within 10 ms) or pressed against a joint stop, whatever
+    // the law. So the arm here has no position, speed or torque limits, and
+    // the loop samples at 4 kHz; a joint past 100 rad/s is a divergence.
+    cfg.controller.period = FAR_PERIOD;
+    let mut ideal = (**model).clone();
+    for j in &mut ideal.joints {
+        j.limits = teleop_core::model::JointLimits {
+            lower: f64::NEG_INFINITY,
+            upper: f64::INFINITY,
+            velocity: f64::INFINITY,
+            effort: f64::INFINITY,
+        };
+    }
+    let mut r = rig(&Arc::new(ideal), &cfg, kind, q);
+    let target = r.arm.tool_pose();
+    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+    let perturbed = DVector::from_fn(q.len(), |i, _| {
+        let (lo, hi) =
+            teleop_core::model::finite_range(&model.joints[i].limits, std::f64::consts::PI);
+        let sign = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
+        let d = sign * rng.random_range(0.5..=1.0);
+        let margin = 0.05f64.min(0.25 * (hi - lo));
+        // Kept inside the limits: reflected off the near one when it would pass it.
+        let x = if q[i] + d > hi - margin || q[i] + d < lo + margin {
+            q[i] - d
+        } else {
+            q[i] + d
+        };
+        x.clamp(lo + margin, hi - margin)
+    });
+    r.arm.reset(&perturbed, &DVector::zeros(q.len()));
+    let steps = (LARGE_WINDOW / r.period).round() as usize;
+    let mut inside_since = None;
+    for k in 0..steps {
+        r.tick(Some(&fixed(target)));
+        if let Some(f) = teleop_core::arm_io::ArmIo::failure(&r.arm) {
+            tracing::debug!("far run failed: {f}");
+            let mut data = Data::new(model);
+            tip_jacobian(model, &mut data, &r.arm.state.q);
+            return FarOutcome::Diverged {
+                time: r.arm.time,
+                sigma_min: sigma_min_from_transpose(&data.jacobian.transpose()),
+            };
+        }
+        let e = pose_error(&target, &r.arm.tool_pose());
+        let inside = e.fixed_rows::<3>(0).norm() <= 1e-3
+            && e.fixed_rows::<3>(3).norm() <= 1e-2
+            && r.arm.state.qd.amax() < 0.05;
+        inside_since = match (inside, inside_since) {
+            (true, None) => Some(k),
+            (true, s) => s,
+            (false, _) => None,
+        };
+    }
+    if inside_since.is_some_and(|k| (steps - k) as f64 * r.period >= 1.0) {
+        return FarOutcome::Converged;
+    }
+    let e = pose_error(&target, &r.arm.tool_pose());
+    if r.arm.state.qd.amax() >= 0.05 {
+        return FarOutcome::Moving {
+            error_m: e.fixed_rows::<3>(0).norm(),
+            error_rad: e.fixed_rows::<3>(3).norm(),
+            speed: r.arm.state.qd.amax(),
+        };
+    }
+    let mut data = Data::new(model);
+    tip_jacobian(model, &mut data, &r.arm.state.q);
+    FarOutcome::Stalled {
+        error_m: pose_error(&target, &r.arm.tool_pose())
+            .fixed_rows::<3>(0)
+            .norm(),
+        sigma_min: sigma_min_from_transpose(&data.jacobian.transpose()),
+    }
+}
+
+/// Control period of a large-perturbation run (s).
+pub const FAR_PERIOD: f64 = 0.00025;
+
+/// Length of a large-perturbation run (s).
+pub const LARGE_WINDOW: f64 = 10.0;
 
 /// Length of the settling run (s).
 pub const SETTLE_WINDOW: f64 = 5.0;
@@ -228,11 +518,12 @@ pub const SETTLE_WINDOW: f64 = 5.0;
 /// (converged, settle time, controller tick times in ns) from a perturbed start.
 pub fn settle(
     model: &Arc<Model>,
+    cfg: &RemoteConfig,
     kind: ControllerKind,
     q: &DVector<f64>,
     seed: u64,
 ) -> (bool, f64, Vec<f64>) {
-    let mut r = rig(model, kind, q);
+    let mut r = rig(model, cfg, kind, q);
     let target = r.arm.tool_pose();
     let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
     let perturbed = DVector::from_fn(q.len(), |i, _| q[i] + rng.random_range(-0.08..0.08));
@@ -279,13 +570,14 @@ pub fn run(
     mut progress: impl FnMut(&str),
 ) -> Vec<(ControllerKind, Row)> {
     let configs = spread_configurations(model, options.configurations, options.seed);
+    let cfg = config_for(model);
     let mut out = Vec::new();
     for kind in ControllerKind::ALL {
         progress(&format!("{}: stiffness", kind.name()));
         let mut per_axis = [Vec::new(), Vec::new(), Vec::new()];
         for q in &configs {
             for (axis, values) in per_axis.iter_mut().enumerate() {
-                values.push(stiffness_along(model, kind, q, axis));
+                values.push(stiffness_along(model, &cfg, kind, q, axis));
             }
         }
         let stiffness_cv = per_axis.iter().map(|v| cv(v)).sum::<f64>() / 3.0;
@@ -293,27 +585,51 @@ pub fn run(
         let mut coupling: f64 = 0.0;
         for q in &configs {
             for step in 0..6 {
-                coupling = coupling.max(coupling_of_step(model, kind, q, step));
+                coupling = coupling.max(coupling_of_step(model, &cfg, kind, q, step));
             }
         }
-        progress(&format!("{}: eigenvalues and settling", kind.name()));
-        let sigmas: Vec<f64> = configs
+        progress(&format!("{}: linearised closed loop", kind.name()));
+        let local: Vec<(f64, usize, f64)> = configs
             .iter()
-            .map(|q| mean_eigenvalue(model, kind, q))
+            .map(|q| local_analysis(model, &cfg, kind, q))
             .collect();
+        let sigmas: Vec<f64> = local.iter().map(|l| l.2).collect();
+        let max_eigenvalue_real = local.iter().map(|l| l.0).fold(f64::MIN, f64::max);
         let mean = sigmas.iter().sum::<f64>() / sigmas.len() as f64;
         let (lo, hi) = sigmas
             .iter()
             .fold((f64::MAX, f64::MIN), |(a, b), s| (a.min(*s), b.max(*s)));
+        progress(&format!(
+            "{}: settling from small perturbations",
+            kind.name()
+        ));
         let mut converged = true;
         let mut settle_s: f64 = 0.0;
         let mut ticks = Vec::new();
         for (i, q) in configs.iter().enumerate() {
-            let (c, t, mut tk) = settle(model, kind, q, options.seed + i as u64);
+            let (c, t, mut tk) = settle(model, &cfg, kind, q, options.seed + i as u64);
             converged &= c;
             settle_s = settle_s.max(t);
             ticks.append(&mut tk);
         }
+        progress(&format!(
+            "{}: {} runs from large perturbations",
+            kind.name(),
+            configs.len() * options.large_perturbations
+        ));
+        let (mut far, mut diverged, mut singular, mut other) = (0usize, 0usize, 0usize, 0usize);
+        for (i, q) in configs.iter().enumerate() {
+            for j in 0..options.large_perturbations {
+                let seed = options.seed * 1000 + (i * options.large_perturbations + j) as u64;
+                match converges_from_far(model, &cfg, kind, q, seed) {
+                    FarOutcome::Converged => far += 1,
+                    FarOutcome::Diverged { .. } => diverged += 1,
+                    FarOutcome::Stalled { sigma_min, .. } if sigma_min < 0.02 => singular += 1,
+                    _ => other += 1,
+                }
+            }
+        }
+        let runs = (configs.len() * options.large_perturbations).max(1);
         ticks.sort_by(|a, b| a.total_cmp(b));
         out.push((
             kind,
@@ -321,6 +637,12 @@ pub fn run(
                 stiffness_cv,
                 coupling,
                 mean_eigenvalue_spread: (hi - lo) / mean.abs(),
+                local_stable: max_eigenvalue_real < 0.0,
+                max_eigenvalue_real,
+                large_perturbation_converged_fraction: far as f64 / runs as f64,
+                large_perturbation_diverged: diverged,
+                large_perturbation_singular_stalls: singular,
+                large_perturbation_other_failures: other,
                 converged,
                 settle_s,
                 tick_ns: ticks[ticks.len() / 2],
@@ -352,16 +674,19 @@ pub fn print_report(
     let start = Instant::now();
     let rows = run(model, options, |msg| tracing::info!("  {msg}"));
     println!();
-    println!("{:<18} {:>12} {:>9} {:>14} {:>9} {:>9} {:>9}   report: decoupled / stability / constant stiffness / complexity",
-        "controller", "stiffness_cv", "coupling", "mean_eig_sprd", "converged", "settle_s", "tick_ns");
+    println!("{:<18} {:>12} {:>9} {:>14} {:>6} {:>11} {:>8} {:>9} {:>9} {:>9}   report: decoupled / stability / constant stiffness / complexity",
+        "controller", "stiffness_cv", "coupling", "mean_eig_sprd", "local", "max_re_eig", "far_conv", "converged", "settle_s", "tick_ns");
     for (kind, r) in &rows {
         let rep = report_row(*kind);
         println!(
-            "{:<18} {:>12.4} {:>9.4} {:>14.4} {:>9} {:>9.3} {:>9.0}   {} / {} / {} / {}",
+            "{:<18} {:>12.4} {:>9.4} {:>14.4} {:>6} {:>11.3e} {:>8.3} {:>9} {:>9.3} {:>9.0}   {} / {} / {} / {}",
             kind.name(),
             r.stiffness_cv,
             r.coupling,
             r.mean_eigenvalue_spread,
+            r.local_stable,
+            r.max_eigenvalue_real,
+            r.large_perturbation_converged_fraction,
             r.converged,
             r.settle_s,
             r.tick_ns,
@@ -375,6 +700,8 @@ pub fn print_report(
     println!("stiffness_cv: coefficient of variation across configurations of the tip stiffness along x, y, z (5 N probe, steady state), mean of the axes");
     println!("coupling: peak motion along the other axes / commanded step (1 cm along x, y, z; 0.05 rad about x, y, z), largest over steps and configurations");
     println!("mean_eig_sprd: (max − min)/|mean| of the mean eigenvalue trace(A)/2n of the closed loop linearised at rest (eq. 4.6 / 4.13)");
+    println!("local, max_re_eig: every eigenvalue of the closed loop linearised at rest (2n × 2n, by central differences) in the left half-plane at every configuration, self-motion zeros of a redundant arm aside; the largest real part (1/s)");
+    println!("far_conv: fraction of runs from starts perturbed 0.5–1 rad per joint that reach 1 mm / 0.01 rad and rest there for the last 1 s of 10 s (global proxy)");
     println!("converged, settle_s: from a start perturbed ≤ 0.08 rad per joint, every configuration inside 1 mm / 0.01 rad and at rest for the last 0.5 s of 5 s, and the latest time the error left that band");
     println!("tick_ns: median wall time of one controller step on this machine");
     tracing::info!("done in {:.1} s", start.elapsed().as_secs_f64());

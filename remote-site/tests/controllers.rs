@@ -369,7 +369,11 @@ fn holding_keeps_the_pose_when_the_reference_stops() {
 /// A held arm keeps its pose against a load: 8 N on the tool during a hold
 /// moves it by about F/K and then stops (a controller that re-captured its
 /// target every hold tick — position-position's q_D did — is a pure damper
-/// and keeps sliding at F/D).
+/// and keeps sliding at F/D). Hybrid control is the exception by its law:
+/// with a non-uniform diagonal K_q, K_q J⁺ e spans only part of the row
+/// space of J, so no error balances a general load Jᵀ F, and a held hybrid
+/// arm creeps along its self-motion at the speed its null damping allows
+/// (measured: 3.3 cm/s under 8 N; docs/COMPONENTS.md).
 #[test]
 fn holding_resists_a_load() {
     for kind in ControllerKind::ALL {
@@ -384,6 +388,13 @@ fn holding_resists_a_load() {
         let creep = (at(second.last().unwrap()) - at(first.last().unwrap())).norm();
         println!("{kind:?}: moved {moved:.4} m under 8 N, then {creep:.2e} m in 1 s");
         assert!(second.iter().all(|s| s.holding));
+        if kind == ControllerKind::Hybrid {
+            assert!(
+                creep > 1e-3,
+                "hybrid found an equilibrium under a general load"
+            );
+            continue;
+        }
         assert!(moved < 0.05, "{kind:?} gave way {moved} m under 8 N");
         assert!(
             creep < 1e-3,

@@ -1,7 +1,12 @@
-//! Table 2 by measurement (shortened to 4 configurations), and the command's JSON.
+//! Table 2 by measurement (shortened to 4 configurations), the linearised
+//! closed loop against the report's local matrices and mean-eigenvalue
+//! closed forms, and the command's JSON.
 
 use remote_site::lockstep::default_slave;
-use remote_site::table2::{run, Options};
+use remote_site::table2::{
+    config_for, linearisation, local_analysis, mean_eigenvalue_closed_form, report_local_matrix,
+    run, spectrum, spread_configurations, Options,
+};
 use remote_site::ControllerKind;
 
 #[test]
@@ -11,6 +16,7 @@ fn table2_reproduces_the_reports_ranking() {
         &Options {
             configurations: 4,
             seed: 2,
+            large_perturbations: 2,
         },
         |_| {},
     );
@@ -37,18 +43,100 @@ fn table2_reproduces_the_reports_ranking() {
     // Mean eigenvalue constant only for impedance.
     assert!(im.mean_eigenvalue_spread < 1e-3);
     assert!(st.mean_eigenvalue_spread > 0.05 && pp.mean_eigenvalue_spread > 0.05);
-    // Global stability of the globally stable ones.
-    assert!(
-        pp.converged && st.converged && im.converged,
-        "{pp:?} {st:?} {im:?}"
-    );
+    // Local stability, by the eigenvalues of the linearised loop and by
+    // runs from small perturbations: all five, on this arm, with one gain set.
+    for r in [&pp, &hy, &st, &im, &ro] {
+        assert!(r.local_stable && r.max_eigenvalue_real < -0.5, "{r:?}");
+        assert!(r.converged, "{r:?}");
+        let far = r.large_perturbation_converged_fraction;
+        assert!((0.0..=1.0).contains(&far), "{r:?}");
+        let failed = r.large_perturbation_diverged
+            + r.large_perturbation_singular_stalls
+            + r.large_perturbation_other_failures;
+        assert_eq!(((1.0 - far) * 8.0).round() as usize, failed, "{r:?}");
+    }
+    // The impedance law's slowest mode is the null damping k = 5 1/s of the
+    // redundant joint (the task modes are at ζ = 1, ω ≥ 7.7 rad/s).
+    assert!((im.max_eigenvalue_real + 5.0).abs() < 1e-3, "{im:?}");
+}
+
+/// The finite-difference linearisation A of the whole loop equals the
+/// report's local matrices built from M, J⁺ and the joint gains: eq. 5.32
+/// (position-position) and 5.37 (hybrid, with δq̇ in the damping term of
+/// 5.35 and the null damping of 5.33), entry by entry and in eigenvalues;
+/// its mean eigenvalue equals −tr(M⁻¹ K_v)/2n of eqs. 4.6 / 4.13; and the
+/// impedance law's is the closed form −(Σ D_i/M_d,i + k (n − 6))/2n,
+/// constant over configurations.
+#[test]
+fn linearised_loop_matches_the_reports_local_matrices_and_closed_forms() {
+    let model = default_slave();
+    let cfg = config_for(&model);
+    let n = model.nv();
+    for q in spread_configurations(&model, 3, 7) {
+        for kind in [ControllerKind::PositionPosition, ControllerKind::Hybrid] {
+            let fd = linearisation(&model, &cfg, kind, &q);
+            let form = report_local_matrix(&model, &cfg, kind, &q);
+            let scale = form.amax();
+            let diff = (&fd - &form).amax();
+            assert!(
+                diff < 1e-5 * scale,
+                "{kind:?}: |A_fd − A| = {diff:.3e} of {scale:.3e}"
+            );
+            let zeros = if kind == ControllerKind::Hybrid {
+                n - 6
+            } else {
+                0
+            };
+            let (ev_fd, z_fd) = spectrum(&fd, zeros);
+            let (ev_form, z_form) = spectrum(&form, zeros);
+            assert_eq!(
+                (z_fd, z_form),
+                (zeros, zeros),
+                "{kind:?}: self-motion zeros"
+            );
+            for e in &ev_fd {
+                let nearest = ev_form
+                    .iter()
+                    .map(|f| (f - e).norm())
+                    .fold(f64::MAX, f64::min);
+                assert!(
+                    nearest < 1e-4 * (1.0 + e.norm()),
+                    "{kind:?}: eigenvalue {e} unmatched"
+                );
+            }
+            let (_, _, sigma) = local_analysis(&model, &cfg, kind, &q);
+            let closed = mean_eigenvalue_closed_form(&model, &cfg, kind, &q);
+            assert!(
+                (sigma - closed).abs() < 1e-6 * closed.abs(),
+                "{kind:?}: σ = {sigma} against −tr(M⁻¹K_v)/2n = {closed}"
+            );
+        }
+        let (_, zeros, sigma) = local_analysis(&model, &cfg, ControllerKind::Impedance, &q);
+        let g = cfg.impedance.clone();
+        let (d, m) = (g.damping.unwrap(), g.inertia.unwrap());
+        let closed = -((0..6).map(|i| d[i] / m[i]).sum::<f64>()
+            + cfg.redundancy.null_damping * (n - 6) as f64)
+            / (2.0 * n as f64);
+        assert!(
+            (sigma - closed).abs() < 1e-6 * closed.abs(),
+            "impedance σ {sigma} vs {closed}"
+        );
+        assert_eq!(zeros, n - 6);
+    }
 }
 
 #[test]
 fn table2_command_writes_json_with_exactly_the_fields() {
     let path = std::env::temp_dir().join(format!("table2-{}.json", std::process::id()));
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_remote-site"))
-        .args(["table2", "--configs", "2", "--json"])
+        .args([
+            "table2",
+            "--configs",
+            "2",
+            "--large-perturbations",
+            "1",
+            "--json",
+        ])
         .arg(&path)
         .output()
         .unwrap();
@@ -82,6 +170,12 @@ fn table2_command_writes_json_with_exactly_the_fields() {
             [
                 "converged",
                 "coupling",
+                "large_perturbation_converged_fraction",
+                "large_perturbation_diverged",
+                "large_perturbation_other_failures",
+                "large_perturbation_singular_stalls",
+                "local_stable",
+                "max_eigenvalue_real",
                 "mean_eigenvalue_spread",
                 "settle_s",
                 "stiffness_cv",
@@ -90,4 +184,35 @@ fn table2_command_writes_json_with_exactly_the_fields() {
         );
     }
     let _ = std::fs::remove_file(path);
+}
+
+/// Report §5.5 claims hybrid control is locally stable for every positive
+/// definite K_ps, K_vs. Its step to eq. 5.37 treats K_ps J⁺J as symmetric,
+/// which it is not for a non-uniform diagonal K_ps. A counterexample on the
+/// shipped slave: at this configuration, with the joint gains that
+/// diag(Jᵀ K J) gives there (all positive, found by the table's sweep with
+/// per-configuration gains), the report's own local matrix has an
+/// eigenvalue at +2.67 ± 7.11i 1/s, and the finite-difference linearisation
+/// of the implemented law agrees.
+#[test]
+fn hybrid_local_stability_fails_for_some_positive_gains() {
+    let model = default_slave();
+    let mut cfg = config_for(&model);
+    cfg.joint.stiffness = vec![
+        445.0228, 529.2550, 86.6522, 170.0498, 84.5772, 96.9496, 30.9027,
+    ];
+    cfg.joint.damping = vec![15.1838, 17.8102, 4.0095, 6.6099, 3.9448, 4.3306, 2.2712];
+    cfg.redundancy.null_joint_damping = Some(0.1755);
+    let q = nalgebra::DVector::from_vec(vec![
+        -0.361154, 0.817101, -0.187103, -1.015259, 2.413410, 0.774413, -1.562790,
+    ]);
+    let form = report_local_matrix(&model, &cfg, ControllerKind::Hybrid, &q);
+    let (ev, _) = spectrum(&form, 1);
+    println!("eq. 5.37 at the counterexample: {}", ev[0]);
+    assert!(ev[0].re > 2.0, "{}", ev[0]);
+    let (re_fd, _, _) = local_analysis(&model, &cfg, ControllerKind::Hybrid, &q);
+    assert!((re_fd - ev[0].re).abs() < 1e-3, "{re_fd} vs {}", ev[0].re);
+    // The same configuration with the one gain set of the table is stable.
+    let (re, _, _) = local_analysis(&model, &config_for(&model), ControllerKind::Hybrid, &q);
+    assert!(re < 0.0, "{re}");
 }

@@ -206,7 +206,8 @@ mod limit_cycles {
             stable.predicted.frequency_hz,
         );
         println!("predicted {pa:.3e} rad {pf:.2} Hz, simulated {a:.3e} rad {f:.2} Hz");
-        assert!(((pa - a) / a).abs() < 0.15 && ((pf - f) / f).abs() < 0.15);
+        // docs/COMPONENTS.md: within 3.1 % in amplitude, 2.6 % in frequency (K_tor ≤ 2).
+        assert!(((pa - a) / a).abs() < 0.035 && ((pf - f) / f).abs() < 0.03);
         // The other solution is unstable: the simulation leaves it.
         assert!(cycles.iter().any(|c| !c.stable));
     }
@@ -326,4 +327,130 @@ fn joint_analysis_command_writes_json_and_pictures() {
         );
     }
     let _ = std::fs::remove_dir_all(out);
+}
+
+/// Case 2 in contact (T_L = K_E θ_L): K_tor closes a loop through the
+/// wrist sensor. Free (K_E = 0) no K_tor destabilises the linear joint
+/// (eq. 6.76: it does not enter); against a 5000 N·m/rad environment the
+/// eigenvalues cross the axis at a finite K_tor*, and the time simulation
+/// agrees on both sides: a contact transient at 0.8 K_tor* dies out, at
+/// 1.2 K_tor* it grows.
+#[test]
+fn case_2_in_contact_has_a_k_tor_stability_limit_that_simulation_confirms() {
+    use teleop_sim::joint::simulate::step;
+    let mut p = example().linear();
+    p.sensor = Sensor::Wrist;
+    assert_eq!(
+        contact_stability_limit(&p, 0.0, 100.0),
+        None,
+        "free: stable for every K_tor"
+    );
+    let k_e = 5000.0;
+    let limit = contact_stability_limit(&p, k_e, 100.0).expect("a limit in contact");
+    println!("Case 2 against K_E = {k_e} N·m/rad: stable for K_tor < {limit:.4} A/(N·m)");
+    // Case 1 against the same environment: the spring only stiffens the load.
+    let mut p1 = p.clone();
+    p1.sensor = Sensor::JointTorque;
+    p1.ktor = 0.2;
+    assert!(contact_max_real_part(&p1, k_e) < 0.0);
+    for (factor, grows) in [(0.8, false), (1.2, true)] {
+        let mut q = p.clone();
+        q.ktor = factor * limit;
+        let rate = contact_max_real_part(&q, k_e);
+        let mut s = JointState {
+            load_angle: 1e-4,
+            ..Default::default()
+        };
+        let dt = 1e-6;
+        let window = |s: &mut JointState, seconds: f64| {
+            let mut peak: f64 = 0.0;
+            for _ in 0..(seconds / dt) as usize {
+                step(&q, s, None, 0.0, k_e * s.load_angle, dt);
+                peak = peak.max(s.load_angle.abs());
+            }
+            peak
+        };
+        let first = window(&mut s, 0.05);
+        let _ = window(&mut s, 0.1);
+        let last = window(&mut s, 0.05);
+        println!(
+            "K_tor = {factor} K_tor*: largest Re λ {rate:+.3} 1/s; peak |θ_L| {first:.3e} → {last:.3e} rad"
+        );
+        assert_eq!(rate > 0.0, grows);
+        if grows {
+            assert!(last > 1.5 * first, "{factor}: {first} → {last}");
+        } else {
+            assert!(last < 0.67 * first, "{factor}: {first} → {last}");
+        }
+    }
+}
+
+/// The sweep point K_tor = 3, where the predicted amplitude is 22 % above
+/// the simulated one, measured: the harmonic balance has exactly the two
+/// solutions of the other points (no third branch near the simulated
+/// cycle); the simulated cycle is nearly sinusoidal (third harmonic of
+/// θ_m/n below 5 % of the fundamental); the saturation's describing function
+/// measured in the cycle (fundamental out over fundamental in) is within 3 %
+/// of its sinusoidal value; what sets the point apart is that the motor
+/// torque is saturated over most of the cycle (none of it at K_tor = 2).
+#[test]
+fn k_tor_3_discrepancy_is_deep_saturation_not_a_branch_or_harmonic() {
+    use teleop_sim::joint::analysis::{simulate_limit_cycle, DT};
+    use teleop_sim::joint::limit_cycle::predict;
+    let fourier = |xs: &[f64], f: f64, k: f64| {
+        let m = xs.len();
+        let (mut c, mut s) = (0.0, 0.0);
+        for (i, x) in xs.iter().enumerate() {
+            let ph = 2.0 * std::f64::consts::PI * k * f * i as f64 * DT;
+            c += x * ph.cos();
+            s += x * ph.sin();
+        }
+        num_complex::Complex64::new(2.0 * c / m as f64, 2.0 * s / m as f64)
+    };
+    let mut saturated = Vec::new();
+    for ktor in [2.0, 3.0] {
+        let mut p = example();
+        p.ktor = ktor;
+        let cycles = predict(&p, (5.0, 5000.0), 1e-8, None);
+        assert_eq!(cycles.len(), 2, "K_tor {ktor}: {cycles:?}");
+        let amp = cycles
+            .iter()
+            .map(|c| c.gear_angle_amplitude)
+            .fold(0.0, f64::max);
+        let (_, f) = simulate_limit_cycle(&p, 1.5 * amp, None).unwrap();
+        let start = JointState {
+            motor_angle: p.gear_ratio * 1.5 * amp,
+            gear_output: 1.5 * amp,
+            ..Default::default()
+        };
+        let (mut angle, mut command, mut torque, mut sat) = (vec![], vec![], vec![], 0usize);
+        run(
+            &p,
+            start,
+            None,
+            |_| (0.0, 0.0),
+            3.0,
+            DT,
+            |t, s, sig| {
+                if t >= 1.5 {
+                    angle.push(s.motor_angle / p.gear_ratio);
+                    command.push(sig.current * p.torque_constant);
+                    torque.push(sig.motor_torque);
+                    sat += (sig.motor_torque.abs() >= 0.999 * p.saturation.t_max) as usize;
+                }
+            },
+        );
+        let whole = (angle.len() as f64 * DT * f).floor() / f / DT;
+        let m = whole as usize;
+        let third = fourier(&angle[..m], f, 3.0).norm() / fourier(&angle[..m], f, 1.0).norm();
+        let cmd = fourier(&command[..m], f, 1.0);
+        let measured = (fourier(&torque[..m], f, 1.0) / cmd).norm();
+        let sinusoidal = saturation_df(cmd.norm(), &p.saturation).norm();
+        let duty = sat as f64 / angle.len() as f64;
+        println!("K_tor {ktor}: third harmonic {third:.3}, N_sat measured {measured:.4} vs {sinusoidal:.4}, saturated {:.0} % of the cycle", 100.0 * duty);
+        assert!(third < 0.05, "K_tor {ktor}: third harmonic {third}");
+        assert!((measured - sinusoidal).abs() < 0.03 * sinusoidal);
+        saturated.push(duty);
+    }
+    assert!(saturated[0] == 0.0 && saturated[1] > 0.5, "{saturated:?}");
 }

@@ -149,6 +149,9 @@ pub struct Summary {
     /// handle along the wall normal, and σ times the wall's force (N).
     pub felt_force: f64,
     pub expected_felt_force: f64,
+    /// The felt force's predicted ratio to σF: (σ + α s)/σ, the coupling
+    /// spring K_pm = α s² K_ps adding α s F at the handle in static contact.
+    pub predicted_felt_ratio: f64,
     /// The Liapunov function of eq. 3.12 over time (every 10 ticks).
     pub liapunov: Vec<(f64, f64)>,
     /// The largest increase of L between samples after the hand's release (J).
@@ -661,6 +664,9 @@ impl CoupledRun {
             self.summary.felt_force = self.felt_acc.0 / self.felt_acc.2;
             self.summary.expected_felt_force = self.felt_acc.1 / self.felt_acc.2;
         }
+        let m = &self.operator.map;
+        self.summary.predicted_felt_ratio =
+            (m.force_scale + self.alpha * m.position_scale) / m.force_scale;
         self.summary.passivity_master = self.operator.master.passivity;
         self.summary.passivity_slave = self.remote.passivity;
         self.summary.channel_created = teleop_link::passivity::channel_created(

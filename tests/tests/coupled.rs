@@ -83,12 +83,19 @@ fn circle_is_tracked_by_both_pairs() {
 fn wall_force_felt_is_sigma_times_the_wall_force() {
     let s = run(Setup::default_pair(), "wall");
     assert!(s.expected_felt_force > 1.0, "the run must push the wall");
+    // Felt = σF + α s F: the coupling spring's share, predicted exactly.
     let ratio = s.felt_force / s.expected_felt_force;
+    println!(
+        "felt/σF = {ratio:.4}, predicted (σ + αs)/σ = {:.4}",
+        s.predicted_felt_ratio
+    );
+    assert!(s.predicted_felt_ratio > 1.0);
     assert!(
-        (ratio - 1.0).abs() < 0.05,
-        "felt {} vs σF {} ({ratio})",
+        (ratio - s.predicted_felt_ratio).abs() < 0.005,
+        "felt {} vs σF {} ({ratio}, predicted {})",
         s.felt_force,
-        s.expected_felt_force
+        s.expected_felt_force,
+        s.predicted_felt_ratio
     );
     assert!(s.contact_peak < 50.0);
 }

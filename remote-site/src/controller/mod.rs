@@ -112,7 +112,7 @@ pub struct ControllerStatus {
 }
 
 /// A slave controller for one arm (see the module table for the five laws).
-#[derive(Debug)]
+#[derive(Clone, Debug)]
 pub struct SlaveController {
     /// Bound each reference against the previous one and the first after a
     /// hold against the tool (`ReferenceJump`, `EngageTooFar`) [true]. These
@@ -148,7 +148,7 @@ pub struct SlaveController {
     hold_began: bool,
     /// k_v of the joint-space null damping −k_v q̇ (eq. 5.2, 5.33) that
     /// stiffness and hybrid control use: `redundancy.null_damping` × the
-    /// mean joint inertia tr M(q₀)/n (N·m·s/rad).
+    /// self-motion inertia at q₀ (N·m·s/rad; see `self_motion_inertia`).
     null_joint_damping: f64,
     sensor_frame: Option<usize>,
     tool_inertia: Inertia,
@@ -197,6 +197,25 @@ pub(crate) fn pseudo_inverse(j: &nalgebra::Matrix6xX<f64>, damping: f64, out: &m
     }
 }
 
+/// The largest inertia of self-motion at `q`: λ_max of P M P with
+/// P = I − J⁺J (the joint inertia seen moving along the null space of J),
+/// so that −k_v q̇ with k_v = k × it damps self-motion at rate k there as
+/// −k M q̇ would. The mean joint inertia tr M/n for an arm without self-motion.
+fn self_motion_inertia(model: &Model, data: &mut Data, q: &DVector<f64>, damping: f64) -> f64 {
+    let n = model.nv();
+    let m = teleop_core::crba::crba(model, data, q).clone();
+    if n <= 6 {
+        return m.trace() / n as f64;
+    }
+    teleop_core::jacobian::tip_jacobian(model, data, q);
+    let mut pinv = MatrixXx6::zeros(n);
+    pseudo_inverse(&data.jacobian, damping, &mut pinv);
+    let p = DMatrix::identity(n, n) - &pinv * &data.jacobian;
+    let pmp = &p * &m * &p;
+    let pmp = (&pmp + pmp.transpose()) * 0.5;
+    pmp.symmetric_eigenvalues().max()
+}
+
 impl SlaveController {
     /// Builds the controller for `model` at the start configuration `q0`.
     pub fn new(
@@ -227,9 +246,13 @@ impl SlaveController {
         let scale = config.safety.torque_limit_scale;
         let effort = DVector::from_fn(n, |i, _| model.joints[i].limits.effort * scale);
         let mut data = Data::new(&model);
-        let null_joint_damping = config.redundancy.null_damping
-            * teleop_core::crba::crba(&model, &mut data, q0).trace()
-            / n as f64;
+        let null_joint_damping = match config.redundancy.null_joint_damping {
+            Some(k) => k,
+            None => {
+                config.redundancy.null_damping
+                    * self_motion_inertia(&model, &mut data, q0, config.controller.pinv_damping)
+            }
+        };
         // Joint gains: configured, or diag(Jᵀ K J), diag(Jᵀ D J) at q0, capped below.
         let (joint_stiffness, joint_damping) = if config.joint.stiffness.is_empty() {
             let m = teleop_core::crba::crba(&model, &mut data, q0).clone();
@@ -351,6 +374,11 @@ impl SlaveController {
     /// Position-position's desired joint trajectory (q_D, q̇_D).
     pub fn desired_joint_state(&self) -> (&DVector<f64>, &DVector<f64>) {
         (&self.q_desired, &self.qd_desired)
+    }
+
+    /// k_v of the null damping −k_v q̇ that stiffness and hybrid use (N·m·s/rad).
+    pub fn null_joint_damping(&self) -> f64 {
+        self.null_joint_damping
     }
 
     /// Joint gains in use by position-position and hybrid (derived or configured).

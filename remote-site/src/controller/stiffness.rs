@@ -2,11 +2,15 @@
 //!
 //! ```text
 //! τ = Jᵀ [K_ps e + K_vs ė] + (I − J⁺J) Γ₀ + g
-//! closed loop: Λ ẍ_s + K_vs ė̃ + K_ps ẽ + J̄ᵀ τ_null + μ = F_s,  ẽ = x_s − x_m      (4.11)
+//! closed loop: Λ ẍ_s + K_vs ė̃ + K_ps ẽ − J̄ᵀ τ_null + μ = F_s,  ẽ = x_s − x_m      (4.11)
 //! steady state: K_ps (x_s − x_m) = F_s   — stiffness K_ps everywhere (4.12)
 //! ```
 //! The transient is coupled through Λ, and the null-space torque reaches the
-//! task through J̄ᵀ (I − J⁺J) ≠ 0, as the report notes.
+//! task through J̄ᵀ (I − J⁺J) ≠ 0, as the report notes. Erratum: the report
+//! prints +J̄ᵀ τ_null on the left of 4.8 and 4.11; multiplying
+//! M q̈ + C q̇ + g = τ + Jᵀ F_s by J̄ᵀ puts it on the right, so it is −J̄ᵀ τ_null
+//! on the left. Null damping: Γ₀ ∋ −k_v q̇ (eq. 5.2), under which V of eq. 5.3
+//! has V̇ = −ẋᵀ K_vs ẋ − k_v q̇ᵀ (I − J⁺J) q̇ ≤ 0 (5.14; tests/liapunov.rs).
 
 use nalgebra::Vector6;
 

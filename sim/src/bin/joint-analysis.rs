@@ -16,7 +16,7 @@ use teleop_sim::joint::JointParams;
 #[command(
     name = "joint-analysis",
     version,
-    about = "Linear analysis, describing-function limit cycles, a K_tor sweep checked by simulation, a lag compensator and the unmodeled-dynamics estimate of a geared joint (report §6)"
+    about = "Linear analysis, describing-function limit cycles, a K_tor sweep checked by simulation, a lead/lag compensator and the unmodeled-dynamics estimate of a geared joint (report §6)"
 )]
 struct Cli {
     /// Joint description (TOML), e.g. config/joints/geared_joint.toml.

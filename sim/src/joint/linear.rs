@@ -22,6 +22,10 @@
 //! K'_tor = K_tor in Case 1, 0 in Case 2 (T_L is an input, not a state)
 //! ```
 //! which reproduces the printed s⁴, s³ and s² coefficients for K_p = K_v = 0.
+//! Erratum: the printed last bracket, n² K_vm K_s + K_vL K_s (n K_T K_tor + 1),
+//! is the s¹ coefficient (its s is lost), so for K_p = 0 the polynomial has
+//! no constant term: a pole at s = 0 (θ_m free to drift, no position loop),
+//! not a Hurwitz quartic.
 
 use nalgebra::{Matrix4, Vector4};
 
@@ -126,4 +130,52 @@ pub fn backdrive_velocity(p: &JointParams) -> f64 {
         Sensor::JointTorque => -1.0 / (p.load_damping + n * n * p.motor_damping / g),
         Sensor::Wrist => -g / (p.load_damping + n * n * p.motor_damping),
     }
+}
+
+/// Case 2 in contact: the load pressed against an environment of stiffness
+/// K_E (N·m/rad), T_L = K_E θ_L. The wrist sensor then reads a function of
+/// the state, so K_tor closes a loop that the free-load analysis (eq. 6.76,
+/// T_L an input) does not have, as the report warns for Case 2:
+/// A_c = A + b K_E e₃ᵀ (b of [`state_space`], e₃ selecting θ_L). For Case 1
+/// the same substitution only adds the environment's spring.
+pub fn contact_state_matrix(p: &JointParams, k_e: f64) -> Matrix4<f64> {
+    let (mut a, b) = state_space(p);
+    for r in 0..4 {
+        a[(r, 2)] += b[r] * k_e;
+    }
+    a
+}
+
+/// The largest real part of an eigenvalue of [`contact_state_matrix`].
+pub fn contact_max_real_part(p: &JointParams, k_e: f64) -> f64 {
+    contact_state_matrix(p, k_e)
+        .complex_eigenvalues()
+        .iter()
+        .map(|e| e.re)
+        .fold(f64::MIN, f64::max)
+}
+
+/// The smallest K_tor ≥ 0 at which the linear joint in contact with K_E
+/// loses stability (bisection on the eigenvalues, to 1e-6 relative), or
+/// None if it is stable up to `k_tor_max`; None also if it is unstable at
+/// K_tor = 0.
+pub fn contact_stability_limit(p: &JointParams, k_e: f64, k_tor_max: f64) -> Option<f64> {
+    let with = |k: f64| {
+        let mut q = p.clone();
+        q.ktor = k;
+        contact_max_real_part(&q, k_e)
+    };
+    if with(0.0) >= 0.0 || with(k_tor_max) < 0.0 {
+        return None;
+    }
+    let (mut lo, mut hi) = (0.0, k_tor_max);
+    while hi - lo > 1e-6 * hi {
+        let mid = 0.5 * (lo + hi);
+        if with(mid) < 0.0 {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    Some(0.5 * (lo + hi))
 }

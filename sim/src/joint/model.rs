@@ -214,6 +214,12 @@ pub fn backlash(u: f64, y: f64, b: &Backlash) -> f64 {
 /// NLGB (eq. 6.38–6.41): the torque at the gear's input for an output
 /// torque `t_out` (motor side) and motor speed `v`: losses add when the motor
 /// drives the load, are taken away when the load drives the motor.
+///
+/// Assumption (the report's Fig. 6.4, which would fix it, is lost): the
+/// threshold torque T_NL of eq. 6.38–6.41 is taken equal to the offset c.
+/// With that choice the map jumps by c μ/(1 − μ) at t_out = ∓c; continuity
+/// would need T_NL = c (2 − μ)/(1 − μ). The describing function is computed
+/// from this map as it stands (numerical Fourier integration).
 pub fn gearbox(t_out: f64, v: f64, g: &Gearbox) -> f64 {
     if !g.enabled {
         return t_out;
