@@ -46,6 +46,7 @@ fn bench(c: &mut Criterion) {
         energy_in: 0.0,
         passivity: false,
         session: 5,
+        gains_epoch: 0,
     };
     let mut now = 0.0;
     // The passivity layer off, then on with no credit from the slave (its

@@ -116,6 +116,11 @@ pub struct RunArgs {
     /// How long to wait for the remote site's session-start answer (s).
     #[arg(long, default_value_t = 10.0, value_name = "SECONDS")]
     pub info_timeout: f64,
+    /// Adaptive impedance (report §3.3): estimate the hand's stiffness at
+    /// the handle (off | estimate | apply: also give it to the slave)
+    /// [the configuration's `adaptive.mode`, off].
+    #[arg(long, value_enum, value_name = "MODE")]
+    pub adaptive: Option<crate::adaptive::AdaptiveMode>,
     /// The options both sites share (last, so that `--help` lists this
     /// site's own first, under Options).
     #[command(flatten)]
@@ -145,6 +150,9 @@ impl RunArgs {
         let mut config = OperatorConfig::from_file(&config_path)?;
         if let Some(m) = a.link.passivity {
             config.passivity.mode = m;
+        }
+        if let Some(m) = self.adaptive {
+            config.adaptive.mode = m;
         }
         let security = a.security.over_file(&config.security, &config_path)?;
         let slave_gains = self

@@ -148,6 +148,8 @@ pub struct OperatorConfig {
     pub passivity: PassivitySettings,
     /// TLS, login and access control of the link (see teleop_link::security).
     pub security: teleop_link::security::SecuritySettings,
+    /// Adaptive impedance (report §3.3; see [`crate::adaptive`]) [off].
+    pub adaptive: crate::adaptive::AdaptiveConfig,
 }
 
 /// A control period in seconds (newtype for the default).
@@ -273,14 +275,18 @@ impl OperatorConfig {
         self.passivity
             .validate("passivity")
             .map_err(|(field, v, allowed)| err(field, v, allowed))?;
+        let invalid = |field: String, value: String, allowed: String| ConfigError::Invalid {
+            path: origin.to_string(),
+            field,
+            value,
+            allowed,
+        };
         self.security
             .validate("security")
-            .map_err(|e| ConfigError::Invalid {
-                path: origin.to_string(),
-                field: e.field,
-                value: e.value,
-                allowed: e.allowed,
-            })?;
+            .map_err(|e| invalid(e.field, e.value, e.allowed))?;
+        self.adaptive
+            .validate(self.period.0)
+            .map_err(|e| invalid(e.field, e.value, e.allowed))?;
         Ok(())
     }
 }

@@ -190,4 +190,20 @@ fn print(s: &RunSummary, remote: &RemoteView, created: f64) {
         s.rejected.rejected(),
         remote.rejected.rejected()
     );
+    if let Some(a) = &s.adaptive {
+        println!(
+            "  adaptive ({})       hand stiffness per phase: true / estimated / slave (N/m); tank paid {:.4} J, {} rises cut",
+            a.mode, a.tank_paid_j, a.cut_rises
+        );
+        for p in &a.phases {
+            println!(
+                "    {:>5.1}–{:<5.1} s         {:7.1} / {:7.1} / {:7.1}",
+                p.start_s,
+                p.end_s,
+                p.true_stiffness_n_per_m,
+                p.estimated_stiffness_n_per_m,
+                p.slave_stiffness_n_per_m
+            );
+        }
+    }
 }

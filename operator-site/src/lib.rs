@@ -2,6 +2,7 @@
 //! the map between dissimilar arms with clutch, and the node that ties them
 //! to the messages exchanged with the remote site.
 
+pub mod adaptive;
 pub mod arm_setup;
 #[cfg(feature = "site")]
 pub mod cli;

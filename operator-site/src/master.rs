@@ -46,6 +46,9 @@ pub struct MasterStatus {
     /// The coupling spring's energy ½ eᵀ K_pm e, e = x_s − x_m (J; the
     /// potential term of the Liapunov function, eq. 3.12); 0 when uncoupled.
     pub coupling_potential: f64,
+    /// The coupling's error e = x_s − x_m and its rate ė (master frame, zero uncoupled).
+    pub coupling_error: Vector6<f64>,
+    pub coupling_rate: Vector6<f64>,
 }
 
 /// The master controller with its buffers (built once, stepped at the control rate).
@@ -143,6 +146,8 @@ impl ProbeMaster {
                 self.status.coupling_potential =
                     0.5 * (0..6).map(|i| self.stiffness[i] * e[i] * e[i]).sum::<f64>(); // ½ eᵀ K_pm e (3.12)
                 let ed = s.twist.to_vector() - xd_m; // ė = ẋ_s − ẋ_m
+                self.status.coupling_error = e;
+                self.status.coupling_rate = ed;
                 f_r = s.wrench.to_vector() * ramp.clamp(0.0, 1.0); // F_r = ρ σ F_s (3.1), σ in the map
                 let mut channel = [0.0; 6];
                 for i in 0..6 {
@@ -164,6 +169,8 @@ impl ProbeMaster {
             }
             None => {
                 self.status.coupling_potential = 0.0;
+                self.status.coupling_error = Vector6::zeros();
+                self.status.coupling_rate = Vector6::zeros();
                 for i in 0..6 {
                     f[i] -= self.gains.free_damping[i] * xd_m[i]; // F_c = −D_free ẋ_m
                 }

@@ -48,10 +48,11 @@ use nalgebra::{DVector, Vector3, Vector6};
 use teleop_core::arm_io::{ArmIo, ArmReport, JointState, MAX_FAILURES_IN_A_ROW};
 use teleop_core::jacobian::jacobian_transpose_times;
 use teleop_core::{Model, Twist};
-use teleop_link::messages::{MasterCommand, SlaveState};
+use teleop_link::messages::{GainRequest, MasterCommand, SlaveState};
 use teleop_link::passivity::{PassivityMode, PortEnergy};
 use teleop_link::stream_filter::Arrival;
 
+use crate::adaptive::{AdaptiveMode, GainScheduler, HandEstimator};
 use crate::config::{check_coupling, gains_from_alpha, Coupling, OperatorConfig};
 use crate::coupling::CouplingError;
 use crate::mapping::TaskMap;
@@ -189,6 +190,38 @@ pub struct OperatorNode {
     /// What the master's interface reported, and the stop if there was one.
     pub arm: ArmReport,
     failures_in_a_row: u32,
+    /// Adaptive impedance (report §3.3), when `adaptive.mode` is not off.
+    pub adaptive: Option<AdaptiveState>,
+}
+
+/// The adaptive layer of a node (see [`crate::adaptive`]).
+#[derive(Clone, Debug)]
+pub struct AdaptiveState {
+    pub estimator: HandEstimator,
+    pub scheduler: GainScheduler,
+    /// The translational stiffness the remote acknowledged (N/m): the
+    /// request whose epoch its states echo.
+    pub acknowledged: f64,
+    /// The stiffness of each recent epoch (ring, by epoch), for the echo.
+    sent: [f64; 256],
+    /// The master has no handle wrench to estimate from (said once).
+    pub no_sensor: bool,
+}
+
+impl AdaptiveState {
+    fn new(
+        config: &OperatorConfig,
+        slave_stiffness: &[f64; 6],
+        slave_damping: &[f64; 6],
+    ) -> Option<Self> {
+        (config.adaptive.mode != AdaptiveMode::Off).then(|| Self {
+            estimator: HandEstimator::new(config.adaptive.clone(), config.period.0),
+            scheduler: GainScheduler::new(*slave_stiffness, *slave_damping),
+            acknowledged: slave_stiffness[0],
+            sent: [slave_stiffness[0]; 256],
+            no_sensor: false,
+        })
+    }
 }
 
 /// Viscous friction (N·m·s/rad) each master joint keeps uncompensated: the
@@ -229,7 +262,10 @@ impl OperatorNode {
         slave_damping: &[f64; 6],
     ) -> Result<Self, CouplingError> {
         let coupling = coupling_for(&config, slave_stiffness, slave_damping)?;
-        Ok(Self::with_gains(model, config, coupling))
+        let adaptive = AdaptiveState::new(&config, slave_stiffness, slave_damping);
+        let mut node = Self::with_gains(model, config, coupling);
+        node.adaptive = adaptive;
+        Ok(node)
     }
 
     /// Builds the node with the given gains, unchecked (the harness uses this
@@ -268,6 +304,7 @@ impl OperatorNode {
             expected_round_trip: 0.0,
             arm: ArmReport::default(),
             failures_in_a_row: 0,
+            adaptive: None,
             config,
         }
     }
@@ -297,6 +334,18 @@ impl OperatorNode {
     ) -> Result<(), CouplingError> {
         match coupling_for(&self.config, slave_stiffness, slave_damping) {
             Ok(c) => {
+                // A new remote starts from its own gains: so does the schedule
+                // (the estimate is the operator's and carries on).
+                if let Some(a) = &mut self.adaptive {
+                    let estimator = a.estimator.clone();
+                    if let Some(mut fresh) =
+                        AdaptiveState::new(&self.config, slave_stiffness, slave_damping)
+                    {
+                        fresh.estimator = estimator;
+                        fresh.scheduler.epoch = a.scheduler.epoch;
+                        *a = fresh;
+                    }
+                }
                 self.master.stiffness = c.stiffness;
                 self.master.damping = c.damping;
                 self.coupling = c;
@@ -357,6 +406,11 @@ impl OperatorNode {
             );
         }
         self.master.passivity.receive_other(state.energy_in);
+        if let Some(a) = &mut self.adaptive {
+            if state.gains_epoch > 0 && state.gains_epoch <= a.scheduler.epoch {
+                a.acknowledged = a.sent[state.gains_epoch as usize % 256];
+            }
+        }
         let rtt = new_echo.then(|| (at - state.last_master_time).max(0.0));
         if let Some(rtt) = rtt {
             let a = (self.config.period.0 / 0.1).min(1.0);
@@ -439,7 +493,8 @@ impl OperatorNode {
                 elbow: None,
             })
             .unwrap_or_default();
-        let command = self.step(now, &state.q, &state.qd, &input);
+        let mut command = self.step(now, &state.q, &state.qd, &input);
+        self.adapt(arm, &mut command);
         match arm.write_torques(&self.master.tau) {
             Ok(()) => self.failures_in_a_row = 0,
             Err(_) => {
@@ -453,6 +508,65 @@ impl OperatorNode {
             }
         }
         Some(command)
+    }
+
+    /// The adaptive layer's tick (module [`crate::adaptive`]): the handle
+    /// wrench into the estimator, the dither onto the torques, and in
+    /// `apply` mode the slave gains scheduled, K_pm = α s² K_s and
+    /// K_vm = α s² D_s set in the same step (eq. 3.15) and the request put
+    /// in the command.
+    fn adapt(&mut self, arm: &mut dyn ArmIo, command: &mut MasterCommand) {
+        let Some(a) = self.adaptive.as_mut() else {
+            return;
+        };
+        let st = self.master.status;
+        let Some(w) = arm.read_wrist_wrench() else {
+            if !a.no_sensor {
+                tracing::warn!(
+                    "adaptive impedance: the master reports no handle wrench (no F/T sensor at the handle); nothing is estimated"
+                );
+                a.no_sensor = true;
+            }
+            return;
+        };
+        let force = st.handle_pose.rotation * w.wrench_in_sensor.force; // the hand's force on the handle (base frame)
+        let x = st.handle_pose.translation.vector;
+        let estimate = a.estimator.update(&x, &force);
+        let f_d = a.estimator.dither();
+        let j = &self.master.data.jacobian;
+        for i in 0..self.master.tau.len() {
+            self.master.tau[i] += (0..3).map(|r| j[(r, i)] * f_d[r]).sum::<f64>();
+            // τ += J_vᵀ f_d
+        }
+        let cfg = &self.config.adaptive;
+        if cfg.mode == AdaptiveMode::Apply {
+            let s = self.config.mapping.scale();
+            let alpha = self.coupling.alpha;
+            let (e, ed) = (st.coupling_error, st.coupling_rate);
+            // What the coupling's damper dissipates (W) fills the tank; ½ α s² |e|²
+            // is the potential one N/m more of slave stiffness adds to L (eq. 3.12).
+            let power: f64 = (0..3).map(|i| self.master.damping[i] * ed[i] * ed[i]).sum();
+            let rise_cost = 0.5 * alpha * s * s * (0..3).map(|i| e[i] * e[i]).sum::<f64>();
+            if a.scheduler
+                .step(cfg, self.config.period.0, estimate, power, rise_cost)
+            {
+                let (k, d) = a.scheduler.gains();
+                a.sent[a.scheduler.epoch as usize % 256] = k[0];
+                if let Ok(c) = coupling_for(&self.config, &k, &d) {
+                    self.master.stiffness = c.stiffness;
+                    self.master.damping = c.damping;
+                    self.coupling = c;
+                }
+            }
+        }
+        if a.scheduler.epoch > 0 {
+            let (k, d) = a.scheduler.gains();
+            command.gains = Some(GainRequest {
+                epoch: a.scheduler.epoch,
+                stiffness: Vector6::from_row_slice(&k),
+                damping: Vector6::from_row_slice(&d),
+            });
+        }
     }
 
     /// One step at time `now`: torques in `self.master.tau`, and the command to send.
@@ -564,6 +678,7 @@ impl OperatorNode {
             session: self.session,
             energy_in: self.master.passivity.energy_in,
             passivity: self.master.passivity_active,
+            gains: None,
         }
     }
 }

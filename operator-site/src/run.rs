@@ -137,6 +137,9 @@ pub struct RunSummary {
     /// What the master's interface reported (a tick without a state sends
     /// no command), and the stop if there was one.
     pub arm: teleop_core::arm_io::ArmReport,
+    /// Adaptive impedance (report §3.3), when it ran: per phase of the
+    /// scenario's hand stiffness, the true value, the estimate, the slave's.
+    pub adaptive: Option<crate::adaptive::AdaptiveSummary>,
     /// The link's security, and whether it ran `--insecure`.
     pub security: String,
     pub insecure: bool,
@@ -318,6 +321,12 @@ pub fn run(mut o: RunOptions) -> Result<RunSummary> {
     let duration = o.duration.or(o.scenario.as_ref().map(|s| s.duration));
     let period = o.config.period.0;
     let mut site = SiteLoop::start("operator", period, clock, duration, &o.stats, &o.realtime)?;
+    let mut phases = crate::adaptive::PhaseLog::new(
+        &o.scenario
+            .as_ref()
+            .map(|s| s.hand_stiffness_phases())
+            .unwrap_or_default(),
+    );
     while let Some(tick) = site.wait_tick() {
         // The tick.
         let arrival = rx.take(tick.now);
@@ -328,6 +337,9 @@ pub fn run(mut o: RunOptions) -> Result<RunSummary> {
         }
         if let Some(why) = arm.failure() {
             anyhow::bail!("master arm ({}): {why}", model.name);
+        }
+        if let Some(a) = &node.adaptive {
+            phases.record(tick.t, a.estimator.stiffness(), a.acknowledged);
         }
         // A new remote session: its gains are fetched off this thread and checked here.
         match (node.needs_info(), o.slave_gains) {
@@ -378,6 +390,13 @@ pub fn run(mut o: RunOptions) -> Result<RunSummary> {
     summary.viz_frames = viz.finish()?;
     summary.passivity = node.master.passivity;
     summary.passivity_mode = node.config.passivity.mode.name();
+    summary.adaptive = node.adaptive.as_ref().map(|a| {
+        phases.summary(
+            node.config.adaptive.mode,
+            a.scheduler.paid,
+            a.scheduler.cut_rises,
+        )
+    });
     Ok(summary)
 }
 

@@ -51,6 +51,7 @@ fn slave_state(seq: u64, pose: IsometryMatrix3<f64>, wrench: Wrench) -> SlaveSta
         energy_in: 0.0,
         passivity: false,
         session: 5,
+        gains_epoch: 0,
     }
 }
 
@@ -212,4 +213,28 @@ fn coupling_gains_follow_the_maps_rotation() {
     cfg.mapping.rotation_rpy = [0.0, 0.0, std::f64::consts::FRAC_PI_4];
     let err = OperatorNode::new(master(), cfg, &k_s, &d_s).err().unwrap();
     assert!(err.to_string().contains("mapping.rotation_rpy"), "{err}");
+}
+
+/// The adaptive layer's per-tick work (estimator, dither, scheduler)
+/// allocates nothing.
+#[test]
+fn adaptive_tick_does_not_allocate() {
+    use operator_site::adaptive::{AdaptiveConfig, AdaptiveMode, GainScheduler, HandEstimator};
+    let config = AdaptiveConfig {
+        mode: AdaptiveMode::Apply,
+        ..Default::default()
+    };
+    let mut est = HandEstimator::new(config.clone(), 0.001);
+    let mut g = GainScheduler::new([1000.0; 6], [60.0; 6]);
+    let info = allocation_counter::measure(|| {
+        for k in 0..10_000 {
+            let t = k as f64 * 0.001;
+            let x = Vector3::repeat(0.002 * (5.0 * t).sin());
+            let f = est.dither() - x * 200.0;
+            let k_hat = est.update(&x, &f);
+            g.step(&config, 0.001, k_hat, 0.01, 1e-6);
+            std::hint::black_box(g.gains());
+        }
+    });
+    assert_eq!(info.count_total, 0);
 }

@@ -79,6 +79,7 @@ fn bench(c: &mut Criterion) {
             session: 3,
             energy_in: 0.0,
             passivity: true,
+            gains: None,
         };
         let mut k = 0u64;
         g.bench_function(

@@ -59,6 +59,11 @@ pub struct RemoteNode {
     pub passivity_offset: [f64; 6],
     /// Whether the passivity controller may act on this tick.
     pub passivity_active: bool,
+    /// The last gain-request epoch seen and the last applied (0: none), and
+    /// the task gains at start (stiffness, damping) that bound requests.
+    pub gains_epoch: u32,
+    pub gains_applied: u32,
+    pub base_gains: ([f64; 6], [f64; 6]),
     /// F_s and ẋ_s of the last tick (task frame).
     last_wrench: [f64; 6],
     last_tool_twist: [f64; 6],
@@ -78,6 +83,9 @@ pub struct FaultCounts {
     pub reference_jump: u64,
     pub engage_too_far: u64,
     pub joint_too_fast: u64,
+    /// Operator gain requests refused (outside this site's bounds, or for a
+    /// law whose gains cannot change at run time).
+    pub gains_refused: u64,
 }
 
 impl FaultCounts {
@@ -100,6 +108,10 @@ impl FaultCounts {
     }
 }
 
+/// The lowest fraction of its own stiffness a remote lets an operator's
+/// gain request set (report §3.3; see `RemoteNode::apply_gains`).
+pub const GAIN_FLOOR: f64 = 0.02;
+
 /// Fault as a wire code (0: none; else [`Fault`]'s discriminant).
 pub fn fault_code(f: Option<Fault>) -> u8 {
     f.map_or(0, |f| f as u8)
@@ -111,8 +123,13 @@ impl RemoteNode {
         config: RemoteConfig,
         q0: &DVector<f64>,
     ) -> Result<Self, teleop_core::Invalid> {
+        let controller = SlaveController::new(model, config, q0)?;
+        let info = Self::task_gains(&controller);
         Ok(Self {
-            controller: SlaveController::new(model, config, q0)?,
+            controller,
+            gains_epoch: 0,
+            gains_applied: 0,
+            base_gains: (info.0, info.1),
             timeout: 0.05,
             last_command: None,
             command_sent_here: f64::NEG_INFINITY,
@@ -133,15 +150,9 @@ impl RemoteNode {
     /// What the operator must know: the task gains the master's α refers to
     /// (impedance gains for impedance and ROIC, stiffness gains otherwise).
     pub fn info(&self, start_pose: nalgebra::IsometryMatrix3<f64>) -> SlaveInfo {
-        let g = &self.controller.setup.gains;
-        let (k, d, m) = match self.controller.config.controller.kind {
-            ControllerKind::Impedance | ControllerKind::Roic => (
-                g.impedance.stiffness,
-                g.impedance.damping,
-                g.impedance.inertia,
-            ),
-            _ => (g.task_stiffness, g.task_damping, [0.0; 6]),
-        };
+        // The gains at start: the operator re-derives its own from these.
+        let (k, d) = self.base_gains;
+        let (_, _, m) = Self::task_gains(&self.controller);
         SlaveInfo {
             stiffness: Vector6::from_row_slice(&k),
             damping: Vector6::from_row_slice(&d),
@@ -166,11 +177,87 @@ impl RemoteNode {
             // ours, and the old session's yield offset means nothing to it.
             self.passivity = PortEnergy::new(1.0);
             self.passivity_offset = [0.0; 6];
+            // Its gain requests start over too, from this site's own gains.
+            if self.gains_applied > 0 {
+                self.restore_gains();
+            }
+            self.gains_epoch = 0;
+            self.gains_applied = 0;
         }
         self.passivity.receive_other(cmd.energy_in);
+        if let Some(g) = &cmd.gains {
+            if g.epoch > self.gains_epoch {
+                self.apply_gains(g);
+            }
+        }
         self.last_command = Some(*cmd);
         self.command_sent_here = sent_here;
         self.command_received_at = at;
+    }
+
+    /// An operator's gain request (adaptive impedance, report §3.3): applied
+    /// when every stiffness lies in [`GAIN_FLOOR`, 1] × this site's own gains
+    /// at start (those the torque limits allowed, `arm_setup`) and every
+    /// damping in [0, 2] × its own; else refused and counted, the gains kept.
+    /// Impedance and ROIC take them as K and D of eq. 4.14, stiffness control
+    /// as K_ps, K_vs; position-position and hybrid refuse (their joint gains
+    /// are derived once). The epoch is taken either way, so one bad request
+    /// is counted once.
+    fn restore_gains(&mut self) {
+        let (k0, d0) = self.base_gains;
+        let gains = &mut self.controller.setup.gains;
+        match self.controller.kind {
+            ControllerKind::Impedance | ControllerKind::Roic => {
+                gains.impedance.stiffness = k0;
+                gains.impedance.damping = d0;
+            }
+            _ => {
+                gains.task_stiffness = k0;
+                gains.task_damping = d0;
+            }
+        }
+    }
+
+    /// The task gains the operator's α refers to (impedance gains for
+    /// impedance and ROIC, stiffness gains otherwise), and M_d (zeros for
+    /// a law without one).
+    fn task_gains(c: &SlaveController) -> ([f64; 6], [f64; 6], [f64; 6]) {
+        let g = &c.setup.gains;
+        match c.config.controller.kind {
+            ControllerKind::Impedance | ControllerKind::Roic => (
+                g.impedance.stiffness,
+                g.impedance.damping,
+                g.impedance.inertia,
+            ),
+            _ => (g.task_stiffness, g.task_damping, [0.0; 6]),
+        }
+    }
+
+    fn apply_gains(&mut self, g: &teleop_link::messages::GainRequest) {
+        self.gains_epoch = g.epoch;
+        let base = &self.base_gains;
+        let ok = (0..6).all(|i| {
+            let (k, d) = (g.stiffness[i], g.damping[i]);
+            k >= GAIN_FLOOR * base.0[i]
+                && k <= base.0[i] * (1.0 + 1e-9)
+                && (0.0..=2.0 * base.1[i]).contains(&d)
+        });
+        let gains = &mut self.controller.setup.gains;
+        let target = match self.controller.kind {
+            ControllerKind::Impedance | ControllerKind::Roic => {
+                Some((&mut gains.impedance.stiffness, &mut gains.impedance.damping))
+            }
+            ControllerKind::Stiffness => Some((&mut gains.task_stiffness, &mut gains.task_damping)),
+            _ => None,
+        };
+        match (ok, target) {
+            (true, Some((k, d))) => {
+                k.copy_from_slice(g.stiffness.as_slice());
+                d.copy_from_slice(g.damping.as_slice());
+                self.gains_applied = g.epoch;
+            }
+            _ => self.faults.gains_refused += 1,
+        }
     }
 
     /// Age of the command in force at `now` (s), from its send time.
@@ -311,6 +398,7 @@ impl RemoteNode {
             energy_in: self.passivity.energy_in,
             passivity: self.passivity_active && following,
             session: self.session,
+            gains_epoch: self.gains_applied,
         }
     }
 }

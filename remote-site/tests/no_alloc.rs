@@ -84,6 +84,7 @@ fn remote_node_tick_with_the_passivity_controller_does_not_allocate() {
         session: 3,
         energy_in: 0.0,
         passivity: true,
+        gains: None,
     };
     let info = allocation_counter::measure(|| {
         for k in 1..10_000u64 {
@@ -154,6 +155,7 @@ fn the_remote_tick_over_arm_io_does_not_allocate() {
         session: 3,
         energy_in: 0.0,
         passivity: false,
+        gains: None,
     };
     let info = allocation_counter::measure(|| {
         for k in 1..5_000u64 {

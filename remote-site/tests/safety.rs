@@ -257,6 +257,7 @@ fn closed_loop(mut arm: FaultyArm, ticks: usize) -> (f64, RemoteNode, FaultyArm)
             session: 3,
             energy_in: 0.0,
             passivity: false,
+            gains: None,
         };
         node.tick(
             now,
@@ -326,4 +327,66 @@ fn an_arm_that_refuses_torque_commands_is_stopped() {
         node.arm.stop_reason,
         Some("the arm refused torque commands")
     );
+}
+
+/// An operator's gain request (adaptive impedance) is applied once per
+/// epoch inside the remote's bounds, echoed in the state; one outside them
+/// (above the gains the torque limits allowed, below 2 % of them, or with
+/// absurd damping) is refused and counted, the gains kept; a law whose
+/// gains cannot change refuses; a new operator session starts again from
+/// the remote's own gains.
+#[test]
+fn gain_requests_are_bounded_echoed_and_reset_with_the_session() {
+    use teleop_link::messages::GainRequest;
+    let q0 = slave_home();
+    let cmd = |session: u32, gains: Option<GainRequest>| MasterCommand {
+        seq: 1,
+        time: 0.0,
+        pose: IsometryMatrix3::identity(),
+        twist: Twist::default(),
+        elbow: None,
+        engaged: false,
+        enabled: true,
+        session,
+        energy_in: 0.0,
+        passivity: false,
+        gains,
+    };
+    let mut node = RemoteNode::new(default_slave(), RemoteConfig::default(), &q0).unwrap();
+    let (k0, d0) = node.base_gains;
+    let request = |epoch: u32, scale_k: f64, scale_d: f64| GainRequest {
+        epoch,
+        stiffness: nalgebra::Vector6::from_fn(|i, _| if i < 3 { k0[i] * scale_k } else { k0[i] }),
+        damping: nalgebra::Vector6::from_fn(|i, _| if i < 3 { d0[i] * scale_d } else { d0[i] }),
+    };
+    let stiffness = |n: &RemoteNode| n.controller.setup.gains.impedance.stiffness[0];
+    node.receive(&cmd(7, Some(request(1, 0.3, 0.55))), 0.0, 0.0);
+    assert_eq!(node.gains_applied, 1);
+    assert!((stiffness(&node) - 0.3 * k0[0]).abs() < 1e-9);
+    // The same epoch again changes nothing; out-of-bounds requests are refused.
+    for (epoch, sk, sd) in [(2, 1.5, 1.0), (3, 0.01, 0.1), (4, 0.5, 3.0)] {
+        node.receive(&cmd(7, Some(request(epoch, sk, sd))), 0.0, 0.0);
+        assert_eq!(node.gains_applied, 1, "epoch {epoch} applied");
+        assert!((stiffness(&node) - 0.3 * k0[0]).abs() < 1e-9);
+    }
+    assert_eq!(node.faults.gains_refused, 3);
+    let mut state = JointState::zeros(7);
+    let mut arm = SimArm::new(
+        default_slave(),
+        Default::default(),
+        Environment::default(),
+        &q0,
+    )
+    .unwrap();
+    let s = node.tick(0.001, None, &mut arm, &mut state);
+    assert_eq!(s.gains_epoch, 1);
+    // A new operator session: back to the remote's own gains.
+    node.receive(&cmd(8, None), 0.0, 0.0);
+    assert_eq!((node.gains_applied, stiffness(&node)), (0, k0[0]));
+    // Position-position cannot take task gains at run time.
+    let mut cfg = RemoteConfig::default();
+    cfg.controller.kind = ControllerKind::PositionPosition;
+    let mut pp = RemoteNode::new(default_slave(), cfg, &q0).unwrap();
+    pp.receive(&cmd(7, Some(request(1, 0.5, 0.7))), 0.0, 0.0);
+    assert_eq!((pp.gains_applied, pp.faults.gains_refused), (0, 1));
 }

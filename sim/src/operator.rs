@@ -142,8 +142,19 @@ impl ArmIo for SimMaster {
     fn read_state(&mut self, state: &mut JointState) -> Result<(), ArmFault> {
         self.arm.read_state(state)
     }
+    /// The arm's own wrist sensor if it has one; else an ideal F/T sensor
+    /// at the handle: the hand's wrench on it (as it acted over the last
+    /// period), in the handle's frame, moment about the handle point (what
+    /// adaptive impedance estimates from, report §3.3).
     fn read_wrist_wrench(&mut self) -> Option<WristWrench> {
-        self.arm.read_wrist_wrench()
+        if self.arm.settings.sensor.is_some() {
+            return self.arm.read_wrist_wrench();
+        }
+        let r = self.arm.tool_pose().rotation.inverse();
+        let w = self.arm.external_wrench;
+        Some(WristWrench {
+            wrench_in_sensor: Wrench::new(r * w.force, r * w.torque),
+        })
     }
     fn write_torques(&mut self, tau: &DVector<f64>) -> Result<(), ArmFault> {
         self.arm.write_torques(tau)

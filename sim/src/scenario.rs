@@ -198,6 +198,31 @@ impl Scenario {
         Ok(())
     }
 
+    /// The phases between the hand's impedance changes: (start, end, the
+    /// hand's static stiffness at the handle, N/m), the arm's K_a and the
+    /// grip's K_g in series, K_a K_g / (K_a + K_g): what a handle pushed
+    /// slowly against the hand feels.
+    pub fn hand_stiffness_phases(&self) -> Vec<(f64, f64, f64)> {
+        let series = |k_a: f64| k_a * self.hand.grip_stiffness / (k_a + self.hand.grip_stiffness);
+        let mut changes: Vec<(f64, f64)> = self
+            .events
+            .iter()
+            .filter_map(|e| match e {
+                Event::Impedance { t, stiffness, .. } => Some((*t, *stiffness)),
+                _ => None,
+            })
+            .collect();
+        changes.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let mut out = Vec::new();
+        let (mut start, mut k_a) = (0.0, self.hand.arm_stiffness);
+        for (t, k) in changes {
+            out.push((start, t, series(k_a)));
+            (start, k_a) = (t, k);
+        }
+        out.push((start, self.duration, series(k_a)));
+        out
+    }
+
     /// The hand's intent offset at time t (master frame, from the handle's start).
     pub fn intent_offset(&self, t: f64) -> Vector3<f64> {
         let mut p = Vector3::zeros();

@@ -188,6 +188,7 @@ fn rig(tls: bool) -> Rig {
             session: 1,
             energy_in: 0.0,
             passivity: false,
+            gains: None,
         };
         let t = Instant::now();
         encode_master(&cmd, &mut bytes);

@@ -29,6 +29,7 @@ fn main() -> std::io::Result<()> {
         session: 42,
         energy_in: 0.01,
         passivity: true,
+        gains: None,
     };
     let mut b = [0u8; MASTER_LEN];
     encode_master(&m, &mut b);
@@ -47,6 +48,7 @@ fn main() -> std::io::Result<()> {
         energy_in: 0.02,
         passivity: false,
         session: 5,
+        gains_epoch: 0,
     };
     let mut b = [0u8; SLAVE_LEN];
     encode_slave(&s, &mut b);

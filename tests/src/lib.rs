@@ -152,6 +152,11 @@ pub struct Summary {
     /// The felt force's predicted ratio to σF: (σ + α s)/σ, the coupling
     /// spring K_pm = α s² K_ps adding α s F at the handle in static contact.
     pub predicted_felt_ratio: f64,
+    /// Adaptive impedance (report §3.3), when the operator runs it: per phase
+    /// of the hand's stiffness, its true value, the estimate, the slave's.
+    pub adaptive: Option<operator_site::adaptive::AdaptiveSummary>,
+    /// The remote's translational stiffness at the end (N/m).
+    pub slave_stiffness_end: f64,
     /// The Liapunov function of eq. 3.12 over time (every 10 ticks).
     pub liapunov: Vec<(f64, f64)>,
     /// The largest increase of L between samples after the hand's release (J).
@@ -214,6 +219,7 @@ pub struct CoupledRun {
     track_sq: f64,
     track_n: f64,
     felt_acc: (f64, f64, f64),
+    phases: Option<operator_site::adaptive::PhaseLog>,
     pub last_command: Option<MasterCommand>,
     /// Each site's clock (only [`SiteClock::at`] is used: the harness time is simulated).
     pub operator_clock: SiteClock,
@@ -421,6 +427,7 @@ impl CoupledRun {
             track_sq: 0.0,
             track_n: 0.0,
             felt_acc: (0.0, 0.0, 0.0),
+            phases: None,
             last_command: None,
             remote_running: true,
             last_state: None,
@@ -506,6 +513,12 @@ impl CoupledRun {
         if let Some(state) = state {
             self.record(t, &cmd, &state);
             self.last_state = Some(state);
+        }
+        if let Some(a) = &self.operator.adaptive {
+            let log = self.phases.get_or_insert_with(|| {
+                operator_site::adaptive::PhaseLog::new(&self.scenario.hand_stiffness_phases())
+            });
+            log.record(t, a.estimator.stiffness(), a.acknowledged);
         }
         use teleop_core::arm_io::ArmIo;
         if self.summary.failure.is_none() {
@@ -667,6 +680,20 @@ impl CoupledRun {
         let m = &self.operator.map;
         self.summary.predicted_felt_ratio =
             (m.force_scale + self.alpha * m.position_scale) / m.force_scale;
+        if let (Some(log), Some(a)) = (&self.phases, &self.operator.adaptive) {
+            self.summary.adaptive = Some(log.summary(
+                self.setup.operator.adaptive.mode,
+                a.scheduler.paid,
+                a.scheduler.cut_rises,
+            ));
+        }
+        let g = &self.remote.controller.setup.gains;
+        self.summary.slave_stiffness_end = match self.remote.controller.kind {
+            remote_site::ControllerKind::Impedance | remote_site::ControllerKind::Roic => {
+                g.impedance.stiffness[0]
+            }
+            _ => g.task_stiffness[0],
+        };
         self.summary.passivity_master = self.operator.master.passivity;
         self.summary.passivity_slave = self.remote.passivity;
         self.summary.channel_created = teleop_link::passivity::channel_created(

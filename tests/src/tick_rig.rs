@@ -52,6 +52,7 @@ impl Rig {
                 session: 1,
                 energy_in: 0.0,
                 passivity: false,
+                gains: None,
             },
             arm: StillArm {
                 qd: DVector::from_element(7, 0.02),

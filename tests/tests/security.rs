@@ -417,6 +417,7 @@ fn try_peer_at(l: &Listener, mut config: zenoh::Config, endpoint: &str) -> (usiz
         session: 0xBAD,
         energy_in: 0.0,
         passivity: false,
+        gains: None,
     };
     for k in 0..100 {
         let cmd = MasterCommand { seq: k + 1, ..any };
@@ -697,6 +698,7 @@ fn impostor_run(tag: &str, pki: &Pki, operator_security: &SecuritySettings) -> s
                 energy_in: 0.0,
                 passivity: false,
                 session: 0xBAD,
+                gains_epoch: 0,
             };
             let mut b = [0u8; SLAVE_LEN];
             encode_slave(&s, &mut b);

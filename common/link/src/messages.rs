@@ -35,6 +35,21 @@ pub struct MasterCommand {
     /// The operator site asks for the passivity controllers (mode on, or auto
     /// with delay above the threshold).
     pub passivity: bool,
+    /// The slave task gains the operator asks for (adaptive impedance,
+    /// report §3.3), repeated in every command while in force.
+    pub gains: Option<GainRequest>,
+}
+
+/// Slave task gains asked for by the operator: a new `epoch` per change; the
+/// remote applies each epoch once, inside its own bounds, and echoes the
+/// epoch it applied in [`SlaveState::gains_epoch`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GainRequest {
+    /// Version of the request (≥ 1, +1 per change).
+    pub epoch: u32,
+    /// Task stiffness K_ps (N/m ×3, N·m/rad ×3) and damping (N·s/m ×3, N·m·s/rad ×3).
+    pub stiffness: Vector6<f64>,
+    pub damping: Vector6<f64>,
 }
 
 /// Remote → operator, every control tick.
@@ -68,6 +83,8 @@ pub struct SlaveState {
     /// Random identity of this remote session (drawn at start): the operator
     /// follows one remote session at a time and notices a restart.
     pub session: u32,
+    /// The epoch of the last operator gain request applied (0: none).
+    pub gains_epoch: u32,
 }
 
 /// What the remote site tells the operator at session start.

@@ -6,9 +6,9 @@
 //! ```text
 //! offset size field
 //!  0     2    magic "TP" (0x54 0x50)
-//!  2     1    format version (3)
+//!  2     1    format version (5)
 //!  3     1    kind: 1 master command, 2 slave state, 3 slave info
-//!  4     4    u32 total length in bytes (168, 216 or 232)
+//!  4     4    u32 total length in bytes (272, 224 or 264)
 //!  8     8    u64 sequence number (+1 per message, per sender)
 //! 16     8    f64 send time on the sender's clock (s)
 //! ```
@@ -18,21 +18,30 @@
 //! remote session, as the remote follows one operator session) and the
 //! remote's receive time of the echoed command (the four timestamps of an
 //! NTP exchange, so the operator can measure the clock offset and both
-//! one-way delays). Older messages are refused (counted as `version`).
+//! one-way delays). Version 4 added the slave's shoulder and reach to the
+//! info; version 5 the operator's gain request (adaptive impedance) to the
+//! command, the epoch applied to the state, and an all-zero M_d in the info
+//! for laws without one. Older messages are refused (counted as `version`).
+//! docs/WIRE.md has the same tables.
 //!
-//! Master command (kind 1, 168 bytes), task frame:
+//! Master command (kind 1, 272 bytes), task frame:
 //! ```text
 //! 24    24    position x, y, z (m)
 //! 48    32    orientation quaternion w, x, y, z (unit)
 //! 80    48    twist v (m/s) ×3, ω (rad/s) ×3
 //! 128   24    elbow position x, y, z (m) (zeros when absent)
 //! 152   1     flags: bit 0 engaged, bit 1 enabled, bit 2 elbow present,
-//!             bit 3 passivity controllers requested
+//!             bit 3 passivity controllers requested, bit 4 gain request present
 //! 153   3     zero
 //! 156   4     u32 operator session identity (random per operator start)
 //! 160   8     f64 E_in of the master port so far (J, task frame; ≥ 0)
+//! 168   4     u32 gain request epoch (≥ 1 when present)
+//! 172   4     zero
+//! 176   48    requested task stiffness: N/m ×3, N·m/rad ×3 (0 ≤ · ≤ 1e7)
+//! 224   48    requested task damping: N·s/m ×3, N·m·s/rad ×3
+//!             (168–272 all zero without a request)
 //! ```
-//! Slave state (kind 2, 216 bytes), task frame:
+//! Slave state (kind 2, 224 bytes), task frame:
 //! ```text
 //! 24    24    tool position (m)
 //! 48    32    tool orientation quaternion w, x, y, z
@@ -46,16 +55,20 @@
 //! 192   8     f64 send time of that command (operator clock), echoed
 //! 200   8     f64 E_in of the slave port so far (J, task frame; ≥ 0)
 //! 208   8     f64 receive time of that command (remote clock; 0 when none)
+//! 216   4     u32 epoch of the last gain request applied (0: none)
+//! 220   4     zero
 //! ```
-//! Slave info (kind 3, 232 bytes), the reply of the remote site's queryable
+//! Slave info (kind 3, 264 bytes), the reply of the remote site's queryable
 //! `<prefix>/info` at session start (sequence number 0):
 //! ```text
 //! 24    48    task stiffness K_ps: N/m ×3, N·m/rad ×3
 //! 72    48    task damping K_vs: N·s/m ×3, N·m·s/rad ×3
-//! 120   48    desired inertia M_d: kg ×3, kg·m² ×3
+//! 120   48    desired inertia M_d: kg ×3, kg·m² ×3 (all 0: a law without one)
 //! 168   56    slave tool pose at start: position ×3, quaternion w, x, y, z
 //! 224   4     u32 remote session identity (the states' `session`)
 //! 228   4     zero
+//! 232   24    the slave's shoulder (m)
+//! 256   8     its reach (m, in (0, 100])
 //! ```
 
 use nalgebra::{IsometryMatrix3, Quaternion, Translation3, UnitQuaternion, Vector3};
@@ -70,8 +83,8 @@ pub const VERSION: u8 = 5;
 pub const KIND_MASTER: u8 = 1;
 pub const KIND_SLAVE: u8 = 2;
 pub const KIND_INFO: u8 = 3;
-pub const MASTER_LEN: usize = 168;
-pub const SLAVE_LEN: usize = 216;
+pub const MASTER_LEN: usize = 272;
+pub const SLAVE_LEN: usize = 224;
 pub const INFO_LEN: usize = 264;
 /// Largest gain an info message may carry (N/m, N·s/m, kg and their rotational kin).
 pub const MAX_GAIN: f64 = 1e7;
@@ -175,9 +188,17 @@ pub fn encode_master(m: &MasterCommand, buf: &mut [u8; MASTER_LEN]) {
     buf[152] = (m.engaged as u8)
         | ((m.enabled as u8) << 1)
         | ((m.elbow.is_some() as u8) << 2)
-        | ((m.passivity as u8) << 3);
+        | ((m.passivity as u8) << 3)
+        | ((m.gains.is_some() as u8) << 4);
     buf[156..160].copy_from_slice(&m.session.to_le_bytes());
     buf[160..168].copy_from_slice(&m.energy_in.to_le_bytes());
+    if let Some(g) = &m.gains {
+        buf[168..172].copy_from_slice(&g.epoch.to_le_bytes());
+        let mut w = Writer { buf, at: 176 };
+        for x in g.stiffness.iter().chain(g.damping.iter()) {
+            w.f64(*x);
+        }
+    }
 }
 
 /// Encodes a slave state into `buf` (no allocation).
@@ -198,6 +219,7 @@ pub fn encode_slave(s: &SlaveState, buf: &mut [u8; SLAVE_LEN]) {
     buf[176] = (s.holding as u8) | ((s.passivity as u8) << 1);
     buf[177] = s.fault;
     buf[180..184].copy_from_slice(&s.session.to_le_bytes());
+    buf[216..220].copy_from_slice(&s.gains_epoch.to_le_bytes());
 }
 
 /// Encodes the slave's session-start information into `buf`.
@@ -348,10 +370,34 @@ pub fn decode_master(buf: &[u8]) -> Result<MasterCommand, Reject> {
     bounded(&w, MAX_SPEED)?;
     bounded(&e, MAX_POSITION)?;
     let flags = buf[152];
-    if flags & !0b1111 != 0 || buf[153..156].iter().any(|b| *b != 0) {
+    if flags & !0b1_1111 != 0
+        || buf[153..156].iter().any(|b| *b != 0)
+        || buf[172..176].iter().any(|b| *b != 0)
+    {
         return Err(Reject::Absurd);
     }
     let energy_in = energy_at(buf, 160)?;
+    let gains = if flags & 16 != 0 {
+        let epoch = u32::from_le_bytes(buf[168..172].try_into().expect("4 bytes"));
+        let v6 = |at: usize| nalgebra::Vector6::from_fn(|r, _| f64_at(buf, at + 8 * r));
+        let (k, d) = (v6(176), v6(224));
+        if !k.iter().chain(d.iter()).all(|x| x.is_finite()) {
+            return Err(Reject::NonFinite);
+        }
+        if epoch == 0 || k.iter().chain(d.iter()).any(|x| *x < 0.0 || *x > MAX_GAIN) {
+            return Err(Reject::Absurd);
+        }
+        Some(crate::messages::GainRequest {
+            epoch,
+            stiffness: k,
+            damping: d,
+        })
+    } else {
+        if buf[168..272].iter().any(|b| *b != 0) {
+            return Err(Reject::Absurd);
+        }
+        None
+    };
     Ok(MasterCommand {
         seq,
         time,
@@ -363,6 +409,7 @@ pub fn decode_master(buf: &[u8]) -> Result<MasterCommand, Reject> {
         session: u32::from_le_bytes(buf[156..160].try_into().expect("4 bytes")),
         energy_in,
         passivity: flags & 8 != 0,
+        gains,
     })
 }
 
@@ -381,7 +428,10 @@ pub fn decode_slave(buf: &[u8]) -> Result<SlaveState, Reject> {
     if !(last_master_time.is_finite() && last_master_received.is_finite()) {
         return Err(Reject::NonFinite);
     }
-    if buf[176] > 0b11 || buf[178..180].iter().any(|b| *b != 0) {
+    if buf[176] > 0b11
+        || buf[178..180].iter().any(|b| *b != 0)
+        || buf[220..224].iter().any(|b| *b != 0)
+    {
         return Err(Reject::Absurd);
     }
     let energy_in = energy_at(buf, 200)?;
@@ -399,5 +449,6 @@ pub fn decode_slave(buf: &[u8]) -> Result<SlaveState, Reject> {
         energy_in,
         passivity: buf[176] & 2 != 0,
         session: u32::from_le_bytes(buf[180..184].try_into().expect("4 bytes")),
+        gains_epoch: u32::from_le_bytes(buf[216..220].try_into().expect("4 bytes")),
     })
 }

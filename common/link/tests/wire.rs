@@ -25,6 +25,7 @@ fn master(seq: u64) -> MasterCommand {
         session: 0xBEEF,
         energy_in: 1.25,
         passivity: true,
+        gains: None,
     }
 }
 
@@ -46,6 +47,7 @@ fn slave(seq: u64) -> SlaveState {
         energy_in: 0.5,
         passivity: true,
         session: 5,
+        gains_epoch: 0,
     }
 }
 
@@ -55,7 +57,7 @@ fn round_trips_and_layout() {
     let mut buf = [0u8; MASTER_LEN];
     encode_master(&m, &mut buf);
     assert_eq!(&buf[0..4], &[b'T', b'P', 5, 1]);
-    assert_eq!(u32::from_le_bytes(buf[4..8].try_into().unwrap()), 168);
+    assert_eq!(u32::from_le_bytes(buf[4..8].try_into().unwrap()), 272);
     assert_eq!(u64::from_le_bytes(buf[8..16].try_into().unwrap()), 7);
     assert_eq!(f64::from_le_bytes(buf[24..32].try_into().unwrap()), 0.4);
     assert_eq!(buf[152], 0b1111);
@@ -76,7 +78,7 @@ fn round_trips_and_layout() {
     encode_slave(&s, &mut sb);
     assert_eq!(f64::from_le_bytes(sb[128..136].try_into().unwrap()), -5.0);
     assert_eq!(u64::from_le_bytes(sb[184..192].try_into().unwrap()), 8);
-    assert_eq!(u32::from_le_bytes(sb[4..8].try_into().unwrap()), 216);
+    assert_eq!(u32::from_le_bytes(sb[4..8].try_into().unwrap()), 224);
     assert_eq!(sb[176], 0b10);
     assert_eq!(f64::from_le_bytes(sb[200..208].try_into().unwrap()), 0.5);
     assert_eq!(u32::from_le_bytes(sb[180..184].try_into().unwrap()), 5);
@@ -362,14 +364,69 @@ fn random_bodies_behind_valid_headers_are_often_accepted() {
             if i == 0 {
                 msg[152] = rng.random::<u8>() & 0x0f;
                 msg[153..156].fill(0);
+                msg[168..272].fill(0); // no gain request (flag bit 4 clear)
                 accepted[0] += decode_master(&msg).is_ok() as u32;
             } else {
                 msg[176] = rng.random::<u8>() & 0x03;
                 msg[177..184].fill(0);
+                msg[220..224].fill(0);
                 accepted[1] += decode_slave(&msg).is_ok() as u32;
             }
         }
     }
     // E_in is drawn in [−2, 2): about half are negative and refused.
     assert!(accepted[0] > 1000 && accepted[1] > 1000, "{accepted:?}");
+}
+
+/// The operator's gain request (adaptive impedance, version 5) round-trips
+/// in the command and its epoch in the state; a request with epoch 0, a
+/// negative, non-finite or absurd gain, or bytes in the block without the
+/// flag is refused.
+#[test]
+fn gain_requests_round_trip_and_bad_ones_are_refused() {
+    let g = teleop_link::messages::GainRequest {
+        epoch: 42,
+        stiffness: nalgebra::Vector6::new(300.0, 300.0, 300.0, 30.0, 30.0, 30.0),
+        damping: nalgebra::Vector6::new(40.0, 40.0, 40.0, 7.0, 7.0, 7.0),
+    };
+    let m = MasterCommand {
+        gains: Some(g),
+        ..master(5)
+    };
+    let mut buf = [0u8; MASTER_LEN];
+    encode_master(&m, &mut buf);
+    assert_eq!(buf[152] & 16, 16);
+    assert_eq!(u32::from_le_bytes(buf[168..172].try_into().unwrap()), 42);
+    assert_eq!(f64::from_le_bytes(buf[176..184].try_into().unwrap()), 300.0);
+    assert_eq!(f64::from_le_bytes(buf[224..232].try_into().unwrap()), 40.0);
+    assert_eq!(decode_master(&buf).unwrap().gains, Some(g));
+    for (at, bytes, want) in [
+        (168, 0u32.to_le_bytes().to_vec(), Reject::Absurd),
+        (176, (-1.0f64).to_le_bytes().to_vec(), Reject::Absurd),
+        (232, f64::NAN.to_le_bytes().to_vec(), Reject::NonFinite),
+        (264, 1e9f64.to_le_bytes().to_vec(), Reject::Absurd),
+        (172, vec![1], Reject::Absurd),
+    ] {
+        let mut b = buf;
+        b[at..at + bytes.len()].copy_from_slice(&bytes);
+        assert_eq!(decode_master(&b), Err(want), "byte {at}");
+    }
+    let mut none = [0u8; MASTER_LEN];
+    encode_master(&master(5), &mut none);
+    assert_eq!(decode_master(&none).unwrap().gains, None);
+    none[200] = 1;
+    assert_eq!(
+        decode_master(&none),
+        Err(Reject::Absurd),
+        "a block without its flag"
+    );
+    let s = SlaveState {
+        gains_epoch: 42,
+        ..slave(3)
+    };
+    let mut sb = [0u8; SLAVE_LEN];
+    encode_slave(&s, &mut sb);
+    assert_eq!(decode_slave(&sb).unwrap().gains_epoch, 42);
+    sb[221] = 1;
+    assert_eq!(decode_slave(&sb), Err(Reject::Absurd));
 }

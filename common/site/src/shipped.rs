@@ -30,6 +30,10 @@ pub const FILES: &[(&str, &str)] = &[
         include_str!("../../../config/remote.toml"),
     ),
     (
+        "config/scenarios/adaptive.toml",
+        include_str!("../../../config/scenarios/adaptive.toml"),
+    ),
+    (
         "config/scenarios/circle.toml",
         include_str!("../../../config/scenarios/circle.toml"),
     ),
