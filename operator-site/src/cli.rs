@@ -5,7 +5,6 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};
-use teleop_core::ChainSpec;
 use teleop_site::cli::{SiteArgs, SiteDefaults};
 
 use crate::config::OperatorConfig;
@@ -62,9 +61,7 @@ impl CheckConfigArgs {
     /// that says where each choice came from.
     pub fn report(&self) -> Result<String> {
         let mut config = OperatorConfig::from_file(&self.file)?;
-        let urdf = self.arm.urdf_path(&DEFAULTS);
-        let chain = ChainSpec::new(self.arm.base.as_deref(), self.arm.tip.as_deref());
-        let model = teleop_site::shipped::load_model(&urdf, &chain)?;
+        let (urdf, model) = self.arm.load(&DEFAULTS)?;
         let master = crate::arm_setup::MasterArm::resolve(&model, &config)
             .map_err(|e| anyhow::anyhow!("{} with {}: {e}", self.file.display(), urdf.display()))?;
         config.arm.start = master.start.as_slice().to_vec();
@@ -170,7 +167,7 @@ impl RunArgs {
         Ok(RunOptions {
             config,
             urdf: a.arm.urdf_path(&DEFAULTS),
-            chain: ChainSpec::new(a.arm.base.as_deref(), a.arm.tip.as_deref()),
+            chain: a.arm.chain(),
             slave_gains,
             info_timeout: self.info_timeout,
             scenario,

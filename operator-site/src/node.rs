@@ -54,7 +54,7 @@ use teleop_link::stream_filter::Arrival;
 
 use crate::adaptive::{AdaptiveMode, GainScheduler, HandEstimator};
 use crate::config::{check_coupling, gains_from_alpha, Coupling, OperatorConfig};
-use crate::coupling::CouplingError;
+use crate::coupling::{in_master_axes, CouplingError};
 use crate::mapping::TaskMap;
 use crate::master::{MappedSlave, ProbeMaster};
 
@@ -552,10 +552,17 @@ impl OperatorNode {
             {
                 let (k, d) = a.scheduler.gains();
                 a.sent[a.scheduler.epoch as usize % 256] = k[0];
-                if let Ok(c) = coupling_for(&self.config, &k, &d) {
-                    self.master.stiffness = c.stiffness;
-                    self.master.damping = c.damping;
-                    self.coupling = c;
+                // α was checked at session start (eq. 3.15); the new gains in
+                // the master's axes, without the check's allocations.
+                let rotation = &self.map.rotation;
+                if let (Ok(k_m), Ok(d_m)) =
+                    (in_master_axes(rotation, &k), in_master_axes(rotation, &d))
+                {
+                    let (km, dm) = gains_from_alpha(alpha, &k_m, &d_m, s);
+                    self.master.stiffness = km;
+                    self.master.damping = dm;
+                    self.coupling.stiffness = km;
+                    self.coupling.damping = dm;
                 }
             }
         }

@@ -215,26 +215,78 @@ fn coupling_gains_follow_the_maps_rotation() {
     assert!(err.to_string().contains("mapping.rotation_rpy"), "{err}");
 }
 
-/// The adaptive layer's per-tick work (estimator, dither, scheduler)
-/// allocates nothing.
+/// The whole operator tick with adaptive impedance applied (handle wrench,
+/// estimate, dither, gain schedule, the request in the command) allocates
+/// nothing, gain changes included.
 #[test]
 fn adaptive_tick_does_not_allocate() {
-    use operator_site::adaptive::{AdaptiveConfig, AdaptiveMode, GainScheduler, HandEstimator};
-    let config = AdaptiveConfig {
-        mode: AdaptiveMode::Apply,
-        ..Default::default()
-    };
-    let mut est = HandEstimator::new(config.clone(), 0.001);
-    let mut g = GainScheduler::new([1000.0; 6], [60.0; 6]);
+    use teleop_core::arm_io::{ArmFault, ArmIo, JointState, WristWrench};
+    use teleop_link::stream_filter::Arrival;
+    /// A master shaken at the dither's tones, a hand pushing back on it.
+    struct Handle(f64);
+    impl ArmIo for Handle {
+        fn dof(&self) -> usize {
+            6
+        }
+        fn read_state(&mut self, state: &mut JointState) -> Result<(), ArmFault> {
+            let t = self.0;
+            state
+                .q
+                .fill(0.1 + 0.01 * ((5.65 * t).sin() + (13.2 * t).sin()));
+            state
+                .qd
+                .fill(0.01 * (5.65 * (5.65 * t).cos() + 13.2 * (13.2 * t).cos()));
+            Ok(())
+        }
+        fn read_wrist_wrench(&mut self) -> Option<WristWrench> {
+            let f = -2.0 * ((5.65 * self.0).sin() + (13.2 * self.0 + 0.2).sin());
+            Some(WristWrench {
+                wrench_in_sensor: Wrench::new(Vector3::repeat(f), Vector3::zeros()),
+            })
+        }
+        fn finish_tick(&mut self, period: f64) {
+            self.0 += period;
+        }
+        fn write_torques(&mut self, _tau: &DVector<f64>) -> Result<(), ArmFault> {
+            Ok(())
+        }
+        fn stop(&mut self) -> Result<(), ArmFault> {
+            Ok(())
+        }
+    }
+    let mut cfg = config();
+    cfg.adaptive.mode = operator_site::adaptive::AdaptiveMode::Apply;
+    let mut n = OperatorNode::new(
+        master(),
+        cfg,
+        &[1000.0, 1000.0, 1000.0, 30.0, 30.0, 30.0],
+        &[109.5, 109.5, 109.5, 7.75, 7.75, 7.75],
+    )
+    .unwrap();
+    let mut arm = Handle(0.0);
+    let mut state = JointState::zeros(6);
+    let s = slave_state(
+        1,
+        IsometryMatrix3::translation(0.5, 0.0, 0.4),
+        Wrench::default(),
+    );
+    n.tick(0.0, None, &mut arm, &mut state);
     let info = allocation_counter::measure(|| {
-        for k in 0..10_000 {
-            let t = k as f64 * 0.001;
-            let x = Vector3::repeat(0.002 * (5.0 * t).sin());
-            let f = est.dither() - x * 200.0;
-            let k_hat = est.update(&x, &f);
-            g.step(&config, 0.001, k_hat, 0.01, 1e-6);
-            std::hint::black_box(g.gains());
+        for k in 1..10_000 {
+            let now = k as f64 * 0.001;
+            let arrival = Arrival {
+                msg: SlaveState { seq: k, ..s },
+                at: now,
+                age: 0.0,
+            };
+            std::hint::black_box(n.tick(now, Some(&arrival), &mut arm, &mut state));
         }
     });
+    let a = n.adaptive.as_ref().unwrap();
+    assert!(
+        a.scheduler.epoch >= 5,
+        "the gains changed {} times",
+        a.scheduler.epoch
+    );
     assert_eq!(info.count_total, 0);
 }

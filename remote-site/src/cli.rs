@@ -5,7 +5,6 @@ use std::path::PathBuf;
 
 use anyhow::Result;
 use clap::{Args, Parser, Subcommand};
-use teleop_core::ChainSpec;
 use teleop_site::cli::{SiteArgs, SiteDefaults};
 
 use crate::config::{ControllerKind, RemoteConfig};
@@ -63,9 +62,7 @@ impl CheckConfigArgs {
     /// header that says where each came from.
     pub fn report(&self) -> Result<String> {
         let mut config = RemoteConfig::from_file(&self.file)?;
-        let urdf = self.arm.urdf_path(&DEFAULTS);
-        let chain = ChainSpec::new(self.arm.base.as_deref(), self.arm.tip.as_deref());
-        let model = teleop_site::shipped::load_model(&urdf, &chain)?;
+        let (urdf, model) = self.arm.load(&DEFAULTS)?;
         let setup = crate::arm_setup::SlaveSetup::resolve(&model, &config, None)
             .and_then(|s| s.check_start(&model, &config).map(|()| s))
             .map_err(|e| anyhow::anyhow!("{} with {}: {e}", self.file.display(), urdf.display()))?;
@@ -124,7 +121,7 @@ impl RunArgs {
         Ok(RunOptions {
             config,
             urdf: a.arm.urdf_path(&DEFAULTS),
-            chain: ChainSpec::new(a.arm.base.as_deref(), a.arm.tip.as_deref()),
+            chain: a.arm.chain(),
             session: a.link.session(&DEFAULTS, security),
             prefix: a.link.prefix.clone(),
             duration: a.run.duration,

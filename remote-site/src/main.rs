@@ -9,7 +9,6 @@
 use anyhow::{Context, Result};
 use clap::Parser;
 use remote_site::cli::{Cli, Command, DEFAULTS};
-use teleop_core::ChainSpec;
 
 fn main() -> Result<()> {
     teleop_site::logging::init();
@@ -34,11 +33,7 @@ fn main() -> Result<()> {
         }
         Command::Certs(c) => c.write()?,
         Command::Table2(t) => {
-            let chain = ChainSpec::new(t.arm.base.as_deref(), t.arm.tip.as_deref());
-            let model = std::sync::Arc::new(teleop_site::shipped::load_model(
-                &t.arm.urdf_path(&DEFAULTS),
-                &chain,
-            )?);
+            let model = std::sync::Arc::new(t.arm.load(&DEFAULTS)?.1);
             let options = remote_site::table2::Options {
                 configurations: t.configs,
                 seed: t.seed,

@@ -6,7 +6,7 @@ use remote_site::lockstep::{default_slave, fixed, slave_home, SlaveRig};
 use remote_site::table2::spread_configurations;
 use remote_site::{ControllerKind, Fault, RemoteConfig, SlaveReference};
 use teleop_core::{Twist, Wrench};
-use teleop_sim::{Environment, Obstacle, Shape};
+use teleop_sim::Environment;
 
 fn rig(kind: ControllerKind, env: Environment) -> SlaveRig {
     SlaveRig::new(
@@ -145,15 +145,7 @@ fn stiffness_control_contact_equilibrium_matches_eq_5_23() {
         let home = r.arm.tool_pose();
         let radius = r.arm.settings.tool_radius;
         let x_wall = home.translation.x + 0.005; // tool surface 5 mm from the wall
-        r.arm.environment = Environment::new(vec![Obstacle {
-            shape: Shape::Plane {
-                point: [x_wall, 0.0, 0.0],
-                normal: [-1.0, 0.0, 0.0],
-            },
-            stiffness: k_e,
-            damping: 20.0,
-            friction: 0.0,
-        }]);
+        r.arm.environment = Environment::wall([x_wall, 0.0, 0.0], [-1.0, 0.0, 0.0], k_e, 20.0);
         let target = shifted(&home, Vector3::new(0.025, 0.0, 0.0));
         let trace = r.run(3.0, |_| Some(fixed(target)));
         let x = trace.last().unwrap().tool_pose.translation.x;
@@ -198,15 +190,7 @@ fn impedance_closed_loop_in_contact_obeys_the_target_impedance() {
     .unwrap();
     let home = r.arm.tool_pose();
     let x_wall = home.translation.x + 0.015 + 0.01;
-    r.arm.environment = Environment::new(vec![Obstacle {
-        shape: Shape::Plane {
-            point: [x_wall, 0.0, 0.0],
-            normal: [-1.0, 0.0, 0.0],
-        },
-        stiffness: 5000.0,
-        damping: 10.0,
-        friction: 0.0,
-    }]);
+    r.arm.environment = Environment::wall([x_wall, 0.0, 0.0], [-1.0, 0.0, 0.0], 5000.0, 10.0);
     let v = 0.05; // m/s towards the wall for 0.6 s, then hold
     let reference = |t: f64| {
         let s = t.min(0.6);

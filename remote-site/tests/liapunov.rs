@@ -15,7 +15,7 @@ use remote_site::lockstep::{default_slave, fixed, slave_home};
 use remote_site::table2::{config_for, rig};
 use remote_site::ControllerKind;
 use teleop_core::{kinetic_energy::kinetic_energy, pose_error, Data};
-use teleop_sim::{Environment, Obstacle, Shape};
+use teleop_sim::Environment;
 
 /// V along a run of `seconds` towards `target` from the rig's state, with
 /// the wall energy of `wall` (point x, normal −x) if any: (V per tick).
@@ -35,15 +35,7 @@ fn liapunov_run(
     target.translation.x += push;
     let radius = r.arm.settings.tool_radius;
     if let Some((x_wall, k_e)) = wall {
-        r.arm.environment = Environment::new(vec![Obstacle {
-            shape: Shape::Plane {
-                point: [x_wall, 0.0, 0.0],
-                normal: [-1.0, 0.0, 0.0],
-            },
-            stiffness: k_e,
-            damping: 20.0,
-            friction: 0.0,
-        }]);
+        r.arm.environment = Environment::wall([x_wall, 0.0, 0.0], [-1.0, 0.0, 0.0], k_e, 20.0);
     }
     r.arm.reset(start, &DVector::zeros(start.len()));
     let k = if kind == ControllerKind::Impedance {

@@ -118,6 +118,17 @@ impl Environment {
         Self { obstacles }
     }
 
+    /// One frictionless wall: the plane through `point` facing along
+    /// `normal`, contact stiffness K_E (N/m) and damping B_E (N·s/m).
+    pub fn wall(point: [f64; 3], normal: [f64; 3], stiffness: f64, damping: f64) -> Self {
+        Self::new(vec![Obstacle {
+            shape: Shape::Plane { point, normal },
+            stiffness,
+            damping,
+            friction: 0.0,
+        }])
+    }
+
     /// The largest contact stiffness K_E (N/m) and damping B_E (N·s/m) of
     /// any obstacle (0 when there are none): what sets the physics step.
     pub fn stiffest(&self) -> (f64, f64) {

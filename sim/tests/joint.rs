@@ -418,11 +418,7 @@ fn k_tor_3_discrepancy_is_deep_saturation_not_a_branch_or_harmonic() {
             .map(|c| c.gear_angle_amplitude)
             .fold(0.0, f64::max);
         let (_, f) = simulate_limit_cycle(&p, 1.5 * amp, None).unwrap();
-        let start = JointState {
-            motor_angle: p.gear_ratio * 1.5 * amp,
-            gear_output: 1.5 * amp,
-            ..Default::default()
-        };
+        let start = teleop_sim::joint::analysis::cycle_start(&p, 1.5 * amp);
         let (mut angle, mut command, mut torque, mut sat) = (vec![], vec![], vec![], 0usize);
         run(
             &p,

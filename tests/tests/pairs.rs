@@ -73,23 +73,28 @@ fn a_third_party_pair_meets_the_targets() {
     check(&pairs::run_pair(&arm(&dir, "so101"), &arm(&dir, "panda")));
 }
 
-#[test]
-fn check_config_prints_what_either_site_would_use_for_any_arm() {
-    let Some(dir) = robots() else { return };
-    let panda = arm(&dir, "panda");
-    let out = Command::new(bin("remote-site"))
+/// `<program> check-config <file> --urdf <arm> --tip <tip>`: its output, which must succeed.
+fn check_config(program: &str, file: &str, arm: &Arm, tip: &str) -> String {
+    let out = Command::new(bin(program))
         .current_dir(teleop_tests::repo())
-        .args(["check-config", "config/remote.toml", "--urdf"])
-        .arg(&panda.urdf)
-        .args(["--tip", "panda_hand"])
+        .args(["check-config", file, "--urdf"])
+        .arg(&arm.urdf)
+        .args(["--tip", tip])
         .output()
         .unwrap();
-    let text = String::from_utf8_lossy(&out.stdout);
     assert!(
         out.status.success(),
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+#[test]
+fn check_config_prints_what_either_site_would_use_for_any_arm() {
+    let Some(dir) = robots() else { return };
+    let panda = arm(&dir, "panda");
+    let text = check_config("remote-site", "config/remote.toml", &panda, "panda_hand");
     for want in [
         "slave `panda`",
         "elbow      panda_link",
@@ -107,18 +112,11 @@ fn check_config_prints_what_either_site_would_use_for_any_arm() {
     assert_eq!(cfg.arm.start.len(), 7);
     assert_eq!(cfg.arm.sensor_frame.as_deref(), Some("panda_hand"));
     let so101 = arm(&dir, "so101");
-    let out = Command::new(bin("operator-site"))
-        .current_dir(teleop_tests::repo())
-        .args(["check-config", "config/operator.toml", "--urdf"])
-        .arg(&so101.urdf)
-        .args(["--tip", "gripper_frame_link"])
-        .output()
-        .unwrap();
-    let text = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let text = check_config(
+        "operator-site",
+        "config/operator.toml",
+        &so101,
+        "gripper_frame_link",
     );
     for want in [
         "master `so101",

@@ -105,6 +105,21 @@ impl ArmArgs {
     pub fn urdf_path(&self, d: &SiteDefaults) -> PathBuf {
         self.urdf.clone().unwrap_or_else(|| d.urdf.into())
     }
+
+    /// The chain these options name (base and tip links).
+    pub fn chain(&self) -> teleop_core::ChainSpec {
+        teleop_core::ChainSpec::new(self.base.as_deref(), self.tip.as_deref())
+    }
+
+    /// The URDF these options name (or the site's) and the model of its chain.
+    pub fn load(
+        &self,
+        d: &SiteDefaults,
+    ) -> Result<(PathBuf, teleop_core::Model), crate::shipped::ModelLoadError> {
+        let urdf = self.urdf_path(d);
+        let model = crate::shipped::load_model(&urdf, &self.chain())?;
+        Ok((urdf, model))
+    }
 }
 
 /// The link: Zenoh endpoints, the cell's key prefix, inserted faults, passivity.

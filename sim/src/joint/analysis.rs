@@ -14,6 +14,16 @@ use super::simulate::{run, step, JointState, LeadLag};
 /// Fixed simulation step (s).
 pub const DT: f64 = 1e-5;
 
+/// The joint at rest with the gear's input displaced by `amplitude` (rad,
+/// joint side): where a limit-cycle run starts.
+pub fn cycle_start(p: &JointParams, amplitude: f64) -> JointState {
+    JointState {
+        motor_angle: p.gear_ratio * amplitude,
+        gear_output: amplitude,
+        ..Default::default()
+    }
+}
+
 /// A limit cycle measured in the time simulation: amplitude of θ_m/n (rad)
 /// and frequency (Hz), over the last 1.5 s of a 3 s run from `start_amplitude`.
 pub fn simulate_limit_cycle(
@@ -21,11 +31,7 @@ pub fn simulate_limit_cycle(
     start_amplitude: f64,
     compensator: Option<&LeadLag>,
 ) -> Option<(f64, f64)> {
-    let start = JointState {
-        motor_angle: p.gear_ratio * start_amplitude,
-        gear_output: start_amplitude,
-        ..Default::default()
-    };
+    let start = cycle_start(p, start_amplitude);
     let mut samples: Vec<(f64, f64)> = Vec::with_capacity(150_000);
     run(
         p,

@@ -11,7 +11,7 @@ use super::analysis::{SweepRow, DT};
 use super::describing::backlash_closed_form;
 use super::limit_cycle::g3;
 use super::model::JointParams;
-use super::simulate::{run, JointState, LeadLag};
+use super::simulate::{run, LeadLag};
 
 fn font() -> Result<(), String> {
     static ONCE: std::sync::OnceLock<Result<(), String>> = std::sync::OnceLock::new();
@@ -200,11 +200,7 @@ pub fn traces(
     font()?;
     let trace = |c: Option<&LeadLag>| {
         let mut out = Vec::new();
-        let s0 = JointState {
-            motor_angle: p.gear_ratio * start,
-            gear_output: start,
-            ..Default::default()
-        };
+        let s0 = super::analysis::cycle_start(p, start);
         run(
             p,
             s0,
