@@ -99,6 +99,9 @@ pub struct DemoArgs {
     /// The slave's tip link [the only leaf].
     #[arg(long, value_name = "LINK")]
     pub slave_tip: Option<String>,
+    /// The remote's tick locked to the phase of the commands (`remote-site run --phase-lock`) [on].
+    #[arg(long, value_name = "on|off", value_parser = ["on", "off"])]
+    pub phase_lock: Option<String>,
     #[command(flatten)]
     pub run: RunArgs,
 }

@@ -21,6 +21,7 @@ struct RemoteView {
     late_ticks: u64,
     passivity: PortEnergy,
     rejected: RejectCounts,
+    phase_lock: teleop_site::phase_lock::PhaseLockReport,
 }
 
 /// Where each site's recording goes for the `--rerun` asked: each site
@@ -47,6 +48,7 @@ pub fn run(d: DemoArgs) -> Result<()> {
     let DemoArgs {
         slave_urdf,
         slave_tip,
+        phase_lock,
         run: mut a,
     } = d;
     let port = teleop_link::transport::free_port()?;
@@ -110,6 +112,9 @@ pub fn run(d: DemoArgs) -> Result<()> {
     if let Some(t) = &slave_tip {
         cmd.args(["--tip", t]);
     }
+    if let Some(p) = &phase_lock {
+        cmd.args(["--phase-lock", p]);
+    }
     let mut child = cmd
         .spawn()
         .with_context(|| format!("starting {}", remote_bin.display()))?;
@@ -166,8 +171,22 @@ fn print(s: &RunSummary, remote: &RemoteView, created: f64) {
     println!("  contact force (slave)   peak {:.2} N", s.contact_peak_n);
     println!("  force felt (operator)   peak {:.2} N", s.felt_peak_n);
     println!(
-        "  round trip              p50 {:.2} ms, p99 {:.2} ms",
-        s.round_trip_p50_ms, s.round_trip_p99_ms
+        "  round trip              p50 {:.2} ms, p99 {:.2} ms (a command's tick to the tick using its answer; at arrival {:.2} / {:.2} ms)",
+        s.round_trip_p50_ms,
+        s.round_trip_p99_ms,
+        s.round_trip_at_arrival.p50_ms,
+        s.round_trip_at_arrival.p99_ms
+    );
+    let p = &remote.phase_lock;
+    println!(
+        "  remote tick phase       lock {}, margin {:.2} ms: commands waited p50 {:.2} ms, p99 {:.2} ms; {} of {} ticks locked, {} missed",
+        if p.enabled { "on" } else { "off" },
+        p.margin_ms,
+        p.command_wait.p50_ms,
+        p.command_wait.p99_ms,
+        p.locked_ticks,
+        p.locked_ticks + p.free_ticks,
+        p.missed_ticks
     );
     println!(
         "  passivity ({:<4})        channel created {:+.3} J; dissipated operator {:.3} J, remote yielded {} ticks",

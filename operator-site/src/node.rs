@@ -142,12 +142,26 @@ impl ClockSync {
 }
 
 /// What one operator tick gives: the command to send (None: no state from
-/// the master, or the master stopped) and the round trip the arriving state
-/// measured, if it echoed a new command (s).
+/// the master, or the master stopped) and, when the arriving state echoed a
+/// new command, the round trip it measured.
 #[derive(Clone, Copy, Debug)]
 pub struct OperatorTick {
     pub command: Option<MasterCommand>,
-    pub round_trip: Option<f64>,
+    pub echo: Option<Echo>,
+}
+
+/// One new echo's times (s): the force loop's round trip and where it went.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Echo {
+    /// From the command's tick to the tick that uses the state answering it
+    /// (this site's clock): the age of the force the master renders.
+    pub round_trip: f64,
+    /// From the command's tick to the state's arrival here.
+    pub at_arrival: f64,
+    /// How long the state waited here for this tick.
+    pub waited_here: f64,
+    /// How long the command waited at the remote for its tick (the remote's clock).
+    pub waited_remote: f64,
 }
 
 /// The operator site's logic, transport-agnostic.
@@ -456,14 +470,20 @@ impl OperatorNode {
         arm: &mut dyn ArmIo,
         state: &mut JointState,
     ) -> OperatorTick {
-        let round_trip = slave.and_then(|a| self.receive(&a.msg, a.sent_here(), a.at));
+        let echo = slave.and_then(|a| {
+            let at_arrival = self.receive(&a.msg, a.sent_here(), a.at)?;
+            let waited_here = (now - a.at).max(0.0);
+            Some(Echo {
+                round_trip: at_arrival + waited_here,
+                at_arrival,
+                waited_here,
+                waited_remote: (a.msg.time - a.msg.last_master_received).max(0.0),
+            })
+        });
         let period = self.config.period.0;
         let command = self.control(now, arm, state);
         arm.finish_tick(period);
-        OperatorTick {
-            command,
-            round_trip,
-        }
+        OperatorTick { command, echo }
     }
 
     /// Read, step and write, with the fault reactions of [`OperatorNode::tick`].

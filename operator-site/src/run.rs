@@ -23,6 +23,7 @@ use teleop_link::site_clock::SiteClock;
 use teleop_link::transport::{self, ReceivePath, Receiver, Sender, SessionSettings};
 use teleop_link::wire::{decode_info, decode_slave, encode_master, RejectCounts, MASTER_LEN};
 use teleop_sim::{Environment, Scenario, SimArm, SimArmSettings, SimMaster};
+use teleop_site::phase_lock::Distribution;
 use teleop_site::site_loop::{LoopSummary, SiteLoop};
 
 use crate::arm_setup::{check_engageable, limit_alpha, map_to_slave, MasterArm, SlaveGeometry};
@@ -95,8 +96,20 @@ pub struct RunSummary {
     pub tracking_max_m: f64,
     pub contact_peak_n: f64,
     pub felt_peak_n: f64,
+    /// The force loop's round trip: from a command's tick to the tick that
+    /// uses the state answering it (this site's clock), p50 and p99 of
+    /// `round_trip` below.
     pub round_trip_p50_ms: f64,
     pub round_trip_p99_ms: f64,
+    pub round_trip: Distribution,
+    /// From a command's tick to the answering state's arrival here.
+    pub round_trip_at_arrival: Distribution,
+    /// How long each new state waited here for this site's tick (the
+    /// operator's phase to the remote's).
+    pub state_wait: Distribution,
+    /// How long each command waited at the remote for its tick, as the
+    /// remote's states echo it (the remote's phase lock, seen from here).
+    pub remote_command_wait: Distribution,
     pub rejected: RejectCounts,
     /// Rerun: frames posed and samples the logging queue dropped.
     pub viz_frames: u64,
@@ -362,7 +375,7 @@ pub fn run(mut o: RunOptions) -> Result<RunSummary> {
             tick,
             out.command.as_ref(),
             arrival.is_some(),
-            out.round_trip,
+            out.echo.as_ref(),
             &node,
             &state,
             site.rate.late_ticks,

@@ -4,10 +4,11 @@
 
 use teleop_core::arm_io::JointState;
 use teleop_link::messages::MasterCommand;
+use teleop_site::phase_lock::Durations;
 use teleop_site::site_loop::Tick;
 use teleop_site::viz::{Arrow, Sample, Viz};
 
-use crate::node::OperatorNode;
+use crate::node::{Echo, OperatorNode};
 use crate::run::RunSummary;
 
 /// The operator site's plots, by name. The Liapunov function of eq. 3.12
@@ -93,8 +94,11 @@ pub struct Telemetry {
     pub summary: RunSummary,
     /// The slave's desired inertia M_d (for the Liapunov plot), when the remote said it.
     pub slave_inertia: Option<[f64; 6]>,
-    /// Round trips measured (s), kept up to the capacity given at start.
-    pub round_trips: Vec<f64>,
+    /// The echoes' times (see [`crate::node::Echo`]), as distributions.
+    pub round_trips: Durations,
+    pub at_arrival: Durations,
+    pub state_waits: Durations,
+    pub remote_waits: Durations,
     pub holding_ticks: u64,
     sample: Sample,
     viz_samples: u64,
@@ -108,7 +112,10 @@ impl Telemetry {
         Self {
             summary,
             slave_inertia,
-            round_trips: Vec::with_capacity(1 << 16),
+            round_trips: Durations::default(),
+            at_arrival: Durations::default(),
+            state_waits: Durations::default(),
+            remote_waits: Durations::default(),
             holding_ticks: 0,
             sample: Sample::default(),
             viz_samples: 0,
@@ -119,14 +126,14 @@ impl Telemetry {
     }
 
     /// One tick's bookkeeping: `cmd` the command sent (None: none this tick),
-    /// `arrived` whether a slave state arrived, `round_trip` what it measured.
+    /// `arrived` whether a slave state arrived, `echo` what a new echo measured.
     /// Returns the tracking error while the slave followed (m).
     pub fn observe(
         &mut self,
         tick: Tick,
         cmd: Option<&MasterCommand>,
         arrived: bool,
-        round_trip: Option<f64>,
+        echo: Option<&Echo>,
         node: &OperatorNode,
         state: &JointState,
         late_ticks: u64,
@@ -135,9 +142,11 @@ impl Telemetry {
     ) -> Option<f64> {
         let (t, now) = (tick.t, tick.now);
         let sum = &mut self.summary;
-        if let Some(r) = round_trip.filter(|_| self.round_trips.len() < self.round_trips.capacity())
-        {
-            self.round_trips.push(r);
+        if let Some(e) = echo {
+            self.round_trips.record(e.round_trip);
+            self.at_arrival.record(e.at_arrival);
+            self.state_waits.record(e.waited_here);
+            self.remote_waits.record(e.waited_remote);
         }
         sum.linked_ticks += arrived as u64;
         let cmd = cmd?;
@@ -261,15 +270,11 @@ impl Telemetry {
         if self.track_n > 0.0 {
             sum.tracking_rms_m = (self.track_sq / self.track_n).sqrt();
         }
-        let rtt = &mut self.round_trips;
-        rtt.sort_by(|a, b| a.total_cmp(b));
-        let pct = |p: f64| {
-            rtt.get(((rtt.len() as f64 * p) as usize).min(rtt.len().saturating_sub(1)))
-                .copied()
-                .unwrap_or(0.0)
-                * 1e3
-        };
-        sum.round_trip_p50_ms = pct(0.5);
-        sum.round_trip_p99_ms = pct(0.99);
+        sum.round_trip = self.round_trips.report();
+        sum.round_trip_p50_ms = sum.round_trip.p50_ms;
+        sum.round_trip_p99_ms = sum.round_trip.p99_ms;
+        sum.round_trip_at_arrival = self.at_arrival.report();
+        sum.state_wait = self.state_waits.report();
+        sum.remote_command_wait = self.remote_waits.report();
     }
 }

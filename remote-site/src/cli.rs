@@ -88,6 +88,9 @@ pub struct RunArgs {
     /// Elbow link for the elbow objectives [the config's `redundancy.elbow_frame`, else chosen from the arm].
     #[arg(long, value_name = "LINK")]
     pub elbow: Option<String>,
+    /// Lock the tick to the phase of the operator's commands [the config's `phase_lock.enabled`, on].
+    #[arg(long, value_name = "on|off", value_parser = on_off)]
+    pub phase_lock: Option<bool>,
     /// The options both sites share (last, so that `--help` lists this
     /// site's own first, under Options).
     #[command(flatten)]
@@ -109,6 +112,9 @@ impl RunArgs {
         }
         if let Some(m) = a.link.passivity {
             config.passivity.mode = m;
+        }
+        if let Some(on) = self.phase_lock {
+            config.phase_lock.enabled = on;
         }
         let security = a.security.over_file(&config.security, &config_path)?;
         let scenario = match &a.run.scenario {
@@ -133,6 +139,14 @@ impl RunArgs {
             realtime: a.realtime.clone(),
             faults: a.faults,
         })
+    }
+}
+
+fn on_off(s: &str) -> Result<bool, String> {
+    match s {
+        "on" => Ok(true),
+        "off" => Ok(false),
+        _ => Err(format!("`{s}`: expected on or off")),
     }
 }
 

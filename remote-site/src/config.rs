@@ -277,6 +277,8 @@ pub struct RemoteConfig {
     pub safety: SafetyConfig,
     /// The slave port of the passivity layer (see teleop_link::passivity).
     pub passivity: PassivitySettings,
+    /// The tick locked to the commands' arrival (see teleop_site::phase_lock).
+    pub phase_lock: teleop_site::phase_lock::PhaseLockSettings,
     /// TLS, login and access control of the link (see teleop_link::security).
     pub security: teleop_link::security::SecuritySettings,
 }
@@ -292,6 +294,7 @@ impl Default for RemoteConfig {
             redundancy: Default::default(),
             safety: Default::default(),
             passivity: PassivitySettings::slave(),
+            phase_lock: Default::default(),
             security: Default::default(),
         }
     }
@@ -520,6 +523,9 @@ impl RemoteConfig {
         self.passivity
             .validate("passivity")
             .map_err(|(field, v, allowed)| err(&field, v.to_string(), allowed))?;
+        self.phase_lock
+            .validate("phase_lock", c.period)
+            .map_err(|(field, v, allowed)| err(&field, v, &allowed))?;
         self.security
             .validate("security")
             .map_err(|e| err(&e.field, e.value, &e.allowed))?;

@@ -23,6 +23,7 @@ use teleop_link::wire::{
     decode_master, encode_info, encode_slave, RejectCounts, INFO_LEN, SLAVE_LEN,
 };
 use teleop_sim::{Environment, FtSensorSettings, Scenario, SimArm, SimArmSettings};
+use teleop_site::phase_lock::PhaseLock;
 use teleop_site::site_loop::{LoopSummary, SiteLoop};
 
 use crate::arm_setup::SlaveSetup;
@@ -194,6 +195,9 @@ pub struct RunSummary {
     /// Rerun: frames posed and samples the logging queue dropped.
     pub viz_frames: u64,
     pub viz_dropped: u64,
+    /// The tick's lock to the commands' phase: ticks locked, free and
+    /// missed, how long each command waited for the tick, the phase error.
+    pub phase_lock: teleop_site::phase_lock::PhaseLockReport,
     /// The slave port's passivity books (task joules) and the mode it ran in.
     pub passivity: teleop_link::passivity::PortEnergy,
     pub passivity_mode: &'static str,
@@ -266,6 +270,7 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
     });
     let mut bytes = [0u8; SLAVE_LEN];
     let period = o.config.controller.period;
+    let mut lock = PhaseLock::new(o.config.phase_lock, period);
     let mut site = SiteLoop::start("remote", period, clock, o.duration, &o.stats, &o.realtime)?;
     while let Some(tick) = site.wait_tick() {
         // The tick.
@@ -276,6 +281,9 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
         if let Some(why) = arm.failure() {
             anyhow::bail!("slave arm ({}): {why}", model.name);
         }
+        // The next deadline follows the commands' phase.
+        site.rate
+            .shift(lock.observe(tick.now, command.map(|a| a.at)));
         // The bookkeeping.
         telemetry.observe(
             tick,
@@ -305,5 +313,6 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
     summary.operator_restarts = summary.link.restarts;
     summary.passivity = node.passivity;
     summary.passivity_mode = node.controller.config.passivity.mode.name();
+    summary.phase_lock = lock.report();
     Ok(summary)
 }

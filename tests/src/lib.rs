@@ -118,7 +118,7 @@ impl<const N: usize> Link<N> {
     ) -> Option<Arrival<T>> {
         let (filter, cut, cut_after) = (&mut self.filter, &mut self.cut, self.cut_after);
         let mut newest = None;
-        self.line.drain_due(t, |bytes| {
+        self.line.drain_due(t, |_, bytes| {
             if cut_after.is_some_and(|c| t >= c) {
                 *cut += 1;
                 return;
@@ -501,7 +501,7 @@ impl CoupledRun {
             self.to_operator.line.push(t, bytes);
             Some(state)
         } else {
-            self.to_remote.line.drain_due(t, |_| {});
+            self.to_remote.line.drain_due(t, |_, _| {});
             None
         };
         if let Some(s) = self.operator.last_slave() {
@@ -766,17 +766,57 @@ pub fn delay_run(
     setup.delay = delay;
     setup.operator.passivity.mode = mode;
     setup.remote.passivity.mode = mode;
-    let sc = scenario(name);
-    let sc_window = sc
+    let mut r = coupled_delay_run(CoupledRun::new(setup, scenario(name)).expect("shipped setup"));
+    r.scenario = name.to_string();
+    r.jitter_ms = delay.jitter_ms;
+    r.loss = delay.loss;
+    r
+}
+
+/// The wall scenario with `setup`'s pair (its delay ignored), the wall's
+/// stiffness `wall` (N/m), both sites' passivity mode, and each
+/// direction's delay on its own: `up` ticks before the remote reads a command, `down` before the
+/// operator reads a state. The round trip at use is `1 + up + down` ticks:
+/// one tick is the loop's own (a command sent at tick k is answered for
+/// tick k + 1), as with the remote's tick locked to the commands' phase; a
+/// free-running remote adds a tick half the time (docs/MEASUREMENTS.md).
+pub fn loop_run(
+    mut setup: Setup,
+    mode: teleop_link::passivity::PassivityMode,
+    wall: f64,
+    up: u32,
+    down: u32,
+) -> DelayRun {
+    setup.operator.passivity.mode = mode;
+    setup.remote.passivity.mode = mode;
+    let period = setup.operator.period.0;
+    let mut sc = scenario("wall");
+    sc.walls[0].stiffness = wall;
+    let mut run = CoupledRun::new(setup, sc).expect("shipped setup");
+    // A tick less a microsecond: the delay line compares times in floating point.
+    let ticks = |n: u32| (n as f64 * period * 1e3 - 1e-3).max(0.0);
+    run.to_remote.line.settings.delay_ms = ticks(up);
+    run.to_operator.line.settings.delay_ms = ticks(down);
+    let mut r = coupled_delay_run(run);
+    r.scenario = format!("wall {wall} N/m");
+    r.round_trip_ms = (1 + up + down) as f64 * period * 1e3;
+    r
+}
+
+/// Runs `run` and judges its hold against the wall.
+fn coupled_delay_run(run: CoupledRun) -> DelayRun {
+    let delay = run.to_remote.line.settings;
+    let mode = run.operator.config.passivity.mode;
+    let sc = &run.scenario;
+    let [w0, w1] = sc
         .measure_window
         .unwrap_or([sc.duration - 0.5, sc.duration]);
-    let s = CoupledRun::new(setup, sc).expect("shipped setup").run();
+    let s = run.run();
     // The hold: the scenario's measuring window (late) and 0.8 s before it (early).
-    let [w0, w1] = sc_window;
     let late = peak_to_peak(&s.contact_series, w0, w1);
     let early = peak_to_peak(&s.contact_series, w0 - 0.8, w1 - 0.8);
     DelayRun {
-        scenario: name.to_string(),
+        scenario: String::new(),
         round_trip_ms: 2.0 * delay.delay_ms,
         jitter_ms: delay.jitter_ms,
         loss: delay.loss,

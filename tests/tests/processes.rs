@@ -141,6 +141,43 @@ fn inserted_delay_grows_the_measured_round_trip_over_zenoh() {
     assert!((delayed - base - 40.0).abs() < 4.0, "{base} → {delayed}");
 }
 
+#[test]
+fn the_remote_tick_locks_to_the_commands_phase() {
+    // Locked, each command waits the margin at the remote and the state
+    // answering it is used at the operator's next tick: the round trip at
+    // use is one tick. A lock that did not follow the arrivals would leave
+    // the wait wherever the two clocks' phases fell (over the whole
+    // period) and half the round trips or more at two ticks.
+    let _serial = serial();
+    let v = demo(&["--phase-lock", "on"]);
+    let (op, lock) = (&v["operator"], &v["remote"]["phase_lock"]);
+    println!("{}", serde_json::to_string_pretty(lock).unwrap());
+    let f = |x: &serde_json::Value| x.as_f64().unwrap();
+    let margin = f(&lock["margin_ms"]);
+    assert_eq!(lock["enabled"], true);
+    let (locked, free) = (f(&lock["locked_ticks"]), f(&lock["free_ticks"]));
+    assert!(
+        locked > 0.7 * (locked + free),
+        "{locked} of {} locked",
+        locked + free
+    );
+    // The median wait is the lock's target, seen at the remote and in its echoes.
+    for wait in [&lock["command_wait"], &op["remote_command_wait"]] {
+        assert!(
+            (f(&wait["p50_ms"]) - margin).abs() < 0.1,
+            "median wait {} ms, margin {margin} ms",
+            wait["p50_ms"]
+        );
+    }
+    let period_ms = 1.0;
+    assert!(
+        f(&op["round_trip"]["p50_ms"]) < 1.1 * period_ms,
+        "round trip at use {}",
+        op["round_trip"]
+    );
+    assert!(f(&op["round_trip"]["samples"]) > 3000.0);
+}
+
 /// Runs `ip` with arguments; false if it failed.
 fn ip(args: &[&str]) -> bool {
     Command::new("ip")

@@ -117,11 +117,13 @@ impl<T> DelayLine<T> {
         self.queue.insert(i, (due, msg));
     }
 
-    /// Every message due by `now`, oldest first, into `f`.
-    pub fn drain_due(&mut self, now: f64, mut f: impl FnMut(T)) {
+    /// Every message due by `now`, oldest first, into `f` with its due
+    /// time: when the inserted channel delivered it (its arrival as the
+    /// receiver would have seen it over a link with that delay).
+    pub fn drain_due(&mut self, now: f64, mut f: impl FnMut(f64, T)) {
         while self.queue.front().is_some_and(|(due, _)| *due <= now) {
-            if let Some((_, m)) = self.queue.pop_front() {
-                f(m);
+            if let Some((due, m)) = self.queue.pop_front() {
+                f(due, m);
             }
         }
     }
@@ -151,7 +153,10 @@ mod tests {
             for k in 0..1000 {
                 let now = k as f64 * 0.001;
                 d.push(now, k);
-                d.drain_due(now, |m| out.push((m, now)));
+                d.drain_due(now, |due, m| {
+                    assert!(due <= now);
+                    out.push((m, now))
+                });
             }
             out
         };

@@ -5,7 +5,9 @@
 //!   from [`crate::security`]; any other setting (routers…) from a Zenoh
 //!   JSON5 file passed through.
 //! - Publishers are declared once, `express`, `Priority::RealTime`,
-//!   `CongestionControl::Drop` (with a 100 µs wait before dropping).
+//!   `CongestionControl::Drop` (with a 100 µs wait before dropping), over
+//!   Zenoh's low-latency unicast transport (QoS off; a JSON5 file that sets
+//!   `lowlatency` or `qos` keeps its own choice).
 //! - Receiving never blocks the control loop: a subscriber callback decodes
 //!   and checks each sample (wire::StreamFilter) on Zenoh's thread and leaves
 //!   the newest accepted message in a one-slot mailbox; the loop takes it with
@@ -81,6 +83,10 @@ pub fn open(settings: &SessionSettings) -> Result<zenoh::Session, TransportError
         })?,
         None => zenoh::Config::default(),
     };
+    // A file that chooses the unicast transport keeps its choice.
+    let file_chooses_transport = settings.config_file.as_ref().is_some_and(|p| {
+        std::fs::read_to_string(p).is_ok_and(|t| t.contains("lowlatency") || t.contains("qos"))
+    });
     let set = |c: &mut zenoh::Config, key: &str, value: String| {
         c.insert_json5(key, &value)
             .map_err(|e| TransportError::ConfigKey {
@@ -108,6 +114,14 @@ pub fn open(settings: &SessionSettings) -> Result<zenoh::Session, TransportError
         "transport/link/tx/queue/congestion_control/drop/wait_before_drop",
         "100".into(),
     )?;
+    // Zenoh's low-latency unicast transport (it needs QoS off): measured the
+    // fastest of Zenoh's options on TCP, UDP and mTLS (docs/MEASUREMENTS.md,
+    // "The transport"). Both ends must ask for it, or the link falls back
+    // to the standard transport.
+    if !file_chooses_transport {
+        set(&mut c, "transport/unicast/lowlatency", "true".into())?;
+        set(&mut c, "transport/unicast/qos/enabled", "false".into())?;
+    }
     // Input limits: the sites exchange messages of at most 224 bytes, so a
     // reassembled message may be 64 KiB (Zenoh's default is 1 GiB), and a
     // site has one peer plus a few observers (Zenoh's default: 1 000 sessions).
@@ -391,9 +405,13 @@ fn deliver<T: Copy>(state: &mut MailboxState<T>, now: f64) {
         latest,
         ..
     } = state;
-    delay.drain_due(now, |(msg, session, seq, sent)| {
-        if let Ok(age) = filter.check(session, seq, sent, now) {
-            *latest = Some(Arrival { msg, at: now, age });
+    // A message is read at its arrival: the callback's time, or with an
+    // inserted delay the time the delay line delivered it (not when the loop
+    // next looked), so the remote's phase lock sees arrivals as a link with
+    // that delay would give them.
+    delay.drain_due(now, |at, (msg, session, seq, sent)| {
+        if let Ok(age) = filter.check(session, seq, sent, at) {
+            *latest = Some(Arrival { msg, at, age });
         }
     });
 }

@@ -8,6 +8,8 @@
 //! - [`site_loop`]: the fixed-rate loop of both programs, tick then
 //!   bookkeeping; [`rate_loop`]: its clock; [`realtime`]: SCHED_FIFO
 //!   for the control thread.
+//! - [`phase_lock`]: the remote's tick locked to the commands' arrival,
+//!   and the allocation-free duration histograms of the summaries.
 //! - [`interval_stats`]: per-interval statistics of long runs.
 //! - [`logging`]: diagnostics through `tracing` (`RUST_LOG`).
 //! - [`viz`] (feature `viz`): the Rerun logger of both arms.
@@ -16,6 +18,7 @@ pub mod cli;
 pub mod config_file;
 pub mod interval_stats;
 pub mod logging;
+pub mod phase_lock;
 pub mod rate_loop;
 pub mod realtime;
 pub mod shipped;

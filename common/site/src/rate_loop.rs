@@ -7,6 +7,8 @@ pub struct RateLoop {
     epoch: std::time::Instant,
     period: f64,
     tick: u64,
+    /// Added to every deadline from now on (s): the phase lock's shifts.
+    offset: f64,
     consecutive: u64,
     pub late_ticks: u64,
     pub max_consecutive_late: u64,
@@ -24,6 +26,7 @@ impl RateLoop {
             epoch,
             period,
             tick: 0,
+            offset: 0.0,
             consecutive: 0,
             late_ticks: 0,
             max_consecutive_late: 0,
@@ -45,10 +48,18 @@ impl RateLoop {
         r
     }
 
+    /// Moves every later deadline by `dt` (s): the next interval is
+    /// `period + dt` (the remote's phase lock, [`crate::phase_lock`]).
+    pub fn shift(&mut self, dt: f64) {
+        if dt.is_finite() {
+            self.offset += dt;
+        }
+    }
+
     /// Waits for the next tick; returns its time since the epoch (s).
     pub fn wait_next(&mut self) -> f64 {
-        let deadline =
-            self.epoch + std::time::Duration::from_secs_f64(self.tick as f64 * self.period);
+        let at = (self.tick as f64 * self.period + self.offset).max(0.0);
+        let deadline = self.epoch + std::time::Duration::from_secs_f64(at);
         let now = std::time::Instant::now();
         if now < deadline {
             std::thread::sleep(deadline - now);
@@ -57,7 +68,7 @@ impl RateLoop {
             let late = (now - deadline).as_secs_f64();
             if late > self.worst_lateness {
                 self.worst_lateness = late;
-                self.worst_lateness_at = self.tick as f64 * self.period;
+                self.worst_lateness_at = at;
             }
             self.interval_worst_lateness = self.interval_worst_lateness.max(late);
             self.late_ticks += 1;
