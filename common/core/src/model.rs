@@ -87,6 +87,12 @@ pub struct Joint {
     /// Placement of the joint frame at q = 0 in the parent body's frame
     /// (the base frame for the first joint), fixed joints merged in.
     pub parent_from_joint: IsometryMatrix3<f64>,
+    /// When `parent_from_joint`'s rotation is a signed permutation (URDF
+    /// origins with rpy in multiples of π/2, as most arms have): column k
+    /// is `sign_k · e_{index_k}`, so forward kinematics picks columns
+    /// instead of multiplying. Set from `parent_from_joint` by
+    /// [`Joint::origin_axes_of`]; recompute it if that changes.
+    pub origin_axes: Option<[(usize, f64); 3]>,
     pub limits: JointLimits,
     /// URDF `<dynamics damping>` (N·m·s/rad or N·s/m).
     pub damping: f64,
@@ -94,6 +100,25 @@ pub struct Joint {
     pub friction: f64,
     /// Name of the URDF link that is this joint's child (the body's own link).
     pub child_link: String,
+}
+
+impl Joint {
+    /// The signed permutation `r` is within 1e-12 of, if it is one.
+    pub fn origin_axes_of(r: &nalgebra::Rotation3<f64>) -> Option<[(usize, f64); 3]> {
+        let m = r.matrix();
+        let mut out = [(0, 0.0); 3];
+        for (k, slot) in out.iter_mut().enumerate() {
+            let col = m.column(k);
+            let i = col.iamax();
+            let s = col[i].signum();
+            let rest = (0..3).filter(|&j| j != i).all(|j| col[j].abs() < 1e-12);
+            if !(rest && (col[i].abs() - 1.0).abs() < 1e-12) {
+                return None;
+            }
+            *slot = (i, s);
+        }
+        Some(out)
+    }
 }
 
 /// The rigid body moved by one joint: its own link plus everything merged into it.

@@ -431,6 +431,7 @@ fn build(
                     axis_kind,
                     axis_sign,
                     parent_from_joint: placement,
+                    origin_axes: Joint::origin_axes_of(&placement.rotation),
                     limits,
                     damping,
                     friction,
