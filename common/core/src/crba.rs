@@ -22,12 +22,13 @@ pub fn crba_pass(model: &Model, data: &mut Data) {
         }
         data.composite_inertia[i] = ic;
         let f = ic.mul_motion(&data.motion_subspace[i]);
-        for j in 0..=i {
-            let m = data.motion_subspace[j].dot(&f);
-            data.mass_matrix[(j, i)] = m;
-            data.mass_matrix[(i, j)] = m;
+        // Column i down to the diagonal (contiguous); the lower triangle is mirrored below.
+        let column = &mut data.mass_matrix.as_mut_slice()[i * n..i * n + i + 1];
+        for (m, s) in column.iter_mut().zip(&data.motion_subspace[..=i]) {
+            *m = s.dot(&f);
         }
     }
+    data.mass_matrix.fill_lower_triangle_with_upper_triangle();
 }
 
 /// Joint-space inertia M(q) (report eq. 2.1), into `data.mass_matrix`.

@@ -68,7 +68,7 @@ fn body_pose(
             }
         };
         // R·Rk(θ): column a → c·a + s·b, column b → −s·a + c·b (k, a, b cyclic).
-        let (s, c) = (j.axis_sign * q).sin_cos();
+        let (s, c) = libm::sincos(j.axis_sign * q);
         let (col_a, col_b) = (cols[a], cols[b]);
         cols[a] = col_a * c + col_b * s;
         cols[b] = col_b * c - col_a * s;
