@@ -166,8 +166,6 @@ pub struct PhaseLock {
     pub free_ticks: u64,
     /// Ticks while locked that took no new command.
     pub missed_ticks: u64,
-    /// The sum of the shifts applied (s): the phase moved from the free clock's.
-    pub total_shift: f64,
 }
 
 impl PhaseLock {
@@ -182,7 +180,6 @@ impl PhaseLock {
             locked_ticks: 0,
             free_ticks: 0,
             missed_ticks: 0,
-            total_shift: 0.0,
         }
     }
 
@@ -197,11 +194,11 @@ impl PhaseLock {
     /// (s) to add to the next deadline; 0 when off or running free.
     pub fn observe(&mut self, now: f64, arrived: Option<f64>) -> f64 {
         let s = self.settings;
-        if let Some(a) = arrived {
+        // The phase error of the command taken, if one was.
+        let error = arrived.map(|a| self.wrap(now - a - s.margin));
+        if let (Some(a), Some(e)) = (arrived, error) {
             self.last_command = Some(now);
-            let wait = now - a;
-            self.waits.record(wait);
-            let e = self.wrap(wait - s.margin);
+            self.waits.record(now - a);
             self.errors.record(e.abs());
             if s.enabled {
                 self.state = LockState::Locked;
@@ -216,15 +213,13 @@ impl PhaseLock {
             }
             LockState::Locked => {
                 self.locked_ticks += 1;
-                let Some(a) = arrived else {
+                let Some(e) = error else {
                     self.missed_ticks += 1;
                     return 0.0;
                 };
                 let p = self.period;
-                let e = self.wrap(now - a - s.margin).clamp(-p / 4.0, p / 4.0);
-                let shift = (-s.gain * e).clamp(-s.max_slew * p, s.max_slew * p);
-                self.total_shift += shift;
-                shift
+                let e = e.clamp(-p / 4.0, p / 4.0);
+                (-s.gain * e).clamp(-s.max_slew * p, s.max_slew * p)
             }
         }
     }
