@@ -25,6 +25,7 @@ fn arms() -> Vec<(&'static str, Model)> {
         ("slave7", slave()),
         ("master6", master()),
         ("planar2", planar()),
+        ("mixed5", mixed()),
     ]
 }
 
@@ -41,6 +42,34 @@ fn for_each_state(
             f(name, &model, &mut data, &q, &qd, &qdd);
         }
     }
+}
+
+/// Table 6.2 in body coordinates (`crba`) against the base-coordinate sum
+/// (`crba_pass`) and against RNEA's columns: M e_k = τ(q, 0, e_k) − τ(q, 0, 0).
+#[test]
+fn mass_matrix_matches_rnea_columns_and_the_base_frame_sum() {
+    for_each_state(|name, model, data, q, _, _| {
+        let n = model.nv();
+        let m = crba(model, data, q).clone();
+        forward_kinematics(model, data, q);
+        update_body_inertias(model, data);
+        teleop_core::crba::crba_pass(model, data);
+        assert!(
+            (&m - &data.mass_matrix).amax() < 1e-12,
+            "{name}: body- and base-coordinate CRBA differ"
+        );
+        let zero = DVector::zeros(n);
+        let tau0 = rnea(model, data, q, &zero, &zero).clone();
+        for k in 0..n {
+            let mut e = DVector::zeros(n);
+            e[k] = 1.0;
+            let col = rnea(model, data, q, &zero, &e) - &tau0;
+            assert!(
+                (m.column(k) - col).amax() < 1e-12,
+                "{name}: column {k} of M differs from RNEA's"
+            );
+        }
+    });
 }
 
 #[test]
