@@ -154,6 +154,7 @@ impl RunArgs {
         if let Some(m) = self.adaptive {
             config.adaptive.mode = m;
         }
+        config.ros2 = a.ros2.over(config.ros2)?;
         let security = a.security.over_file(&config.security, &config_path)?;
         let slave_gains = self
             .remote_config

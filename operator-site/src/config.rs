@@ -150,6 +150,8 @@ pub struct OperatorConfig {
     pub security: teleop_link::security::SecuritySettings,
     /// Adaptive impedance (report §3.3; see [`crate::adaptive`]) [off].
     pub adaptive: crate::adaptive::AdaptiveConfig,
+    /// ROS 2 topics from this site (see teleop_site::ros2) [off].
+    pub ros2: teleop_site::ros2::Ros2Settings,
 }
 
 /// A control period in seconds (newtype for the default).
@@ -287,6 +289,9 @@ impl OperatorConfig {
         self.adaptive
             .validate(self.period.0)
             .map_err(|e| invalid(e.field, e.value, e.allowed))?;
+        self.ros2
+            .validate("ros2")
+            .map_err(|(field, v, allowed)| invalid(field, v, allowed))?;
         Ok(())
     }
 }

@@ -24,6 +24,7 @@ use teleop_link::transport::{self, ReceivePath, Receiver, Sender, SessionSetting
 use teleop_link::wire::{decode_info, decode_slave, encode_master, RejectCounts, MASTER_LEN};
 use teleop_sim::{Environment, Scenario, SimArm, SimArmSettings, SimMaster};
 use teleop_site::phase_lock::Distribution;
+use teleop_site::ros2::{Ros2, Ros2Sample, Ros2Topics};
 use teleop_site::site_loop::{LoopSummary, SiteLoop};
 
 use crate::arm_setup::{check_engageable, limit_alpha, map_to_slave, MasterArm, SlaveGeometry};
@@ -114,6 +115,8 @@ pub struct RunSummary {
     /// Rerun: frames posed and samples the logging queue dropped.
     pub viz_frames: u64,
     pub viz_dropped: u64,
+    /// ROS 2 publishing (`--ros2`): samples published and dropped.
+    pub ros2: teleop_site::ros2::Ros2Report,
     /// The slave gains the master's were derived from and checked against
     /// (eq. 3.15), and where they came from (`remote` or a file).
     pub slave_stiffness: [f64; 6],
@@ -309,6 +312,18 @@ pub fn run(mut o: RunOptions) -> Result<RunSummary> {
         |b| decode_slave(b).map(|s| (s, s.session, s.seq, s.time)),
     )?;
     let tx = Sender::new(&session, &format!("{}/master", o.prefix))?;
+    let ros2 = Ros2::start(
+        &session,
+        &o.config.ros2,
+        Ros2Topics {
+            node: "teleop_operator".into(),
+            arm: "master".into(),
+            model: model.clone(),
+            pose_topic: "master/handle_pose".into(),
+            wrench_topic: "operator/felt_wrench".into(),
+        },
+    )?;
+    let mut ros2_sample = Ros2Sample::default();
     node.expected_round_trip = 2e-3 * o.delay.delay_ms;
     let mut state = JointState::zeros(model.nv());
     let mut telemetry = Telemetry::new(
@@ -385,6 +400,20 @@ pub fn run(mut o: RunOptions) -> Result<RunSummary> {
         if let Some(e) = tracking {
             site.track(e);
         }
+        if ros2.wants(tick.t) {
+            let r = &mut ros2_sample;
+            let m = &node.master;
+            r.t = tick.t;
+            for i in 0..model.nv() {
+                r.q[i] = state.q[i];
+                r.qd[i] = state.qd[i];
+                r.effort[i] = m.tau[i];
+            }
+            r.pose = m.status.handle_pose;
+            r.force = m.status.felt.force.into();
+            r.torque = m.status.felt.torque.into();
+            ros2.offer(r);
+        }
         site.observed(tick.t, telemetry.holding_ticks, || rx.try_counts());
     }
     telemetry.finish();
@@ -399,6 +428,7 @@ pub fn run(mut o: RunOptions) -> Result<RunSummary> {
     summary.clock_sync = node.clock;
     summary.reindexes = node.reindexes;
     summary.arm = node.arm;
+    summary.ros2 = ros2.finish();
     summary.viz_dropped = viz.dropped();
     summary.viz_frames = viz.finish()?;
     summary.passivity = node.master.passivity;

@@ -102,6 +102,45 @@ fn bench(c: &mut Criterion) {
         );
     }
     g.finish();
+
+    // The ROS 2 hand-over a remote tick adds at 100 Hz (`--ros2`): the
+    // schedule check every tick, the sample and the queue every tenth.
+    let mut g = c.benchmark_group("slave7_ros2");
+    let session = teleop_link::transport::open(&Default::default()).unwrap();
+    let ros2 = teleop_site::ros2::Ros2::start(
+        &session,
+        &teleop_site::ros2::Ros2Settings {
+            enabled: true,
+            ..Default::default()
+        },
+        teleop_site::ros2::Ros2Topics {
+            node: "bench".into(),
+            arm: "slave".into(),
+            model: model.clone(),
+            pose_topic: "slave/tool_pose".into(),
+            wrench_topic: "slave/wrench".into(),
+        },
+    )
+    .unwrap();
+    let mut node =
+        remote_site::node::RemoteNode::new(model.clone(), RemoteConfig::default(), &q0).unwrap();
+    let s = node.step(0.0, &q0, &DVector::zeros(7), None);
+    let mut state = teleop_core::arm_io::JointState::zeros(7);
+    state.q.copy_from(&q0);
+    let mut sample = teleop_site::ros2::Ros2Sample::default();
+    let mut k = 0u64;
+    g.bench_function("offer_per_tick_at_100_hz", |b| {
+        b.iter(|| {
+            k += 1;
+            let t = k as f64 * 0.001;
+            if ros2.wants(t) {
+                remote_site::run::ros2_sample_of(&mut sample, t, &state, &node, &s, None);
+                black_box(ros2.offer(&sample));
+            }
+        })
+    });
+    g.finish();
+    black_box(ros2.finish());
 }
 
 criterion_group! {

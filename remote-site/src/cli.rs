@@ -116,6 +116,7 @@ impl RunArgs {
         if let Some(on) = self.phase_lock {
             config.phase_lock.enabled = on;
         }
+        config.ros2 = a.ros2.over(config.ros2)?;
         let security = a.security.over_file(&config.security, &config_path)?;
         let scenario = match &a.run.scenario {
             Some(p) => {

@@ -281,6 +281,8 @@ pub struct RemoteConfig {
     pub phase_lock: teleop_site::phase_lock::PhaseLockSettings,
     /// TLS, login and access control of the link (see teleop_link::security).
     pub security: teleop_link::security::SecuritySettings,
+    /// ROS 2 topics from this site (see teleop_site::ros2) [off].
+    pub ros2: teleop_site::ros2::Ros2Settings,
 }
 
 impl Default for RemoteConfig {
@@ -296,6 +298,7 @@ impl Default for RemoteConfig {
             passivity: PassivitySettings::slave(),
             phase_lock: Default::default(),
             security: Default::default(),
+            ros2: Default::default(),
         }
     }
 }
@@ -529,6 +532,9 @@ impl RemoteConfig {
         self.security
             .validate("security")
             .map_err(|e| err(&e.field, e.value, &e.allowed))?;
+        self.ros2
+            .validate("ros2")
+            .map_err(|(field, v, allowed)| err(&field, v, &allowed))?;
         Ok(())
     }
 }

@@ -24,6 +24,7 @@ use teleop_link::wire::{
 };
 use teleop_sim::{Environment, FtSensorSettings, Scenario, SimArm, SimArmSettings};
 use teleop_site::phase_lock::PhaseLock;
+use teleop_site::ros2::{Ros2, Ros2Sample, Ros2Topics};
 use teleop_site::site_loop::{LoopSummary, SiteLoop};
 
 use crate::arm_setup::SlaveSetup;
@@ -198,11 +199,34 @@ pub struct RunSummary {
     /// The tick's lock to the commands' phase: ticks locked, free and
     /// missed, how long each command waited for the tick, the phase error.
     pub phase_lock: teleop_site::phase_lock::PhaseLockReport,
+    /// ROS 2 publishing (`--ros2`): samples published and dropped.
+    pub ros2: teleop_site::ros2::Ros2Report,
     /// The slave port's passivity books (task joules) and the mode it ran in.
     pub passivity: teleop_link::passivity::PortEnergy,
     pub passivity_mode: &'static str,
     /// The largest reference offset the passivity controller accumulated (m).
     pub passivity_offset_max_m: f64,
+}
+
+/// What the remote publishes on ROS 2 (`slave/…`) from one tick's results.
+pub fn ros2_sample_of(
+    r: &mut Ros2Sample,
+    t: f64,
+    state: &JointState,
+    node: &RemoteNode,
+    s: &teleop_link::messages::SlaveState,
+    contact: Option<teleop_core::Wrench>,
+) {
+    r.t = t;
+    for i in 0..state.q.len() {
+        r.q[i] = state.q[i];
+        r.qd[i] = state.qd[i];
+        r.effort[i] = node.controller.tau[i];
+    }
+    r.pose = s.pose;
+    let w = contact.unwrap_or_default();
+    r.force = w.force.into();
+    r.torque = w.torque.into();
 }
 
 /// Runs the site until the duration ends.
@@ -260,6 +284,18 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
         |b| decode_master(b).map(|m| (m, m.session, m.seq, m.time)),
     )?;
     let tx = Sender::new(&session, &format!("{}/slave", o.prefix))?;
+    let ros2 = Ros2::start(
+        &session,
+        &o.config.ros2,
+        Ros2Topics {
+            node: "teleop_remote".into(),
+            arm: "slave".into(),
+            model: model.clone(),
+            pose_topic: "slave/tool_pose".into(),
+            wrench_topic: "slave/wrench".into(),
+        },
+    )?;
+    let mut ros2_sample = Ros2Sample::default();
     let mut state = JointState::zeros(model.nv());
     let mut telemetry = Telemetry::new(RunSummary {
         session: node.session,
@@ -296,6 +332,17 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
             &viz,
             || rx.try_counts().map(|c| c.rejected() + c.other_sender),
         );
+        if ros2.wants(tick.t) {
+            ros2_sample_of(
+                &mut ros2_sample,
+                tick.t,
+                &state,
+                &node,
+                &s,
+                arm.contact_wrench(),
+            );
+            ros2.offer(&ros2_sample);
+        }
         if !s.holding {
             let e = &node.controller.status.pose_error;
             site.track((e[0] * e[0] + e[1] * e[1] + e[2] * e[2]).sqrt());
@@ -308,6 +355,7 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
     summary.run = site.finish(summary.holding_ticks, summary.rejected);
     summary.arm = node.arm;
     summary.faults = node.faults;
+    summary.ros2 = ros2.finish();
     summary.viz_dropped = viz.dropped();
     summary.viz_frames = viz.finish()?;
     summary.operator_restarts = summary.link.restarts;

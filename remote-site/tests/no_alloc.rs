@@ -181,3 +181,48 @@ fn the_remote_tick_over_arm_io_does_not_allocate() {
     );
     assert_eq!(info.count_total, 0);
 }
+
+/// The ROS 2 hand-over on the control thread (`Ros2::wants`, the sample,
+/// `Ros2::offer`) allocates nothing, with a real publisher on a Zenoh session
+/// encoding and putting on its own thread.
+#[test]
+fn ros2_offers_do_not_allocate() {
+    use teleop_site::ros2::{Ros2, Ros2Sample, Ros2Settings, Ros2Topics};
+    let model = default_slave();
+    let q0 = slave_home();
+    let session = teleop_link::transport::open(&Default::default()).unwrap();
+    let settings = Ros2Settings {
+        enabled: true,
+        rate_hz: 1000.0,
+        ..Default::default()
+    };
+    let topics = Ros2Topics {
+        node: "no_alloc".into(),
+        arm: "slave".into(),
+        model: model.clone(),
+        pose_topic: "slave/tool_pose".into(),
+        wrench_topic: "slave/wrench".into(),
+    };
+    let ros2 = Ros2::start(&session, &settings, topics).unwrap();
+    let mut node = remote_site::node::RemoteNode::new(model, RemoteConfig::default(), &q0).unwrap();
+    let s = node.step(0.0, &q0, &DVector::zeros(7), None);
+    let mut state = teleop_core::arm_io::JointState::zeros(7);
+    state.q.copy_from(&q0);
+    let mut sample = Ros2Sample::default();
+    let mut offered = 0;
+    let info = allocation_counter::measure(|| {
+        for k in 0..2000 {
+            let t = k as f64 * 1e-3;
+            if ros2.wants(t) {
+                remote_site::run::ros2_sample_of(&mut sample, t, &state, &node, &s, None);
+                ros2.offer(&sample);
+                offered += 1;
+            }
+            std::thread::sleep(std::time::Duration::from_micros(200));
+        }
+    });
+    let report = ros2.finish();
+    assert_eq!(info.count_total, 0, "{info:?}");
+    assert!(offered > 1900, "{offered} samples offered");
+    assert!(report.published > 1000, "the publisher ran: {report:?}");
+}

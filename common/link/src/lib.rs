@@ -7,6 +7,8 @@
 //! - [`delay`]: delay, jitter and loss inserted in a receive path, for tests.
 //! - [`passivity`]: the time-domain passivity two-port whose energies travel
 //!   in every message (TDPA, beyond the report, for delay; docs/COMPONENTS.md).
+//! - [`ros2`]: ROS 2's wire format over Zenoh (rmw_zenoh's keys, CDR,
+//!   attachments, liveliness tokens), for standard tools and device drivers.
 //! - [`site_clock`]: each site's clock, with injected offset and drift.
 //! - [`security`]: TLS, login and access control of the link; with the
 //!   `zenoh` feature, [`transport`] opens the sessions and carries the bytes.
@@ -17,6 +19,7 @@
 pub mod delay;
 pub mod messages;
 pub mod passivity;
+pub mod ros2;
 pub mod security;
 pub mod site_clock;
 pub mod stream_filter;

@@ -46,6 +46,8 @@ pub struct SiteArgs {
     pub realtime: RealtimeArgs,
     #[command(flatten)]
     pub faults: LinkFaults,
+    #[command(flatten)]
+    pub ros2: crate::ros2::Ros2Args,
 }
 
 impl SiteArgs {

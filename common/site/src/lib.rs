@@ -10,6 +10,8 @@
 //!   for the control thread.
 //! - [`phase_lock`]: the remote's tick locked to the commands' arrival,
 //!   and the allocation-free duration histograms of the summaries.
+//! - [`ros2`]: the sites' ROS 2 topics (`--ros2`), published off the
+//!   control thread in rmw_zenoh's format.
 //! - [`interval_stats`]: per-interval statistics of long runs.
 //! - [`logging`]: diagnostics through `tracing` (`RUST_LOG`).
 //! - [`viz`] (feature `viz`): the Rerun logger of both arms.
@@ -21,6 +23,7 @@ pub mod logging;
 pub mod phase_lock;
 pub mod rate_loop;
 pub mod realtime;
+pub mod ros2;
 pub mod shipped;
 pub mod site_loop;
 #[cfg(feature = "viz")]

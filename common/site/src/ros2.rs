@@ -1,0 +1,493 @@
+//! ROS 2 topics from a site (`--ros2 [DOMAIN]`, the `[ros2]` section), in
+//! `rmw_zenoh`'s format on the site's own Zenoh session (teleop_link::ros2).
+//!
+//! ```text
+//! control thread ──Ros2::offer (try_send, fixed-size sample)──▶ bounded queue
+//!     ──▶ ros2-<site> thread: CDR encode, put with rmw_zenoh's attachment
+//!         <arm>/joint_states  <arm>/<pose topic>  <wrench topic>  /tf
+//! ```
+//! The tick hands over a copy of what it computed at `[ros2] rate_hz` and
+//! never waits: a full queue drops the sample and counts it. The thread
+//! declares the node's and each publisher's liveliness tokens, so `ros2 node
+//! list` and `ros2 topic list` see the site.
+
+use serde::{Deserialize, Serialize};
+
+/// The `[ros2]` section of both sites' configuration files.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Ros2Settings {
+    /// Publish the site's topics [false; `--ros2` turns it on].
+    pub enabled: bool,
+    /// ROS 2 domain id, 0–232 [0; `--ros2 DOMAIN` sets it].
+    pub domain: u32,
+    /// Namespace of the node and its topics, e.g. `/cell1` [empty: the root].
+    pub namespace: String,
+    /// Publication rate (Hz), (0, 1000] [100].
+    pub rate_hz: f64,
+}
+
+impl Default for Ros2Settings {
+    fn default() -> Self {
+        Self {
+            enabled: false,
+            domain: 0,
+            namespace: String::new(),
+            rate_hz: 100.0,
+        }
+    }
+}
+
+impl Ros2Settings {
+    /// Checks the ranges; the error names the field (under `section`), its value and what is allowed.
+    pub fn validate(&self, section: &str) -> Result<(), (String, String, String)> {
+        let field = |f: &str| format!("{section}.{f}");
+        if self.domain > 232 {
+            return Err((
+                field("domain"),
+                self.domain.to_string(),
+                "must be in 0–232".into(),
+            ));
+        }
+        if !(self.rate_hz.is_finite() && self.rate_hz > 0.0 && self.rate_hz <= 1000.0) {
+            return Err((
+                field("rate_hz"),
+                self.rate_hz.to_string(),
+                "must be in (0, 1000] Hz".into(),
+            ));
+        }
+        teleop_link::ros2::validate_name("namespace", &self.namespace).map_err(|e| {
+            (
+                field("namespace"),
+                format!("{:?}", self.namespace),
+                format!("a ROS 2 namespace: {e}"),
+            )
+        })?;
+        Ok(())
+    }
+}
+
+/// `--ros2 [DOMAIN]`: publish the site's ROS 2 topics (domain from the
+/// config's `[ros2] domain`, 0 by default).
+#[derive(clap::Args, Clone, Debug, Default)]
+pub struct Ros2Args {
+    /// Publish ROS 2 topics in rmw_zenoh's format (Jazzy and later) on this site's
+    /// Zenoh session, in DOMAIN [the config's `ros2.domain`, 0]; docs/ROS2.md.
+    #[arg(long, value_name = "DOMAIN", num_args = 0..=1, default_missing_value = "-1",
+          allow_negative_numbers = true, help_heading = "ROS 2")]
+    pub ros2: Option<i64>,
+}
+
+impl Ros2Args {
+    /// The settings with the flag laid over them.
+    pub fn over(&self, mut s: Ros2Settings) -> anyhow::Result<Ros2Settings> {
+        match self.ros2 {
+            None => {}
+            Some(-1) => s.enabled = true,
+            Some(d) if (0..=232).contains(&d) => {
+                s.enabled = true;
+                s.domain = d as u32;
+            }
+            Some(d) => anyhow::bail!("--ros2 {d}: the domain id must be in 0–232"),
+        }
+        Ok(s)
+    }
+}
+
+#[cfg(feature = "zenoh")]
+pub use publisher::*;
+
+#[cfg(feature = "zenoh")]
+mod publisher {
+    use std::sync::atomic::{AtomicU64, Ordering};
+    use std::sync::mpsc::{sync_channel, Receiver, SyncSender, TrySendError};
+    use std::sync::Arc;
+    use std::time::{SystemTime, UNIX_EPOCH};
+
+    use nalgebra::{DVector, IsometryMatrix3};
+    use serde::Serialize;
+    use teleop_core::kinematics::{forward_kinematics, frame_pose};
+    use teleop_core::{Data, Model};
+    use teleop_link::ros2::{self as wire, MessageType, Node, Role};
+    use zenoh::Wait;
+
+    use super::Ros2Settings;
+
+    /// The most joints a sample carries.
+    pub const MAX_DOF: usize = 12;
+
+    /// What one site publishes: its node, its arm and the topic names.
+    #[derive(Clone, Debug)]
+    pub struct Ros2Topics {
+        /// `teleop_remote` or `teleop_operator`.
+        pub node: String,
+        /// `slave` or `master`: the joint-state topic's and the tf frames' prefix.
+        pub arm: String,
+        pub model: Arc<Model>,
+        /// `slave/tool_pose`, `master/handle_pose`.
+        pub pose_topic: String,
+        /// `slave/wrench`, `operator/felt_wrench`.
+        pub wrench_topic: String,
+    }
+
+    /// One sample of the site's state (fixed size: crosses the queue without allocating).
+    #[derive(Clone, Copy, Debug)]
+    pub struct Ros2Sample {
+        /// Site time (s).
+        pub t: f64,
+        pub q: [f64; MAX_DOF],
+        pub qd: [f64; MAX_DOF],
+        /// Joint torques commanded (N·m or N).
+        pub effort: [f64; MAX_DOF],
+        /// The tool's (handle's) pose in the arm's base frame.
+        pub pose: IsometryMatrix3<f64>,
+        /// Force and torque (N, N·m) in the arm's base frame.
+        pub force: [f64; 3],
+        pub torque: [f64; 3],
+    }
+
+    impl Default for Ros2Sample {
+        fn default() -> Self {
+            Self {
+                t: 0.0,
+                q: [0.0; MAX_DOF],
+                qd: [0.0; MAX_DOF],
+                effort: [0.0; MAX_DOF],
+                pose: IsometryMatrix3::identity(),
+                force: [0.0; 3],
+                torque: [0.0; 3],
+            }
+        }
+    }
+
+    /// Counts at the end of a run.
+    #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+    pub struct Ros2Report {
+        /// Samples published (each on every topic).
+        pub published: u64,
+        /// Samples the queue refused.
+        pub dropped: u64,
+        /// Puts Zenoh refused.
+        pub put_errors: u64,
+    }
+
+    /// The control thread's end.
+    #[derive(Debug)]
+    pub struct Ros2 {
+        tx: Option<SyncSender<Ros2Sample>>,
+        dropped: Arc<AtomicU64>,
+        next: std::cell::Cell<f64>,
+        period: f64,
+        thread: Option<std::thread::JoinHandle<Ros2Report>>,
+    }
+
+    impl Ros2 {
+        /// A handle that publishes nothing.
+        pub fn off() -> Self {
+            Self {
+                tx: None,
+                dropped: Arc::new(AtomicU64::new(0)),
+                next: std::cell::Cell::new(f64::INFINITY),
+                period: f64::INFINITY,
+                thread: None,
+            }
+        }
+
+        /// Declares the node, its publishers and their liveliness tokens on
+        /// `session` and starts the publishing thread (off: [`Ros2::off`]).
+        pub fn start(
+            session: &zenoh::Session,
+            settings: &Ros2Settings,
+            topics: Ros2Topics,
+        ) -> anyhow::Result<Self> {
+            if !settings.enabled {
+                return Ok(Self::off());
+            }
+            anyhow::ensure!(
+                topics.model.nv() <= MAX_DOF,
+                "{} has {} joints; ROS 2 publishing carries at most {MAX_DOF}",
+                topics.model.name,
+                topics.model.nv()
+            );
+            let endpoints = Endpoints::declare(session, settings, &topics)?;
+            tracing::info!(
+                "ROS 2: node {} in domain {}, publishing {} at {} Hz",
+                wire::qualified(&settings.namespace, &topics.node),
+                settings.domain,
+                endpoints.names().join(", "),
+                settings.rate_hz
+            );
+            let (tx, rx) = sync_channel(8);
+            let thread = std::thread::Builder::new()
+                .name(format!("ros2-{}", topics.arm))
+                .spawn(move || publish(endpoints, topics, rx))?;
+            Ok(Self {
+                tx: Some(tx),
+                dropped: Arc::new(AtomicU64::new(0)),
+                next: std::cell::Cell::new(f64::NEG_INFINITY),
+                period: 1.0 / settings.rate_hz,
+                thread: Some(thread),
+            })
+        }
+
+        /// Whether a sample is due at site time `t` (s), on a fixed schedule
+        /// that restarts after a stall. False when off.
+        #[inline]
+        pub fn wants(&self, t: f64) -> bool {
+            let next = self.next.get();
+            if t < next {
+                return false;
+            }
+            let p = self.period;
+            self.next.set(if t - next > p { t + p } else { next + p });
+            true
+        }
+
+        /// Hands a sample over without waiting or allocating; false (and counted) when the queue is full.
+        pub fn offer(&self, sample: &Ros2Sample) -> bool {
+            let Some(tx) = &self.tx else { return true };
+            match tx.try_send(*sample) {
+                Ok(()) => true,
+                Err(TrySendError::Full(_)) | Err(TrySendError::Disconnected(_)) => {
+                    self.dropped.fetch_add(1, Ordering::Relaxed);
+                    false
+                }
+            }
+        }
+
+        /// Stops the thread (its tokens are undeclared with it) and reports.
+        pub fn finish(mut self) -> Ros2Report {
+            drop(self.tx.take());
+            let mut r = self
+                .thread
+                .take()
+                .and_then(|t| t.join().ok())
+                .unwrap_or_default();
+            r.dropped = self.dropped.load(Ordering::Relaxed);
+            r
+        }
+    }
+
+    /// A declared publisher and what it needs for the attachment.
+    struct Endpoint {
+        topic: String,
+        publisher: zenoh::pubsub::Publisher<'static>,
+        gid: [u8; 16],
+        _token: zenoh::liveliness::LivelinessToken,
+    }
+
+    struct Endpoints {
+        _node: zenoh::liveliness::LivelinessToken,
+        joint_states: Endpoint,
+        pose: Endpoint,
+        wrench: Endpoint,
+        tf: Endpoint,
+    }
+
+    impl Endpoints {
+        fn declare(
+            session: &zenoh::Session,
+            s: &Ros2Settings,
+            t: &Ros2Topics,
+        ) -> anyhow::Result<Self> {
+            let node = Node {
+                domain: s.domain,
+                zid: session.zid().to_string(),
+                namespace: s.namespace.clone(),
+                name: t.node.clone(),
+            };
+            let token = |key: String| -> anyhow::Result<zenoh::liveliness::LivelinessToken> {
+                session
+                    .liveliness()
+                    .declare_token(key.clone())
+                    .wait()
+                    .map_err(|e| anyhow::anyhow!("ROS 2 liveliness token `{key}`: {e}"))
+            };
+            let node_token = token(node.node_token())?;
+            let mut entity = 0;
+            let mut endpoint = |topic: &str, ty: &MessageType| -> anyhow::Result<Endpoint> {
+                entity += 1;
+                let topic = wire::qualified(&s.namespace, topic);
+                let key = wire::topic_key(s.domain, &topic, ty);
+                let publisher = session
+                    .declare_publisher(key.clone())
+                    .congestion_control(zenoh::qos::CongestionControl::Drop)
+                    .wait()
+                    .map_err(|e| anyhow::anyhow!("ROS 2 publisher `{key}`: {e}"))?;
+                let lv = node.endpoint_token(entity, Role::Publisher, &topic, ty);
+                Ok(Endpoint {
+                    topic,
+                    publisher,
+                    gid: wire::gid(&lv),
+                    _token: token(lv)?,
+                })
+            };
+            Ok(Self {
+                joint_states: endpoint(&format!("{}/joint_states", t.arm), &wire::JOINT_STATE)?,
+                pose: endpoint(&t.pose_topic, &wire::POSE_STAMPED)?,
+                wrench: endpoint(&t.wrench_topic, &wire::WRENCH_STAMPED)?,
+                tf: endpoint("tf", &wire::TF_MESSAGE)?,
+                _node: node_token,
+            })
+        }
+
+        fn names(&self) -> Vec<String> {
+            [&self.joint_states, &self.pose, &self.wrench, &self.tf]
+                .iter()
+                .map(|e| e.topic.clone())
+                .collect()
+        }
+    }
+
+    fn now_ns() -> i64 {
+        SystemTime::now()
+            .duration_since(UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos() as i64)
+    }
+
+    /// The publishing thread: one sample → every topic, until the control thread hangs up.
+    fn publish(e: Endpoints, t: Ros2Topics, rx: Receiver<Ros2Sample>) -> Ros2Report {
+        let model = &t.model;
+        let n = model.nv();
+        let mut data = Data::new(model);
+        let mut q = DVector::zeros(n);
+        let base = format!("{}/{}", t.arm, model.base_link);
+        let names: Vec<String> = model.joints.iter().map(|j| j.name.clone()).collect();
+        let mut report = Ros2Report::default();
+        let mut buf = Vec::with_capacity(1024);
+        let mut seq = 0i64;
+        // Site time → time since the epoch, fixed at the first sample.
+        let mut epoch_offset: Option<f64> = None;
+        let put = |ep: &Endpoint, seq: i64, payload: &[u8], report: &mut Ros2Report| {
+            let attachment = wire::Attachment {
+                sequence: seq,
+                source_time_ns: now_ns(),
+                gid: ep.gid,
+            };
+            if ep
+                .publisher
+                .put(payload.to_vec())
+                .attachment(attachment.to_bytes())
+                .wait()
+                .is_err()
+            {
+                report.put_errors += 1;
+            }
+        };
+        while let Ok(s) = rx.recv() {
+            seq += 1;
+            let offset = *epoch_offset.get_or_insert_with(|| now_ns() as f64 * 1e-9 - s.t);
+            let header = |frame: &str| wire::Header {
+                stamp: wire::Time::from_secs(s.t + offset),
+                frame_id: frame.to_string(),
+            };
+            let msg = wire::JointState {
+                header: header(""),
+                name: names.clone(),
+                position: s.q[..n].to_vec(),
+                velocity: s.qd[..n].to_vec(),
+                effort: s.effort[..n].to_vec(),
+            };
+            let mut ok = wire::encode(&msg, &mut buf).is_ok();
+            if ok {
+                put(&e.joint_states, seq, &buf, &mut report);
+            }
+            let pose = wire::PoseStamped {
+                header: header(&base),
+                pose: (&s.pose).into(),
+            };
+            ok &= wire::encode(&pose, &mut buf).is_ok();
+            if ok {
+                put(&e.pose, seq, &buf, &mut report);
+            }
+            let v = |a: [f64; 3]| wire::Vector3 {
+                x: a[0],
+                y: a[1],
+                z: a[2],
+            };
+            let wrench = wire::WrenchStamped {
+                header: header(&base),
+                wrench: wire::Wrench {
+                    force: v(s.force),
+                    torque: v(s.torque),
+                },
+            };
+            ok &= wire::encode(&wrench, &mut buf).is_ok();
+            if ok {
+                put(&e.wrench, seq, &buf, &mut report);
+            }
+            // Every URDF link the model keeps, in the arm's base frame.
+            for i in 0..n {
+                q[i] = s.q[i];
+            }
+            forward_kinematics(model, &mut data, &q);
+            let transforms = (0..model.frames.len())
+                .map(|k| {
+                    let p: wire::Pose = (&frame_pose(model, &data, k)).into();
+                    wire::TransformStamped {
+                        header: header(&base),
+                        child_frame_id: format!("{}/{}", t.arm, model.frames[k].name),
+                        transform: wire::Transform {
+                            translation: p.position,
+                            rotation: p.orientation,
+                        },
+                    }
+                })
+                .filter(|tf| tf.child_frame_id != base)
+                .collect();
+            ok &= wire::encode(&wire::TfMessage { transforms }, &mut buf).is_ok();
+            if ok {
+                put(&e.tf, seq, &buf, &mut report);
+                report.published += 1;
+            } else {
+                report.put_errors += 1;
+            }
+        }
+        report
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn settings_are_checked_and_the_flag_lays_over_them() {
+        assert!(Ros2Settings::default().validate("ros2").is_ok());
+        let bad = Ros2Settings {
+            rate_hz: 0.0,
+            ..Default::default()
+        };
+        assert_eq!(bad.validate("ros2").unwrap_err().0, "ros2.rate_hz");
+        let bad = Ros2Settings {
+            domain: 300,
+            ..Default::default()
+        };
+        assert_eq!(bad.validate("ros2").unwrap_err().0, "ros2.domain");
+        let bad = Ros2Settings {
+            namespace: "cell-1".into(),
+            ..Default::default()
+        };
+        assert_eq!(bad.validate("ros2").unwrap_err().0, "ros2.namespace");
+        let s = Ros2Args { ros2: Some(-1) }
+            .over(Ros2Settings {
+                domain: 7,
+                ..Default::default()
+            })
+            .unwrap();
+        assert!(s.enabled && s.domain == 7);
+        let s = Ros2Args { ros2: Some(42) }
+            .over(Ros2Settings::default())
+            .unwrap();
+        assert!(s.enabled && s.domain == 42);
+        assert!(Ros2Args { ros2: Some(500) }
+            .over(Ros2Settings::default())
+            .is_err());
+        assert!(
+            !Ros2Args { ros2: None }
+                .over(Ros2Settings::default())
+                .unwrap()
+                .enabled
+        );
+    }
+}

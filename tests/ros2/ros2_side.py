@@ -1,0 +1,218 @@
+#!/usr/bin/env python3
+"""The ROS 2 side of the sites' ROS 2 tests, written against an implementation
+of the format that is not the project's: `rosbags` (the Jazzy message
+definitions, their CDR serialisers and RIHS01 type hashes) over
+`eclipse-zenoh`, with Pinocchio for the arms' kinematics.
+
+    ros2_side.py listen --connect EP --seconds S --urdf SLAVE --urdf MASTER [--domain D]
+
+listens to every ROS 2 topic in the domain, decodes each sample with the
+type its key names (refusing a key whose type hash is not rosbags' hash for
+that type), reads rmw_zenoh's attachment (sequence, source time, gid), reads
+the liveliness tokens, checks each arm's tool pose and /tf against
+Pinocchio's forward kinematics at the joint state of the same sample, and
+prints one JSON object.
+"""
+
+import argparse
+import json
+import struct
+import sys
+import threading
+import time
+from collections import defaultdict
+
+import numpy as np
+import pinocchio as pin
+import zenoh
+from rosbags.typesys import Stores, get_typestore
+
+TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+
+
+def ros_type(dds):
+    """`sensor_msgs::msg::dds_::JointState_` → `sensor_msgs/msg/JointState`."""
+    pkg, kind, _, name = dds.split("::")
+    return f"{pkg}/{kind}/{name[:-1]}"
+
+
+def attachment(raw):
+    """rmw_zenoh's attachment: i64 sequence, i64 source time (ns), 16-byte gid with its length."""
+    if raw is None or len(raw) != 33 or raw[16] != 16:
+        raise ValueError(f"attachment {raw!r}: expected 8 + 8 + 1 + 16 bytes")
+    seq, stamp = struct.unpack_from("<qq", raw, 0)
+    return seq, stamp, raw[17:].hex()
+
+
+def leaf_link(model):
+    parents = {model.frames[model.frames[i].parentFrame].name for i in range(model.nframes)}
+    bodies = [f.name for f in model.frames if f.type == pin.FrameType.BODY]
+    return [b for b in bodies if b not in parents][-1]
+
+
+class Arm:
+    """One arm's model for checking what a site publishes about it."""
+
+    def __init__(self, urdf):
+        self.model = pin.buildModelFromUrdf(urdf)
+        self.data = self.model.createData()
+        self.tip = leaf_link(self.model)
+        self.joint_names = [n for n in self.model.names[1:]]
+
+    def frames(self, names, q):
+        full = pin.neutral(self.model)
+        for name, value in zip(names, q):
+            j = self.model.getJointId(name)
+            full[self.model.joints[j].idx_q] = value
+        pin.framesForwardKinematics(self.model, self.data, full)
+        return {f.name: self.data.oMf[i] for i, f in enumerate(self.model.frames)}
+
+
+def pose_error(se3, p, quat_xyzw):
+    """Position (m) and rotation (rad) error between a Pinocchio SE3 and a ROS pose."""
+    x, y, z, w = quat_xyzw
+    r = pin.Quaternion(w, x, y, z).normalized().toRotationMatrix()
+    dp = float(np.linalg.norm(se3.translation - np.asarray(p)))
+    dr = float(np.linalg.norm(pin.log3(se3.rotation.T @ r)))
+    return dp, dr
+
+
+def listen(a):
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"peer"')
+    conf.insert_json5("connect/endpoints", json.dumps(a.connect))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    session = zenoh.open(conf)
+    lock = threading.Lock()
+    topics = defaultdict(lambda: {"count": 0, "bad_hash": 0, "undecodable": 0, "bad_attachment": 0,
+                                  "sequences": [], "gids": set(), "type": None, "last": None})
+    by_seq = defaultdict(dict)  # (arm, seq) -> {topic: msg}
+
+    def on_sample(s):
+        key = str(s.key_expr)
+        parts = key.split("/")
+        if len(parts) < 4 or parts[0] != str(a.domain):
+            return
+        topic = "/" + "/".join(parts[1:-2])
+        dds, hash_ = parts[-2], parts[-1]
+        with lock:
+            t = topics[topic]
+            t["count"] += 1
+            try:
+                typename = ros_type(dds)
+                t["type"] = typename
+                if TYPESTORE.hash_rihs01(typename) != hash_:
+                    t["bad_hash"] += 1
+                    return
+                msg = TYPESTORE.deserialize_cdr(bytes(s.payload.to_bytes()), typename)
+            except Exception as e:  # noqa: BLE001 - counted and reported
+                t["undecodable"] += 1
+                t["error"] = str(e)
+                return
+            try:
+                seq, _, gid = attachment(None if s.attachment is None else s.attachment.to_bytes())
+            except ValueError as e:
+                t["bad_attachment"] += 1
+                t["error"] = str(e)
+                return
+            t["sequences"].append(seq)
+            t["gids"].add(gid)
+            t["last"] = msg
+            arm = topic.strip("/").split("/")[0]
+            if topic == "/tf":
+                arm = msg.transforms[0].child_frame_id.split("/")[0] if msg.transforms else "?"
+            elif arm == "operator":
+                arm = "master"
+            by_seq[(arm, seq)][topic] = msg
+
+    seen, gone = set(), set()
+
+    def on_token(s):
+        with lock:
+            (gone if s.kind == zenoh.SampleKind.DELETE else seen).add(str(s.key_expr))
+
+    tokens_sub = session.liveliness().declare_subscriber(f"@ros2_lv/{a.domain}/**", on_token, history=True)
+    sub = session.declare_subscriber(f"{a.domain}/**", on_sample)
+    time.sleep(a.seconds)
+    sub.undeclare()
+    tokens_sub.undeclare()
+    tokens = sorted(seen)
+    session.close()
+
+    arms = {"slave": Arm(a.urdf[0]), "master": Arm(a.urdf[1])}
+    pose_topic = {"slave": "/slave/tool_pose", "master": "/master/handle_pose"}
+    checks = {arm: {"samples": 0, "pose_err_m": 0.0, "pose_err_rad": 0.0, "tf_err_m": 0.0,
+                    "tf_err_rad": 0.0, "tf_frames": 0, "names_match": True} for arm in arms}
+    for (arm, _), msgs in by_seq.items():
+        js = msgs.get(f"/{arm}/joint_states")
+        pose = msgs.get(pose_topic.get(arm, ""))
+        tf = msgs.get("/tf")
+        if arm not in arms or js is None or pose is None or tf is None:
+            continue
+        m, c = arms[arm], checks[arm]
+        c["samples"] += 1
+        c["names_match"] &= list(js.name) == m.joint_names
+        frames = m.frames(js.name, js.position)
+        p, o = pose.pose.position, pose.pose.orientation
+        dp, dr = pose_error(frames[m.tip], (p.x, p.y, p.z), (o.x, o.y, o.z, o.w))
+        c["pose_err_m"], c["pose_err_rad"] = max(c["pose_err_m"], dp), max(c["pose_err_rad"], dr)
+        for ts in tf.transforms:
+            name = ts.child_frame_id.split("/", 1)[1]
+            tr, ro = ts.transform.translation, ts.transform.rotation
+            dp, dr = pose_error(frames[name], (tr.x, tr.y, tr.z), (ro.x, ro.y, ro.z, ro.w))
+            c["tf_err_m"], c["tf_err_rad"] = max(c["tf_err_m"], dp), max(c["tf_err_rad"], dr)
+        c["tf_frames"] = max(c["tf_frames"], len(tf.transforms))
+
+    # Each endpoint token's type hash must be rosbags' hash for the type it names.
+    token_hash_errors = []
+    for tok in tokens:
+        parts = tok.split("/")
+        if len(parts) >= 13 and parts[5] in ("MP", "MS"):
+            if TYPESTORE.hash_rihs01(ros_type(parts[10])) != parts[11]:
+                token_hash_errors.append(tok)
+    out = {"tokens": tokens, "tokens_gone": sorted(gone), "token_hash_errors": token_hash_errors, "checks": checks, "topics": {}}
+    for name, t in topics.items():
+        seqs = t["sequences"]
+        entry = {k: t[k] for k in ("count", "bad_hash", "undecodable", "bad_attachment", "type")}
+        entry["error"] = t.get("error")
+        entry["publishers"] = len(t["gids"])
+        entry["sequence_increasing"] = all(b > a_ for a_, b in zip(seqs, seqs[1:])) if len(t["gids"]) == 1 else None
+        last = t["last"]
+        if last is not None and hasattr(last, "pose"):
+            p = last.pose.position
+            entry["last_position"] = [p.x, p.y, p.z]
+            entry["frame_id"] = last.header.frame_id
+        if last is not None and hasattr(last, "wrench"):
+            f = last.wrench.force
+            entry["last_force"] = [f.x, f.y, f.z]
+        if last is not None and hasattr(last, "position") and hasattr(last, "name"):
+            entry["names"] = list(last.name)
+            entry["last_q"] = [float(v) for v in last.position]
+            entry["stamp"] = last.header.stamp.sec + last.header.stamp.nanosec * 1e-9
+        out["topics"][name] = entry
+    forces = [float(np.linalg.norm([m.wrench.force.x, m.wrench.force.y, m.wrench.force.z]))
+              for (arm, _), msgs in by_seq.items() for topic, m in msgs.items() if hasattr(m, "wrench")
+              and topic == "/operator/felt_wrench"]
+    out["felt_force_max_n"] = max(forces, default=0.0)
+    forces = [float(np.linalg.norm([m.wrench.force.x, m.wrench.force.y, m.wrench.force.z]))
+              for (arm, _), msgs in by_seq.items() for topic, m in msgs.items() if topic == "/slave/wrench"]
+    out["contact_force_max_n"] = max(forces, default=0.0)
+    json.dump(out, sys.stdout, indent=1)
+    print()
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="command", required=True)
+    li = sub.add_parser("listen", help="decode every topic and check it")
+    li.add_argument("--connect", action="append", required=True, help="Zenoh endpoint of a site (repeatable)")
+    li.add_argument("--domain", type=int, default=0)
+    li.add_argument("--seconds", type=float, default=3.0)
+    li.add_argument("--urdf", action="append", required=True, help="the slave's, then the master's URDF")
+    a = p.parse_args()
+    if a.command == "listen":
+        listen(a)
+
+
+if __name__ == "__main__":
+    main()

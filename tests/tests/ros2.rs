@@ -1,0 +1,240 @@
+//! Both sites' ROS 2 topics read by an independent implementation of the
+//! format: `tests/ros2/ros2_side.py` (rosbags' Jazzy messages and type
+//! hashes over eclipse-zenoh, Pinocchio for the kinematics) decodes every
+//! sample, and its numbers are checked here against the sites' summaries.
+
+use teleop_tests::{args, bin, repo, skip, SiteProcess};
+
+fn python_has(modules: &str) -> bool {
+    std::process::Command::new("python3")
+        .args(["-c", &format!("import {modules}")])
+        .output()
+        .is_ok_and(|o| o.status.success())
+}
+
+#[test]
+fn a_ros2_side_decodes_every_topic_of_both_sites() {
+    if !python_has("rosbags, zenoh, pinocchio") {
+        return skip("python3 with rosbags, eclipse-zenoh and pin is needed (pip install rosbags eclipse-zenoh pin)");
+    }
+    assert!(bin("remote-site").exists(), "build the site programs first");
+    let port = teleop_link::transport::free_port().unwrap();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let prefix = format!("teleop/ros2-{}", std::process::id());
+    let remote = SiteProcess::start(
+        "remote-site",
+        &args(&[
+            "run",
+            "--listen",
+            &endpoint,
+            "--duration",
+            "14",
+            "--prefix",
+            &prefix,
+            "--ros2",
+            "--scenario",
+            "config/scenarios/wall.toml",
+        ]),
+        "ros2",
+    );
+    std::thread::sleep(std::time::Duration::from_millis(800));
+    let listener = std::process::Command::new("python3")
+        .current_dir(repo())
+        .args([
+            "tests/ros2/ros2_side.py",
+            "listen",
+            "--connect",
+            &endpoint,
+            "--seconds",
+            "9",
+        ])
+        .args([
+            "--urdf",
+            "robots/slave7.urdf",
+            "--urdf",
+            "robots/master6.urdf",
+        ])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("python3");
+    std::thread::sleep(std::time::Duration::from_millis(800));
+    let operator = SiteProcess::start(
+        "operator-site",
+        &args(&[
+            "run",
+            "--connect",
+            &endpoint,
+            "--prefix",
+            &prefix,
+            "--scenario",
+            "config/scenarios/wall.toml",
+            "--ros2",
+        ]),
+        "ros2",
+    );
+    let out = listener.wait_with_output().unwrap();
+    let op = operator.finish();
+    let rem = remote.finish();
+    assert!(
+        out.status.success(),
+        "ros2_side.py: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let py: serde_json::Value =
+        serde_json::from_slice(&out.stdout).expect("JSON from ros2_side.py");
+
+    // Liveliness: both nodes and each publisher, with rosbags' type hashes.
+    let tokens: Vec<&str> = py["tokens"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|t| t.as_str().unwrap())
+        .collect();
+    for node in ["teleop_remote", "teleop_operator"] {
+        assert!(
+            tokens
+                .iter()
+                .any(|t| t.ends_with(&format!("/NN/%/%/{node}"))),
+            "no node token for {node}: {tokens:#?}"
+        );
+    }
+    let topics = [
+        (
+            "teleop_remote",
+            "/slave/joint_states",
+            "sensor_msgs::msg::dds_::JointState_",
+        ),
+        (
+            "teleop_remote",
+            "/slave/tool_pose",
+            "geometry_msgs::msg::dds_::PoseStamped_",
+        ),
+        (
+            "teleop_remote",
+            "/slave/wrench",
+            "geometry_msgs::msg::dds_::WrenchStamped_",
+        ),
+        ("teleop_remote", "/tf", "tf2_msgs::msg::dds_::TFMessage_"),
+        (
+            "teleop_operator",
+            "/master/joint_states",
+            "sensor_msgs::msg::dds_::JointState_",
+        ),
+        (
+            "teleop_operator",
+            "/master/handle_pose",
+            "geometry_msgs::msg::dds_::PoseStamped_",
+        ),
+        (
+            "teleop_operator",
+            "/operator/felt_wrench",
+            "geometry_msgs::msg::dds_::WrenchStamped_",
+        ),
+        ("teleop_operator", "/tf", "tf2_msgs::msg::dds_::TFMessage_"),
+    ];
+    for (node, topic, dds) in topics {
+        let want = format!("/MP/%/%/{node}/{}/{dds}/RIHS01_", topic.replace('/', "%"));
+        assert!(
+            tokens.iter().any(|t| t.contains(&want)),
+            "no publisher token {want}: {tokens:#?}"
+        );
+    }
+    // The operator ended inside the window: its tokens went with it, as `ros2 node list` would show.
+    let gone: Vec<&str> = py["tokens_gone"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|t| t.as_str().unwrap())
+        .collect();
+    assert!(
+        gone.iter().any(|t| t.ends_with("/NN/%/%/teleop_operator")),
+        "the operator's node token stayed: {gone:#?}"
+    );
+    assert!(
+        !gone.iter().any(|t| t.contains("teleop_remote")),
+        "the remote's tokens went while it ran: {gone:#?}"
+    );
+    assert_eq!(
+        py["token_hash_errors"].as_array().unwrap().len(),
+        0,
+        "{}",
+        py["token_hash_errors"]
+    );
+
+    // Every sample decoded with rosbags' definitions, under its type hash, with the attachment.
+    for (_, topic, _) in topics {
+        let t = &py["topics"][topic];
+        assert!(t["count"].as_u64().unwrap_or(0) >= 300, "{topic}: {t}");
+        for k in ["bad_hash", "undecodable", "bad_attachment"] {
+            assert_eq!(t[k], 0, "{topic}: {k}: {t}");
+        }
+        if topic != "/tf" {
+            assert_eq!(t["publishers"], 1, "{topic}");
+            assert_eq!(
+                t["sequence_increasing"], true,
+                "{topic}: the attachment's sequence"
+            );
+        }
+    }
+    assert_eq!(
+        py["topics"]["/tf"]["publishers"], 2,
+        "one /tf publisher per site"
+    );
+
+    // Each sample's pose and /tf are the forward kinematics of its joint state (Pinocchio).
+    for (arm, joints, frames) in [("slave", 7, 10), ("master", 6, 7)] {
+        let c = &py["checks"][arm];
+        assert!(c["samples"].as_u64().unwrap() >= 300, "{arm}: {c}");
+        assert_eq!(c["names_match"], true, "{arm}: joint names as the URDF's");
+        assert_eq!(
+            py["topics"][format!("/{arm}/joint_states")]["names"]
+                .as_array()
+                .unwrap()
+                .len(),
+            joints
+        );
+        assert_eq!(
+            c["tf_frames"], frames,
+            "{arm}: every URDF link but the base"
+        );
+        for k in ["pose_err_m", "pose_err_rad", "tf_err_m", "tf_err_rad"] {
+            assert!(c[k].as_f64().unwrap() < 1e-9, "{arm}: {k} = {}", c[k]);
+        }
+    }
+
+    // Values against the summaries: the forces published are the ones the sites measured.
+    let contact_peak = rem["contact_peak_n"].as_f64().unwrap();
+    let contact_ros = py["contact_force_max_n"].as_f64().unwrap();
+    assert!(
+        contact_peak > 1.0,
+        "the slave reached the wall: {contact_peak} N"
+    );
+    assert!(
+        contact_ros <= contact_peak + 1e-9 && contact_ros >= 0.8 * contact_peak,
+        "slave/wrench peaks at {contact_ros} N, the remote's summary at {contact_peak} N"
+    );
+    let felt_peak = op["felt_peak_n"].as_f64().unwrap();
+    let felt_ros = py["felt_force_max_n"].as_f64().unwrap();
+    assert!(
+        felt_ros <= felt_peak + 1e-9 && felt_ros >= 0.8 * felt_peak,
+        "operator/felt_wrench peaks at {felt_ros} N, the operator's summary at {felt_peak} N"
+    );
+    let slave_final = rem["final_tool_position"].as_array().unwrap();
+    let last = py["topics"]["/slave/tool_pose"]["last_position"]
+        .as_array()
+        .unwrap();
+    let d: f64 = (0..3)
+        .map(|i| (slave_final[i].as_f64().unwrap() - last[i].as_f64().unwrap()).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    assert!(
+        d < 2e-3,
+        "the last tool pose published is {d} m from the summary's final one"
+    );
+    for s in [&rem, &op] {
+        let r = &s["ros2"];
+        assert!(r["published"].as_u64().unwrap() >= 600, "{r}");
+        assert_eq!(r["put_errors"], 0, "{r}");
+    }
+}
