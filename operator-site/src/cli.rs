@@ -121,6 +121,18 @@ pub struct RunArgs {
     /// [the configuration's `adaptive.mode`, off].
     #[arg(long, value_enum, value_name = "MODE")]
     pub adaptive: Option<crate::adaptive::AdaptiveMode>,
+    /// A person's input moving the simulated hand: sim (the scenario alone),
+    /// ros2-twist (a geometry_msgs/msg/Twist stream on `cmd_vel`, e.g.
+    /// teleop_twist_keyboard or joy), keyboard (keys in this terminal). With
+    /// a device the configuration's scenario is not run (`--scenario` still is).
+    #[arg(long, value_enum, default_value_t = crate::device::Device::Sim)]
+    pub device: crate::device::Device,
+    /// `--device ros2-twist`: metres the hand's intent moves per metre of the Twist's linear part, > 0.
+    #[arg(long, default_value_t = 0.2, value_name = "S")]
+    pub twist_scale: f64,
+    /// `--device keyboard`: the intent's move per key press (m), > 0.
+    #[arg(long, default_value_t = 0.01, value_name = "M")]
+    pub key_step: f64,
     /// The options both sites share (last, so that `--help` lists this
     /// site's own first, under Options).
     #[command(flatten)]
@@ -139,6 +151,15 @@ impl RunArgs {
 
     /// The configuration file with the options laid over it, checked.
     pub fn options(&self) -> Result<RunOptions> {
+        for (name, v) in [
+            ("--twist-scale", self.twist_scale),
+            ("--key-step", self.key_step),
+        ] {
+            anyhow::ensure!(
+                v.is_finite() && v > 0.0,
+                "{name} {v}: must be finite and > 0"
+            );
+        }
         let a = &self.site;
         a.validate()?;
         anyhow::ensure!(
@@ -161,7 +182,13 @@ impl RunArgs {
             .as_deref()
             .map(remote_gains)
             .transpose()?;
-        let scenario = match self.scenario_path(&config) {
+        // A person at a device drives the hand: the configuration's scripted
+        // scenario would fight them (an explicit --scenario still runs).
+        let path = match self.device {
+            crate::device::Device::Sim => self.scenario_path(&config),
+            _ => self.site.run.scenario.clone(),
+        };
+        let scenario = match path {
             Some(p) => {
                 let file = teleop_site::shipped::read(&p)?;
                 Some(teleop_sim::Scenario::from_toml(&file.text, &file.origin)?)
@@ -183,6 +210,9 @@ impl RunArgs {
             stats: a.stats.clone(),
             realtime: a.realtime.clone(),
             faults: a.faults,
+            device: self.device,
+            twist_scale: self.twist_scale,
+            key_step: self.key_step,
         })
     }
 }

@@ -10,6 +10,8 @@ pub mod config;
 pub mod coupling;
 #[cfg(feature = "site")]
 pub mod demo;
+#[cfg(feature = "site")]
+pub mod device;
 pub mod mapping;
 pub mod master;
 pub mod node;

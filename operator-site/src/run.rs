@@ -25,6 +25,13 @@ use teleop_link::wire::{decode_info, decode_slave, encode_master, RejectCounts, 
 use teleop_sim::{Environment, Scenario, SimArm, SimArmSettings, SimMaster};
 use teleop_site::phase_lock::Distribution;
 use teleop_site::ros2::{Ros2, Ros2Sample, Ros2Topics};
+
+use crate::device::{Device, DeviceStatus};
+
+/// Whether the arm's clutch is closed (true when it has no switches).
+fn switches_closed(arm: &mut dyn ArmIo) -> bool {
+    arm.read_switches().is_none_or(|s| s.clutch_closed)
+}
 use teleop_site::site_loop::{LoopSummary, SiteLoop};
 
 use crate::arm_setup::{check_engageable, limit_alpha, map_to_slave, MasterArm, SlaveGeometry};
@@ -59,6 +66,10 @@ pub struct RunOptions {
     pub realtime: teleop_site::realtime::RealtimeArgs,
     /// Injected clock offset and drift, and a one-way cut of what this site receives.
     pub faults: teleop_link::site_clock::LinkFaults,
+    /// A person's input moving the simulated hand (`--device`).
+    pub device: crate::device::Device,
+    pub twist_scale: f64,
+    pub key_step: f64,
 }
 
 /// The master arm the configuration names.
@@ -66,6 +77,7 @@ fn open_arm(
     o: &RunOptions,
     model: &Arc<Model>,
     start: &DVector<f64>,
+    input: Option<Box<dyn teleop_sim::HandInput>>,
 ) -> Result<Box<dyn ArmIo + Send>> {
     match o.config.arm.driver {
         ArmDriver::Sim => {
@@ -81,7 +93,11 @@ fn open_arm(
                 h * 1e6,
                 why.describe()
             );
-            Ok(Box::new(SimMaster::new(arm, o.scenario.clone())))
+            let master = SimMaster::new(arm, o.scenario.clone());
+            Ok(Box::new(match input {
+                Some(i) => master.with_input(i),
+                None => master,
+            }))
         }
     }
 }
@@ -278,7 +294,21 @@ pub fn run(mut o: RunOptions) -> Result<RunSummary> {
         std::time::Duration::from_secs_f64(o.info_timeout),
     );
     let mut info_asked: Option<u32> = None;
-    let mut arm = open_arm(&o, &model, &master.start)?;
+    let mut keyboard = None;
+    let input: Option<Box<dyn teleop_sim::HandInput>> = match o.device {
+        Device::Sim => None,
+        Device::Ros2Twist => Some(Box::new(crate::device::TwistInput::start(
+            &session,
+            &o.config.ros2,
+            o.twist_scale,
+        )?)),
+        Device::Keyboard => {
+            let (input, ui) = crate::device::KeyboardUi::start(o.key_step)?;
+            keyboard = Some(ui);
+            Some(Box::new(input))
+        }
+    };
+    let mut arm = open_arm(&o, &model, &master.start, input)?;
     let viz = teleop_site::viz::Viz::start(
         &o.viz,
         teleop_site::viz::SiteScene {
@@ -355,6 +385,7 @@ pub fn run(mut o: RunOptions) -> Result<RunSummary> {
             .map(|s| s.hand_stiffness_phases())
             .unwrap_or_default(),
     );
+    let mut shown = f64::NEG_INFINITY;
     while let Some(tick) = site.wait_tick() {
         // The tick.
         let arrival = rx.take(tick.now);
@@ -400,6 +431,21 @@ pub fn run(mut o: RunOptions) -> Result<RunSummary> {
         if let Some(e) = tracking {
             site.track(e);
         }
+        if let Some(k) = &keyboard {
+            if k.quit() {
+                break;
+            }
+            if tick.t - shown >= 0.1 {
+                shown = tick.t;
+                k.show(&DeviceStatus {
+                    t: tick.t,
+                    felt_n: node.master.status.felt.force.norm(),
+                    linked: arrival.is_some() || node.last_slave().is_some(),
+                    engaged: out.command.as_ref().is_some_and(|c| c.engaged),
+                    clutch_open: !switches_closed(arm.as_mut()),
+                });
+            }
+        }
         if ros2.wants(tick.t) {
             let r = &mut ros2_sample;
             let m = &node.master;
@@ -429,6 +475,7 @@ pub fn run(mut o: RunOptions) -> Result<RunSummary> {
     summary.reindexes = node.reindexes;
     summary.arm = node.arm;
     summary.ros2 = ros2.finish();
+    drop(keyboard);
     summary.viz_dropped = viz.dropped();
     summary.viz_frames = viz.finish()?;
     summary.passivity = node.master.passivity;

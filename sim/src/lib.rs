@@ -15,6 +15,6 @@ pub use arm::{SimArm, SimArmSettings, StepLimit};
 pub use environment::{Environment, Obstacle, Shape};
 pub use ft_sensor::{FtSensor, FtSensorSettings};
 pub use hand::{Hand, HandSettings};
-pub use operator::{SimMaster, SimOperator};
+pub use operator::{HandCommand, HandInput, SimMaster, SimOperator};
 pub use scenario::{Scenario, ScenarioError};
 pub use still::StillArm;

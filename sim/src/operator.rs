@@ -15,6 +15,25 @@ use crate::{Hand, Scenario, SimArm};
 /// a person's wrist, braced, is of this order.
 pub const MAX_WRIST_STIFFNESS: f64 = 5.0;
 
+/// A person's input device moving the simulated hand (a keyboard, a
+/// gamepad's or keyboard's ROS 2 Twist stream): asked once per tick, it
+/// must not block.
+pub trait HandInput: Send + std::fmt::Debug {
+    /// What the device asks now; `dt` is the tick's period (s).
+    fn poll(&mut self, dt: f64) -> HandCommand;
+}
+
+/// One tick's request of a [`HandInput`].
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct HandCommand {
+    /// Velocity of the hand's intent (m/s, master frame).
+    pub intent_velocity: Vector3<f64>,
+    /// A step of the intent this tick (m, master frame).
+    pub intent_step: Vector3<f64>,
+    /// The clutch held open (the slave stays while the hand moves).
+    pub clutch_open: bool,
+}
+
 /// The hand, its scenario and the scenario's clock.
 #[derive(Clone, Debug)]
 pub struct SimOperator {
@@ -29,6 +48,10 @@ pub struct SimOperator {
     ticks: u64,
     /// When the hand let go, if it did.
     pub released_at: Option<f64>,
+    /// Where an input device has moved the intent (m, master frame), added to the scenario's.
+    pub device_offset: Vector3<f64>,
+    /// An input device holds the clutch open.
+    pub device_clutch_open: bool,
 }
 
 impl SimOperator {
@@ -67,16 +90,19 @@ impl SimOperator {
             time: 0.0,
             ticks: 0,
             released_at: None,
+            device_offset: Vector3::zeros(),
+            device_clutch_open: false,
         }
     }
 
     /// The clutch and dead-man switch now.
     pub fn switches(&self) -> Switches {
         Switches {
-            clutch_closed: !self
-                .scenario
-                .as_ref()
-                .is_some_and(|s| s.clutch_open_at(self.time)),
+            clutch_closed: !self.device_clutch_open
+                && !self
+                    .scenario
+                    .as_ref()
+                    .is_some_and(|s| s.clutch_open_at(self.time)),
             enabled: true,
         }
     }
@@ -114,7 +140,8 @@ impl SimOperator {
                 .scenario
                 .as_ref()
                 .map(|s| s.intent_offset(t))
-                .unwrap_or_default();
+                .unwrap_or_default()
+            + self.device_offset;
         arm.external_wrench = self.hand.step(dt, &intent, &handle, &twist);
         self.ticks += 1;
         self.time = self.ticks as f64 * dt;
@@ -126,12 +153,24 @@ impl SimOperator {
 pub struct SimMaster {
     pub arm: SimArm,
     pub operator: SimOperator,
+    /// A person's device moving the hand, if one is attached.
+    pub input: Option<Box<dyn HandInput>>,
 }
 
 impl SimMaster {
     pub fn new(mut arm: SimArm, scenario: Option<Scenario>) -> Self {
         let operator = SimOperator::new(scenario, &mut arm);
-        Self { arm, operator }
+        Self {
+            arm,
+            operator,
+            input: None,
+        }
+    }
+
+    /// The hand moved by `input` as well as by the scenario.
+    pub fn with_input(mut self, input: Box<dyn HandInput>) -> Self {
+        self.input = Some(input);
+        self
     }
 }
 
@@ -167,6 +206,11 @@ impl ArmIo for SimMaster {
     }
     /// The hand acts for one period, then the arm's physics runs it.
     fn finish_tick(&mut self, period: f64) {
+        if let Some(input) = &mut self.input {
+            let c = input.poll(period);
+            self.operator.device_offset += c.intent_velocity * period + c.intent_step;
+            self.operator.device_clutch_open = c.clutch_open;
+        }
         self.operator.step(period, &mut self.arm);
         self.arm.step(period);
     }

@@ -5,6 +5,7 @@ definitions, their CDR serialisers and RIHS01 type hashes) over
 `eclipse-zenoh`, with Pinocchio for the arms' kinematics.
 
     ros2_side.py listen --connect EP --seconds S --urdf SLAVE --urdf MASTER [--domain D]
+    ros2_side.py twist --connect EP [--linear VX VY VZ] [--seconds S]
 
 listens to every ROS 2 topic in the domain, decodes each sample with the
 type its key names (refusing a key whose type hash is not rosbags' hash for
@@ -201,6 +202,62 @@ def listen(a):
     print()
 
 
+def twist(a):
+    """Publishes geometry_msgs/msg/Twist on cmd_vel as teleop_twist_keyboard would
+    (rosbags' serialiser, rmw_zenoh's key, attachment and token), and reports
+    the slave's tool positions before, and after, from /slave/tool_pose."""
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"peer"')
+    conf.insert_json5("connect/endpoints", json.dumps(a.connect))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    session = zenoh.open(conf)
+    name = "geometry_msgs/msg/Twist"
+    h = TYPESTORE.hash_rihs01(name)
+    key = f"{a.domain}/cmd_vel/geometry_msgs::msg::dds_::Twist_/{h}"
+    zid = str(session.zid())
+    token = session.liveliness().declare_token(
+        f"@ros2_lv/{a.domain}/{zid}/0/10/MP/%/%/teleop_twist_keyboard/%cmd_vel/geometry_msgs::msg::dds_::Twist_/{h}/::,:,:,:,,")
+    node = session.liveliness().declare_token(f"@ros2_lv/{a.domain}/{zid}/0/0/NN/%/%/teleop_twist_keyboard")
+    pub = session.declare_publisher(key)
+    Twist, Vector3 = TYPESTORE.types[name], TYPESTORE.types["geometry_msgs/msg/Vector3"]
+    lock = threading.Lock()
+    poses = {"slave": [], "master": []}
+
+    def on_pose(s):
+        parts = str(s.key_expr).split("/")
+        msg = TYPESTORE.deserialize_cdr(bytes(s.payload.to_bytes()), ros_type(parts[-2]))
+        p = msg.pose.position
+        with lock:
+            poses[parts[1]].append([p.x, p.y, p.z])
+
+    subs = [session.declare_subscriber(f"{a.domain}/{t}/**", on_pose) for t in ("slave/tool_pose", "master/handle_pose")]
+    time.sleep(a.settle)
+    with lock:
+        before = {k: (v[-1] if v else None) for k, v in poses.items()}
+    seq, t_end = 0, time.time() + a.seconds
+    while time.time() < t_end:
+        seq += 1
+        msg = Twist(linear=Vector3(x=a.linear[0], y=a.linear[1], z=a.linear[2]),
+                    angular=Vector3(x=0.0, y=0.0, z=0.0))
+        att = struct.pack("<qq", seq, time.time_ns()) + bytes([16]) + bytes(16)
+        pub.put(bytes(TYPESTORE.serialize_cdr(msg, name)), attachment=att)
+        time.sleep(0.05)
+    # A zero Twist at the end, as teleop_twist_keyboard sends when it stops.
+    zero = Twist(linear=Vector3(x=0.0, y=0.0, z=0.0), angular=Vector3(x=0.0, y=0.0, z=0.0))
+    att = struct.pack("<qq", seq + 1, time.time_ns()) + bytes([16]) + bytes(16)
+    pub.put(bytes(TYPESTORE.serialize_cdr(zero, name)), attachment=att)
+    time.sleep(a.settle)
+    tokens = [str(r.ok.key_expr) for r in session.liveliness().get(f"@ros2_lv/{a.domain}/**", timeout=2.0) if r.ok]
+    with lock:
+        after = {k: (v[-1] if v else None) for k, v in poses.items()}
+    for sub in subs:
+        sub.undeclare()
+    del token, node
+    session.close()
+    json.dump({"before": before, "after": after, "published": seq, "tokens": tokens}, sys.stdout)
+    print()
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="command", required=True)
@@ -209,9 +266,17 @@ def main():
     li.add_argument("--domain", type=int, default=0)
     li.add_argument("--seconds", type=float, default=3.0)
     li.add_argument("--urdf", action="append", required=True, help="the slave's, then the master's URDF")
+    tw = sub.add_parser("twist", help="publish Twist on cmd_vel, report the slave's move")
+    tw.add_argument("--connect", action="append", required=True)
+    tw.add_argument("--domain", type=int, default=0)
+    tw.add_argument("--seconds", type=float, default=2.5, help="how long to publish")
+    tw.add_argument("--settle", type=float, default=1.5, help="wait before and after (s)")
+    tw.add_argument("--linear", type=float, nargs=3, default=[0.1, 0.0, 0.0], help="m/s")
     a = p.parse_args()
     if a.command == "listen":
         listen(a)
+    elif a.command == "twist":
+        twist(a)
 
 
 if __name__ == "__main__":
