@@ -42,6 +42,9 @@ pub struct SessionSettings {
     pub security: crate::security::SecuritySettings,
     /// The key prefix of this cell: the space the access-control policy covers.
     pub prefix: String,
+    /// A Zenoh client of the routers in `connect` instead of a peer (it
+    /// listens nowhere; the router relays and enforces its own policy).
+    pub client: bool,
 }
 
 fn json_list(v: &[String]) -> String {
@@ -95,7 +98,15 @@ pub fn open(settings: &SessionSettings) -> Result<zenoh::Session, TransportError
                 message: e.to_string(),
             })
     };
-    set(&mut c, "mode", "\"peer\"".into())?;
+    if settings.client && !settings.listen.is_empty() {
+        return Err(TransportError::ConfigKey {
+            key: "listen/endpoints".into(),
+            value: json_list(&settings.listen),
+            message: "a Zenoh client listens nowhere: connect it to a router".into(),
+        });
+    }
+    let mode = if settings.client { "client" } else { "peer" };
+    set(&mut c, "mode", format!("\"{mode}\""))?;
     set(
         &mut c,
         "scouting/multicast/enabled",
@@ -103,7 +114,7 @@ pub fn open(settings: &SessionSettings) -> Result<zenoh::Session, TransportError
     )?;
     // Zenoh's peer default listens on every interface (`tcp/[::]:0`): with
     // no --listen and no file, this site listens nowhere.
-    if !settings.listen.is_empty() || settings.config_file.is_none() {
+    if !settings.client && (!settings.listen.is_empty() || settings.config_file.is_none()) {
         set(&mut c, "listen/endpoints", json_list(&settings.listen))?;
     }
     if !settings.connect.is_empty() {
@@ -149,8 +160,8 @@ pub fn open(settings: &SessionSettings) -> Result<zenoh::Session, TransportError
         set(&mut c, &key, value)?;
     }
     // Every endpoint the session will use, the JSON5 file's included.
-    let mut endpoints = endpoints_of(&c, "listen/endpoints")?;
-    endpoints.extend(endpoints_of(&c, "connect/endpoints")?);
+    let mut endpoints = endpoints_of(&c, "listen/endpoints", mode)?;
+    endpoints.extend(endpoints_of(&c, "connect/endpoints", mode)?);
     sec.check_endpoints(&endpoints)?;
     sec.check_exposure(&endpoints)?;
     zenoh::open(c).wait().map_err(TransportError::Zenoh)
@@ -162,8 +173,8 @@ pub const MAX_MESSAGE_SIZE: usize = 65_536;
 pub const MAX_SESSIONS: usize = 8;
 
 /// The endpoints under `key` of a merged configuration: a list, or a
-/// per-mode object whose `peer` list applies (the sites are peers).
-fn endpoints_of(c: &zenoh::Config, key: &str) -> Result<Vec<String>, TransportError> {
+/// per-mode object whose `mode` list applies (`peer` or `client`).
+fn endpoints_of(c: &zenoh::Config, key: &str, mode: &str) -> Result<Vec<String>, TransportError> {
     let bad = |value: &str, message: String| TransportError::ConfigKey {
         key: key.into(),
         value: value.into(),
@@ -173,7 +184,7 @@ fn endpoints_of(c: &zenoh::Config, key: &str) -> Result<Vec<String>, TransportEr
     let v: serde_json::Value =
         serde_json::from_str(&text).map_err(|e| bad(&text, e.to_string()))?;
     let list = match &v {
-        serde_json::Value::Object(m) => m.get("peer").cloned().unwrap_or_default(),
+        serde_json::Value::Object(m) => m.get(mode).cloned().unwrap_or_default(),
         other => other.clone(),
     };
     Ok(list
@@ -492,4 +503,24 @@ pub fn free_port() -> std::io::Result<u16> {
     Ok(std::net::TcpListener::bind("127.0.0.1:0")?
         .local_addr()?
         .port())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_client_that_is_asked_to_listen_is_refused_naming_the_key() {
+        let e = open(&SessionSettings {
+            client: true,
+            listen: vec!["tcp/127.0.0.1:0".into()],
+            ..Default::default()
+        })
+        .unwrap_err();
+        assert!(
+            matches!(&e, TransportError::ConfigKey { key, .. } if key == "listen/endpoints"),
+            "{e}"
+        );
+        assert!(e.to_string().contains("listens nowhere"), "{e}");
+    }
 }

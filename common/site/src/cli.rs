@@ -148,6 +148,10 @@ pub struct LinkArgs {
     /// Enable multicast scouting.
     #[arg(long)]
     pub multicast: bool,
+    /// Run as a Zenoh client of the router(s) in --connect (a lab's or a
+    /// fleet's; docs/TWO_MACHINES.md) instead of a peer: listens nowhere.
+    #[arg(long)]
+    pub client: bool,
     /// Delay inserted in this site's receive path (ms), 0..10000.
     #[arg(long, default_value_t = 0.0, value_name = "MS")]
     pub delay_ms: f64,
@@ -187,7 +191,13 @@ impl LinkArgs {
                 given.clone()
             }
         };
-        (or(&self.listen, d.listen), or(&self.connect, d.connect))
+        // A client listens nowhere: the remote's default listen is a peer's.
+        let listen = if self.client {
+            self.listen.clone()
+        } else {
+            or(&self.listen, d.listen)
+        };
+        (listen, or(&self.connect, d.connect))
     }
 }
 
@@ -207,6 +217,7 @@ impl LinkArgs {
             config_file: self.zenoh_config.clone(),
             multicast: self.multicast,
             security,
+            client: self.client,
             ..Default::default()
         }
     }
