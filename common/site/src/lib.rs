@@ -10,6 +10,8 @@
 //!   for the control thread.
 //! - [`phase_lock`]: the remote's tick locked to the commands' arrival,
 //!   and the allocation-free duration histograms of the summaries.
+//! - [`handover`]: the control thread's schedule and bounded queue to the
+//!   threads that publish what it computed (the viewer, ROS 2).
 //! - [`ros2`]: the sites' ROS 2 topics (`--ros2`), published off the
 //!   control thread in rmw_zenoh's format.
 //! - [`interval_stats`]: per-interval statistics of long runs.
@@ -18,6 +20,7 @@
 
 pub mod cli;
 pub mod config_file;
+pub mod handover;
 pub mod interval_stats;
 pub mod logging;
 pub mod phase_lock;

@@ -99,8 +99,7 @@ pub use publisher::*;
 
 #[cfg(feature = "zenoh")]
 mod publisher {
-    use std::sync::atomic::{AtomicU64, Ordering};
-    use std::sync::mpsc::{sync_channel, Receiver, SyncSender, TrySendError};
+    use std::sync::mpsc::Receiver;
     use std::sync::Arc;
     use std::time::{SystemTime, UNIX_EPOCH};
 
@@ -112,6 +111,7 @@ mod publisher {
     use zenoh::Wait;
 
     use super::Ros2Settings;
+    use crate::handover::Handover;
 
     /// The most joints a sample carries.
     pub const MAX_DOF: usize = 12;
@@ -174,10 +174,7 @@ mod publisher {
     /// The control thread's end.
     #[derive(Debug)]
     pub struct Ros2 {
-        tx: Option<SyncSender<Ros2Sample>>,
-        dropped: Arc<AtomicU64>,
-        next: std::cell::Cell<f64>,
-        period: f64,
+        queue: Handover<Ros2Sample>,
         thread: Option<std::thread::JoinHandle<Ros2Report>>,
     }
 
@@ -185,10 +182,7 @@ mod publisher {
         /// A handle that publishes nothing.
         pub fn off() -> Self {
             Self {
-                tx: None,
-                dropped: Arc::new(AtomicU64::new(0)),
-                next: std::cell::Cell::new(f64::INFINITY),
-                period: f64::INFINITY,
+                queue: Handover::off(),
                 thread: None,
             }
         }
@@ -217,15 +211,12 @@ mod publisher {
                 endpoints.names().join(", "),
                 settings.rate_hz
             );
-            let (tx, rx) = sync_channel(8);
+            let (queue, rx) = Handover::new(8, settings.rate_hz);
             let thread = std::thread::Builder::new()
                 .name(format!("ros2-{}", topics.arm))
                 .spawn(move || publish(endpoints, topics, rx))?;
             Ok(Self {
-                tx: Some(tx),
-                dropped: Arc::new(AtomicU64::new(0)),
-                next: std::cell::Cell::new(f64::NEG_INFINITY),
-                period: 1.0 / settings.rate_hz,
+                queue,
                 thread: Some(thread),
             })
         }
@@ -234,36 +225,23 @@ mod publisher {
         /// that restarts after a stall. False when off.
         #[inline]
         pub fn wants(&self, t: f64) -> bool {
-            let next = self.next.get();
-            if t < next {
-                return false;
-            }
-            let p = self.period;
-            self.next.set(if t - next > p { t + p } else { next + p });
-            true
+            self.queue.wants(t)
         }
 
         /// Hands a sample over without waiting or allocating; false (and counted) when the queue is full.
         pub fn offer(&self, sample: &Ros2Sample) -> bool {
-            let Some(tx) = &self.tx else { return true };
-            match tx.try_send(*sample) {
-                Ok(()) => true,
-                Err(TrySendError::Full(_)) | Err(TrySendError::Disconnected(_)) => {
-                    self.dropped.fetch_add(1, Ordering::Relaxed);
-                    false
-                }
-            }
+            self.queue.offer(sample)
         }
 
         /// Stops the thread (its tokens are undeclared with it) and reports.
         pub fn finish(mut self) -> Ros2Report {
-            drop(self.tx.take());
+            self.queue.close();
             let mut r = self
                 .thread
                 .take()
                 .and_then(|t| t.join().ok())
                 .unwrap_or_default();
-            r.dropped = self.dropped.load(Ordering::Relaxed);
+            r.dropped = self.queue.dropped();
             r
         }
     }

@@ -21,9 +21,10 @@
 //!   one viewer shows one scene.
 
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::mpsc::{sync_channel, Receiver, SyncSender, TrySendError};
+use std::sync::mpsc::{sync_channel, Receiver};
 use std::sync::Arc;
+
+use crate::handover::Handover;
 
 use nalgebra::{DVector, IsometryMatrix3, UnitQuaternion, Vector3};
 use rerun::{RecordingStream, RecordingStreamBuilder};
@@ -210,11 +211,8 @@ pub struct KineticEnergyPlot {
 /// The control thread's end: a bounded queue to the logger thread.
 #[derive(Debug)]
 pub struct Viz {
-    tx: Option<SyncSender<Sample>>,
-    dropped: Arc<AtomicU64>,
-    /// When the next sample is wanted (sim time, s) and how often.
-    next_sample: std::cell::Cell<f64>,
-    sample_period: f64,
+    /// At the faster of the pose and plot rates.
+    queue: Handover<Sample>,
     thread: Option<std::thread::JoinHandle<Result<u64, String>>>,
 }
 
@@ -222,10 +220,7 @@ impl Viz {
     /// A handle that logs nothing.
     pub fn off() -> Self {
         Self {
-            tx: None,
-            dropped: Arc::new(AtomicU64::new(0)),
-            next_sample: std::cell::Cell::new(f64::INFINITY),
-            sample_period: f64::INFINITY,
+            queue: Handover::off(),
             thread: None,
         }
     }
@@ -241,8 +236,10 @@ impl Viz {
             scene.model.name,
             scene.model.nv()
         );
-        let (tx, rx) = sync_channel(settings.queue.max(1));
-        let dropped = Arc::new(AtomicU64::new(0));
+        let (queue, rx) = Handover::new(
+            settings.queue,
+            settings.pose_rate_hz.max(settings.plot_rate_hz),
+        );
         let s = settings.clone();
         let (opened_tx, opened_rx) = sync_channel::<Result<(), String>>(1);
         let thread = std::thread::Builder::new()
@@ -265,10 +262,7 @@ impl Viz {
             .map_err(|_| anyhow::anyhow!("rerun logger stopped before opening its sink"))?
             .map_err(anyhow::Error::msg)?;
         Ok(Self {
-            tx: Some(tx),
-            dropped,
-            next_sample: std::cell::Cell::new(f64::NEG_INFINITY),
-            sample_period: 1.0 / settings.pose_rate_hz.max(settings.plot_rate_hz),
+            queue,
             thread: Some(thread),
         })
     }
@@ -278,44 +272,27 @@ impl Viz {
     /// stall longer than one period). False when logging is off.
     #[inline]
     pub fn wants(&self, sim_time: f64) -> bool {
-        let next = self.next_sample.get();
-        if sim_time < next {
-            return false;
-        }
-        let p = self.sample_period;
-        self.next_sample.set(if sim_time - next > p {
-            sim_time + p
-        } else {
-            next + p
-        });
-        true
+        self.queue.wants(sim_time)
     }
 
     /// Hands a sample to the logger without waiting or allocating; false
     /// (and counted) when the queue is full.
     pub fn offer(&self, sample: &Sample) -> bool {
-        let Some(tx) = &self.tx else { return true };
-        match tx.try_send(*sample) {
-            Ok(()) => true,
-            Err(TrySendError::Full(_)) | Err(TrySendError::Disconnected(_)) => {
-                self.dropped.fetch_add(1, Ordering::Relaxed);
-                false
-            }
-        }
+        self.queue.offer(sample)
     }
 
     pub fn is_on(&self) -> bool {
-        self.tx.is_some()
+        self.queue.is_on()
     }
 
     /// Samples the queue refused so far.
     pub fn dropped(&self) -> u64 {
-        self.dropped.load(Ordering::Relaxed)
+        self.queue.dropped()
     }
 
     /// Stops the logger, flushes the sink; returns the number of frames posed.
     pub fn finish(mut self) -> anyhow::Result<u64> {
-        drop(self.tx.take());
+        self.queue.close();
         match self.thread.take() {
             Some(t) => t
                 .join()
