@@ -25,14 +25,9 @@ use teleop_link::wire::{decode_info, decode_slave, encode_master, RejectCounts, 
 use teleop_sim::{Environment, Scenario, SimArm, SimArmSettings, SimMaster};
 use teleop_site::phase_lock::Distribution;
 use teleop_site::ros2::{Ros2, Ros2Sample, Ros2Topics};
+use teleop_site::site_loop::{LoopSummary, SiteLoop};
 
 use crate::device::{Device, DeviceStatus};
-
-/// Whether the arm's clutch is closed (true when it has no switches).
-fn switches_closed(arm: &mut dyn ArmIo) -> bool {
-    arm.read_switches().is_none_or(|s| s.clutch_closed)
-}
-use teleop_site::site_loop::{LoopSummary, SiteLoop};
 
 use crate::arm_setup::{check_engageable, limit_alpha, map_to_slave, MasterArm, SlaveGeometry};
 use crate::config::{ArmDriver, OperatorConfig};
@@ -385,7 +380,8 @@ pub fn run(mut o: RunOptions) -> Result<RunSummary> {
             .map(|s| s.hand_stiffness_phases())
             .unwrap_or_default(),
     );
-    let mut shown = f64::NEG_INFINITY;
+    // The status line's 10 Hz, and the last tick a slave state arrived.
+    let (mut shown, mut last_state) = (f64::NEG_INFINITY, f64::NEG_INFINITY);
     while let Some(tick) = site.wait_tick() {
         // The tick.
         let arrival = rx.take(tick.now);
@@ -435,30 +431,31 @@ pub fn run(mut o: RunOptions) -> Result<RunSummary> {
             if k.quit() {
                 break;
             }
+            if arrival.is_some() {
+                last_state = tick.t;
+            }
             if tick.t - shown >= 0.1 {
                 shown = tick.t;
                 k.show(&DeviceStatus {
                     t: tick.t,
                     felt_n: node.master.status.felt.force.norm(),
-                    linked: arrival.is_some() || node.last_slave().is_some(),
+                    linked: tick.t - last_state < 0.1,
                     engaged: out.command.as_ref().is_some_and(|c| c.engaged),
-                    clutch_open: !switches_closed(arm.as_mut()),
+                    clutch_open: arm.read_switches().is_some_and(|s| !s.clutch_closed),
                 });
             }
         }
         if ros2.wants(tick.t) {
-            let r = &mut ros2_sample;
             let m = &node.master;
-            r.t = tick.t;
-            for i in 0..model.nv() {
-                r.q[i] = state.q[i];
-                r.qd[i] = state.qd[i];
-                r.effort[i] = m.tau[i];
-            }
-            r.pose = m.status.handle_pose;
-            r.force = m.status.felt.force.into();
-            r.torque = m.status.felt.torque.into();
-            ros2.offer(r);
+            ros2_sample.set(
+                tick.t,
+                &state.q,
+                &state.qd,
+                &m.tau,
+                &m.status.handle_pose,
+                &m.status.felt,
+            );
+            ros2.offer(&ros2_sample);
         }
         site.observed(tick.t, telemetry.holding_ticks, || rx.try_counts());
     }

@@ -217,16 +217,8 @@ pub fn ros2_sample_of(
     s: &teleop_link::messages::SlaveState,
     contact: Option<teleop_core::Wrench>,
 ) {
-    r.t = t;
-    for i in 0..state.q.len() {
-        r.q[i] = state.q[i];
-        r.qd[i] = state.qd[i];
-        r.effort[i] = node.controller.tau[i];
-    }
-    r.pose = s.pose;
     let w = contact.unwrap_or_default();
-    r.force = w.force.into();
-    r.torque = w.torque.into();
+    r.set(t, &state.q, &state.qd, &node.controller.tau, &s.pose, &w);
 }
 
 /// Runs the site until the duration ends.

@@ -1056,6 +1056,14 @@ pub fn skip(reason: &str) {
     println!("skipped: {reason}");
 }
 
+/// Whether `python3` imports every module in `modules` (`"rosbags, zenoh"`).
+pub fn python_has(modules: &str) -> bool {
+    std::process::Command::new("python3")
+        .args(["-c", &format!("import {modules}")])
+        .output()
+        .is_ok_and(|o| o.status.success())
+}
+
 /// A helper program started by a test in its own process group, killed as
 /// a group when dropped (panics included). A launcher such as pyenv's
 /// `rerun` shim starts the real program as its child: killing the launcher

@@ -7,7 +7,7 @@
 use std::process::Command;
 use std::time::Duration;
 
-use teleop_tests::{args, bin, repo, skip, SiteProcess};
+use teleop_tests::{args, bin, python_has, repo, skip, SiteProcess};
 
 static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
@@ -30,11 +30,7 @@ fn position(v: &serde_json::Value) -> [f64; 3] {
 #[test]
 fn a_ros2_twist_stream_moves_the_hand_and_the_slave_that_way() {
     let _serial = serial();
-    if !Command::new("python3")
-        .args(["-c", "import rosbags, zenoh"])
-        .output()
-        .is_ok_and(|o| o.status.success())
-    {
+    if !python_has("rosbags, zenoh") {
         return skip(
             "python3 with rosbags and eclipse-zenoh is needed (pip install rosbags eclipse-zenoh)",
         );

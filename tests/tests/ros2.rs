@@ -3,14 +3,7 @@
 //! hashes over eclipse-zenoh, Pinocchio for the kinematics) decodes every
 //! sample, and its numbers are checked here against the sites' summaries.
 
-use teleop_tests::{args, bin, repo, skip, SiteProcess};
-
-fn python_has(modules: &str) -> bool {
-    std::process::Command::new("python3")
-        .args(["-c", &format!("import {modules}")])
-        .output()
-        .is_ok_and(|o| o.status.success())
-}
+use teleop_tests::{args, bin, python_has, repo, skip, SiteProcess};
 
 #[test]
 fn a_ros2_side_decodes_every_topic_of_both_sites() {

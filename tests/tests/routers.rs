@@ -135,24 +135,20 @@ fn three_cells_run_through_one_router_and_none_hears_another() {
     // A client of cell 1 tries cell 2's keys: its puts and its subscription are refused.
     std::thread::sleep(Duration::from_millis(1500));
     let intruder = client(&endpoint, "cell1-operator", password);
-    let heard = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
-    let h = heard.clone();
-    let _sub = intruder
-        .declare_subscriber("teleop/cell2/slave")
-        .callback(move |_| {
-            h.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-        })
-        .wait()
-        .unwrap();
-    let own = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
-    let o = own.clone();
-    let _own = intruder
-        .declare_subscriber("teleop/cell1/slave")
-        .callback(move |_| {
-            o.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-        })
-        .wait()
-        .unwrap();
+    let count = |key: &'static str| {
+        let n = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
+        let c = n.clone();
+        let sub = intruder
+            .declare_subscriber(key)
+            .callback(move |_| {
+                c.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            })
+            .wait()
+            .unwrap();
+        (n, sub)
+    };
+    let (heard, _other) = count("teleop/cell2/slave");
+    let (own, _own) = count("teleop/cell1/slave");
     for _ in 0..200 {
         let _ = intruder
             .put("teleop/cell2/master", vec![0xffu8; 224])

@@ -160,6 +160,30 @@ mod publisher {
         }
     }
 
+    impl Ros2Sample {
+        /// One tick's values: joint positions, velocities and torques,
+        /// the tool's (handle's) pose and the force and torque, base frame.
+        pub fn set(
+            &mut self,
+            t: f64,
+            q: &DVector<f64>,
+            qd: &DVector<f64>,
+            effort: &DVector<f64>,
+            pose: &IsometryMatrix3<f64>,
+            wrench: &teleop_core::Wrench,
+        ) {
+            self.t = t;
+            for i in 0..q.len() {
+                self.q[i] = q[i];
+                self.qd[i] = qd[i];
+                self.effort[i] = effort[i];
+            }
+            self.pose = *pose;
+            self.force = wrench.force.into();
+            self.torque = wrench.torque.into();
+        }
+    }
+
     /// Counts at the end of a run.
     #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
     pub struct Ros2Report {
@@ -167,7 +191,7 @@ mod publisher {
         pub published: u64,
         /// Samples the queue refused.
         pub dropped: u64,
-        /// Puts Zenoh refused.
+        /// Samples not published on every topic (an encoding or a put failed).
         pub put_errors: u64,
     }
 
@@ -323,6 +347,23 @@ mod publisher {
             .map_or(0, |d| d.as_nanos() as i64)
     }
 
+    /// Encodes `msg` into `buf` and puts it with rmw_zenoh's attachment; false when either failed.
+    fn send<T: Serialize>(ep: &Endpoint, seq: i64, msg: &T, buf: &mut Vec<u8>) -> bool {
+        if wire::encode(msg, buf).is_err() {
+            return false;
+        }
+        let attachment = wire::Attachment {
+            sequence: seq,
+            source_time_ns: now_ns(),
+            gid: ep.gid,
+        };
+        ep.publisher
+            .put(buf.clone())
+            .attachment(attachment.to_bytes())
+            .wait()
+            .is_ok()
+    }
+
     /// The publishing thread: one sample → every topic, until the control thread hangs up.
     fn publish(e: Endpoints, t: Ros2Topics, rx: Receiver<Ros2Sample>) -> Ros2Report {
         let model = &t.model;
@@ -336,22 +377,6 @@ mod publisher {
         let mut seq = 0i64;
         // Site time → time since the epoch, fixed at the first sample.
         let mut epoch_offset: Option<f64> = None;
-        let put = |ep: &Endpoint, seq: i64, payload: &[u8], report: &mut Ros2Report| {
-            let attachment = wire::Attachment {
-                sequence: seq,
-                source_time_ns: now_ns(),
-                gid: ep.gid,
-            };
-            if ep
-                .publisher
-                .put(payload.to_vec())
-                .attachment(attachment.to_bytes())
-                .wait()
-                .is_err()
-            {
-                report.put_errors += 1;
-            }
-        };
         while let Ok(s) = rx.recv() {
             seq += 1;
             let offset = *epoch_offset.get_or_insert_with(|| now_ns() as f64 * 1e-9 - s.t);
@@ -366,18 +391,12 @@ mod publisher {
                 velocity: s.qd[..n].to_vec(),
                 effort: s.effort[..n].to_vec(),
             };
-            let mut ok = wire::encode(&msg, &mut buf).is_ok();
-            if ok {
-                put(&e.joint_states, seq, &buf, &mut report);
-            }
+            let mut ok = send(&e.joint_states, seq, &msg, &mut buf);
             let pose = wire::PoseStamped {
                 header: header(&base),
                 pose: (&s.pose).into(),
             };
-            ok &= wire::encode(&pose, &mut buf).is_ok();
-            if ok {
-                put(&e.pose, seq, &buf, &mut report);
-            }
+            ok &= send(&e.pose, seq, &pose, &mut buf);
             let v = |a: [f64; 3]| wire::Vector3 {
                 x: a[0],
                 y: a[1],
@@ -390,10 +409,7 @@ mod publisher {
                     torque: v(s.torque),
                 },
             };
-            ok &= wire::encode(&wrench, &mut buf).is_ok();
-            if ok {
-                put(&e.wrench, seq, &buf, &mut report);
-            }
+            ok &= send(&e.wrench, seq, &wrench, &mut buf);
             // Every URDF link the model keeps, in the arm's base frame.
             for i in 0..n {
                 q[i] = s.q[i];
@@ -413,9 +429,8 @@ mod publisher {
                 })
                 .filter(|tf| tf.child_frame_id != base)
                 .collect();
-            ok &= wire::encode(&wire::TfMessage { transforms }, &mut buf).is_ok();
+            ok &= send(&e.tf, seq, &wire::TfMessage { transforms }, &mut buf);
             if ok {
-                put(&e.tf, seq, &buf, &mut report);
                 report.published += 1;
             } else {
                 report.put_errors += 1;
