@@ -1,6 +1,8 @@
 //! One operator-site tick (`OperatorNode::tick`: state in, arm read, the
 //! probe-method master and the map, torques out, command out) on master6,
-//! over an arm that stands still.
+//! over an arm that stands still; and the same tick with a Cartesian haptic
+//! device as the master (`OperatorNode::tick_device`), over a device that
+//! stands still.
 //! Usage: cargo bench -p operator-site --bench master_tick
 
 use std::sync::Arc;
@@ -8,6 +10,7 @@ use std::sync::Arc;
 use criterion::{criterion_group, criterion_main, Criterion};
 use nalgebra::{DVector, IsometryMatrix3, Vector3};
 use operator_site::{OperatorConfig, OperatorNode};
+use teleop_core::arm_io::{ArmFault, HandleState, HapticDevice};
 use teleop_core::{ChainSpec, Model, Twist, Wrench};
 use teleop_link::messages::SlaveState;
 
@@ -70,6 +73,34 @@ fn bench(c: &mut Criterion) {
                 })
             },
         );
+    }
+    n.config.passivity.mode = teleop_link::passivity::PassivityMode::Off;
+    let mut device = StillDevice;
+    let mut handle = HandleState::default();
+    c.bench_function("haptic/operator_tick_device", |b| {
+        b.iter(|| {
+            now += 0.001;
+            let arrival = teleop_link::stream_filter::Arrival {
+                msg: s,
+                at: now,
+                age: 0.0,
+            };
+            std::hint::black_box(n.tick_device(now, Some(&arrival), &mut device, &mut handle))
+        })
+    });
+}
+
+/// A haptic device held still at its centre, its dead-man held.
+struct StillDevice;
+
+impl HapticDevice for StillDevice {
+    fn read_handle(&mut self, out: &mut HandleState) -> Result<(), ArmFault> {
+        *out = HandleState::default();
+        Ok(())
+    }
+    fn write_wrench(&mut self, wrench: &Wrench) -> Result<(), ArmFault> {
+        std::hint::black_box(wrench);
+        Ok(())
     }
 }
 

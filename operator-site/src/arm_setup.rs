@@ -160,22 +160,60 @@ pub fn limit_alpha(
     slave_stiffness: &[f64; 6],
     slave_damping: &[f64; 6],
 ) -> (f64, Option<f64>) {
+    if config.master.alpha <= 0.0 {
+        return (config.master.alpha, None);
+    }
+    let mut data = Data::new(model);
+    let Some((lv, lw)) = arm_defaults::apparent_inertia(model, &mut data, start) else {
+        return (config.master.alpha, None);
+    };
+    let lightest = |m: &nalgebra::Matrix3<f64>| m.symmetric_eigenvalues().min();
+    limit_alpha_to(
+        config,
+        lightest(&lv),
+        Some(lightest(&lw)),
+        slave_stiffness,
+        slave_damping,
+    )
+}
+
+/// [`limit_alpha`] for a Cartesian haptic device: its handle's apparent
+/// mass and rotational inertia from `[device]`, the rotation only when the
+/// device renders moments (`torque_limit` > 0).
+pub fn limit_alpha_device(
+    config: &mut OperatorConfig,
+    slave_stiffness: &[f64; 6],
+    slave_damping: &[f64; 6],
+) -> (f64, Option<f64>) {
+    let d = &config.device;
+    let rotation = (d.torque_limit > 0.0).then_some(d.rotational_inertia);
+    let mass = d.mass;
+    limit_alpha_to(config, mass, rotation, slave_stiffness, slave_damping)
+}
+
+/// α within the bounds for the lightest translational inertia `lv` and
+/// rotational `lw` (None: no rotational coupling is rendered).
+fn limit_alpha_to(
+    config: &mut OperatorConfig,
+    lv: f64,
+    lw: Option<f64>,
+    slave_stiffness: &[f64; 6],
+    slave_damping: &[f64; 6],
+) -> (f64, Option<f64>) {
     let alpha = config.master.alpha;
     if alpha <= 0.0 {
         return (alpha, None);
     }
-    let mut data = Data::new(model);
-    let Some((lv, lw)) = arm_defaults::apparent_inertia(model, &mut data, start) else {
-        return (alpha, None);
-    };
-    let lightest = |m: &nalgebra::Matrix3<f64>| m.symmetric_eigenvalues().min();
     let (h, s) = (config.period.0, config.mapping.scale());
     let mut limit = f64::INFINITY;
     for i in 0..6 {
         let (lambda, s2) = if i < 3 {
-            (lightest(&lv), s * s)
+            (lv, s * s)
         } else {
-            (lightest(&lw), 1.0)
+            match lw {
+                Some(lw) => (lw, 1.0),
+                None => continue,
+            }
         };
         if !(lambda.is_finite() && lambda > 0.0) {
             continue;

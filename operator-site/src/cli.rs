@@ -121,10 +121,13 @@ pub struct RunArgs {
     /// [the configuration's `adaptive.mode`, off].
     #[arg(long, value_enum, value_name = "MODE")]
     pub adaptive: Option<crate::adaptive::AdaptiveMode>,
-    /// A person's input moving the simulated hand: sim (the scenario alone),
+    /// A person's input: sim (the scenario's simulated hand alone),
     /// ros2-twist (a geometry_msgs/msg/Twist stream on `cmd_vel`, e.g.
-    /// teleop_twist_keyboard or joy), keyboard (keys in this terminal). With
-    /// a device the configuration's scenario is not run (`--scenario` still is).
+    /// teleop_twist_keyboard or joy, moves the simulated hand), keyboard
+    /// (keys in this terminal move it), ros2 (the master is a Cartesian
+    /// haptic device through its ROS 2 driver; `[device]` in the
+    /// configuration). With a device the configuration's scenario is not run
+    /// (`--scenario` still is, except with ros2, which has no simulated hand).
     #[arg(long, value_enum, default_value_t = crate::device::Device::Sim)]
     pub device: crate::device::Device,
     /// `--device ros2-twist`: metres the hand's intent moves per metre of the Twist's linear part, > 0.
@@ -186,6 +189,18 @@ impl RunArgs {
         // scenario would fight them (an explicit --scenario still runs).
         let path = match self.device {
             crate::device::Device::Sim => self.scenario_path(&config),
+            crate::device::Device::Ros2 => {
+                anyhow::ensure!(
+                    self.site.run.scenario.is_none(),
+                    "--scenario with --device ros2: the master is the haptic device, there is no simulated hand to run it"
+                );
+                anyhow::ensure!(
+                    config.adaptive.mode == crate::adaptive::AdaptiveMode::Off,
+                    "adaptive.mode {:?} with --device ros2: adaptive impedance needs the hand's force on the handle, which a haptic device's driver does not publish (set it off)",
+                    config.adaptive.mode
+                );
+                None
+            }
             _ => self.site.run.scenario.clone(),
         };
         let scenario = match path {

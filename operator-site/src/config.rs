@@ -152,6 +152,133 @@ pub struct OperatorConfig {
     pub adaptive: crate::adaptive::AdaptiveConfig,
     /// ROS 2 topics from this site (see teleop_site::ros2) [off].
     pub ros2: teleop_site::ros2::Ros2Settings,
+    /// A Cartesian haptic device as the master (`--device ros2`).
+    pub device: DeviceConfig,
+}
+
+/// `[device]`: a Cartesian haptic device as the master (`operator-site run
+/// --device ros2`; defaults of a 3D Systems Touch: 3.3 N, no moments, a
+/// workspace of 160 × 120 × 70 mm).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DeviceConfig {
+    /// The device's topics under the `[ros2]` namespace: `<topics>/pose`,
+    /// `<topics>/twist`, `<topics>/enable` in, `<topics>/wrench_command` out ["device"].
+    pub topics: String,
+    /// The watchdog: a device whose pose or twist is older than this (s) is
+    /// silent, and the slave is disengaged until it speaks again [0.05].
+    pub timeout: f64,
+    /// Largest force the device is sent (N) [3.3].
+    pub force_limit: f64,
+    /// Largest moment the device is sent (N·m); 0 for a device that renders
+    /// force only, which is then sent none [0].
+    pub torque_limit: f64,
+    /// The handle's workspace, a sphere in the device's base frame: centre
+    /// (m) [0, 0, 0] and radius (m) [0.08]. The position scale is the
+    /// slave's reach over this radius; a pose more than 1 cm outside it is
+    /// refused (a wrong frame or a broken driver) and counts as silence.
+    pub workspace_center: [f64; 3],
+    pub workspace_radius: f64,
+    /// The handle's apparent mass (kg) [0.05] and rotational inertia (kg·m²)
+    /// [1e-4]: α is lowered until the coupling's gains fit them (as the
+    /// arm's apparent inertia bounds an arm master's).
+    pub mass: f64,
+    pub rotational_inertia: f64,
+    /// How often the wrench is sent (Hz), at most the control rate [1000].
+    pub rate_hz: f64,
+}
+
+impl Default for DeviceConfig {
+    fn default() -> Self {
+        Self {
+            topics: "device".into(),
+            timeout: 0.05,
+            force_limit: 3.3,
+            torque_limit: 0.0,
+            workspace_center: [0.0; 3],
+            workspace_radius: 0.08,
+            mass: 0.05,
+            rotational_inertia: 1e-4,
+            rate_hz: 1000.0,
+        }
+    }
+}
+
+/// How far outside its workspace a device's pose may be (m) before it is refused.
+pub const WORKSPACE_MARGIN: f64 = 0.01;
+
+impl DeviceConfig {
+    /// Limits `w` to what the device may be sent: the force's norm to
+    /// `force_limit`, the moment's to `torque_limit` (none at all when 0:
+    /// not counted as clipping); a non-finite wrench becomes zero. True
+    /// when it clipped.
+    pub fn limit(&self, w: &mut teleop_core::Wrench) -> bool {
+        if !(w.force.iter().chain(w.torque.iter()).all(|x| x.is_finite())) {
+            *w = teleop_core::Wrench::default();
+            return true;
+        }
+        let mut clipped = false;
+        let n = w.force.norm();
+        if n > self.force_limit {
+            w.force *= self.force_limit / n;
+            clipped = true;
+        }
+        let n = w.torque.norm();
+        if self.torque_limit == 0.0 {
+            w.torque = nalgebra::Vector3::zeros();
+        } else if n > self.torque_limit {
+            w.torque *= self.torque_limit / n;
+            clipped = true;
+        }
+        clipped
+    }
+
+    /// Whether a handle position (device base frame, m) is one to trust.
+    pub fn holds(&self, p: &nalgebra::Vector3<f64>) -> bool {
+        p.iter().all(|x| x.is_finite())
+            && (p - nalgebra::Vector3::from(self.workspace_center)).norm()
+                <= self.workspace_radius + WORKSPACE_MARGIN
+    }
+
+    fn validate(&self, period: f64) -> Result<(), (String, f64, String)> {
+        let positive = |f: &str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err((format!("device.{f}"), v, "must be finite and > 0".into()))
+            }
+        };
+        positive("timeout", self.timeout)?;
+        positive("force_limit", self.force_limit)?;
+        positive("workspace_radius", self.workspace_radius)?;
+        positive("mass", self.mass)?;
+        positive("rotational_inertia", self.rotational_inertia)?;
+        if !(self.torque_limit.is_finite() && self.torque_limit >= 0.0) {
+            return Err((
+                "device.torque_limit".into(),
+                self.torque_limit,
+                "must be finite and ≥ 0 (0: the device renders no moment)".into(),
+            ));
+        }
+        for (i, v) in self.workspace_center.iter().enumerate() {
+            if !v.is_finite() {
+                return Err((
+                    format!("device.workspace_center[{i}]"),
+                    *v,
+                    "must be finite (m)".into(),
+                ));
+            }
+        }
+        if !(self.rate_hz.is_finite() && self.rate_hz > 0.0 && self.rate_hz <= 1.0 / period + 1e-9)
+        {
+            return Err((
+                "device.rate_hz".into(),
+                self.rate_hz,
+                format!("must be in (0, {}] Hz (the control rate)", 1.0 / period),
+            ));
+        }
+        Ok(())
+    }
 }
 
 /// A control period in seconds (newtype for the default).
@@ -292,6 +419,16 @@ impl OperatorConfig {
         self.ros2
             .validate("ros2")
             .map_err(|(field, v, allowed)| invalid(field, v, allowed))?;
+        self.device
+            .validate(self.period.0)
+            .map_err(|(field, v, allowed)| err(field, v, &allowed))?;
+        if let Err(e) = teleop_link::ros2::validate_name("topic", &self.device.topics) {
+            return Err(invalid(
+                "device.topics".into(),
+                format!("{:?}", self.device.topics),
+                format!("a ROS 2 topic name: {e}"),
+            ));
+        }
         Ok(())
     }
 }

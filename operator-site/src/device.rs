@@ -13,6 +13,9 @@
 //!   Ctrl-C) ends the run cleanly with its summary. One status line shows
 //!   the felt force and the link's state.
 //!
+//! - `ros2`: not a hand on the simulated master but the master itself, a
+//!   Cartesian haptic device through its ROS 2 driver ([`crate::haptic`]).
+//!
 //! Neither waits in the tick: the device's own thread (Zenoh's callback, the
 //! terminal reader) leaves its latest state behind a mutex the tick only
 //! `try_lock`s.
@@ -37,6 +40,10 @@ pub enum Device {
     Ros2Twist,
     /// Keys in this terminal move the hand's intent.
     Keyboard,
+    /// The master is a Cartesian haptic device run by its own ROS 2 driver
+    /// (`device/pose`, `device/twist`, `device/enable` in,
+    /// `device/wrench_command` out; `[device]` in the configuration).
+    Ros2,
 }
 
 /// A Twist older than this stops the intent (as cmd_vel consumers do).

@@ -12,6 +12,8 @@ pub mod coupling;
 pub mod demo;
 #[cfg(feature = "site")]
 pub mod device;
+#[cfg(feature = "site")]
+pub mod haptic;
 pub mod mapping;
 pub mod master;
 pub mod node;

@@ -22,6 +22,7 @@
 use std::sync::Arc;
 
 use nalgebra::{DVector, IsometryMatrix3, Vector6};
+use teleop_core::arm_io::HandleState;
 use teleop_core::jacobian::{compute_tip_jacobian, jacobian_times, jacobian_transpose_times};
 use teleop_core::kinematics::{forward_kinematics, update_body_inertias};
 use teleop_core::rnea::rnea_pass;
@@ -125,6 +126,13 @@ impl ProbeMaster {
         self.status.handle_twist = Twist::from_vector(&xd_m);
     }
 
+    /// The handle of a Cartesian device as measured by its driver (the
+    /// joint-space [`ProbeMaster::update_kinematics`] for a haptic device).
+    pub fn set_handle(&mut self, handle: &HandleState) {
+        self.status.handle_pose = handle.pose; // x_m
+        self.status.handle_twist = handle.twist; // ẋ_m
+    }
+
     /// One step after [`ProbeMaster::update_kinematics`]: `slave` None (clutch
     /// open or no fresh slave state) leaves gravity compensation and light
     /// damping; `ramp` ρ scales the reflected wrench; `boundary` is F_b.
@@ -134,9 +142,31 @@ impl ProbeMaster {
         ramp: f64,
         boundary: &Vector6<f64>,
     ) -> &DVector<f64> {
+        let f = self.task_wrench(slave, ramp, boundary);
+        self.joint_torques(&f)
+    }
+
+    /// τ_m = J_mᵀ F + τ_grav (eq. 3.2) and the joints' friction cancelled, for
+    /// the task wrench F of [`ProbeMaster::task_wrench`].
+    pub fn joint_torques(&mut self, f: &Vector6<f64>) -> &DVector<f64> {
         let model = &*self.model;
         update_body_inertias(model, &mut self.data);
         rnea_pass(model, &mut self.data, None, None, true); // τ_grav in data.tau
+        self.tau.copy_from(&self.data.tau);
+        jacobian_transpose_times(&self.data.jacobian, f, &mut self.tau, true); // τ_m = J_mᵀ F + τ_grav (3.2)
+        self.friction.add_to(&self.qd, &mut self.tau); // + the joints' own friction, cancelled
+        &self.tau
+    }
+
+    /// The task wrench F = F_r + F_c + F_b on the handle, limited (the
+    /// module's laws), from the handle's pose and twist in `status`; the
+    /// status records it. A Cartesian device renders it as it is.
+    pub fn task_wrench(
+        &mut self,
+        slave: Option<&MappedSlave>,
+        ramp: f64,
+        boundary: &Vector6<f64>,
+    ) -> Vector6<f64> {
         let xd_m = self.status.handle_twist.to_vector();
         let mut f = *boundary; // F = F_b + …
         let mut f_r = Vector6::zeros();
@@ -197,12 +227,9 @@ impl ProbeMaster {
             f.fill(0.0);
             limited = true;
         }
-        self.tau.copy_from(&self.data.tau);
-        jacobian_transpose_times(&self.data.jacobian, &f, &mut self.tau, true); // τ_m = J_mᵀ F + τ_grav (3.2)
-        self.friction.add_to(&self.qd, &mut self.tau); // + the joints' own friction, cancelled
         self.status.felt = Wrench::from_vector(&f);
         self.status.reflected = Wrench::from_vector(&f_r);
         self.status.limited = limited;
-        &self.tau
+        f
     }
 }

@@ -45,9 +45,11 @@
 use std::sync::Arc;
 
 use nalgebra::{DVector, Vector3, Vector6};
-use teleop_core::arm_io::{ArmIo, ArmReport, JointState, MAX_FAILURES_IN_A_ROW};
+use teleop_core::arm_io::{
+    ArmIo, ArmReport, HandleState, HapticDevice, JointState, Switches, MAX_FAILURES_IN_A_ROW,
+};
 use teleop_core::jacobian::jacobian_transpose_times;
-use teleop_core::{Model, Twist};
+use teleop_core::{Model, Twist, Wrench};
 use teleop_link::messages::{GainRequest, MasterCommand, SlaveState};
 use teleop_link::passivity::{PassivityMode, PortEnergy};
 use teleop_link::stream_filter::Arrival;
@@ -206,6 +208,34 @@ pub struct OperatorNode {
     failures_in_a_row: u32,
     /// Adaptive impedance (report §3.3), when `adaptive.mode` is not off.
     pub adaptive: Option<AdaptiveState>,
+    /// Whether the last step only faded the reflection out (the slave silent, ρ > 0),
+    /// with `fade_damping` F_c = −D_free ẋ_m besides.
+    fading: bool,
+    fade_damping: Vector6<f64>,
+    /// A Cartesian device has said something.
+    device_heard: bool,
+    /// What the ticks saw of a Cartesian device ([`OperatorNode::tick_device`]).
+    pub device: DeviceTicks,
+}
+
+/// A Cartesian device's ticks over a run.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct DeviceTicks {
+    /// Ticks before the device's first handle state (no command sent).
+    pub waiting_ticks: u64,
+    /// Ticks the device was silent (no handle state within its watchdog):
+    /// the slave disengaged, no wrench rendered.
+    pub silent_ticks: u64,
+    /// Ticks the handle was outside the device's workspace (refused).
+    pub outside_workspace_ticks: u64,
+    /// Ticks the dead-man was released: no wrench rendered.
+    pub released_ticks: u64,
+    /// Ticks the device's force or moment limit clipped the wrench.
+    pub limited_ticks: u64,
+    /// Wrench commands the device refused.
+    pub write_failures: u64,
+    /// The largest force the device was sent (N).
+    pub peak_force_n: f64,
 }
 
 /// The adaptive layer of a node (see [`crate::adaptive`]).
@@ -319,6 +349,10 @@ impl OperatorNode {
             arm: ArmReport::default(),
             failures_in_a_row: 0,
             adaptive: None,
+            fading: false,
+            device_heard: false,
+            fade_damping: Vector6::zeros(),
+            device: DeviceTicks::default(),
             config,
         }
     }
@@ -470,7 +504,87 @@ impl OperatorNode {
         arm: &mut dyn ArmIo,
         state: &mut JointState,
     ) -> OperatorTick {
-        let echo = slave.and_then(|a| {
+        let echo = self.echo(now, slave);
+        let period = self.config.period.0;
+        let command = self.control(now, arm, state);
+        arm.finish_tick(period);
+        OperatorTick { command, echo }
+    }
+
+    /// The tick with a Cartesian haptic device as the master: as
+    /// [`OperatorNode::tick`], but the handle is read from the device and
+    /// the task wrench (the probe method of §3.2 in Cartesian form) is
+    /// written to it, within the device's limits (`[device]`).
+    ///
+    /// The watchdog on the device: a silent device (no handle state within
+    /// its timeout) or a handle outside its workspace makes the command
+    /// `engaged = false` (the slave holds) and renders no wrench; the map is
+    /// re-indexed when the device speaks again. A released dead-man
+    /// (`enabled = false`) renders no wrench either. Nothing here stops
+    /// the device for good: it is a device across a network.
+    pub fn tick_device(
+        &mut self,
+        now: f64,
+        slave: Option<&Arrival<SlaveState>>,
+        device: &mut dyn HapticDevice,
+        handle: &mut HandleState,
+    ) -> OperatorTick {
+        let echo = self.echo(now, slave);
+        let command = self.control_device(now, device, handle);
+        device.finish_tick(self.config.period.0);
+        OperatorTick { command, echo }
+    }
+
+    fn control_device(
+        &mut self,
+        now: f64,
+        device: &mut dyn HapticDevice,
+        handle: &mut HandleState,
+    ) -> Option<MasterCommand> {
+        let heard = device.read_handle(handle).is_ok();
+        self.device_heard |= heard;
+        if !self.device_heard {
+            // Never heard: nothing to send (the remote's watchdog holds the slave).
+            self.device.waiting_ticks += 1;
+            return None;
+        }
+        let inside = self.config.device.holds(&handle.pose.translation.vector);
+        if !heard {
+            self.device.silent_ticks += 1;
+        } else if !inside {
+            self.device.outside_workspace_ticks += 1;
+        }
+        let trusted = heard && inside;
+        let switches = device.read_switches().unwrap_or(Switches {
+            clutch_closed: true,
+            enabled: true,
+        });
+        let input = OperatorInput {
+            engaged: switches.clutch_closed && trusted,
+            enabled: switches.enabled && trusted,
+            elbow: None,
+        };
+        if trusted && !switches.enabled {
+            self.device.released_ticks += 1;
+        }
+        let (command, mut wrench) = self.step_device(now, handle, &input);
+        if input.enabled {
+            self.device.limited_ticks += self.config.device.limit(&mut wrench) as u64;
+        } else {
+            wrench = Wrench::default();
+        }
+        // What the operator feels is what the device renders.
+        self.master.status.felt = wrench;
+        self.device.peak_force_n = self.device.peak_force_n.max(wrench.force.norm());
+        if device.write_wrench(&wrench).is_err() {
+            self.device.write_failures += 1;
+        }
+        Some(command)
+    }
+
+    /// Takes the slave state that arrived, if one did; the echo it carried.
+    fn echo(&mut self, now: f64, slave: Option<&Arrival<SlaveState>>) -> Option<Echo> {
+        slave.and_then(|a| {
             let at_arrival = self.receive(&a.msg, a.sent_here(), a.at)?;
             let waited_here = (now - a.at).max(0.0);
             Some(Echo {
@@ -479,11 +593,7 @@ impl OperatorNode {
                 waited_here,
                 waited_remote: (a.msg.time - a.msg.last_master_received).max(0.0),
             })
-        });
-        let period = self.config.period.0;
-        let command = self.control(now, arm, state);
-        arm.finish_tick(period);
-        OperatorTick { command, echo }
+        })
     }
 
     /// Read, step and write, with the fault reactions of [`OperatorNode::tick`].
@@ -604,6 +714,39 @@ impl OperatorNode {
         qd: &DVector<f64>,
         input: &OperatorInput,
     ) -> MasterCommand {
+        self.master.update_kinematics(q, qd);
+        let command = self.step_handle(now, input);
+        let f = self.master.status.felt.to_vector();
+        self.master.joint_torques(&f); // τ_m = J_mᵀ F + τ_grav (3.2)
+        if self.fading {
+            let j = &self.master.data.jacobian;
+            jacobian_transpose_times(j, &self.fade_damping, &mut self.master.tau, true);
+            // τ_m += J_mᵀ F_c (3.2)
+        }
+        command
+    }
+
+    /// One step at time `now` of a Cartesian device's handle: the wrench
+    /// to render (before the device's own limits), and the command to send.
+    pub fn step_device(
+        &mut self,
+        now: f64,
+        handle: &HandleState,
+        input: &OperatorInput,
+    ) -> (MasterCommand, Wrench) {
+        self.master.set_handle(handle);
+        let command = self.step_handle(now, input);
+        let mut f = self.master.status.felt.to_vector();
+        if self.fading {
+            f += self.fade_damping; // F += F_c = −D_free ẋ_m
+        }
+        (command, Wrench::from_vector(&f))
+    }
+
+    /// The step on the handle's pose and twist in `self.master.status`:
+    /// the map, the watchdog ramp, the boundary, the probe master's task
+    /// wrench (in `status.felt`, and `fade_damping` while fading).
+    fn step_handle(&mut self, now: f64, input: &OperatorInput) -> MasterCommand {
         let dt = self.config.period.0;
         let p = &self.config.passivity;
         self.master.passivity_active = match p.mode {
@@ -613,7 +756,6 @@ impl OperatorNode {
                 self.round_trip.max(self.expected_round_trip) * 1e3 > p.auto_threshold_ms
             }
         };
-        self.master.update_kinematics(q, qd);
         let x_m = self.master.status.handle_pose;
         let fresh = self.linked(now);
         let engaged = input.engaged && input.enabled;
@@ -671,19 +813,17 @@ impl OperatorNode {
             }),
             _ => None,
         };
+        self.fading = fading.is_some() && slave.is_none();
         match (slave, fading) {
-            (Some(s), _) => self.master.step(Some(&s), self.ramp, &boundary),
+            (Some(s), _) => self.master.task_wrench(Some(&s), self.ramp, &boundary),
             (None, Some(f)) => {
-                // x_s = x_m, ẋ_s = ẋ_m: only the fading reflection acts, plus free damping below.
-                self.master.step(Some(&f), self.ramp, &boundary);
+                // x_s = x_m, ẋ_s = ẋ_m: only the fading reflection acts, plus free damping.
                 let d = Vector6::from(self.config.master.free_damping);
                 let v = self.master.status.handle_twist.to_vector();
-                let f_free = -d.component_mul(&v); // F_c = −D_free ẋ_m
-                let j = &self.master.data.jacobian;
-                jacobian_transpose_times(j, &f_free, &mut self.master.tau, true); // τ_m += J_mᵀ F_c (3.2)
-                &self.master.tau
+                self.fade_damping = -d.component_mul(&v); // F_c = −D_free ẋ_m
+                self.master.task_wrench(Some(&f), self.ramp, &boundary)
             }
-            (None, None) => self.master.step(None, 0.0, &boundary),
+            (None, None) => self.master.task_wrench(None, 0.0, &boundary),
         };
         self.seq += 1;
         let elbow = input

@@ -15,7 +15,7 @@ use std::time::Instant;
 use anyhow::Result;
 use nalgebra::DVector;
 use serde::Serialize;
-use teleop_core::arm_io::{ArmIo, JointState};
+use teleop_core::arm_io::{ArmIo, HandleState, HapticDevice, JointState};
 use teleop_core::{ChainSpec, Model};
 use teleop_link::delay::DelaySettings;
 use teleop_link::messages::SlaveInfo;
@@ -29,7 +29,9 @@ use teleop_site::site_loop::{LoopSummary, SiteLoop};
 
 use crate::device::{Device, DeviceStatus};
 
-use crate::arm_setup::{check_engageable, limit_alpha, map_to_slave, MasterArm, SlaveGeometry};
+use crate::arm_setup::{
+    check_engageable, limit_alpha, limit_alpha_device, map_to_slave, MasterArm, SlaveGeometry,
+};
 use crate::config::{ArmDriver, OperatorConfig};
 use crate::node::OperatorNode;
 use crate::telemetry::{OperatorPlots, Telemetry, LIAPUNOV_TOTAL, MASTER_KINETIC};
@@ -65,6 +67,28 @@ pub struct RunOptions {
     pub device: crate::device::Device,
     pub twist_scale: f64,
     pub key_step: f64,
+}
+
+/// The master: an arm behind [`ArmIo`], or a Cartesian haptic device.
+enum Front {
+    Arm(Box<dyn ArmIo + Send>),
+    Haptic(Box<crate::haptic::Ros2Device>, HandleState),
+}
+
+impl Front {
+    fn failure(&self) -> Option<&str> {
+        match self {
+            Front::Arm(a) => a.failure(),
+            Front::Haptic(d, _) => d.failure(),
+        }
+    }
+
+    fn clutch_open(&mut self) -> bool {
+        match self {
+            Front::Arm(a) => a.read_switches().is_some_and(|s| !s.clutch_closed),
+            Front::Haptic(d, _) => d.read_switches().is_some_and(|s| !s.clutch_closed),
+        }
+    }
 }
 
 /// The master arm the configuration names.
@@ -167,6 +191,8 @@ pub struct RunSummary {
     /// Adaptive impedance (report §3.3), when it ran: per phase of the
     /// scenario's hand stiffness, the true value, the estimate, the slave's.
     pub adaptive: Option<crate::adaptive::AdaptiveSummary>,
+    /// A Cartesian haptic device as the master (`--device ros2`): its streams and what the ticks saw.
+    pub device: Option<crate::haptic::DeviceReport>,
     /// The link's security, and whether it ran `--insecure`.
     pub security: String,
     pub insecure: bool,
@@ -217,15 +243,32 @@ fn info_worker(
 /// Runs the site until the duration ends.
 pub fn run(mut o: RunOptions) -> Result<RunSummary> {
     let model = Arc::new(teleop_site::shipped::load_model(&o.urdf, &o.chain)?);
+    let haptic = o.device == Device::Ros2;
     let master = MasterArm::resolve(&model, &o.config)
         .map_err(|e| anyhow::anyhow!("{}: {e}", o.urdf.display()))?;
-    tracing::info!(
-        "operator site: master `{}`, {} joints from {} to {}:\n{master}",
-        model.name,
-        model.nv(),
-        model.base_link,
-        model.tip_link
-    );
+    let master_workspace = if haptic {
+        let d = &o.config.device;
+        tracing::info!(
+            "operator site: the master is a haptic device (ROS 2), workspace centre {:?} m, radius {} m, force ≤ {} N, moment ≤ {} N·m",
+            d.workspace_center,
+            d.workspace_radius,
+            d.force_limit,
+            d.torque_limit
+        );
+        Workspace {
+            shoulder: d.workspace_center.into(),
+            reach: d.workspace_radius,
+        }
+    } else {
+        tracing::info!(
+            "operator site: master `{}`, {} joints from {} to {}:\n{master}",
+            model.name,
+            model.nv(),
+            model.base_link,
+            model.tip_link
+        );
+        master.workspace
+    };
     // The access-control policy covers this run's keys, whatever the settings say.
     let session = transport::open(&SessionSettings {
         prefix: o.prefix.clone(),
@@ -263,7 +306,7 @@ pub fn run(mut o: RunOptions) -> Result<RunSummary> {
             )
         }
     };
-    let pair = map_to_slave(&mut o.config, &master.workspace, slave_workspace.as_ref());
+    let pair = map_to_slave(&mut o.config, &master_workspace, slave_workspace.as_ref());
     tracing::info!(
         "operator site: map to the slave:\n{}",
         pair.describe(&o.config)
@@ -271,7 +314,11 @@ pub fn run(mut o: RunOptions) -> Result<RunSummary> {
     if let Some(g) = &slave_workspace {
         check_engageable(&o.config, g).map_err(|e| anyhow::anyhow!("operator site: {e}"))?;
     }
-    match limit_alpha(&mut o.config, &model, &master.start, &stiffness, &damping) {
+    let limited = match haptic {
+        true => limit_alpha_device(&mut o.config, &stiffness, &damping),
+        false => limit_alpha(&mut o.config, &model, &master.start, &stiffness, &damping),
+    };
+    match limited {
         (alpha, Some(configured)) => tracing::info!(
             "operator site: α = {alpha:.5} (the configured {configured} would make the master's coupling chatter on this arm)"
         ),
@@ -291,7 +338,7 @@ pub fn run(mut o: RunOptions) -> Result<RunSummary> {
     let mut info_asked: Option<u32> = None;
     let mut keyboard = None;
     let input: Option<Box<dyn teleop_sim::HandInput>> = match o.device {
-        Device::Sim => None,
+        Device::Sim | Device::Ros2 => None,
         Device::Ros2Twist => Some(Box::new(crate::device::TwistInput::start(
             &session,
             &o.config.ros2,
@@ -303,25 +350,45 @@ pub fn run(mut o: RunOptions) -> Result<RunSummary> {
             Some(Box::new(input))
         }
     };
-    let mut arm = open_arm(&o, &model, &master.start, input)?;
+    let mut front = match haptic {
+        true => Front::Haptic(
+            Box::new(crate::haptic::Ros2Device::start(
+                &session,
+                &o.config.ros2,
+                &o.config.device,
+                o.config.period.0,
+            )?),
+            HandleState::default(),
+        ),
+        false => Front::Arm(open_arm(&o, &model, &master.start, input)?),
+    };
+    // A haptic device has no arm to draw: the scene keeps the frames, not the meshes.
+    let drawn = match haptic {
+        true => {
+            let mut m = (*model).clone();
+            m.visuals.clear();
+            Arc::new(m)
+        }
+        false => model.clone(),
+    };
     let viz = teleop_site::viz::Viz::start(
         &o.viz,
         teleop_site::viz::SiteScene {
             site: "operator".into(),
             arm: "master".into(),
-            model: model.clone(),
+            model: drawn,
             base_scale: o.config.mapping.scale(),
             rgba: [90, 140, 230, 200],
             scalar_names: OperatorPlots::names(),
             arrow_names: vec!["reflected_force", "felt_force"],
             boxes: Vec::new(),
             elbow_frame: None,
-            kinetic_energy: OperatorPlots::index(MASTER_KINETIC).map(|index| {
-                teleop_site::viz::KineticEnergyPlot {
+            kinetic_energy: OperatorPlots::index(MASTER_KINETIC)
+                .filter(|_| !haptic)
+                .map(|index| teleop_site::viz::KineticEnergyPlot {
                     index,
                     add_to: OperatorPlots::index(LIAPUNOV_TOTAL),
-                }
-            }),
+                }),
         },
     )?;
     let _presence =
@@ -346,6 +413,7 @@ pub fn run(mut o: RunOptions) -> Result<RunSummary> {
             model: model.clone(),
             pose_topic: "master/handle_pose".into(),
             wrench_topic: "operator/felt_wrench".into(),
+            joints: !haptic,
         },
     )?;
     let mut ros2_sample = Ros2Sample::default();
@@ -385,13 +453,19 @@ pub fn run(mut o: RunOptions) -> Result<RunSummary> {
     while let Some(tick) = site.wait_tick() {
         // The tick.
         let arrival = rx.take(tick.now);
-        let out = node.tick(tick.now, arrival.as_ref(), arm.as_mut(), &mut state);
+        let out = match &mut front {
+            Front::Arm(arm) => node.tick(tick.now, arrival.as_ref(), arm.as_mut(), &mut state),
+            Front::Haptic(device, handle) => {
+                device.at(tick.t);
+                node.tick_device(tick.now, arrival.as_ref(), device.as_mut(), handle)
+            }
+        };
         if let Some(cmd) = &out.command {
             encode_master(cmd, &mut bytes);
             tx.send(&bytes);
         }
-        if let Some(why) = arm.failure() {
-            anyhow::bail!("master arm ({}): {why}", model.name);
+        if let Some(why) = front.failure() {
+            anyhow::bail!("master ({}): {why}", model.name);
         }
         if let Some(a) = &node.adaptive {
             phases.record(tick.t, a.estimator.stiffness(), a.acknowledged);
@@ -441,7 +515,7 @@ pub fn run(mut o: RunOptions) -> Result<RunSummary> {
                     felt_n: node.master.status.felt.force.norm(),
                     linked: tick.t - last_state < 0.1,
                     engaged: out.command.as_ref().is_some_and(|c| c.engaged),
-                    clutch_open: arm.read_switches().is_some_and(|s| !s.clutch_closed),
+                    clutch_open: front.clutch_open(),
                 });
             }
         }
@@ -472,6 +546,9 @@ pub fn run(mut o: RunOptions) -> Result<RunSummary> {
     summary.reindexes = node.reindexes;
     summary.arm = node.arm;
     summary.ros2 = ros2.finish();
+    if let Front::Haptic(device, _) = front {
+        summary.device = Some(device.finish(node.device));
+    }
     drop(keyboard);
     summary.viz_dropped = viz.dropped();
     summary.viz_frames = viz.finish()?;

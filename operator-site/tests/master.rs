@@ -170,6 +170,22 @@ fn wrong_configuration_values_are_refused_with_field_and_range() {
         ("# radius = 0.78", "radius = nan", "boundary.radius"),
         ("period = 0.001", "period = 5.0", "period"),
         ("[boundary]", "[boundary]\nextra = 1", "extra"),
+        (
+            "force_limit = 3.3 ",
+            "force_limit = -3.3 ",
+            "device.force_limit",
+        ),
+        (
+            "torque_limit = 0.0 ",
+            "torque_limit = -1.0 ",
+            "device.torque_limit",
+        ),
+        ("rate_hz = 1000.0 ", "rate_hz = 2000.0 ", "device.rate_hz"),
+        (
+            "topics = \"device\"",
+            "topics = \"dev-ice\"",
+            "device.topics",
+        ),
     ] {
         assert!(text.contains(from), "{from}");
         let err = OperatorConfig::from_toml(&text.replacen(from, to, 1), "operator.toml")

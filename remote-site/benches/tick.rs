@@ -119,6 +119,7 @@ fn bench(c: &mut Criterion) {
             model: model.clone(),
             pose_topic: "slave/tool_pose".into(),
             wrench_topic: "slave/wrench".into(),
+            joints: true,
         },
     )
     .unwrap();

@@ -285,6 +285,7 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
             model: model.clone(),
             pose_topic: "slave/tool_pose".into(),
             wrench_topic: "slave/wrench".into(),
+            joints: true,
         },
     )?;
     let mut ros2_sample = Ros2Sample::default();

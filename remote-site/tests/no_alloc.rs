@@ -202,6 +202,7 @@ fn ros2_offers_do_not_allocate() {
         model: model.clone(),
         pose_topic: "slave/tool_pose".into(),
         wrench_topic: "slave/wrench".into(),
+        joints: true,
     };
     let ros2 = Ros2::start(&session, &settings, topics).unwrap();
     let mut node = remote_site::node::RemoteNode::new(model, RemoteConfig::default(), &q0).unwrap();

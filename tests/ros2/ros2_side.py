@@ -6,6 +6,7 @@ definitions, their CDR serialisers and RIHS01 type hashes) over
 
     ros2_side.py listen --connect EP --seconds S --urdf SLAVE --urdf MASTER [--domain D]
     ros2_side.py twist --connect EP [--linear VX VY VZ] [--seconds S]
+    ros2_side.py device --connect EP [--push M] [--rate HZ]
 
 listens to every ROS 2 topic in the domain, decodes each sample with the
 type its key names (refusing a key whose type hash is not rosbags' hash for
@@ -13,6 +14,13 @@ that type), reads rmw_zenoh's attachment (sequence, source time, gid), reads
 the liveliness tokens, checks each arm's tool pose and /tf against
 Pinocchio's forward kinematics at the joint state of the same sample, and
 prints one JSON object.
+
+`twist` publishes cmd_vel as teleop_twist_keyboard would; `device` plays a
+Cartesian haptic device's ROS 2 driver (device/pose, device/twist,
+device/enable out; device/wrench_command in) held by a firm hand that
+follows a script: rest, push along +x, hold, let go of the dead-man, take it
+again and pull back, rest, fall silent while the hand moves along +y, speak
+again. It records every wrench it is sent and the slave's wrench and pose.
 """
 
 import argparse
@@ -258,6 +266,143 @@ def twist(a):
     print()
 
 
+def session_of(a):
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"peer"')
+    conf.insert_json5("connect/endpoints", json.dumps(a.connect))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    return zenoh.open(conf)
+
+
+def device(a):
+    """A haptic device's driver: publishes the handle's pose and twist at
+    `--rate` and the dead-man, records the wrench commands it is sent."""
+    session = session_of(a)
+    zid = str(session.zid())
+    ns = "device"
+    types = {
+        "pose": "geometry_msgs/msg/PoseStamped",
+        "twist": "geometry_msgs/msg/TwistStamped",
+        "enable": "std_msgs/msg/Bool",
+        "wrench_command": "geometry_msgs/msg/WrenchStamped",
+    }
+
+    def dds(name):
+        pkg, kind, t = name.split("/")
+        return f"{pkg}::{kind}::dds_::{t}_"
+
+    def key(topic):
+        name = types[topic]
+        return f"{a.domain}/{ns}/{topic}/{dds(name)}/{TYPESTORE.hash_rihs01(name)}"
+
+    node = session.liveliness().declare_token(f"@ros2_lv/{a.domain}/{zid}/0/0/NN/%/%/haptic_driver")
+    tokens_own = [session.liveliness().declare_token(
+        f"@ros2_lv/{a.domain}/{zid}/0/{i + 1}/MP/%/%/haptic_driver/%{ns}%{t}/{dds(types[t])}/{TYPESTORE.hash_rihs01(types[t])}/::,:,:,:,,")
+        for i, t in enumerate(("pose", "twist", "enable"))]
+    pubs = {t: session.declare_publisher(key(t)) for t in ("pose", "twist", "enable")}
+    T = TYPESTORE.types
+    Header, Time = T["std_msgs/msg/Header"], T["builtin_interfaces/msg/Time"]
+    Vector3, Point, Quat = T["geometry_msgs/msg/Vector3"], T["geometry_msgs/msg/Point"], T["geometry_msgs/msg/Quaternion"]
+    Pose, Twist = T["geometry_msgs/msg/Pose"], T["geometry_msgs/msg/Twist"]
+    seq = {"n": 0}
+    t0 = time.monotonic()
+
+    def put(topic, msg):
+        seq["n"] += 1
+        att = struct.pack("<qq", seq["n"], time.time_ns()) + bytes([16]) + bytes(16)
+        pubs[topic].put(bytes(TYPESTORE.serialize_cdr(msg, types[topic])), attachment=att)
+
+    def header():
+        ns_now = time.time_ns()
+        return Header(stamp=Time(sec=ns_now // 10**9, nanosec=ns_now % 10**9), frame_id="device_base")
+
+    lock = threading.Lock()
+    wrenches, slave_wrench, slave_pose = [], [], []
+
+    def on_wrench(s):
+        msg = TYPESTORE.deserialize_cdr(bytes(s.payload.to_bytes()), types["wrench_command"])
+        f, m = msg.wrench.force, msg.wrench.torque
+        with lock:
+            wrenches.append([time.monotonic() - t0, f.x, f.y, f.z, m.x, m.y, m.z, msg.header.frame_id])
+
+    def on_slave(s):
+        parts = str(s.key_expr).split("/")
+        msg = TYPESTORE.deserialize_cdr(bytes(s.payload.to_bytes()), ros_type(parts[-2]))
+        now = time.monotonic() - t0
+        with lock:
+            if parts[2] == "wrench":
+                f = msg.wrench.force
+                slave_wrench.append([now, f.x, f.y, f.z])
+            else:
+                p = msg.pose.position
+                slave_pose.append([now, p.x, p.y, p.z])
+
+    subs = [session.declare_subscriber(key("wrench_command"), on_wrench),
+            session.declare_subscriber(f"{a.domain}/slave/wrench/**", on_slave),
+            session.declare_subscriber(f"{a.domain}/slave/tool_pose/**", on_slave)]
+    # The script (s from the start): the hand's position and velocity along x and y (m, m/s).
+    rest, push, hold, released, back, rest2, silent, again = 1.5, 1.0, 1.5, 0.6, 0.6, 0.8, 0.6, 1.2
+    marks = {}
+    t = 0.0
+    for name, length in (("rest", rest), ("push", push), ("hold", hold), ("released", released),
+                         ("back", back), ("rest2", rest2), ("silent", silent), ("again", again)):
+        marks[name] = [t, t + length]
+        t += length
+    end = t
+
+    def hand(t):
+        x = vx = y = 0.0
+        (p0, p1), (h1, _), (b0, b1) = marks["push"], marks["released"], marks["back"]
+        if p0 <= t < p1:
+            x, vx = a.push * (t - p0) / push, a.push / push
+        elif p1 <= t < b0:
+            x = a.push
+        elif b0 <= t < b1:
+            x, vx = a.push * (1 - (t - b0) / back), -a.push / back
+        s0, s1 = marks["silent"]
+        if s0 <= t < s1:
+            y, vy = a.shift * (t - s0) / silent, a.shift / silent
+        elif t >= s1:
+            y, vy = a.shift, 0.0
+        else:
+            vy = 0.0
+        return (x, y), (vx, vy)
+
+    period, n, last_enable = 1.0 / a.rate, 0, -1.0
+    published = {"pose": 0, "enable": []}
+    while True:
+        t = time.monotonic() - t0
+        if t >= end:
+            break
+        (x, y), (vx, vy) = hand(t)
+        enabled = not (marks["released"][0] <= t < marks["released"][1])
+        if t - last_enable >= 0.05 or enabled != published.get("enabled"):
+            put("enable", T["std_msgs/msg/Bool"](data=enabled))
+            if enabled != published.get("enabled"):
+                published["enable"].append([t, enabled])
+            published["enabled"], last_enable = enabled, t
+        if not (marks["silent"][0] <= t < marks["silent"][1]):
+            h = header()
+            put("pose", T["geometry_msgs/msg/PoseStamped"](header=h, pose=Pose(
+                position=Point(x=x, y=y, z=0.0), orientation=Quat(x=0.0, y=0.0, z=0.0, w=1.0))))
+            put("twist", T["geometry_msgs/msg/TwistStamped"](header=h, twist=Twist(
+                linear=Vector3(x=vx, y=vy, z=0.0), angular=Vector3(x=0.0, y=0.0, z=0.0))))
+            published["pose"] += 1
+        n += 1
+        time.sleep(max(0.0, t0 + n * period - time.monotonic()))
+    tokens = [str(r.ok.key_expr) for r in session.liveliness().get(f"@ros2_lv/{a.domain}/**", timeout=2.0) if r.ok]
+    for sub in subs:
+        sub.undeclare()
+    del tokens_own, node
+    session.close()
+    with lock:
+        out = {"marks": marks, "wrenches": wrenches, "slave_wrench": slave_wrench, "slave_pose": slave_pose,
+               "poses_published": published["pose"], "enable": published["enable"], "tokens": tokens,
+               "hashes": {t: TYPESTORE.hash_rihs01(n) for t, n in types.items()}}
+    json.dump(out, sys.stdout)
+    print()
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="command", required=True)
@@ -272,11 +417,19 @@ def main():
     tw.add_argument("--seconds", type=float, default=2.5, help="how long to publish")
     tw.add_argument("--settle", type=float, default=1.5, help="wait before and after (s)")
     tw.add_argument("--linear", type=float, nargs=3, default=[0.1, 0.0, 0.0], help="m/s")
+    de = sub.add_parser("device", help="play a haptic device's ROS 2 driver, record its wrench commands")
+    de.add_argument("--connect", action="append", required=True)
+    de.add_argument("--domain", type=int, default=0)
+    de.add_argument("--rate", type=float, default=500.0, help="pose and twist rate (Hz)")
+    de.add_argument("--push", type=float, default=0.005, help="how far the hand pushes along +x (m, device frame)")
+    de.add_argument("--shift", type=float, default=0.01, help="how far it moves along +y while silent (m)")
     a = p.parse_args()
     if a.command == "listen":
         listen(a)
     elif a.command == "twist":
         twist(a)
+    elif a.command == "device":
+        device(a)
 
 
 if __name__ == "__main__":

@@ -1,8 +1,9 @@
 //! A person's devices at the operator site, against real processes: a ROS 2
 //! Twist stream published by an independent implementation of the format
 //! (`tests/ros2/ros2_side.py twist`: rosbags over eclipse-zenoh, as
-//! teleop_twist_keyboard would), and the keyboard in a real terminal under
-//! tmux (`send-keys`, `capture-pane`).
+//! teleop_twist_keyboard would), a Cartesian haptic device's ROS 2 driver
+//! played by the same (`ros2_side.py device`), and the keyboard in a real
+//! terminal under tmux (`send-keys`, `capture-pane`).
 
 use std::process::Command;
 use std::time::Duration;
@@ -134,6 +135,244 @@ fn a_ros2_twist_stream_moves_the_hand_and_the_slave_that_way() {
     assert!(
         s[0].abs() < 0.01 && s[2].abs() < 0.01,
         "the slave moved off +y: {s:?}"
+    );
+}
+
+/// The samples of `list` (each `[t, …]`) with t in [a, b).
+fn within(list: &serde_json::Value, a: f64, b: f64) -> Vec<Vec<f64>> {
+    list.as_array()
+        .unwrap()
+        .iter()
+        .map(|r| {
+            r.as_array()
+                .unwrap()
+                .iter()
+                .filter_map(|v| v.as_f64())
+                .collect::<Vec<f64>>()
+        })
+        .filter(|r| r[0] >= a && r[0] < b)
+        .collect()
+}
+
+fn mean(rows: &[Vec<f64>], i: usize) -> f64 {
+    rows.iter().map(|r| r[i]).sum::<f64>() / rows.len().max(1) as f64
+}
+
+fn force(r: &[f64]) -> f64 {
+    (r[1] * r[1] + r[2] * r[2] + r[3] * r[3]).sqrt()
+}
+
+#[test]
+fn a_haptic_device_through_ros2_feels_the_wall_and_nothing_when_let_go() {
+    let _serial = serial();
+    if !python_has("rosbags, zenoh") {
+        return skip(
+            "python3 with rosbags and eclipse-zenoh is needed (pip install rosbags eclipse-zenoh)",
+        );
+    }
+    let (remote_ep, operator_ep) = (endpoint(), endpoint());
+    let prefix = format!("teleop/haptic-{}", std::process::id());
+    // σ small enough that the wall's reflected force fits the device's limit.
+    let (sigma, limit) = (0.1, 8.0);
+    let config = std::env::temp_dir().join(format!("haptic-{}.toml", std::process::id()));
+    std::fs::write(
+        &config,
+        format!("[mapping]\nforce_scale = {sigma}\n[device]\nforce_limit = {limit}\n"),
+    )
+    .unwrap();
+    let remote = SiteProcess::start(
+        "remote-site",
+        &args(&[
+            "run",
+            "--listen",
+            &remote_ep,
+            "--duration",
+            "14",
+            "--prefix",
+            &prefix,
+            "--scenario",
+            "config/scenarios/wall.toml",
+            "--ros2",
+        ]),
+        "haptic",
+    );
+    std::thread::sleep(Duration::from_millis(800));
+    let operator = SiteProcess::start(
+        "operator-site",
+        &args(&[
+            "run",
+            "--config",
+            config.to_str().unwrap(),
+            "--connect",
+            &remote_ep,
+            "--listen",
+            &operator_ep,
+            "--prefix",
+            &prefix,
+            "--device",
+            "ros2",
+            "--duration",
+            "11",
+        ]),
+        "haptic",
+    );
+    std::thread::sleep(Duration::from_millis(800));
+    let out = Command::new("python3")
+        .current_dir(repo())
+        .args([
+            "tests/ros2/ros2_side.py",
+            "device",
+            "--connect",
+            &operator_ep,
+            "--connect",
+            &remote_ep,
+        ])
+        .output()
+        .unwrap();
+    let op = operator.finish();
+    let _ = remote.finish();
+    let _ = std::fs::remove_file(&config);
+    assert!(
+        out.status.success(),
+        "ros2_side.py: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let py: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let mark = |name: &str| {
+        let m = py["marks"][name].as_array().unwrap();
+        (m[0].as_f64().unwrap(), m[1].as_f64().unwrap())
+    };
+    let dev = &op["device"];
+    // The operator's endpoints, with rosbags' type hashes.
+    let tokens: Vec<&str> = py["tokens"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|t| t.as_str().unwrap())
+        .collect();
+    for (role, topic, ty) in [
+        ("MS", "pose", "geometry_msgs::msg::dds_::PoseStamped_"),
+        ("MS", "twist", "geometry_msgs::msg::dds_::TwistStamped_"),
+        ("MS", "enable", "std_msgs::msg::dds_::Bool_"),
+        (
+            "MP",
+            "wrench_command",
+            "geometry_msgs::msg::dds_::WrenchStamped_",
+        ),
+    ] {
+        let want = format!(
+            "/{role}/%/%/teleop_operator/%device%{topic}/{ty}/{}/",
+            py["hashes"][topic].as_str().unwrap()
+        );
+        assert!(
+            tokens.iter().any(|t| t.contains(&want)),
+            "no token with {want}: {tokens:#?}"
+        );
+    }
+    let wrenches = &py["wrenches"];
+    let frames: Vec<&str> = wrenches
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|w| w[7].as_str().unwrap())
+        .collect();
+    assert!(
+        frames.iter().all(|f| *f == "device_base"),
+        "the wrench is in the pose's frame"
+    );
+    // At rest, before the push: nothing to feel.
+    let (rest0, rest1) = mark("rest");
+    let rest = within(wrenches, rest0 + 0.5, rest1);
+    assert!(rest.len() > 500, "{} wrenches at rest", rest.len());
+    let most = rest.iter().map(|r| force(r)).fold(0.0, f64::max);
+    assert!(most < 0.05, "{most} N felt at rest");
+    // Holding the handle pushed past the wall: the wall's reflected force.
+    // At steady state the felt force is σ F_s plus the coupling spring
+    // stretched by the slave's deflection, α s F_s (config.rs, `alpha`).
+    let (h0, h1) = mark("hold");
+    let held = within(wrenches, h0 + 0.5, h1);
+    let slave = within(&py["slave_wrench"], h0 + 0.5, h1);
+    assert!(
+        held.len() > 500 && slave.len() > 50,
+        "{} wrenches, {} slave wrenches",
+        held.len(),
+        slave.len()
+    );
+    let (felt, slave_fx) = (mean(&held, 1), mean(&slave, 1));
+    assert!(
+        felt < -1.0 && slave_fx < -5.0,
+        "no push-back: felt {felt} N, the slave's {slave_fx} N"
+    );
+    let (alpha, s) = (
+        op["alpha"].as_f64().unwrap(),
+        op["position_scale"].as_f64().unwrap(),
+    );
+    let (ratio, expected) = (felt / slave_fx, sigma + alpha * s);
+    assert!(
+        (ratio - expected).abs() < 0.05 * expected,
+        "felt {felt} N for the slave's {slave_fx} N: ratio {ratio}, expected σ + α s = {expected} (σ alone: {sigma})"
+    );
+    assert!(
+        held.iter().all(|r| force(r) <= limit + 1e-9),
+        "the device's force limit"
+    );
+    // Letting go of the dead-man: the wrench falls to zero and stays there.
+    let enable = py["enable"].as_array().unwrap();
+    let (t_off, t_on) = (
+        enable[1][0].as_f64().unwrap(),
+        enable[2][0].as_f64().unwrap(),
+    );
+    assert!(!enable[1][1].as_bool().unwrap() && enable[2][1].as_bool().unwrap());
+    let after = within(wrenches, t_off, t_on);
+    let first_zero = after
+        .iter()
+        .position(|r| r[1..7].iter().all(|x| *x == 0.0))
+        .expect("the wrench fell to zero after the dead-man was let go");
+    assert!(
+        after[first_zero][0] - t_off < 0.3,
+        "the wrench fell to zero {} s after the dead-man was let go",
+        after[first_zero][0] - t_off
+    );
+    assert!(
+        after[first_zero..]
+            .iter()
+            .all(|r| r[1..7].iter().all(|x| *x == 0.0)),
+        "a wrench after the first zero one, with the dead-man let go"
+    );
+    assert!(dev["released_ticks"].as_u64().unwrap() > 400, "{dev}");
+    // Silence: no wrench rendered, the slave held, and when the device speaks
+    // again from a handle moved along +y the map is re-indexed, not jumped.
+    let (s0, s1) = mark("silent");
+    let silent = within(wrenches, s0 + 0.2, s1);
+    assert!(
+        !silent.is_empty() && silent.iter().all(|r| r[1..7].iter().all(|x| *x == 0.0)),
+        "a wrench while the device was silent"
+    );
+    assert!(
+        dev["silent_ticks"].as_u64().unwrap() >= 500,
+        "the watchdog saw {} silent ticks of a 0.6 s silence",
+        dev["silent_ticks"]
+    );
+    let (_, again1) = mark("again");
+    let before = within(&py["slave_pose"], s0 - 0.3, s0);
+    let later = within(&py["slave_pose"], again1 - 0.5, again1);
+    let moved = mean(&later, 2) - mean(&before, 2);
+    let shift = 0.01 * s; // what following the moved handle would have done
+    assert!(
+        moved.abs() < 0.05 * shift,
+        "the slave moved {moved} m along y after the silence (following would be {shift} m)"
+    );
+    assert!(
+        op["reindexes"].as_u64().unwrap() >= 3,
+        "engaging, the dead-man taken again, the device back: {}",
+        op["reindexes"]
+    );
+    assert_eq!(dev["refused"].as_u64(), Some(0), "{dev}");
+    assert_eq!(dev["put_errors"].as_u64(), Some(0), "{dev}");
+    assert!(
+        dev["poses"].as_u64().unwrap() + 50 >= py["poses_published"].as_u64().unwrap(),
+        "{dev}: poses lost of {}",
+        py["poses_published"]
     );
 }
 

@@ -67,7 +67,12 @@ impl ArmReport {
     /// Stops `arm` at `now` for `why` and books it; a stop the driver
     /// refuses leaves nothing more to do: it is reported.
     pub fn stop(&mut self, arm: &mut dyn ArmIo, now: f64, why: &'static str) {
-        self.stop_refused = arm.stop().is_err();
+        self.booked_stop(arm.stop(), now, why);
+    }
+
+    /// Books a stop already asked of a driver (`result` its answer).
+    pub fn booked_stop(&mut self, result: Result<(), ArmFault>, now: f64, why: &'static str) {
+        self.stop_refused = result.is_err();
         self.stopped_at = Some(now);
         self.stop_reason = Some(why);
     }
@@ -119,6 +124,44 @@ pub trait ArmIo {
     /// A failure that ends the run: the arm cannot go on and has stopped
     /// (a simulation that diverged names the joint). Sites check it after
     /// each tick and end with it as their error [none].
+    fn failure(&self) -> Option<&str> {
+        None
+    }
+}
+
+/// The handle of a Cartesian haptic device: its pose and twist in the
+/// device's base frame (the twist's linear part is the handle point's
+/// velocity, its angular part the handle's, both in base axes).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct HandleState {
+    pub pose: nalgebra::IsometryMatrix3<f64>,
+    pub twist: crate::Twist,
+}
+
+/// A Cartesian haptic device as the operator site's loop sees it, beside
+/// [`ArmIo`]: the device's own driver (its firmware, a vendor SDK, a ROS 2
+/// driver across the network) measures the handle and renders a wrench;
+/// gravity and the device's own dynamics are the driver's.
+///
+/// Each tick the site calls [`read_handle`](HapticDevice::read_handle) and
+/// [`read_switches`](HapticDevice::read_switches), then
+/// [`write_wrench`](HapticDevice::write_wrench), then
+/// [`finish_tick`](HapticDevice::finish_tick). None may block.
+pub trait HapticDevice {
+    /// Reads the latest handle state into `out`. `Err(NoState)` when the
+    /// device has said nothing for longer than its watchdog allows (or
+    /// never): `out` keeps the last state, and the site disengages.
+    fn read_handle(&mut self, out: &mut HandleState) -> Result<(), ArmFault>;
+    /// The dead-man and clutch switches [the dead-man held, the clutch closed].
+    fn read_switches(&mut self) -> Option<Switches> {
+        None
+    }
+    /// Commands the wrench on the handle (N, N·m; base axes, moment about
+    /// the handle point). A non-finite entry rejects the whole command.
+    fn write_wrench(&mut self, wrench: &Wrench) -> Result<(), ArmFault>;
+    /// The end of a tick [nothing].
+    fn finish_tick(&mut self, _period: f64) {}
+    /// A failure that ends the run [none].
     fn failure(&self) -> Option<&str> {
         None
     }

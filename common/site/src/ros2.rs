@@ -128,6 +128,9 @@ mod publisher {
         pub pose_topic: String,
         /// `slave/wrench`, `operator/felt_wrench`.
         pub wrench_topic: String,
+        /// Whether the arm has joints to publish (`joint_states`, `/tf`):
+        /// a Cartesian haptic device has none.
+        pub joints: bool,
     }
 
     /// One sample of the site's state (fixed size: crosses the queue without allocating).
@@ -280,10 +283,10 @@ mod publisher {
 
     struct Endpoints {
         _node: zenoh::liveliness::LivelinessToken,
-        joint_states: Endpoint,
+        /// `joint_states` and `/tf`, when the arm has joints.
+        joints: Option<(Endpoint, Endpoint)>,
         pose: Endpoint,
         wrench: Endpoint,
-        tf: Endpoint,
     }
 
     impl Endpoints {
@@ -324,20 +327,34 @@ mod publisher {
                     _token: token(lv)?,
                 })
             };
+            let joint_states = match t.joints {
+                true => Some(endpoint(
+                    &format!("{}/joint_states", t.arm),
+                    &wire::JOINT_STATE,
+                )?),
+                false => None,
+            };
+            let pose = endpoint(&t.pose_topic, &wire::POSE_STAMPED)?;
+            let wrench = endpoint(&t.wrench_topic, &wire::WRENCH_STAMPED)?;
+            let joints = match joint_states {
+                Some(j) => Some((j, endpoint("tf", &wire::TF_MESSAGE)?)),
+                None => None,
+            };
             Ok(Self {
-                joint_states: endpoint(&format!("{}/joint_states", t.arm), &wire::JOINT_STATE)?,
-                pose: endpoint(&t.pose_topic, &wire::POSE_STAMPED)?,
-                wrench: endpoint(&t.wrench_topic, &wire::WRENCH_STAMPED)?,
-                tf: endpoint("tf", &wire::TF_MESSAGE)?,
+                joints,
+                pose,
+                wrench,
                 _node: node_token,
             })
         }
 
         fn names(&self) -> Vec<String> {
-            [&self.joint_states, &self.pose, &self.wrench, &self.tf]
-                .iter()
-                .map(|e| e.topic.clone())
-                .collect()
+            let mut all = vec![&self.pose, &self.wrench];
+            if let Some((j, tf)) = &self.joints {
+                all.insert(0, j);
+                all.push(tf);
+            }
+            all.iter().map(|e| e.topic.clone()).collect()
         }
     }
 
@@ -384,14 +401,17 @@ mod publisher {
                 stamp: wire::Time::from_secs(s.t + offset),
                 frame_id: frame.to_string(),
             };
-            let msg = wire::JointState {
-                header: header(""),
-                name: names.clone(),
-                position: s.q[..n].to_vec(),
-                velocity: s.qd[..n].to_vec(),
-                effort: s.effort[..n].to_vec(),
-            };
-            let mut ok = send(&e.joint_states, seq, &msg, &mut buf);
+            let mut ok = true;
+            if let Some((joint_states, _)) = &e.joints {
+                let msg = wire::JointState {
+                    header: header(""),
+                    name: names.clone(),
+                    position: s.q[..n].to_vec(),
+                    velocity: s.qd[..n].to_vec(),
+                    effort: s.effort[..n].to_vec(),
+                };
+                ok &= send(joint_states, seq, &msg, &mut buf);
+            }
             let pose = wire::PoseStamped {
                 header: header(&base),
                 pose: (&s.pose).into(),
@@ -410,6 +430,11 @@ mod publisher {
                 },
             };
             ok &= send(&e.wrench, seq, &wrench, &mut buf);
+            let Some((_, tf)) = &e.joints else {
+                report.published += ok as u64;
+                report.put_errors += !ok as u64;
+                continue;
+            };
             // Every URDF link the model keeps, in the arm's base frame.
             for i in 0..n {
                 q[i] = s.q[i];
@@ -429,7 +454,7 @@ mod publisher {
                 })
                 .filter(|tf| tf.child_frame_id != base)
                 .collect();
-            ok &= send(&e.tf, seq, &wire::TfMessage { transforms }, &mut buf);
+            ok &= send(tf, seq, &wire::TfMessage { transforms }, &mut buf);
             if ok {
                 report.published += 1;
             } else {
