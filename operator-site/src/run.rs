@@ -118,6 +118,9 @@ fn open_arm(
                 None => master,
             }))
         }
+        ArmDriver::Mujoco => anyhow::bail!(
+            "arm.driver = \"mujoco\": the MuJoCo plant is the remote site's slave; the master is `sim` or a device (`--device`)"
+        ),
     }
 }
 

@@ -91,10 +91,23 @@ pub struct RunArgs {
     /// Lock the tick to the phase of the operator's commands [the config's `phase_lock.enabled`, on].
     #[arg(long, value_name = "on|off", value_parser = on_off)]
     pub phase_lock: Option<bool>,
+    /// The plant the slave runs on: sim (the project's simulator) or mujoco
+    /// (MuJoCo 3.17; a build with the `mujoco` feature) [the config's `arm.driver`, sim].
+    #[arg(long, value_enum, value_name = "PLANT")]
+    pub plant: Option<Plant>,
     /// The options both sites share (last, so that `--help` lists this
     /// site's own first, under Options).
     #[command(flatten)]
     pub site: SiteArgs,
+}
+
+/// `--plant`.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Plant {
+    /// The project's simulator (`teleop-sim`).
+    Sim,
+    /// MuJoCo 3.17 (`teleop_sim::mujoco`).
+    Mujoco,
 }
 
 impl RunArgs {
@@ -115,6 +128,12 @@ impl RunArgs {
         }
         if let Some(on) = self.phase_lock {
             config.phase_lock.enabled = on;
+        }
+        if let Some(p) = self.plant {
+            config.arm.driver = match p {
+                Plant::Sim => teleop_site::config_file::ArmDriver::Sim,
+                Plant::Mujoco => teleop_site::config_file::ArmDriver::Mujoco,
+            };
         }
         config.ros2 = a.ros2.over(config.ros2)?;
         let security = a.security.over_file(&config.security, &config_path)?;

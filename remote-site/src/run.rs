@@ -142,7 +142,56 @@ fn open_arm(o: &RunOptions, model: &Arc<Model>, setup: &SlaveSetup) -> Result<Sl
                 io: Box::new(arm),
             })
         }
+        ArmDriver::Mujoco => open_mujoco(o, model, setup),
     }
+}
+
+/// The slave in MuJoCo (`--plant mujoco`): the scenario's walls placed
+/// from the tool's start as for the simulated arm.
+#[cfg(feature = "mujoco")]
+fn open_mujoco(o: &RunOptions, model: &Arc<Model>, setup: &SlaveSetup) -> Result<SlaveArm> {
+    use teleop_sim::mujoco::{MujocoArm, MujocoSettings};
+    let settings = MujocoSettings {
+        sensor_frame: Some(setup.sensor.clone()),
+        ..Default::default()
+    };
+    let mut data = teleop_core::Data::new(model);
+    teleop_core::kinematics::forward_kinematics(model, &mut data, &setup.start);
+    let tool = data.base_from_tip;
+    let environment = o
+        .scenario
+        .as_ref()
+        .map(|sc| sc.environment(&tool.translation.vector, settings.tool_radius))
+        .unwrap_or_default();
+    let file = teleop_site::shipped::read(&o.urdf)?;
+    let arm = MujocoArm::new(
+        model.clone(),
+        &file.text,
+        &file.origin,
+        settings,
+        &environment,
+        &setup.start,
+        o.config.controller.period,
+    )?;
+    let (h, k) = arm.timestep();
+    tracing::info!(
+        "remote site: the slave in MuJoCo {}, timestep {:.1} µs ({k} per control period)",
+        teleop_sim::mujoco::VERSION,
+        h * 1e6
+    );
+    Ok(SlaveArm {
+        tool_pose: arm.tool_pose(),
+        boxes: scene_boxes(&environment),
+        io: Box::new(arm),
+    })
+}
+
+#[cfg(not(feature = "mujoco"))]
+fn open_mujoco(_: &RunOptions, _: &Arc<Model>, _: &SlaveSetup) -> Result<SlaveArm> {
+    anyhow::bail!(
+        "--plant mujoco (arm.driver = \"mujoco\"): this remote-site was built without the `mujoco` feature; \
+         build it with `cargo build -p remote-site --features mujoco` (README, \"The slave in MuJoCo\")"
+    )
 }
 
 /// What a run reports.

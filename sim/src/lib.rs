@@ -7,6 +7,8 @@ pub mod ft_sensor;
 pub mod hand;
 #[cfg(feature = "joint-analysis")]
 pub mod joint;
+#[cfg(feature = "mujoco")]
+pub mod mujoco;
 pub mod operator;
 pub mod scenario;
 pub mod still;

@@ -46,13 +46,15 @@ pub enum ArmDriver {
     /// simulated operator's hand on it).
     #[default]
     Sim,
+    /// The slave in MuJoCo (remote site; a build with the `mujoco` feature).
+    Mujoco,
 }
 
 /// `[arm]`: the driver, and what is otherwise chosen from the arm's URDF.
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ArmSection {
-    /// The arm's driver [sim].
+    /// The arm's driver: sim, or mujoco (the remote site's slave in MuJoCo) [sim].
     pub driver: ArmDriver,
     /// Start configuration, one entry per joint (rad or m) [empty: chosen
     /// from the arm, well-conditioned and inside its limits with margin].

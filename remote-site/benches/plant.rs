@@ -1,0 +1,66 @@
+//! One remote tick with its plant: the impedance controller's step plus one
+//! control period of physics, on the project's simulator and on MuJoCo
+//! (feature `mujoco`), the slave holding a pose in free space.
+//! Usage: cargo bench -p remote-site --features mujoco --bench plant
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use remote_site::controller::SlaveController;
+use remote_site::lockstep::{default_slave, fixed, slave_home, SlaveRig};
+use remote_site::{ControllerKind, RemoteConfig};
+use teleop_core::arm_io::{ArmIo, JointState};
+use teleop_sim::mujoco::{MujocoArm, MujocoSettings};
+use teleop_sim::Environment;
+
+const URDF: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../robots/slave7.urdf");
+
+fn bench(c: &mut Criterion) {
+    let model = default_slave();
+    let config = RemoteConfig::default();
+    let q0 = slave_home();
+    let setup = remote_site::arm_setup::SlaveSetup::resolve(&model, &config, Some(&q0)).unwrap();
+    let mut arm = MujocoArm::new(
+        model.clone(),
+        &std::fs::read_to_string(URDF).unwrap(),
+        URDF,
+        MujocoSettings {
+            sensor_frame: Some(setup.sensor),
+            ..Default::default()
+        },
+        &Environment::default(),
+        &q0,
+        config.controller.period,
+    )
+    .unwrap();
+    let mut controller = SlaveController::new(model.clone(), config.clone(), &q0).unwrap();
+    let reference = fixed(arm.tool_pose());
+    let mut state = JointState::zeros(model.nv());
+    let period = config.controller.period;
+    c.bench_function("mujoco/impedance_tick_with_plant", |b| {
+        b.iter(|| {
+            arm.read_state(&mut state).unwrap();
+            let w = arm.read_wrist_wrench();
+            let tau = controller.step(&state.q, &state.qd, w.as_ref(), Some(&reference), period);
+            arm.write_torques(tau).unwrap();
+            arm.finish_tick(period);
+        })
+    });
+    let mut sim = SlaveRig::new(
+        model,
+        config,
+        ControllerKind::Impedance,
+        &q0,
+        Environment::default(),
+    )
+    .unwrap();
+    let reference = fixed(sim.arm.tool_pose());
+    c.bench_function("sim/impedance_tick_with_plant", |b| {
+        b.iter(|| sim.tick(Some(&reference)))
+    });
+}
+
+criterion_group! {
+    name = group;
+    config = Criterion::default().warm_up_time(std::time::Duration::from_millis(500)).measurement_time(std::time::Duration::from_secs(2));
+    targets = bench
+}
+criterion_main!(group);

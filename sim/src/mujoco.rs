@@ -1,0 +1,532 @@
+//! The slave in MuJoCo (feature `mujoco`): a physics engine the controllers
+//! do not share, behind [`ArmIo`] like [`crate::SimArm`].
+//!
+//! MuJoCo 3.17 (through `mujoco-rs`) compiles the arm's URDF itself, with
+//! static bodies kept apart (`fusestatic` off) so that the wrist sensor can
+//! sit between the flange and the tool. The scene is added with MuJoCo's
+//! model-editing API:
+//!
+//! ```text
+//! links      a capsule along each link, origin to the next joint's origin
+//!            (radius `link_radius`; the last one's cap ends at the tool centre),
+//!            and the tool tip's sphere (`tool_radius`)
+//! obstacles  the environment's planes, boxes and spheres (the scenario's walls),
+//!            touched by the tool's sphere alone, as in the project's simulator
+//!            (a vertical wall would otherwise meet the wrist before the tool),
+//!            contact as MuJoCo's soft constraint, solref direct scaled towards
+//!            K_E (see `new`; what MuJoCo renders is measured), friction μ
+//! floor      a plane at z = `floor` when set, touched by every link
+//! sensor     MuJoCo `force` and `torque` sensors at a site on the tool body at
+//!            the sensor frame: the wrench the flange side exerts on the tool;
+//!            the reading reported is its opposite, the wrench the tool exerts
+//!            on the sensor (the convention of [`crate::ft_sensor`])
+//! ```
+//! Collisions: the arm's links (contype 1, conaffinity 2) meet the world's
+//! objects (contype 2, conaffinity 1), never each other; the tool (contype
+//! 1 | 4) also meets the obstacles (contype 8, conaffinity 4). Joint torques go in as
+//! `qfrc_applied` (saturated at the URDF's effort limits); joint damping,
+//! friction (MuJoCo's `frictionloss`) and limits are the URDF's, as MuJoCo
+//! reads them. Each control period is split into steps of `timestep`
+//! (MuJoCo's own, the `implicitfast` integrator).
+//!
+//! The mapping to the project's model is by joint name; the tool and the
+//! sensor are the model's frames, placed in the MuJoCo body of the joint
+//! that carries them. `tests/mujoco.rs` checks that both engines put every
+//! frame in the same place and compute the same mass matrix.
+
+use std::sync::Arc;
+
+use mujoco_rs::prelude::*;
+use mujoco_rs::wrappers::mj_editing::MjsBody;
+use nalgebra::{DVector, IsometryMatrix3, Matrix3, Rotation3, UnitQuaternion, Vector3};
+use serde::{Deserialize, Serialize};
+use teleop_core::arm_io::{ArmFault, ArmIo, JointState, WristWrench};
+use teleop_core::{Model, Wrench};
+
+use crate::environment::{Environment, Shape};
+
+/// The MuJoCo this plant is built against.
+pub const VERSION: &str = "3.17.0";
+
+/// Settings of the MuJoCo plant. Units SI; defaults in brackets.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MujocoSettings {
+    /// Longest MuJoCo timestep (s) [0.0005]: each control period is split
+    /// into the fewest equal steps no longer than this.
+    pub timestep: f64,
+    /// Radius of the capsule along each link (m) [0.035].
+    pub link_radius: f64,
+    /// Radius of the tool tip's sphere (m) [0.015, as the simulated arm's].
+    pub tool_radius: f64,
+    /// A floor plane at this height (m, base frame) [none].
+    pub floor: Option<f64>,
+    /// Link whose origin is the tool centre [the model's tip].
+    pub tool_frame: Option<String>,
+    /// Link of the wrist sensor's frame [none: no sensor].
+    pub sensor_frame: Option<String>,
+}
+
+impl Default for MujocoSettings {
+    fn default() -> Self {
+        Self {
+            timestep: 0.0005,
+            link_radius: 0.035,
+            tool_radius: 0.015,
+            floor: None,
+            tool_frame: None,
+            sensor_frame: None,
+        }
+    }
+}
+
+/// Why a MuJoCo plant could not be built.
+#[derive(Debug, thiserror::Error)]
+pub enum MujocoError {
+    #[error("MuJoCo could not read {path}: {message}")]
+    Parse { path: String, message: String },
+    #[error("MuJoCo could not compile the scene: {0}")]
+    Compile(String),
+    #[error("{0}")]
+    Mismatch(String),
+    #[error("mujoco.{field} = {value}: {allowed}")]
+    Invalid {
+        field: &'static str,
+        value: f64,
+        allowed: &'static str,
+    },
+}
+
+/// MuJoCo's constraint impedance d of every obstacle (solimp's d_0 = d_width):
+/// constant, so that the contact is linear in the depth.
+pub const IMPEDANCE: f64 = 0.9;
+
+/// MuJoCo's contype / conaffinity bits: the arm's links, its tool, the
+/// world's objects (every link touches them), the obstacles (the tool alone).
+const ARM: (i32, i32) = (1, 2);
+const TOOL: (i32, i32) = (1 | 4, 2);
+const WORLD: (i32, i32) = (2, 1);
+const OBSTACLE: (i32, i32) = (8, 4);
+
+/// The slave arm in MuJoCo.
+#[derive(Debug)]
+pub struct MujocoArm {
+    pub model: Arc<Model>,
+    data: MjData<Arc<MjModel>>,
+    mj: Arc<MjModel>,
+    pub settings: MujocoSettings,
+    qpos: Vec<usize>,
+    dof: Vec<usize>,
+    effort: Vec<f64>,
+    tau: Vec<f64>,
+    /// MuJoCo steps per control period.
+    steps: usize,
+    /// The sensor's force and torque addresses in `sensordata`.
+    sensor: Option<(usize, usize, usize)>,
+    /// The tool's MuJoCo body (its origin is the tool centre); which geoms are the arm's.
+    tool_body: usize,
+    arm_geom: Vec<bool>,
+    stopped: bool,
+    failure: Option<String>,
+}
+
+fn isometry(pos: &[f64; 3], quat: &[f64; 4]) -> IsometryMatrix3<f64> {
+    let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+        quat[0], quat[1], quat[2], quat[3],
+    ));
+    IsometryMatrix3::from_parts(
+        nalgebra::Translation3::new(pos[0], pos[1], pos[2]),
+        q.to_rotation_matrix(),
+    )
+}
+
+fn quat_of(r: &Rotation3<f64>) -> [f64; 4] {
+    let q = UnitQuaternion::from_rotation_matrix(r);
+    [q.w, q.i, q.j, q.k]
+}
+
+/// Finds a body of the spec by name (mutable), anywhere in the tree.
+fn body_mut<'a>(spec: &'a mut MjSpec, name: &str) -> Result<&'a mut MjsBody, MujocoError> {
+    spec.body_mut(name).ok_or_else(|| {
+        MujocoError::Mismatch(format!("MuJoCo's model of the URDF has no link `{name}`"))
+    })
+}
+
+impl MujocoArm {
+    /// Compiles `urdf` (the text `model` was read from; `origin` names it
+    /// in errors) with the scene of `environment` for a control `period`
+    /// (s) and sets the joints to `q0`, at rest.
+    pub fn new(
+        model: Arc<Model>,
+        urdf: &str,
+        origin: &str,
+        settings: MujocoSettings,
+        environment: &Environment,
+        q0: &DVector<f64>,
+        period: f64,
+    ) -> Result<Self, MujocoError> {
+        let s = &settings;
+        for (field, v) in [
+            ("timestep", s.timestep),
+            ("link_radius", s.link_radius),
+            ("tool_radius", s.tool_radius),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(MujocoError::Invalid {
+                    field,
+                    value: v,
+                    allowed: "must be finite and > 0",
+                });
+            }
+        }
+        let mut spec = MjSpec::from_xml_string(urdf).map_err(|e| MujocoError::Parse {
+            path: origin.to_string(),
+            message: e.to_string(),
+        })?;
+        spec.compiler_mut().set_fusestatic(false);
+        let steps = (period / s.timestep).ceil().max(1.0);
+        spec.option_mut().timestep = period / steps;
+        spec.option_mut().integrator = MjtIntegrator::mjINT_IMPLICITFAST as i32;
+        let n = model.nv();
+        // A capsule along each link: from its joint to the next joint (or the tool).
+        let tool_frame = match &s.tool_frame {
+            Some(f) => model
+                .frame_index(f)
+                .ok_or_else(|| MujocoError::Mismatch(format!("no link `{f}` for the tool")))?,
+            None => model.frame_index(&model.tip_link).unwrap_or(0),
+        };
+        let tool = &model.frames[tool_frame];
+        for i in 0..n {
+            let next = if i + 1 < n {
+                model.joints[i + 1].parent_from_joint.translation.vector
+            } else {
+                // The last link's capsule ends where its cap meets the tool's
+                // centre: the tool's sphere is what touches ahead of it.
+                let t = tool.body_from_frame.translation.vector;
+                t * (1.0 - s.link_radius / t.norm()).max(0.0)
+            };
+            let body = body_mut(&mut spec, &model.joints[i].child_link)?;
+            if next.norm() > 1e-6 {
+                body.add_geom()
+                    .with_type(MjtGeomBase::mjGEOM_CAPSULE)
+                    .with_size([s.link_radius, 0.0, 0.0])
+                    .with_fromto([0.0, 0.0, 0.0, next.x, next.y, next.z])
+                    .with_contype(ARM.0)
+                    .with_conaffinity(ARM.1)
+                    .with_mass(0.0)
+                    .with_density(0.0);
+            }
+        }
+        // The tool's sphere and the sensor site sit on the tool's own link.
+        let tool_link = tool.name.clone();
+        {
+            let body = body_mut(&mut spec, &tool_link)?;
+            body.add_geom()
+                .with_type(MjtGeomBase::mjGEOM_SPHERE)
+                .with_size([s.tool_radius, 0.0, 0.0])
+                .with_contype(TOOL.0)
+                .with_conaffinity(TOOL.1)
+                .with_mass(0.0)
+                .with_density(0.0)
+                .with_name("tool_tip");
+        }
+        if let Some(f) = &s.sensor_frame {
+            let k = model
+                .frame_index(f)
+                .ok_or_else(|| MujocoError::Mismatch(format!("no link `{f}` for the sensor")))?;
+            let sensor = &model.frames[k];
+            // The sensor's frame seen from the tool link (both fixed in one body).
+            let tool_from_sensor = tool.body_from_frame.inverse() * sensor.body_from_frame;
+            let body = body_mut(&mut spec, &tool_link)?;
+            let p = tool_from_sensor.translation.vector;
+            body.add_site()
+                .with_name("ft_sensor")
+                .with_pos([p.x, p.y, p.z])
+                .with_quat(quat_of(&tool_from_sensor.rotation));
+            for ty in [MjtSensor::mjSENS_FORCE, MjtSensor::mjSENS_TORQUE] {
+                spec.add_sensor()
+                    .with_type(ty)
+                    .with_objtype(MjtObjBase::mjOBJ_SITE)
+                    .with_objname("ft_sensor");
+            }
+        }
+        // The world: the environment's obstacles and the floor. MuJoCo's
+        // contact is a soft constraint: at rest its stiffness is
+        // d k / ((1 − d) A) for the impedance d, solref's direct k and A,
+        // MuJoCo's approximation of the constraint's inverse mass (the
+        // tool body's mean inverse inertia at qpos0, `body_invweight0`). So
+        // k = K_E (1 − d) A / d is set once the model is compiled; the
+        // stiffness MuJoCo renders is measured by the tests.
+        let world = spec.world_body_mut();
+        for (k, o) in environment.obstacles.iter().enumerate() {
+            let geom = world
+                .add_geom()
+                .with_name(&format!("obstacle{k}"))
+                .with_contype(OBSTACLE.0)
+                .with_conaffinity(OBSTACLE.1)
+                .with_solref([-o.stiffness, -o.damping])
+                .with_solimp([IMPEDANCE, IMPEDANCE, 0.001, 0.5, 2.0])
+                .with_friction([o.friction, 0.005, 0.0001]);
+            match &o.shape {
+                Shape::Plane { point, normal } => {
+                    // MuJoCo's plane is the half-space below its local z.
+                    let nz = Vector3::from(*normal).normalize();
+                    let r = Rotation3::rotation_between(&Vector3::z(), &nz).unwrap_or_else(|| {
+                        Rotation3::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI)
+                    });
+                    geom.set_type(MjtGeomBase::mjGEOM_PLANE);
+                    *geom.size_mut() = [2.0, 2.0, 0.01];
+                    *geom.pos_mut() = *point;
+                    *geom.quat_mut() = quat_of(&r);
+                }
+                Shape::Box {
+                    center,
+                    half_extents,
+                    rpy,
+                } => {
+                    geom.set_type(MjtGeomBase::mjGEOM_BOX);
+                    *geom.size_mut() = *half_extents;
+                    *geom.pos_mut() = *center;
+                    *geom.quat_mut() =
+                        quat_of(&Rotation3::from_euler_angles(rpy[0], rpy[1], rpy[2]));
+                }
+                Shape::Sphere { center, radius } => {
+                    geom.set_type(MjtGeomBase::mjGEOM_SPHERE);
+                    *geom.size_mut() = [*radius, 0.0, 0.0];
+                    *geom.pos_mut() = *center;
+                }
+            }
+        }
+        if let Some(z) = s.floor {
+            world
+                .add_geom()
+                .with_type(MjtGeomBase::mjGEOM_PLANE)
+                .with_size([2.0, 2.0, 0.01])
+                .with_pos([0.0, 0.0, z])
+                .with_contype(WORLD.0)
+                .with_conaffinity(WORLD.1);
+        }
+        let mut mj = spec
+            .compile()
+            .map_err(|e| MujocoError::Compile(e.to_string()))?;
+        let tool_body = mj
+            .name_to_id(MjtObjBase::mjOBJ_BODY, &tool_link)
+            .ok_or_else(|| MujocoError::Mismatch(format!("MuJoCo has no body `{tool_link}`")))?;
+        let inverse_mass = mj.body_invweight0()[tool_body][0];
+        let scale = (1.0 - IMPEDANCE) * inverse_mass / IMPEDANCE; // k = K_E (1 − d) A / d
+        for (k, o) in environment.obstacles.iter().enumerate() {
+            if let Some(g) = mj.name_to_id(MjtObjBase::mjOBJ_GEOM, &format!("obstacle{k}")) {
+                mj.geom_solref_mut()[g] = [-o.stiffness * scale, -o.damping * scale];
+            }
+        }
+        let mj = Arc::new(mj);
+        let mut qpos = Vec::with_capacity(n);
+        let mut dof = Vec::with_capacity(n);
+        for j in &model.joints {
+            let id = mj
+                .name_to_id(MjtObjBase::mjOBJ_JOINT, &j.name)
+                .ok_or_else(|| {
+                    MujocoError::Mismatch(format!("MuJoCo has no joint `{}`", j.name))
+                })?;
+            qpos.push(mj.jnt_qposadr()[id] as usize);
+            dof.push(mj.jnt_dofadr()[id] as usize);
+        }
+        let sensor = match &s.sensor_frame {
+            Some(_) => {
+                let adr = mj.sensor_adr();
+                Some((adr[0] as usize, adr[1] as usize, 0))
+            }
+            None => None,
+        };
+        let arm_geom = mj
+            .geom_contype()
+            .iter()
+            .map(|&c| c == ARM.0 || c == TOOL.0)
+            .collect();
+        let mut data = MjData::new(mj.clone());
+        for i in 0..n {
+            data.qpos_mut()[qpos[i]] = q0[i];
+        }
+        data.forward();
+        let effort = model.joints.iter().map(|j| j.limits.effort).collect();
+        Ok(Self {
+            data,
+            mj,
+            qpos,
+            dof,
+            effort,
+            tau: vec![0.0; n],
+            steps: steps as usize,
+            sensor,
+            tool_body,
+            arm_geom,
+            stopped: false,
+            failure: None,
+            settings,
+            model,
+        })
+    }
+
+    /// MuJoCo's model and data (for a viewer, a test).
+    pub fn mujoco(&self) -> (&MjModel, &MjData<Arc<MjModel>>) {
+        (&self.mj, &self.data)
+    }
+
+    /// The pose of a MuJoCo body (base frame).
+    pub fn body_pose(&self, body: usize) -> IsometryMatrix3<f64> {
+        isometry(&self.data.xpos()[body], &self.data.xquat()[body])
+    }
+
+    /// The tool centre's pose (base frame), from MuJoCo.
+    pub fn tool_pose(&self) -> IsometryMatrix3<f64> {
+        self.body_pose(self.tool_body)
+    }
+
+    /// A MuJoCo body's index by the URDF link's name.
+    pub fn body_index(&self, link: &str) -> Option<usize> {
+        self.mj.name_to_id(MjtObjBase::mjOBJ_BODY, link)
+    }
+
+    /// MuJoCo's timestep in use (s) and its steps per control period.
+    pub fn timestep(&self) -> (f64, usize) {
+        (self.mj.opt().timestep, self.steps)
+    }
+
+    /// The joint-space mass matrix MuJoCo computes at the current state.
+    pub fn mass_matrix(&mut self) -> nalgebra::DMatrix<f64> {
+        let nv = self.mj.ffi().nv as usize;
+        let mut full = vec![0.0; nv * nv];
+        self.data.full_m(&mut full).expect("a buffer of nv × nv");
+        let n = self.qpos.len();
+        nalgebra::DMatrix::from_fn(n, n, |i, j| full[self.dof[i] * nv + self.dof[j]])
+    }
+
+    /// Sets the joints (and zero velocity) and recomputes positions.
+    pub fn set_state(&mut self, q: &DVector<f64>, qd: &DVector<f64>) {
+        for i in 0..self.qpos.len() {
+            self.data.qpos_mut()[self.qpos[i]] = q[i];
+            self.data.qvel_mut()[self.dof[i]] = qd[i];
+        }
+        self.data.forward();
+    }
+
+    /// The total contact force the world exerts on the arm (N, base frame)
+    /// and on the tool's body alone, from MuJoCo's contacts.
+    pub fn contact_forces(&self) -> (Vector3<f64>, Vector3<f64>) {
+        let (mut all, mut tool) = (Vector3::zeros(), Vector3::zeros());
+        let bodies = self.mj.geom_bodyid();
+        for (k, c) in self.data.contact().iter().enumerate() {
+            let f = self.data.contact_force(k);
+            // The contact frame's rows: the normal (geom1 → geom2) first.
+            let fr = Matrix3::from_row_slice(&c.frame);
+            let world = fr.transpose() * Vector3::new(f[0], f[1], f[2]); // on geom2, from geom1
+            let (g1, g2) = (c.geom[0] as usize, c.geom[1] as usize);
+            for (g, sign) in [(g1, -1.0), (g2, 1.0)] {
+                if self.arm_geom[g] {
+                    all += world * sign;
+                    if bodies[g] as usize == self.tool_body {
+                        tool += world * sign;
+                    }
+                }
+            }
+        }
+        (all, tool)
+    }
+}
+
+impl ArmIo for MujocoArm {
+    fn dof(&self) -> usize {
+        self.qpos.len()
+    }
+
+    fn read_state(&mut self, state: &mut JointState) -> Result<(), ArmFault> {
+        let (q, v) = (self.data.qpos(), self.data.qvel());
+        for i in 0..self.qpos.len() {
+            state.q[i] = q[self.qpos[i]];
+            state.qd[i] = v[self.dof[i]];
+        }
+        Ok(())
+    }
+
+    fn read_wrist_wrench(&mut self) -> Option<WristWrench> {
+        let (f, t, _) = self.sensor?;
+        let d = self.data.sensordata();
+        // MuJoCo: what the flange side exerts on the tool; the sensor reports the opposite.
+        Some(WristWrench {
+            wrench_in_sensor: Wrench::new(
+                -Vector3::new(d[f], d[f + 1], d[f + 2]),
+                -Vector3::new(d[t], d[t + 1], d[t + 2]),
+            ),
+        })
+    }
+
+    fn write_torques(&mut self, tau: &DVector<f64>) -> Result<(), ArmFault> {
+        if self.stopped {
+            return Err(ArmFault::Stopped);
+        }
+        if tau.len() != self.qpos.len() {
+            return Err(ArmFault::DofMismatch {
+                expected: self.qpos.len(),
+                found: tau.len(),
+            });
+        }
+        if !tau.iter().all(|t| t.is_finite()) {
+            return Err(ArmFault::NonFiniteCommand);
+        }
+        for i in 0..self.tau.len() {
+            let l = self.effort[i];
+            self.tau[i] = if l > 0.0 { tau[i].clamp(-l, l) } else { tau[i] };
+        }
+        Ok(())
+    }
+
+    fn stop(&mut self) -> Result<(), ArmFault> {
+        self.stopped = true;
+        self.tau.iter_mut().for_each(|t| *t = 0.0);
+        Ok(())
+    }
+
+    /// MuJoCo's steps for one control period (the period the plant was built for).
+    fn finish_tick(&mut self, _period: f64) {
+        if self.failure.is_some() {
+            return;
+        }
+        for _ in 0..self.steps {
+            {
+                let applied = self.data.qfrc_applied_mut();
+                for i in 0..self.tau.len() {
+                    applied[self.dof[i]] = if self.stopped { 0.0 } else { self.tau[i] };
+                }
+            }
+            if self.stopped {
+                // The brakes: the joints held where they are.
+                for i in 0..self.dof.len() {
+                    self.data.qvel_mut()[self.dof[i]] = 0.0;
+                }
+            }
+            self.data.step();
+        }
+        let (q, v) = (self.data.qpos(), self.data.qvel());
+        for (i, j) in self.model.joints.iter().enumerate() {
+            let (x, xd) = (q[self.qpos[i]], v[self.dof[i]]);
+            let limit = 10.0 * j.limits.velocity.max(2.0);
+            if !(x.is_finite() && xd.is_finite() && xd.abs() < limit) {
+                self.failure = Some(format!(
+                    "MuJoCo diverged at joint {} (q {x}, q̇ {xd})",
+                    j.name
+                ));
+                self.stopped = true;
+                return;
+            }
+        }
+    }
+
+    fn contact_wrench(&self) -> Option<Wrench> {
+        let (_, tool) = self.contact_forces();
+        Some(Wrench::new(tool, Vector3::zeros()))
+    }
+
+    fn failure(&self) -> Option<&str> {
+        self.failure.as_deref()
+    }
+}
