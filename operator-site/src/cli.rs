@@ -102,6 +102,10 @@ pub struct DemoArgs {
     /// The remote's tick locked to the phase of the commands (`remote-site run --phase-lock`) [on].
     #[arg(long, value_name = "on|off", value_parser = ["on", "off"])]
     pub phase_lock: Option<String>,
+    /// The slave's plant (`remote-site run --plant`): sim or mujoco (a
+    /// remote-site built with `--features mujoco`) [sim].
+    #[arg(long, value_name = "sim|mujoco", value_parser = ["sim", "mujoco"])]
+    pub plant: Option<String>,
     #[command(flatten)]
     pub run: RunArgs,
 }

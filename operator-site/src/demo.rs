@@ -49,6 +49,7 @@ pub fn run(d: DemoArgs) -> Result<()> {
         slave_urdf,
         slave_tip,
         phase_lock,
+        plant,
         run: mut a,
     } = d;
     let port = teleop_link::transport::free_port()?;
@@ -114,6 +115,9 @@ pub fn run(d: DemoArgs) -> Result<()> {
     }
     if let Some(p) = &phase_lock {
         cmd.args(["--phase-lock", p]);
+    }
+    if let Some(p) = &plant {
+        cmd.args(["--plant", p]);
     }
     let mut child = cmd
         .spawn()

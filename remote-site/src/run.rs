@@ -100,6 +100,19 @@ fn scene_boxes(env: &Environment) -> Vec<teleop_site::viz::SceneBox> {
                 rotation: [1.0, 0.0, 0.0, 0.0],
             },
         })
+        .chain(env.bodies.iter().enumerate().map(|(k, b)| {
+            // Drawn where they start (a pushed box is not followed yet).
+            let half_size = match b.kind {
+                teleop_sim::environment::SceneBodyKind::Sphere => [b.size[0]; 3],
+                _ => b.size,
+            };
+            teleop_site::viz::SceneBox {
+                name: format!("scene {k} ({:?})", b.kind).to_lowercase(),
+                center: b.center,
+                half_size,
+                rotation: [1.0, 0.0, 0.0, 0.0],
+            }
+        }))
         .collect()
 }
 
@@ -129,6 +142,13 @@ fn open_arm(o: &RunOptions, model: &Arc<Model>, setup: &SlaveSetup) -> Result<Sl
             if let Some(sc) = &o.scenario {
                 let tool = arm.tool_pose().translation.vector;
                 arm.environment = sc.environment(&tool, arm.settings.tool_radius);
+                if !sc.scene.is_empty() {
+                    tracing::warn!(
+                        "remote site: scenario `{}` has {} scene bodies; only the MuJoCo plant has them (--plant mujoco)",
+                        sc.name,
+                        sc.scene.len()
+                    );
+                }
             }
             let (h, why) = arm.physics_step_limit();
             tracing::info!(
@@ -157,11 +177,19 @@ fn open_mujoco(o: &RunOptions, model: &Arc<Model>, setup: &SlaveSetup) -> Result
     };
     let mut data = teleop_core::Data::new(model);
     teleop_core::kinematics::forward_kinematics(model, &mut data, &setup.start);
-    let tool = data.base_from_tip;
+    let tool = data.base_from_tip.translation.vector;
+    let elbow = model
+        .frame_index(&setup.elbow)
+        .map(|f| {
+            teleop_core::kinematics::frame_pose(model, &data, f)
+                .translation
+                .vector
+        })
+        .unwrap_or(tool);
     let environment = o
         .scenario
         .as_ref()
-        .map(|sc| sc.environment(&tool.translation.vector, settings.tool_radius))
+        .map(|sc| sc.environment_with_scene(&tool, &elbow, settings.tool_radius))
         .unwrap_or_default();
     let file = teleop_site::shipped::read(&o.urdf)?;
     let arm = MujocoArm::new(

@@ -189,3 +189,134 @@ fn stiffness_control_contact_equilibrium_is_eq_5_23_with_mujocos_measured_wall()
         );
     }
 }
+
+/// A reference that moves the tool by `d` from `home` over `seconds`, then holds.
+fn ramp(home: &IsometryMatrix3<f64>, d: Vector3<f64>, seconds: f64, t: f64) -> SlaveReference {
+    let s = (t / seconds).min(1.0);
+    SlaveReference {
+        pose: shifted(home, d * s),
+        twist: Twist::new(
+            if t < seconds {
+                d / seconds
+            } else {
+                Vector3::zeros()
+            },
+            Vector3::zeros(),
+        ),
+        elbow: None,
+        time: t,
+    }
+}
+
+#[test]
+fn the_impedance_slave_pushes_a_box_along_a_table() {
+    use teleop_sim::environment::{SceneBody, SceneBodyKind};
+    let home = MujocoRig::new(ControllerKind::Impedance, &Environment::default())
+        .arm
+        .tool_pose();
+    let p = home.translation.vector;
+    // A table 4 cm under the tool's centre, a 6 cm box on it 3.5 cm ahead of the tool along +x.
+    let top = p.z - 0.04;
+    let env = Environment {
+        obstacles: Vec::new(),
+        bodies: vec![
+            SceneBody {
+                kind: SceneBodyKind::Block,
+                center: [p.x + 0.1, p.y, top - 0.02],
+                size: [0.25, 0.2, 0.02],
+                mass: 1.0,
+                friction: 0.3,
+            },
+            SceneBody {
+                kind: SceneBodyKind::Box,
+                center: [p.x + 0.015 + 0.035 + 0.03, p.y, top + 0.03],
+                size: [0.03; 3],
+                mass: 0.3,
+                friction: 0.3,
+            },
+        ],
+    };
+    let mut r = MujocoRig::new(ControllerKind::Impedance, &env);
+    let start = r.arm.scene_body_pose(1).unwrap().translation.vector;
+    let mut touched: f64 = 0.0;
+    for k in 0..4000 {
+        let t = k as f64 * r.period;
+        r.tick(Some(&ramp(&home, Vector3::new(0.15, 0.0, 0.0), 3.0, t)));
+        touched = touched.max(r.arm.contact_forces().0.norm());
+    }
+    let end = r.arm.scene_body_pose(1).unwrap().translation.vector;
+    let moved = end - start;
+    println!("box moved {moved:?} m, largest push {touched:.2} N");
+    assert!(touched > 0.5, "the arm never touched the box: {touched} N");
+    assert!(moved.x > 0.08, "the box moved {} m along x", moved.x);
+    assert!(
+        moved.y.abs() < 0.02 && moved.z.abs() < 0.01,
+        "the box slid off its line or left the table: {moved:?}"
+    );
+}
+
+#[test]
+fn the_slave_stays_stable_when_its_elbow_meets_an_obstacle() {
+    use teleop_sim::environment::{SceneBody, SceneBodyKind};
+    // Where the elbow goes in free motion: the tool 12 cm towards the base.
+    let d = Vector3::new(-0.12, 0.0, 0.0);
+    let mut free = MujocoRig::new(ControllerKind::Impedance, &Environment::default());
+    let home = free.arm.tool_pose();
+    let elbow = free.arm.body_index("slave_elbow").unwrap();
+    let e0 = free.arm.body_pose(elbow).translation.vector;
+    for k in 0..3000 {
+        free.tick(Some(&ramp(&home, d, 2.0, k as f64 * free.period)));
+    }
+    let e1 = free.arm.body_pose(elbow).translation.vector;
+    let path = e1 - e0;
+    assert!(path.norm() > 0.02, "the elbow moved only {} m", path.norm());
+    // A 4 cm sphere the elbow's capsules meet three quarters along that path.
+    let radius = 0.04;
+    let link = MujocoSettings::default().link_radius;
+    let center = e0 + path * 0.75 + path.normalize() * (link + radius);
+    let env = Environment {
+        obstacles: Vec::new(),
+        bodies: vec![SceneBody {
+            kind: SceneBodyKind::Sphere,
+            center: center.into(),
+            size: [radius, 0.0, 0.0],
+            mass: 1.0,
+            friction: 0.5,
+        }],
+    };
+    let mut r = MujocoRig::new(ControllerKind::Impedance, &env);
+    let (mut on_links, mut speed_end, mut at_rest): (f64, f64, f64) = (0.0, 0.0, 0.0);
+    for k in 0..4000 {
+        let t = k as f64 * r.period;
+        r.tick(Some(&ramp(&home, d, 2.0, t)));
+        let (all, tool) = r.arm.contact_forces();
+        on_links = on_links.max((all - tool).norm());
+        at_rest = (all - tool).norm();
+        if t > 3.8 {
+            speed_end = speed_end.max(r.state.qd.norm());
+        }
+    }
+    let e = (r.arm.tool_pose().translation.vector - (home.translation.vector + d)).norm();
+    println!(
+        "elbow obstacle: largest push on the links {on_links:.2} N ({at_rest:.2} N at rest), joint speed at the end {speed_end:.5} rad/s, tool off its target {e:.4} m; status {:?}",
+        (r.controller.status.holding, r.controller.status.fault, r.controller.status.stop)
+    );
+    assert!(
+        at_rest > 1.0,
+        "the elbow left the obstacle: {at_rest} N at the end"
+    );
+    assert!(
+        !r.controller.status.holding,
+        "the slave gave up and holds: {:?}",
+        r.controller.status.fault
+    );
+    assert!(
+        on_links > 1.0,
+        "the elbow never met the obstacle: {on_links} N"
+    );
+    assert!(
+        speed_end < 1e-2,
+        "still moving at the end: {speed_end} rad/s"
+    );
+    assert!(e < 0.015, "the tool ended {e} m from its target");
+}

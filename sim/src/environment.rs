@@ -56,6 +56,48 @@ pub struct Obstacle {
 pub struct Environment {
     #[serde(default)]
     pub obstacles: Vec<Obstacle>,
+    /// Bodies every link touches (a box to push, the table under it, an
+    /// obstacle by the elbow): the MuJoCo plant has them; the project's
+    /// simulator, whose contact is at the tool alone, does not.
+    #[serde(default)]
+    pub bodies: Vec<SceneBody>,
+}
+
+/// What a scene body is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SceneBodyKind {
+    /// A free box that can be pushed (it has mass and falls).
+    Box,
+    /// A fixed box: a table, a shelf.
+    Block,
+    /// A fixed sphere: an obstacle.
+    Sphere,
+}
+
+/// A body of the scene, placed in the base frame.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SceneBody {
+    pub kind: SceneBodyKind,
+    /// Centre (m, base frame).
+    pub center: [f64; 3],
+    /// Half extents of a box or block (m); a sphere's radius is the first.
+    pub size: [f64; 3],
+    /// Mass of a box (kg) [0.3].
+    #[serde(default = "default_mass")]
+    pub mass: f64,
+    /// Coulomb friction coefficient [0.5].
+    #[serde(default = "default_friction")]
+    pub friction: f64,
+}
+
+fn default_mass() -> f64 {
+    0.3
+}
+
+fn default_friction() -> f64 {
+    0.5
 }
 
 /// Speed below which Coulomb friction is smoothed (m/s).
@@ -115,7 +157,10 @@ impl Shape {
 
 impl Environment {
     pub fn new(obstacles: Vec<Obstacle>) -> Self {
-        Self { obstacles }
+        Self {
+            obstacles,
+            bodies: Vec::new(),
+        }
     }
 
     /// One frictionless wall: the plane through `point` facing along

@@ -8,13 +8,16 @@
 //!
 //! ```text
 //! links      a capsule along each link, origin to the next joint's origin
-//!            (radius `link_radius`; the last one's cap ends at the tool centre),
-//!            and the tool tip's sphere (`tool_radius`)
+//!            (radius `link_radius`; the last one's cap ends at the wrist sensor,
+//!            or at the tool centre without one), a rod of half the tool's
+//!            radius from the sensor to the tool, and the tool's sphere (`tool_radius`)
 //! obstacles  the environment's planes, boxes and spheres (the scenario's walls),
 //!            touched by the tool's sphere alone, as in the project's simulator
 //!            (a vertical wall would otherwise meet the wrist before the tool),
 //!            contact as MuJoCo's soft constraint, solref direct scaled towards
 //!            K_E (see `new`; what MuJoCo renders is measured), friction μ
+//! bodies     the environment's scene bodies (a free box to push, a table, a
+//!            sphere by the elbow), touched by every link; MuJoCo's default contact
 //! floor      a plane at z = `floor` when set, touched by every link
 //! sensor     MuJoCo `force` and `torque` sensors at a site on the tool body at
 //!            the sensor frame: the wrench the flange side exerts on the tool;
@@ -43,7 +46,7 @@ use serde::{Deserialize, Serialize};
 use teleop_core::arm_io::{ArmFault, ArmIo, JointState, WristWrench};
 use teleop_core::{Model, Wrench};
 
-use crate::environment::{Environment, Shape};
+use crate::environment::{Environment, SceneBodyKind, Shape};
 
 /// The MuJoCo this plant is built against.
 pub const VERSION: &str = "3.17.0";
@@ -107,6 +110,8 @@ const ARM: (i32, i32) = (1, 2);
 const TOOL: (i32, i32) = (1 | 4, 2);
 const WORLD: (i32, i32) = (2, 1);
 const OBSTACLE: (i32, i32) = (8, 4);
+/// A box to push: it meets the links, the tool and the world's objects.
+const MOVABLE: (i32, i32) = (2, 1 | 2);
 
 /// The slave arm in MuJoCo.
 #[derive(Debug)]
@@ -196,13 +201,22 @@ impl MujocoArm {
             None => model.frame_index(&model.tip_link).unwrap_or(0),
         };
         let tool = &model.frames[tool_frame];
+        // Where the wrist ends: at the sensor when it is on the last body
+        // (a tool sticks out beyond it, drawn as a thin rod), else at the tool.
+        let sensor_end = s
+            .sensor_frame
+            .as_ref()
+            .and_then(|f| model.frame_index(f))
+            .map(|k| &model.frames[k])
+            .filter(|f| f.body == tool.body)
+            .map(|f| f.body_from_frame.translation.vector);
         for i in 0..n {
             let next = if i + 1 < n {
                 model.joints[i + 1].parent_from_joint.translation.vector
             } else {
-                // The last link's capsule ends where its cap meets the tool's
-                // centre: the tool's sphere is what touches ahead of it.
-                let t = tool.body_from_frame.translation.vector;
+                // The last link's capsule ends where its cap meets the wrist's
+                // end (the sensor) or the tool's centre.
+                let t = sensor_end.unwrap_or(tool.body_from_frame.translation.vector);
                 t * (1.0 - s.link_radius / t.norm()).max(0.0)
             };
             let body = body_mut(&mut spec, &model.joints[i].child_link)?;
@@ -217,10 +231,25 @@ impl MujocoArm {
                     .with_density(0.0);
             }
         }
-        // The tool's sphere and the sensor site sit on the tool's own link.
+        // The tool's sphere and the sensor site sit on the tool's own link;
+        // from the sensor to the sphere, a rod of half the sphere's radius.
         let tool_link = tool.name.clone();
         {
             let body = body_mut(&mut spec, &tool_link)?;
+            if let Some(e) = sensor_end {
+                let from = tool.body_from_frame.inverse() * nalgebra::Point3::from(e);
+                let a = from.coords * (1.0 - 0.5 * s.tool_radius / from.coords.norm().max(1e-9));
+                if from.coords.norm() > s.tool_radius {
+                    body.add_geom()
+                        .with_type(MjtGeomBase::mjGEOM_CAPSULE)
+                        .with_size([0.5 * s.tool_radius, 0.0, 0.0])
+                        .with_fromto([a.x, a.y, a.z, 0.0, 0.0, 0.0])
+                        .with_contype(ARM.0)
+                        .with_conaffinity(ARM.1)
+                        .with_mass(0.0)
+                        .with_density(0.0);
+                }
+            }
             body.add_geom()
                 .with_type(MjtGeomBase::mjGEOM_SPHERE)
                 .with_size([s.tool_radius, 0.0, 0.0])
@@ -294,6 +323,45 @@ impl MujocoArm {
                     geom.set_type(MjtGeomBase::mjGEOM_SPHERE);
                     *geom.size_mut() = [*radius, 0.0, 0.0];
                     *geom.pos_mut() = *center;
+                }
+            }
+        }
+        // The scene's bodies: every link touches them, and a box its table.
+        for (k, b) in environment.bodies.iter().enumerate() {
+            let friction = [b.friction, 0.005, 0.0001];
+            let size = match b.kind {
+                SceneBodyKind::Sphere => [b.size[0], 0.0, 0.0],
+                _ => b.size,
+            };
+            let ty = match b.kind {
+                SceneBodyKind::Sphere => MjtGeomBase::mjGEOM_SPHERE,
+                _ => MjtGeomBase::mjGEOM_BOX,
+            };
+            match b.kind {
+                SceneBodyKind::Box => {
+                    let body = world
+                        .add_body()
+                        .with_name(&format!("scene{k}"))
+                        .with_pos(b.center);
+                    body.add_free_joint();
+                    body.add_geom()
+                        .with_type(ty)
+                        .with_size(size)
+                        .with_mass(b.mass)
+                        .with_friction(friction)
+                        .with_contype(MOVABLE.0)
+                        .with_conaffinity(MOVABLE.1);
+                }
+                SceneBodyKind::Block | SceneBodyKind::Sphere => {
+                    world
+                        .add_geom()
+                        .with_name(&format!("scene{k}"))
+                        .with_type(ty)
+                        .with_size(size)
+                        .with_pos(b.center)
+                        .with_friction(friction)
+                        .with_contype(WORLD.0)
+                        .with_conaffinity(WORLD.1);
                 }
             }
         }
@@ -380,6 +448,12 @@ impl MujocoArm {
     /// The tool centre's pose (base frame), from MuJoCo.
     pub fn tool_pose(&self) -> IsometryMatrix3<f64> {
         self.body_pose(self.tool_body)
+    }
+
+    /// The pose of the scene's `k`-th body (base frame), if it is a free box.
+    pub fn scene_body_pose(&self, k: usize) -> Option<IsometryMatrix3<f64>> {
+        self.body_index(&format!("scene{k}"))
+            .map(|b| self.body_pose(b))
     }
 
     /// A MuJoCo body's index by the URDF link's name.

@@ -74,6 +74,38 @@ pub struct Wall {
     pub friction: f64,
 }
 
+/// Where a scene body is placed from.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Anchor {
+    /// The slave tool's centre at start.
+    #[default]
+    Tool,
+    /// The slave's elbow link origin at start.
+    Elbow,
+}
+
+/// A body of the slave's scene (`[[scene]]`): a box to push, a table, an
+/// obstacle; only the MuJoCo plant has them (every link touches them).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SceneEntry {
+    pub kind: crate::environment::SceneBodyKind,
+    /// What `offset` is measured from [tool].
+    #[serde(default)]
+    pub from: Anchor,
+    /// The body's centre from the anchor (m, base axes).
+    pub offset: [f64; 3],
+    /// Half extents of a box or block (m); a sphere's radius is the first.
+    pub size: [f64; 3],
+    /// Mass of a box (kg) [0.3].
+    #[serde(default)]
+    pub mass: Option<f64>,
+    /// Friction coefficient [0.5].
+    #[serde(default)]
+    pub friction: Option<f64>,
+}
+
 /// A scenario.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -96,6 +128,9 @@ pub struct Scenario {
     pub clutch_open: Vec<[f64; 2]>,
     #[serde(default)]
     pub walls: Vec<Wall>,
+    /// Bodies of the slave's scene for the MuJoCo plant.
+    #[serde(default)]
+    pub scene: Vec<SceneEntry>,
     /// Time window [start, end] over which transparency (felt against σ × wall
     /// force) is averaged [the last 0.5 s of the run].
     #[serde(default)]
@@ -185,6 +220,27 @@ impl Scenario {
                 ));
             }
         }
+        for (i, b) in self.scene.iter().enumerate() {
+            let size_ok = match b.kind {
+                crate::environment::SceneBodyKind::Sphere => b.size[0] > 0.0,
+                _ => b.size.iter().all(|x| *x > 0.0),
+            };
+            if !(b.offset.iter().all(|x| x.is_finite())
+                && b.size.iter().all(|x| x.is_finite())
+                && size_ok
+                && b.mass.is_none_or(|m| m.is_finite() && m > 0.0)
+                && b.friction.is_none_or(|f| f.is_finite() && f >= 0.0))
+            {
+                return Err(bad(
+                    format!("scene[{i}]"),
+                    format!(
+                        "offset {:?}, size {:?}, mass {:?}, friction {:?}",
+                        b.offset, b.size, b.mass, b.friction
+                    ),
+                    "offset finite, size > 0 (a sphere's radius first), mass > 0, friction ≥ 0",
+                ));
+            }
+        }
         let h = &self.hand;
         for (f, v) in [
             ("hand.mass", h.mass),
@@ -258,6 +314,35 @@ impl Scenario {
     /// Whether the clutch is held open at time t.
     pub fn clutch_open_at(&self, t: f64) -> bool {
         self.clutch_open.iter().any(|[a, b]| t >= *a && t < *b)
+    }
+
+    /// The slave-side environment with the scene's bodies, for a slave whose
+    /// tool and elbow start at `tool_start` and `elbow_start` (base frame).
+    pub fn environment_with_scene(
+        &self,
+        tool_start: &Vector3<f64>,
+        elbow_start: &Vector3<f64>,
+        tool_radius: f64,
+    ) -> Environment {
+        let mut env = self.environment(tool_start, tool_radius);
+        env.bodies = self
+            .scene
+            .iter()
+            .map(|b| {
+                let anchor = match b.from {
+                    Anchor::Tool => tool_start,
+                    Anchor::Elbow => elbow_start,
+                };
+                crate::environment::SceneBody {
+                    kind: b.kind,
+                    center: (anchor + Vector3::from(b.offset)).into(),
+                    size: b.size,
+                    mass: b.mass.unwrap_or(0.3),
+                    friction: b.friction.unwrap_or(0.5),
+                }
+            })
+            .collect();
+        env
     }
 
     /// The slave-side environment for a slave tool starting at `tool_start` (base frame).

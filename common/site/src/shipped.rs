@@ -34,6 +34,10 @@ pub const FILES: &[(&str, &str)] = &[
         include_str!("../../../config/scenarios/adaptive.toml"),
     ),
     (
+        "config/scenarios/box_push.toml",
+        include_str!("../../../config/scenarios/box_push.toml"),
+    ),
+    (
         "config/scenarios/circle.toml",
         include_str!("../../../config/scenarios/circle.toml"),
     ),
