@@ -82,18 +82,9 @@ impl TwistInput {
             })
             .wait()
             .map_err(|e| anyhow::anyhow!("subscribing to `{key}`: {e}"))?;
-        let node = wire::Node {
-            domain: settings.domain,
-            zid: session.zid().to_string(),
-            namespace: settings.namespace.clone(),
-            name: "teleop_operator".into(),
-        };
+        let node = teleop_site::ros2::node_of(session, settings, "teleop_operator");
         let lv = node.endpoint_token(100, wire::Role::Subscriber, &topic, &wire::TWIST);
-        let token = session
-            .liveliness()
-            .declare_token(lv)
-            .wait()
-            .map_err(|e| anyhow::anyhow!("liveliness token for {topic}: {e}"))?;
+        let token = teleop_site::ros2::declare_token(session, lv)?;
         tracing::info!(
             "operator site: the hand follows {topic} (geometry_msgs/msg/Twist) × {scale}"
         );

@@ -21,13 +21,13 @@
 
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant};
 
 use nalgebra::{IsometryMatrix3, Vector3};
 use serde::Serialize;
 use teleop_core::arm_io::{ArmFault, HandleState, HapticDevice, Switches};
 use teleop_core::{Twist, Wrench};
-use teleop_link::ros2::{self as wire, MessageType, Node, Role};
+use teleop_link::ros2::{self as wire, MessageType, Role};
 use teleop_site::handover::Handover;
 use teleop_site::ros2::Ros2Settings;
 use zenoh::Wait;
@@ -133,20 +133,9 @@ impl Ros2Device {
         device: &DeviceConfig,
         period: f64,
     ) -> anyhow::Result<Self> {
-        let node = Node {
-            domain: ros2.domain,
-            zid: session.zid().to_string(),
-            namespace: ros2.namespace.clone(),
-            name: "teleop_operator".into(),
-        };
+        let node = teleop_site::ros2::node_of(session, ros2, "teleop_operator");
         let topic = |t: &str| wire::qualified(&ros2.namespace, &format!("{}/{t}", device.topics));
-        let token = |key: String| -> anyhow::Result<zenoh::liveliness::LivelinessToken> {
-            session
-                .liveliness()
-                .declare_token(key.clone())
-                .wait()
-                .map_err(|e| anyhow::anyhow!("ROS 2 liveliness token `{key}`: {e}"))
-        };
+        let token = |key: String| teleop_site::ros2::declare_token(session, key);
         let mut tokens = Vec::new();
         if !ros2.enabled {
             tokens.push(token(node.node_token())?);
@@ -332,12 +321,6 @@ impl HapticDevice for Ros2Device {
     }
 }
 
-fn now_ns() -> i64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map_or(0, |d| d.as_nanos() as i64)
-}
-
 /// The publishing thread: each wrench as a `WrenchStamped` with rmw_zenoh's
 /// attachment, until the tick hangs up. Returns (published, failed).
 fn publish(
@@ -351,7 +334,8 @@ fn publish(
     let mut epoch_offset: Option<f64> = None;
     while let Ok(s) = rx.recv() {
         seq += 1;
-        let offset = *epoch_offset.get_or_insert_with(|| now_ns() as f64 * 1e-9 - s.t);
+        let offset =
+            *epoch_offset.get_or_insert_with(|| teleop_site::ros2::now_ns() as f64 * 1e-9 - s.t);
         let frame = inbox.lock().map(|g| g.frame.clone()).unwrap_or_default();
         let v = |a: &Vector3<f64>| wire::Vector3 {
             x: a.x,
@@ -368,18 +352,7 @@ fn publish(
                 torque: v(&s.wrench.torque),
             },
         };
-        let attachment = wire::Attachment {
-            sequence: seq,
-            source_time_ns: now_ns(),
-            gid,
-        };
-        let ok = wire::encode(&msg, &mut buf).is_ok()
-            && publisher
-                .put(buf.clone())
-                .attachment(attachment.to_bytes())
-                .wait()
-                .is_ok();
-        if ok {
+        if teleop_site::ros2::put(&publisher, gid, seq, &msg, &mut buf) {
             published += 1;
         } else {
             failed += 1;

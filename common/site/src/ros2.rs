@@ -295,19 +295,8 @@ mod publisher {
             s: &Ros2Settings,
             t: &Ros2Topics,
         ) -> anyhow::Result<Self> {
-            let node = Node {
-                domain: s.domain,
-                zid: session.zid().to_string(),
-                namespace: s.namespace.clone(),
-                name: t.node.clone(),
-            };
-            let token = |key: String| -> anyhow::Result<zenoh::liveliness::LivelinessToken> {
-                session
-                    .liveliness()
-                    .declare_token(key.clone())
-                    .wait()
-                    .map_err(|e| anyhow::anyhow!("ROS 2 liveliness token `{key}`: {e}"))
-            };
+            let node = node_of(session, s, &t.node);
+            let token = |key: String| declare_token(session, key);
             let node_token = token(node.node_token())?;
             let mut entity = 0;
             let mut endpoint = |topic: &str, ty: &MessageType| -> anyhow::Result<Endpoint> {
@@ -358,27 +347,61 @@ mod publisher {
         }
     }
 
-    fn now_ns() -> i64 {
+    /// Wall-clock time since the epoch (ns), for stamps and attachments.
+    pub fn now_ns() -> i64 {
         SystemTime::now()
             .duration_since(UNIX_EPOCH)
             .map_or(0, |d| d.as_nanos() as i64)
     }
 
-    /// Encodes `msg` into `buf` and puts it with rmw_zenoh's attachment; false when either failed.
-    fn send<T: Serialize>(ep: &Endpoint, seq: i64, msg: &T, buf: &mut Vec<u8>) -> bool {
+    /// This site's ROS 2 node `name` in `settings`' domain and namespace.
+    pub fn node_of(session: &zenoh::Session, settings: &Ros2Settings, name: &str) -> Node {
+        Node {
+            domain: settings.domain,
+            zid: session.zid().to_string(),
+            namespace: settings.namespace.clone(),
+            name: name.into(),
+        }
+    }
+
+    /// Declares a liveliness token (a node's or an endpoint's), naming it in the error.
+    pub fn declare_token(
+        session: &zenoh::Session,
+        key: String,
+    ) -> anyhow::Result<zenoh::liveliness::LivelinessToken> {
+        session
+            .liveliness()
+            .declare_token(key.clone())
+            .wait()
+            .map_err(|e| anyhow::anyhow!("ROS 2 liveliness token `{key}`: {e}"))
+    }
+
+    /// Encodes `msg` into `buf` and puts it on `publisher` with rmw_zenoh's
+    /// attachment (sequence `seq`, the publisher's `gid`); false when either failed.
+    pub fn put<T: Serialize>(
+        publisher: &zenoh::pubsub::Publisher<'_>,
+        gid: [u8; 16],
+        seq: i64,
+        msg: &T,
+        buf: &mut Vec<u8>,
+    ) -> bool {
         if wire::encode(msg, buf).is_err() {
             return false;
         }
         let attachment = wire::Attachment {
             sequence: seq,
             source_time_ns: now_ns(),
-            gid: ep.gid,
+            gid,
         };
-        ep.publisher
+        publisher
             .put(buf.clone())
             .attachment(attachment.to_bytes())
             .wait()
             .is_ok()
+    }
+
+    fn send<T: Serialize>(ep: &Endpoint, seq: i64, msg: &T, buf: &mut Vec<u8>) -> bool {
+        put(&ep.publisher, ep.gid, seq, msg, buf)
     }
 
     /// The publishing thread: one sample → every topic, until the control thread hangs up.
