@@ -32,9 +32,9 @@
 //! reads them. Each control period is split into steps of `timestep`
 //! (MuJoCo's own, the `implicitfast` integrator).
 //!
-//! The mapping to the project's model is by joint name; the tool and the
-//! sensor are the model's frames, placed in the MuJoCo body of the joint
-//! that carries them. `tests/mujoco.rs` checks that both engines put every
+//! The mapping to the project's model is by joint name; the tool is the
+//! model's tool frame (its URDF link, a MuJoCo body of its own) and the
+//! sensor site sits on it at the sensor frame. `tests/mujoco.rs` checks that both engines put every
 //! frame in the same place and compute the same mass matrix.
 
 use std::sync::Arc;
@@ -127,7 +127,7 @@ pub struct MujocoArm {
     /// MuJoCo steps per control period.
     steps: usize,
     /// The sensor's force and torque addresses in `sensordata`.
-    sensor: Option<(usize, usize, usize)>,
+    sensor: Option<(usize, usize)>,
     /// The tool's MuJoCo body (its origin is the tool centre); which geoms are the arm's.
     tool_body: usize,
     arm_geom: Vec<bool>,
@@ -402,7 +402,8 @@ impl MujocoArm {
         let sensor = match &s.sensor_frame {
             Some(_) => {
                 let adr = mj.sensor_adr();
-                Some((adr[0] as usize, adr[1] as usize, 0))
+                // The force and torque sensors are the model's only ones.
+                Some((adr[0] as usize, adr[1] as usize))
             }
             None => None,
         };
@@ -523,7 +524,7 @@ impl ArmIo for MujocoArm {
     }
 
     fn read_wrist_wrench(&mut self) -> Option<WristWrench> {
-        let (f, t, _) = self.sensor?;
+        let (f, t) = self.sensor?;
         let d = self.data.sensordata();
         // MuJoCo: what the flange side exerts on the tool; the sensor reports the opposite.
         Some(WristWrench {
