@@ -208,10 +208,6 @@ pub struct OperatorNode {
     failures_in_a_row: u32,
     /// Adaptive impedance (report §3.3), when `adaptive.mode` is not off.
     pub adaptive: Option<AdaptiveState>,
-    /// Whether the last step only faded the reflection out (the slave silent, ρ > 0),
-    /// with `fade_damping` F_c = −D_free ẋ_m besides.
-    fading: bool,
-    fade_damping: Vector6<f64>,
     /// A Cartesian device has said something.
     device_heard: bool,
     /// What the ticks saw of a Cartesian device ([`OperatorNode::tick_device`]).
@@ -349,9 +345,7 @@ impl OperatorNode {
             arm: ArmReport::default(),
             failures_in_a_row: 0,
             adaptive: None,
-            fading: false,
             device_heard: false,
-            fade_damping: Vector6::zeros(),
             device: DeviceTicks::default(),
             config,
         }
@@ -715,13 +709,12 @@ impl OperatorNode {
         input: &OperatorInput,
     ) -> MasterCommand {
         self.master.update_kinematics(q, qd);
-        let command = self.step_handle(now, input);
+        let (command, fade) = self.step_handle(now, input);
         let f = self.master.status.felt.to_vector();
         self.master.joint_torques(&f); // τ_m = J_mᵀ F + τ_grav (3.2)
-        if self.fading {
+        if let Some(f_c) = fade {
             let j = &self.master.data.jacobian;
-            jacobian_transpose_times(j, &self.fade_damping, &mut self.master.tau, true);
-            // τ_m += J_mᵀ F_c (3.2)
+            jacobian_transpose_times(j, &f_c, &mut self.master.tau, true); // τ_m += J_mᵀ F_c (3.2)
         }
         command
     }
@@ -735,18 +728,24 @@ impl OperatorNode {
         input: &OperatorInput,
     ) -> (MasterCommand, Wrench) {
         self.master.set_handle(handle);
-        let command = self.step_handle(now, input);
+        let (command, fade) = self.step_handle(now, input);
         let mut f = self.master.status.felt.to_vector();
-        if self.fading {
-            f += self.fade_damping; // F += F_c = −D_free ẋ_m
+        if let Some(f_c) = fade {
+            f += f_c; // F += F_c = −D_free ẋ_m
         }
         (command, Wrench::from_vector(&f))
     }
 
     /// The step on the handle's pose and twist in `self.master.status`:
     /// the map, the watchdog ramp, the boundary, the probe master's task
-    /// wrench (in `status.felt`, and `fade_damping` while fading).
-    fn step_handle(&mut self, now: f64, input: &OperatorInput) -> MasterCommand {
+    /// wrench (in `status.felt`). While the slave is silent and the
+    /// reflection only fades out, also the free damping F_c = −D_free ẋ_m,
+    /// added outside the limits.
+    fn step_handle(
+        &mut self,
+        now: f64,
+        input: &OperatorInput,
+    ) -> (MasterCommand, Option<Vector6<f64>>) {
         let dt = self.config.period.0;
         let p = &self.config.passivity;
         self.master.passivity_active = match p.mode {
@@ -813,23 +812,28 @@ impl OperatorNode {
             }),
             _ => None,
         };
-        self.fading = fading.is_some() && slave.is_none();
-        match (slave, fading) {
-            (Some(s), _) => self.master.task_wrench(Some(&s), self.ramp, &boundary),
+        let fade = match (slave, fading) {
+            (Some(s), _) => {
+                self.master.task_wrench(Some(&s), self.ramp, &boundary);
+                None
+            }
             (None, Some(f)) => {
                 // x_s = x_m, ẋ_s = ẋ_m: only the fading reflection acts, plus free damping.
+                self.master.task_wrench(Some(&f), self.ramp, &boundary);
                 let d = Vector6::from(self.config.master.free_damping);
                 let v = self.master.status.handle_twist.to_vector();
-                self.fade_damping = -d.component_mul(&v); // F_c = −D_free ẋ_m
-                self.master.task_wrench(Some(&f), self.ramp, &boundary)
+                Some(-d.component_mul(&v)) // F_c = −D_free ẋ_m
             }
-            (None, None) => self.master.task_wrench(None, 0.0, &boundary),
+            (None, None) => {
+                self.master.task_wrench(None, 0.0, &boundary);
+                None
+            }
         };
         self.seq += 1;
         let elbow = input
             .elbow
             .map(|e| self.map.rotation * e * self.map.position_scale + self.map.offset);
-        MasterCommand {
+        let command = MasterCommand {
             seq: self.seq,
             time: now,
             pose: target,
@@ -846,6 +850,7 @@ impl OperatorNode {
             energy_in: self.master.passivity.energy_in,
             passivity: self.master.passivity_active,
             gains: None,
-        }
+        };
+        (command, fade)
     }
 }

@@ -81,20 +81,12 @@ impl SlaveRig {
         let arm = SimArm::new(model.clone(), settings, environment, q0)?;
         let period = config.controller.period;
         let mut controller = SlaveController::new(model.clone(), config, q0)?;
-        // The controller cancels the friction this plant has (the URDF's
-        // unless the settings replace it), in the configured fraction.
-        let fraction = controller.config.controller.friction_compensation;
-        let plant = |given: &Vec<f64>, urdf: &dyn Fn(usize) -> f64| {
-            DVector::from_fn(model.nv(), |i, _| {
-                fraction * if given.is_empty() { urdf(i) } else { given[i] }
-            })
-        };
-        controller.friction = teleop_core::friction::FrictionModel {
-            viscous: plant(&arm.settings.viscous_friction, &|i| model.joints[i].damping),
-            coulomb: plant(&arm.settings.coulomb_friction, &|i| {
-                model.joints[i].friction
-            }),
-        };
+        // The friction this plant has: the URDF's unless the settings replace it.
+        cancel_friction(
+            &mut controller,
+            &arm.settings.viscous_friction,
+            &arm.settings.coulomb_friction,
+        );
         // Analysis steps its references on purpose (steps, perturbed starts).
         controller.reference_rate_checks = false;
         Ok(Self {
@@ -107,18 +99,13 @@ impl SlaveRig {
 
     /// One control tick followed by one control period of physics.
     pub fn tick(&mut self, reference: Option<&SlaveReference>) {
-        let _ = self.arm.read_state(&mut self.state);
-        let w = self.arm.read_wrist_wrench();
-        let tau = self.controller.step(
-            &self.state.q,
-            &self.state.qd,
-            w.as_ref(),
+        control_tick(
+            &mut self.controller,
+            &mut self.arm,
+            &mut self.state,
             reference,
             self.period,
         );
-        // A non-finite command never leaves the controller; if it did, the arm refuses it.
-        let _ = self.arm.write_torques(tau);
-        self.arm.step(self.period);
     }
 
     /// The current sample.
@@ -150,6 +137,39 @@ impl SlaveRig {
         }
         out
     }
+}
+
+/// The controller cancels a plant's joint friction, in its configured
+/// fraction: `viscous` and `coulomb` per joint, or the URDF's when empty.
+pub fn cancel_friction(controller: &mut SlaveController, viscous: &[f64], coulomb: &[f64]) {
+    let model = controller.model.clone();
+    let fraction = controller.config.controller.friction_compensation;
+    let plant = |given: &[f64], urdf: &dyn Fn(usize) -> f64| {
+        DVector::from_fn(model.nv(), |i, _| {
+            fraction * if given.is_empty() { urdf(i) } else { given[i] }
+        })
+    };
+    controller.friction = teleop_core::friction::FrictionModel {
+        viscous: plant(viscous, &|i| model.joints[i].damping),
+        coulomb: plant(coulomb, &|i| model.joints[i].friction),
+    };
+}
+
+/// The lock-step tick over any plant: read, the controller's step, write,
+/// then one control period of the plant's physics (`ArmIo::finish_tick`).
+pub fn control_tick(
+    controller: &mut SlaveController,
+    arm: &mut dyn ArmIo,
+    state: &mut JointState,
+    reference: Option<&SlaveReference>,
+    period: f64,
+) {
+    let _ = arm.read_state(state);
+    let w = arm.read_wrist_wrench();
+    let tau = controller.step(&state.q, &state.qd, w.as_ref(), reference, period);
+    // A non-finite command never leaves the controller; if it did, the arm refuses it.
+    let _ = arm.write_torques(tau);
+    arm.finish_tick(period);
 }
 
 /// A reference that holds a fixed pose.

@@ -6,7 +6,7 @@
 
 use std::sync::Arc;
 
-use nalgebra::{DVector, IsometryMatrix3, Translation3, Vector3};
+use nalgebra::{IsometryMatrix3, Translation3, Vector3};
 use remote_site::controller::SlaveController;
 use remote_site::lockstep::{default_slave, fixed, slave_home, SlaveRig};
 use remote_site::{ControllerKind, RemoteConfig, SlaveReference};
@@ -50,12 +50,8 @@ impl MujocoRig {
         .unwrap();
         let period = config.controller.period;
         let mut controller = SlaveController::new(model.clone(), config, &q0).unwrap();
-        // MuJoCo has the URDF's joint damping (and its zero friction).
-        let fraction = controller.config.controller.friction_compensation;
-        controller.friction = teleop_core::friction::FrictionModel {
-            viscous: DVector::from_fn(model.nv(), |i, _| fraction * model.joints[i].damping),
-            coulomb: DVector::from_fn(model.nv(), |i, _| fraction * model.joints[i].friction),
-        };
+        // MuJoCo has the URDF's joint damping and friction.
+        remote_site::lockstep::cancel_friction(&mut controller, &[], &[]);
         // As the lock-step harness: the wall test steps its reference on purpose.
         controller.reference_rate_checks = false;
         Self {
@@ -68,17 +64,13 @@ impl MujocoRig {
     }
 
     fn tick(&mut self, reference: Option<&SlaveReference>) {
-        self.arm.read_state(&mut self.state).unwrap();
-        let w = self.arm.read_wrist_wrench();
-        let tau = self.controller.step(
-            &self.state.q,
-            &self.state.qd,
-            w.as_ref(),
+        remote_site::lockstep::control_tick(
+            &mut self.controller,
+            &mut self.arm,
+            &mut self.state,
             reference,
             self.period,
         );
-        self.arm.write_torques(tau).unwrap();
-        self.arm.finish_tick(self.period);
         assert!(self.arm.failure().is_none(), "{:?}", self.arm.failure());
         self.time += self.period;
     }
@@ -319,4 +311,31 @@ fn the_slave_stays_stable_when_its_elbow_meets_an_obstacle() {
         "still moving at the end: {speed_end} rad/s"
     );
     assert!(e < 0.015, "the tool ended {e} m from its target");
+}
+
+/// The remote tick on the MuJoCo plant (the controller's step, MuJoCo's
+/// steps, the sensor, the contact wrench the summaries read) allocates
+/// nothing after start, in contact with a wall.
+#[test]
+fn the_tick_on_mujoco_does_not_allocate() {
+    let radius = MujocoSettings::default().tool_radius;
+    let home = MujocoRig::new(ControllerKind::Impedance, &Environment::default())
+        .arm
+        .tool_pose();
+    let x_wall = home.translation.x + radius + 0.005;
+    let env = Environment::wall([x_wall, 0.0, 0.0], [-1.0, 0.0, 0.0], 5000.0, 20.0);
+    let mut r = MujocoRig::new(ControllerKind::Impedance, &env);
+    let target = fixed(shifted(&home, Vector3::new(0.02, 0.0, 0.0)));
+    for _ in 0..10 {
+        r.tick(Some(&target));
+    }
+    let mut contact = 0.0;
+    let info = allocation_counter::measure(|| {
+        for _ in 0..1000 {
+            r.tick(Some(&target));
+            contact = r.arm.contact_wrench().unwrap().force.norm();
+        }
+    });
+    assert!(contact > 1.0, "in contact: {contact} N");
+    assert_eq!(info.count_total, 0, "{info:?}");
 }

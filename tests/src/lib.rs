@@ -1056,6 +1056,14 @@ pub fn skip(reason: &str) {
     println!("skipped: {reason}");
 }
 
+/// A TCP endpoint on loopback at a port free now (`tcp/127.0.0.1:PORT`).
+pub fn loopback_endpoint() -> String {
+    format!(
+        "tcp/127.0.0.1:{}",
+        teleop_link::transport::free_port().unwrap()
+    )
+}
+
 /// Whether `python3` imports every module in `modules` (`"rosbags, zenoh"`).
 pub fn python_has(modules: &str) -> bool {
     std::process::Command::new("python3")

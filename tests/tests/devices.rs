@@ -8,19 +8,12 @@
 use std::process::Command;
 use std::time::Duration;
 
-use teleop_tests::{args, bin, python_has, repo, skip, SiteProcess};
+use teleop_tests::{args, bin, loopback_endpoint, python_has, repo, skip, SiteProcess};
 
 static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 fn serial() -> std::sync::MutexGuard<'static, ()> {
     SERIAL.lock().unwrap_or_else(|e| e.into_inner())
-}
-
-fn endpoint() -> String {
-    format!(
-        "tcp/127.0.0.1:{}",
-        teleop_link::transport::free_port().unwrap()
-    )
 }
 
 fn position(v: &serde_json::Value) -> [f64; 3] {
@@ -36,7 +29,7 @@ fn a_ros2_twist_stream_moves_the_hand_and_the_slave_that_way() {
             "python3 with rosbags and eclipse-zenoh is needed (pip install rosbags eclipse-zenoh)",
         );
     }
-    let (remote_ep, operator_ep) = (endpoint(), endpoint());
+    let (remote_ep, operator_ep) = (loopback_endpoint(), loopback_endpoint());
     let prefix = format!("teleop/twist-{}", std::process::id());
     let remote = SiteProcess::start(
         "remote-site",
@@ -170,7 +163,7 @@ fn a_haptic_device_through_ros2_feels_the_wall_and_nothing_when_let_go() {
             "python3 with rosbags and eclipse-zenoh is needed (pip install rosbags eclipse-zenoh)",
         );
     }
-    let (remote_ep, operator_ep) = (endpoint(), endpoint());
+    let (remote_ep, operator_ep) = (loopback_endpoint(), loopback_endpoint());
     let prefix = format!("teleop/haptic-{}", std::process::id());
     // σ small enough that the wall's reflected force fits the device's limit.
     let (sigma, limit) = (0.1, 8.0);
@@ -399,7 +392,7 @@ fn the_keyboard_drives_the_hand_in_a_real_terminal() {
     if Command::new("tmux").arg("-V").output().is_err() {
         return skip("tmux is needed for the keyboard test (apt-get install tmux)");
     }
-    let remote_ep = endpoint();
+    let remote_ep = loopback_endpoint();
     let prefix = format!("teleop/keys-{}", std::process::id());
     let remote = SiteProcess::start(
         "remote-site",

@@ -11,8 +11,7 @@ fn a_ros2_side_decodes_every_topic_of_both_sites() {
         return skip("python3 with rosbags, eclipse-zenoh and pin is needed (pip install rosbags eclipse-zenoh pin)");
     }
     assert!(bin("remote-site").exists(), "build the site programs first");
-    let port = teleop_link::transport::free_port().unwrap();
-    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let endpoint = teleop_tests::loopback_endpoint();
     let prefix = format!("teleop/ros2-{}", std::process::id());
     let remote = SiteProcess::start(
         "remote-site",

@@ -7,7 +7,7 @@
 
 use std::time::Duration;
 
-use teleop_tests::{args, SiteProcess};
+use teleop_tests::{args, loopback_endpoint, SiteProcess};
 use zenoh::Wait;
 
 const CELLS: usize = 3;
@@ -69,13 +69,6 @@ fn client(endpoint: &str, user: &str, password: &str) -> zenoh::Session {
     zenoh::open(c).wait().expect("a client")
 }
 
-fn free() -> String {
-    format!(
-        "tcp/127.0.0.1:{}",
-        teleop_link::transport::free_port().unwrap()
-    )
-}
-
 #[test]
 fn three_cells_run_through_one_router_and_none_hears_another() {
     let dir = std::env::temp_dir().join(format!("teleop-routers-{}", std::process::id()));
@@ -89,7 +82,7 @@ fn three_cells_run_through_one_router_and_none_hears_another() {
         .map(|u| format!("{u}:{password}"))
         .collect();
     std::fs::write(&dictionary, users.join("\n") + "\n").unwrap();
-    let endpoint = free();
+    let endpoint = loopback_endpoint();
     let _router = router(&endpoint, &dictionary);
     let pw = pw_file.display().to_string();
     let site = |program: &str, k: usize, role: &str, extra: &[&str]| {
