@@ -188,6 +188,11 @@ pub struct Table2Args {
     /// Also write the table as JSON (one object per controller).
     #[arg(long, value_name = "FILE")]
     pub json: Option<PathBuf>,
+    /// sim: every column on the project's simulator; mujoco: also the
+    /// stiffness and coupling columns on MuJoCo, same configurations (a
+    /// build with the `mujoco` feature).
+    #[arg(long, value_enum, value_name = "PLANT", default_value = "sim")]
+    pub plant: Plant,
 }
 
 /// Options of `remote-site certs`.

@@ -37,16 +37,61 @@ pub struct Sample {
     pub holding: bool,
 }
 
-/// A slave arm and its controller on one clock.
+/// A plant the lock-step harness runs: the arm's [`ArmIo`] and the
+/// simulation's view of it.
+pub trait Plant: ArmIo {
+    /// Simulated time (s).
+    fn time(&self) -> f64;
+    /// The tool centre's pose (base frame), from the plant's own physics.
+    fn tool_pose(&mut self) -> IsometryMatrix3<f64>;
+    /// The tool centre's twist (base frame).
+    fn tool_twist(&mut self) -> Twist;
+    /// A wrench (base frame) pressing on the tool centre from now on.
+    fn set_probe(&mut self, wrench: Wrench);
+}
+
+impl Plant for SimArm {
+    fn time(&self) -> f64 {
+        self.time
+    }
+    fn tool_pose(&mut self) -> IsometryMatrix3<f64> {
+        SimArm::tool_pose(self)
+    }
+    fn tool_twist(&mut self) -> Twist {
+        SimArm::tool_twist(self)
+    }
+    fn set_probe(&mut self, wrench: Wrench) {
+        self.external_wrench = wrench;
+    }
+}
+
+#[cfg(feature = "mujoco")]
+impl Plant for teleop_sim::mujoco::MujocoArm {
+    fn time(&self) -> f64 {
+        teleop_sim::mujoco::MujocoArm::time(self)
+    }
+    fn tool_pose(&mut self) -> IsometryMatrix3<f64> {
+        teleop_sim::mujoco::MujocoArm::tool_pose(self)
+    }
+    fn tool_twist(&mut self) -> Twist {
+        teleop_sim::mujoco::MujocoArm::tool_twist(self)
+    }
+    fn set_probe(&mut self, wrench: Wrench) {
+        self.set_external_wrench(wrench);
+    }
+}
+
+/// A slave arm and its controller on one clock: the project's simulator
+/// by default, any [`Plant`] (MuJoCo) otherwise.
 #[derive(Debug)]
-pub struct SlaveRig {
-    pub arm: SimArm,
+pub struct SlaveRig<A: Plant = SimArm> {
+    pub arm: A,
     pub controller: SlaveController,
     pub period: f64,
     state: JointState,
 }
 
-impl SlaveRig {
+impl SlaveRig<SimArm> {
     /// `kind` overrides the configuration's controller. The simulated arm
     /// has the URDF's joint friction and a wrist sensor at the link the
     /// controller chose ([`crate::arm_setup::SlaveSetup`]).
@@ -71,22 +116,38 @@ impl SlaveRig {
     /// As [`SlaveRig::new`] with explicit simulated-arm settings.
     pub fn with_arm_settings(
         model: Arc<Model>,
-        mut config: RemoteConfig,
+        config: RemoteConfig,
         kind: ControllerKind,
         q0: &DVector<f64>,
         environment: Environment,
         settings: SimArmSettings,
     ) -> Result<Self, teleop_core::Invalid> {
-        config.controller.kind = kind;
         let arm = SimArm::new(model.clone(), settings, environment, q0)?;
+        let friction = (
+            arm.settings.viscous_friction.clone(),
+            arm.settings.coulomb_friction.clone(),
+        );
+        Self::on_plant(arm, model, config, kind, q0, &friction.0, &friction.1)
+    }
+}
+
+impl<A: Plant> SlaveRig<A> {
+    /// The controller `kind` of `config` on `arm`, started at `q0`; it
+    /// cancels the plant's joint friction (`viscous`, `coulomb` per joint,
+    /// or the URDF's when empty) in its configured fraction.
+    pub fn on_plant(
+        arm: A,
+        model: Arc<Model>,
+        mut config: RemoteConfig,
+        kind: ControllerKind,
+        q0: &DVector<f64>,
+        viscous: &[f64],
+        coulomb: &[f64],
+    ) -> Result<Self, teleop_core::Invalid> {
+        config.controller.kind = kind;
         let period = config.controller.period;
         let mut controller = SlaveController::new(model.clone(), config, q0)?;
-        // The friction this plant has: the URDF's unless the settings replace it.
-        cancel_friction(
-            &mut controller,
-            &arm.settings.viscous_friction,
-            &arm.settings.coulomb_friction,
-        );
+        cancel_friction(&mut controller, viscous, coulomb);
         // Analysis steps its references on purpose (steps, perturbed starts).
         controller.reference_rate_checks = false;
         Ok(Self {
@@ -110,14 +171,15 @@ impl SlaveRig {
 
     /// The current sample.
     pub fn sample(&mut self) -> Sample {
+        let _ = self.arm.read_state(&mut self.state);
         Sample {
-            time: self.arm.time,
+            time: self.arm.time(),
             tool_pose: self.arm.tool_pose(),
             tool_twist: self.arm.tool_twist(),
-            q: self.arm.state.q.clone(),
-            qd: self.arm.state.qd.clone(),
+            q: self.state.q.clone(),
+            qd: self.state.qd.clone(),
             wrench_estimate: self.controller.status.wrench,
-            contact: self.arm.contact.wrench_at_tool,
+            contact: self.arm.contact_wrench().unwrap_or_default(),
             holding: self.controller.status.holding,
         }
     }
@@ -131,7 +193,7 @@ impl SlaveRig {
         let ticks = (seconds / self.period).round() as usize;
         let mut out = Vec::with_capacity(ticks);
         for _ in 0..ticks {
-            let r = reference(self.arm.time);
+            let r = reference(self.arm.time());
             self.tick(r.as_ref());
             out.push(self.sample());
         }

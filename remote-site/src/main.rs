@@ -2,13 +2,13 @@
 //!
 //! Usage:
 //!   remote-site run                      # the simulated slave, listening on this machine
-//!   remote-site table2 [--urdf FILE --tip LINK] [--json FILE]
+//!   remote-site table2 [--urdf FILE --tip LINK] [--json FILE] [--plant mujoco]
 //!   remote-site certs --host remote.lab.example
 //!   remote-site check-config config/remote.toml [--urdf FILE --tip LINK]
 
 use anyhow::{Context, Result};
 use clap::Parser;
-use remote_site::cli::{Cli, Command, DEFAULTS};
+use remote_site::cli::{Cli, Command, Plant, DEFAULTS};
 
 fn main() -> Result<()> {
     teleop_site::logging::init();
@@ -33,12 +33,24 @@ fn main() -> Result<()> {
         }
         Command::Certs(c) => c.write()?,
         Command::Table2(t) => {
-            let model = std::sync::Arc::new(t.arm.load(&DEFAULTS)?.1);
+            let (urdf, model) = t.arm.load(&DEFAULTS)?;
+            let mujoco = match t.plant {
+                Plant::Sim => None,
+                Plant::Mujoco => {
+                    let file = teleop_site::shipped::read(&urdf)?;
+                    Some(remote_site::table2::UrdfText {
+                        text: file.text.into_owned(),
+                        origin: file.origin,
+                    })
+                }
+            };
             let options = remote_site::table2::Options {
                 configurations: t.configs,
                 seed: t.seed,
                 large_perturbations: t.large_perturbations,
+                mujoco,
             };
+            let model = std::sync::Arc::new(model);
             remote_site::table2::print_report(&model, &options, t.json.as_deref())?;
         }
         Command::CheckConfig(c) => print!("{}", c.report()?),

@@ -58,8 +58,9 @@ pub struct RunOptions {
     pub faults: teleop_link::site_clock::LinkFaults,
 }
 
-/// The environment's shapes as boxes for the viewer.
-fn scene_boxes(env: &Environment) -> Vec<teleop_site::viz::SceneBox> {
+/// The environment's shapes as boxes for the viewer; with `moving`, the
+/// scene's free boxes follow the plant (slots in the scene's order).
+fn scene_boxes(env: &Environment, moving: bool) -> Vec<teleop_site::viz::SceneBox> {
     use nalgebra::{Rotation3, UnitQuaternion, Vector3};
     use teleop_sim::environment::Shape;
     let quat = |r: &Rotation3<f64>| {
@@ -81,6 +82,7 @@ fn scene_boxes(env: &Environment) -> Vec<teleop_site::viz::SceneBox> {
                     center: c.into(),
                     half_size: [0.005, 0.25, 0.25],
                     rotation: quat(&r),
+                    moves: None,
                 }
             }
             Shape::Box {
@@ -92,26 +94,33 @@ fn scene_boxes(env: &Environment) -> Vec<teleop_site::viz::SceneBox> {
                 center: *center,
                 half_size: *half_extents,
                 rotation: quat(&Rotation3::from_euler_angles(rpy[0], rpy[1], rpy[2])),
+                moves: None,
             },
             Shape::Sphere { center, radius } => teleop_site::viz::SceneBox {
                 name: format!("sphere {k}"),
                 center: *center,
                 half_size: [*radius; 3],
                 rotation: [1.0, 0.0, 0.0, 0.0],
+                moves: None,
             },
         })
-        .chain(env.bodies.iter().enumerate().map(|(k, b)| {
-            // Drawn where they start (a pushed box is not followed yet).
+        .chain(env.bodies.iter().enumerate().scan(0, move |free, (k, b)| {
+            use teleop_sim::environment::SceneBodyKind;
             let half_size = match b.kind {
-                teleop_sim::environment::SceneBodyKind::Sphere => [b.size[0]; 3],
+                SceneBodyKind::Sphere => [b.size[0]; 3],
                 _ => b.size,
             };
-            teleop_site::viz::SceneBox {
-                name: format!("scene {k} ({:?})", b.kind).to_lowercase(),
+            let moves = (moving && b.kind == SceneBodyKind::Box).then(|| {
+                *free += 1;
+                *free - 1
+            });
+            Some(teleop_site::viz::SceneBox {
+                name: format!("scene {k} {:?}", b.kind).to_lowercase(),
                 center: b.center,
                 half_size,
                 rotation: [1.0, 0.0, 0.0, 0.0],
-            }
+                moves,
+            })
         }))
         .collect()
 }
@@ -158,7 +167,7 @@ fn open_arm(o: &RunOptions, model: &Arc<Model>, setup: &SlaveSetup) -> Result<Sl
             );
             Ok(SlaveArm {
                 tool_pose: arm.tool_pose(),
-                boxes: scene_boxes(&arm.environment),
+                boxes: scene_boxes(&arm.environment, false),
                 io: Box::new(arm),
             })
         }
@@ -209,7 +218,7 @@ fn open_mujoco(o: &RunOptions, model: &Arc<Model>, setup: &SlaveSetup) -> Result
     );
     Ok(SlaveArm {
         tool_pose: arm.tool_pose(),
-        boxes: scene_boxes(&environment),
+        boxes: scene_boxes(&environment, true),
         io: Box::new(arm),
     })
 }
@@ -397,7 +406,7 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
             &node,
             &state,
             command.map(|a| a.sent_here()),
-            arm.contact_wrench(),
+            arm.as_ref(),
             site.rate.late_ticks,
             &viz,
             || rx.try_counts().map(|c| c.rejected() + c.other_sender),

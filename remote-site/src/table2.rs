@@ -55,7 +55,7 @@ use teleop_core::{
 use teleop_sim::{Environment, FtSensorSettings, SimArmSettings};
 
 use crate::config::{ControllerKind, RemoteConfig};
-use crate::lockstep::{fixed, SlaveRig};
+use crate::lockstep::{fixed, Plant, SlaveRig};
 
 /// `count` configurations spread over the workspace of `model`, deterministic
 /// in `seed`: inside the joint limits with a margin of 0.3 rad, the tool
@@ -103,6 +103,9 @@ pub struct Row {
     pub converged: bool,
     pub settle_s: f64,
     pub tick_ns: f64,
+    /// Stiffness and coupling measured the same way on MuJoCo, same
+    /// configurations (`--plant mujoco`).
+    pub mujoco: Option<PlantRow>,
 }
 
 /// What the report's Table 2 says, for comparison.
@@ -123,6 +126,8 @@ pub struct Options {
     pub seed: u64,
     /// Large-perturbation starts per configuration.
     pub large_perturbations: usize,
+    /// Also measure stiffness and coupling on MuJoCo, compiling this URDF.
+    pub mujoco: Option<UrdfText>,
 }
 
 impl Default for Options {
@@ -131,6 +136,7 @@ impl Default for Options {
             configurations: 20,
             seed: 2,
             large_perturbations: 4,
+            mujoco: None,
         }
     }
 }
@@ -192,31 +198,21 @@ pub fn rig(
     .expect("a rig for a validated model")
 }
 
-fn stiffness_along(
-    model: &Arc<Model>,
-    cfg: &RemoteConfig,
-    kind: ControllerKind,
-    q: &DVector<f64>,
-    axis: usize,
-) -> f64 {
-    let mut r = rig(model, cfg, kind, q);
+/// The steady-state tip stiffness along `axis` of the rig's controller
+/// on its plant: a 5 N probe on the tool, 2 s to settle.
+pub fn stiffness_on<A: Plant>(mut r: SlaveRig<A>, axis: usize) -> f64 {
     let target = r.arm.tool_pose();
     let mut f = Vector3::zeros();
     f[axis] = 5.0;
-    r.arm.external_wrench = Wrench::new(f, Vector3::zeros());
+    r.arm.set_probe(Wrench::new(f, Vector3::zeros()));
     r.run(2.0, |_| Some(fixed(target)));
     let dx = r.arm.tool_pose().translation.vector - target.translation.vector;
     5.0 / dx[axis]
 }
 
-pub fn coupling_of_step(
-    model: &Arc<Model>,
-    cfg: &RemoteConfig,
-    kind: ControllerKind,
-    q: &DVector<f64>,
-    step: usize,
-) -> f64 {
-    let mut r = rig(model, cfg, kind, q);
+/// Peak motion along the other axes of the same kind over the commanded
+/// step `step` (0–2: 1 cm along x, y, z; 3–5: 0.05 rad about them), 1 s.
+pub fn coupling_on<A: Plant>(mut r: SlaveRig<A>, step: usize) -> f64 {
     let start = r.arm.tool_pose();
     let (amount, target) = if step < 3 {
         let mut d = Vector3::zeros();
@@ -250,6 +246,107 @@ pub fn coupling_of_step(
         peak = peak.max(cross.sqrt());
     }
     peak / amount
+}
+
+/// The arm's URDF as MuJoCo reads it, for Table 2 on MuJoCo.
+#[derive(Clone, Debug)]
+pub struct UrdfText {
+    pub text: String,
+    /// Where it came from (named in errors).
+    pub origin: String,
+}
+
+/// As [`rig`] on MuJoCo: the same configuration, ideal joints (no
+/// friction), a wrist sensor when the wrench feedback is on, no scene.
+#[cfg(feature = "mujoco")]
+pub fn mujoco_rig(
+    model: &Arc<Model>,
+    urdf: &UrdfText,
+    config: &RemoteConfig,
+    kind: ControllerKind,
+    q: &DVector<f64>,
+) -> Result<SlaveRig<teleop_sim::mujoco::MujocoArm>, String> {
+    use teleop_sim::mujoco::{MujocoArm, MujocoSettings};
+    let n = model.nv();
+    let settings = MujocoSettings {
+        sensor_frame: config
+            .impedance
+            .wrench_feedback
+            .then(|| config.arm.sensor_frame.clone().unwrap_or_default()),
+        viscous_friction: vec![0.0; n],
+        coulomb_friction: vec![0.0; n],
+        ..Default::default()
+    };
+    let arm = MujocoArm::new(
+        model.clone(),
+        &urdf.text,
+        &urdf.origin,
+        settings,
+        &Environment::default(),
+        q,
+        config.controller.period,
+    )
+    .map_err(|e| e.to_string())?;
+    let zeros = vec![0.0; n];
+    SlaveRig::on_plant(arm, model.clone(), config.clone(), kind, q, &zeros, &zeros)
+        .map_err(|e| e.to_string())
+}
+
+/// Table 2's stiffness and coupling columns over `configs`, each run on a
+/// fresh rig from `rig_at` (the stiffness along x, y, z; the six steps).
+pub fn plant_row<A: Plant>(
+    configs: &[DVector<f64>],
+    mut rig_at: impl FnMut(&DVector<f64>) -> anyhow::Result<SlaveRig<A>>,
+) -> anyhow::Result<PlantRow> {
+    let mut per_axis = [Vec::new(), Vec::new(), Vec::new()];
+    let mut coupling: f64 = 0.0;
+    for q in configs {
+        for (axis, values) in per_axis.iter_mut().enumerate() {
+            values.push(stiffness_on(rig_at(q)?, axis));
+        }
+        for step in 0..6 {
+            coupling = coupling.max(coupling_on(rig_at(q)?, step));
+        }
+    }
+    Ok(PlantRow {
+        stiffness_cv: per_axis.iter().map(|v| cv(v)).sum::<f64>() / 3.0,
+        coupling,
+    })
+}
+
+/// [`plant_row`] on MuJoCo ([`mujoco_rig`]).
+#[cfg(feature = "mujoco")]
+pub fn mujoco_row(
+    model: &Arc<Model>,
+    urdf: &UrdfText,
+    cfg: &RemoteConfig,
+    kind: ControllerKind,
+    configs: &[DVector<f64>],
+) -> anyhow::Result<PlantRow> {
+    plant_row(configs, |q| {
+        mujoco_rig(model, urdf, cfg, kind, q).map_err(anyhow::Error::msg)
+    })
+}
+
+#[cfg(not(feature = "mujoco"))]
+fn mujoco_row(
+    _: &Arc<Model>,
+    _: &UrdfText,
+    _: &RemoteConfig,
+    _: ControllerKind,
+    _: &[DVector<f64>],
+) -> anyhow::Result<PlantRow> {
+    anyhow::bail!(
+        "table2 --plant mujoco: this remote-site was built without the `mujoco` feature; \
+         build it with `cargo build -p remote-site --features mujoco` (README, \"The slave in MuJoCo\")"
+    )
+}
+
+/// Table 2's stiffness and coupling columns on a second plant.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct PlantRow {
+    pub stiffness_cv: f64,
+    pub coupling: f64,
 }
 
 /// The closed loop linearised at rest at `q` (reference: the tool's pose
@@ -568,26 +665,23 @@ pub fn run(
     model: &Arc<Model>,
     options: &Options,
     mut progress: impl FnMut(&str),
-) -> Vec<(ControllerKind, Row)> {
+) -> anyhow::Result<Vec<(ControllerKind, Row)>> {
     let configs = spread_configurations(model, options.configurations, options.seed);
     let cfg = config_for(model);
     let mut out = Vec::new();
     for kind in ControllerKind::ALL {
-        progress(&format!("{}: stiffness", kind.name()));
-        let mut per_axis = [Vec::new(), Vec::new(), Vec::new()];
-        for q in &configs {
-            for (axis, values) in per_axis.iter_mut().enumerate() {
-                values.push(stiffness_along(model, &cfg, kind, q, axis));
+        progress(&format!("{}: stiffness and coupling", kind.name()));
+        let sim = plant_row(&configs, |q| Ok(rig(model, &cfg, kind, q)))?;
+        let mujoco = match &options.mujoco {
+            Some(urdf) => {
+                progress(&format!(
+                    "{}: stiffness and coupling on MuJoCo",
+                    kind.name()
+                ));
+                Some(mujoco_row(model, urdf, &cfg, kind, &configs)?)
             }
-        }
-        let stiffness_cv = per_axis.iter().map(|v| cv(v)).sum::<f64>() / 3.0;
-        progress(&format!("{}: coupling", kind.name()));
-        let mut coupling: f64 = 0.0;
-        for q in &configs {
-            for step in 0..6 {
-                coupling = coupling.max(coupling_of_step(model, &cfg, kind, q, step));
-            }
-        }
+            None => None,
+        };
         progress(&format!("{}: linearised closed loop", kind.name()));
         let local: Vec<(f64, usize, f64)> = configs
             .iter()
@@ -634,8 +728,8 @@ pub fn run(
         out.push((
             kind,
             Row {
-                stiffness_cv,
-                coupling,
+                stiffness_cv: sim.stiffness_cv,
+                coupling: sim.coupling,
                 mean_eigenvalue_spread: (hi - lo) / mean.abs(),
                 local_stable: max_eigenvalue_real < 0.0,
                 max_eigenvalue_real,
@@ -646,10 +740,11 @@ pub fn run(
                 converged,
                 settle_s,
                 tick_ns: ticks[ticks.len() / 2],
+                mujoco,
             },
         ));
     }
-    out
+    Ok(out)
 }
 
 /// `remote-site table2`: measures the table on `model` and prints it with
@@ -672,7 +767,7 @@ pub fn print_report(
         options.configurations
     );
     let start = Instant::now();
-    let rows = run(model, options, |msg| tracing::info!("  {msg}"));
+    let rows = run(model, options, |msg| tracing::info!("  {msg}"))?;
     println!();
     println!("{:<18} {:>12} {:>9} {:>14} {:>6} {:>11} {:>8} {:>9} {:>9} {:>9}   report: decoupled / stability / constant stiffness / complexity",
         "controller", "stiffness_cv", "coupling", "mean_eig_sprd", "local", "max_re_eig", "far_conv", "converged", "settle_s", "tick_ns");
@@ -695,6 +790,25 @@ pub fn print_report(
             rep[2],
             rep[3]
         );
+    }
+    if rows.iter().any(|(_, r)| r.mujoco.is_some()) {
+        println!();
+        println!(
+            "{:<18} {:>12} {:>9} {:>14} {:>9}   (same configurations, gains and probes)",
+            "on MuJoCo", "stiffness_cv", "coupling", "simulator_cv", "sim_coupl"
+        );
+        for (kind, r) in &rows {
+            if let Some(m) = &r.mujoco {
+                println!(
+                    "{:<18} {:>12.4} {:>9.4} {:>14.4} {:>9.4}",
+                    kind.name(),
+                    m.stiffness_cv,
+                    m.coupling,
+                    r.stiffness_cv,
+                    r.coupling
+                );
+            }
+        }
     }
     println!();
     println!("stiffness_cv: coefficient of variation across configurations of the tip stiffness along x, y, z (5 N probe, steady state), mean of the axes");

@@ -3,7 +3,7 @@
 //! logger. Nothing here feeds back into control.
 
 use nalgebra::Vector3;
-use teleop_core::arm_io::JointState;
+use teleop_core::arm_io::{ArmIo, JointState};
 use teleop_core::Wrench;
 use teleop_link::messages::SlaveState;
 use teleop_site::site_loop::Tick;
@@ -109,6 +109,8 @@ pub struct Telemetry {
     was_holding: bool,
     /// When the newest command was sent, on this site's clock.
     last_fresh: f64,
+    /// The plant's moving bodies, read for the viewer.
+    bodies: [nalgebra::IsometryMatrix3<f64>; teleop_site::viz::MAX_BODIES],
 }
 
 impl Telemetry {
@@ -124,12 +126,13 @@ impl Telemetry {
             hold_contact_start: 0.0,
             was_holding: true,
             last_fresh: f64::NEG_INFINITY,
+            bodies: [nalgebra::IsometryMatrix3::identity(); teleop_site::viz::MAX_BODIES],
         }
     }
 
     /// One tick's bookkeeping: `s` the state sent, `command_sent_here` the
-    /// send time of a command that arrived this tick, `contact` the true
-    /// contact wrench where the arm knows it.
+    /// send time of a command that arrived this tick, `arm` the slave (its
+    /// true contact wrench and moving bodies, where it knows them).
     pub fn observe(
         &mut self,
         tick: Tick,
@@ -137,12 +140,13 @@ impl Telemetry {
         node: &RemoteNode,
         state: &JointState,
         command_sent_here: Option<f64>,
-        contact: Option<Wrench>,
+        arm: &dyn ArmIo,
         late_ticks: u64,
         viz: &Viz,
         rejected: impl FnOnce() -> Option<u64>,
     ) {
         let (t, now) = (tick.t, tick.now);
+        let contact = arm.contact_wrench();
         let sum = &mut self.summary;
         if let Some(sent) = command_sent_here {
             self.last_fresh = sent;
@@ -190,7 +194,10 @@ impl Telemetry {
         sum.contact_peak_n = sum.contact_peak_n.max(contact_n);
         sum.final_tool_position = p.into();
         if viz.wants(t) {
-            self.log(t, now, s, node, state, contact, late_ticks, viz, rejected);
+            let moving = arm.moving_bodies(&mut self.bodies);
+            self.log(
+                t, now, s, node, state, contact, moving, late_ticks, viz, rejected,
+            );
         }
     }
 
@@ -203,6 +210,7 @@ impl Telemetry {
         node: &RemoteNode,
         state: &JointState,
         contact: Option<Wrench>,
+        moving: usize,
         late_ticks: u64,
         viz: &Viz,
         rejected: impl FnOnce() -> Option<u64>,
@@ -242,6 +250,9 @@ impl Telemetry {
             shown,
         };
         sample.elbow_target = node.elbow_target().map(|e| e.into());
+        for (slot, pose) in sample.bodies.iter_mut().zip(&self.bodies[..moving]) {
+            *slot = teleop_site::viz::pose7(pose);
+        }
         let r = &node.controller.redundancy.values;
         let plots = RemotePlots {
             position_error_mm: 1e3 * norm3(&e.as_slice()[..3]),

@@ -7,73 +7,45 @@
 use std::sync::Arc;
 
 use nalgebra::{IsometryMatrix3, Translation3, Vector3};
-use remote_site::controller::SlaveController;
 use remote_site::lockstep::{default_slave, fixed, slave_home, SlaveRig};
 use remote_site::{ControllerKind, RemoteConfig, SlaveReference};
-use teleop_core::arm_io::{ArmIo, JointState};
+use teleop_core::arm_io::ArmIo;
 use teleop_core::{Model, Twist};
 use teleop_sim::mujoco::{MujocoArm, MujocoSettings};
 use teleop_sim::Environment;
 
 const URDF: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../robots/slave7.urdf");
 
-/// A controller and the MuJoCo slave on one clock (the lock-step harness's
-/// tick, over [`ArmIo`]).
-struct MujocoRig {
-    arm: MujocoArm,
-    controller: SlaveController,
-    state: JointState,
-    period: f64,
-    time: f64,
+/// A controller and the MuJoCo slave on one clock: the lock-step harness
+/// on MuJoCo, the slave's sensor at the link its setup chose.
+type MujocoRig = SlaveRig<MujocoArm>;
+
+fn mujoco_rig(kind: ControllerKind, environment: &Environment) -> MujocoRig {
+    let model: Arc<Model> = default_slave();
+    let config = RemoteConfig::default();
+    let q0 = slave_home();
+    let setup = remote_site::arm_setup::SlaveSetup::resolve(&model, &config, Some(&q0)).unwrap();
+    let arm = MujocoArm::new(
+        model.clone(),
+        &std::fs::read_to_string(URDF).unwrap(),
+        URDF,
+        MujocoSettings {
+            sensor_frame: Some(setup.sensor.clone()),
+            ..Default::default()
+        },
+        environment,
+        &q0,
+        config.controller.period,
+    )
+    .unwrap();
+    // MuJoCo has the URDF's joint damping and friction.
+    SlaveRig::on_plant(arm, model, config, kind, &q0, &[], &[]).unwrap()
 }
 
-impl MujocoRig {
-    fn new(kind: ControllerKind, environment: &Environment) -> Self {
-        let model: Arc<Model> = default_slave();
-        let mut config = RemoteConfig::default();
-        config.controller.kind = kind;
-        let q0 = slave_home();
-        let setup =
-            remote_site::arm_setup::SlaveSetup::resolve(&model, &config, Some(&q0)).unwrap();
-        let arm = MujocoArm::new(
-            model.clone(),
-            &std::fs::read_to_string(URDF).unwrap(),
-            URDF,
-            MujocoSettings {
-                sensor_frame: Some(setup.sensor.clone()),
-                ..Default::default()
-            },
-            environment,
-            &q0,
-            config.controller.period,
-        )
-        .unwrap();
-        let period = config.controller.period;
-        let mut controller = SlaveController::new(model.clone(), config, &q0).unwrap();
-        // MuJoCo has the URDF's joint damping and friction.
-        remote_site::lockstep::cancel_friction(&mut controller, &[], &[]);
-        // As the lock-step harness: the wall test steps its reference on purpose.
-        controller.reference_rate_checks = false;
-        Self {
-            arm,
-            controller,
-            state: JointState::zeros(model.nv()),
-            period,
-            time: 0.0,
-        }
-    }
-
-    fn tick(&mut self, reference: Option<&SlaveReference>) {
-        remote_site::lockstep::control_tick(
-            &mut self.controller,
-            &mut self.arm,
-            &mut self.state,
-            reference,
-            self.period,
-        );
-        assert!(self.arm.failure().is_none(), "{:?}", self.arm.failure());
-        self.time += self.period;
-    }
+/// One tick; MuJoCo must not have diverged.
+fn step(r: &mut MujocoRig, reference: &SlaveReference) {
+    r.tick(Some(reference));
+    assert!(r.arm.failure().is_none(), "{:?}", r.arm.failure());
 }
 
 fn shifted(pose: &IsometryMatrix3<f64>, d: Vector3<f64>) -> IsometryMatrix3<f64> {
@@ -99,7 +71,7 @@ fn circle(home: &IsometryMatrix3<f64>, t: f64) -> SlaveReference {
 
 #[test]
 fn the_impedance_slave_tracks_a_circle_on_mujoco_as_on_the_simulator() {
-    let mut mj = MujocoRig::new(ControllerKind::Impedance, &Environment::default());
+    let mut mj = mujoco_rig(ControllerKind::Impedance, &Environment::default());
     let home = mj.arm.tool_pose();
     let mut sim = SlaveRig::new(
         default_slave(),
@@ -114,7 +86,7 @@ fn the_impedance_slave_tracks_a_circle_on_mujoco_as_on_the_simulator() {
     for k in 0..4000 {
         let t = k as f64 * mj.period;
         let r = circle(&home, t);
-        mj.tick(Some(&r));
+        step(&mut mj, &r);
         sim.tick(Some(&r));
         if t > 1.0 {
             let a = (mj.arm.tool_pose().translation.vector - r.pose.translation.vector).norm();
@@ -145,17 +117,17 @@ fn stiffness_control_contact_equilibrium_is_eq_5_23_with_mujocos_measured_wall()
     // (report eq. 5.23), K_E the wall's stiffness as MuJoCo renders it:
     // its contact force over the tool's penetration, both MuJoCo's.
     let k_ps = 1000.0;
-    let home = MujocoRig::new(ControllerKind::Stiffness, &Environment::default())
+    let home = mujoco_rig(ControllerKind::Stiffness, &Environment::default())
         .arm
         .tool_pose();
     let radius = MujocoSettings::default().tool_radius;
     for k_e in [2000.0, 10000.0] {
         let x_wall = home.translation.x + radius + 0.005; // tool surface 5 mm from the wall
         let env = Environment::wall([x_wall, 0.0, 0.0], [-1.0, 0.0, 0.0], k_e, 20.0);
-        let mut r = MujocoRig::new(ControllerKind::Stiffness, &env);
+        let mut r = mujoco_rig(ControllerKind::Stiffness, &env);
         let target = shifted(&home, Vector3::new(0.025, 0.0, 0.0));
         for _ in 0..3000 {
-            r.tick(Some(&fixed(target)));
+            step(&mut r, &fixed(target));
         }
         let x = r.arm.tool_pose().translation.x;
         let (_, contact) = r.arm.contact_forces();
@@ -203,7 +175,7 @@ fn ramp(home: &IsometryMatrix3<f64>, d: Vector3<f64>, seconds: f64, t: f64) -> S
 #[test]
 fn the_impedance_slave_pushes_a_box_along_a_table() {
     use teleop_sim::environment::{SceneBody, SceneBodyKind};
-    let home = MujocoRig::new(ControllerKind::Impedance, &Environment::default())
+    let home = mujoco_rig(ControllerKind::Impedance, &Environment::default())
         .arm
         .tool_pose();
     let p = home.translation.vector;
@@ -228,12 +200,12 @@ fn the_impedance_slave_pushes_a_box_along_a_table() {
             },
         ],
     };
-    let mut r = MujocoRig::new(ControllerKind::Impedance, &env);
+    let mut r = mujoco_rig(ControllerKind::Impedance, &env);
     let start = r.arm.scene_body_pose(1).unwrap().translation.vector;
     let mut touched: f64 = 0.0;
     for k in 0..4000 {
         let t = k as f64 * r.period;
-        r.tick(Some(&ramp(&home, Vector3::new(0.15, 0.0, 0.0), 3.0, t)));
+        step(&mut r, &ramp(&home, Vector3::new(0.15, 0.0, 0.0), 3.0, t));
         touched = touched.max(r.arm.contact_forces().0.norm());
     }
     let end = r.arm.scene_body_pose(1).unwrap().translation.vector;
@@ -252,12 +224,13 @@ fn the_slave_stays_stable_when_its_elbow_meets_an_obstacle() {
     use teleop_sim::environment::{SceneBody, SceneBodyKind};
     // Where the elbow goes in free motion: the tool 12 cm towards the base.
     let d = Vector3::new(-0.12, 0.0, 0.0);
-    let mut free = MujocoRig::new(ControllerKind::Impedance, &Environment::default());
+    let mut free = mujoco_rig(ControllerKind::Impedance, &Environment::default());
     let home = free.arm.tool_pose();
     let elbow = free.arm.body_index("slave_elbow").unwrap();
     let e0 = free.arm.body_pose(elbow).translation.vector;
     for k in 0..3000 {
-        free.tick(Some(&ramp(&home, d, 2.0, k as f64 * free.period)));
+        let t = k as f64 * free.period;
+        step(&mut free, &ramp(&home, d, 2.0, t));
     }
     let e1 = free.arm.body_pose(elbow).translation.vector;
     let path = e1 - e0;
@@ -276,16 +249,16 @@ fn the_slave_stays_stable_when_its_elbow_meets_an_obstacle() {
             friction: 0.5,
         }],
     };
-    let mut r = MujocoRig::new(ControllerKind::Impedance, &env);
+    let mut r = mujoco_rig(ControllerKind::Impedance, &env);
     let (mut on_links, mut speed_end, mut at_rest): (f64, f64, f64) = (0.0, 0.0, 0.0);
     for k in 0..4000 {
         let t = k as f64 * r.period;
-        r.tick(Some(&ramp(&home, d, 2.0, t)));
+        step(&mut r, &ramp(&home, d, 2.0, t));
         let (all, tool) = r.arm.contact_forces();
         on_links = on_links.max((all - tool).norm());
         at_rest = (all - tool).norm();
         if t > 3.8 {
-            speed_end = speed_end.max(r.state.qd.norm());
+            speed_end = speed_end.max(r.sample().qd.norm());
         }
     }
     let e = (r.arm.tool_pose().translation.vector - (home.translation.vector + d)).norm();
@@ -319,23 +292,85 @@ fn the_slave_stays_stable_when_its_elbow_meets_an_obstacle() {
 #[test]
 fn the_tick_on_mujoco_does_not_allocate() {
     let radius = MujocoSettings::default().tool_radius;
-    let home = MujocoRig::new(ControllerKind::Impedance, &Environment::default())
+    let home = mujoco_rig(ControllerKind::Impedance, &Environment::default())
         .arm
         .tool_pose();
     let x_wall = home.translation.x + radius + 0.005;
     let env = Environment::wall([x_wall, 0.0, 0.0], [-1.0, 0.0, 0.0], 5000.0, 20.0);
-    let mut r = MujocoRig::new(ControllerKind::Impedance, &env);
+    let mut r = mujoco_rig(ControllerKind::Impedance, &env);
     let target = fixed(shifted(&home, Vector3::new(0.02, 0.0, 0.0)));
     for _ in 0..10 {
-        r.tick(Some(&target));
+        step(&mut r, &target);
     }
     let mut contact = 0.0;
     let info = allocation_counter::measure(|| {
         for _ in 0..1000 {
-            r.tick(Some(&target));
+            step(&mut r, &target);
             contact = r.arm.contact_wrench().unwrap().force.norm();
         }
     });
     assert!(contact > 1.0, "in contact: {contact} N");
     assert_eq!(info.count_total, 0, "{info:?}");
+}
+
+/// Table 2's stiffness and coupling columns on MuJoCo (`remote-site table2
+/// --plant mujoco`), shortened to 4 configurations: the same
+/// configurations, gains and probes as on the simulator, the same verdicts.
+#[test]
+fn table2_stiffness_and_coupling_on_mujoco_give_the_simulators_verdicts() {
+    use remote_site::table2::{config_for, mujoco_row, plant_row, rig, spread_configurations};
+    let model = default_slave();
+    let cfg = config_for(&model);
+    let configs = spread_configurations(&model, 4, 2);
+    let urdf = remote_site::table2::UrdfText {
+        text: std::fs::read_to_string(URDF).unwrap(),
+        origin: URDF.to_string(),
+    };
+    let mut rows = Vec::new();
+    for kind in ControllerKind::ALL {
+        let sim = plant_row(&configs, |q| Ok(rig(&model, &cfg, kind, q))).unwrap();
+        let mj = mujoco_row(&model, &urdf, &cfg, kind, &configs).unwrap();
+        println!(
+            "{:<18} stiffness_cv {:.4} (simulator {:.4}), coupling {:.4} (simulator {:.4})",
+            kind.name(),
+            mj.stiffness_cv,
+            sim.stiffness_cv,
+            mj.coupling,
+            sim.coupling
+        );
+        // Each column within 5 % of the simulator's (plus a floor for the
+        // columns near zero): the same arm, gains and probes on two engines.
+        assert!(
+            (mj.stiffness_cv - sim.stiffness_cv).abs() <= 0.05 * sim.stiffness_cv + 0.002,
+            "{kind:?}: stiffness_cv {} vs {}",
+            mj.stiffness_cv,
+            sim.stiffness_cv
+        );
+        assert!(
+            (mj.coupling - sim.coupling).abs() <= 0.05 * sim.coupling + 0.01,
+            "{kind:?}: coupling {} vs {}",
+            mj.coupling,
+            sim.coupling
+        );
+        rows.push((kind, mj));
+    }
+    let get = |k: ControllerKind| rows.iter().find(|(kind, _)| *kind == k).unwrap().1.clone();
+    let (pp, hy, st, im, ro) = (
+        get(ControllerKind::PositionPosition),
+        get(ControllerKind::Hybrid),
+        get(ControllerKind::Stiffness),
+        get(ControllerKind::Impedance),
+        get(ControllerKind::Roic),
+    );
+    // Table 2's verdicts, as `tests/table2.rs` asserts them on the simulator.
+    for r in [&st, &im, &ro] {
+        assert!(r.stiffness_cv < 0.05, "constant stiffness: {r:?}");
+    }
+    for r in [&pp, &hy] {
+        assert!(r.stiffness_cv > 0.2, "not constant stiffness: {r:?}");
+    }
+    assert!(im.coupling < 0.05, "decoupled: {im:?}");
+    for r in [&pp, &hy, &st] {
+        assert!(r.coupling > 4.0 * im.coupling, "coupled: {r:?}");
+    }
 }

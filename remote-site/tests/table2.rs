@@ -17,9 +17,11 @@ fn table2_reproduces_the_reports_ranking() {
             configurations: 4,
             seed: 2,
             large_perturbations: 2,
+            mujoco: None,
         },
         |_| {},
-    );
+    )
+    .unwrap();
     let get = |k: ControllerKind| rows.iter().find(|(kind, _)| *kind == k).unwrap().1.clone();
     let (pp, hy, st, im, ro) = (
         get(ControllerKind::PositionPosition),

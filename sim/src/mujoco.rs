@@ -29,7 +29,8 @@
 //! 1 | 4) also meets the obstacles (contype 8, conaffinity 4). Joint torques go in as
 //! `qfrc_applied` (saturated at the URDF's effort limits); joint damping,
 //! friction (MuJoCo's `frictionloss`) and limits are the URDF's, as MuJoCo
-//! reads them. Each control period is split into steps of `timestep`
+//! reads them, unless the settings give the friction (Table 2's ideal
+//! joints). A probe wrench at the tool centre goes in as `xfrc_applied`. Each control period is split into steps of `timestep`
 //! (MuJoCo's own, the `implicitfast` integrator).
 //!
 //! The mapping to the project's model is by joint name; the tool is the
@@ -44,7 +45,7 @@ use mujoco_rs::wrappers::mj_editing::MjsBody;
 use nalgebra::{DVector, IsometryMatrix3, Matrix3, Rotation3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 use teleop_core::arm_io::{ArmFault, ArmIo, JointState, WristWrench};
-use teleop_core::{Model, Wrench};
+use teleop_core::{Model, Twist, Wrench};
 
 use crate::environment::{Environment, SceneBodyKind, Shape};
 
@@ -68,6 +69,12 @@ pub struct MujocoSettings {
     pub tool_frame: Option<String>,
     /// Link of the wrist sensor's frame [none: no sensor].
     pub sensor_frame: Option<String>,
+    /// Viscous joint friction (N·m·s/rad), one per joint [empty: the URDF's
+    /// damping, as MuJoCo reads it].
+    pub viscous_friction: Vec<f64>,
+    /// Coulomb joint friction (N·m, MuJoCo's `frictionloss`), one per joint
+    /// [empty: the URDF's friction].
+    pub coulomb_friction: Vec<f64>,
 }
 
 impl Default for MujocoSettings {
@@ -79,6 +86,8 @@ impl Default for MujocoSettings {
             floor: None,
             tool_frame: None,
             sensor_frame: None,
+            viscous_friction: Vec::new(),
+            coulomb_friction: Vec::new(),
         }
     }
 }
@@ -133,6 +142,12 @@ pub struct MujocoArm {
     arm_geom: Vec<bool>,
     stopped: bool,
     failure: Option<String>,
+    /// MuJoCo's bodies of the scene's free boxes, in the scene's order.
+    free_bodies: Vec<usize>,
+    /// A wrench applied at the tool centre (base frame), as a probe.
+    external_wrench: Wrench,
+    /// Simulated time (s) since the plant was built.
+    time: f64,
 }
 
 fn isometry(pos: &[f64; 3], quat: &[f64; 4]) -> IsometryMatrix3<f64> {
@@ -184,6 +199,19 @@ impl MujocoArm {
                 });
             }
         }
+        let n = model.nv();
+        for (field, v) in [
+            ("viscous_friction", &s.viscous_friction),
+            ("coulomb_friction", &s.coulomb_friction),
+        ] {
+            if !(v.is_empty() || v.len() == n) || !v.iter().all(|x| x.is_finite() && *x >= 0.0) {
+                return Err(MujocoError::Invalid {
+                    field,
+                    value: v.len() as f64,
+                    allowed: "must be empty or one finite value ≥ 0 per joint",
+                });
+            }
+        }
         let mut spec = MjSpec::from_xml_string(urdf).map_err(|e| MujocoError::Parse {
             path: origin.to_string(),
             message: e.to_string(),
@@ -192,7 +220,6 @@ impl MujocoArm {
         let steps = (period / s.timestep).ceil().max(1.0);
         spec.option_mut().timestep = period / steps;
         spec.option_mut().integrator = MjtIntegrator::mjINT_IMPLICITFAST as i32;
-        let n = model.nv();
         // A capsule along each link: from its joint to the next joint (or the tool).
         let tool_frame = match &s.tool_frame {
             Some(f) => model
@@ -387,7 +414,6 @@ impl MujocoArm {
                 mj.geom_solref_mut()[g] = [-o.stiffness * scale, -o.damping * scale];
             }
         }
-        let mj = Arc::new(mj);
         let mut qpos = Vec::with_capacity(n);
         let mut dof = Vec::with_capacity(n);
         for j in &model.joints {
@@ -399,6 +425,15 @@ impl MujocoArm {
             qpos.push(mj.jnt_qposadr()[id] as usize);
             dof.push(mj.jnt_dofadr()[id] as usize);
         }
+        for (i, &d) in dof.iter().enumerate() {
+            if !s.viscous_friction.is_empty() {
+                mj.dof_damping_mut()[d] = s.viscous_friction[i];
+            }
+            if !s.coulomb_friction.is_empty() {
+                mj.dof_frictionloss_mut()[d] = s.coulomb_friction[i];
+            }
+        }
+        let mj = Arc::new(mj);
         let sensor = match &s.sensor_frame {
             Some(_) => {
                 let adr = mj.sensor_adr();
@@ -411,6 +446,13 @@ impl MujocoArm {
             .geom_contype()
             .iter()
             .map(|&c| c == ARM.0 || c == TOOL.0)
+            .collect();
+        let free_bodies = environment
+            .bodies
+            .iter()
+            .enumerate()
+            .filter(|(_, b)| b.kind == SceneBodyKind::Box)
+            .filter_map(|(k, _)| mj.name_to_id(MjtObjBase::mjOBJ_BODY, &format!("scene{k}")))
             .collect();
         let mut data = MjData::new(mj.clone());
         for i in 0..n {
@@ -431,6 +473,9 @@ impl MujocoArm {
             arm_geom,
             stopped: false,
             failure: None,
+            free_bodies,
+            external_wrench: Wrench::default(),
+            time: 0.0,
             settings,
             model,
         })
@@ -449,6 +494,29 @@ impl MujocoArm {
     /// The tool centre's pose (base frame), from MuJoCo.
     pub fn tool_pose(&self) -> IsometryMatrix3<f64> {
         self.body_pose(self.tool_body)
+    }
+
+    /// The tool centre's twist (base frame), from MuJoCo.
+    pub fn tool_twist(&self) -> Twist {
+        // MuJoCo's body frame velocity: angular then linear, at the body's origin.
+        let v = self
+            .data
+            .object_velocity(MjtObjBase::mjOBJ_XBODY, self.tool_body, false);
+        Twist::new(
+            Vector3::new(v[3], v[4], v[5]),
+            Vector3::new(v[0], v[1], v[2]),
+        )
+    }
+
+    /// Applies `wrench` (base frame) at the tool centre from the next step
+    /// on, as a probe pressing on the tool; the sensor feels it.
+    pub fn set_external_wrench(&mut self, wrench: Wrench) {
+        self.external_wrench = wrench;
+    }
+
+    /// Simulated time (s) since the plant was built.
+    pub fn time(&self) -> f64 {
+        self.time
     }
 
     /// The pose of the scene's `k`-th body (base frame), if it is a free box.
@@ -573,6 +641,18 @@ impl ArmIo for MujocoArm {
                     applied[self.dof[i]] = if self.stopped { 0.0 } else { self.tau[i] };
                 }
             }
+            {
+                // The probe at the tool centre, as MuJoCo's Cartesian force
+                // at the body's centre of mass: the moment moved there.
+                let b = self.tool_body;
+                let p = Vector3::from(self.data.xpos()[b]);
+                let c = Vector3::from(self.data.xipos()[b]);
+                let w = self.external_wrench;
+                let torque = w.torque + (p - c).cross(&w.force);
+                let x = &mut self.data.xfrc_applied_mut()[b];
+                x[..3].copy_from_slice(w.force.as_slice());
+                x[3..].copy_from_slice(torque.as_slice());
+            }
             if self.stopped {
                 // The brakes: the joints held where they are.
                 for i in 0..self.dof.len() {
@@ -581,6 +661,7 @@ impl ArmIo for MujocoArm {
             }
             self.data.step();
         }
+        self.time += self.steps as f64 * self.mj.opt().timestep;
         let (q, v) = (self.data.qpos(), self.data.qvel());
         for (i, j) in self.model.joints.iter().enumerate() {
             let (x, xd) = (q[self.qpos[i]], v[self.dof[i]]);
@@ -599,6 +680,15 @@ impl ArmIo for MujocoArm {
     fn contact_wrench(&self) -> Option<Wrench> {
         let (_, tool) = self.contact_forces();
         Some(Wrench::new(tool, Vector3::zeros()))
+    }
+
+    /// The scene's free boxes, where MuJoCo has moved them.
+    fn moving_bodies(&self, out: &mut [IsometryMatrix3<f64>]) -> usize {
+        let n = self.free_bodies.len().min(out.len());
+        for (slot, &b) in out.iter_mut().zip(&self.free_bodies) {
+            *slot = self.body_pose(b);
+        }
+        n
     }
 
     fn failure(&self) -> Option<&str> {

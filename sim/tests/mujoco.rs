@@ -160,3 +160,58 @@ fn the_wrist_sensor_reads_what_the_contacts_push_and_the_wall_stiffness_is_measu
     let (k1, k2) = (stiffness[0], stiffness[1]);
     assert!((k1 - k2).abs() < 0.05 * k2, "not linear: {k1} vs {k2} N/m");
 }
+
+/// The wrist sensor in motion: set both engines to the same random state,
+/// apply the same joint torques (gravity plus up to ±5 N·m) for one control
+/// period, and compare what each one's sensor reads: MuJoCo's `force` and
+/// `torque` pair against the project's model of the tool's Newton–Euler
+/// equation (`ft_sensor`). MuJoCo computes its sensors before its last
+/// step's integration, half a step behind: a few per cent, not a sign or
+/// a frame.
+#[test]
+fn the_sensor_reads_what_the_projects_sensor_model_reads_in_motion() {
+    use teleop_sim::{FtSensorSettings, SimArm, SimArmSettings};
+    let model = slave();
+    let n = model.nv();
+    let q0 = DVector::from_vec(vec![0.0, 0.3813, 0.0, -1.6271, 0.0, 1.8675, 0.0]);
+    let mut mj = plant(&model, &Environment::default(), &q0);
+    let settings = SimArmSettings {
+        sensor: Some(FtSensorSettings {
+            frame: "slave_ft_sensor".into(),
+            ..Default::default()
+        }),
+        viscous_friction: vec![0.0; n],
+        coulomb_friction: vec![0.0; n],
+        ..Default::default()
+    };
+    let mut sim = SimArm::new(model.clone(), settings, Environment::default(), &q0).unwrap();
+    let mut rng = rand::rngs::StdRng::seed_from_u64(3);
+    let mut data = Data::new(&model);
+    let zero = DVector::zeros(n);
+    let mut worst: f64 = 0.0;
+    for _ in 0..20 {
+        let q = DVector::from_fn(n, |i, _| q0[i] + rng.random_range(-0.2..0.2));
+        let qd = DVector::from_fn(n, |_, _| rng.random_range(-1.0..1.0));
+        let tau = teleop_core::rnea::rnea(&model, &mut data, &q, &zero, &zero).clone()
+            + DVector::from_fn(n, |_, _| rng.random_range(-5.0..5.0));
+        mj.set_state(&q, &qd);
+        sim.reset(&q, &qd);
+        mj.write_torques(&tau).unwrap();
+        sim.write_torques(&tau).unwrap();
+        mj.finish_tick(0.001);
+        sim.finish_tick(0.001);
+        let a = mj.read_wrist_wrench().unwrap().wrench_in_sensor;
+        let b = sim.read_wrist_wrench().unwrap().wrench_in_sensor;
+        let ef = (a.force - b.force).norm() / b.force.norm();
+        let et = (a.torque - b.torque).norm() / b.torque.norm();
+        worst = worst.max(ef).max(et);
+        assert!(
+            ef < 0.08 && et < 0.08,
+            "MuJoCo {a:?} against the model's {b:?}: {ef:.3}, {et:.3}"
+        );
+    }
+    println!(
+        "sensor in motion: MuJoCo within {:.1} % of the model",
+        100.0 * worst
+    );
+}

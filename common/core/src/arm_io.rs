@@ -121,6 +121,12 @@ pub trait ArmIo {
     fn contact_wrench(&self) -> Option<crate::Wrench> {
         None
     }
+    /// The poses (base frame) of the objects the arm moves, where the arm
+    /// knows them (a simulation's free bodies: a pushed box), written into
+    /// `out` in the scene's order; how many were written [none].
+    fn moving_bodies(&self, _out: &mut [nalgebra::IsometryMatrix3<f64>]) -> usize {
+        0
+    }
     /// A failure that ends the run: the arm cannot go on and has stopped
     /// (a simulation that diverged names the joint). Sites check it after
     /// each tick and end with it as their error [none].

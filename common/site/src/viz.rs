@@ -40,6 +40,8 @@ pub const MAX_DOF: usize = 12;
 pub const MAX_SCALARS: usize = 24;
 /// Most arrows per site.
 pub const MAX_ARROWS: usize = 4;
+/// Most moving scene bodies per site (a pushed box).
+pub const MAX_BODIES: usize = 8;
 
 /// Where the recording goes (`--rerun`).
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -143,6 +145,9 @@ pub struct Sample {
     pub elbow_target: Option<[f64; 3]>,
     pub arrows: [Arrow; MAX_ARROWS],
     pub scalars: [f64; MAX_SCALARS],
+    /// The moving scene bodies' poses (world frame, position and
+    /// quaternion w x y z), by [`SceneBox::moves`] slot.
+    pub bodies: [[f64; 7]; MAX_BODIES],
 }
 
 impl Default for Sample {
@@ -156,6 +161,7 @@ impl Default for Sample {
             elbow_target: None,
             arrows: [Arrow::default(); MAX_ARROWS],
             scalars: [f64::NAN; MAX_SCALARS],
+            bodies: [[0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]; MAX_BODIES],
         }
     }
 }
@@ -175,6 +181,9 @@ pub struct SceneBox {
     pub half_size: [f64; 3],
     /// Rotation of the box (world from box), as a quaternion w x y z.
     pub rotation: [f64; 4],
+    /// A box the arm moves: its pose comes with each sample, in this slot
+    /// of [`Sample::bodies`] (`center` and `rotation` are where it starts).
+    pub moves: Option<usize>,
 }
 
 /// One site's scene: its arm, where it stands, what it plots.
@@ -433,13 +442,22 @@ fn log_static_arm(rec: &RecordingStream, scene: &SiteScene, root: &str) -> anyho
     Ok(())
 }
 
+/// Where the viewer draws a scene box.
+fn box_path(scene: &SiteScene, b: &SceneBox) -> String {
+    format!("{}/environment/{}", scene.site, b.name.replace(' ', "_"))
+}
+
 fn log_static_scene(rec: &RecordingStream, scene: &SiteScene) -> anyhow::Result<()> {
     for b in &scene.boxes {
-        let r = b.rotation;
+        // A moving box is drawn about its own frame, placed by each sample.
+        let (c, r) = match b.moves {
+            Some(_) => ([0.0; 3], [1.0, 0.0, 0.0, 0.0]),
+            None => (b.center, b.rotation),
+        };
         rec.log_static(
-            format!("{}/environment/{}", scene.site, b.name.replace(' ', "_")),
+            box_path(scene, b),
             &rerun::Boxes3D::from_centers_and_half_sizes(
-                [[b.center[0] as f32, b.center[1] as f32, b.center[2] as f32]],
+                [[c[0] as f32, c[1] as f32, c[2] as f32]],
                 [[
                     b.half_size[0] as f32,
                     b.half_size[1] as f32,
@@ -562,6 +580,15 @@ fn logger(
         log_static_scene(&rec, &scene)?;
         let model = scene.model.clone();
         let (base_path, bodies) = body_paths(&model, &root);
+        let moving: Vec<(usize, String)> = scene
+            .boxes
+            .iter()
+            .filter_map(|b| {
+                b.moves
+                    .filter(|k| *k < MAX_BODIES)
+                    .map(|k| (k, box_path(&scene, b)))
+            })
+            .collect();
         let scale = scene.base_scale as f32;
         let mut data = Data::new(&model);
         let mut q = DVector::zeros(model.nv());
@@ -650,6 +677,13 @@ fn logger(
                             data.base_from_body[i - 1].inverse() * data.base_from_body[i]
                         };
                         rec.log(path.as_str(), &transform(&parent_from_body))?;
+                    }
+                    for (b, path) in &moving {
+                        let (at, rotation) = pose7_parts(&s.bodies[*b]);
+                        rec.log(
+                            path.as_str(),
+                            &rerun::Transform3D::from_translation_rotation(at, rotation),
+                        )?;
                     }
                     if let Some(t) = s.target {
                         let (at, rotation) = pose7_parts(&t);
