@@ -4,10 +4,8 @@
 //! Usage: cargo bench -p remote-site --features mujoco --bench plant
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use remote_site::controller::SlaveController;
 use remote_site::lockstep::{default_slave, fixed, slave_home, SlaveRig};
 use remote_site::{ControllerKind, RemoteConfig};
-use teleop_core::arm_io::{ArmIo, JointState};
 use teleop_sim::mujoco::{MujocoArm, MujocoSettings};
 use teleop_sim::Environment;
 
@@ -18,7 +16,7 @@ fn bench(c: &mut Criterion) {
     let config = RemoteConfig::default();
     let q0 = slave_home();
     let setup = remote_site::arm_setup::SlaveSetup::resolve(&model, &config, Some(&q0)).unwrap();
-    let mut arm = MujocoArm::new(
+    let arm = MujocoArm::new(
         model.clone(),
         &std::fs::read_to_string(URDF).unwrap(),
         URDF,
@@ -31,18 +29,19 @@ fn bench(c: &mut Criterion) {
         config.controller.period,
     )
     .unwrap();
-    let mut controller = SlaveController::new(model.clone(), config.clone(), &q0).unwrap();
-    let reference = fixed(arm.tool_pose());
-    let mut state = JointState::zeros(model.nv());
-    let period = config.controller.period;
+    let mut mujoco = SlaveRig::on_plant(
+        arm,
+        model.clone(),
+        config.clone(),
+        ControllerKind::Impedance,
+        &q0,
+        &[],
+        &[],
+    )
+    .unwrap();
+    let reference = fixed(mujoco.arm.tool_pose());
     c.bench_function("mujoco/impedance_tick_with_plant", |b| {
-        b.iter(|| {
-            arm.read_state(&mut state).unwrap();
-            let w = arm.read_wrist_wrench();
-            let tau = controller.step(&state.q, &state.qd, w.as_ref(), Some(&reference), period);
-            arm.write_torques(tau).unwrap();
-            arm.finish_tick(period);
-        })
+        b.iter(|| mujoco.tick(Some(&reference)))
     });
     let mut sim = SlaveRig::new(
         model,

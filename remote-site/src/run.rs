@@ -151,11 +151,12 @@ fn open_arm(o: &RunOptions, model: &Arc<Model>, setup: &SlaveSetup) -> Result<Sl
             if let Some(sc) = &o.scenario {
                 let tool = arm.tool_pose().translation.vector;
                 arm.environment = sc.environment(&tool, arm.settings.tool_radius);
-                if !sc.scene.is_empty() {
+                if !sc.scene.is_empty() || sc.floor.is_some() {
                     tracing::warn!(
-                        "remote site: scenario `{}` has {} scene bodies; only the MuJoCo plant has them (--plant mujoco)",
+                        "remote site: scenario `{}` has {} scene bodies{}; only the MuJoCo plant has them (--plant mujoco)",
                         sc.name,
-                        sc.scene.len()
+                        sc.scene.len(),
+                        if sc.floor.is_some() { " and a floor" } else { "" }
                     );
                 }
             }
@@ -182,6 +183,7 @@ fn open_mujoco(o: &RunOptions, model: &Arc<Model>, setup: &SlaveSetup) -> Result
     use teleop_sim::mujoco::{MujocoArm, MujocoSettings};
     let settings = MujocoSettings {
         sensor_frame: Some(setup.sensor.clone()),
+        floor: o.scenario.as_ref().and_then(|sc| sc.floor),
         ..Default::default()
     };
     let mut data = teleop_core::Data::new(model);
@@ -200,6 +202,7 @@ fn open_mujoco(o: &RunOptions, model: &Arc<Model>, setup: &SlaveSetup) -> Result
         .as_ref()
         .map(|sc| sc.environment_with_scene(&tool, &elbow, settings.tool_radius))
         .unwrap_or_default();
+    let settings_floor = settings.floor;
     let file = teleop_site::shipped::read(&o.urdf)?;
     let arm = MujocoArm::new(
         model.clone(),
@@ -218,7 +221,16 @@ fn open_mujoco(o: &RunOptions, model: &Arc<Model>, setup: &SlaveSetup) -> Result
     );
     Ok(SlaveArm {
         tool_pose: arm.tool_pose(),
-        boxes: scene_boxes(&environment, true),
+        boxes: scene_boxes(&environment, true)
+            .into_iter()
+            .chain(settings_floor.map(|z| teleop_site::viz::SceneBox {
+                name: "floor".into(),
+                center: [0.0, 0.0, z - 0.005],
+                half_size: [1.0, 1.0, 0.005],
+                rotation: [1.0, 0.0, 0.0, 0.0],
+                moves: None,
+            }))
+            .collect(),
         io: Box::new(arm),
     })
 }

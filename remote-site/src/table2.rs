@@ -104,7 +104,8 @@ pub struct Row {
     pub settle_s: f64,
     pub tick_ns: f64,
     /// Stiffness and coupling measured the same way on MuJoCo, same
-    /// configurations (`--plant mujoco`).
+    /// configurations (`--plant mujoco`); absent from the JSON otherwise.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub mujoco: Option<PlantRow>,
 }
 

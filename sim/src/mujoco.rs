@@ -14,8 +14,9 @@
 //! obstacles  the environment's planes, boxes and spheres (the scenario's walls),
 //!            touched by the tool's sphere alone, as in the project's simulator
 //!            (a vertical wall would otherwise meet the wrist before the tool),
-//!            contact as MuJoCo's soft constraint, solref direct scaled towards
-//!            K_E (see `new`; what MuJoCo renders is measured), friction μ
+//!            contact as MuJoCo's soft constraint of impedance 0.01, solref
+//!            direct scaled towards K_E and B_E (see `new`; what MuJoCo renders
+//!            is measured), friction μ
 //! bodies     the environment's scene bodies (a free box to push, a table, a
 //!            sphere by the elbow), touched by every link; MuJoCo's default contact
 //! floor      a plane at z = `floor` when set, touched by every link
@@ -110,8 +111,9 @@ pub enum MujocoError {
 }
 
 /// MuJoCo's constraint impedance d of every obstacle (solimp's d_0 = d_width):
-/// constant, so that the contact is linear in the depth.
-pub const IMPEDANCE: f64 = 0.9;
+/// constant, so that the contact is linear in the depth, and small, so that
+/// the contact is a spring-damper and not a near-rigid constraint.
+pub const IMPEDANCE: f64 = 0.01;
 
 /// MuJoCo's contype / conaffinity bits: the arm's links, its tool, the
 /// world's objects (every link touches them), the obstacles (the tool alone).
@@ -186,6 +188,7 @@ impl MujocoArm {
         period: f64,
     ) -> Result<Self, MujocoError> {
         let s = &settings;
+        let d = IMPEDANCE;
         for (field, v) in [
             ("timestep", s.timestep),
             ("link_radius", s.link_radius),
@@ -307,12 +310,16 @@ impl MujocoArm {
             }
         }
         // The world: the environment's obstacles and the floor. MuJoCo's
-        // contact is a soft constraint: at rest its stiffness is
-        // d k / ((1 − d) A) for the impedance d, solref's direct k and A,
-        // MuJoCo's approximation of the constraint's inverse mass (the
-        // tool body's mean inverse inertia at qpos0, `body_invweight0`). So
-        // k = K_E (1 − d) A / d is set once the model is compiled; the
-        // stiffness MuJoCo renders is measured by the tests.
+        // contact is a soft constraint whose impedance d is the share of the
+        // unconstrained acceleration it cancels at once. The scenario's
+        // walls are springs (K_E, B_E): with d small the contact is one,
+        // with its force k r + b ṙ over MuJoCo's regulariser (1 − d)/d · A
+        // (A its approximate inverse mass: the `body_invweight0` of the
+        // tool's weld body). So solref's direct k = K_E (1 − d) A and
+        // b = B_E (1 − d) A are set once the model is compiled; the
+        // stiffness MuJoCo renders is measured by the tests. (With d = 0.9
+        // a change of the slave's push reached the sensor within the step,
+        // and the coupled wall bounced: docs/MEASUREMENTS.md.)
         let world = spec.world_body_mut();
         for (k, o) in environment.obstacles.iter().enumerate() {
             let geom = world
@@ -321,7 +328,7 @@ impl MujocoArm {
                 .with_contype(OBSTACLE.0)
                 .with_conaffinity(OBSTACLE.1)
                 .with_solref([-o.stiffness, -o.damping])
-                .with_solimp([IMPEDANCE, IMPEDANCE, 0.001, 0.5, 2.0])
+                .with_solimp([d, d, 0.001, 0.5, 2.0])
                 .with_friction([o.friction, 0.005, 0.0001]);
             match &o.shape {
                 Shape::Plane { point, normal } => {
@@ -407,11 +414,12 @@ impl MujocoArm {
         let tool_body = mj
             .name_to_id(MjtObjBase::mjOBJ_BODY, &tool_link)
             .ok_or_else(|| MujocoError::Mismatch(format!("MuJoCo has no body `{tool_link}`")))?;
-        let inverse_mass = mj.body_invweight0()[tool_body][0];
-        let scale = (1.0 - IMPEDANCE) * inverse_mass / IMPEDANCE; // k = K_E (1 − d) A / d
+        let weld = mj.body_weldid()[tool_body] as usize;
+        let inverse_mass = mj.body_invweight0()[weld][0];
+        let (ks, bs) = ((1.0 - d) * inverse_mass, (1.0 - d) * inverse_mass);
         for (k, o) in environment.obstacles.iter().enumerate() {
             if let Some(g) = mj.name_to_id(MjtObjBase::mjOBJ_GEOM, &format!("obstacle{k}")) {
-                mj.geom_solref_mut()[g] = [-o.stiffness * scale, -o.damping * scale];
+                mj.geom_solref_mut()[g] = [-o.stiffness * ks, -o.damping * bs];
             }
         }
         let mut qpos = Vec::with_capacity(n);

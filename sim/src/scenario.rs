@@ -131,6 +131,10 @@ pub struct Scenario {
     /// Bodies of the slave's scene for the MuJoCo plant.
     #[serde(default)]
     pub scene: Vec<SceneEntry>,
+    /// A floor plane at this height (m, the slave's base frame) that every
+    /// link touches, for the MuJoCo plant [none].
+    #[serde(default)]
+    pub floor: Option<f64>,
     /// Time window [start, end] over which transparency (felt against σ × wall
     /// force) is averaged [the last 0.5 s of the run].
     #[serde(default)]
@@ -218,6 +222,11 @@ impl Scenario {
                     ),
                     "direction non-zero, distance finite, stiffness > 0, damping and friction ≥ 0",
                 ));
+            }
+        }
+        if let Some(z) = self.floor {
+            if !z.is_finite() {
+                return Err(bad("floor".into(), format!("{z}"), "finite (m)"));
             }
         }
         for (i, b) in self.scene.iter().enumerate() {

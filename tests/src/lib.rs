@@ -196,6 +196,16 @@ pub struct Summary {
     pub failure: Option<String>,
 }
 
+/// A slave plant other than the project's simulator (MuJoCo) for a
+/// [`CoupledRun`].
+pub struct SlavePlant(pub Box<dyn teleop_core::arm_io::ArmIo>);
+
+impl std::fmt::Debug for SlavePlant {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("SlavePlant")
+    }
+}
+
 /// One coupled run.
 #[derive(Debug)]
 pub struct CoupledRun {
@@ -203,6 +213,9 @@ pub struct CoupledRun {
     /// The master arm with the simulated operator's hand on it (as the program runs it).
     pub master: SimMaster,
     pub slave_arm: SimArm,
+    /// Another plant for the slave (MuJoCo): the remote ticks it instead of
+    /// `slave_arm`, and the contact is its own.
+    pub slave_plant: Option<SlavePlant>,
     pub operator: OperatorNode,
     pub remote: RemoteNode,
     pub to_remote: Link<MASTER_LEN>,
@@ -403,6 +416,7 @@ impl CoupledRun {
             master_data: Data::new(&setup.master),
             slave_data: Data::new(&setup.slave),
             slave_arm,
+            slave_plant: None,
             operator,
             remote,
             to_remote: Link {
@@ -490,12 +504,13 @@ impl CoupledRun {
             let command = self.to_remote.deliver(t, t_r, |b| {
                 decode_master(b).map(|c| (c, c.session, c.seq, c.time))
             });
-            let state = self.remote.tick(
-                t_r,
-                command.as_ref(),
-                &mut self.slave_arm,
-                &mut self.slave_state,
-            );
+            let arm: &mut dyn teleop_core::arm_io::ArmIo = match &mut self.slave_plant {
+                Some(p) => p.0.as_mut(),
+                None => &mut self.slave_arm,
+            };
+            let state = self
+                .remote
+                .tick(t_r, command.as_ref(), arm, &mut self.slave_state);
             let mut bytes = [0u8; SLAVE_LEN];
             encode_slave(&state, &mut bytes);
             self.to_operator.line.push(t, bytes);
@@ -522,7 +537,11 @@ impl CoupledRun {
         }
         use teleop_core::arm_io::ArmIo;
         if self.summary.failure.is_none() {
-            if let Some(why) = self.slave_arm.failure() {
+            let failure = match &self.slave_plant {
+                Some(p) => p.0.failure(),
+                None => self.slave_arm.failure(),
+            };
+            if let Some(why) = failure {
                 self.summary.failure = Some(format!("slave: {why}"));
             } else if let Some(why) = self.master.arm.failure() {
                 self.summary.failure = Some(format!("master: {why}"));
@@ -540,8 +559,7 @@ impl CoupledRun {
             .iter()
             .enumerate()
             .map(|(i, j)| {
-                (self.slave_arm.state.q[i] - j.limits.lower)
-                    .min(j.limits.upper - self.slave_arm.state.q[i])
+                (self.slave_state.q[i] - j.limits.lower).min(j.limits.upper - self.slave_state.q[i])
             })
             .fold(f64::MAX, f64::min);
         self.summary.slave_joint_margin = if self.tick <= 1 {
@@ -558,7 +576,11 @@ impl CoupledRun {
             self.summary.slave_torque_peak_fraction =
                 self.summary.slave_torque_peak_fraction.max(f);
         }
-        let contact = self.slave_arm.contact;
+        let mut contact = self.slave_arm.contact;
+        if let Some(p) = &self.slave_plant {
+            contact.wrench_at_tool = p.0.contact_wrench().unwrap_or_default();
+            contact.active = contact.wrench_at_tool.force.norm() > 0.0;
+        }
         let f_env = contact.wrench_at_tool.force.norm();
         let created = teleop_link::passivity::channel_created(
             &self.operator.master.passivity,
@@ -804,7 +826,9 @@ pub fn loop_run(
 }
 
 /// Runs `run` and judges its hold against the wall.
-fn coupled_delay_run(run: CoupledRun) -> DelayRun {
+/// Runs `run` to its end and reports it as a [`DelayRun`] (its scenario's
+/// name left empty): [`delay_run`] on a run built by hand (another plant).
+pub fn coupled_delay_run(run: CoupledRun) -> DelayRun {
     let delay = run.to_remote.line.settings;
     let mode = run.operator.config.passivity.mode;
     let sc = &run.scenario;

@@ -1,15 +1,122 @@
-//! Both sites over Zenoh with the slave in MuJoCo (feature `mujoco`; `.ci/run`
-//! runs it with `--features teleop-tests/mujoco,…`): `operator-site demo
-//! --plant mujoco` pushes the box of `config/scenarios/box_push.toml` along
-//! its table, and the remote's Rerun recording, read back with Rerun's own
-//! decoder, draws the box where MuJoCo moved it.
+//! Both sites with the slave in MuJoCo (feature `mujoco`; `.ci/run` runs it
+//! with `--features teleop-tests/mujoco,…`). On the lock-step harness (the
+//! programs' site ticks, the remote's arm a MuJoCo plant): the coupled wall
+//! contact is the simulator's at the position scale chosen from the arms'
+//! reach, and the passivity layer keeps the wall stable at 350 ms round
+//! trip where the plain probe method is not. Over Zenoh: `operator-site
+//! demo --plant mujoco` pushes the box of `config/scenarios/box_push.toml`
+//! along its table, and the remote's Rerun recording, read back with
+//! Rerun's own decoder, draws the box where MuJoCo moved it.
 #![cfg(feature = "mujoco")]
 
 use std::path::Path;
 use std::process::Command;
 
 mod recording;
-use teleop_tests::bin;
+use teleop_link::delay::DelaySettings;
+use teleop_link::passivity::PassivityMode;
+use teleop_sim::mujoco::{MujocoArm, MujocoSettings};
+use teleop_tests::{bin, coupled_delay_run, CoupledRun, DelayRun, SlavePlant};
+
+/// The slave of `run` in MuJoCo: the same URDF, start, sensor link and
+/// scenario walls (placed from the same tool start).
+fn on_mujoco(mut run: CoupledRun) -> CoupledRun {
+    let urdf = teleop_tests::repo().join("robots/slave7.urdf");
+    let arm = MujocoArm::new(
+        run.slave_arm.model.clone(),
+        &std::fs::read_to_string(&urdf).unwrap(),
+        &urdf.display().to_string(),
+        MujocoSettings {
+            sensor_frame: Some(run.remote.controller.setup.sensor.clone()),
+            ..Default::default()
+        },
+        &run.slave_arm.environment,
+        &run.slave_arm.state.q,
+        run.period,
+    )
+    .unwrap();
+    run.slave_plant = Some(SlavePlant(Box::new(arm)));
+    run
+}
+
+/// The wall scenario on the lock-step harness with `setup`, on the
+/// simulator and on MuJoCo.
+fn wall_on_both(setup: teleop_tests::Setup) -> (DelayRun, DelayRun) {
+    let sc = teleop_tests::scenario("wall");
+    let sim = coupled_delay_run(CoupledRun::new(setup.clone(), sc.clone()).unwrap());
+    let mj = coupled_delay_run(on_mujoco(CoupledRun::new(setup, sc).unwrap()));
+    (sim, mj)
+}
+
+#[test]
+fn the_coupled_wall_on_mujoco_is_the_simulators_at_the_scale_chosen_from_reach() {
+    // s = 2.24: the scale the programs choose for the shipped pair. With
+    // MuJoCo's stiff contact impedance (d = 0.9) this run bounced off the
+    // wall: 24.5 N against the simulator's 6.3 N.
+    let setup = teleop_tests::Setup::from_arms(
+        teleop_tests::load("robots/master6.urdf"),
+        teleop_tests::load("robots/slave7.urdf"),
+    )
+    .unwrap();
+    assert!((setup.operator.mapping.scale() - 2.238).abs() < 1e-3);
+    let (sim, mj) = wall_on_both(setup);
+    println!(
+        "wall at s = 2.24: contact peak {:.2} N on MuJoCo, {:.2} N on the simulator; hold p-p {:.3} / {:.3} N",
+        mj.contact_peak, sim.contact_peak, mj.late_oscillation, sim.late_oscillation
+    );
+    assert!(
+        (mj.contact_peak - sim.contact_peak).abs() < 0.15 * sim.contact_peak,
+        "MuJoCo {} N against {} N",
+        mj.contact_peak,
+        sim.contact_peak
+    );
+    assert!(mj.stable && mj.late_oscillation < 0.5, "{mj:?}");
+}
+
+fn delayed(round_trip_ms: f64) -> DelaySettings {
+    DelaySettings {
+        delay_ms: round_trip_ms / 2.0,
+        ..Default::default()
+    }
+}
+
+#[test]
+fn on_mujoco_the_passivity_layer_keeps_the_wall_stable_at_350_ms() {
+    // The shipped pair as `tests/passivity.rs` runs it, the slave in MuJoCo.
+    let run = |mode| {
+        let mut setup = teleop_tests::Setup::default_pair();
+        setup.delay = delayed(350.0);
+        setup.operator.passivity.mode = mode;
+        setup.remote.passivity.mode = mode;
+        let sc = teleop_tests::scenario("wall");
+        coupled_delay_run(on_mujoco(CoupledRun::new(setup, sc).unwrap()))
+    };
+    let off = run(PassivityMode::Off);
+    let on = run(PassivityMode::On);
+    println!(
+        "350 ms on MuJoCo, layer off: {}",
+        serde_json::to_string(&off).unwrap()
+    );
+    println!(
+        "350 ms on MuJoCo, layer on: {}",
+        serde_json::to_string(&on).unwrap()
+    );
+    assert!(
+        !off.stable,
+        "without the layer 350 ms oscillates on MuJoCo too"
+    );
+    assert!(off.created_max > 0.0, "and the channel creates energy");
+    // The bounds of `tests/passivity.rs`.
+    assert!(on.created_max <= teleop_tests::CREATED_LIMIT, "{on:?}");
+    assert!(on.contact_peak < 12.0, "{on:?}");
+    assert!(
+        on.late_oscillation < teleop_tests::OSCILLATION_LIMIT,
+        "{on:?}"
+    );
+}
+
+/// The process tests run one at a time (each demo is two 1 kHz programs).
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 fn json(p: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
@@ -17,27 +124,15 @@ fn json(p: &Path) -> serde_json::Value {
 
 #[test]
 fn the_demo_on_mujoco_pushes_the_box_and_the_recording_shows_it_moving() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let repo = teleop_tests::repo();
     let dir = std::env::temp_dir().join(format!("teleop-mujoco-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let summary = dir.join("summary.json");
-    // The position scale of the runs that hold on MuJoCo (1.5; the 2.24
-    // chosen from these arms' reach does not yet: docs/MEASUREMENTS.md,
-    // "The slave in MuJoCo").
-    let config = dir.join("operator.toml");
-    let text = std::fs::read_to_string(repo.join("config/operator.toml")).unwrap();
-    let scaled = text.replace("# position_scale = 1.5", "position_scale = 1.5");
-    assert_ne!(
-        scaled, text,
-        "config/operator.toml has its position_scale line"
-    );
-    std::fs::write(&config, scaled).unwrap();
     let out = Command::new(bin("operator-site"))
         .current_dir(&repo)
-        .arg("demo")
-        .arg("--config")
-        .arg(&config)
         .args([
+            "demo",
             "--plant",
             "mujoco",
             "--scenario",
@@ -102,4 +197,69 @@ fn the_demo_on_mujoco_pushes_the_box_and_the_recording_shows_it_moving() {
     let table = &entities["remote/environment/scene_0_block"];
     assert!(table.boxes > 0 && table.transforms.is_empty(), "{table:?}");
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The demo on MuJoCo (`--plant mujoco`, the wall scenario) over Zenoh with
+/// `args`; its summary.
+fn wall_demo(args: &[&str]) -> serde_json::Value {
+    let dir = std::env::temp_dir().join(format!(
+        "teleop-mujoco-wall-{}-{}",
+        std::process::id(),
+        args.join("_")
+    ));
+    std::fs::create_dir_all(&dir).unwrap();
+    let summary = dir.join("summary.json");
+    let out = Command::new(bin("operator-site"))
+        .current_dir(teleop_tests::repo())
+        .args([
+            "demo",
+            "--plant",
+            "mujoco",
+            "--scenario",
+            "config/scenarios/wall.toml",
+            "--rerun",
+            "off",
+        ])
+        .args(args)
+        .arg("--summary")
+        .arg(&summary)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let s = json(&summary);
+    let _ = std::fs::remove_dir_all(&dir);
+    assert_eq!(s["remote_exit"], 0, "the remote site ended cleanly");
+    s
+}
+
+#[test]
+fn over_zenoh_at_350_ms_the_layer_keeps_the_channel_passive_on_mujoco() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let on = wall_demo(&["--delay-ms", "175", "--passivity", "on"]);
+    let off = wall_demo(&["--delay-ms", "175", "--passivity", "off"]);
+    let created = |s: &serde_json::Value| s["channel_created_j"].as_f64().unwrap();
+    let peak = |s: &serde_json::Value| s["remote"]["contact_peak_n"].as_f64().unwrap();
+    println!(
+        "350 ms over Zenoh on MuJoCo: layer on created {:.3} J, peak {:.2} N; off created {:.3} J, peak {:.2} N",
+        created(&on),
+        peak(&on),
+        created(&off),
+        peak(&off)
+    );
+    let rt = on["operator"]["round_trip_p50_ms"].as_f64().unwrap();
+    assert!((340.0..360.0).contains(&rt), "round trip {rt} ms");
+    assert!(
+        created(&on) <= teleop_tests::CREATED_LIMIT,
+        "with the layer the channel created {} J",
+        created(&on)
+    );
+    assert!(
+        created(&off) > 0.1,
+        "without it the channel creates energy: {} J",
+        created(&off)
+    );
 }
