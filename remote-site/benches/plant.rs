@@ -6,39 +6,16 @@
 use criterion::{criterion_group, criterion_main, Criterion};
 use remote_site::lockstep::{default_slave, fixed, slave_home, SlaveRig};
 use remote_site::{ControllerKind, RemoteConfig};
-use teleop_sim::mujoco::{MujocoArm, MujocoSettings};
 use teleop_sim::Environment;
-
-const URDF: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../robots/slave7.urdf");
 
 fn bench(c: &mut Criterion) {
     let model = default_slave();
     let config = RemoteConfig::default();
     let q0 = slave_home();
-    let setup = remote_site::arm_setup::SlaveSetup::resolve(&model, &config, Some(&q0)).unwrap();
-    let arm = MujocoArm::new(
-        model.clone(),
-        &std::fs::read_to_string(URDF).unwrap(),
-        URDF,
-        MujocoSettings {
-            sensor_frame: Some(setup.sensor),
-            ..Default::default()
-        },
-        &Environment::default(),
-        &q0,
-        config.controller.period,
-    )
-    .unwrap();
-    let mut mujoco = SlaveRig::on_plant(
-        arm,
-        model.clone(),
-        config.clone(),
+    let mut mujoco = remote_site::lockstep::default_mujoco_rig(
         ControllerKind::Impedance,
-        &q0,
-        &[],
-        &[],
-    )
-    .unwrap();
+        &Environment::default(),
+    );
     let reference = fixed(mujoco.arm.tool_pose());
     c.bench_function("mujoco/impedance_tick_with_plant", |b| {
         b.iter(|| mujoco.tick(Some(&reference)))

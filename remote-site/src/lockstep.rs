@@ -201,6 +201,39 @@ impl<A: Plant> SlaveRig<A> {
     }
 }
 
+/// The shipped slave at [`slave_home`] in MuJoCo with `environment`, its
+/// wrist sensor at the link its setup chose, the default configuration's
+/// controller `kind`; the controller cancels the URDF's friction, which
+/// MuJoCo has.
+#[cfg(feature = "mujoco")]
+pub fn default_mujoco_rig(
+    kind: ControllerKind,
+    environment: &Environment,
+) -> SlaveRig<teleop_sim::mujoco::MujocoArm> {
+    use teleop_sim::mujoco::{MujocoArm, MujocoSettings};
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../robots/slave7.urdf");
+    let model = default_slave();
+    let config = RemoteConfig::default();
+    let q0 = slave_home();
+    let setup = crate::arm_setup::SlaveSetup::resolve(&model, &config, Some(&q0))
+        .expect("the shipped slave's setup");
+    let arm = MujocoArm::new(
+        model.clone(),
+        &std::fs::read_to_string(path).expect("robots/slave7.urdf"),
+        path,
+        MujocoSettings {
+            sensor_frame: Some(setup.sensor),
+            ..Default::default()
+        },
+        environment,
+        &q0,
+        config.controller.period,
+    )
+    .expect("MuJoCo compiles the shipped slave");
+    SlaveRig::on_plant(arm, model, config, kind, &q0, &[], &[])
+        .expect("a rig for the shipped slave")
+}
+
 /// The controller cancels a plant's joint friction, in its configured
 /// fraction: `viscous` and `coulomb` per joint, or the URDF's when empty.
 pub fn cancel_friction(controller: &mut SlaveController, viscous: &[f64], coulomb: &[f64]) {

@@ -120,6 +120,39 @@ pub fn report_row(kind: ControllerKind) -> [&'static str; 4] {
     }
 }
 
+/// Which of the stiffness and coupling verdicts this project measures
+/// (docs/REPORT.md) `rows` (controller, stiffness cv, coupling) break:
+/// constant stiffness for stiffness, impedance and ROIC (cv < 0.05), not
+/// for position-position and hybrid (cv > 0.2); a decoupled transient for
+/// impedance alone (coupling < 0.05, and position-position, hybrid and
+/// stiffness more than 4 × its). Empty when all hold.
+pub fn broken_verdicts(rows: &[(ControllerKind, f64, f64)]) -> Vec<String> {
+    use ControllerKind::*;
+    let Some(im_coupling) = rows.iter().find(|r| r.0 == Impedance).map(|r| r.2) else {
+        return vec!["no impedance row".into()];
+    };
+    let mut broken = Vec::new();
+    for (k, cv, coupling) in rows {
+        let constant = matches!(k, Stiffness | Impedance | Roic);
+        if constant && *cv >= 0.05 {
+            broken.push(format!("{}: stiffness cv {cv} is not < 0.05", k.name()));
+        }
+        if !constant && *cv <= 0.2 {
+            broken.push(format!("{}: stiffness cv {cv} is not > 0.2", k.name()));
+        }
+        if *k == Impedance && *coupling >= 0.05 {
+            broken.push(format!("impedance: coupling {coupling} is not < 0.05"));
+        }
+        if matches!(k, PositionPosition | Hybrid | Stiffness) && *coupling <= 4.0 * im_coupling {
+            broken.push(format!(
+                "{}: coupling {coupling} is not > 4 × impedance's {im_coupling}",
+                k.name()
+            ));
+        }
+    }
+    broken
+}
+
 /// Options of a Table 2 run.
 #[derive(Clone, Debug)]
 pub struct Options {

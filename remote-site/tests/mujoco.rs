@@ -1,16 +1,16 @@
 //! The slave controllers on MuJoCo (feature `mujoco`), a plant they do not
 //! model: the impedance slave tracks a circle in free motion as on the
-//! project's simulator, and stiffness control's contact equilibrium is
-//! eq. 5.23 with MuJoCo's effective wall stiffness, measured from MuJoCo's
-//! own contact force and penetration.
-
-use std::sync::Arc;
+//! project's simulator; stiffness control's contact equilibrium is eq. 5.23
+//! with MuJoCo's effective wall stiffness, measured from MuJoCo's own
+//! contact force and penetration; the slave pushes a box and rests with its
+//! elbow on an obstacle; Table 2's stiffness and coupling give the
+//! simulator's verdicts; the tick allocates nothing.
 
 use nalgebra::{IsometryMatrix3, Translation3, Vector3};
 use remote_site::lockstep::{default_slave, fixed, slave_home, SlaveRig};
 use remote_site::{ControllerKind, RemoteConfig, SlaveReference};
 use teleop_core::arm_io::ArmIo;
-use teleop_core::{Model, Twist};
+use teleop_core::Twist;
 use teleop_sim::mujoco::{MujocoArm, MujocoSettings};
 use teleop_sim::Environment;
 
@@ -21,25 +21,7 @@ const URDF: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../robots/slave7.urdf")
 type MujocoRig = SlaveRig<MujocoArm>;
 
 fn mujoco_rig(kind: ControllerKind, environment: &Environment) -> MujocoRig {
-    let model: Arc<Model> = default_slave();
-    let config = RemoteConfig::default();
-    let q0 = slave_home();
-    let setup = remote_site::arm_setup::SlaveSetup::resolve(&model, &config, Some(&q0)).unwrap();
-    let arm = MujocoArm::new(
-        model.clone(),
-        &std::fs::read_to_string(URDF).unwrap(),
-        URDF,
-        MujocoSettings {
-            sensor_frame: Some(setup.sensor.clone()),
-            ..Default::default()
-        },
-        environment,
-        &q0,
-        config.controller.period,
-    )
-    .unwrap();
-    // MuJoCo has the URDF's joint damping and friction.
-    SlaveRig::on_plant(arm, model, config, kind, &q0, &[], &[]).unwrap()
+    remote_site::lockstep::default_mujoco_rig(kind, environment)
 }
 
 /// One tick; MuJoCo must not have diverged.
@@ -352,25 +334,9 @@ fn table2_stiffness_and_coupling_on_mujoco_give_the_simulators_verdicts() {
             mj.coupling,
             sim.coupling
         );
-        rows.push((kind, mj));
+        rows.push((kind, mj.stiffness_cv, mj.coupling));
     }
-    let get = |k: ControllerKind| rows.iter().find(|(kind, _)| *kind == k).unwrap().1.clone();
-    let (pp, hy, st, im, ro) = (
-        get(ControllerKind::PositionPosition),
-        get(ControllerKind::Hybrid),
-        get(ControllerKind::Stiffness),
-        get(ControllerKind::Impedance),
-        get(ControllerKind::Roic),
-    );
     // Table 2's verdicts, as `tests/table2.rs` asserts them on the simulator.
-    for r in [&st, &im, &ro] {
-        assert!(r.stiffness_cv < 0.05, "constant stiffness: {r:?}");
-    }
-    for r in [&pp, &hy] {
-        assert!(r.stiffness_cv > 0.2, "not constant stiffness: {r:?}");
-    }
-    assert!(im.coupling < 0.05, "decoupled: {im:?}");
-    for r in [&pp, &hy, &st] {
-        assert!(r.coupling > 4.0 * im.coupling, "coupled: {r:?}");
-    }
+    let broken = remote_site::table2::broken_verdicts(&rows);
+    assert!(broken.is_empty(), "on MuJoCo: {broken:?}");
 }

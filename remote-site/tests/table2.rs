@@ -30,18 +30,14 @@ fn table2_reproduces_the_reports_ranking() {
         get(ControllerKind::Impedance),
         get(ControllerKind::Roic),
     );
-    // Constant stiffness: stiffness, impedance, ROIC yes; the joint-space two no.
-    for r in [&st, &im, &ro] {
-        assert!(r.stiffness_cv < 0.05, "{r:?}");
-    }
-    for r in [&pp, &hy] {
-        assert!(r.stiffness_cv > 0.2, "{r:?}");
-    }
-    // Decoupled transient: only impedance.
-    assert!(im.coupling < 0.05, "{im:?}");
-    for r in [&pp, &hy, &st] {
-        assert!(r.coupling > 4.0 * im.coupling, "{r:?}");
-    }
+    // Constant stiffness (stiffness, impedance, ROIC yes; the joint-space
+    // two no) and a decoupled transient (only impedance).
+    let measured: Vec<_> = rows
+        .iter()
+        .map(|(k, r)| (*k, r.stiffness_cv, r.coupling))
+        .collect();
+    let broken = remote_site::table2::broken_verdicts(&measured);
+    assert!(broken.is_empty(), "{broken:?}");
     // Mean eigenvalue constant only for impedance.
     assert!(im.mean_eigenvalue_spread < 1e-3);
     assert!(st.mean_eigenvalue_spread > 0.05 && pp.mean_eigenvalue_spread > 0.05);
@@ -217,4 +213,33 @@ fn hybrid_local_stability_fails_for_some_positive_gains() {
     // The same configuration with the one gain set of the table is stable.
     let (re, _, _) = local_analysis(&model, &config_for(&model), ControllerKind::Hybrid, &q);
     assert!(re < 0.0, "{re}");
+}
+
+#[test]
+fn broken_verdicts_names_each_verdict_the_numbers_break() {
+    use remote_site::table2::broken_verdicts;
+    use ControllerKind::*;
+    let good = vec![
+        (PositionPosition, 0.73, 0.74),
+        (Hybrid, 0.99, 1.30),
+        (Stiffness, 0.005, 0.30),
+        (Impedance, 0.0, 0.005),
+        (Roic, 0.015, 0.73),
+    ];
+    assert!(broken_verdicts(&good).is_empty());
+    let mut rows = good.clone();
+    rows[0].1 = 0.01; // position-position with constant stiffness
+    let b = broken_verdicts(&rows);
+    assert!(
+        b.len() == 1 && b[0].starts_with("position_position"),
+        "{b:?}"
+    );
+    let mut rows = good.clone();
+    rows[3].2 = 0.1; // impedance coupled: its own verdict and stiffness's 4 × margin
+    let b = broken_verdicts(&rows);
+    assert!(b.iter().any(|m| m.starts_with("impedance")), "{b:?}");
+    assert!(b.iter().any(|m| m.starts_with("stiffness")), "{b:?}");
+    let mut rows = good;
+    rows[4].1 = 0.1; // ROIC's stiffness not constant
+    assert_eq!(broken_verdicts(&rows).len(), 1);
 }
