@@ -19,6 +19,7 @@ use crate::run::RunSummary;
 #[serde(default)]
 struct RemoteView {
     late_ticks: u64,
+    link_contact_peak_n: f64,
     passivity: PortEnergy,
     rejected: RejectCounts,
     phase_lock: teleop_site::phase_lock::PhaseLockReport,
@@ -172,7 +173,14 @@ fn print(s: &RunSummary, remote: &RemoteView, created: f64) {
         s.tracking_rms_m * 1e3,
         s.tracking_max_m * 1e3
     );
-    println!("  contact force (slave)   peak {:.2} N", s.contact_peak_n);
+    if remote.link_contact_peak_n > 0.0 {
+        println!(
+            "  contact force (slave)   peak {:.2} N at the tool, {:.2} N on the links",
+            s.contact_peak_n, remote.link_contact_peak_n
+        );
+    } else {
+        println!("  contact force (slave)   peak {:.2} N", s.contact_peak_n);
+    }
     println!("  force felt (operator)   peak {:.2} N", s.felt_peak_n);
     println!(
         "  round trip              p50 {:.2} ms, p99 {:.2} ms (a command's tick to the tick using its answer; at arrival {:.2} / {:.2} ms)",

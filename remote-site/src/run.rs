@@ -251,6 +251,9 @@ pub struct RunSummary {
     pub run: LoopSummary,
     pub holding_ticks: u64,
     pub contact_peak_n: f64,
+    /// Peak contact force on the links other than the tool (N), where the
+    /// plant knows it (MuJoCo); 0 otherwise.
+    pub link_contact_peak_n: f64,
     pub rejected: RejectCounts,
     /// Times a new operator session was accepted after silence.
     pub operator_restarts: u64,

@@ -18,6 +18,7 @@ pub struct RemotePlots {
     pub position_error_mm: f64,
     pub orientation_error_deg: f64,
     pub contact_force_n: f64,
+    pub link_contact_force_n: f64,
     pub command_age_ms: f64,
     pub late_ticks: f64,
     pub rejected_messages: f64,
@@ -38,11 +39,12 @@ pub struct RemotePlots {
 
 impl RemotePlots {
     /// Each plot's path in the viewer and its value.
-    pub fn pairs(&self) -> [(&'static str, f64); 19] {
+    pub fn pairs(&self) -> [(&'static str, f64); 20] {
         [
             ("tracking/position_error_mm", self.position_error_mm),
             ("tracking/orientation_error_deg", self.orientation_error_deg),
             ("forces/contact_force_n", self.contact_force_n),
+            ("forces/link_contact_force_n", self.link_contact_force_n),
             ("link/command_age_ms", self.command_age_ms),
             ("link/late_ticks", self.late_ticks),
             ("link/rejected_messages", self.rejected_messages),
@@ -147,6 +149,7 @@ impl Telemetry {
     ) {
         let (t, now) = (tick.t, tick.now);
         let contact = arm.contact_wrench();
+        let links = arm.link_contact_force();
         let sum = &mut self.summary;
         if let Some(sent) = command_sent_here {
             self.last_fresh = sent;
@@ -192,11 +195,14 @@ impl Telemetry {
             .passivity_offset_max_m
             .max(norm3(&node.passivity_offset));
         sum.contact_peak_n = sum.contact_peak_n.max(contact_n);
+        if let Some(f) = links {
+            sum.link_contact_peak_n = sum.link_contact_peak_n.max(f);
+        }
         sum.final_tool_position = p.into();
         if viz.wants(t) {
             let moving = arm.moving_bodies(&mut self.bodies);
             self.log(
-                t, now, s, node, state, contact, moving, late_ticks, viz, rejected,
+                t, now, s, node, state, contact, links, moving, late_ticks, viz, rejected,
             );
         }
     }
@@ -210,6 +216,7 @@ impl Telemetry {
         node: &RemoteNode,
         state: &JointState,
         contact: Option<Wrench>,
+        links: Option<f64>,
         moving: usize,
         late_ticks: u64,
         viz: &Viz,
@@ -258,6 +265,7 @@ impl Telemetry {
             position_error_mm: 1e3 * norm3(&e.as_slice()[..3]),
             orientation_error_deg: norm3(&e.as_slice()[3..]).to_degrees(),
             contact_force_n: f.force.norm(),
+            link_contact_force_n: links.unwrap_or(f64::NAN),
             command_age_ms: if self.last_fresh.is_finite() {
                 1e3 * (now - self.last_fresh)
             } else {

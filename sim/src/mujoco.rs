@@ -690,6 +690,11 @@ impl ArmIo for MujocoArm {
         Some(Wrench::new(tool, Vector3::zeros()))
     }
 
+    fn link_contact_force(&self) -> Option<f64> {
+        let (all, tool) = self.contact_forces();
+        Some((all - tool).norm())
+    }
+
     /// The scene's free boxes, where MuJoCo has moved them.
     fn moving_bodies(&self, out: &mut [IsometryMatrix3<f64>]) -> usize {
         let n = self.free_bodies.len().min(out.len());

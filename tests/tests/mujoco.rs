@@ -202,6 +202,12 @@ fn the_demo_on_mujoco_pushes_the_box_and_the_recording_shows_it_moving() {
 /// The demo on MuJoCo (`--plant mujoco`, the wall scenario) over Zenoh with
 /// `args`; its summary.
 fn wall_demo(args: &[&str]) -> serde_json::Value {
+    mujoco_demo("config/scenarios/wall.toml", args)
+}
+
+/// The demo on MuJoCo with `scenario` over Zenoh with `args`; its summary,
+/// the remote site having ended cleanly.
+fn mujoco_demo(scenario: &str, args: &[&str]) -> serde_json::Value {
     let dir = std::env::temp_dir().join(format!(
         "teleop-mujoco-wall-{}-{}",
         std::process::id(),
@@ -216,7 +222,7 @@ fn wall_demo(args: &[&str]) -> serde_json::Value {
             "--plant",
             "mujoco",
             "--scenario",
-            "config/scenarios/wall.toml",
+            scenario,
             "--rerun",
             "off",
         ])
@@ -262,4 +268,26 @@ fn over_zenoh_at_350_ms_the_layer_keeps_the_channel_passive_on_mujoco() {
         "without it the channel creates energy: {} J",
         created(&off)
     );
+}
+
+#[test]
+fn over_zenoh_the_slave_leans_its_elbow_on_an_obstacle_and_stays_stable() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let s = mujoco_demo("config/scenarios/elbow_obstacle.toml", &[]);
+    let remote = &s["remote"];
+    let links = remote["link_contact_peak_n"].as_f64().unwrap();
+    let faults: u64 = remote["faults"]
+        .as_object()
+        .unwrap()
+        .values()
+        .map(|v| v.as_u64().unwrap())
+        .sum();
+    let track = s["operator"]["tracking_max_m"].as_f64().unwrap();
+    println!("elbow over Zenoh: {links:.1} N on the links, {faults} fault ticks, tracking max {track:.4} m");
+    // The elbow meets the sphere (the free path would pass 2.7 cm into it);
+    // the slave keeps following, without a fault, and the tool still
+    // reaches the operator's target (the redundant joint gives way).
+    assert!(links > 5.0, "the elbow met the obstacle with {links} N");
+    assert_eq!(faults, 0, "{remote}");
+    assert!(track < 0.01, "the tool followed within {track} m");
 }

@@ -121,6 +121,12 @@ pub trait ArmIo {
     fn contact_wrench(&self) -> Option<crate::Wrench> {
         None
     }
+    /// The magnitude of the contact force (N) on the arm's links other than
+    /// the tool, where the arm knows it (a simulation with whole-arm
+    /// contact): summaries and the viewer show it [unknown].
+    fn link_contact_force(&self) -> Option<f64> {
+        None
+    }
     /// The poses (base frame) of the objects the arm moves, where the arm
     /// knows them (a simulation's free bodies: a pushed box), written into
     /// `out` in the scene's order; how many were written [none].

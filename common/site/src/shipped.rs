@@ -46,6 +46,10 @@ pub const FILES: &[(&str, &str)] = &[
         include_str!("../../../config/scenarios/clutch.toml"),
     ),
     (
+        "config/scenarios/elbow_obstacle.toml",
+        include_str!("../../../config/scenarios/elbow_obstacle.toml"),
+    ),
+    (
         "config/scenarios/free_motion.toml",
         include_str!("../../../config/scenarios/free_motion.toml"),
     ),
