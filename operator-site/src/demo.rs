@@ -163,6 +163,12 @@ pub fn run(d: DemoArgs) -> Result<()> {
         println!("  Rerun recording: {op} and {re} (one recording id); open both with");
         println!("    rerun {op} {re}        (viewer: pip install rerun-sdk==0.36.3)");
     }
+    // The run's summary is written either way; a remote that failed fails the demo.
+    anyhow::ensure!(
+        status.success(),
+        "the remote site ended with {status} (its error is in the log above; the summary, with \"remote_exit\", is {})",
+        path.display()
+    );
     Ok(())
 }
 
