@@ -150,6 +150,9 @@ pub struct MujocoArm {
     external_wrench: Wrench,
     /// Simulated time (s) since the plant was built.
     time: f64,
+    /// The contact forces on the arm and on the tool (base frame), summed
+    /// once per state ([`MujocoArm::contact_forces`]).
+    contacts: (Vector3<f64>, Vector3<f64>),
 }
 
 fn isometry(pos: &[f64; 3], quat: &[f64; 4]) -> IsometryMatrix3<f64> {
@@ -327,7 +330,7 @@ impl MujocoArm {
                 .with_name(&format!("obstacle{k}"))
                 .with_contype(OBSTACLE.0)
                 .with_conaffinity(OBSTACLE.1)
-                .with_solref([-o.stiffness, -o.damping])
+                .with_solref([-o.stiffness, -o.damping]) // scaled once compiled, below
                 .with_solimp([d, d, 0.001, 0.5, 2.0])
                 .with_friction([o.friction, 0.005, 0.0001]);
             match &o.shape {
@@ -416,10 +419,10 @@ impl MujocoArm {
             .ok_or_else(|| MujocoError::Mismatch(format!("MuJoCo has no body `{tool_link}`")))?;
         let weld = mj.body_weldid()[tool_body] as usize;
         let inverse_mass = mj.body_invweight0()[weld][0];
-        let (ks, bs) = ((1.0 - d) * inverse_mass, (1.0 - d) * inverse_mass);
+        let scale = (1.0 - d) * inverse_mass; // k = K_E (1 − d) A, b = B_E (1 − d) A
         for (k, o) in environment.obstacles.iter().enumerate() {
             if let Some(g) = mj.name_to_id(MjtObjBase::mjOBJ_GEOM, &format!("obstacle{k}")) {
-                mj.geom_solref_mut()[g] = [-o.stiffness * ks, -o.damping * bs];
+                mj.geom_solref_mut()[g] = [-o.stiffness * scale, -o.damping * scale];
             }
         }
         let mut qpos = Vec::with_capacity(n);
@@ -433,12 +436,12 @@ impl MujocoArm {
             qpos.push(mj.jnt_qposadr()[id] as usize);
             dof.push(mj.jnt_dofadr()[id] as usize);
         }
-        for (i, &d) in dof.iter().enumerate() {
+        for (i, &a) in dof.iter().enumerate() {
             if !s.viscous_friction.is_empty() {
-                mj.dof_damping_mut()[d] = s.viscous_friction[i];
+                mj.dof_damping_mut()[a] = s.viscous_friction[i];
             }
             if !s.coulomb_friction.is_empty() {
-                mj.dof_frictionloss_mut()[d] = s.coulomb_friction[i];
+                mj.dof_frictionloss_mut()[a] = s.coulomb_friction[i];
             }
         }
         let mj = Arc::new(mj);
@@ -468,7 +471,7 @@ impl MujocoArm {
         }
         data.forward();
         let effort = model.joints.iter().map(|j| j.limits.effort).collect();
-        Ok(Self {
+        let mut arm = Self {
             data,
             mj,
             qpos,
@@ -484,9 +487,12 @@ impl MujocoArm {
             free_bodies,
             external_wrench: Wrench::default(),
             time: 0.0,
+            contacts: (Vector3::zeros(), Vector3::zeros()),
             settings,
             model,
-        })
+        };
+        arm.contacts = arm.sum_contacts();
+        Ok(arm)
     }
 
     /// MuJoCo's model and data (for a viewer, a test).
@@ -559,11 +565,17 @@ impl MujocoArm {
             self.data.qvel_mut()[self.dof[i]] = qd[i];
         }
         self.data.forward();
+        self.contacts = self.sum_contacts();
     }
 
     /// The total contact force the world exerts on the arm (N, base frame)
-    /// and on the tool's body alone, from MuJoCo's contacts.
+    /// and on the tool's body alone, from MuJoCo's contacts at the current
+    /// state (summed once per tick).
     pub fn contact_forces(&self) -> (Vector3<f64>, Vector3<f64>) {
+        self.contacts
+    }
+
+    fn sum_contacts(&self) -> (Vector3<f64>, Vector3<f64>) {
         let (mut all, mut tool) = (Vector3::zeros(), Vector3::zeros());
         let bodies = self.mj.geom_bodyid();
         for (k, c) in self.data.contact().iter().enumerate() {
@@ -670,6 +682,7 @@ impl ArmIo for MujocoArm {
             self.data.step();
         }
         self.time += self.steps as f64 * self.mj.opt().timestep;
+        self.contacts = self.sum_contacts();
         let (q, v) = (self.data.qpos(), self.data.qvel());
         for (i, j) in self.model.joints.iter().enumerate() {
             let (x, xd) = (q[self.qpos[i]], v[self.dof[i]]);

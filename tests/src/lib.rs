@@ -43,6 +43,43 @@ pub fn bin(name: &str) -> PathBuf {
     p
 }
 
+/// What an `operator-site demo` run left: the summary of both sites
+/// (`--summary`), and what the program printed.
+#[derive(Debug)]
+pub struct DemoRun {
+    pub summary: serde_json::Value,
+    pub stdout: String,
+    pub stderr: String,
+}
+
+/// Runs `operator-site demo ARGS --summary FILE` from the repository and
+/// reads the summary back; panics with the program's output when it fails.
+pub fn run_demo<S: AsRef<std::ffi::OsStr>>(args: &[S]) -> DemoRun {
+    static RUNS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let n = RUNS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let summary = std::env::temp_dir().join(format!("demo-{}-{n}.json", std::process::id()));
+    let out = std::process::Command::new(bin("operator-site"))
+        .current_dir(repo())
+        .arg("demo")
+        .args(args)
+        .arg("--summary")
+        .arg(&summary)
+        .output()
+        .unwrap();
+    let (stdout, stderr) = (
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    );
+    assert!(out.status.success(), "{stdout}\n{stderr}");
+    let text = std::fs::read_to_string(&summary).unwrap();
+    let _ = std::fs::remove_file(&summary);
+    DemoRun {
+        summary: serde_json::from_str(&text).unwrap(),
+        stdout,
+        stderr,
+    }
+}
+
 pub fn load(urdf: &str) -> Arc<Model> {
     Arc::new(Model::from_urdf_file(repo().join(urdf), &ChainSpec::default()).expect("shipped URDF"))
 }

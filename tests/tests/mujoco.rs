@@ -9,14 +9,11 @@
 //! Rerun's own decoder, draws the box where MuJoCo moved it.
 #![cfg(feature = "mujoco")]
 
-use std::path::Path;
-use std::process::Command;
-
 mod recording;
 use teleop_link::delay::DelaySettings;
 use teleop_link::passivity::PassivityMode;
 use teleop_sim::mujoco::{MujocoArm, MujocoSettings};
-use teleop_tests::{bin, coupled_delay_run, CoupledRun, DelayRun, SlavePlant};
+use teleop_tests::{coupled_delay_run, CoupledRun, DelayRun, SlavePlant};
 
 /// The slave of `run` in MuJoCo: the same URDF, start, sensor link and
 /// scenario walls (placed from the same tool start).
@@ -118,40 +115,17 @@ fn on_mujoco_the_passivity_layer_keeps_the_wall_stable_at_350_ms() {
 /// The process tests run one at a time (each demo is two 1 kHz programs).
 static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
-fn json(p: &Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
-}
-
 #[test]
 fn the_demo_on_mujoco_pushes_the_box_and_the_recording_shows_it_moving() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let repo = teleop_tests::repo();
     let dir = std::env::temp_dir().join(format!("teleop-mujoco-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    let summary = dir.join("summary.json");
-    let out = Command::new(bin("operator-site"))
-        .current_dir(&repo)
-        .args([
-            "demo",
-            "--plant",
-            "mujoco",
-            "--scenario",
-            "config/scenarios/box_push.toml",
-            "--rerun",
-        ])
-        .arg(format!("save={}", dir.join("run.rrd").display()))
-        .arg("--summary")
-        .arg(&summary)
-        .output()
-        .unwrap();
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "{stderr}");
+    let save = format!("save={}", dir.join("run.rrd").display());
+    let (s, stderr) = mujoco_demo("config/scenarios/box_push.toml", &["--rerun", &save]);
     assert!(
         stderr.contains("the slave in MuJoCo 3.17.0"),
         "the remote ran MuJoCo:\n{stderr}"
     );
-    let s = json(&summary);
-    assert_eq!(s["remote_exit"], 0, "the remote site ended cleanly");
     let remote = &s["remote"];
     assert_eq!(remote["faults"]["joint_too_fast"], 0, "{remote}");
     let ticks = s["operator"]["ticks"].as_u64().unwrap();
@@ -202,44 +176,22 @@ fn the_demo_on_mujoco_pushes_the_box_and_the_recording_shows_it_moving() {
 /// The demo on MuJoCo (`--plant mujoco`, the wall scenario) over Zenoh with
 /// `args`; its summary.
 fn wall_demo(args: &[&str]) -> serde_json::Value {
-    mujoco_demo("config/scenarios/wall.toml", args)
+    let mut all = vec!["--rerun", "off"];
+    all.extend_from_slice(args);
+    mujoco_demo("config/scenarios/wall.toml", &all).0
 }
 
-/// The demo on MuJoCo with `scenario` over Zenoh with `args`; its summary,
-/// the remote site having ended cleanly.
-fn mujoco_demo(scenario: &str, args: &[&str]) -> serde_json::Value {
-    let dir = std::env::temp_dir().join(format!(
-        "teleop-mujoco-wall-{}-{}",
-        std::process::id(),
-        args.join("_")
-    ));
-    std::fs::create_dir_all(&dir).unwrap();
-    let summary = dir.join("summary.json");
-    let out = Command::new(bin("operator-site"))
-        .current_dir(teleop_tests::repo())
-        .args([
-            "demo",
-            "--plant",
-            "mujoco",
-            "--scenario",
-            scenario,
-            "--rerun",
-            "off",
-        ])
-        .args(args)
-        .arg("--summary")
-        .arg(&summary)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+/// The demo on MuJoCo with `scenario` over Zenoh with `args`; its summary
+/// and standard error, the remote site having ended cleanly.
+fn mujoco_demo(scenario: &str, args: &[&str]) -> (serde_json::Value, String) {
+    let mut all = vec!["--plant", "mujoco", "--scenario", scenario];
+    all.extend_from_slice(args);
+    let run = teleop_tests::run_demo(&all);
+    assert_eq!(
+        run.summary["remote_exit"], 0,
+        "the remote site ended cleanly"
     );
-    let s = json(&summary);
-    let _ = std::fs::remove_dir_all(&dir);
-    assert_eq!(s["remote_exit"], 0, "the remote site ended cleanly");
-    s
+    (run.summary, run.stderr)
 }
 
 #[test]
@@ -273,7 +225,7 @@ fn over_zenoh_at_350_ms_the_layer_keeps_the_channel_passive_on_mujoco() {
 #[test]
 fn over_zenoh_the_slave_leans_its_elbow_on_an_obstacle_and_stays_stable() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let s = mujoco_demo("config/scenarios/elbow_obstacle.toml", &[]);
+    let (s, _) = mujoco_demo("config/scenarios/elbow_obstacle.toml", &["--rerun", "off"]);
     let remote = &s["remote"];
     let links = remote["link_contact_peak_n"].as_f64().unwrap();
     let faults: u64 = remote["faults"]

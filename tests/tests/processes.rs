@@ -16,27 +16,7 @@ use teleop_tests::bin;
 #[test]
 fn demo_runs_both_sites_as_separate_processes() {
     let _serial = serial();
-    let repo = teleop_tests::repo();
-    let summary = std::env::temp_dir().join(format!("demo-{}.json", std::process::id()));
-    let out = Command::new(bin("operator-site"))
-        .current_dir(&repo)
-        .args([
-            "demo",
-            "--scenario",
-            "config/scenarios/wall.toml",
-            "--summary",
-        ])
-        .arg(&summary)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}\n{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
+    let v = teleop_tests::run_demo(&["--scenario", "config/scenarios/wall.toml"]).summary;
     let op = &v["operator"];
     let remote = &v["remote"];
     println!("{}", serde_json::to_string_pretty(&v).unwrap());
@@ -53,7 +33,6 @@ fn demo_runs_both_sites_as_separate_processes() {
     assert!(op["round_trip_p50_ms"].as_f64().unwrap() > 0.0);
     assert!(remote["rejected"]["accepted"].as_u64().unwrap() > 3000);
     assert_eq!(remote["rejected"]["malformed"], 0);
-    let _ = std::fs::remove_file(summary);
 }
 
 #[test]
@@ -101,32 +80,9 @@ fn demo_runs_from_any_folder_on_the_shipped_files_built_in() {
 }
 
 fn demo(extra: &[&str]) -> serde_json::Value {
-    let repo = teleop_tests::repo();
-    let summary = std::env::temp_dir().join(format!(
-        "demo-{}-{}.json",
-        std::process::id(),
-        extra.join("_")
-    ));
-    let out = Command::new(bin("operator-site"))
-        .current_dir(&repo)
-        .args([
-            "demo",
-            "--scenario",
-            "config/scenarios/free_motion.toml",
-            "--summary",
-        ])
-        .arg(&summary)
-        .args(extra)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let v = serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
-    let _ = std::fs::remove_file(summary);
-    v
+    let mut args = vec!["--scenario", "config/scenarios/free_motion.toml"];
+    args.extend_from_slice(extra);
+    teleop_tests::run_demo(&args).summary
 }
 
 #[test]

@@ -162,34 +162,20 @@ fn final_tool(remote: &serde_json::Value) -> [f64; 3] {
 #[test]
 fn the_demo_leaves_one_recording_of_both_arms_with_arrows_plots_and_the_true_tip_pose() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let repo = teleop_tests::repo();
     let dir = std::env::temp_dir().join(format!("teleop-rrd-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    let summary = dir.join("summary.json");
-    let out = Command::new(bin("operator-site"))
-        .current_dir(&repo)
-        .args([
-            "demo",
-            "--scenario",
-            "config/scenarios/wall.toml",
-            "--rerun",
-        ])
-        .arg(format!("save={}", dir.join("run.rrd").display()))
-        .arg("--summary")
-        .arg(&summary)
-        .output()
-        .unwrap();
+    let run = teleop_tests::run_demo(&[
+        "--scenario".to_string(),
+        "config/scenarios/wall.toml".into(),
+        "--rerun".into(),
+        format!("save={}", dir.join("run.rrd").display()),
+    ]);
     assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+        run.stdout.contains("rerun "),
+        "the demo says how to open it:\n{}",
+        run.stdout
     );
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        stdout.contains("rerun "),
-        "the demo says how to open it:\n{stdout}"
-    );
-    let s = json(&summary);
+    let s = run.summary;
     let files = [dir.join("run-operator.rrd"), dir.join("run-remote.rrd")];
     let (entities, recordings) = read(&files);
     assert_eq!(recordings.len(), 1, "one recording id: {recordings:?}");
