@@ -251,7 +251,10 @@ pub struct CoupledRun {
     pub master: SimMaster,
     pub slave_arm: SimArm,
     /// Another plant for the slave (MuJoCo): the remote ticks it instead of
-    /// `slave_arm`, and the contact is its own.
+    /// `slave_arm`, and the contact is its own. `slave_arm` then stays at
+    /// the start and still gives the scenario's environment, the
+    /// session-start pose and a restart's joints ([`CoupledRun::restart_remote`]):
+    /// runs with a plant do not restart the remote.
     pub slave_plant: Option<SlavePlant>,
     pub operator: OperatorNode,
     pub remote: RemoteNode,
