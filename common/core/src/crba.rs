@@ -10,25 +10,29 @@
 use nalgebra::DVector;
 
 use crate::kinematics::{forward_kinematics, update_body_inertias};
+use crate::spatial::Inertia;
 use crate::{Data, Model};
 
 /// M(q) from body inertias and motion subspaces already in `data`.
 pub fn crba_pass(model: &Model, data: &mut Data) {
     let n = model.nv();
+    // The running composite stays a local: reading back the one just stored
+    // would stall on store forwarding.
+    let mut ic = Inertia::ZERO;
     for i in (0..n).rev() {
-        let mut ic = data.body_inertia[i];
-        if i + 1 < n {
-            ic.add_assign(&data.composite_inertia[i + 1]);
-        }
+        ic.add_assign(&data.body_inertia[i]);
         data.composite_inertia[i] = ic;
         let f = ic.mul_motion(&data.motion_subspace[i]);
-        // Column i down to the diagonal (contiguous); the lower triangle is mirrored below.
-        let column = &mut data.mass_matrix.as_mut_slice()[i * n..i * n + i + 1];
-        for (m, s) in column.iter_mut().zip(&data.motion_subspace[..=i]) {
-            *m = s.dot(&f);
+        // Column i down to the diagonal and row i up to it, together
+        // (nalgebra's `fill_lower_triangle_with_upper_triangle` afterwards
+        // was a fifth of CRBA).
+        let m = data.mass_matrix.as_mut_slice();
+        for (j, s) in data.motion_subspace[..=i].iter().enumerate() {
+            let v = s.dot(&f);
+            m[i * n + j] = v;
+            m[j * n + i] = v;
         }
     }
-    data.mass_matrix.fill_lower_triangle_with_upper_triangle();
 }
 
 /// Joint-space inertia M(q) (report eq. 2.1), into `data.mass_matrix`.

@@ -44,38 +44,73 @@ fn body_pose(
     let j = &model.joints[joint];
     let r = base_from_parent.rotation.matrix();
     let mut t = r * j.parent_from_joint.translation.vector + base_from_parent.translation.vector;
-    let mut cols: [Vector3<f64>; 3] = match j.origin_axes {
-        Some(axes) => [0, 1, 2].map(|k| r.column(axes[k].0) * axes[k].1),
+    // Columns are chosen and turned by value, never through an index into an
+    // array just written: such a load stalls on store forwarding (a third of
+    // the pass in `perf` when it was written that way). The origin's signs
+    // are carried beside the columns and applied with the joint's turn.
+    let ([u0, u1, u2], signs) = match j.origin_axes {
+        Some(axes) => {
+            let (r0, r1, r2) = (
+                r.column(0).into_owned(),
+                r.column(1).into_owned(),
+                r.column(2).into_owned(),
+            );
+            let pick = |index: usize| match index {
+                0 => r0,
+                1 => r1,
+                _ => r2,
+            };
+            (
+                axes.map(|(index, _)| pick(index)),
+                axes.map(|(_, sign)| sign),
+            )
+        }
         None => {
             let m = r * j.parent_from_joint.rotation.matrix();
-            [0, 1, 2].map(|k| m.column(k).into_owned())
+            ([0, 1, 2].map(|k| m.column(k).into_owned()), [1.0; 3])
         }
     };
-    if j.kind == JointKind::Prismatic {
-        let a = j.axis.into_inner();
-        t += (cols[0] * a.x + cols[1] * a.y + cols[2] * a.z) * q;
-    } else {
-        let (a, b) = match j.axis_kind {
-            AxisKind::X => (1, 2),
-            AxisKind::Y => (2, 0),
-            AxisKind::Z => (0, 1),
-            AxisKind::General => {
-                let base_from_joint = IsometryMatrix3::from_parts(
-                    Translation3::from(t),
-                    Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_columns(&cols)),
-                );
-                return base_from_joint * joint_motion(model, joint, q);
-            }
-        };
-        // R·Rk(θ): column a → c·a + s·b, column b → −s·a + c·b (k, a, b cyclic).
+    // R·Rk(θ): column a → c·a + s·b, column b → −s·a + c·b (k, a, b cyclic),
+    // with a = σ_a u_a and b = σ_b u_b.
+    let turn = |ua: Vector3<f64>, sa: f64, ub: Vector3<f64>, sb: f64| {
         let (s, c) = libm::sincos(j.axis_sign * q);
-        let (col_a, col_b) = (cols[a], cols[b]);
-        cols[a] = col_a * c + col_b * s;
-        cols[b] = col_b * c - col_a * s;
-    }
+        (ua * (c * sa) + ub * (s * sb), ub * (c * sb) - ua * (s * sa))
+    };
+    let [s0, s1, s2] = signs;
+    let (c0, c1, c2) = match (j.kind, j.axis_kind) {
+        (JointKind::Prismatic, _) => {
+            let (c0, c1, c2) = (u0 * s0, u1 * s1, u2 * s2);
+            let a = j.axis.into_inner();
+            t += (c0 * a.x + c1 * a.y + c2 * a.z) * q;
+            (c0, c1, c2)
+        }
+        (_, AxisKind::X) => {
+            let (c1, c2) = turn(u1, s1, u2, s2);
+            (u0 * s0, c1, c2)
+        }
+        (_, AxisKind::Y) => {
+            let (c2, c0) = turn(u2, s2, u0, s0);
+            (c0, u1 * s1, c2)
+        }
+        (_, AxisKind::Z) => {
+            let (c0, c1) = turn(u0, s0, u1, s1);
+            (c0, c1, u2 * s2)
+        }
+        (_, AxisKind::General) => {
+            let base_from_joint = IsometryMatrix3::from_parts(
+                Translation3::from(t),
+                Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_columns(&[
+                    u0 * s0,
+                    u1 * s1,
+                    u2 * s2,
+                ])),
+            );
+            return base_from_joint * joint_motion(model, joint, q);
+        }
+    };
     IsometryMatrix3::from_parts(
         Translation3::from(t),
-        Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_columns(&cols)),
+        Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_columns(&[c0, c1, c2])),
     )
 }
 
@@ -120,20 +155,28 @@ pub fn update_body_inertias(model: &Model, data: &mut Data) {
         let x = &data.base_from_body[i];
         let r = x.rotation.matrix();
         let com = r * body.com + x.translation.vector;
-        let i_com = rotate_symmetric(r, &body.inertia_about_com);
-        data.body_inertia[i] = Inertia::from_com(body.inertia.mass, &com, &i_com);
+        let mass = body.inertia.mass;
+        let h = com * mass;
+        // R I_c Rᵀ + m (|c|² 1 − c cᵀ) (parallel axes), the upper triangle
+        // only and mirrored: entry (i, j) = (R I_c)_i · R_j − h_i c_j, plus h·c
+        // on the diagonal.
+        let a = r * body.inertia_about_com;
+        let hc = h.dot(&com);
+        let e = |i: usize, j: usize| {
+            a[(i, 0)] * r[(j, 0)] + a[(i, 1)] * r[(j, 1)] + a[(i, 2)] * r[(j, 2)] - h[i] * com[j]
+        };
+        let (xx, xy, xz, yy, yz, zz) = (
+            e(0, 0) + hc,
+            e(0, 1),
+            e(0, 2),
+            e(1, 1) + hc,
+            e(1, 2),
+            e(2, 2) + hc,
+        );
+        data.body_inertia[i] = Inertia {
+            mass,
+            first_moment: h,
+            rotational: nalgebra::Matrix3::new(xx, xy, xz, xy, yy, yz, xz, yz, zz),
+        };
     }
-}
-
-/// R S Rᵀ for a symmetric S: the upper triangle of (R S) Rᵀ, mirrored.
-#[inline]
-fn rotate_symmetric(
-    r: &nalgebra::Matrix3<f64>,
-    s: &nalgebra::Matrix3<f64>,
-) -> nalgebra::Matrix3<f64> {
-    let a = r * s;
-    let e =
-        |i: usize, j: usize| a[(i, 0)] * r[(j, 0)] + a[(i, 1)] * r[(j, 1)] + a[(i, 2)] * r[(j, 2)];
-    let (xx, xy, xz, yy, yz, zz) = (e(0, 0), e(0, 1), e(0, 2), e(1, 1), e(1, 2), e(2, 2));
-    nalgebra::Matrix3::new(xx, xy, xz, xy, yy, yz, xz, yz, zz)
 }
