@@ -129,7 +129,6 @@ fn transmission_gradients_match_finite_differences() {
     let model = default_slave();
     let mut data = Data::new(&model);
     let u = Vector6::new(0.0, 0.6, -0.8, 0.0, 0.0, 0.0);
-    let mut partial = nalgebra::Matrix6xX::zeros(7);
     let u_m = |data: &mut Data, q: &DVector<f64>| {
         tip_jacobian(&model, data, q);
         0.5 * (data.jacobian.transpose() * u).norm_squared()
@@ -149,7 +148,6 @@ fn transmission_gradients_match_finite_differences() {
             &p,
             &u,
             1.0,
-            &mut partial,
             &mut g_m,
         );
         let mut g_v = DVector::zeros(7);
@@ -159,7 +157,6 @@ fn transmission_gradients_match_finite_differences() {
             &p,
             &u,
             1.0,
-            &mut partial,
             &mut g_v,
         );
         for i in 0..7 {

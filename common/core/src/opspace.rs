@@ -73,10 +73,40 @@ pub(crate) fn factor_mass_matrix(data: &mut Data) -> bool {
 /// Solves M x = b in place for `data.qdd` (b on entry), with the factor of
 /// [`factor_mass_matrix`].
 pub(crate) fn solve_mass_matrix_in_place(data: &mut Data) {
-    data.cholesky
-        .solve_lower_triangular_unchecked_mut(&mut data.qdd);
-    data.cholesky
-        .ad_solve_lower_triangular_unchecked_mut(&mut data.qdd);
+    let n = data.nv();
+    solve_factored(&data.cholesky, data.qdd.as_mut_slice(), n, 1);
+}
+
+/// Solves L Lᵀ X = B in place for the `m` columns of B (column-major, `n`
+/// rows), L the lower triangle of `l`. Each row's division is done once and
+/// its reciprocal multiplies every column: nalgebra's per-column solves
+/// divided 2 n m times in a dependent chain, a fifth of the
+/// operational-space bundle in `perf`.
+fn solve_factored(l: &DMatrix<f64>, b: &mut [f64], n: usize, m: usize) {
+    let l = l.as_slice();
+    // L Y = B, row by row down (column i of L below the diagonal is contiguous).
+    for i in 0..n {
+        let inv = 1.0 / l[i * n + i];
+        let below = &l[i * n + i + 1..(i + 1) * n];
+        for c in 0..m {
+            let col = &mut b[c * n..(c + 1) * n];
+            let y = col[i] * inv;
+            col[i] = y;
+            for (x, li) in col[i + 1..].iter_mut().zip(below) {
+                *x -= li * y;
+            }
+        }
+    }
+    // Lᵀ X = Y, row by row up: x_i = (y_i − L[i+1.., i] · x[i+1..]) / L_ii.
+    for i in (0..n).rev() {
+        let inv = 1.0 / l[i * n + i];
+        let below = &l[i * n + i + 1..(i + 1) * n];
+        for c in 0..m {
+            let col = &mut b[c * n..(c + 1) * n];
+            let dot: f64 = col[i + 1..].iter().zip(below).map(|(x, li)| x * li).sum();
+            col[i] = (col[i] - dot) * inv;
+        }
+    }
 }
 
 /// Λ from Λ⁻¹ with the bounded regularisation described in the module docs.
@@ -154,43 +184,51 @@ pub fn operational_space(
     // M⁻¹ Jᵀ by two triangular solves on the transposed Jacobian.
     data.jacobian.transpose_to(&mut data.jacobian_t);
     data.minv_jt.copy_from(&data.jacobian_t);
-    data.cholesky
-        .solve_lower_triangular_unchecked_mut(&mut data.minv_jt);
-    data.cholesky
-        .ad_solve_lower_triangular_unchecked_mut(&mut data.minv_jt);
-    // Λ⁻¹ = J (M⁻¹Jᵀ). (nalgebra's mul_to allocates for mixed fixed/dynamic shapes.)
-    for r in 0..6 {
-        for c in 0..6 {
-            let mut acc = 0.0;
-            for k in 0..n {
-                acc += data.jacobian[(r, k)] * data.minv_jt[(k, c)];
-            }
-            data.lambda_inv[(r, c)] = acc;
+    solve_factored(&data.cholesky, data.minv_jt.as_mut_slice(), n, 6);
+    // The products below run over contiguous columns (Jᵀ, M⁻¹Jᵀ, J̄ and N
+    // are column-major n-row matrices), not through bounds-checked (row,
+    // column) indexing; nalgebra's mul_to allocates for mixed fixed/dynamic
+    // shapes.
+    let jt = data.jacobian_t.as_slice();
+    let minv_jt = data.minv_jt.as_slice();
+    // Λ⁻¹ = J (M⁻¹Jᵀ): entry (r, c) is column r of Jᵀ · column c of M⁻¹Jᵀ.
+    // The upper triangle, mirrored, in place of symmetrising against round-off
+    // before the eigen-decomposition.
+    for c in 0..6 {
+        let b = &minv_jt[c * n..(c + 1) * n];
+        for r in 0..=c {
+            let a = &jt[r * n..(r + 1) * n];
+            let v: f64 = a.iter().zip(b).map(|(x, y)| x * y).sum();
+            data.lambda_inv[(r, c)] = v;
+            data.lambda_inv[(c, r)] = v;
         }
     }
-    // Symmetrise against round-off before the eigen-decomposition.
-    let li = data.lambda_inv;
-    data.lambda_inv = 0.5 * (li + li.transpose());
     let (lambda, regularised) = regularised_inverse(&data.lambda_inv, settings.lambda_threshold);
     data.lambda = lambda;
     data.lambda_regularised = regularised;
-    for r in 0..n {
-        for c in 0..6 {
-            let mut acc = 0.0;
-            for k in 0..6 {
-                acc += data.minv_jt[(r, k)] * data.lambda[(k, c)];
+    // J̄ = (M⁻¹Jᵀ) Λ: column c is Σ_k Λ_kc · column k of M⁻¹Jᵀ.
+    let jbar = data.jbar.as_mut_slice();
+    for c in 0..6 {
+        let out = &mut jbar[c * n..(c + 1) * n];
+        out.fill(0.0);
+        for k in 0..6 {
+            let l = data.lambda[(k, c)];
+            for (o, x) in out.iter_mut().zip(&minv_jt[k * n..(k + 1) * n]) {
+                *o += x * l;
             }
-            data.jbar[(r, c)] = acc;
         }
     }
-    // N = I − Jᵀ J̄ᵀ
-    for i in 0..n {
-        for j in 0..n {
-            let mut s = if i == j { 1.0 } else { 0.0 };
-            for k in 0..6 {
-                s -= data.jacobian[(k, i)] * data.jbar[(j, k)];
+    // N = I − Jᵀ J̄ᵀ: column j is e_j − Σ_k J̄_jk · column k of Jᵀ.
+    let nullspace = data.nullspace.as_mut_slice();
+    for j in 0..n {
+        let out = &mut nullspace[j * n..(j + 1) * n];
+        out.fill(0.0);
+        out[j] = 1.0;
+        for k in 0..6 {
+            let b = jbar[k * n + j];
+            for (o, a) in out.iter_mut().zip(&jt[k * n..(k + 1) * n]) {
+                *o -= a * b;
             }
-            data.nullspace[(i, j)] = s;
         }
     }
     // μ = J̄ᵀ C q̇ − Λ J̇ q̇,  p = J̄ᵀ g

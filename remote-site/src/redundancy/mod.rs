@@ -58,7 +58,6 @@ pub struct Redundancy {
     pub values: ObjectiveValues,
     pub(crate) scratch: DVector<f64>,
     pub(crate) elbow_jacobian: Matrix6xX<f64>,
-    pub(crate) partial: Matrix6xX<f64>,
 }
 
 impl Redundancy {
@@ -89,7 +88,6 @@ impl Redundancy {
             values: ObjectiveValues::default(),
             scratch: DVector::zeros(n),
             elbow_jacobian: Matrix6xX::zeros(n),
-            partial: Matrix6xX::zeros(n),
         })
     }
 
@@ -173,7 +171,6 @@ impl Redundancy {
                 &p_tip,
                 &u,
                 c.mechanical_advantage_gain * c.mechanical_advantage_weight,
-                &mut self.partial,
                 &mut self.gamma,
             );
         }
@@ -186,7 +183,6 @@ impl Redundancy {
                 &p_tip,
                 &u,
                 c.velocity_ratio_gain * c.velocity_ratio_weight,
-                &mut self.partial,
                 &mut self.gamma,
             );
         }

@@ -8,34 +8,57 @@
 //! Descending U_m raises the force transmission ratio α along u_m; descending
 //! U_v raises the velocity ratio β along u_v. The report's weighting matrices
 //! are taken as identity (J_m = J_v = J). ∂J/∂q_i is analytic
-//! (teleop_core::jacobian_derivative).
+//! (teleop_core::jacobian_derivative), summed in closed form.
 
 use nalgebra::{DVector, Matrix6, Matrix6xX, Vector3, Vector6};
-use teleop_core::jacobian_derivative::point_jacobian_partial;
 use teleop_core::spatial::Motion;
 
 fn jt_times(j: &Matrix6xX<f64>, u: &Vector6<f64>, k: usize) -> f64 {
     (0..6).map(|r| j[(r, k)] * u[r]).sum()
 }
 
-/// out_i += scale · Σ_k (Jᵀv)_k ((∂J/∂q_i)ᵀ v)_k: the gradient term both objectives share.
+/// out_i += scale · Σ_k (Jᵀv)_k ((∂J/∂q_i)ᵀ v)_k: the gradient term both
+/// objectives share, in O(n). Column k of ∂J/∂q_i (jacobian_derivative) is
+/// (z_k × dp_i, 0) plus, for k > i, (c + c_ω × p, c_ω) with c = S_i × S_k;
+/// both are linear in S_k, so with w = Jᵀv (v = (v_l, v_a)) the sum over k
+/// needs only Z = Σ_k w_k z_k and the suffix sums Ω_i = Σ_{k>i} w_k ω_k,
+/// V_i = Σ_{k>i} w_k v_k:
+/// ```text
+/// g_i = dp_i · (v_l × Z) + (ω_i × V_i + v_i × Ω_i + (ω_i × Ω_i) × p) · v_l + (ω_i × Ω_i) · v_a
+/// ```
+/// (S_i = (ω_i, v_i), dp_i the linear part of column i of J.) Summing the
+/// n columns of each ∂J/∂q_i instead was a sixth of the remote tick.
 fn add_quadratic_gradient(
     motion_subspace: &[Motion],
     jacobian: &Matrix6xX<f64>,
     p: &Vector3<f64>,
     v: &Vector6<f64>,
     scale: f64,
-    partial: &mut Matrix6xX<f64>,
     out: &mut DVector<f64>,
 ) {
     let n = jacobian.ncols();
-    for i in 0..n {
-        point_jacobian_partial(motion_subspace, jacobian, p, i, partial);
-        let mut g = 0.0;
-        for k in 0..n {
-            g += jt_times(jacobian, v, k) * jt_times(partial, v, k);
-        }
+    let (v_lin, v_ang) = (
+        v.fixed_rows::<3>(0).into_owned(),
+        v.fixed_rows::<3>(3).into_owned(),
+    );
+    let z = motion_subspace
+        .iter()
+        .enumerate()
+        .fold(Vector3::zeros(), |acc, (k, s)| {
+            acc + s.angular * jt_times(jacobian, v, k)
+        });
+    let vl_cross_z = v_lin.cross(&z);
+    let (mut omega, mut vel) = (Vector3::zeros(), Vector3::zeros());
+    for i in (0..n).rev() {
+        let s = &motion_subspace[i];
+        let dp = Vector3::new(jacobian[(0, i)], jacobian[(1, i)], jacobian[(2, i)]);
+        let c_ang = s.angular.cross(&omega);
+        let c_lin = s.angular.cross(&vel) + s.linear.cross(&omega);
+        let g = dp.dot(&vl_cross_z) + (c_lin + c_ang.cross(p)).dot(&v_lin) + c_ang.dot(&v_ang);
         out[i] += scale * g;
+        let w = jt_times(jacobian, v, i);
+        omega += s.angular * w;
+        vel += s.linear * w;
     }
 }
 
@@ -46,12 +69,11 @@ pub fn add_mechanical_advantage(
     p: &Vector3<f64>,
     u: &Vector6<f64>,
     gain: f64,
-    partial: &mut Matrix6xX<f64>,
     out: &mut DVector<f64>,
 ) -> f64 {
     let n = jacobian.ncols();
     let mut s = 0.0;
-    add_quadratic_gradient(motion_subspace, jacobian, p, u, -gain, partial, out);
+    add_quadratic_gradient(motion_subspace, jacobian, p, u, -gain, out);
     for k in 0..n {
         let v = jt_times(jacobian, u, k);
         s += v * v;
@@ -70,7 +92,6 @@ pub fn add_velocity_ratio(
     p: &Vector3<f64>,
     u: &Vector6<f64>,
     gain: f64,
-    partial: &mut Matrix6xX<f64>,
     out: &mut DVector<f64>,
 ) -> f64 {
     let jjt = teleop_core::manipulability::jjt(jacobian);
@@ -78,7 +99,7 @@ pub fn add_velocity_ratio(
         return 0.0;
     };
     let z = chol.solve(u);
-    add_quadratic_gradient(motion_subspace, jacobian, p, &z, gain, partial, out);
+    add_quadratic_gradient(motion_subspace, jacobian, p, &z, gain, out);
     let s = u.dot(&z);
     if s > 0.0 {
         1.0 / s.sqrt()
