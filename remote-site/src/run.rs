@@ -181,9 +181,10 @@ fn open_arm(o: &RunOptions, model: &Arc<Model>, setup: &SlaveSetup) -> Result<Sl
 #[cfg(feature = "mujoco")]
 fn open_mujoco(o: &RunOptions, model: &Arc<Model>, setup: &SlaveSetup) -> Result<SlaveArm> {
     use teleop_sim::mujoco::{MujocoArm, MujocoSettings};
+    let floor = o.scenario.as_ref().and_then(|sc| sc.floor);
     let settings = MujocoSettings {
         sensor_frame: Some(setup.sensor.clone()),
-        floor: o.scenario.as_ref().and_then(|sc| sc.floor),
+        floor,
         ..Default::default()
     };
     let mut data = teleop_core::Data::new(model);
@@ -202,7 +203,6 @@ fn open_mujoco(o: &RunOptions, model: &Arc<Model>, setup: &SlaveSetup) -> Result
         .as_ref()
         .map(|sc| sc.environment_with_scene(&tool, &elbow, settings.tool_radius))
         .unwrap_or_default();
-    let settings_floor = settings.floor;
     let file = teleop_site::shipped::read(&o.urdf)?;
     let arm = MujocoArm::new(
         model.clone(),
@@ -223,7 +223,7 @@ fn open_mujoco(o: &RunOptions, model: &Arc<Model>, setup: &SlaveSetup) -> Result
         tool_pose: arm.tool_pose(),
         boxes: scene_boxes(&environment, true)
             .into_iter()
-            .chain(settings_floor.map(|z| teleop_site::viz::SceneBox {
+            .chain(floor.map(|z| teleop_site::viz::SceneBox {
                 name: "floor".into(),
                 center: [0.0, 0.0, z - 0.005],
                 half_size: [1.0, 1.0, 0.005],

@@ -7,7 +7,7 @@
 //! simulator's verdicts; the tick allocates nothing.
 
 use nalgebra::{IsometryMatrix3, Translation3, Vector3};
-use remote_site::lockstep::{default_slave, fixed, slave_home, SlaveRig};
+use remote_site::lockstep::{default_mujoco_rig, default_slave, fixed, slave_home, SlaveRig};
 use remote_site::{ControllerKind, RemoteConfig, SlaveReference};
 use teleop_core::arm_io::ArmIo;
 use teleop_core::Twist;
@@ -19,10 +19,6 @@ const URDF: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../robots/slave7.urdf")
 /// A controller and the MuJoCo slave on one clock: the lock-step harness
 /// on MuJoCo, the slave's sensor at the link its setup chose.
 type MujocoRig = SlaveRig<MujocoArm>;
-
-fn mujoco_rig(kind: ControllerKind, environment: &Environment) -> MujocoRig {
-    remote_site::lockstep::default_mujoco_rig(kind, environment)
-}
 
 /// One tick; MuJoCo must not have diverged.
 fn step(r: &mut MujocoRig, reference: &SlaveReference) {
@@ -53,7 +49,7 @@ fn circle(home: &IsometryMatrix3<f64>, t: f64) -> SlaveReference {
 
 #[test]
 fn the_impedance_slave_tracks_a_circle_on_mujoco_as_on_the_simulator() {
-    let mut mj = mujoco_rig(ControllerKind::Impedance, &Environment::default());
+    let mut mj = default_mujoco_rig(ControllerKind::Impedance, &Environment::default());
     let home = mj.arm.tool_pose();
     let mut sim = SlaveRig::new(
         default_slave(),
@@ -99,14 +95,14 @@ fn stiffness_control_contact_equilibrium_is_eq_5_23_with_mujocos_measured_wall()
     // (report eq. 5.23), K_E the wall's stiffness as MuJoCo renders it:
     // its contact force over the tool's penetration, both MuJoCo's.
     let k_ps = 1000.0;
-    let home = mujoco_rig(ControllerKind::Stiffness, &Environment::default())
+    let home = default_mujoco_rig(ControllerKind::Stiffness, &Environment::default())
         .arm
         .tool_pose();
     let radius = MujocoSettings::default().tool_radius;
     for k_e in [2000.0, 10000.0] {
         let x_wall = home.translation.x + radius + 0.005; // tool surface 5 mm from the wall
         let env = Environment::wall([x_wall, 0.0, 0.0], [-1.0, 0.0, 0.0], k_e, 20.0);
-        let mut r = mujoco_rig(ControllerKind::Stiffness, &env);
+        let mut r = default_mujoco_rig(ControllerKind::Stiffness, &env);
         let target = shifted(&home, Vector3::new(0.025, 0.0, 0.0));
         for _ in 0..3000 {
             step(&mut r, &fixed(target));
@@ -157,7 +153,7 @@ fn ramp(home: &IsometryMatrix3<f64>, d: Vector3<f64>, seconds: f64, t: f64) -> S
 #[test]
 fn the_impedance_slave_pushes_a_box_along_a_table() {
     use teleop_sim::environment::{SceneBody, SceneBodyKind};
-    let home = mujoco_rig(ControllerKind::Impedance, &Environment::default())
+    let home = default_mujoco_rig(ControllerKind::Impedance, &Environment::default())
         .arm
         .tool_pose();
     let p = home.translation.vector;
@@ -182,7 +178,7 @@ fn the_impedance_slave_pushes_a_box_along_a_table() {
             },
         ],
     };
-    let mut r = mujoco_rig(ControllerKind::Impedance, &env);
+    let mut r = default_mujoco_rig(ControllerKind::Impedance, &env);
     let start = r.arm.scene_body_pose(1).unwrap().translation.vector;
     let mut touched: f64 = 0.0;
     for k in 0..4000 {
@@ -206,7 +202,7 @@ fn the_slave_stays_stable_when_its_elbow_meets_an_obstacle() {
     use teleop_sim::environment::{SceneBody, SceneBodyKind};
     // Where the elbow goes in free motion: the tool 12 cm towards the base.
     let d = Vector3::new(-0.12, 0.0, 0.0);
-    let mut free = mujoco_rig(ControllerKind::Impedance, &Environment::default());
+    let mut free = default_mujoco_rig(ControllerKind::Impedance, &Environment::default());
     let home = free.arm.tool_pose();
     let elbow = free.arm.body_index("slave_elbow").unwrap();
     let e0 = free.arm.body_pose(elbow).translation.vector;
@@ -231,7 +227,7 @@ fn the_slave_stays_stable_when_its_elbow_meets_an_obstacle() {
             friction: 0.5,
         }],
     };
-    let mut r = mujoco_rig(ControllerKind::Impedance, &env);
+    let mut r = default_mujoco_rig(ControllerKind::Impedance, &env);
     let (mut on_links, mut speed_end, mut at_rest): (f64, f64, f64) = (0.0, 0.0, 0.0);
     for k in 0..4000 {
         let t = k as f64 * r.period;
@@ -274,12 +270,12 @@ fn the_slave_stays_stable_when_its_elbow_meets_an_obstacle() {
 #[test]
 fn the_tick_on_mujoco_does_not_allocate() {
     let radius = MujocoSettings::default().tool_radius;
-    let home = mujoco_rig(ControllerKind::Impedance, &Environment::default())
+    let home = default_mujoco_rig(ControllerKind::Impedance, &Environment::default())
         .arm
         .tool_pose();
     let x_wall = home.translation.x + radius + 0.005;
     let env = Environment::wall([x_wall, 0.0, 0.0], [-1.0, 0.0, 0.0], 5000.0, 20.0);
-    let mut r = mujoco_rig(ControllerKind::Impedance, &env);
+    let mut r = default_mujoco_rig(ControllerKind::Impedance, &env);
     let target = fixed(shifted(&home, Vector3::new(0.02, 0.0, 0.0)));
     for _ in 0..10 {
         step(&mut r, &target);

@@ -43,6 +43,15 @@ pub fn bin(name: &str) -> PathBuf {
     p
 }
 
+/// Holds the test binary's one lock while a test that starts programs runs:
+/// those tests run one at a time, since each starts 1 kHz loops and two
+/// cores shared by all of them would make timing assertions measure the
+/// machine instead of the code. (Each test binary has its own lock.)
+pub fn serial() -> std::sync::MutexGuard<'static, ()> {
+    static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 /// What an `operator-site demo` run left: the summary of both sites
 /// (`--summary`), and what the program printed.
 #[derive(Debug)]
@@ -865,9 +874,9 @@ pub fn loop_run(
     r
 }
 
-/// Runs `run` and judges its hold against the wall.
-/// Runs `run` to its end and reports it as a [`DelayRun`] (its scenario's
-/// name left empty): [`delay_run`] on a run built by hand (another plant).
+/// Runs `run` to its end and judges its hold against the wall, as a
+/// [`DelayRun`] (its scenario's name left empty): [`delay_run`] on a run
+/// built by hand (another plant).
 pub fn coupled_delay_run(run: CoupledRun) -> DelayRun {
     let delay = run.to_remote.line.settings;
     let mode = run.operator.config.passivity.mode;

@@ -10,12 +10,6 @@ use std::time::Duration;
 
 use teleop_tests::{args, bin, loopback_endpoint, python_has, repo, skip, SiteProcess};
 
-static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
-fn serial() -> std::sync::MutexGuard<'static, ()> {
-    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
-}
-
 fn position(v: &serde_json::Value) -> [f64; 3] {
     let a = v.as_array().unwrap_or_else(|| panic!("a position: {v}"));
     [0, 1, 2].map(|i| a[i].as_f64().unwrap())
@@ -23,7 +17,7 @@ fn position(v: &serde_json::Value) -> [f64; 3] {
 
 #[test]
 fn a_ros2_twist_stream_moves_the_hand_and_the_slave_that_way() {
-    let _serial = serial();
+    let _serial = teleop_tests::serial();
     if !python_has("rosbags, zenoh") {
         return skip(
             "python3 with rosbags and eclipse-zenoh is needed (pip install rosbags eclipse-zenoh)",
@@ -157,7 +151,7 @@ fn force(r: &[f64]) -> f64 {
 
 #[test]
 fn a_haptic_device_through_ros2_feels_the_wall_and_nothing_when_let_go() {
-    let _serial = serial();
+    let _serial = teleop_tests::serial();
     if !python_has("rosbags, zenoh") {
         return skip(
             "python3 with rosbags and eclipse-zenoh is needed (pip install rosbags eclipse-zenoh)",
@@ -388,7 +382,7 @@ fn wait_for(session: &str, what: &str, seconds: f64) -> String {
 
 #[test]
 fn the_keyboard_drives_the_hand_in_a_real_terminal() {
-    let _serial = serial();
+    let _serial = teleop_tests::serial();
     if Command::new("tmux").arg("-V").output().is_err() {
         return skip("tmux is needed for the keyboard test (apt-get install tmux)");
     }

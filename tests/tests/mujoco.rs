@@ -112,12 +112,9 @@ fn on_mujoco_the_passivity_layer_keeps_the_wall_stable_at_350_ms() {
     );
 }
 
-/// The process tests run one at a time (each demo is two 1 kHz programs).
-static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
 #[test]
 fn the_demo_on_mujoco_pushes_the_box_and_the_recording_shows_it_moving() {
-    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _serial = teleop_tests::serial();
     let dir = std::env::temp_dir().join(format!("teleop-mujoco-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let save = format!("save={}", dir.join("run.rrd").display());
@@ -196,7 +193,7 @@ fn mujoco_demo(scenario: &str, args: &[&str]) -> (serde_json::Value, String) {
 
 #[test]
 fn over_zenoh_at_350_ms_the_layer_keeps_the_channel_passive_on_mujoco() {
-    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _serial = teleop_tests::serial();
     let on = wall_demo(&["--delay-ms", "175", "--passivity", "on"]);
     let off = wall_demo(&["--delay-ms", "175", "--passivity", "off"]);
     let created = |s: &serde_json::Value| s["channel_created_j"].as_f64().unwrap();
@@ -224,7 +221,7 @@ fn over_zenoh_at_350_ms_the_layer_keeps_the_channel_passive_on_mujoco() {
 
 #[test]
 fn over_zenoh_the_slave_leans_its_elbow_on_an_obstacle_and_stays_stable() {
-    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _serial = teleop_tests::serial();
     let (s, _) = mujoco_demo("config/scenarios/elbow_obstacle.toml", &["--rerun", "off"]);
     let remote = &s["remote"];
     let links = remote["link_contact_peak_n"].as_f64().unwrap();

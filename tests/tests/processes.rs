@@ -2,20 +2,11 @@
 
 use std::process::Command;
 
-/// The process tests run one at a time: each starts two or three processes
-/// with 1 kHz loops, and two cores shared by all of them would make timing
-/// assertions (hold within T_w) measure the machine instead of the code.
-static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
-fn serial() -> std::sync::MutexGuard<'static, ()> {
-    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
-}
-
 use teleop_tests::bin;
 
 #[test]
 fn demo_runs_both_sites_as_separate_processes() {
-    let _serial = serial();
+    let _serial = teleop_tests::serial();
     let v = teleop_tests::run_demo(&["--scenario", "config/scenarios/wall.toml"]).summary;
     let op = &v["operator"];
     let remote = &v["remote"];
@@ -39,7 +30,7 @@ fn demo_runs_both_sites_as_separate_processes() {
 fn demo_runs_from_any_folder_on_the_shipped_files_built_in() {
     // A folder with no config/ or robots/, and no repository to fall back
     // on: both programs must take the files built into them.
-    let _serial = serial();
+    let _serial = teleop_tests::serial();
     let dir = std::env::temp_dir().join(format!("teleop-anywhere-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let out = Command::new(bin("operator-site"))
@@ -87,7 +78,7 @@ fn demo(extra: &[&str]) -> serde_json::Value {
 
 #[test]
 fn inserted_delay_grows_the_measured_round_trip_over_zenoh() {
-    let _serial = serial();
+    let _serial = teleop_tests::serial();
     let base = demo(&[])["operator"]["round_trip_p50_ms"].as_f64().unwrap();
     let delayed = demo(&["--delay-ms", "20"])["operator"]["round_trip_p50_ms"]
         .as_f64()
@@ -104,7 +95,7 @@ fn the_remote_tick_locks_to_the_commands_phase() {
     // use is one tick. A lock that did not follow the arrivals would leave
     // the wait wherever the two clocks' phases fell (over the whole
     // period) and half the round trips or more at two ticks.
-    let _serial = serial();
+    let _serial = teleop_tests::serial();
     let v = demo(&["--phase-lock", "on"]);
     let (op, lock) = (&v["operator"], &v["remote"]["phase_lock"]);
     println!("{}", serde_json::to_string_pretty(lock).unwrap());
@@ -145,7 +136,7 @@ fn ip(args: &[&str]) -> bool {
 
 #[test]
 fn sites_in_separate_network_namespaces_joined_by_a_veth_pair() {
-    let _serial = serial();
+    let _serial = teleop_tests::serial();
     let id = std::process::id() % 100_000;
     let (nsr, nso) = (format!("tp-r{id}"), format!("tp-o{id}"));
     let (vr, vo) = (format!("tpr{id}"), format!("tpo{id}"));
@@ -288,7 +279,7 @@ fn sites_in_separate_network_namespaces_joined_by_a_veth_pair() {
 
 #[test]
 fn the_operator_takes_the_slave_gains_from_the_remote_site_at_session_start() {
-    let _serial = serial();
+    let _serial = teleop_tests::serial();
     let repo = teleop_tests::repo();
     let id = std::process::id();
     // Nobody answers: a clear refusal after --info-timeout, no run.
@@ -373,7 +364,7 @@ fn the_operator_takes_the_slave_gains_from_the_remote_site_at_session_start() {
 
 #[test]
 fn killed_operator_leaves_the_slave_holding_and_a_restart_resumes_without_a_jump() {
-    let _serial = serial();
+    let _serial = teleop_tests::serial();
     let repo = teleop_tests::repo();
     let port = teleop_link::transport::free_port().unwrap();
     let endpoint = format!("tcp/127.0.0.1:{port}");
@@ -573,7 +564,7 @@ fn circle_run(bad: usize) -> (serde_json::Value, serde_json::Value) {
 
 #[test]
 fn ten_thousand_bad_messages_through_zenoh_are_rejected_and_change_nothing() {
-    let _serial = serial();
+    let _serial = teleop_tests::serial();
     let (clean_o, clean_r) = circle_run(0);
     let (o, r) = circle_run(10_000);
     println!("clean {clean_o}\nattacked {o}\nremote {r}");
@@ -623,7 +614,7 @@ fn ten_thousand_bad_messages_through_zenoh_are_rejected_and_change_nothing() {
 
 #[test]
 fn a_second_operator_does_not_take_over_a_running_session() {
-    let _serial = serial();
+    let _serial = teleop_tests::serial();
     let repo = teleop_tests::repo();
     let port = teleop_link::transport::free_port().unwrap();
     let endpoint = format!("tcp/127.0.0.1:{port}");
@@ -716,7 +707,7 @@ fn thread_policies(pid: u32) -> Vec<(u32, String, u32, u32)> {
 
 #[test]
 fn only_the_control_thread_runs_real_time() {
-    let _serial = serial();
+    let _serial = teleop_tests::serial();
     // Whether this process may use SCHED_FIFO at all (root, CAP_SYS_NICE, rtprio).
     let allowed = std::thread::spawn(|| {
         teleop_site::realtime::enter(&teleop_site::realtime::RealtimeArgs::default()).unwrap()

@@ -10,8 +10,6 @@ use nalgebra::{IsometryMatrix3, Quaternion, Translation3, UnitQuaternion};
 mod recording;
 use recording::{read, Entity};
 
-static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
 use teleop_tests::bin;
 
 fn iso(t: &[f32; 3], q: &[f32; 4]) -> IsometryMatrix3<f64> {
@@ -161,7 +159,7 @@ fn final_tool(remote: &serde_json::Value) -> [f64; 3] {
 
 #[test]
 fn the_demo_leaves_one_recording_of_both_arms_with_arrows_plots_and_the_true_tip_pose() {
-    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _serial = teleop_tests::serial();
     let dir = std::env::temp_dir().join(format!("teleop-rrd-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let run = teleop_tests::run_demo(&[
@@ -189,7 +187,7 @@ fn the_demo_leaves_one_recording_of_both_arms_with_arrows_plots_and_the_true_tip
 
 #[test]
 fn both_sites_as_processes_stream_into_one_headless_receiver() {
-    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _serial = teleop_tests::serial();
     let Ok(probe) = Command::new("rerun").arg("--version").output() else {
         teleop_tests::skip("no `rerun` CLI on PATH (pip install rerun-sdk==0.36.3)");
         return;

@@ -14,12 +14,6 @@ use teleop_link::wire::{encode_master, MASTER_LEN};
 use teleop_tests::bin;
 use zenoh::Wait;
 
-static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
-fn serial() -> std::sync::MutexGuard<'static, ()> {
-    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
-}
-
 /// A folder of certificates: our CA with `remote`, `operator` and `watcher`,
 /// and a second CA that also issued an `operator` certificate.
 struct Pki {
@@ -291,7 +285,7 @@ fn assert_slave_followed_the_operator(o: &serde_json::Value, r: &serde_json::Val
 
 #[test]
 fn the_sites_run_over_mutual_tls_and_a_watcher_sees_but_cannot_move_the_slave() {
-    let _s = serial();
+    let _s = teleop_tests::serial();
     let pki = Pki::new("acl");
     let remote = SecuritySettings {
         peer_identity: Some("operator".into()),
@@ -325,7 +319,7 @@ fn the_sites_run_over_mutual_tls_and_a_watcher_sees_but_cannot_move_the_slave() 
 
 #[test]
 fn without_access_control_forged_commands_reach_the_remote_and_are_refused_there() {
-    let _s = serial();
+    let _s = teleop_tests::serial();
     let pki = Pki::new("open");
     let (o, r, w) = run_sites("open", &pki.tls("remote"), &pki.tls("operator"), |e, p| {
         watcher(&pki, e, p)
@@ -449,7 +443,7 @@ fn tls_client(ca: &Path, cert_key: Option<(&Path, &Path)>) -> zenoh::Config {
 
 #[test]
 fn a_peer_without_a_certificate_or_with_another_cas_cannot_connect() {
-    let _s = serial();
+    let _s = teleop_tests::serial();
     let pki = Pki::new("refuse");
     let l = listener(
         SecuritySettings {
@@ -501,7 +495,7 @@ fn a_peer_without_a_certificate_or_with_another_cas_cannot_connect() {
 
 #[test]
 fn a_wrong_password_is_refused() {
-    let _s = serial();
+    let _s = teleop_tests::serial();
     let pki = Pki::new("pw");
     std::fs::write(pki.path("credentials.txt"), "operator:correct horse\n").unwrap();
     std::fs::write(pki.path("wrong.password"), "battery staple\n").unwrap();
@@ -730,7 +724,7 @@ fn impostor_run(tag: &str, pki: &Pki, operator_security: &SecuritySettings) -> s
 
 #[test]
 fn with_identities_the_operator_takes_gains_and_states_only_from_the_remote() {
-    let _s = serial();
+    let _s = teleop_tests::serial();
     let pki = Pki::new("impostor");
     let trusting = SecuritySettings {
         peer_identity: Some("remote".into()),

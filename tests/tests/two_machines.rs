@@ -12,12 +12,6 @@ use std::time::Duration;
 
 use teleop_tests::{args, SiteProcess};
 
-static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
-fn serial() -> std::sync::MutexGuard<'static, ()> {
-    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
-}
-
 /// A fresh loopback endpoint and key prefix.
 fn link(tag: &str) -> (u16, String, String) {
     let port = teleop_link::transport::free_port().unwrap();
@@ -73,7 +67,7 @@ fn rows(path: &std::path::Path) -> Vec<teleop_site::interval_stats::IntervalRow>
 fn five_thousand_ppm_of_drift_for_thirty_seconds_keeps_both_streams_alive() {
     // 30 s at 5 000 ppm moves the offset 150 ms: the only-falling estimate
     // made one direction stale for good after 10 s (50 ms / 5 000 ppm).
-    let _s = serial();
+    let _s = teleop_tests::serial();
     let (_, e, p) = link("drift");
     let tmp = std::env::temp_dir();
     let (rstats, ostats) = (
@@ -171,7 +165,7 @@ fn five_thousand_ppm_of_drift_for_thirty_seconds_keeps_both_streams_alive() {
 #[test]
 fn a_lasting_latency_step_on_the_wire_is_followed_and_the_slave_re_engages() {
     // 60 ms more from the operator to the remote, from 3 s on, for good.
-    let _s = serial();
+    let _s = teleop_tests::serial();
     let (port, e, p) = link("step");
     let proxy = teleop_tests::LatencyStepProxy::start(
         port,
@@ -241,7 +235,7 @@ fn cut_run(site: &str) -> (serde_json::Value, serde_json::Value) {
 
 #[test]
 fn a_remote_that_stops_hearing_the_operator_holds_and_pushes_no_harder() {
-    let _s = serial();
+    let _s = teleop_tests::serial();
     let (_, r) = cut_run("remote");
     let c = &r["cut"];
     assert!(
@@ -274,7 +268,7 @@ fn a_remote_that_stops_hearing_the_operator_holds_and_pushes_no_harder() {
 fn an_operator_that_stops_hearing_the_slave_disengages_it() {
     // Only the remote → operator direction is lost (the review's H2): the
     // operator must not keep the slave following a handle that feels nothing.
-    let _s = serial();
+    let _s = teleop_tests::serial();
     let (o, r) = cut_run("operator");
     let c = &o["cut"];
     let at = f(&c["at_s"]);
@@ -327,7 +321,7 @@ fn sniff<T: Send + 'static>(
 fn forged_messages_with_the_live_session_ids_are_refused_and_counted() {
     use teleop_link::wire::*;
     use zenoh::Wait;
-    let _s = serial();
+    let _s = teleop_tests::serial();
     let (_, e, p) = link("forge");
     let op_port = teleop_link::transport::free_port().unwrap();
     let op_listen = format!("tcp/127.0.0.1:{op_port}");
@@ -438,7 +432,7 @@ fn forged_messages_with_the_live_session_ids_are_refused_and_counted() {
 
 #[test]
 fn a_remote_killed_and_restarted_mid_run_does_not_move_the_slave() {
-    let _s = serial();
+    let _s = teleop_tests::serial();
     let (_, e, p) = link("restart");
     // Three quarters of a circle, then the hand holds still: the old
     // target is centimetres from the restarted slave's home.
@@ -484,7 +478,7 @@ fn a_remote_killed_and_restarted_mid_run_does_not_move_the_slave() {
 
 #[test]
 fn an_exposed_listener_without_mutual_tls_is_refused_unless_insecure() {
-    let _s = serial();
+    let _s = teleop_tests::serial();
     let port = teleop_link::transport::free_port().unwrap();
     let open = format!("tcp/0.0.0.0:{port}");
     let base = [
@@ -526,7 +520,7 @@ fn an_exposed_listener_without_mutual_tls_is_refused_unless_insecure() {
 
 #[test]
 fn endpoints_from_a_zenoh_config_file_obey_the_same_rules() {
-    let _s = serial();
+    let _s = teleop_tests::serial();
     let dir = std::env::temp_dir().join(format!("zcfg-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let port = teleop_link::transport::free_port().unwrap();
@@ -607,7 +601,7 @@ fn endpoints_from_a_zenoh_config_file_obey_the_same_rules() {
 
 #[test]
 fn a_prefix_with_wildcards_and_a_duration_that_is_not_a_number_are_refused() {
-    let _s = serial();
+    let _s = teleop_tests::serial();
     for (extra, want) in [
         (["--prefix", "teleop/**"], "--prefix"),
         (["--duration", "NaN"], "--duration"),
@@ -626,7 +620,7 @@ fn a_prefix_with_wildcards_and_a_duration_that_is_not_a_number_are_refused() {
 #[test]
 fn oversized_payloads_are_dropped_before_they_are_copied() {
     use zenoh::Wait;
-    let _s = serial();
+    let _s = teleop_tests::serial();
     let (_, e, p) = link("oversize");
     let r = remote(&e, &p, 8.0, &[], "oversize");
     let o = operator(&e, &p, "config/scenarios/circle.toml", 7.0, &[], "oversize");
