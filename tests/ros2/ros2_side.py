@@ -305,7 +305,7 @@ def device(a):
     Vector3, Point, Quat = T["geometry_msgs/msg/Vector3"], T["geometry_msgs/msg/Point"], T["geometry_msgs/msg/Quaternion"]
     Pose, Twist = T["geometry_msgs/msg/Pose"], T["geometry_msgs/msg/Twist"]
     seq = {"n": 0}
-    t0 = time.monotonic()
+    t0, t0_wall = time.monotonic(), time.time_ns()
 
     def put(topic, msg):
         seq["n"] += 1
@@ -323,7 +323,10 @@ def device(a):
         msg = TYPESTORE.deserialize_cdr(bytes(s.payload.to_bytes()), types["wrench_command"])
         f, m = msg.wrench.force, msg.wrench.torque
         with lock:
-            wrenches.append([time.monotonic() - t0, f.x, f.y, f.z, m.x, m.y, m.z, msg.header.frame_id])
+            # Received (s from the start), the wrench, its frame, and when the
+            # operator's tick made it (its stamp, s from the start).
+            sent = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9 - t0_wall * 1e-9
+            wrenches.append([time.monotonic() - t0, f.x, f.y, f.z, m.x, m.y, m.z, msg.header.frame_id, sent])
 
     def on_slave(s):
         parts = str(s.key_expr).split("/")

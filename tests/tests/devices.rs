@@ -141,6 +141,15 @@ fn within(list: &serde_json::Value, a: f64, b: f64) -> Vec<Vec<f64>> {
         .collect()
 }
 
+/// The wrenches the operator's tick made (their stamps, on the sender's
+/// clock, mapped to the driver's start) in [a, b): rows as [`within`]'s.
+fn made_within(list: &serde_json::Value, a: f64, b: f64) -> Vec<Vec<f64>> {
+    within(list, f64::NEG_INFINITY, f64::INFINITY)
+        .into_iter()
+        .filter(|r| r[7] >= a && r[7] < b)
+        .collect()
+}
+
 fn mean(rows: &[Vec<f64>], i: usize) -> f64 {
     rows.iter().map(|r| r[i]).sum::<f64>() / rows.len().max(1) as f64
 }
@@ -330,7 +339,10 @@ fn a_haptic_device_through_ros2_feels_the_wall_and_nothing_when_let_go() {
     // Silence: no wrench rendered, the slave held, and when the device speaks
     // again from a handle moved along +y the map is re-indexed, not jumped.
     let (s0, s1) = mark("silent");
-    let silent = within(wrenches, s0 + 0.2, s1);
+    // Judged by when the operator made each wrench (its stamp), not when the
+    // driver's thread got it: a stall of the receiving side must not move a
+    // wrench made before the silence into it.
+    let silent = made_within(wrenches, s0 + 0.2, s1);
     assert!(
         !silent.is_empty() && silent.iter().all(|r| r[1..7].iter().all(|x| *x == 0.0)),
         "a wrench while the device was silent"
