@@ -8,6 +8,7 @@
 //! ```
 
 use nalgebra::DVector;
+use wide::f64x2;
 
 use crate::kinematics::{forward_kinematics, update_body_inertias};
 use crate::spatial::Inertia;
@@ -27,8 +28,18 @@ pub fn crba_pass(model: &Model, data: &mut Data) {
         // (nalgebra's `fill_lower_triangle_with_upper_triangle` afterwards
         // was a fifth of CRBA).
         let m = data.mass_matrix.as_mut_slice();
+        // S_j · F in two-lane SIMD (`wide`: SSE2 on x86-64, NEON on
+        // aarch64); scalar, these dot products were a third of the pass.
+        let f = [
+            f64x2::new([f.angular.x, f.angular.y]),
+            f64x2::new([f.angular.z, f.linear.x]),
+            f64x2::new([f.linear.y, f.linear.z]),
+        ];
         for (j, s) in data.motion_subspace[..=i].iter().enumerate() {
-            let v = s.dot(&f);
+            let v = (f64x2::new([s.angular.x, s.angular.y]) * f[0]
+                + f64x2::new([s.angular.z, s.linear.x]) * f[1]
+                + f64x2::new([s.linear.y, s.linear.z]) * f[2])
+                .reduce_add();
             m[i * n + j] = v;
             m[j * n + i] = v;
         }

@@ -158,13 +158,16 @@ pub fn update_body_inertias(model: &Model, data: &mut Data) {
         let mass = body.inertia.mass;
         let h = com * mass;
         // R I_c Rᵀ + m (|c|² 1 − c cᵀ) (parallel axes), the upper triangle
-        // only and mirrored: entry (i, j) = (R I_c)_i · R_j − h_i c_j, plus h·c
-        // on the diagonal.
-        let a = r * body.inertia_about_com;
+        // only and mirrored. With I_c = L Lᵀ (L lower triangular) and
+        // B = R L, entry (i, j) = B_i · B_j − h_i c_j, plus h·c on the
+        // diagonal.
+        let l = &body.inertia_factor;
+        let (r0, r1, r2) = (r.column(0), r.column(1), r.column(2));
+        let b0 = r0 * l[(0, 0)] + r1 * l[(1, 0)] + r2 * l[(2, 0)];
+        let b1 = r1 * l[(1, 1)] + r2 * l[(2, 1)];
+        let b2 = r2 * l[(2, 2)];
         let hc = h.dot(&com);
-        let e = |i: usize, j: usize| {
-            a[(i, 0)] * r[(j, 0)] + a[(i, 1)] * r[(j, 1)] + a[(i, 2)] * r[(j, 2)] - h[i] * com[j]
-        };
+        let e = |i: usize, j: usize| b0[i] * b0[j] + b1[i] * b1[j] + b2[i] * b2[j] - h[i] * com[j];
         let (xx, xy, xz, yy, yz, zz) = (
             e(0, 0) + hc,
             e(0, 1),

@@ -130,6 +130,10 @@ pub struct Body {
     pub com: Vector3<f64>,
     /// Rotational inertia about the centre of mass, body frame (kg·m²).
     pub inertia_about_com: nalgebra::Matrix3<f64>,
+    /// Its Cholesky factor L (lower triangular, L Lᵀ = `inertia_about_com`):
+    /// R I_c Rᵀ = (R L)(R L)ᵀ turns the inertia into base coordinates with
+    /// 36 products instead of 45.
+    pub inertia_factor: nalgebra::Matrix3<f64>,
     /// Mass of links merged in from off-chain subtrees (kg), for reporting.
     pub payload_mass: f64,
 }

@@ -441,6 +441,7 @@ fn build(
                     inertia: Inertia::ZERO,
                     com: Vector3::zeros(),
                     inertia_about_com: Matrix3::zeros(),
+                    inertia_factor: Matrix3::zeros(),
                     payload_mass: 0.0,
                 });
                 current_body = Some(bodies.len() - 1);
@@ -530,8 +531,9 @@ fn build(
         b.com = b.inertia.com();
         b.inertia_about_com = b.inertia.rotational_about_com();
     }
-    // Moving bodies must have mass and a physical inertia.
-    for (j, b) in joints.iter().zip(&bodies) {
+    // Moving bodies must have mass and a physical inertia (and so a
+    // Cholesky factor, which the kinematics uses).
+    for (j, b) in joints.iter().zip(bodies.iter_mut()) {
         if b.inertia.mass <= 0.0 {
             return Err(ModelError::BadMass {
                 what: "moving body",
@@ -546,6 +548,17 @@ fn build(
             &b.inertia.rotational_about_com(),
             true,
         )?;
+        b.inertia_factor = match b.inertia_about_com.cholesky() {
+            Some(chol) => chol.l(),
+            None => {
+                return Err(ModelError::BadInertia {
+                    what: "moving body",
+                    name: j.child_link.clone(),
+                    principal: principal_moments(&b.inertia_about_com),
+                    problem: "is too close to singular for a Cholesky factor",
+                })
+            }
+        };
     }
 
     let (tip_body, body_from_tip) = link_frame[tip].expect("tip is on the chain");
