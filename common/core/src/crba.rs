@@ -46,6 +46,28 @@ pub fn crba_pass(model: &Model, data: &mut Data) {
     }
 }
 
+/// Gravity torque g(q) into `data.gravity_torque` from the composite
+/// inertias [`crba_pass`] leaves: with q̇ = q̈ = 0 every body's spatial
+/// acceleration in the RNEA is the base's a_g = (0, −g), so the force
+/// carried across joint i is Ic_i a_g and
+/// ```text
+/// g_i = S_iᵀ Ic_i a_g = ω_i · (−h_i × g) − v_i · (m_i g)     (S_i = (ω_i, v_i))
+/// ```
+/// with m_i and h_i the mass and first moment of the subtree from body i:
+/// n steps of a dozen products, in place of a second RNEA pass.
+pub fn gravity_from_composites(model: &Model, data: &mut Data) {
+    let g = model.gravity;
+    for (i, (ic, s)) in data
+        .composite_inertia
+        .iter()
+        .zip(&data.motion_subspace)
+        .enumerate()
+    {
+        data.gravity_torque[i] =
+            -s.angular.dot(&ic.first_moment.cross(&g)) - s.linear.dot(&g) * ic.mass;
+    }
+}
+
 /// Joint-space inertia M(q) (report eq. 2.1), into `data.mass_matrix`.
 pub fn crba<'a>(model: &Model, data: &'a mut Data, q: &DVector<f64>) -> &'a nalgebra::DMatrix<f64> {
     forward_kinematics(model, data, q);

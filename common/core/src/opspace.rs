@@ -26,7 +26,7 @@
 use nalgebra::{DMatrix, DVector, Matrix6, SymmetricEigen, Vector6};
 
 use crate::bias_acceleration::point_bias_acceleration;
-use crate::crba::crba_pass;
+use crate::crba::{crba_pass, gravity_from_composites};
 use crate::jacobian::compute_tip_jacobian;
 use crate::kinematics::{forward_kinematics, update_body_inertias};
 use crate::rnea::rnea_pass;
@@ -42,6 +42,11 @@ pub struct OpSpaceSettings {
     /// A 1 kHz controller can turn it off and compute it at the viewer's rate
     /// with [`sigma_min_from_transpose`]; it is then NaN.
     pub sigma_min: bool,
+    /// Whether to form the n×n projector N into `data.nullspace`; default
+    /// true. A controller that only applies N to a torque can turn it off
+    /// and use [`nullspace_times`] (12 n products instead of 6 n² + n²);
+    /// `data.nullspace` is then NaN.
+    pub nullspace: bool,
 }
 
 impl Default for OpSpaceSettings {
@@ -49,6 +54,7 @@ impl Default for OpSpaceSettings {
         Self {
             lambda_threshold: 1e-4,
             sigma_min: true,
+            nullspace: true,
         }
     }
 }
@@ -161,10 +167,9 @@ pub fn operational_space(
     update_body_inertias(model, data);
     crba_pass(model, data);
     compute_tip_jacobian(model, data);
-    // Gravity first, then C q̇ with q̈ = 0 and no gravity: that pass also
-    // leaves the accelerations from which J̇q̇ follows.
-    rnea_pass(model, data, None, None, true);
-    data.gravity_torque.copy_from(&data.tau);
+    // Gravity from CRBA's composites, then C q̇ with q̈ = 0 and no gravity:
+    // that pass also leaves the accelerations from which J̇q̇ follows.
+    gravity_from_composites(model, data);
     rnea_pass(model, data, Some(qd), None, false);
     data.coriolis_torque.copy_from(&data.tau);
     data.nonlinear_effects.copy_from(&data.coriolis_torque);
@@ -220,7 +225,10 @@ pub fn operational_space(
     }
     // N = I − Jᵀ J̄ᵀ: column j is e_j − Σ_k J̄_jk · column k of Jᵀ.
     let nullspace = data.nullspace.as_mut_slice();
-    for j in 0..n {
+    if !settings.nullspace {
+        nullspace.fill(f64::NAN);
+    }
+    for j in (0..n).filter(|_| settings.nullspace) {
         let out = &mut nullspace[j * n..(j + 1) * n];
         out.fill(0.0);
         out[j] = 1.0;
@@ -240,6 +248,23 @@ pub fn operational_space(
     } else {
         f64::NAN
     };
+}
+
+/// N v = v − Jᵀ (J̄ᵀ v) (eq. 2.11, errata 4) into `out`, from the J and J̄
+/// of [`operational_space`], whether or not it formed N.
+pub fn nullspace_times(data: &Data, v: &DVector<f64>, out: &mut DVector<f64>) {
+    let n = data.nv();
+    let (jt, jbar) = (data.jacobian_t.as_slice(), data.jbar.as_slice());
+    let w: [f64; 6] = std::array::from_fn(|k| {
+        let column = &jbar[k * n..(k + 1) * n];
+        column.iter().zip(v.iter()).map(|(a, b)| a * b).sum()
+    });
+    out.copy_from(v);
+    for (k, wk) in w.iter().enumerate() {
+        for (o, a) in out.iter_mut().zip(&jt[k * n..(k + 1) * n]) {
+            *o -= a * wk;
+        }
+    }
 }
 
 /// Smallest singular value of J given Jᵀ (n×6): √ of the smallest eigenvalue

@@ -13,7 +13,7 @@ use teleop_core::{
     jacobian::tip_jacobian,
     kinematics::{forward_kinematics, update_body_inertias},
     kinetic_energy::kinetic_energy,
-    opspace::{operational_space, OpSpaceSettings},
+    opspace::{nullspace_times, operational_space, OpSpaceSettings},
     rnea::{coriolis_torque, gravity_torque, nonlinear_effects, rnea},
     Data, Model,
 };
@@ -233,6 +233,30 @@ fn operational_space_identities() {
             "{name}: J M⁻¹ N = {} (scale {scale})",
             jmn.amax()
         );
+        // N v without N, and the bundle without N.
+        let v = random_vector(&mut rng(5), n, 3.0);
+        let mut nv = DVector::zeros(n);
+        nullspace_times(data, &v, &mut nv);
+        let direct = &data.nullspace * &v;
+        assert!(
+            (&nv - &direct).amax() < 1e-12 * (1.0 + direct.amax()),
+            "{name}: N v"
+        );
+        let mut d2 = Data::new(model);
+        let without = OpSpaceSettings {
+            nullspace: false,
+            ..settings
+        };
+        operational_space(model, &mut d2, q, qd, &without);
+        assert!(
+            d2.nullspace.iter().all(|x| x.is_nan()),
+            "{name}: N left stale"
+        );
+        nullspace_times(&d2, &v, &mut nv);
+        assert!(
+            (&nv - &direct).amax() < 1e-12 * (1.0 + direct.amax()),
+            "{name}: N v, no N"
+        );
         // Λ Λ⁻¹ = I and Λ against a direct inverse of J M⁻¹ Jᵀ.
         let direct = (&j * &minv * j.transpose()).try_inverse().unwrap();
         let dmat = DMatrix::from_iterator(6, 6, data.lambda.iter().copied());
@@ -249,6 +273,30 @@ fn operational_space_identities() {
         assert!(
             (lhs - rhs).amax() < 1e-7 * (1.0 + rhs.amax()),
             "{name}: {lhs} vs {rhs}"
+        );
+    });
+}
+
+/// The bundle's g(q) comes from CRBA's composite inertias, its C q̇ from
+/// one RNEA pass: both against the RNEA alone.
+#[test]
+fn operational_space_gravity_and_coriolis_match_rnea() {
+    let settings = OpSpaceSettings::default();
+    for_each_state(|name, model, data, q, qd, _| {
+        operational_space(model, data, q, qd, &settings);
+        let (g, c) = (data.gravity_torque.clone(), data.coriolis_torque.clone());
+        let mut d2 = Data::new(model);
+        let g_rnea = gravity_torque(model, &mut d2, q).clone();
+        let c_rnea = coriolis_torque(model, &mut d2, q, qd).clone();
+        let scale = 1.0 + g_rnea.amax();
+        assert!(
+            (&g - &g_rnea).amax() < 1e-12 * scale,
+            "{name}: g {g} vs {g_rnea}"
+        );
+        let scale = 1.0 + c_rnea.amax();
+        assert!(
+            (&c - &c_rnea).amax() < 1e-12 * scale,
+            "{name}: C q̇ {c} vs {c_rnea}"
         );
     });
 }

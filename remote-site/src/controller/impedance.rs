@@ -30,6 +30,7 @@
 //! part of the controlled inertia). M_d must exceed the tool's inertia.
 
 use nalgebra::{DVector, Matrix6, Vector6};
+use teleop_core::opspace::nullspace_times;
 
 use super::{jacobian_transpose_times, SlaveController};
 
@@ -85,7 +86,7 @@ impl SlaveController {
         jacobian_transpose_times(&d.jacobian, &force, &mut self.tau, false); // Jᵀ F
         self.tau += &d.coriolis_torque; // + C q̇
         self.tau += &d.gravity_torque; // + g
-        d.nullspace.mul_to(&self.redundancy.gamma, &mut self.vec_b); // N Γ₀, N = I − Jᵀ J̄ᵀ (2.11, errata 4)
+        nullspace_times(d, &self.redundancy.gamma, &mut self.vec_b); // N Γ₀, N = I − Jᵀ J̄ᵀ (2.11, errata 4)
         self.tau += &self.vec_b;
     }
 }

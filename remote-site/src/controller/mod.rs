@@ -311,6 +311,7 @@ impl SlaveController {
             opspace: OpSpaceSettings {
                 lambda_threshold: config.controller.lambda_threshold,
                 sigma_min: false,
+                nullspace: true,
             },
             desired_data: Data::new(&model),
             data,
@@ -411,7 +412,13 @@ impl SlaveController {
         if matches!(self.kind, ControllerKind::Impedance)
             || self.config.redundancy.dynamically_consistent_everywhere
         {
-            operational_space(model, &mut self.data, q, qd, &self.opspace);
+            // N itself only where the report's projector is N (the
+            // impedance law applies it to Γ₀ without forming it).
+            let settings = OpSpaceSettings {
+                nullspace: self.config.redundancy.dynamically_consistent_everywhere,
+                ..self.opspace
+            };
+            operational_space(model, &mut self.data, q, qd, &settings);
         } else {
             forward_kinematics(model, &mut self.data, q);
             update_body_inertias(model, &mut self.data);

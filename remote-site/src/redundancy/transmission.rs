@@ -14,7 +14,7 @@ use nalgebra::{DVector, Matrix6, Matrix6xX, Vector3, Vector6};
 use teleop_core::spatial::Motion;
 
 fn jt_times(j: &Matrix6xX<f64>, u: &Vector6<f64>, k: usize) -> f64 {
-    (0..6).map(|r| j[(r, k)] * u[r]).sum()
+    j.fixed_view::<6, 1>(0, k).dot(u)
 }
 
 /// out_i += scale · Σ_k (Jᵀv)_k ((∂J/∂q_i)ᵀ v)_k: the gradient term both
