@@ -124,12 +124,40 @@ fn solve_factored(l: &DMatrix<f64>, b: &mut [f64], n: usize, m: usize) {
 /// eigen-decomposition decides. Both paths give the same Λ where they overlap.
 pub fn regularised_inverse(lambda_inv: &Matrix6<f64>, threshold: f64) -> (Matrix6<f64>, bool) {
     if let Some(chol) = lambda_inv.cholesky() {
-        let inverse = chol.inverse();
+        let inverse = inverse_from_factor(chol.l_dirty());
         if inverse.trace() * threshold <= 1.0 {
             return (inverse, false);
         }
     }
     regularised_inverse_by_eigen(lambda_inv, threshold)
+}
+
+/// A⁻¹ = L⁻ᵀ L⁻¹ from the Cholesky factor L of A (lower triangle of `l`):
+/// L⁻¹ by forward substitution with each diagonal's reciprocal taken once,
+/// then the symmetric product — about a third of the products of
+/// nalgebra's `Cholesky::inverse`, which solves against the identity
+/// column by column (with 72 divisions in dependent chains).
+fn inverse_from_factor(l: &Matrix6<f64>) -> Matrix6<f64> {
+    let d: [f64; 6] = std::array::from_fn(|i| 1.0 / l[(i, i)]);
+    // W = L⁻¹, lower triangular: W_jj = 1/L_jj, W_ij = −(Σ_{j≤k<i} L_ik W_kj) / L_ii.
+    let mut w = Matrix6::zeros();
+    for j in 0..6 {
+        w[(j, j)] = d[j];
+        for i in j + 1..6 {
+            let s: f64 = (j..i).map(|k| l[(i, k)] * w[(k, j)]).sum();
+            w[(i, j)] = -s * d[i];
+        }
+    }
+    // A⁻¹ = Wᵀ W: entry (a, b) = Σ_{k ≥ max(a, b)} W_ka W_kb.
+    let mut out = Matrix6::zeros();
+    for b in 0..6 {
+        for a in 0..=b {
+            let v: f64 = (b..6).map(|k| w[(k, a)] * w[(k, b)]).sum();
+            out[(a, b)] = v;
+            out[(b, a)] = v;
+        }
+    }
+    out
 }
 
 /// The eigen-decomposition path of [`regularised_inverse`].
@@ -255,11 +283,13 @@ pub fn operational_space(
 pub fn nullspace_times(data: &Data, v: &DVector<f64>, out: &mut DVector<f64>) {
     let n = data.nv();
     let (jt, jbar) = (data.jacobian_t.as_slice(), data.jbar.as_slice());
+    let v = &v.as_slice()[..n];
     let w: [f64; 6] = std::array::from_fn(|k| {
         let column = &jbar[k * n..(k + 1) * n];
-        column.iter().zip(v.iter()).map(|(a, b)| a * b).sum()
+        column.iter().zip(v).map(|(a, b)| a * b).sum()
     });
-    out.copy_from(v);
+    let out = &mut out.as_mut_slice()[..n];
+    out.copy_from_slice(v);
     for (k, wk) in w.iter().enumerate() {
         for (o, a) in out.iter_mut().zip(&jt[k * n..(k + 1) * n]) {
             *o -= a * wk;
@@ -272,4 +302,31 @@ pub fn nullspace_times(data: &Data, v: &DVector<f64>, out: &mut DVector<f64>) {
 pub fn sigma_min_from_transpose(jacobian_t: &nalgebra::MatrixXx6<f64>) -> f64 {
     let jjt: Matrix6<f64> = jacobian_t.tr_mul(jacobian_t);
     jjt.symmetric_eigenvalues().min().max(0.0).sqrt()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        /// The factor-based inverse against nalgebra's Cholesky inverse and
+        /// A A⁻¹ = I, for SPD matrices B Bᵀ + εI with condition numbers up to ~1e8.
+        #[test]
+        fn inverse_from_factor_inverts(
+            entries in proptest::collection::vec(-1.0f64..1.0, 36),
+            eps in 1e-8f64..1.0,
+        ) {
+            let b = Matrix6::from_column_slice(&entries);
+            let a = b * b.transpose() + Matrix6::identity() * eps;
+            let chol = a.cholesky().unwrap();
+            let inverse = inverse_from_factor(chol.l_dirty());
+            let reference = chol.inverse();
+            let scale = reference.amax();
+            prop_assert!((inverse - reference).amax() <= 1e-7 * scale,
+                "{} vs {} (scale {scale})", inverse, reference);
+            let residual = (a * inverse - Matrix6::identity()).amax();
+            prop_assert!(residual <= 1e-14 * scale * a.amax() * 36.0, "A A⁻¹ − I: {residual}");
+        }
+    }
 }

@@ -27,7 +27,9 @@ fn jt_times(j: &Matrix6xX<f64>, u: &Vector6<f64>, k: usize) -> f64 {
 /// g_i = dp_i · (v_l × Z) + (ω_i × V_i + v_i × Ω_i + (ω_i × Ω_i) × p) · v_l + (ω_i × Ω_i) · v_a
 /// ```
 /// (S_i = (ω_i, v_i), dp_i the linear part of column i of J.) Summing the
-/// n columns of each ∂J/∂q_i instead was a sixth of the remote tick.
+/// n columns of each ∂J/∂q_i instead was a sixth of the remote tick. One pass
+/// from the tip forms w and the suffix sums; Ω_0 plus w_0 ω_0 is Z, and the
+/// dp_i · (v_l × Z) terms follow. Returns |Jᵀv|².
 fn add_quadratic_gradient(
     motion_subspace: &[Motion],
     jacobian: &Matrix6xX<f64>,
@@ -35,31 +37,31 @@ fn add_quadratic_gradient(
     v: &Vector6<f64>,
     scale: f64,
     out: &mut DVector<f64>,
-) {
+) -> f64 {
     let n = jacobian.ncols();
+    let out = &mut out.as_mut_slice()[..n];
     let (v_lin, v_ang) = (
         v.fixed_rows::<3>(0).into_owned(),
         v.fixed_rows::<3>(3).into_owned(),
     );
-    let z = motion_subspace
-        .iter()
-        .enumerate()
-        .fold(Vector3::zeros(), |acc, (k, s)| {
-            acc + s.angular * jt_times(jacobian, v, k)
-        });
-    let vl_cross_z = v_lin.cross(&z);
     let (mut omega, mut vel) = (Vector3::zeros(), Vector3::zeros());
+    let mut norm2 = 0.0;
     for i in (0..n).rev() {
         let s = &motion_subspace[i];
-        let dp = Vector3::new(jacobian[(0, i)], jacobian[(1, i)], jacobian[(2, i)]);
         let c_ang = s.angular.cross(&omega);
         let c_lin = s.angular.cross(&vel) + s.linear.cross(&omega);
-        let g = dp.dot(&vl_cross_z) + (c_lin + c_ang.cross(p)).dot(&v_lin) + c_ang.dot(&v_ang);
-        out[i] += scale * g;
+        out[i] += scale * ((c_lin + c_ang.cross(p)).dot(&v_lin) + c_ang.dot(&v_ang));
         let w = jt_times(jacobian, v, i);
+        norm2 += w * w;
         omega += s.angular * w;
         vel += s.linear * w;
     }
+    let vl_cross_z = v_lin.cross(&omega); // Z = Σ_k w_k ω_k
+    for (i, o) in out.iter_mut().enumerate() {
+        let dp = jacobian.fixed_view::<3, 1>(0, i);
+        *o += scale * dp.dot(&vl_cross_z);
+    }
+    norm2
 }
 
 /// Adds the MMA torque to `out`; returns α = (uᵀ J Jᵀ u)^(−1/2).
@@ -71,13 +73,7 @@ pub fn add_mechanical_advantage(
     gain: f64,
     out: &mut DVector<f64>,
 ) -> f64 {
-    let n = jacobian.ncols();
-    let mut s = 0.0;
-    add_quadratic_gradient(motion_subspace, jacobian, p, u, -gain, out);
-    for k in 0..n {
-        let v = jt_times(jacobian, u, k);
-        s += v * v;
-    }
+    let s = add_quadratic_gradient(motion_subspace, jacobian, p, u, -gain, out);
     if s > 0.0 {
         1.0 / s.sqrt()
     } else {
