@@ -44,9 +44,14 @@ pub struct OpSpaceSettings {
     pub sigma_min: bool,
     /// Whether to form the n×n projector N into `data.nullspace`; default
     /// true. A controller that only applies N to a torque can turn it off
-    /// and use [`nullspace_times`] (12 n products instead of 6 n² + n²);
-    /// `data.nullspace` is then NaN.
+    /// and use [`nullspace_times`] (about 12 n products instead of
+    /// 6 n² + n²); `data.nullspace` is then NaN.
     pub nullspace: bool,
+    /// Whether to form J̄, μ and p (`data.jbar`, `opspace_coriolis`,
+    /// `opspace_gravity`); default true. A law written with Λ, J̇q̇, C q̇ and
+    /// g, as the impedance law is, needs none of them; they are then NaN
+    /// (J̄ is still formed when N is).
+    pub task_dynamics: bool,
 }
 
 impl Default for OpSpaceSettings {
@@ -55,6 +60,7 @@ impl Default for OpSpaceSettings {
             lambda_threshold: 1e-4,
             sigma_min: true,
             nullspace: true,
+            task_dynamics: true,
         }
     }
 }
@@ -239,6 +245,14 @@ pub fn operational_space(
     let (lambda, regularised) = regularised_inverse(&data.lambda_inv, settings.lambda_threshold);
     data.lambda = lambda;
     data.lambda_regularised = regularised;
+    if !(settings.task_dynamics || settings.nullspace) {
+        data.jbar.fill(f64::NAN);
+        data.nullspace.fill(f64::NAN);
+        data.opspace_coriolis.fill(f64::NAN);
+        data.opspace_gravity.fill(f64::NAN);
+        data.jacobian_sigma_min = sigma_min(settings, data);
+        return;
+    }
     // J̄ = (M⁻¹Jᵀ) Λ: column c is Σ_k Λ_kc · column k of M⁻¹Jᵀ.
     let jbar = data.jbar.as_mut_slice();
     for c in 0..6 {
@@ -267,27 +281,38 @@ pub fn operational_space(
             }
         }
     }
-    // μ = J̄ᵀ C q̇ − Λ J̇ q̇,  p = J̄ᵀ g
-    data.opspace_coriolis =
-        data.jbar.tr_mul(&data.coriolis_torque) - data.lambda * data.bias_acceleration;
-    data.opspace_gravity = data.jbar.tr_mul(&data.gravity_torque);
-    data.jacobian_sigma_min = if settings.sigma_min {
+    if settings.task_dynamics {
+        // μ = J̄ᵀ C q̇ − Λ J̇ q̇,  p = J̄ᵀ g
+        data.opspace_coriolis =
+            data.jbar.tr_mul(&data.coriolis_torque) - data.lambda * data.bias_acceleration;
+        data.opspace_gravity = data.jbar.tr_mul(&data.gravity_torque);
+    } else {
+        data.opspace_coriolis.fill(f64::NAN);
+        data.opspace_gravity.fill(f64::NAN);
+    }
+    data.jacobian_sigma_min = sigma_min(settings, data);
+}
+
+fn sigma_min(settings: &OpSpaceSettings, data: &Data) -> f64 {
+    if settings.sigma_min {
         sigma_min_from_transpose(&data.jacobian_t)
     } else {
         f64::NAN
-    };
+    }
 }
 
-/// N v = v − Jᵀ (J̄ᵀ v) (eq. 2.11, errata 4) into `out`, from the J and J̄
-/// of [`operational_space`], whether or not it formed N.
+/// N v = v − Jᵀ (J̄ᵀ v) = v − Jᵀ Λ ((M⁻¹Jᵀ)ᵀ v) (eq. 2.11, errata 4) into
+/// `out`, from the Jᵀ, M⁻¹Jᵀ and Λ of [`operational_space`], whatever it
+/// was asked to form.
 pub fn nullspace_times(data: &Data, v: &DVector<f64>, out: &mut DVector<f64>) {
     let n = data.nv();
-    let (jt, jbar) = (data.jacobian_t.as_slice(), data.jbar.as_slice());
+    let (jt, minv_jt) = (data.jacobian_t.as_slice(), data.minv_jt.as_slice());
     let v = &v.as_slice()[..n];
-    let w: [f64; 6] = std::array::from_fn(|k| {
-        let column = &jbar[k * n..(k + 1) * n];
+    let u = nalgebra::Vector6::from_fn(|k, _| {
+        let column = &minv_jt[k * n..(k + 1) * n];
         column.iter().zip(v).map(|(a, b)| a * b).sum()
     });
+    let w = data.lambda * u; // J̄ᵀ v
     let out = &mut out.as_mut_slice()[..n];
     out.copy_from_slice(v);
     for (k, wk) in w.iter().enumerate() {

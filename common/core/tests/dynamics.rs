@@ -233,30 +233,45 @@ fn operational_space_identities() {
             "{name}: J M⁻¹ N = {} (scale {scale})",
             jmn.amax()
         );
-        // N v without N, and the bundle without N.
+        // N v without N, and the bundle without N, J̄, μ, p: against N v.
+        // The bound is the forward error of the products that cancel in it,
+        // n ε |Jᵀ| |Λ| |M⁻¹Jᵀ| |v| (∞-norms as 6 n × the largest entry), and
+        // a factor 10.
         let v = random_vector(&mut rng(5), n, 3.0);
         let mut nv = DVector::zeros(n);
-        nullspace_times(data, &v, &mut nv);
         let direct = &data.nullspace * &v;
+        let size = |a: f64| a * 6.0 * n as f64;
+        let tol = 10.0
+            * n as f64
+            * f64::EPSILON
+            * size(data.jacobian.amax())
+            * size(data.lambda.amax())
+            * size(data.minv_jt.amax())
+            * v.amax();
+        nullspace_times(data, &v, &mut nv);
         assert!(
-            (&nv - &direct).amax() < 1e-12 * (1.0 + direct.amax()),
-            "{name}: N v"
+            (&nv - &direct).amax() < tol,
+            "{name}: N v {}",
+            (&nv - &direct).amax()
         );
         let mut d2 = Data::new(model);
-        let without = OpSpaceSettings {
-            nullspace: false,
-            ..settings
-        };
-        operational_space(model, &mut d2, q, qd, &without);
-        assert!(
-            d2.nullspace.iter().all(|x| x.is_nan()),
-            "{name}: N left stale"
-        );
-        nullspace_times(&d2, &v, &mut nv);
-        assert!(
-            (&nv - &direct).amax() < 1e-12 * (1.0 + direct.amax()),
-            "{name}: N v, no N"
-        );
+        for task_dynamics in [true, false] {
+            let without = OpSpaceSettings {
+                nullspace: false,
+                task_dynamics,
+                ..settings
+            };
+            operational_space(model, &mut d2, q, qd, &without);
+            assert!(
+                d2.nullspace.iter().all(|x| x.is_nan()),
+                "{name}: N left stale"
+            );
+            let formed = d2.jbar.iter().all(|x| x.is_finite()) && d2.opspace_gravity[0].is_finite();
+            assert_eq!(formed, task_dynamics, "{name}: J̄, μ, p formed: {formed}");
+            assert_eq!(d2.lambda, data.lambda, "{name}: Λ");
+            nullspace_times(&d2, &v, &mut nv);
+            assert!((&nv - &direct).amax() < tol, "{name}: N v, no N");
+        }
         // Λ Λ⁻¹ = I and Λ against a direct inverse of J M⁻¹ Jᵀ.
         let direct = (&j * &minv * j.transpose()).try_inverse().unwrap();
         let dmat = DMatrix::from_iterator(6, 6, data.lambda.iter().copied());

@@ -312,6 +312,7 @@ impl SlaveController {
                 lambda_threshold: config.controller.lambda_threshold,
                 sigma_min: false,
                 nullspace: true,
+                task_dynamics: true,
             },
             desired_data: Data::new(&model),
             data,
@@ -413,9 +414,11 @@ impl SlaveController {
             || self.config.redundancy.dynamically_consistent_everywhere
         {
             // N itself only where the report's projector is N (the
-            // impedance law applies it to Γ₀ without forming it).
+            // impedance law applies it to Γ₀ without forming it), and no
+            // J̄, μ, p: the laws here are written with Λ, J̇q̇, C q̇ and g.
             let settings = OpSpaceSettings {
                 nullspace: self.config.redundancy.dynamically_consistent_everywhere,
+                task_dynamics: false,
                 ..self.opspace
             };
             operational_space(model, &mut self.data, q, qd, &settings);
