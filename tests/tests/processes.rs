@@ -454,6 +454,88 @@ fn killed_operator_leaves_the_slave_holding_and_a_restart_resumes_without_a_jump
     let _ = std::fs::remove_file(rs);
 }
 
+/// The demo's remote site killed mid-run (SIGKILL, as a crash would end
+/// it): the operator's loop runs on with the slave disengaged, the demo
+/// writes its summary and exits with an error naming the remote's end.
+#[test]
+fn a_remote_killed_mid_run_fails_the_demo_after_its_summary() {
+    use std::io::BufRead;
+    let _serial = teleop_tests::serial();
+    let summary = std::env::temp_dir().join(format!("killed-remote-{}.json", std::process::id()));
+    let mut demo = Command::new(bin("operator-site"))
+        .current_dir(teleop_tests::repo())
+        .args(["demo", "--rerun", "off", "--summary"])
+        .arg(&summary)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Wait for the operator's loop to start, then for the link to carry
+    // a while, then kill the remote (the demo's one child process).
+    let (tx, rx) = std::sync::mpsc::channel();
+    let stderr = demo.stderr.take().unwrap();
+    let reader = std::thread::spawn(move || {
+        let mut all = String::new();
+        for line in std::io::BufReader::new(stderr)
+            .lines()
+            .map_while(Result::ok)
+        {
+            if line.starts_with("operator site: control thread") {
+                let _ = tx.send(());
+            }
+            all.push_str(&line);
+            all.push('\n');
+        }
+        all
+    });
+    rx.recv_timeout(std::time::Duration::from_secs(60))
+        .expect("the operator's loop started");
+    std::thread::sleep(std::time::Duration::from_millis(2000));
+    let children = std::fs::read_dir(format!("/proc/{}/task", demo.id()))
+        .unwrap()
+        .filter_map(|t| std::fs::read_to_string(t.ok()?.path().join("children")).ok())
+        .collect::<String>();
+    let remote: Vec<&str> = children.split_whitespace().collect();
+    assert_eq!(remote.len(), 1, "the demo's children: {remote:?}");
+    let comm = std::fs::read_to_string(format!("/proc/{}/comm", remote[0])).unwrap();
+    assert_eq!(comm.trim(), "remote-site");
+    assert!(Command::new("kill")
+        .args(["-KILL", remote[0]])
+        .status()
+        .unwrap()
+        .success());
+    let status = demo.wait().unwrap();
+    let err = reader.join().unwrap();
+    assert!(
+        !status.success(),
+        "the demo succeeded with its remote killed:\n{err}"
+    );
+    assert!(
+        err.contains("the remote site ended with signal: 9"),
+        "the error names the remote's end:\n{err}"
+    );
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&summary).expect("the summary is written"))
+            .unwrap();
+    let _ = std::fs::remove_file(&summary);
+    let op = &v["operator"];
+    println!("{}", serde_json::to_string_pretty(op).unwrap());
+    assert!(v["remote_exit"].is_null(), "no exit code after a signal");
+    let (linked, ticks) = (
+        op["linked_ticks"].as_u64().unwrap(),
+        op["ticks"].as_u64().unwrap(),
+    );
+    assert!(
+        linked > 500 && linked + 1000 < ticks,
+        "linked for {linked} of {ticks} ticks: up, then lost well before the end"
+    );
+    // The slave was disengaged once its states stopped: no engaged command
+    // rested on a state older than the operator's timeout (0.05 s,
+    // config/operator.toml), on the remote's send clock.
+    let age = op["engaged_state_age_max_s"].as_f64().unwrap();
+    assert!(age <= 0.05 + 1e-9, "engaged on a {age} s old state");
+}
+
 /// Runs a remote and an operator process on the circle, optionally with an
 /// attacker publishing `bad` malformed master commands into the remote's
 /// session. Each bad message is a copy of the live operator's newest command
