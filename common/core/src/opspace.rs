@@ -245,41 +245,38 @@ pub fn operational_space(
     let (lambda, regularised) = regularised_inverse(&data.lambda_inv, settings.lambda_threshold);
     data.lambda = lambda;
     data.lambda_regularised = regularised;
-    if !(settings.task_dynamics || settings.nullspace) {
-        data.jbar.fill(f64::NAN);
-        data.nullspace.fill(f64::NAN);
-        data.opspace_coriolis.fill(f64::NAN);
-        data.opspace_gravity.fill(f64::NAN);
-        data.jacobian_sigma_min = sigma_min(settings, data);
-        return;
-    }
     // J̄ = (M⁻¹Jᵀ) Λ: column c is Σ_k Λ_kc · column k of M⁻¹Jᵀ.
     let jbar = data.jbar.as_mut_slice();
-    for c in 0..6 {
-        let out = &mut jbar[c * n..(c + 1) * n];
-        out.fill(0.0);
-        for k in 0..6 {
-            let l = data.lambda[(k, c)];
-            for (o, x) in out.iter_mut().zip(&minv_jt[k * n..(k + 1) * n]) {
-                *o += x * l;
+    if settings.task_dynamics || settings.nullspace {
+        for c in 0..6 {
+            let out = &mut jbar[c * n..(c + 1) * n];
+            out.fill(0.0);
+            for k in 0..6 {
+                let l = data.lambda[(k, c)];
+                for (o, x) in out.iter_mut().zip(&minv_jt[k * n..(k + 1) * n]) {
+                    *o += x * l;
+                }
             }
         }
+    } else {
+        jbar.fill(f64::NAN);
     }
     // N = I − Jᵀ J̄ᵀ: column j is e_j − Σ_k J̄_jk · column k of Jᵀ.
     let nullspace = data.nullspace.as_mut_slice();
-    if !settings.nullspace {
-        nullspace.fill(f64::NAN);
-    }
-    for j in (0..n).filter(|_| settings.nullspace) {
-        let out = &mut nullspace[j * n..(j + 1) * n];
-        out.fill(0.0);
-        out[j] = 1.0;
-        for k in 0..6 {
-            let b = jbar[k * n + j];
-            for (o, a) in out.iter_mut().zip(&jt[k * n..(k + 1) * n]) {
-                *o -= a * b;
+    if settings.nullspace {
+        for j in 0..n {
+            let out = &mut nullspace[j * n..(j + 1) * n];
+            out.fill(0.0);
+            out[j] = 1.0;
+            for k in 0..6 {
+                let b = jbar[k * n + j];
+                for (o, a) in out.iter_mut().zip(&jt[k * n..(k + 1) * n]) {
+                    *o -= a * b;
+                }
             }
         }
+    } else {
+        nullspace.fill(f64::NAN);
     }
     if settings.task_dynamics {
         // μ = J̄ᵀ C q̇ − Λ J̇ q̇,  p = J̄ᵀ g
@@ -290,15 +287,11 @@ pub fn operational_space(
         data.opspace_coriolis.fill(f64::NAN);
         data.opspace_gravity.fill(f64::NAN);
     }
-    data.jacobian_sigma_min = sigma_min(settings, data);
-}
-
-fn sigma_min(settings: &OpSpaceSettings, data: &Data) -> f64 {
-    if settings.sigma_min {
+    data.jacobian_sigma_min = if settings.sigma_min {
         sigma_min_from_transpose(&data.jacobian_t)
     } else {
         f64::NAN
-    }
+    };
 }
 
 /// N v = v − Jᵀ (J̄ᵀ v) = v − Jᵀ Λ ((M⁻¹Jᵀ)ᵀ v) (eq. 2.11, errata 4) into
