@@ -8,6 +8,10 @@
 //!   `CongestionControl::Drop` (with a 100 µs wait before dropping), over
 //!   Zenoh's low-latency unicast transport (QoS off; a JSON5 file that sets
 //!   `lowlatency` or `qos` keeps its own choice).
+//! - Sending never allocates or waits in the control loop: [`Sender::send`]
+//!   copies the message into a lock-free queue and wakes the sender's own
+//!   thread, which makes Zenoh's `put` (eight allocations a message with a
+//!   subscriber connected, and Zenoh's locks) away from the loop.
 //! - Receiving never blocks the control loop: a subscriber callback decodes
 //!   and checks each sample (wire::StreamFilter) on Zenoh's thread and leaves
 //!   the newest accepted message in a one-slot mailbox; the loop takes it with
@@ -75,6 +79,8 @@ pub enum TransportError {
     NoAnswer { key: String, seconds: f64 },
     #[error("Zenoh: {0}")]
     Zenoh(#[source] zenoh::Error),
+    #[error("starting a sender's thread: {0}")]
+    Thread(String),
 }
 
 /// Opens a peer session.
@@ -199,8 +205,29 @@ fn endpoints_of(c: &zenoh::Config, key: &str, mode: &str) -> Result<Vec<String>,
 
 /// A real-time publisher of fixed-size messages.
 pub struct Sender {
-    publisher: zenoh::pubsub::Publisher<'static>,
+    queue: Arc<SendQueue>,
+    worker: Option<std::thread::JoinHandle<()>>,
 }
+
+/// What the control thread and a sender's thread share.
+struct SendQueue {
+    /// The newest messages, oldest first; a full queue gives up its oldest.
+    slots: crossbeam_queue::ArrayQueue<SendSlot>,
+    /// Messages given up to make room (the thread fell behind).
+    displaced: std::sync::atomic::AtomicU64,
+    stop: std::sync::atomic::AtomicBool,
+}
+
+/// One message, inline (no allocation to queue it).
+#[derive(Clone, Copy)]
+struct SendSlot {
+    len: usize,
+    bytes: [u8; MAX_PAYLOAD],
+}
+
+/// Messages a sender holds for its thread: four ticks' worth. Each is a
+/// whole state, so when the thread falls further behind the oldest go.
+const SEND_QUEUE: usize = 4;
 
 impl std::fmt::Debug for Sender {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -209,6 +236,9 @@ impl std::fmt::Debug for Sender {
 }
 
 impl Sender {
+    /// Declares the publisher and starts its thread (`send <key>`, time-shared:
+    /// made before a site's control thread turns real-time, it does not
+    /// inherit the control thread's policy).
     pub fn new(session: &zenoh::Session, key: &str) -> Result<Self, TransportError> {
         let publisher = session
             .declare_publisher(key.to_string())
@@ -217,12 +247,74 @@ impl Sender {
             .congestion_control(CongestionControl::Drop)
             .wait()
             .map_err(TransportError::Zenoh)?;
-        Ok(Self { publisher })
+        let queue = Arc::new(SendQueue {
+            slots: crossbeam_queue::ArrayQueue::new(SEND_QUEUE),
+            displaced: Default::default(),
+            stop: Default::default(),
+        });
+        let q = queue.clone();
+        let worker = std::thread::Builder::new()
+            .name(format!("send {key}"))
+            .spawn(move || loop {
+                while let Some(slot) = q.slots.pop() {
+                    let _ = publisher.put(&slot.bytes[..slot.len]).wait();
+                }
+                // Stop only with the queue drained: a site's last message
+                // (a disengage, a hold) still goes out.
+                if q.stop.load(std::sync::atomic::Ordering::Acquire) && q.slots.is_empty() {
+                    break;
+                }
+                std::thread::park();
+            })
+            .map_err(|e| TransportError::Thread(e.to_string()))?;
+        Ok(Self {
+            queue,
+            worker: Some(worker),
+        })
     }
 
-    /// Publishes; a full queue drops the message (never blocks for long).
+    /// Queues `bytes` for the sender's thread and wakes it: no allocation,
+    /// no lock, no wait. False for a message longer than [`MAX_PAYLOAD`]
+    /// (not sent); a full queue gives up its oldest message to take this
+    /// one (see [`Sender::displaced`]).
     pub fn send(&self, bytes: &[u8]) -> bool {
-        self.publisher.put(bytes.to_vec()).wait().is_ok()
+        if bytes.len() > MAX_PAYLOAD {
+            return false;
+        }
+        let mut slot = SendSlot {
+            len: bytes.len(),
+            bytes: [0; MAX_PAYLOAD],
+        };
+        slot.bytes[..bytes.len()].copy_from_slice(bytes);
+        if self.queue.slots.force_push(slot).is_some() {
+            self.queue
+                .displaced
+                .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        }
+        if let Some(w) = &self.worker {
+            w.thread().unpark();
+        }
+        true
+    }
+
+    /// Messages given up because the sender's thread fell four behind.
+    pub fn displaced(&self) -> u64 {
+        self.queue
+            .displaced
+            .load(std::sync::atomic::Ordering::Relaxed)
+    }
+}
+
+impl Drop for Sender {
+    /// Sends what is queued, then ends the thread.
+    fn drop(&mut self) {
+        self.queue
+            .stop
+            .store(true, std::sync::atomic::Ordering::Release);
+        if let Some(w) = self.worker.take() {
+            w.thread().unpark();
+            let _ = w.join();
+        }
     }
 }
 
