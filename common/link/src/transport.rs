@@ -236,9 +236,10 @@ impl std::fmt::Debug for Sender {
 }
 
 impl Sender {
-    /// Declares the publisher and starts its thread (`send <key>`, time-shared:
-    /// made before a site's control thread turns real-time, it does not
-    /// inherit the control thread's policy).
+    /// Declares the publisher and starts its thread, named `send` and the
+    /// key's last part (`send master`: Linux keeps 15 bytes of a thread's
+    /// name); time-shared: made before a site's control thread turns
+    /// real-time, it does not inherit the control thread's policy.
     pub fn new(session: &zenoh::Session, key: &str) -> Result<Self, TransportError> {
         let publisher = session
             .declare_publisher(key.to_string())
@@ -254,7 +255,7 @@ impl Sender {
         });
         let q = queue.clone();
         let worker = std::thread::Builder::new()
-            .name(format!("send {key}"))
+            .name(format!("send {}", key.rsplit('/').next().unwrap_or(key)))
             .spawn(move || loop {
                 while let Some(slot) = q.slots.pop() {
                     let _ = publisher.put(&slot.bytes[..slot.len]).wait();
