@@ -218,6 +218,23 @@ struct SendQueue {
     stop: std::sync::atomic::AtomicBool,
 }
 
+impl SendQueue {
+    /// The sender's thread: puts each queued message in order, parks when
+    /// the queue is empty, and returns once stopped with the queue drained
+    /// (a site's last message, a disengage or a hold, still goes out).
+    fn serve(&self, mut put: impl FnMut(&[u8])) {
+        loop {
+            while let Some(slot) = self.slots.pop() {
+                put(&slot.bytes[..slot.len]);
+            }
+            if self.stop.load(std::sync::atomic::Ordering::Acquire) && self.slots.is_empty() {
+                return;
+            }
+            std::thread::park();
+        }
+    }
+}
+
 /// One message, inline (no allocation to queue it).
 #[derive(Clone, Copy)]
 struct SendSlot {
@@ -256,16 +273,10 @@ impl Sender {
         let q = queue.clone();
         let worker = std::thread::Builder::new()
             .name(format!("send {}", key.rsplit('/').next().unwrap_or(key)))
-            .spawn(move || loop {
-                while let Some(slot) = q.slots.pop() {
-                    let _ = publisher.put(&slot.bytes[..slot.len]).wait();
-                }
-                // Stop only with the queue drained: a site's last message
-                // (a disengage, a hold) still goes out.
-                if q.stop.load(std::sync::atomic::Ordering::Acquire) && q.slots.is_empty() {
-                    break;
-                }
-                std::thread::park();
+            .spawn(move || {
+                q.serve(|bytes| {
+                    let _ = publisher.put(bytes).wait();
+                })
             })
             .map_err(|e| TransportError::Thread(e.to_string()))?;
         Ok(Self {
@@ -615,5 +626,28 @@ mod tests {
             "{e}"
         );
         assert!(e.to_string().contains("listens nowhere"), "{e}");
+    }
+
+    /// Stopped with messages still queued (a sender dropped right after its
+    /// last sends), the thread puts every one, in order, before it returns.
+    #[test]
+    fn a_stopped_sender_thread_drains_its_queue_first() {
+        let q = SendQueue {
+            slots: crossbeam_queue::ArrayQueue::new(SEND_QUEUE),
+            displaced: Default::default(),
+            stop: Default::default(),
+        };
+        for k in 1..=3u8 {
+            let mut slot = SendSlot {
+                len: 1,
+                bytes: [0; MAX_PAYLOAD],
+            };
+            slot.bytes[0] = k;
+            assert!(q.slots.push(slot).is_ok());
+        }
+        q.stop.store(true, std::sync::atomic::Ordering::Release);
+        let mut sent = Vec::new();
+        q.serve(|b| sent.push(b.to_vec()));
+        assert_eq!(sent, vec![vec![1], vec![2], vec![3]]);
     }
 }

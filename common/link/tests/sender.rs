@@ -109,8 +109,10 @@ fn sending_allocates_nothing_and_every_message_arrives_in_order() {
 fn dropping_the_sender_sends_what_it_holds() {
     let (sender, seen, _keep) = rig("test/sender/drop");
     // Three messages back to back, then the sender goes at once (a site
-    // ending): the last one still goes out, and none is lost unless given up
-    // for a newer one.
+    // ending): the last one still goes out over the sessions, and none is
+    // lost unless given up for a newer one. (Whether the thread had already
+    // sent them is up to the scheduler; that a stopped thread drains what is
+    // queued is `transport::tests::a_stopped_sender_thread_drains_its_queue_first`.)
     for seq in 1..=3 {
         sender.send(&message(seq));
     }

@@ -132,7 +132,6 @@ pub struct SlaveController {
     /// Output torques of the last step.
     pub tau: DVector<f64>,
     pub status: ControllerStatus,
-    opspace: OpSpaceSettings,
     effort: DVector<f64>,
     /// |q̇ᵢ| above this is a fault (URDF velocity × `safety.joint_velocity_scale`).
     velocity_limit: DVector<f64>,
@@ -308,12 +307,6 @@ impl SlaveController {
         Ok(Self {
             reference_rate_checks: true,
             kind,
-            opspace: OpSpaceSettings {
-                lambda_threshold: config.controller.lambda_threshold,
-                sigma_min: false,
-                nullspace: true,
-                task_dynamics: true,
-            },
             desired_data: Data::new(&model),
             data,
             redundancy,
@@ -413,13 +406,15 @@ impl SlaveController {
         if matches!(self.kind, ControllerKind::Impedance)
             || self.config.redundancy.dynamically_consistent_everywhere
         {
-            // N itself only where the report's projector is N (the
-            // impedance law applies it to Γ₀ without forming it), and no
-            // J̄, μ, p: the laws here are written with Λ, J̇q̇, C q̇ and g.
+            // From the configuration: N itself only where the report's
+            // projector is N (the impedance law applies it to Γ₀ without
+            // forming it), no J̄, μ, p (the laws here are written with Λ,
+            // J̇q̇, C q̇ and g), no σ_min (no law here reads it).
             let settings = OpSpaceSettings {
+                lambda_threshold: self.config.controller.lambda_threshold,
+                sigma_min: false,
                 nullspace: self.config.redundancy.dynamically_consistent_everywhere,
                 task_dynamics: false,
-                ..self.opspace
             };
             operational_space(model, &mut self.data, q, qd, &settings);
         } else {
