@@ -120,7 +120,7 @@ fn the_remote_tick_over_arm_io_does_not_allocate() {
             self.reads += 1;
             state.q.copy_from(&self.q);
             state.qd.fill(0.0);
-            if self.reads % 97 == 0 {
+            if self.reads.is_multiple_of(97) {
                 state.q[1] = f64::NAN;
             }
             Ok(())

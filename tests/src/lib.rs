@@ -636,7 +636,7 @@ impl CoupledRun {
             &self.remote.passivity,
         );
         self.summary.channel_created_max = self.summary.channel_created_max.max(created);
-        if self.tick % 10 == 0 {
+        if self.tick.is_multiple_of(10) {
             self.summary.contact_series.push((t, f_env));
         }
         self.summary.contact_peak = self.summary.contact_peak.max(f_env);
@@ -660,7 +660,7 @@ impl CoupledRun {
             self.felt_acc.1 += self.operator.map.force_scale * contact.wrench_at_tool.force.norm();
             self.felt_acc.2 += 1.0;
         }
-        if self.tick % 10 == 0 {
+        if self.tick.is_multiple_of(10) {
             let l = self.liapunov(cmd, state);
             self.summary.liapunov.push((t, l));
             if self

@@ -209,7 +209,7 @@ pub fn traces(
             1.5,
             DT,
             |t, s, _| {
-                if (t / DT).round() as usize % 20 == 0 {
+                if ((t / DT).round() as usize).is_multiple_of(20) {
                     out.push((t, s.motor_angle / p.gear_ratio * 1e3));
                 }
             },
