@@ -55,7 +55,8 @@ pub struct Data {
     pub lambda: Matrix6<f64>,
     /// Λ⁻¹ = J M⁻¹ Jᵀ, unregularised.
     pub lambda_inv: Matrix6<f64>,
-    /// M⁻¹ Jᵀ, n×6.
+    /// M⁻¹ Jᵀ, n×6 (NaN when neither J̄ nor N was asked of the
+    /// operational-space bundle: see `OpSpaceSettings`).
     pub minv_jt: MatrixXx6<f64>,
     /// Dynamically consistent inverse J̄ = M⁻¹ Jᵀ Λ, n×6 (report eq. 2.13).
     pub jbar: MatrixXx6<f64>,
@@ -72,7 +73,10 @@ pub struct Data {
     pub lambda_regularised: bool,
 
     // Scratch.
-    pub(crate) cholesky: DMatrix<f64>,
+    /// M = L D Lᵀ, packed as `ldlt::factor` leaves it.
+    pub(crate) mass_factor: DMatrix<f64>,
+    /// L⁻¹ Jᵀ with the L of `mass_factor`, n×6.
+    pub(crate) l_inv_jt: MatrixXx6<f64>,
     pub(crate) jacobian_t: MatrixXx6<f64>,
     pub(crate) aba_inertia: Vec<Matrix6<f64>>,
     pub(crate) aba_bias: Vec<Vector6<f64>>,
@@ -115,7 +119,8 @@ impl Data {
             opspace_gravity: Vector6::zeros(),
             jacobian_sigma_min: 0.0,
             lambda_regularised: false,
-            cholesky: DMatrix::zeros(n, n),
+            mass_factor: DMatrix::zeros(n, n),
+            l_inv_jt: MatrixXx6::zeros(n),
             jacobian_t: MatrixXx6::zeros(n),
             aba_inertia: vec![Matrix6::zeros(); n],
             aba_bias: vec![Vector6::zeros(); n],

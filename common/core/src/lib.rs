@@ -50,6 +50,7 @@ pub mod jacobian;
 pub mod jacobian_derivative;
 pub mod kinematics;
 pub mod kinetic_energy;
+pub mod ldlt;
 pub mod manipulability;
 pub mod model;
 pub mod opspace;

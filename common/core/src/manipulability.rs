@@ -43,9 +43,8 @@ pub fn force_transmission_ratio(jacobian: &Matrix6xX<f64>, u: &Vector6<f64>) -> 
 /// Velocity transmission ratio β along the unit direction `u` (0 at a
 /// singularity that blocks u).
 pub fn velocity_transmission_ratio(jacobian: &Matrix6xX<f64>, u: &Vector6<f64>) -> f64 {
-    match jjt(jacobian).cholesky() {
-        Some(c) => {
-            let z = c.solve(u);
+    match crate::ldlt::solve6(&jjt(jacobian), u) {
+        Some(z) => {
             let s = u.dot(&z);
             if s > 0.0 {
                 1.0 / s.sqrt()

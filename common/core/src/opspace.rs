@@ -23,12 +23,13 @@
 //! Λ⁻¹ (1/kg for the linear rows, 1/(kg·m²) for the angular ones); the
 //! default 1e−4 allows up to 10 t of apparent mass before it acts.
 
-use nalgebra::{DMatrix, DVector, Matrix6, SymmetricEigen, Vector6};
+use nalgebra::{DVector, Matrix6, SymmetricEigen, Vector6};
 
 use crate::bias_acceleration::point_bias_acceleration;
 use crate::crba::{crba_pass, gravity_from_composites};
 use crate::jacobian::compute_tip_jacobian;
 use crate::kinematics::{forward_kinematics, update_body_inertias};
+use crate::ldlt;
 use crate::rnea::rnea_pass;
 use crate::{Data, Model};
 
@@ -50,7 +51,8 @@ pub struct OpSpaceSettings {
     /// Whether to form J̄, μ and p (`data.jbar`, `opspace_coriolis`,
     /// `opspace_gravity`); default true. A law written with Λ, J̇q̇, C q̇ and
     /// g, as the impedance law is, needs none of them; they are then NaN
-    /// (J̄ is still formed when N is).
+    /// (J̄ is still formed when N is). M⁻¹Jᵀ (`data.minv_jt`) is formed
+    /// when either J̄ or N is.
     pub task_dynamics: bool,
 }
 
@@ -65,60 +67,20 @@ impl Default for OpSpaceSettings {
     }
 }
 
-/// Factors `data.mass_matrix` (Cholesky) into the preallocated factor buffer.
-/// Returns false if M is not positive definite (a bug or a corrupt model).
+/// Factors `data.mass_matrix` as L D Lᵀ ([`ldlt`]) into the preallocated
+/// factor buffer. Returns false if M is not positive definite (a bug or a
+/// corrupt model).
 pub(crate) fn factor_mass_matrix(data: &mut Data) -> bool {
-    let mut buffer = std::mem::replace(&mut data.cholesky, DMatrix::zeros(0, 0));
-    buffer.copy_from(&data.mass_matrix);
-    match nalgebra::Cholesky::new(buffer) {
-        Some(chol) => {
-            data.cholesky = chol.unpack_dirty();
-            true
-        }
-        None => {
-            data.cholesky = DMatrix::zeros(data.nv(), data.nv());
-            false
-        }
-    }
+    let n = data.nv();
+    data.mass_factor.copy_from(&data.mass_matrix);
+    ldlt::factor(data.mass_factor.as_mut_slice(), n)
 }
 
 /// Solves M x = b in place for `data.qdd` (b on entry), with the factor of
 /// [`factor_mass_matrix`].
 pub(crate) fn solve_mass_matrix_in_place(data: &mut Data) {
     let n = data.nv();
-    solve_factored(&data.cholesky, data.qdd.as_mut_slice(), n, 1);
-}
-
-/// Solves L Lᵀ X = B in place for the `m` columns of B (column-major, `n`
-/// rows), L the lower triangle of `l`. Each row's division is done once and
-/// its reciprocal multiplies every column: nalgebra's per-column solves
-/// divided 2 n m times in a dependent chain, a fifth of the
-/// operational-space bundle in `perf`.
-fn solve_factored(l: &DMatrix<f64>, b: &mut [f64], n: usize, m: usize) {
-    let l = l.as_slice();
-    // L Y = B, row by row down (column i of L below the diagonal is contiguous).
-    for i in 0..n {
-        let inv = 1.0 / l[i * n + i];
-        let below = &l[i * n + i + 1..(i + 1) * n];
-        for c in 0..m {
-            let col = &mut b[c * n..(c + 1) * n];
-            let y = col[i] * inv;
-            col[i] = y;
-            for (x, li) in col[i + 1..].iter_mut().zip(below) {
-                *x -= li * y;
-            }
-        }
-    }
-    // Lᵀ X = Y, row by row up: x_i = (y_i − L[i+1.., i] · x[i+1..]) / L_ii.
-    for i in (0..n).rev() {
-        let inv = 1.0 / l[i * n + i];
-        let below = &l[i * n + i + 1..(i + 1) * n];
-        for c in 0..m {
-            let col = &mut b[c * n..(c + 1) * n];
-            let dot: f64 = col[i + 1..].iter().zip(below).map(|(x, li)| x * li).sum();
-            col[i] = (col[i] - dot) * inv;
-        }
-    }
+    ldlt::solve_in_place(data.mass_factor.as_slice(), n, data.qdd.as_mut_slice(), 1);
 }
 
 /// Λ from Λ⁻¹ with the bounded regularisation described in the module docs.
@@ -129,41 +91,12 @@ fn solve_factored(l: &DMatrix<f64>, b: &mut [f64], n: usize, m: usize) {
 /// regularised inverse equals the exact one there. Otherwise the
 /// eigen-decomposition decides. Both paths give the same Λ where they overlap.
 pub fn regularised_inverse(lambda_inv: &Matrix6<f64>, threshold: f64) -> (Matrix6<f64>, bool) {
-    if let Some(chol) = lambda_inv.cholesky() {
-        let inverse = inverse_from_factor(chol.l_dirty());
+    if let Some(inverse) = ldlt::inverse6(lambda_inv) {
         if inverse.trace() * threshold <= 1.0 {
             return (inverse, false);
         }
     }
     regularised_inverse_by_eigen(lambda_inv, threshold)
-}
-
-/// A⁻¹ = L⁻ᵀ L⁻¹ from the Cholesky factor L of A (lower triangle of `l`):
-/// L⁻¹ by forward substitution with each diagonal's reciprocal taken once,
-/// then the symmetric product — about a third of the products of
-/// nalgebra's `Cholesky::inverse`, which solves against the identity
-/// column by column (with 72 divisions in dependent chains).
-fn inverse_from_factor(l: &Matrix6<f64>) -> Matrix6<f64> {
-    let d: [f64; 6] = std::array::from_fn(|i| 1.0 / l[(i, i)]);
-    // W = L⁻¹, lower triangular: W_jj = 1/L_jj, W_ij = −(Σ_{j≤k<i} L_ik W_kj) / L_ii.
-    let mut w = Matrix6::zeros();
-    for j in 0..6 {
-        w[(j, j)] = d[j];
-        for i in j + 1..6 {
-            let s: f64 = (j..i).map(|k| l[(i, k)] * w[(k, j)]).sum();
-            w[(i, j)] = -s * d[i];
-        }
-    }
-    // A⁻¹ = Wᵀ W: entry (a, b) = Σ_{k ≥ max(a, b)} W_ka W_kb.
-    let mut out = Matrix6::zeros();
-    for b in 0..6 {
-        for a in 0..=b {
-            let v: f64 = (b..6).map(|k| w[(k, a)] * w[(k, b)]).sum();
-            out[(a, b)] = v;
-            out[(b, a)] = v;
-        }
-    }
-    out
 }
 
 /// The eigen-decomposition path of [`regularised_inverse`].
@@ -220,34 +153,62 @@ pub fn operational_space(
         data.opspace_gravity.fill(0.0);
         return;
     }
-    // M⁻¹ Jᵀ by two triangular solves on the transposed Jacobian.
+    // With M = L D Lᵀ and Y = L⁻¹Jᵀ (one triangular solve on the transposed
+    // Jacobian), Λ⁻¹ = J M⁻¹ Jᵀ = Yᵀ D⁻¹ Y; M⁻¹Jᵀ = L⁻ᵀ (D⁻¹ Y) takes the
+    // second solve only where J̄ or N is asked for. The products below run
+    // over contiguous columns (Jᵀ, Y, M⁻¹Jᵀ, J̄ and N are column-major
+    // n-row matrices), not through bounds-checked (row, column) indexing;
+    // nalgebra's mul_to allocates for mixed fixed/dynamic shapes.
     data.jacobian.transpose_to(&mut data.jacobian_t);
-    data.minv_jt.copy_from(&data.jacobian_t);
-    solve_factored(&data.cholesky, data.minv_jt.as_mut_slice(), n, 6);
-    // The products below run over contiguous columns (Jᵀ, M⁻¹Jᵀ, J̄ and N
-    // are column-major n-row matrices), not through bounds-checked (row,
-    // column) indexing; nalgebra's mul_to allocates for mixed fixed/dynamic
-    // shapes.
-    let jt = data.jacobian_t.as_slice();
-    let minv_jt = data.minv_jt.as_slice();
-    // Λ⁻¹ = J (M⁻¹Jᵀ): entry (r, c) is column r of Jᵀ · column c of M⁻¹Jᵀ.
-    // The upper triangle, mirrored, in place of symmetrising against round-off
-    // before the eigen-decomposition.
-    for c in 0..6 {
-        let b = &minv_jt[c * n..(c + 1) * n];
-        for r in 0..=c {
-            let a = &jt[r * n..(r + 1) * n];
-            let v: f64 = a.iter().zip(b).map(|(x, y)| x * y).sum();
-            data.lambda_inv[(r, c)] = v;
-            data.lambda_inv[(c, r)] = v;
+    let factor = data.mass_factor.as_slice();
+    data.l_inv_jt.copy_from(&data.jacobian_t);
+    ldlt::forward_in_place(factor, n, data.l_inv_jt.as_mut_slice(), 6);
+    // D⁻¹Y into M⁻¹Jᵀ's buffer, where the second solve (if asked) finishes it.
+    for (column, y_column) in data
+        .minv_jt
+        .as_mut_slice()
+        .chunks_exact_mut(n)
+        .zip(data.l_inv_jt.as_slice().chunks_exact(n))
+    {
+        // The factor's diagonal holds 1/d_i.
+        for ((out, y), d_inv) in column
+            .iter_mut()
+            .zip(y_column)
+            .zip(factor.iter().step_by(n + 1))
+        {
+            *out = y * d_inv;
         }
     }
+    let y = data.l_inv_jt.as_slice();
+    // Λ⁻¹: entry (r, c) is column r of Y · column c of D⁻¹Y. The upper
+    // triangle, mirrored, in place of symmetrising against round-off
+    // before the eigen-decomposition.
+    {
+        let dy = data.minv_jt.as_slice();
+        for c in 0..6 {
+            let b = &dy[c * n..(c + 1) * n];
+            for r in 0..=c {
+                let a = &y[r * n..(r + 1) * n];
+                let v: f64 = a.iter().zip(b).map(|(x, y)| x * y).sum();
+                data.lambda_inv[(r, c)] = v;
+                data.lambda_inv[(c, r)] = v;
+            }
+        }
+    }
+    let with_minv_jt = settings.task_dynamics || settings.nullspace;
+    if with_minv_jt {
+        ldlt::backward_in_place(factor, n, data.minv_jt.as_mut_slice(), 6);
+    } else {
+        data.minv_jt.as_mut_slice().fill(f64::NAN);
+    }
+    let jt = data.jacobian_t.as_slice();
+    let minv_jt = data.minv_jt.as_slice();
     let (lambda, regularised) = regularised_inverse(&data.lambda_inv, settings.lambda_threshold);
     data.lambda = lambda;
     data.lambda_regularised = regularised;
     // J̄ = (M⁻¹Jᵀ) Λ: column c is Σ_k Λ_kc · column k of M⁻¹Jᵀ.
     let jbar = data.jbar.as_mut_slice();
-    if settings.task_dynamics || settings.nullspace {
+    if with_minv_jt {
         for c in 0..6 {
             let out = &mut jbar[c * n..(c + 1) * n];
             out.fill(0.0);
@@ -294,20 +255,41 @@ pub fn operational_space(
     };
 }
 
-/// N v = v − Jᵀ (J̄ᵀ v) = v − Jᵀ Λ ((M⁻¹Jᵀ)ᵀ v) (eq. 2.11, errata 4) into
-/// `out`, from the Jᵀ, M⁻¹Jᵀ and Λ of [`operational_space`], whatever it
-/// was asked to form.
+/// J̄ᵀ v = Λ J M⁻¹ v from the Λ and factor of M of [`operational_space`],
+/// whatever it was asked to form (see [`j_minv_times`]; `scratch`, n).
+pub fn jbar_transpose_times(
+    data: &Data,
+    v: &DVector<f64>,
+    scratch: &mut DVector<f64>,
+) -> Vector6<f64> {
+    data.lambda * j_minv_times(data, v, scratch)
+}
+
+/// J M⁻¹ v from the factor of M of [`operational_space`]: with M = L D Lᵀ
+/// and Y = L⁻¹Jᵀ, J M⁻¹ v = Yᵀ (D⁻¹ L⁻¹ v), one triangular solve of v (in
+/// `scratch`, n).
+pub fn j_minv_times(data: &Data, v: &DVector<f64>, scratch: &mut DVector<f64>) -> Vector6<f64> {
+    let n = data.nv();
+    let y = data.l_inv_jt.as_slice();
+    let factor = data.mass_factor.as_slice();
+    let x = &mut scratch.as_mut_slice()[..n];
+    x.copy_from_slice(&v.as_slice()[..n]);
+    ldlt::forward_in_place(factor, n, x, 1);
+    ldlt::scale_in_place(factor, n, x, 1);
+    Vector6::from_fn(|k, _| {
+        let column = &y[k * n..(k + 1) * n];
+        column.iter().zip(x.iter()).map(|(a, b)| a * b).sum()
+    })
+}
+
+/// N v = v − Jᵀ (J̄ᵀ v) (eq. 2.11, errata 4) into `out`, without forming N
+/// (see [`jbar_transpose_times`]).
 pub fn nullspace_times(data: &Data, v: &DVector<f64>, out: &mut DVector<f64>) {
     let n = data.nv();
-    let (jt, minv_jt) = (data.jacobian_t.as_slice(), data.minv_jt.as_slice());
-    let v = &v.as_slice()[..n];
-    let u = nalgebra::Vector6::from_fn(|k, _| {
-        let column = &minv_jt[k * n..(k + 1) * n];
-        column.iter().zip(v).map(|(a, b)| a * b).sum()
-    });
-    let w = data.lambda * u; // J̄ᵀ v
+    let w = jbar_transpose_times(data, v, out);
+    let jt = data.jacobian_t.as_slice();
     let out = &mut out.as_mut_slice()[..n];
-    out.copy_from_slice(v);
+    out.copy_from_slice(&v.as_slice()[..n]);
     for (k, wk) in w.iter().enumerate() {
         for (o, a) in out.iter_mut().zip(&jt[k * n..(k + 1) * n]) {
             *o -= a * wk;
@@ -320,31 +302,4 @@ pub fn nullspace_times(data: &Data, v: &DVector<f64>, out: &mut DVector<f64>) {
 pub fn sigma_min_from_transpose(jacobian_t: &nalgebra::MatrixXx6<f64>) -> f64 {
     let jjt: Matrix6<f64> = jacobian_t.tr_mul(jacobian_t);
     jjt.symmetric_eigenvalues().min().max(0.0).sqrt()
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use proptest::prelude::*;
-
-    proptest! {
-        /// The factor-based inverse against nalgebra's Cholesky inverse and
-        /// A A⁻¹ = I, for SPD matrices B Bᵀ + εI with condition numbers up to ~1e8.
-        #[test]
-        fn inverse_from_factor_inverts(
-            entries in proptest::collection::vec(-1.0f64..1.0, 36),
-            eps in 1e-8f64..1.0,
-        ) {
-            let b = Matrix6::from_column_slice(&entries);
-            let a = b * b.transpose() + Matrix6::identity() * eps;
-            let chol = a.cholesky().unwrap();
-            let inverse = inverse_from_factor(chol.l_dirty());
-            let reference = chol.inverse();
-            let scale = reference.amax();
-            prop_assert!((inverse - reference).amax() <= 1e-7 * scale,
-                "{} vs {} (scale {scale})", inverse, reference);
-            let residual = (a * inverse - Matrix6::identity()).amax();
-            prop_assert!(residual <= 1e-14 * scale * a.amax() * 36.0, "A A⁻¹ − I: {residual}");
-        }
-    }
 }

@@ -30,7 +30,7 @@
 //! part of the controlled inertia). M_d must exceed the tool's inertia.
 
 use nalgebra::{DVector, Matrix6, Vector6};
-use teleop_core::opspace::nullspace_times;
+use teleop_core::opspace::j_minv_times;
 
 use super::{jacobian_transpose_times, SlaveController};
 
@@ -61,9 +61,7 @@ impl SlaveController {
         rhs += w_s + self.tool_bias; // K e + D ė + W_s + b
         let m =
             Matrix6::from_diagonal(&Vector6::from_row_slice(&g.inertia)) - self.tool_inertia_task;
-        let a = m
-            .cholesky()
-            .map(|c| c.solve(&rhs))
+        let a = teleop_core::ldlt::solve6(&m, &rhs)
             .unwrap_or_else(|| Vector6::from_fn(|i, _| rhs[i] / g.inertia[i])); // (M_d − I_t) a* = …
         let f_hat = w_s + self.tool_inertia_task * a + self.tool_bias; // F̂_s = W_s + I_t a* + b
         (a, f_hat)
@@ -78,15 +76,18 @@ impl SlaveController {
     ) {
         let (a, f_hat) = self.desired_acceleration(e, ed, f_s, true);
         let d = &self.data;
-        // F = Λ (a* − J̇ q̇) − F̂_s (4.14 with errata 3; the bias term is −Jᵀ Λ J̇ q̇ below)
-        let mut force = d.lambda * (a - d.bias_acceleration);
+        // F = Λ (a* − J̇ q̇) − F̂_s (4.14 with errata 3; the bias term is −Jᵀ Λ J̇ q̇ below).
+        // τ = Jᵀ F + N Γ₀ + C q̇ + g with N Γ₀ = Γ₀ − Jᵀ J̄ᵀ Γ₀ (2.11, errata 4) and
+        // J̄ᵀ Γ₀ = Λ J M⁻¹ Γ₀: one product with Λ, of a* − J̇ q̇ − J M⁻¹ Γ₀, one
+        // with Jᵀ, and N never formed.
+        let j_minv_gamma = j_minv_times(d, &self.redundancy.gamma, &mut self.vec_b);
+        let mut force = d.lambda * (a - d.bias_acceleration - j_minv_gamma); // F − J̄ᵀ Γ₀
         if self.config.impedance.wrench_feedback {
             force -= f_hat;
         }
-        jacobian_transpose_times(&d.jacobian, &force, &mut self.tau, false); // Jᵀ F
+        jacobian_transpose_times(&d.jacobian, &force, &mut self.tau, false); // Jᵀ (F − J̄ᵀ Γ₀)
+        self.tau += &self.redundancy.gamma; // + Γ₀
         self.tau += &d.coriolis_torque; // + C q̇
         self.tau += &d.gravity_torque; // + g
-        nullspace_times(d, &self.redundancy.gamma, &mut self.vec_b); // N Γ₀, N = I − Jᵀ J̄ᵀ (2.11, errata 4)
-        self.tau += &self.vec_b;
     }
 }

@@ -180,10 +180,7 @@ pub(crate) fn pseudo_inverse(j: &nalgebra::Matrix6xX<f64>, damping: f64, out: &m
     for i in 0..6 {
         jjt[(i, i)] += damping * damping;
     }
-    let inv = jjt
-        .cholesky()
-        .map(|c| c.inverse())
-        .unwrap_or_else(Matrix6::zeros);
+    let inv = teleop_core::ldlt::inverse6(&jjt).unwrap_or_else(Matrix6::zeros);
     let n = j.ncols();
     for r in 0..n {
         for c in 0..6 {

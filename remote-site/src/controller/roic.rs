@@ -114,10 +114,7 @@ pub fn minimum_inertia_solution(
         for i in 0..6 {
             a[(i, i)] += pinv_damping * pinv_damping;
         }
-        let y = a
-            .cholesky()
-            .map(|c| c.solve(b))
-            .unwrap_or_else(Vector6::zeros);
+        let y = teleop_core::ldlt::solve6(&a, b).unwrap_or_else(Vector6::zeros);
         for k in 0..n {
             z[k] = (0..6).map(|r| j[(r, k)] * y[r]).sum::<f64>() / mass_diag[(k, k)];
         }

@@ -10,7 +10,7 @@
 //! are taken as identity (J_m = J_v = J). ∂J/∂q_i is analytic
 //! (teleop_core::jacobian_derivative), summed in closed form.
 
-use nalgebra::{DVector, Matrix6, Matrix6xX, Vector3, Vector6};
+use nalgebra::{DVector, Matrix6xX, Vector3, Vector6};
 use teleop_core::spatial::Motion;
 
 fn jt_times(j: &Matrix6xX<f64>, u: &Vector6<f64>, k: usize) -> f64 {
@@ -91,10 +91,9 @@ pub fn add_velocity_ratio(
     out: &mut DVector<f64>,
 ) -> f64 {
     let jjt = teleop_core::manipulability::jjt(jacobian);
-    let Some(chol) = Matrix6::cholesky(jjt) else {
+    let Some(z) = teleop_core::ldlt::solve6(&jjt, u) else {
         return 0.0;
     };
-    let z = chol.solve(u);
     add_quadratic_gradient(motion_subspace, jacobian, p, &z, gain, out);
     let s = u.dot(&z);
     if s > 0.0 {
