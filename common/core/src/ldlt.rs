@@ -195,6 +195,54 @@ pub fn solve_in_place(f: &[f64], n: usize, b: &mut [f64], m: usize) {
     backward_in_place(f, n, b, m);
 }
 
+/// Yᵀ D⁻¹ Y (6×6, symmetric) for the n×6 column-major `y`, with D from the
+/// factor of [`factor`]; D⁻¹ Y is left in `dy` (n×6). With Y = L⁻¹ Jᵀ this
+/// is J M⁻¹ Jᵀ, the operational-space Λ⁻¹ (eq. 2.2), and `dy` is the start
+/// of M⁻¹ Jᵀ = L⁻ᵀ (D⁻¹ Y).
+pub fn scaled_gram6(f: &[f64], n: usize, y: &[f64], dy: &mut [f64]) -> Matrix6<f64> {
+    let (y, dy) = (&y[..6 * n], &mut dy[..6 * n]);
+    by_size!(n, scaled_gram6_sized, scaled_gram6_any, (f, y, dy))
+}
+
+#[inline(always)]
+fn scaled_gram6_sized<const N: usize>(f: &[f64], y: &[f64], dy: &mut [f64]) -> Matrix6<f64> {
+    let f = square::<N>(f);
+    let d_inv: [f64; N] = std::array::from_fn(|i| f[i][i]);
+    let y = y.as_chunks::<N>().0;
+    let dy = dy.as_chunks_mut::<N>().0;
+    for (out, column) in dy.iter_mut().zip(y) {
+        *out = std::array::from_fn(|i| column[i] * d_inv[i]);
+    }
+    let mut out = Matrix6::zeros();
+    for c in 0..6 {
+        for r in 0..=c {
+            let v: f64 = (0..N).map(|k| y[r][k] * dy[c][k]).sum();
+            out[(r, c)] = v;
+            out[(c, r)] = v;
+        }
+    }
+    out
+}
+
+fn scaled_gram6_any(f: &[f64], y: &[f64], dy: &mut [f64], n: usize) -> Matrix6<f64> {
+    for (out, column) in dy.chunks_exact_mut(n).zip(y.chunks_exact(n)) {
+        for (i, (o, x)) in out.iter_mut().zip(column).enumerate() {
+            *o = x * f[i * n + i];
+        }
+    }
+    let mut out = Matrix6::zeros();
+    for c in 0..6 {
+        for r in 0..=c {
+            let a = &y[r * n..(r + 1) * n];
+            let b = &dy[c * n..(c + 1) * n];
+            let v: f64 = a.iter().zip(b).map(|(x, y)| x * y).sum();
+            out[(r, c)] = v;
+            out[(c, r)] = v;
+        }
+    }
+    out
+}
+
 /// A⁻¹ b for a 6×6 symmetric positive-definite A, or None when A is not
 /// positive definite.
 pub fn solve6(a: &Matrix6<f64>, b: &Vector6<f64>) -> Option<Vector6<f64>> {
@@ -317,6 +365,39 @@ mod tests {
         let mut x = z.clone();
         backward_in_place(f.as_slice(), 7, x.as_mut_slice(), 1);
         assert!((l.transpose() * &x - &z).amax() < 1e-12);
+    }
+
+    /// Yᵀ D⁻¹ Y and D⁻¹ Y against their definitions, sizes 1–9 (3–8 take the
+    /// compiled copies), and the compiled copies against the run-time loops.
+    #[test]
+    fn scaled_gram_is_yt_d_inverse_y() {
+        for n in 1..=9 {
+            let entries: Vec<f64> = (0..n * n)
+                .map(|k| ((k * 5 % 13) as f64 - 6.0) / 6.0)
+                .collect();
+            let mut f = spd(n, &entries, 0.4);
+            assert!(factor(f.as_mut_slice(), n));
+            let (_, d) = unpack(&f);
+            let y = DMatrix::from_fn(n, 6, |i, c| {
+                ((i * 3 + c * 7) % 5) as f64 - 2.0 + 0.1 * c as f64
+            });
+            let mut dy = DMatrix::zeros(n, 6);
+            let gram = scaled_gram6(f.as_slice(), n, y.as_slice(), dy.as_mut_slice());
+            let d_inv = DMatrix::from_diagonal(&d.map(|x| 1.0 / x));
+            assert!((&dy - &d_inv * &y).amax() < 1e-12, "D⁻¹ Y, n = {n}");
+            let reference = y.transpose() * &d_inv * &y;
+            let g = DMatrix::from_column_slice(6, 6, gram.as_slice());
+            assert!(
+                (&g - &reference).amax() < 1e-12 * reference.amax(),
+                "Yᵀ D⁻¹ Y, n = {n}"
+            );
+            let mut dy_any = DMatrix::zeros(n, 6);
+            let gram_any = scaled_gram6_any(f.as_slice(), y.as_slice(), dy_any.as_mut_slice(), n);
+            assert!(
+                (gram - gram_any).amax() < 1e-13 && (&dy - &dy_any).amax() == 0.0,
+                "n = {n}"
+            );
+        }
     }
 
     /// The copies compiled for a size and the run-time loops give the same

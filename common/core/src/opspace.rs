@@ -163,38 +163,16 @@ pub fn operational_space(
     let factor = data.mass_factor.as_slice();
     data.l_inv_jt.copy_from(&data.jacobian_t);
     ldlt::forward_in_place(factor, n, data.l_inv_jt.as_mut_slice(), 6);
-    // D⁻¹Y into M⁻¹Jᵀ's buffer, where the second solve (if asked) finishes it.
-    for (column, y_column) in data
-        .minv_jt
-        .as_mut_slice()
-        .chunks_exact_mut(n)
-        .zip(data.l_inv_jt.as_slice().chunks_exact(n))
-    {
-        // The factor's diagonal holds 1/d_i.
-        for ((out, y), d_inv) in column
-            .iter_mut()
-            .zip(y_column)
-            .zip(factor.iter().step_by(n + 1))
-        {
-            *out = y * d_inv;
-        }
-    }
-    let y = data.l_inv_jt.as_slice();
-    // Λ⁻¹: entry (r, c) is column r of Y · column c of D⁻¹Y. The upper
-    // triangle, mirrored, in place of symmetrising against round-off
-    // before the eigen-decomposition.
-    {
-        let dy = data.minv_jt.as_slice();
-        for c in 0..6 {
-            let b = &dy[c * n..(c + 1) * n];
-            for r in 0..=c {
-                let a = &y[r * n..(r + 1) * n];
-                let v: f64 = a.iter().zip(b).map(|(x, y)| x * y).sum();
-                data.lambda_inv[(r, c)] = v;
-                data.lambda_inv[(c, r)] = v;
-            }
-        }
-    }
+    // Λ⁻¹ = Yᵀ D⁻¹ Y, with D⁻¹Y left in M⁻¹Jᵀ's buffer, where the second
+    // solve (if asked) finishes it. Summed entry by entry, the upper triangle
+    // mirrored, in place of symmetrising against round-off before the
+    // eigen-decomposition.
+    data.lambda_inv = ldlt::scaled_gram6(
+        factor,
+        n,
+        data.l_inv_jt.as_slice(),
+        data.minv_jt.as_mut_slice(),
+    ); // Λ⁻¹ = J M⁻¹ Jᵀ (2.2)
     let with_minv_jt = settings.task_dynamics || settings.nullspace;
     if with_minv_jt {
         ldlt::backward_in_place(factor, n, data.minv_jt.as_mut_slice(), 6);
