@@ -43,15 +43,17 @@ pub fn force_transmission_ratio(jacobian: &Matrix6xX<f64>, u: &Vector6<f64>) -> 
 /// Velocity transmission ratio β along the unit direction `u` (0 at a
 /// singularity that blocks u).
 pub fn velocity_transmission_ratio(jacobian: &Matrix6xX<f64>, u: &Vector6<f64>) -> f64 {
-    match crate::ldlt::solve6(&jjt(jacobian), u) {
-        Some(z) => {
-            let s = u.dot(&z);
-            if s > 0.0 {
-                1.0 / s.sqrt()
-            } else {
-                0.0
-            }
-        }
-        None => 0.0,
-    }
+    velocity_ratio_with_direction(jacobian, u).map_or(0.0, |(_, beta)| beta)
+}
+
+/// z = (J Jᵀ)⁻¹ u and β = (uᵀ z)^(−1/2) (0 if uᵀ z ≤ 0), or None when J Jᵀ
+/// is singular: the velocity ratio with the direction its gradient (report
+/// eq. 2.21) is taken along.
+pub fn velocity_ratio_with_direction(
+    jacobian: &Matrix6xX<f64>,
+    u: &Vector6<f64>,
+) -> Option<(Vector6<f64>, f64)> {
+    let z = crate::ldlt::solve6(&jjt(jacobian), u)?;
+    let s = u.dot(&z);
+    Some((z, if s > 0.0 { 1.0 / s.sqrt() } else { 0.0 }))
 }

@@ -90,15 +90,10 @@ pub fn add_velocity_ratio(
     gain: f64,
     out: &mut DVector<f64>,
 ) -> f64 {
-    let jjt = teleop_core::manipulability::jjt(jacobian);
-    let Some(z) = teleop_core::ldlt::solve6(&jjt, u) else {
+    let Some((z, beta)) = teleop_core::manipulability::velocity_ratio_with_direction(jacobian, u)
+    else {
         return 0.0;
     };
     add_quadratic_gradient(motion_subspace, jacobian, p, &z, gain, out);
-    let s = u.dot(&z);
-    if s > 0.0 {
-        1.0 / s.sqrt()
-    } else {
-        0.0
-    }
+    beta
 }
