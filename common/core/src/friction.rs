@@ -55,11 +55,18 @@ impl FrictionModel {
         self
     }
 
-    /// Adds τ_f(q̇) to `tau` (no allocation).
+    /// Adds τ_f(q̇) to `tau` (no allocation). A joint without Coulomb
+    /// friction takes no `tanh` (16 ns each, 5 % of the remote tick on an arm
+    /// whose URDF gives none): 0 · tanh(x) is 0 for every x.
     pub fn add_to(&self, qd: &DVector<f64>, tau: &mut DVector<f64>) {
-        for i in 0..tau.len() {
-            tau[i] +=
-                self.viscous[i] * qd[i] + self.coulomb[i] * (qd[i] / COMPENSATION_SMOOTHING).tanh();
+        // Over slices: nalgebra's matrix iterators cost more than the sum.
+        let terms = self.viscous.as_slice().iter().zip(self.coulomb.as_slice());
+        let terms = terms.zip(qd.as_slice());
+        for (t, ((b, f), v)) in tau.as_mut_slice().iter_mut().zip(terms) {
+            *t += b * v; // s b_i q̇_i
+            if *f != 0.0 {
+                *t += f * (v / COMPENSATION_SMOOTHING).tanh(); // s f_i tanh(q̇_i / v_c)
+            }
         }
     }
 
@@ -69,5 +76,38 @@ impl FrictionModel {
             .iter()
             .chain(self.coulomb.iter())
             .all(|x| *x == 0.0)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The sum against the module's formula, joint by joint, with and
+    /// without Coulomb friction, at rest, slow, fast and infinite speeds.
+    #[test]
+    fn add_to_is_the_formula() {
+        let friction = FrictionModel {
+            viscous: DVector::from_vec(vec![0.1, 0.0, 0.3, 0.0, 0.2]),
+            coulomb: DVector::from_vec(vec![0.0, 0.5, 0.7, 0.0, -0.0]),
+        };
+        for speed in [0.0, 0.01, -0.04, 0.3, -2.0, f64::INFINITY] {
+            let qd = DVector::from_fn(5, |i, _| speed * (1.0 + i as f64));
+            let mut tau = DVector::from_element(5, 1.0);
+            friction.add_to(&qd, &mut tau);
+            for i in 0..5 {
+                let coulomb = if qd[i].is_finite() {
+                    friction.coulomb[i] * (qd[i] / COMPENSATION_SMOOTHING).tanh()
+                } else {
+                    friction.coulomb[i] * qd[i].signum()
+                };
+                let expected = 1.0 + friction.viscous[i] * qd[i] + coulomb;
+                assert!(
+                    expected == tau[i] || (expected.is_nan() && tau[i].is_nan()),
+                    "joint {i} at {speed}: {} against {expected}",
+                    tau[i]
+                );
+            }
+        }
     }
 }

@@ -78,13 +78,27 @@ pub fn frame_jacobian(
 
 /// ẋ = J q̇ into a Vector6 without allocating.
 pub fn jacobian_times(j: &Matrix6xX<f64>, v: &DVector<f64>) -> Vector6<f64> {
+    debug_assert_eq!(v.len(), j.ncols());
     let mut out = Vector6::zeros();
-    for k in 0..j.ncols() {
-        for r in 0..6 {
-            out[r] += j[(r, k)] * v[k];
+    for (column, vk) in j.as_slice().chunks_exact(6).zip(v.as_slice()) {
+        for (o, c) in out.iter_mut().zip(column) {
+            *o += c * vk;
         }
     }
     out
+}
+
+/// out += J_vᵀ f for the linear rows J_v of a 6×n Jacobian and a force f
+/// (a point's Jacobian-transpose torque), over J's contiguous columns.
+pub fn add_linear_transpose_times(j: &Matrix6xX<f64>, f: &Vector3<f64>, out: &mut DVector<f64>) {
+    debug_assert_eq!(out.len(), j.ncols());
+    for (o, column) in out
+        .as_mut_slice()
+        .iter_mut()
+        .zip(j.as_slice().chunks_exact(6))
+    {
+        *o += column[0] * f.x + column[1] * f.y + column[2] * f.z;
+    }
 }
 
 /// out = Jᵀ f (n) without allocating; `add` accumulates.
@@ -94,11 +108,13 @@ pub fn jacobian_transpose_times(
     out: &mut DVector<f64>,
     add: bool,
 ) {
-    for k in 0..j.ncols() {
-        let mut s = 0.0;
-        for r in 0..6 {
-            s += j[(r, k)] * f[r];
-        }
-        out[k] = if add { out[k] + s } else { s };
+    debug_assert_eq!(out.len(), j.ncols());
+    for (o, column) in out
+        .as_mut_slice()
+        .iter_mut()
+        .zip(j.as_slice().chunks_exact(6))
+    {
+        let s: f64 = column.iter().zip(f.iter()).map(|(c, fr)| c * fr).sum();
+        *o = if add { *o + s } else { s };
     }
 }

@@ -17,6 +17,8 @@ use nalgebra::{Matrix6, Matrix6xX, Vector6};
 pub fn jjt(jacobian: &Matrix6xX<f64>) -> Matrix6<f64> {
     // Σ_k J_k J_kᵀ over the contiguous columns (the rows of a column-major
     // J are strided: their 21 dot products were 3 % of the remote tick).
+    // Summing the 21 entries of the upper triangle only measured slower:
+    // 21 accumulators do not stay in registers.
     let mut out = Matrix6::zeros();
     for c in jacobian.column_iter() {
         let c = c.fixed_rows::<6>(0);
@@ -56,4 +58,19 @@ pub fn velocity_ratio_with_direction(
     let z = crate::ldlt::solve6(&jjt(jacobian), u)?;
     let s = u.dot(&z);
     Some((z, if s > 0.0 { 1.0 / s.sqrt() } else { 0.0 }))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Against nalgebra's product, for arms with fewer and more joints than six.
+    #[test]
+    fn jjt_is_j_times_j_transpose() {
+        for n in [1, 3, 6, 7, 9] {
+            let j = Matrix6xX::from_fn(n, |r, c| ((r * 7 + c * 3) as f64 * 0.37).sin());
+            let expected: Matrix6<f64> = &j * j.transpose();
+            assert!((jjt(&j) - expected).amax() < 1e-14, "n = {n}");
+        }
+    }
 }

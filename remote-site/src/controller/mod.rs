@@ -393,7 +393,8 @@ impl SlaveController {
         let n = self.model.nv();
         self.status.fault = None;
         self.status.saturated = false;
-        if q.len() != n || qd.len() != n || !q.iter().chain(qd.iter()).all(|x| x.is_finite()) {
+        let finite = |v: &DVector<f64>| v.as_slice().iter().all(|x| x.is_finite());
+        if q.len() != n || qd.len() != n || !finite(q) || !finite(qd) {
             return self.invalid_state(dt);
         }
         self.invalid_since = None;
@@ -447,7 +448,8 @@ impl SlaveController {
         }
 
         // Joint speeds within the URDF's limits, whatever the reference.
-        if (0..n).any(|i| qd[i].abs() > self.velocity_limit[i]) {
+        let limits = self.velocity_limit.as_slice().iter();
+        if qd.as_slice().iter().zip(limits).any(|(v, l)| v.abs() > *l) {
             self.status.fault = Some(Fault::JointTooFast);
         }
         // Reference, checked; or hold.
@@ -538,14 +540,18 @@ impl SlaveController {
         // The joints' own friction, as the URDF gives it, cancelled.
         self.friction.add_to(qd, &mut self.tau);
         // Saturation and a last check.
-        for i in 0..n {
-            let lim = self.effort[i];
-            if self.tau[i].abs() > lim {
-                self.tau[i] = self.tau[i].clamp(-lim, lim);
+        for (t, lim) in self
+            .tau
+            .as_mut_slice()
+            .iter_mut()
+            .zip(self.effort.as_slice())
+        {
+            if t.abs() > *lim {
+                *t = t.clamp(-lim, *lim);
                 self.status.saturated = true;
             }
         }
-        if !self.tau.iter().all(|t| t.is_finite()) {
+        if !finite(&self.tau) {
             self.status.fault = Some(Fault::NonFiniteTorque);
             self.status.holding = true;
             self.hold_pose = None;

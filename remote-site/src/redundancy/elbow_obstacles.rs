@@ -32,11 +32,8 @@ pub fn add_torque(
         let s = 1.0 / d - 1.0 / influence;
         u += 0.5 * eta * s * s;
         let f = rel / dist * (weight * eta * s / (d * d));
-        for k in 0..out.len() {
-            out[k] += elbow_jacobian[(0, k)] * f.x
-                + elbow_jacobian[(1, k)] * f.y
-                + elbow_jacobian[(2, k)] * f.z;
-        }
+        teleop_core::jacobian::add_linear_transpose_times(elbow_jacobian, &f, out);
+        // J_e,vᵀ f
     }
     u
 }

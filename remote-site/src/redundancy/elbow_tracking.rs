@@ -17,10 +17,6 @@ pub fn add_torque(
 ) -> (f64, f64) {
     let e = elbow - target;
     let f = e * (-stiffness);
-    for k in 0..out.len() {
-        out[k] += elbow_jacobian[(0, k)] * f.x
-            + elbow_jacobian[(1, k)] * f.y
-            + elbow_jacobian[(2, k)] * f.z;
-    }
+    teleop_core::jacobian::add_linear_transpose_times(elbow_jacobian, &f, out); // J_e,vᵀ f
     (0.5 * stiffness * e.norm_squared(), e.norm())
 }
