@@ -130,6 +130,17 @@ pub fn rotation_log(r: &Matrix3<f64>) -> Vector3<f64> {
     }
 }
 
+/// The angle θ ∈ [0, π] of R_a R_bᵀ (the rotation that takes b to a), from
+/// its trace without forming the product: tr(R_a R_bᵀ) = Σ_ij (R_a)_ij (R_b)_ij
+/// = 1 + 2 cos θ. The cosine is clamped to [−1, 1], so that round-off at 0
+/// and at π gives 0 and π, not NaN (nalgebra's `Rotation3::angle` takes the
+/// arc cosine unclamped: NaN, which no `>` bound catches, at a half turn).
+pub fn rotation_angle_between(a: &Rotation3<f64>, b: &Rotation3<f64>) -> f64 {
+    let (a, b) = (a.matrix().as_slice(), b.matrix().as_slice());
+    let trace: f64 = a.iter().zip(b).map(|(x, y)| x * y).sum();
+    ((trace - 1.0) * 0.5).clamp(-1.0, 1.0).acos()
+}
+
 /// The exp map of SO(3): rotation of angle |w| about w/|w|.
 pub fn rotation_exp(w: &Vector3<f64>) -> Rotation3<f64> {
     Rotation3::new(*w)
@@ -196,6 +207,59 @@ mod tests {
                 "{w:?} -> {back:?}"
             );
         }
+    }
+
+    /// The angle between two rotations against the norm of the log map
+    /// (an independent path, through the quaternion), including rotations
+    /// a hair from zero and from a half turn, where the trace rounds past
+    /// ±1.
+    #[test]
+    fn rotation_angle_between_is_the_norm_of_the_log() {
+        let b = iso([0.4, -0.2, 0.9], 2.1, [0.0; 3]).rotation;
+        for (axis, angle) in [
+            ([1.0, 0.0, 0.0], 0.0),
+            ([0.3, 0.9, -0.1], 1e-9),
+            ([0.3, 0.9, -0.1], 0.7),
+            ([-1.0, 0.2, 0.5], 2.9),
+            ([0.0, 0.0, 1.0], std::f64::consts::PI),
+            ([1.0, 1.0, 1.0], std::f64::consts::PI - 1e-12),
+        ] {
+            let a = iso(axis, angle, [0.0; 3]).rotation * b;
+            let got = rotation_angle_between(&a, &b);
+            let log = rotation_log((a * b.inverse()).matrix()).norm();
+            assert!(got.is_finite(), "{axis:?} {angle}: {got}");
+            // acos of a cosine near ±1 loses half the digits: 1e-7 there.
+            let tol = if (1e-3..=std::f64::consts::PI - 1e-3).contains(&angle) {
+                1e-12
+            } else {
+                1e-7
+            };
+            assert!((got - angle).abs() < tol, "{axis:?} {angle}: {got}");
+            assert!(
+                (got - log).abs() < tol,
+                "{axis:?} {angle}: {got} against the log's {log}"
+            );
+        }
+        // An exact half turn about z: the trace is −1 to the last bit, or past it.
+        let flip = Rotation3::from_matrix_unchecked(Matrix3::new(
+            -1.0,
+            0.0,
+            0.0,
+            0.0,
+            -1.0,
+            0.0,
+            0.0,
+            0.0,
+            1.0 - 4.0 * f64::EPSILON,
+        ));
+        assert!(
+            flip.angle().is_nan(),
+            "nalgebra's angle at a half turn past round-off"
+        );
+        assert_eq!(
+            rotation_angle_between(&flip, &Rotation3::identity()),
+            std::f64::consts::PI
+        );
     }
 
     #[test]

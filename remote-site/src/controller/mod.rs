@@ -613,7 +613,7 @@ impl SlaveController {
             return Err(Fault::ReferenceTooFast);
         }
         let angle = |a: &IsometryMatrix3<f64>, b: &IsometryMatrix3<f64>| {
-            (a.rotation * b.rotation.inverse()).angle()
+            teleop_core::pose::rotation_angle_between(&a.rotation, &b.rotation)
         };
         if angle(&r.pose, x_s) > s.max_target_angle {
             return Err(Fault::TargetAngleTooFar);
