@@ -29,7 +29,7 @@
 //! half the time of the same loops over a run-time size (65 against
 //! 118 ns), which is no faster than nalgebra's.
 
-use nalgebra::{Matrix6, Vector6};
+use nalgebra::{Matrix6, SMatrix, SVector, Vector6};
 
 /// Calls `$sized::<N>` with N = `$n` for sizes 3–8, `$any` with the size otherwise.
 macro_rules! by_size {
@@ -243,18 +243,27 @@ fn scaled_gram6_any(f: &[f64], y: &[f64], dy: &mut [f64], n: usize) -> Matrix6<f
     out
 }
 
-/// A⁻¹ b for a 6×6 symmetric positive-definite A, or None when A is not
-/// positive definite.
-pub fn solve6(a: &Matrix6<f64>, b: &Vector6<f64>) -> Option<Vector6<f64>> {
+/// A⁻¹ b for an N×N symmetric positive-definite A, with the loops
+/// compiled for N, or None when A is not positive definite.
+pub fn solve<const N: usize>(
+    a: &SMatrix<f64, N, N>,
+    b: &SVector<f64, N>,
+) -> Option<SVector<f64, N>> {
     let mut f = *a;
-    if !factor_sized::<6>(f.as_mut_slice()) {
+    if !factor_sized::<N>(f.as_mut_slice()) {
         return None;
     }
     let mut x = *b;
-    forward_sized::<6>(f.as_slice(), x.as_mut_slice());
-    scale_in_place(f.as_slice(), 6, x.as_mut_slice(), 1);
-    backward_sized::<6>(f.as_slice(), x.as_mut_slice());
+    forward_sized::<N>(f.as_slice(), x.as_mut_slice());
+    scale_in_place(f.as_slice(), N, x.as_mut_slice(), 1);
+    backward_sized::<N>(f.as_slice(), x.as_mut_slice());
     Some(x)
+}
+
+/// A⁻¹ b for a 6×6 symmetric positive-definite A, or None when A is not
+/// positive definite.
+pub fn solve6(a: &Matrix6<f64>, b: &Vector6<f64>) -> Option<Vector6<f64>> {
+    solve::<6>(a, b)
 }
 
 /// A⁻¹ for a 6×6 symmetric positive-definite A, or None when A is not

@@ -150,11 +150,14 @@ pub struct SlaveController {
     /// self-motion inertia at q₀ (N·m·s/rad; see `self_motion_inertia`).
     null_joint_damping: f64,
     sensor_frame: Option<usize>,
-    tool_inertia: Inertia,
+    /// The tool below the wrist sensor, in its body's frame: mass, centre
+    /// of mass and rotational inertia about it (formed once).
+    tool: ToolBody,
     /// Spatial inertia of the tool below the sensor about the tool point,
-    /// base frame, task order (linear, angular); and its velocity-product
-    /// wrench. See [`impedance`] for why the feedback needs them.
-    pub(crate) tool_inertia_task: Matrix6<f64>,
+    /// base frame (mass m, first moment m r, rotational inertia I_p about
+    /// the tool point); and its velocity-product wrench, task order (force,
+    /// moment). See [`impedance`] for why the feedback needs them.
+    pub(crate) tool_about_tip: Inertia,
     pub(crate) tool_bias: Vector6<f64>,
     // Joint gains (position-position, hybrid).
     joint_stiffness: DVector<f64>,
@@ -210,6 +213,24 @@ fn self_motion_inertia(model: &Model, data: &mut Data, q: &DVector<f64>, damping
     let pmp = &p * &m * &p;
     let pmp = (&pmp + pmp.transpose()) * 0.5;
     pmp.symmetric_eigenvalues().max()
+}
+
+/// A rigid body's mass properties in its own frame, about its centre of mass.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct ToolBody {
+    mass: f64,
+    com: Vector3<f64>,
+    about_com: nalgebra::Matrix3<f64>,
+}
+
+impl ToolBody {
+    fn new(inertia: &Inertia) -> Self {
+        Self {
+            mass: inertia.mass,
+            com: inertia.com(),
+            about_com: inertia.rotational_about_com(),
+        }
+    }
 }
 
 impl SlaveController {
@@ -334,8 +355,8 @@ impl SlaveController {
             hold_began: false,
             null_joint_damping,
             sensor_frame,
-            tool_inertia,
-            tool_inertia_task: Matrix6::zeros(),
+            tool: ToolBody::new(&tool_inertia),
+            tool_about_tip: Inertia::ZERO,
             tool_bias: Vector6::zeros(),
             joint_stiffness,
             joint_damping,
@@ -671,8 +692,8 @@ impl SlaveController {
                                    // Tool weight: force m g at the tool's centre of mass c (base frame).
         let body = model.frames[frame].body.unwrap_or(0);
         let x_body = &self.data.base_from_body[body];
-        let c = x_body * nalgebra::Point3::from(self.tool_inertia.com());
-        let weight = model.gravity * self.tool_inertia.mass;
+        let c = x_body * nalgebra::Point3::from(self.tool.com);
+        let weight = model.gravity * self.tool.mass;
         let f_env = f - weight;
         let tau_env_about_s = tau_s - (c.coords - s).cross(&weight);
         // Moment about the tool centre.
@@ -685,22 +706,32 @@ impl SlaveController {
 
     /// The tool's spatial inertia about the tool point and its velocity
     /// terms, so that the inertial wrench the sensor sees is
-    /// I_t ẍ + b (ẍ the tool's classical acceleration, task order).
+    /// I_t ẍ + b (ẍ the tool's classical acceleration, task order), into
+    /// `tool_about_tip` and `tool_bias`.
+    ///
+    /// With R, t the pose of the tool's body, c = R c_b + t its centre of
+    /// mass, r = c − p its offset from the tool point p and I_c = R I_c,b Rᵀ:
+    /// ```text
+    /// I_t = [ m 1     −[m r]× ]      b = I_p (−ω × v, 0) + V ×* I_p V,   V = (ω, v)
+    ///       [ [m r]×   I_p    ]      I_p = I_c + m (|r|² 1 − r rᵀ)
+    /// ```
+    /// (task order, linear rows first; b in the spatial algebra's (angular,
+    /// linear) order, returned in task order).
     fn update_tool_inertia(&mut self, model: &Model, xd: &Vector6<f64>) {
         let last = model.nv() - 1;
         let x = &self.data.base_from_body[last];
-        let ib = self
-            .tool_inertia
-            .transformed(x.rotation.matrix(), &x.translation.vector);
-        let p = self.data.base_from_tip.translation.vector;
-        let ip = Inertia::from_com(ib.mass, &(ib.com() - p), &ib.rotational_about_com());
-        let m = ip.to_matrix(); // (angular, linear) about p
-        for r in 0..6 {
-            for c in 0..6 {
-                // task order (linear, angular): swap the blocks
-                self.tool_inertia_task[(r, c)] = m[((r + 3) % 6, (c + 3) % 6)];
-            }
-        }
+        let r = x.rotation.matrix();
+        let tool = &self.tool;
+        let offset =
+            r * tool.com + x.translation.vector - self.data.base_from_tip.translation.vector;
+        let about_p = r * tool.about_com * r.transpose()
+            + teleop_core::spatial::parallel_axis(tool.mass, &offset);
+        let ip = Inertia {
+            mass: tool.mass,
+            first_moment: offset * tool.mass,
+            rotational: about_p,
+        };
+        self.tool_about_tip = ip;
         let v = Vector3::new(xd[0], xd[1], xd[2]);
         let w = Vector3::new(xd[3], xd[4], xd[5]);
         let twist = teleop_core::spatial::Motion::new(w, v);
@@ -717,6 +748,19 @@ impl SlaveController {
             b.angular.y,
             b.angular.z,
         );
+    }
+
+    /// I_t of [`Self::update_tool_inertia`] as a 6×6 matrix, task order.
+    pub fn tool_inertia_task(&self) -> Matrix6<f64> {
+        let ip = &self.tool_about_tip;
+        let h = teleop_core::spatial::skew(&ip.first_moment);
+        let mut t = Matrix6::zeros();
+        t.fixed_view_mut::<3, 3>(0, 0)
+            .copy_from(&(nalgebra::Matrix3::identity() * ip.mass));
+        t.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-h));
+        t.fixed_view_mut::<3, 3>(3, 0).copy_from(&h);
+        t.fixed_view_mut::<3, 3>(3, 3).copy_from(&ip.rotational);
+        t
     }
 
     /// The velocity-space projector I − J⁺J into `self.projector`, after `pinv`.
@@ -750,5 +794,66 @@ impl SlaveController {
         self.projector
             .mul_to(&self.redundancy.gamma, &mut self.vec_a);
         self.tau += &self.vec_a;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The tool's inertia about the tool point and its velocity wrench
+    /// against the spatial algebra's parametric transforms
+    /// (`Inertia::transformed`, `from_com`, `to_matrix`, `mul_motion`),
+    /// at several configurations and speeds.
+    #[test]
+    fn tool_inertia_matches_the_spatial_algebra() {
+        let model = crate::lockstep::default_slave();
+        let q0 = crate::lockstep::slave_home();
+        let mut ctl = SlaveController::new(model.clone(), RemoteConfig::default(), &q0).unwrap();
+        let frame = ctl
+            .sensor_frame
+            .expect("the default slave has a wrist sensor");
+        let inertia = model.distal_inertia(frame);
+        for k in 0..6 {
+            let q = &q0 + DVector::from_fn(7, |i, _| 0.4 * ((i + 3 * k) as f64).sin());
+            let qd = DVector::from_fn(7, |i, _| 0.8 * ((i * k + 1) as f64).cos());
+            ctl.step(&q, &qd, None, None, 0.001);
+            let x = ctl.data.base_from_body[6];
+            let ib = inertia.transformed(x.rotation.matrix(), &x.translation.vector);
+            let p = ctl.data.base_from_tip.translation.vector;
+            let ip = Inertia::from_com(ib.mass, &(ib.com() - p), &ib.rotational_about_com());
+            let m = ip.to_matrix();
+            let expected = Matrix6::from_fn(|r, c| m[((r + 3) % 6, (c + 3) % 6)]);
+            let xd = jacobian_times(&ctl.data.jacobian, &qd);
+            let twist = teleop_core::spatial::Motion::new(
+                xd.fixed_rows::<3>(3).into(),
+                xd.fixed_rows::<3>(0).into(),
+            );
+            let centripetal = teleop_core::spatial::Motion::new(
+                Vector3::zeros(),
+                -twist.angular.cross(&twist.linear),
+            );
+            let b = ip.mul_motion(&centripetal).to_vector()
+                + twist.cross_force(&ip.mul_motion(&twist)).to_vector();
+            let expected_bias = Vector6::from_fn(|r, _| b[(r + 3) % 6]);
+            assert!(
+                m.fixed_view::<3, 3>(0, 3).amax() > 1e-3,
+                "the tool's centre of mass is off the tool point"
+            );
+            assert!(
+                expected_bias.amax() > 1e-4,
+                "the tool moves: {expected_bias}"
+            );
+            assert!(
+                (ctl.tool_inertia_task() - expected).amax() < 1e-12,
+                "{}",
+                ctl.tool_inertia_task() - expected
+            );
+            assert!(
+                (ctl.tool_bias - expected_bias).amax() < 1e-12,
+                "{}",
+                ctl.tool_bias - expected_bias
+            );
+        }
     }
 }
