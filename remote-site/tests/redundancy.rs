@@ -138,9 +138,38 @@ fn transmission_gradients_match_finite_differences() {
         let jjt = teleop_core::manipulability::jjt(&data.jacobian);
         0.5 * u.dot(&jjt.cholesky().unwrap().solve(&u))
     };
+    // Both at once (one lane each) along different directions, with
+    // different gains: the sum of both potentials' gradients.
+    let u_both = Vector6::new(0.3, 0.0, 0.0, 0.0, 0.8, -0.52);
+    let k_both = 0.7;
+    let u_v_both = |data: &mut Data, q: &DVector<f64>| {
+        tip_jacobian(&model, data, q);
+        let jjt = teleop_core::manipulability::jjt(&data.jacobian);
+        0.5 * u_both.dot(&jjt.cholesky().unwrap().solve(&u_both))
+    };
     for q in spread_configurations(&model, 20, 3) {
         tip_jacobian(&model, &mut data, &q);
         let p = data.base_from_tip.translation.vector;
+        let mut g_both = DVector::zeros(7);
+        let (alpha, beta) = transmission::add_transmission(
+            &data.motion_subspace,
+            &data.jacobian,
+            &p,
+            Some((&u, 1.0)),
+            Some((&u_both, k_both)),
+            &mut g_both,
+        );
+        let alpha_ref = teleop_core::manipulability::force_transmission_ratio(&data.jacobian, &u);
+        let beta_ref =
+            teleop_core::manipulability::velocity_transmission_ratio(&data.jacobian, &u_both);
+        assert!(
+            (alpha - alpha_ref).abs() < 1e-12 * alpha_ref,
+            "α {alpha} vs {alpha_ref}"
+        );
+        assert!(
+            (beta - beta_ref).abs() < 1e-12 * beta_ref,
+            "β {beta} vs {beta_ref}"
+        );
         let mut g_m = DVector::zeros(7);
         transmission::add_mechanical_advantage(
             &data.motion_subspace,
@@ -178,6 +207,14 @@ fn transmission_gradients_match_finite_differences() {
                 "MVR {i}: {} vs {}",
                 g_v[i],
                 -fd_v
+            );
+            let fd_both =
+                fd_m + k_both * (u_v_both(&mut data, &qp) - u_v_both(&mut data, &qm)) / (2.0 * h);
+            assert!(
+                (g_both[i] + fd_both).abs() < 1e-6 * (1.0 + fd_both.abs()),
+                "MMA and MVR at once {i}: {} vs {}",
+                g_both[i],
+                -fd_both
             );
         }
     }

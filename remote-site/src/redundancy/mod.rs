@@ -161,30 +161,33 @@ impl Redundancy {
                 );
             }
         }
-        let p_tip = data.base_from_tip.translation.vector;
-        if c.mechanical_advantage_weight > 0.0 {
+        let mma = (c.mechanical_advantage_weight > 0.0).then(|| {
             let u = Vector6::from_row_slice(&c.mechanical_advantage_direction);
-            // Γ₀,i += −k (Jᵀu_m)ᵀ (∂J/∂q_i)ᵀ u_m (2.20)
-            self.values.force_transmission_ratio = transmission::add_mechanical_advantage(
-                &data.motion_subspace,
-                &data.jacobian,
-                &p_tip,
-                &u,
+            (
+                u,
                 c.mechanical_advantage_gain * c.mechanical_advantage_weight,
-                &mut self.gamma,
-            );
-        }
-        if c.velocity_ratio_weight > 0.0 {
+            )
+        });
+        let mvr = (c.velocity_ratio_weight > 0.0).then(|| {
             let u = Vector6::from_row_slice(&c.velocity_ratio_direction);
-            // Γ₀,i += −k ∂U_v/∂q_i (2.21)
-            self.values.velocity_transmission_ratio = transmission::add_velocity_ratio(
+            (u, c.velocity_ratio_gain * c.velocity_ratio_weight)
+        });
+        if mma.is_some() || mvr.is_some() {
+            // Γ₀,i += −k (Jᵀu_m)ᵀ (∂J/∂q_i)ᵀ u_m (2.20), Γ₀,i += −k ∂U_v/∂q_i (2.21)
+            let (alpha, beta) = transmission::add_transmission(
                 &data.motion_subspace,
                 &data.jacobian,
-                &p_tip,
-                &u,
-                c.velocity_ratio_gain * c.velocity_ratio_weight,
+                &data.base_from_tip.translation.vector,
+                mma.as_ref().map(|(u, k)| (u, *k)),
+                mvr.as_ref().map(|(u, k)| (u, *k)),
                 &mut self.gamma,
             );
+            if mma.is_some() {
+                self.values.force_transmission_ratio = alpha;
+            }
+            if mvr.is_some() {
+                self.values.velocity_transmission_ratio = beta;
+            }
         }
         match null_damping {
             NullDamping::Inertial if c.null_damping > 0.0 => {
