@@ -170,22 +170,23 @@ fn transmission_gradients_match_finite_differences() {
             (beta - beta_ref).abs() < 1e-12 * beta_ref,
             "β {beta} vs {beta_ref}"
         );
+        // Each alone (the other lane empty).
         let mut g_m = DVector::zeros(7);
-        transmission::add_mechanical_advantage(
+        transmission::add_transmission(
             &data.motion_subspace,
             &data.jacobian,
             &p,
-            &u,
-            1.0,
+            Some((&u, 1.0)),
+            None,
             &mut g_m,
         );
         let mut g_v = DVector::zeros(7);
-        transmission::add_velocity_ratio(
+        transmission::add_transmission(
             &data.motion_subspace,
             &data.jacobian,
             &p,
-            &u,
-            1.0,
+            None,
+            Some((&u, 1.0)),
             &mut g_v,
         );
         for i in 0..7 {

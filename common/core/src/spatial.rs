@@ -107,6 +107,16 @@ impl Motion {
         }
     }
 
+    /// From a 6-vector in task order (linear, angular), as `Twist` and the
+    /// controllers' ẋ and a* are.
+    #[inline]
+    pub fn from_task_vector(v: &Vector6<f64>) -> Self {
+        Self {
+            angular: Vector3::new(v[3], v[4], v[5]),
+            linear: Vector3::new(v[0], v[1], v[2]),
+        }
+    }
+
     /// The classical linear velocity (or acceleration-free velocity) of the
     /// body point at `p`: `v_O + ω × p`.
     #[inline]
@@ -153,6 +163,19 @@ impl Force {
             angular: Vector3::new(v[0], v[1], v[2]),
             linear: Vector3::new(v[3], v[4], v[5]),
         }
+    }
+
+    /// As a 6-vector in task order (force, moment), as `Wrench` is.
+    #[inline]
+    pub fn to_task_vector(&self) -> Vector6<f64> {
+        Vector6::new(
+            self.linear.x,
+            self.linear.y,
+            self.linear.z,
+            self.angular.x,
+            self.angular.y,
+            self.angular.z,
+        )
     }
 }
 

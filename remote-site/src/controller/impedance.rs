@@ -63,16 +63,9 @@ impl SlaveController {
         let tool = &self.tool_about_tip;
         let a = solve_less_tool(&g.inertia, tool, &rhs)
             .unwrap_or_else(|| Vector6::from_fn(|i, _| rhs[i] / g.inertia[i])); // (M_d − I_t) a* = …
-        let (a_lin, a_ang) = (a.fixed_rows::<3>(0).into(), a.fixed_rows::<3>(3).into());
-        let i_a = tool.mul_motion(&Motion::new(a_ang, a_lin)); // I_t a*
-        let i_a = Vector6::new(
-            i_a.linear.x,
-            i_a.linear.y,
-            i_a.linear.z,
-            i_a.angular.x,
-            i_a.angular.y,
-            i_a.angular.z,
-        );
+        let i_a = tool
+            .mul_motion(&Motion::from_task_vector(&a))
+            .to_task_vector(); // I_t a*
         let f_hat = w_s + i_a + self.tool_bias; // F̂_s = W_s + I_t a* + b
         (a, f_hat)
     }

@@ -156,7 +156,9 @@ pub struct SlaveController {
     /// Spatial inertia of the tool below the sensor about the tool point,
     /// base frame (mass m, first moment m r, rotational inertia I_p about
     /// the tool point); and its velocity-product wrench, task order (force,
-    /// moment). See [`impedance`] for why the feedback needs them.
+    /// moment). See [`impedance`] for why the feedback needs them; updated
+    /// only on the ticks of the impedance law with wrench feedback, the one
+    /// reader.
     pub(crate) tool_about_tip: Inertia,
     pub(crate) tool_bias: Vector6<f64>,
     // Joint gains (position-position, hybrid).
@@ -464,7 +466,10 @@ impl SlaveController {
             }
         }
         self.status.wrench = Wrench::from_vector(&f_s);
-        if self.sensor_frame.is_some() {
+        // Only the impedance law's wrench feedback reads the tool's inertia.
+        let compensates_tool =
+            matches!(self.kind, ControllerKind::Impedance) && self.config.impedance.wrench_feedback;
+        if self.sensor_frame.is_some() && compensates_tool {
             self.update_tool_inertia(model, &xd_s);
         }
 
@@ -732,35 +737,13 @@ impl SlaveController {
             rotational: about_p,
         };
         self.tool_about_tip = ip;
-        let v = Vector3::new(xd[0], xd[1], xd[2]);
-        let w = Vector3::new(xd[3], xd[4], xd[5]);
-        let twist = teleop_core::spatial::Motion::new(w, v);
+        let twist = teleop_core::spatial::Motion::from_task_vector(xd);
         let mut b = ip.mul_motion(&teleop_core::spatial::Motion::new(
             Vector3::zeros(),
-            -w.cross(&v),
+            -twist.angular.cross(&twist.linear),
         ));
         b.add_assign(&twist.cross_force(&ip.mul_motion(&twist)));
-        self.tool_bias = Vector6::new(
-            b.linear.x,
-            b.linear.y,
-            b.linear.z,
-            b.angular.x,
-            b.angular.y,
-            b.angular.z,
-        );
-    }
-
-    /// I_t of [`Self::update_tool_inertia`] as a 6×6 matrix, task order.
-    pub fn tool_inertia_task(&self) -> Matrix6<f64> {
-        let ip = &self.tool_about_tip;
-        let h = teleop_core::spatial::skew(&ip.first_moment);
-        let mut t = Matrix6::zeros();
-        t.fixed_view_mut::<3, 3>(0, 0)
-            .copy_from(&(nalgebra::Matrix3::identity() * ip.mass));
-        t.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-h));
-        t.fixed_view_mut::<3, 3>(3, 0).copy_from(&h);
-        t.fixed_view_mut::<3, 3>(3, 3).copy_from(&ip.rotational);
-        t
+        self.tool_bias = b.to_task_vector();
     }
 
     /// The velocity-space projector I − J⁺J into `self.projector`, after `pinv`.
@@ -823,7 +806,10 @@ mod tests {
             let p = ctl.data.base_from_tip.translation.vector;
             let ip = Inertia::from_com(ib.mass, &(ib.com() - p), &ib.rotational_about_com());
             let m = ip.to_matrix();
-            let expected = Matrix6::from_fn(|r, c| m[((r + 3) % 6, (c + 3) % 6)]);
+            let task_order =
+                |m: Matrix6<f64>| Matrix6::from_fn(|r, c| m[((r + 3) % 6, (c + 3) % 6)]);
+            let expected = task_order(m);
+            let got = task_order(ctl.tool_about_tip.to_matrix());
             let xd = jacobian_times(&ctl.data.jacobian, &qd);
             let twist = teleop_core::spatial::Motion::new(
                 xd.fixed_rows::<3>(3).into(),
@@ -844,11 +830,7 @@ mod tests {
                 expected_bias.amax() > 1e-4,
                 "the tool moves: {expected_bias}"
             );
-            assert!(
-                (ctl.tool_inertia_task() - expected).amax() < 1e-12,
-                "{}",
-                ctl.tool_inertia_task() - expected
-            );
+            assert!((got - expected).amax() < 1e-12, "{}", got - expected);
             assert!(
                 (ctl.tool_bias - expected_bias).amax() < 1e-12,
                 "{}",

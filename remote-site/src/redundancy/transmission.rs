@@ -133,27 +133,3 @@ pub fn add_transmission(
     };
     (alpha, beta)
 }
-
-/// Adds the MMA torque to `out`; returns α = (uᵀ J Jᵀ u)^(−1/2).
-pub fn add_mechanical_advantage(
-    motion_subspace: &[Motion],
-    jacobian: &Matrix6xX<f64>,
-    p: &Vector3<f64>,
-    u: &Vector6<f64>,
-    gain: f64,
-    out: &mut DVector<f64>,
-) -> f64 {
-    add_transmission(motion_subspace, jacobian, p, Some((u, gain)), None, out).0
-}
-
-/// Adds the MVR torque to `out`; returns β = (uᵀ (J Jᵀ)⁻¹ u)^(−1/2) (0 if J Jᵀ is singular).
-pub fn add_velocity_ratio(
-    motion_subspace: &[Motion],
-    jacobian: &Matrix6xX<f64>,
-    p: &Vector3<f64>,
-    u: &Vector6<f64>,
-    gain: f64,
-    out: &mut DVector<f64>,
-) -> f64 {
-    add_transmission(motion_subspace, jacobian, p, None, Some((u, gain)), out).1
-}
