@@ -217,17 +217,25 @@ fn self_motion_inertia(model: &Model, data: &mut Data, q: &DVector<f64>, damping
     pmp.symmetric_eigenvalues().max()
 }
 
-/// A rigid body's mass properties in its own frame, about its centre of mass.
+/// The tool below the wrist sensor: the body it rides on, and its mass
+/// properties in that body's frame about its centre of mass.
 #[derive(Clone, Copy, Debug, PartialEq)]
 struct ToolBody {
+    body: usize,
     mass: f64,
     com: Vector3<f64>,
     about_com: nalgebra::Matrix3<f64>,
 }
 
 impl ToolBody {
-    fn new(inertia: &Inertia) -> Self {
+    /// The links after the sensor frame on its body (`Model::distal_inertia`);
+    /// nothing without a sensor.
+    fn new(model: &Model, sensor_frame: Option<usize>) -> Self {
+        let inertia = sensor_frame
+            .map(|f| model.distal_inertia(f))
+            .unwrap_or(Inertia::ZERO);
         Self {
+            body: sensor_frame.and_then(|f| model.frames[f].body).unwrap_or(0),
             mass: inertia.mass,
             com: inertia.com(),
             about_com: inertia.rotational_about_com(),
@@ -247,18 +255,16 @@ impl SlaveController {
         let setup = SlaveSetup::resolve(&model, &config, Some(q0))?;
         let redundancy = Redundancy::new(&model, config.redundancy.clone(), &setup.elbow)?;
         let sensor_frame = model.frame_index(&setup.sensor);
-        let tool_inertia = sensor_frame
-            .map(|f| model.distal_inertia(f))
-            .unwrap_or(Inertia::ZERO);
+        let tool = ToolBody::new(&model, sensor_frame);
         if config.impedance.wrench_feedback
-            && (0..3).any(|i| setup.gains.impedance.inertia[i] <= tool_inertia.mass)
+            && (0..3).any(|i| setup.gains.impedance.inertia[i] <= tool.mass)
         {
             return Err(Invalid::new(
                 "impedance.inertia",
                 format!("{:?}", setup.gains.impedance.inertia),
                 format!(
                     "must exceed the mass of the tool below the wrist sensor ({} kg) on every axis",
-                    tool_inertia.mass
+                    tool.mass
                 ),
             ));
         }
@@ -357,7 +363,7 @@ impl SlaveController {
             hold_began: false,
             null_joint_damping,
             sensor_frame,
-            tool: ToolBody::new(&tool_inertia),
+            tool,
             tool_about_tip: Inertia::ZERO,
             tool_bias: Vector6::zeros(),
             joint_stiffness,
@@ -470,7 +476,7 @@ impl SlaveController {
         let compensates_tool =
             matches!(self.kind, ControllerKind::Impedance) && self.config.impedance.wrench_feedback;
         if self.sensor_frame.is_some() && compensates_tool {
-            self.update_tool_inertia(model, &xd_s);
+            self.update_tool_inertia(&xd_s);
         }
 
         // Joint speeds within the URDF's limits, whatever the reference.
@@ -695,8 +701,7 @@ impl SlaveController {
         let f = r * ws.force;
         let tau_s = r * ws.torque; // about the sensor origin
                                    // Tool weight: force m g at the tool's centre of mass c (base frame).
-        let body = model.frames[frame].body.unwrap_or(0);
-        let x_body = &self.data.base_from_body[body];
+        let x_body = &self.data.base_from_body[self.tool.body];
         let c = x_body * nalgebra::Point3::from(self.tool.com);
         let weight = model.gravity * self.tool.mass;
         let f_env = f - weight;
@@ -722,11 +727,10 @@ impl SlaveController {
     /// ```
     /// (task order, linear rows first; b in the spatial algebra's (angular,
     /// linear) order, returned in task order).
-    fn update_tool_inertia(&mut self, model: &Model, xd: &Vector6<f64>) {
-        let last = model.nv() - 1;
-        let x = &self.data.base_from_body[last];
-        let r = x.rotation.matrix();
+    fn update_tool_inertia(&mut self, xd: &Vector6<f64>) {
         let tool = &self.tool;
+        let x = &self.data.base_from_body[tool.body];
+        let r = x.rotation.matrix();
         let offset =
             r * tool.com + x.translation.vector - self.data.base_from_tip.translation.vector;
         let about_p = r * tool.about_com * r.transpose()
@@ -801,7 +805,7 @@ mod tests {
             let q = &q0 + DVector::from_fn(7, |i, _| 0.4 * ((i + 3 * k) as f64).sin());
             let qd = DVector::from_fn(7, |i, _| 0.8 * ((i * k + 1) as f64).cos());
             ctl.step(&q, &qd, None, None, 0.001);
-            let x = ctl.data.base_from_body[6];
+            let x = ctl.data.base_from_body[model.frames[frame].body.unwrap()];
             let ib = inertia.transformed(x.rotation.matrix(), &x.translation.vector);
             let p = ctl.data.base_from_tip.translation.vector;
             let ip = Inertia::from_com(ib.mass, &(ib.com() - p), &ib.rotational_about_com());
