@@ -111,10 +111,8 @@ impl Motion {
     /// controllers' ẋ and a* are.
     #[inline]
     pub fn from_task_vector(v: &Vector6<f64>) -> Self {
-        Self {
-            angular: Vector3::new(v[3], v[4], v[5]),
-            linear: Vector3::new(v[0], v[1], v[2]),
-        }
+        let t = crate::pose::Twist::from_vector(v);
+        Self::new(t.angular, t.linear)
     }
 
     /// The classical linear velocity (or acceleration-free velocity) of the
@@ -168,14 +166,7 @@ impl Force {
     /// As a 6-vector in task order (force, moment), as `Wrench` is.
     #[inline]
     pub fn to_task_vector(&self) -> Vector6<f64> {
-        Vector6::new(
-            self.linear.x,
-            self.linear.y,
-            self.linear.z,
-            self.angular.x,
-            self.angular.y,
-            self.angular.z,
-        )
+        crate::pose::Wrench::new(self.linear, self.angular).to_vector()
     }
 }
 
