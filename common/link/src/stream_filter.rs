@@ -3,11 +3,15 @@
 //!
 //! ```text
 //! lag      ℓ_k = t_recv,k − t_sent,k          receiver clock minus sender clock
-//! offset   θ̂  = min { ℓ_j : t_recv,j ∈ (now − W, now] }    windowed minimum, W = 2 s
-//! future   ℓ_k < θ̂ − max_future               refused: sent later than any drift allows
+//! window   m_b = min { ℓ_j : t_recv,j in sub-window b },  8 sub-windows over W = 2 s
+//! offset   θ̂  = max( second smallest m_b,  θ̂_prev − r_fall · Δt )
+//!                                              (the smallest m_b while only one is filled)
+//! future   ℓ_k < θ̂ − max_future  or  ℓ_k < ℓ_last − max_future     refused
+//!          (for the stream's first W: ℓ_k < ℓ_first − max_age)
 //! stale    ℓ_k − θ̂ > max_age                  refused: older than the fastest delivery by max_age
 //! jump     seq_k − seq_last > max_jump + max_rate · (now − t_last accepted)
-//! age      a_k = ℓ_k − θ̂ ≥ 0                  an accepted message's age beyond the fastest delivery
+//! order    seq_k ≤ seq_last                    refused (within a session, however long the silence)
+//! age      a_k = max(ℓ_k − θ̂, 0)              an accepted message's age beyond the fastest delivery
 //! drift    (θ̂(t) − θ̂(t_ref)) / (t − t_ref)    over a baseline of at least W
 //! ```
 //!
@@ -15,23 +19,43 @@
 //! 10–50 ppm, NTP slews CLOCK_MONOTONIC by up to 500 ppm, and routes change.
 //! An estimate that can only fall (the smallest lag ever seen) turns a rise
 //! of more than `max_age` into a stream that is stale for good. The windowed
-//! minimum follows a fall at once and a rise within W; over W at 500 ppm the
-//! offset moves 1 ms, far inside `max_age`.
+//! estimate follows a fall within two sub-windows and a rise within W; over W
+//! at 500 ppm the offset moves 1 ms, far inside `max_age`.
 //!
+//! What a forger with the live session id cannot do (without access control
+//! it can still send plausible messages of its own; docs/TWO_MACHINES.md):
+//!
+//! - **Walk the estimate down.** A message may lie at most `max_future`
+//!   below θ̂ and below the previous accepted message's lag (a sender's send
+//!   times advance no faster than the receiver's clock plus `max_future`).
+//!   θ̂ is the *second* smallest sub-window minimum, so low lags must come in
+//!   two sub-windows (a quarter second apart) before it moves at all, and
+//!   then it falls by at most `max_fall_rate` (10 ms/s, twice the fastest
+//!   drift it follows). A few forged messages leave the real stream's age
+//!   where it was.
+//! - **Restart the stream within its session.** A sequence number not above
+//!   the session's last accepted one is refused however long the stream was
+//!   silent (and a higher one with an old send time is stale): a restarted site draws a new
+//!   session id, so only a replay repeats an old one. Sessions that ended
+//!   (another was taken over) are remembered ([`ENDED`] of them) and refused.
+//! - **Age-0 a backlog.** When the window empties (silence, or a receiver
+//!   stall, longer than W) the last estimate is carried into the new window
+//!   as one of its entries: a backlog that arrives after a stall is stale,
+//!   not fresh, and the estimate rises only after W of new messages.
+//!
+//! - A young stream (its first W) takes lags down to `max_age` below its
+//!   first one and follows them at once: its first deliveries are often slow
+//!   (a link just set up), and a fall that size cannot make it stale.
 //! - A lasting latency step up is followed after W (meanwhile the stream is
 //!   stale, so the receiving site treats it as silence).
-//! - A lasting step down makes every message look future: once
-//!   `restart_after` has passed with every message future and none accepted,
-//!   the filter re-synchronises on them (counted in `resyncs`). While the
-//!   real stream is accepted this cannot happen, so a forger cannot trigger it.
-//! - The window is fed by every message that passes the sequence checks and
-//!   is not future, stale ones included (or a rise would never be followed).
-//!   A forged message can lower the estimate by at most `max_future`, which
-//!   is below `max_age`, so it cannot make the real stream stale; it cannot
-//!   raise it while the real stream arrives.
-//! - When the window empties (silence longer than W) the last estimate is
-//!   kept for the future check, so a far-future message after a silence is
-//!   still refused.
+//! - A lasting step down of more than `max_future` makes every message look
+//!   future: once `restart_after` has passed with every message future and
+//!   none accepted, the filter re-synchronises on them (counted in
+//!   `resyncs`). While the real stream is accepted this cannot happen, so a
+//!   forger cannot trigger it. A smaller step down is followed at
+//!   `max_fall_rate`, the messages meanwhile accepted with age 0.
+//! - When the window empties the last estimate is kept for the future check
+//!   too, so a far-future message after a silence is still refused.
 //!
 //! No allocation: the window is [`BUCKETS`] sub-window minima.
 
@@ -112,17 +136,24 @@ pub struct ClockEstimate {
     pub resyncs: u64,
 }
 
+/// Sessions that ended a filter remembers, to refuse their replays.
+pub const ENDED: usize = 8;
+
 /// Sequence, session and age checks of one stream (see the module doc).
 #[derive(Clone, Debug)]
 pub struct StreamFilter {
     /// Largest accepted age beyond the fastest delivery in the window (s) [0.05].
     pub max_age: f64,
-    /// A stream silent this long (s) may start over: a lower sequence number
-    /// is then a restarted sender, another session a new sender [0.5].
+    /// The followed session silent this long (s) may be taken over by
+    /// another (a restarted sender draws a new session) [0.5].
     pub restart_after: f64,
-    /// How far below the offset estimate a lag may fall (s) [0.02]; keep it
-    /// below `max_age`.
+    /// How far below the offset estimate, and below the previous accepted
+    /// message's lag, a lag may fall (s) [0.02]; keep it below `max_age`.
     pub max_future: f64,
+    /// Fastest fall of the offset estimate (s per s) [0.01]: above the
+    /// fastest clock drift followed (5 000 ppm), far below what a forger
+    /// needs to make the real stream stale.
+    pub max_fall_rate: f64,
     /// Length W of the offset window (s) [2].
     pub window: f64,
     /// Sequence numbers may run ahead by `max_jump` plus `max_rate` per
@@ -130,12 +161,18 @@ pub struct StreamFilter {
     pub max_jump: u64,
     pub max_rate: f64,
     last_seq: Option<u64>,
+    last_lag: f64,
+    /// The first lag of the stream (or since a resync): a young stream's bound.
+    anchor: f64,
     session: Option<u32>,
+    ended: [Option<u32>; ENDED],
+    ended_next: usize,
     last_accept: f64,
     minima: [f64; BUCKETS],
     bucket: usize,
     bucket_start: f64,
     offset: f64,
+    offset_at: f64,
     first_seen: f64,
     reference: Option<(f64, f64)>,
     drift: Option<f64>,
@@ -143,8 +180,7 @@ pub struct StreamFilter {
     age_sum: f64,
     age_max: f64,
     pub counts: RejectCounts,
-    /// Times the followed sender was seen to restart (a new session, or its
-    /// sequence starting over after silence).
+    /// Times the followed sender was seen to restart (another session taken over).
     pub restarts: u64,
     /// Times the filter re-synchronised on an all-future stream.
     pub resyncs: u64,
@@ -156,16 +192,22 @@ impl StreamFilter {
             max_age,
             restart_after: 0.5,
             max_future: 0.02_f64.min(0.5 * max_age),
+            max_fall_rate: 0.01,
             window: 2.0,
             max_jump: 100,
             max_rate: 5000.0,
             last_seq: None,
+            last_lag: f64::NEG_INFINITY,
+            anchor: f64::INFINITY,
             session: None,
+            ended: [None; ENDED],
+            ended_next: 0,
             last_accept: f64::NEG_INFINITY,
             minima: [f64::INFINITY; BUCKETS],
             bucket: 0,
             bucket_start: f64::NAN,
             offset: f64::INFINITY,
+            offset_at: f64::NAN,
             first_seen: f64::NAN,
             reference: None,
             drift: None,
@@ -184,7 +226,7 @@ impl StreamFilter {
     ///
     /// One sender session is followed at a time: another is refused while
     /// the followed one is alive, and taken over after `restart_after` of its
-    /// silence (a restarted site).
+    /// silence (a restarted site); a session that ended is refused for good.
     pub fn check(
         &mut self,
         session: u32,
@@ -194,16 +236,18 @@ impl StreamFilter {
     ) -> Result<f64, crate::wire::Reject> {
         use crate::wire::Reject;
         let r = match self.session {
-            Some(s) if s != session && now - self.last_accept <= self.restart_after => {
-                Err(Reject::OtherSender)
-            }
-            Some(s) if s != session => {
+            Some(s) if s == session => self.check_inner(seq, sent, now),
+            _ if self.ended.contains(&Some(session)) => Err(Reject::OtherSender),
+            Some(_) if now - self.last_accept <= self.restart_after => Err(Reject::OtherSender),
+            Some(s) => {
+                self.ended[self.ended_next] = Some(s);
+                self.ended_next = (self.ended_next + 1) % ENDED;
                 self.reset();
                 self.restarts += 1;
                 self.session = Some(session);
                 self.check_inner(seq, sent, now)
             }
-            _ => {
+            None => {
                 self.session = Some(session);
                 self.check_inner(seq, sent, now)
             }
@@ -222,17 +266,11 @@ impl StreamFilter {
     fn check_inner(&mut self, seq: u64, sent: f64, now: f64) -> Result<f64, crate::wire::Reject> {
         use crate::wire::Reject;
         if let Some(last) = self.last_seq {
-            if seq < last && now - self.last_accept > self.restart_after {
-                // A restarted sender: its clock and sequence start over.
-                let session = self.session;
-                self.reset();
-                self.session = session;
-                self.restarts += 1;
-                return self.check_inner(seq, sent, now);
-            }
             if seq == last {
                 return Err(Reject::Duplicate);
             }
+            // Within a session, however long the silence: a replay (a
+            // higher number with an old send time is stale, below).
             if seq < last {
                 return Err(Reject::OutOfOrder);
             }
@@ -243,7 +281,18 @@ impl StreamFilter {
         }
         let lag = now - sent;
         self.advance(now);
-        if self.offset.is_finite() && lag < self.offset - self.max_future {
+        // A young stream's estimate rests on its first few deliveries, often
+        // slow (a link just set up): for its first window a lag may lie up to
+        // max_age below the first one (never enough to make the stream stale).
+        let future = if self.warming_up(now) {
+            self.anchor.is_finite() && lag < self.anchor - self.max_age
+        } else {
+            // Below the estimate, or send times advancing faster than our
+            // clock (plus max_future) since the last accepted message.
+            (self.offset.is_finite() && lag < self.offset - self.max_future)
+                || lag < self.last_lag - self.max_future
+        };
+        if future {
             let since = *self.future_since.get_or_insert(now);
             let silent = now - self.last_accept;
             if now - since < self.restart_after || silent < self.restart_after {
@@ -253,9 +302,14 @@ impl StreamFilter {
             // lasting fall of the latency (or a clock step); start over on it.
             self.minima = [f64::INFINITY; BUCKETS];
             self.offset = f64::INFINITY;
+            self.last_lag = f64::NEG_INFINITY;
+            self.anchor = f64::INFINITY;
             self.reference = None;
             self.first_seen = now;
             self.resyncs += 1;
+        }
+        if !self.anchor.is_finite() {
+            self.anchor = lag;
         }
         self.feed(lag, now);
         if lag - self.offset > self.max_age {
@@ -263,11 +317,13 @@ impl StreamFilter {
         }
         self.future_since = None;
         self.last_seq = Some(seq);
+        self.last_lag = lag;
         self.last_accept = now;
-        Ok(lag - self.offset)
+        Ok((lag - self.offset).max(0.0))
     }
 
-    /// Rotates the window to `now`: sub-windows older than W are emptied.
+    /// Rotates the window to `now`: sub-windows older than W are emptied;
+    /// a window emptied whole keeps the last estimate as its one entry.
     fn advance(&mut self, now: f64) {
         let width = self.window / BUCKETS as f64;
         if self.bucket_start.is_nan() {
@@ -285,17 +341,18 @@ impl StreamFilter {
         if now - self.bucket_start >= width {
             self.bucket_start = now;
         }
-        let m = self.minima.iter().copied().fold(f64::INFINITY, f64::min);
-        // An empty window keeps the last estimate (for the future check).
-        if m.is_finite() {
-            self.offset = m;
+        if self.minima.iter().all(|m| m.is_infinite()) && self.offset.is_finite() {
+            // Silence (or our own stall) longer than W: what arrives now is
+            // judged against the estimate the stream had, for one window.
+            self.minima[self.bucket] = self.offset;
         }
+        self.estimate(now);
     }
 
     fn feed(&mut self, lag: f64, now: f64) {
         let b = &mut self.minima[self.bucket];
         *b = b.min(lag);
-        self.offset = self.minima.iter().copied().fold(f64::INFINITY, f64::min);
+        self.estimate(now);
         match self.reference {
             None if now - self.first_seen >= self.window => {
                 self.reference = Some((now, self.offset));
@@ -305,6 +362,37 @@ impl StreamFilter {
             }
             _ => {}
         }
+    }
+
+    /// θ̂ from the sub-window minima: the second smallest (the smallest while
+    /// only one is filled), falling no faster than `max_fall_rate`.
+    fn estimate(&mut self, now: f64) {
+        let (mut first, mut second) = (f64::INFINITY, f64::INFINITY);
+        for &m in &self.minima {
+            if m < first {
+                second = first;
+                first = m;
+            } else if m < second {
+                second = m;
+            }
+        }
+        let windowed = if second.is_finite() { second } else { first };
+        if !windowed.is_finite() {
+            return; // an empty window keeps the last estimate
+        }
+        let young = self.warming_up(now);
+        self.offset = if self.offset.is_finite() && windowed < self.offset && !young {
+            let floor = self.offset - self.max_fall_rate * (now - self.offset_at).max(0.0);
+            windowed.max(floor)
+        } else {
+            windowed
+        };
+        self.offset_at = now;
+    }
+
+    /// The stream's first window (since its first message, or a resync).
+    fn warming_up(&self, now: f64) -> bool {
+        self.first_seen.is_nan() || now - self.first_seen < self.window
     }
 
     /// The offset estimate θ̂ (s): receiver clock − sender clock + the fastest
@@ -330,19 +418,22 @@ impl StreamFilter {
         self.session
     }
 
-    /// A new sender session (e.g. the operator restarted): sequence numbers
-    /// and the clock estimate start over.
+    /// A new sender session: sequence numbers and the clock estimate start
+    /// over (the counts and the ended sessions are kept).
     pub fn reset(&mut self) {
         let keep = (self.counts, self.restarts, self.resyncs);
+        let (ended, ended_next) = (self.ended, self.ended_next);
         let mut fresh = Self::new(self.max_age);
         fresh.restart_after = self.restart_after;
         fresh.max_future = self.max_future;
+        fresh.max_fall_rate = self.max_fall_rate;
         fresh.window = self.window;
         fresh.max_jump = self.max_jump;
         fresh.max_rate = self.max_rate;
         fresh.age_sum = self.age_sum;
         fresh.age_max = self.age_max;
         (fresh.counts, fresh.restarts, fresh.resyncs) = keep;
+        (fresh.ended, fresh.ended_next) = (ended, ended_next);
         *self = fresh;
     }
 }
