@@ -119,9 +119,21 @@ pub fn open(settings: &SessionSettings) -> Result<zenoh::Session, TransportError
         settings.multicast.to_string(),
     )?;
     // Zenoh's peer default listens on every interface (`tcp/[::]:0`): with
-    // no --listen and no file, this site listens nowhere.
+    // no --listen and no file, this site listens nowhere. Under mutual TLS
+    // with a peer identity, each listener keeps a session for that identity
+    // (the patched TLS link's admission: other certificates get at most
+    // MAX_SESSIONS − 1, so idle observers cannot lock the peer out).
     if !settings.client && (!settings.listen.is_empty() || settings.config_file.is_none()) {
-        set(&mut c, "listen/endpoints", json_list(&settings.listen))?;
+        let listen: Vec<String> = match (&settings.security.peer_identity, settings.security.tls())
+        {
+            (Some(id), true) => settings
+                .listen
+                .iter()
+                .map(|e| reserved_endpoint(e, id))
+                .collect(),
+            _ => settings.listen.clone(),
+        };
+        set(&mut c, "listen/endpoints", json_list(&listen))?;
     }
     if !settings.connect.is_empty() {
         set(&mut c, "connect/endpoints", json_list(&settings.connect))?;
@@ -175,8 +187,30 @@ pub fn open(settings: &SessionSettings) -> Result<zenoh::Session, TransportError
 
 /// Largest message a site accepts after reassembly (bytes).
 pub const MAX_MESSAGE_SIZE: usize = 65_536;
-/// Most sessions a site accepts (its peer, observers, a router).
-pub const MAX_SESSIONS: usize = 8;
+/// Most sessions a site accepts: its peer, a few observers, routers (a ROS 2
+/// graph reaches a site through one router, docs/ROS2.md). Under mutual
+/// TLS with a peer identity one of them is kept for the peer.
+pub const MAX_SESSIONS: usize = 16;
+
+/// A `tls/` listen endpoint with the admission rule that keeps a session
+/// for `identity` (`#teleop_reserve=…;teleop_max_others=…`, added to any
+/// configuration the endpoint already has).
+pub fn reserved_endpoint(endpoint: &str, identity: &str) -> String {
+    let rule = format!(
+        "{}={identity};{}={}",
+        zenoh_link_tls::RESERVE_KEY,
+        zenoh_link_tls::MAX_OTHERS_KEY,
+        MAX_SESSIONS - 1
+    );
+    if !endpoint.starts_with("tls/") {
+        return endpoint.to_string();
+    }
+    match endpoint.split_once('#') {
+        Some((locator, config)) if !config.is_empty() => format!("{locator}#{config};{rule}"),
+        Some((locator, _)) => format!("{locator}#{rule}"),
+        None => format!("{endpoint}#{rule}"),
+    }
+}
 
 /// The endpoints under `key` of a merged configuration: a list, or a
 /// per-mode object whose `mode` list applies (`peer` or `client`).
@@ -600,6 +634,116 @@ pub fn declare_presence(
         .declare_token(key.to_string())
         .wait()
         .map_err(TransportError::Zenoh)
+}
+
+/// The presence key of one site's session: `<prefix>/presence/<site>/<session, 8 hex digits>`.
+pub fn presence_key(prefix: &str, site: &str, session: u32) -> String {
+    format!("{prefix}/presence/{site}/{session:08x}")
+}
+
+/// The sessions of `site` present under `prefix` now (their liveliness
+/// tokens), asked with a liveliness query that waits at most `timeout`.
+pub fn present(
+    session: &zenoh::Session,
+    prefix: &str,
+    site: &str,
+    timeout: std::time::Duration,
+) -> Result<Vec<u32>, TransportError> {
+    let replies = session
+        .liveliness()
+        .get(format!("{prefix}/presence/{site}/*"))
+        .timeout(timeout)
+        .wait()
+        .map_err(TransportError::Zenoh)?;
+    let mut out = Vec::new();
+    while let Ok(r) = replies.recv() {
+        if let Ok(sample) = r.result() {
+            if let Some(s) = session_of_presence(sample.key_expr().as_str()) {
+                if !out.contains(&s) {
+                    out.push(s);
+                }
+            }
+        }
+    }
+    Ok(out)
+}
+
+fn session_of_presence(key: &str) -> Option<u32> {
+    u32::from_str_radix(key.rsplit('/').next()?, 16).ok()
+}
+
+/// Watches `site`'s presence under `prefix` for the run: how many of its
+/// sessions are present, updated by Zenoh's thread (the loop only reads an
+/// atomic), and each arrival of another session than the first logged.
+pub struct PresenceWatch {
+    present: Arc<std::sync::atomic::AtomicUsize>,
+    /// Sessions seen other than the first (a second site on the prefix).
+    pub others_seen: Arc<std::sync::atomic::AtomicU64>,
+    _subscriber: zenoh::pubsub::Subscriber<()>,
+}
+
+impl std::fmt::Debug for PresenceWatch {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("PresenceWatch")
+    }
+}
+
+impl PresenceWatch {
+    /// `expected`: the session this site follows.
+    pub fn start(
+        session: &zenoh::Session,
+        prefix: &str,
+        site: &'static str,
+        expected: Option<u32>,
+    ) -> Result<Self, TransportError> {
+        use std::sync::atomic::Ordering;
+        let present: Arc<std::sync::atomic::AtomicUsize> = Default::default();
+        let others_seen: Arc<std::sync::atomic::AtomicU64> = Default::default();
+        let live: Arc<Mutex<Vec<u32>>> = Default::default();
+        let (p, o) = (present.clone(), others_seen.clone());
+        let subscriber = session
+            .liveliness()
+            .declare_subscriber(format!("{prefix}/presence/{site}/*"))
+            .history(true)
+            .callback(move |sample| {
+                let Some(s) = session_of_presence(sample.key_expr().as_str()) else {
+                    return;
+                };
+                let mut live = live.lock().unwrap_or_else(|e| e.into_inner());
+                match sample.kind() {
+                    zenoh::sample::SampleKind::Put => {
+                        if !live.contains(&s) {
+                            live.push(s);
+                            if expected.is_some_and(|e| e != s) {
+                                o.fetch_add(1, Ordering::Relaxed);
+                                tracing::warn!(
+                                    "another {site} site (session {s:08x}) is on this prefix; its commands are refused and it is never driven: give each cell its own --prefix"
+                                );
+                            }
+                        }
+                    }
+                    zenoh::sample::SampleKind::Delete => live.retain(|x| *x != s),
+                }
+                p.store(live.len(), Ordering::Relaxed);
+            })
+            .wait()
+            .map_err(TransportError::Zenoh)?;
+        Ok(Self {
+            present,
+            others_seen,
+            _subscriber: subscriber,
+        })
+    }
+
+    /// How many of the site's sessions are present now.
+    pub fn present(&self) -> usize {
+        self.present.load(std::sync::atomic::Ordering::Relaxed)
+    }
+
+    /// Sessions seen other than the expected one, over the run.
+    pub fn others(&self) -> u64 {
+        self.others_seen.load(std::sync::atomic::Ordering::Relaxed)
+    }
 }
 
 /// A free TCP port on loopback (bind, read, release), for tests and the demo.

@@ -31,8 +31,10 @@ use zenoh_protocol::{
 };
 use zenoh_result::ZResult;
 
+mod admission;
 mod unicast;
 mod utils;
+pub use admission::{MAX_OTHERS_KEY, RESERVE_KEY};
 pub use unicast::*;
 pub use utils::TlsConfigurator;
 

@@ -73,6 +73,9 @@ pub struct LinkUnicastTls {
     auth_identifier: LinkAuthId,
     mtu: BatchSize,
     expiration_manager: Option<LinkCertExpirationManager>,
+    // PATCHED (teleop): a link admitted under a listener's admission rule,
+    // counted until it is dropped (crate::admission).
+    _admission: Option<crate::admission::AdmissionGuard>,
 }
 
 
@@ -143,6 +146,7 @@ impl LinkUnicastTls {
             auth_identifier,
             mtu,
             expiration_manager,
+            _admission: None,
         }
     }
 
@@ -415,6 +419,8 @@ impl LinkManagerUnicastTrait for LinkManagerUnicastTls {
         // Initialize the TlsAcceptor
         let token = self.listeners.token.child_token();
 
+        // PATCHED (teleop): the listener's admission rule, if its endpoint asks for one.
+        let admission = crate::admission::Admission::from_config(&epconf);
         let task = {
             let acceptor = TlsAcceptor::from(Arc::new(tls_server_config.server_config));
             let token = token.clone();
@@ -428,6 +434,7 @@ impl LinkManagerUnicastTrait for LinkManagerUnicastTls {
                     manager,
                     tls_server_config.tls_handshake_timeout,
                     tls_server_config.tls_close_link_on_expiration,
+                    admission,
                 )
                 .await
             }
@@ -480,6 +487,7 @@ async fn accept_task(
     manager: NewLinkChannelSender,
     tls_handshake_timeout: Duration,
     tls_close_link_on_expiration: bool,
+    admission: Option<crate::admission::Admission>,
 ) -> ZResult<()> {
     let src_addr = socket.local_addr().map_err(|e| {
         let e = zerror!("Can not accept TLS connections: {}", e);
@@ -514,6 +522,21 @@ async fn accept_task(
                                 continue;
                             }
                         };
+                        // PATCHED (teleop): admission by identity (crate::admission).
+                        let admitted = match &admission {
+                            None => None,
+                            Some(a) => match a.admit(auth_identifier.auth_value.as_deref()) {
+                                Ok(guard) => guard,
+                                Err(()) => {
+                                    tracing::warn!(
+                                        "refused a TLS link from {dst_addr} ({:?}): the sessions left are kept for `{}`",
+                                        auth_identifier.auth_value,
+                                        a.reserved()
+                                    );
+                                    continue;
+                                }
+                            },
+                        };
 
                         // Get certificate chain expiration
                         let mut maybe_expiration_time = None;
@@ -537,7 +560,7 @@ async fn accept_task(
 
                         tracing::debug!("Accepted TLS connection on {:?}: {:?}. {:?}.", src_addr, dst_addr, auth_identifier);
                         // Create the new link object
-                        let link = Arc::<LinkUnicastTls>::new_cyclic(|weak_link| {
+                        let link = Arc::<LinkUnicastTls>::new_cyclic(move |weak_link| {
                             let mut expiration_manager = None;
                             if let Some(certchain_expiration_time) = maybe_expiration_time {
                                 // setup expiration manager
@@ -549,13 +572,15 @@ async fn accept_task(
                                     certchain_expiration_time,
                                 ));
                             }
-                            LinkUnicastTls::new(
+                            let mut link = LinkUnicastTls::new(
                                 tokio_rustls::TlsStream::Server(tls_stream),
                                 src_addr,
                                 dst_addr,
                                 auth_identifier.into(),
                                 expiration_manager,
-                            )
+                            );
+                            link._admission = admitted;
+                            link
                         });
 
                         // Communicate the new link to the initial transport manager
