@@ -64,6 +64,23 @@ pub struct SecuritySettings {
     /// (`--insecure` only: never from a file, so it is asked for each run).
     #[serde(skip)]
     pub insecure: bool,
+    /// Keys outside the prefix the site itself uses (ROS 2 topics, a haptic
+    /// device's topics), and who may use them: added to the policy by the
+    /// program, never from a file.
+    #[serde(skip)]
+    pub grants: Vec<Grant>,
+}
+
+/// Key expressions outside the cell's prefix, in the access-control policy.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Grant {
+    /// What the keys are, for the policy's rule id (`device`, `ros2`).
+    pub name: String,
+    /// Who: one identity (certificate common name / user name) that may do
+    /// everything on `keys`, both ways (a device's driver); None: anyone
+    /// who got in may watch them (subscribe, query; this site publishes).
+    pub identity: Option<String>,
+    pub keys: Vec<String>,
 }
 
 impl Default for SecuritySettings {
@@ -78,6 +95,7 @@ impl Default for SecuritySettings {
             peer_identity: None,
             observers: true,
             insecure: false,
+            grants: Vec::new(),
         }
     }
 }
@@ -192,6 +210,13 @@ impl SecuritySettings {
         if let Some(id) = &self.peer_identity {
             if id.trim().is_empty() {
                 return Err(err("peer_identity", format!("`{id}`"), "must be non-empty"));
+            }
+            if id.contains([';', '=', '#', '?']) {
+                return Err(err(
+                    "peer_identity",
+                    format!("`{id}`"),
+                    "must not contain ; = # or ? (it goes into the listener's endpoint)",
+                ));
             }
             if !self.tls() && self.credentials_file.is_none() {
                 return Err(err(
@@ -316,35 +341,76 @@ impl SecuritySettings {
 
     /// The access-control policy (Zenoh's `access_control` section, JSON5):
     /// default deny; `id` may do everything under `prefix`; anyone else, with
-    /// `observers`, may subscribe and query and receive what this site publishes.
+    /// `observers`, may subscribe and query and receive what this site
+    /// publishes. Each of [`SecuritySettings::grants`] adds its keys: to one
+    /// identity, everything on them (a device's driver); to anyone, with
+    /// `observers`, watching them (the site's ROS 2 topics).
     pub fn access_control(&self, prefix: &str, id: &str) -> String {
         let all = r#"["put", "delete", "declare_subscriber", "query", "declare_queryable", "reply", "liveliness_token", "declare_liveliness_subscriber", "liveliness_query"]"#;
-        let keys = format!("[{}]", json_string(&format!("{prefix}/**")));
-        let mut subject = r#"{ "id": "peer""#.to_string();
-        if self.tls() {
-            subject += &format!(r#", "cert_common_names": [{}]"#, json_string(id));
-        }
-        if self.credentials_file.is_some() {
-            subject += &format!(r#", "usernames": [{}]"#, json_string(id));
-        }
-        subject += " }";
-        let observers = if self.observers {
-            r#", { "rules": ["watch_in", "watch_out"], "subjects": ["anyone"] }"#
-        } else {
-            ""
+        let watch = r#"["declare_subscriber", "query", "declare_liveliness_subscriber", "liveliness_query"]"#;
+        let list = |keys: &[String]| {
+            let items: Vec<String> = keys.iter().map(|k| json_string(k)).collect();
+            format!("[{}]", items.join(", "))
         };
+        let keys = list(&[format!("{prefix}/**")]);
+        let subject_of = |sid: &str, who: &str| {
+            let mut subject = format!(r#"{{ "id": {}"#, json_string(sid));
+            if self.tls() {
+                subject += &format!(r#", "cert_common_names": [{}]"#, json_string(who));
+            }
+            if self.credentials_file.is_some() {
+                subject += &format!(r#", "usernames": [{}]"#, json_string(who));
+            }
+            subject + " }"
+        };
+        let mut rules = vec![
+            format!(
+                r#"{{ "id": "peer", "permission": "allow", "flows": ["ingress", "egress"], "messages": {all}, "key_exprs": {keys} }}"#
+            ),
+            format!(
+                r#"{{ "id": "watch_in", "permission": "allow", "flows": ["ingress"], "messages": {watch}, "key_exprs": {keys} }}"#
+            ),
+            format!(
+                r#"{{ "id": "watch_out", "permission": "allow", "flows": ["egress"], "messages": {all}, "key_exprs": {keys} }}"#
+            ),
+        ];
+        let mut subjects = vec![subject_of("peer", id), r#"{ "id": "anyone" }"#.to_string()];
+        let mut policies = vec![r#"{ "rules": ["peer"], "subjects": ["peer"] }"#.to_string()];
+        let mut watched = vec!["\"watch_in\"".to_string(), "\"watch_out\"".to_string()];
+        for (i, g) in self.grants.iter().enumerate() {
+            let k = list(&g.keys);
+            match &g.identity {
+                Some(who) => {
+                    let (rule, sid) =
+                        (format!("{}_{i}", g.name), format!("{}_{i}_subject", g.name));
+                    rules.push(format!(r#"{{ "id": {}, "permission": "allow", "flows": ["ingress", "egress"], "messages": {all}, "key_exprs": {k} }}"#, json_string(&rule)));
+                    subjects.push(subject_of(&sid, who));
+                    policies.push(format!(
+                        r#"{{ "rules": [{}], "subjects": [{}] }}"#,
+                        json_string(&rule),
+                        json_string(&sid)
+                    ));
+                }
+                None => {
+                    let (rin, rout) = (format!("{}_{i}_in", g.name), format!("{}_{i}_out", g.name));
+                    rules.push(format!(r#"{{ "id": {}, "permission": "allow", "flows": ["ingress"], "messages": {watch}, "key_exprs": {k} }}"#, json_string(&rin)));
+                    rules.push(format!(r#"{{ "id": {}, "permission": "allow", "flows": ["egress"], "messages": {all}, "key_exprs": {k} }}"#, json_string(&rout)));
+                    watched.push(json_string(&rin));
+                    watched.push(json_string(&rout));
+                }
+            }
+        }
+        if self.observers {
+            policies.push(format!(
+                r#"{{ "rules": [{}], "subjects": ["anyone"] }}"#,
+                watched.join(", ")
+            ));
+        }
         format!(
-            r#"{{
-  "enabled": true,
-  "default_permission": "deny",
-  "rules": [
-    {{ "id": "peer", "permission": "allow", "flows": ["ingress", "egress"], "messages": {all}, "key_exprs": {keys} }},
-    {{ "id": "watch_in", "permission": "allow", "flows": ["ingress"], "messages": ["declare_subscriber", "query", "declare_liveliness_subscriber", "liveliness_query"], "key_exprs": {keys} }},
-    {{ "id": "watch_out", "permission": "allow", "flows": ["egress"], "messages": {all}, "key_exprs": {keys} }}
-  ],
-  "subjects": [ {subject}, {{ "id": "anyone" }} ],
-  "policies": [ {{ "rules": ["peer"], "subjects": ["peer"] }}{observers} ]
-}}"#
+            "{{\n  \"enabled\": true,\n  \"default_permission\": \"deny\",\n  \"rules\": [\n    {}\n  ],\n  \"subjects\": [ {} ],\n  \"policies\": [ {} ]\n}}",
+            rules.join(",\n    "),
+            subjects.join(", "),
+            policies.join(", ")
         )
     }
 

@@ -67,6 +67,41 @@ impl Ros2Settings {
     }
 }
 
+impl Ros2Settings {
+    /// For the access-control policy (`--peer-identity`): anyone who got in
+    /// may watch the site's ROS 2 topics and its nodes' liveliness tokens
+    /// (with `[security] observers`), as they may the prefix.
+    pub fn watch_grant(&self) -> teleop_link::security::Grant {
+        teleop_link::security::Grant {
+            name: "ros2".into(),
+            identity: None,
+            keys: vec![
+                format!("{}/**", self.domain),
+                format!("@ros2_lv/{}/**", self.domain),
+            ],
+        }
+    }
+
+    /// For the access-control policy: `identity` (a device's driver) may
+    /// publish and subscribe on `topics` under the namespace, and declare
+    /// its liveliness tokens; nothing else outside the prefix.
+    pub fn input_grant(&self, identity: &str, topics: &[&str]) -> teleop_link::security::Grant {
+        let mut keys: Vec<String> = topics
+            .iter()
+            .map(|t| {
+                let q = teleop_link::ros2::qualified(&self.namespace, t);
+                format!("{}/{}/**", self.domain, q.trim_matches('/'))
+            })
+            .collect();
+        keys.push(format!("@ros2_lv/{}/**", self.domain));
+        teleop_link::security::Grant {
+            name: "device".into(),
+            identity: Some(identity.into()),
+            keys,
+        }
+    }
+}
+
 /// `--ros2 [DOMAIN]`: publish the site's ROS 2 topics (domain from the
 /// config's `[ros2] domain`, 0 by default).
 #[derive(clap::Args, Clone, Debug, Default)]
@@ -273,11 +308,44 @@ mod publisher {
         }
     }
 
-    /// A declared publisher and what it needs for the attachment.
-    struct Endpoint {
-        topic: String,
+    /// A declared publisher as rmw_zenoh writes one: its gid, and a
+    /// sequence number of its own in each sample's attachment (+1 per
+    /// sample, from 1), so a ROS 2 subscriber that checks the sequence per
+    /// publisher sees nothing lost.
+    #[derive(Debug)]
+    pub struct TopicWriter {
         publisher: zenoh::pubsub::Publisher<'static>,
         gid: [u8; 16],
+        seq: i64,
+        buf: Vec<u8>,
+    }
+
+    impl TopicWriter {
+        pub fn new(publisher: zenoh::pubsub::Publisher<'static>, gid: [u8; 16]) -> Self {
+            Self {
+                publisher,
+                gid,
+                seq: 0,
+                buf: Vec::with_capacity(1024),
+            }
+        }
+
+        /// Encodes and puts `msg` with the attachment; false when either failed.
+        pub fn write<T: Serialize>(&mut self, msg: &T) -> bool {
+            self.seq += 1;
+            put(&self.publisher, self.gid, self.seq, msg, &mut self.buf)
+        }
+
+        /// Samples written.
+        pub fn written(&self) -> i64 {
+            self.seq
+        }
+    }
+
+    /// A declared publisher and its token.
+    struct Endpoint {
+        topic: String,
+        writer: TopicWriter,
         _token: zenoh::liveliness::LivelinessToken,
     }
 
@@ -311,8 +379,7 @@ mod publisher {
                 let lv = node.endpoint_token(entity, Role::Publisher, &topic, ty);
                 Ok(Endpoint {
                     topic,
-                    publisher,
-                    gid: wire::gid(&lv),
+                    writer: TopicWriter::new(publisher, wire::gid(&lv)),
                     _token: token(lv)?,
                 })
             };
@@ -400,12 +467,8 @@ mod publisher {
             .is_ok()
     }
 
-    fn send<T: Serialize>(ep: &Endpoint, seq: i64, msg: &T, buf: &mut Vec<u8>) -> bool {
-        put(&ep.publisher, ep.gid, seq, msg, buf)
-    }
-
     /// The publishing thread: one sample → every topic, until the control thread hangs up.
-    fn publish(e: Endpoints, t: Ros2Topics, rx: Receiver<Ros2Sample>) -> Ros2Report {
+    fn publish(mut e: Endpoints, t: Ros2Topics, rx: Receiver<Ros2Sample>) -> Ros2Report {
         let model = &t.model;
         let n = model.nv();
         let mut data = Data::new(model);
@@ -413,19 +476,16 @@ mod publisher {
         let base = format!("{}/{}", t.arm, model.base_link);
         let names: Vec<String> = model.joints.iter().map(|j| j.name.clone()).collect();
         let mut report = Ros2Report::default();
-        let mut buf = Vec::with_capacity(1024);
-        let mut seq = 0i64;
         // Site time → time since the epoch, fixed at the first sample.
         let mut epoch_offset: Option<f64> = None;
         while let Ok(s) = rx.recv() {
-            seq += 1;
             let offset = *epoch_offset.get_or_insert_with(|| now_ns() as f64 * 1e-9 - s.t);
             let header = |frame: &str| wire::Header {
                 stamp: wire::Time::from_secs(s.t + offset),
                 frame_id: frame.to_string(),
             };
             let mut ok = true;
-            if let Some((joint_states, _)) = &e.joints {
+            if let Some((joint_states, _)) = &mut e.joints {
                 let msg = wire::JointState {
                     header: header(""),
                     name: names.clone(),
@@ -433,13 +493,13 @@ mod publisher {
                     velocity: s.qd[..n].to_vec(),
                     effort: s.effort[..n].to_vec(),
                 };
-                ok &= send(joint_states, seq, &msg, &mut buf);
+                ok &= joint_states.writer.write(&msg);
             }
             let pose = wire::PoseStamped {
                 header: header(&base),
                 pose: (&s.pose).into(),
             };
-            ok &= send(&e.pose, seq, &pose, &mut buf);
+            ok &= e.pose.writer.write(&pose);
             let v = |a: [f64; 3]| wire::Vector3 {
                 x: a[0],
                 y: a[1],
@@ -452,8 +512,8 @@ mod publisher {
                     torque: v(s.torque),
                 },
             };
-            ok &= send(&e.wrench, seq, &wrench, &mut buf);
-            let Some((_, tf)) = &e.joints else {
+            ok &= e.wrench.writer.write(&wrench);
+            let Some((_, tf)) = &mut e.joints else {
                 report.published += ok as u64;
                 report.put_errors += !ok as u64;
                 continue;
@@ -477,7 +537,7 @@ mod publisher {
                 })
                 .filter(|tf| tf.child_frame_id != base)
                 .collect();
-            ok &= send(tf, seq, &wire::TfMessage { transforms }, &mut buf);
+            ok &= tf.writer.write(&wire::TfMessage { transforms });
             if ok {
                 report.published += 1;
             } else {
