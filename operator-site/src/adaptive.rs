@@ -18,11 +18,13 @@
 //! hand).
 //!
 //! Apply (every `update_period`): the slave's translational task stiffness
-//! K_s moves toward clamp(K̂, min, max) by at most `rate` × period; its
+//! K_s moves toward clamp(K̂, min, max) by at most `rate` × period (min and
+//! rate also within the bounds the remote told at session start); its
 //! damping keeps the slave's damping ratio (D_s = D₀ √(K_s/K₀), M_d fixed);
-//! K_pm = α s² K_s and K_vm = α s² D_s on the master in the same step (eq.
-//! 3.15), and the request goes to the remote in every command (a new epoch
-//! per change). A rise of K_pm raises the coupling potential ½ e_mᵀ K_pm e_m
+//! the request goes to the remote in every command (a new epoch per
+//! change), and K_pm = α s² K_s and K_vm = α s² D_s are set on the master
+//! when the remote's states echo the epoch (eq. 3.15 with the gains the
+//! slave runs; `node::AdaptiveState`). A rise of K_pm raises the coupling potential ½ e_mᵀ K_pm e_m
 //! of eq. 3.12's L by ½ ΔK |e_m|²: it is paid from an energy tank filled by
 //! what the coupling's damper dissipates (ė_mᵀ K_vm ė_m, up to
 //! `tank_capacity`), and cut to what the tank holds, so L + tank never grows
@@ -320,6 +322,10 @@ pub struct GainScheduler {
     pub cut_rises: u64,
     /// Epoch of the request in force (0: none sent yet).
     pub epoch: u32,
+    /// The remote's bounds (its session-start answer): the lowest stiffness
+    /// (N/m) and the fastest change (N/m per s) it takes.
+    pub floor: f64,
+    pub max_rate: f64,
     since_update: f64,
 }
 
@@ -333,20 +339,45 @@ impl GainScheduler {
             paid: 0.0,
             cut_rises: 0,
             epoch: 0,
+            floor: 0.0,
+            max_rate: f64::INFINITY,
             since_update: 0.0,
         }
+    }
+
+    /// Keeps the requests inside what the remote said it takes: stiffness
+    /// down to `min_fraction` of its own, changes at most `max_rate` of its
+    /// own per second (the damping follows the slave's own damping ratio,
+    /// so its ζ floor holds whenever the slave's own gains meet it).
+    pub fn bounded_by(mut self, bounds: &teleop_link::messages::GainBounds) -> Self {
+        self.floor = bounds.min_fraction * self.base_stiffness[0];
+        self.max_rate = bounds.max_rate * self.base_stiffness[0];
+        self
     }
 
     /// The requested slave gains (task axes): translational stiffness as
     /// scheduled, damping at the slave's own damping ratio, rotation as it was.
     pub fn gains(&self) -> ([f64; 6], [f64; 6]) {
+        self.gains_at(self.stiffness)
+    }
+
+    /// The slave gains for a translational `stiffness` (N/m), as [`GainScheduler::gains`].
+    pub fn gains_at(&self, stiffness: f64) -> ([f64; 6], [f64; 6]) {
         let mut k = self.base_stiffness;
         let mut d = self.base_damping;
         for i in 0..3 {
-            k[i] = self.stiffness;
-            d[i] = self.base_damping[i] * (self.stiffness / self.base_stiffness[i]).sqrt();
+            k[i] = stiffness;
+            d[i] = self.base_damping[i] * (stiffness / self.base_stiffness[i]).sqrt();
         }
         (k, d)
+    }
+
+    /// Starts the schedule again from what the remote has (`stiffness`,
+    /// N/m): after a refusal, or a hold that put the slave back on its own
+    /// gains. The next change is a new epoch.
+    pub fn rebase(&mut self, stiffness: f64) {
+        self.stiffness = stiffness;
+        self.since_update = 0.0;
     }
 
     /// One tick: fill the tank with the coupling damper's dissipation
@@ -373,8 +404,10 @@ impl GainScheduler {
             .max_stiffness
             .unwrap_or(self.base_stiffness[0])
             .min(self.base_stiffness[0]);
-        let target = estimate.clamp(config.min_stiffness.min(max), max);
-        let step = (target - self.stiffness).clamp(-config.rate * dt, config.rate * dt);
+        let min = config.min_stiffness.max(self.floor).min(max);
+        let target = estimate.clamp(min, max);
+        let rate = config.rate.min(self.max_rate);
+        let step = (target - self.stiffness).clamp(-rate * dt, rate * dt);
         let mut next = self.stiffness + step;
         if step > 0.0 {
             let cost = step * rise_cost_per_n_per_m;

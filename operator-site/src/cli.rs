@@ -140,6 +140,11 @@ pub struct RunArgs {
     /// `--device keyboard`: the intent's move per key press (m), > 0.
     #[arg(long, default_value_t = 0.01, value_name = "M")]
     pub key_step: f64,
+    /// `--device keyboard` and `ros2-twist`: the fastest the hand's intent
+    /// follows the device (m/s, master frame), > 0: key presses and Twists
+    /// move a target the intent walks to at this speed.
+    #[arg(long, default_value_t = teleop_sim::operator::DEFAULT_INTENT_SPEED, value_name = "M/S")]
+    pub intent_speed: f64,
     /// The options both sites share (last, so that `--help` lists this
     /// site's own first, under Options).
     #[command(flatten)]
@@ -161,6 +166,7 @@ impl RunArgs {
         for (name, v) in [
             ("--twist-scale", self.twist_scale),
             ("--key-step", self.key_step),
+            ("--intent-speed", self.intent_speed),
         ] {
             anyhow::ensure!(
                 v.is_finite() && v > 0.0,
@@ -232,6 +238,7 @@ impl RunArgs {
             device: self.device,
             twist_scale: self.twist_scale,
             key_step: self.key_step,
+            intent_speed: self.intent_speed,
         })
     }
 }

@@ -186,7 +186,37 @@ pub struct DeviceConfig {
     pub rotational_inertia: f64,
     /// How often the wrench is sent (Hz), at most the control rate [1000].
     pub rate_hz: f64,
+    /// The dead-man is a heartbeat: `<topics>/enable` must have said `true`
+    /// within this (s), else the device counts as released [0.2]. A driver
+    /// republishes it at 20 Hz or more.
+    pub enable_timeout: f64,
+    /// Stamps (`header.stamp`, system time) further than this from this
+    /// machine's clock are refused (s): a driver on another machine needs
+    /// its clock within this of ours (NTP) [1].
+    pub max_clock_offset: f64,
+    /// The handle's fastest motion (m/s) [2]: a pose further from the last
+    /// than this allows over the time between their stamps is a glitch,
+    /// refused; the device counts as silent and the map is re-indexed when
+    /// it speaks steadily again.
+    pub max_speed: f64,
+    /// The frame the device's poses and twists must be in (`header.frame_id`)
+    /// [the first heard is kept; a different one is refused]. At most 64 bytes.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub frame: Option<String>,
+    /// A publisher other than the one a topic is bound to (the attachment's
+    /// gid) takes it over only after the bound one was silent this long (s)
+    /// [1]; until then its messages are refused and counted.
+    pub rebind_after: f64,
+    /// The identity (certificate common name or user name) the device's
+    /// driver connects with, under access control (`--peer-identity`): the
+    /// only one allowed to publish the device's topics [none: with access
+    /// control on, a device is refused at start].
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub identity: Option<String>,
 }
+
+/// Longest `header.frame_id` a device may send (bytes).
+pub const MAX_FRAME_ID: usize = 64;
 
 impl Default for DeviceConfig {
     fn default() -> Self {
@@ -200,6 +230,12 @@ impl Default for DeviceConfig {
             mass: 0.05,
             rotational_inertia: 1e-4,
             rate_hz: 1000.0,
+            enable_timeout: 0.2,
+            max_clock_offset: 1.0,
+            max_speed: 2.0,
+            frame: None,
+            rebind_after: 1.0,
+            identity: None,
         }
     }
 }
@@ -249,6 +285,19 @@ impl DeviceConfig {
             }
         };
         positive("timeout", self.timeout)?;
+        positive("enable_timeout", self.enable_timeout)?;
+        positive("max_clock_offset", self.max_clock_offset)?;
+        positive("max_speed", self.max_speed)?;
+        positive("rebind_after", self.rebind_after)?;
+        if let Some(f) = &self.frame {
+            if f.is_empty() || f.len() > MAX_FRAME_ID {
+                return Err((
+                    "device.frame".into(),
+                    f.len() as f64,
+                    format!("must be 1 to {MAX_FRAME_ID} bytes long"),
+                ));
+            }
+        }
         positive("force_limit", self.force_limit)?;
         positive("workspace_radius", self.workspace_radius)?;
         positive("mass", self.mass)?;

@@ -49,14 +49,35 @@ pub enum Device {
 /// A Twist older than this stops the intent (as cmd_vel consumers do).
 pub const TWIST_TIMEOUT: Duration = Duration::from_millis(500);
 
-/// `--device ros2-twist`.
+/// The fastest a Twist may ask for before it is refused (m/s, rad/s): no
+/// teleop_twist_* node sends more; a larger number is a bug or an attack.
+pub const MAX_TWIST: f64 = 10.0;
+
+/// `--device ros2-twist`. A Twist with a non-finite or absurd number
+/// (beyond [`MAX_TWIST`]) is refused and counted, never fatal; the hand's
+/// intent itself moves no faster than the simulated master allows
+/// (`SimMaster::with_input`).
 #[derive(Debug)]
 pub struct TwistInput {
     latest: Arc<Mutex<Option<(wire::Twist, Instant)>>>,
+    refused: Arc<std::sync::atomic::AtomicU64>,
     scale: f64,
     velocity: Vector3<f64>,
     _subscriber: zenoh::pubsub::Subscriber<()>,
-    _token: zenoh::liveliness::LivelinessToken,
+    _tokens: Vec<zenoh::liveliness::LivelinessToken>,
+}
+
+/// Whether a Twist is one to follow: finite, within [`MAX_TWIST`].
+pub fn plausible(t: &wire::Twist) -> bool {
+    let v = [
+        t.linear.x,
+        t.linear.y,
+        t.linear.z,
+        t.angular.x,
+        t.angular.y,
+        t.angular.z,
+    ];
+    v.iter().all(|x| x.is_finite() && x.abs() <= MAX_TWIST)
 }
 
 impl TwistInput {
@@ -70,31 +91,50 @@ impl TwistInput {
         let topic = wire::qualified(&settings.namespace, "cmd_vel");
         let key = wire::topic_key(settings.domain, &topic, &wire::TWIST);
         let latest: Arc<Mutex<Option<(wire::Twist, Instant)>>> = Default::default();
-        let slot = latest.clone();
+        let refused: Arc<std::sync::atomic::AtomicU64> = Default::default();
+        let (slot, no) = (latest.clone(), refused.clone());
         let subscriber = session
             .declare_subscriber(key.clone())
-            .callback(move |s| {
-                if let Ok(t) = wire::decode::<wire::Twist>(&s.payload().to_bytes()) {
-                    if let Ok(mut g) = slot.lock() {
-                        *g = Some((t, Instant::now()));
+            .callback(
+                move |s| match wire::decode::<wire::Twist>(&s.payload().to_bytes()) {
+                    Ok(t) if plausible(&t) => {
+                        if let Ok(mut g) = slot.lock() {
+                            *g = Some((t, Instant::now()));
+                        }
                     }
-                }
-            })
+                    _ => {
+                        no.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    }
+                },
+            )
             .wait()
             .map_err(|e| anyhow::anyhow!("subscribing to `{key}`: {e}"))?;
         let node = teleop_site::ros2::node_of(session, settings, "teleop_operator");
         let lv = node.endpoint_token(100, wire::Role::Subscriber, &topic, &wire::TWIST);
-        let token = teleop_site::ros2::declare_token(session, lv)?;
+        let mut tokens = vec![teleop_site::ros2::declare_token(session, lv)?];
+        if !settings.enabled {
+            // Without the site's own ROS 2 publishing, the node's token is ours to declare.
+            tokens.push(teleop_site::ros2::declare_token(
+                session,
+                node.node_token(),
+            )?);
+        }
         tracing::info!(
             "operator site: the hand follows {topic} (geometry_msgs/msg/Twist) × {scale}"
         );
         Ok(Self {
             latest,
+            refused,
             scale,
             velocity: Vector3::zeros(),
             _subscriber: subscriber,
-            _token: token,
+            _tokens: tokens,
         })
+    }
+
+    /// A counter of the Twists refused so far (shared with the subscriber).
+    pub fn refused(&self) -> Arc<std::sync::atomic::AtomicU64> {
+        self.refused.clone()
     }
 }
 

@@ -5,7 +5,7 @@
 //! ```text
 //! <ns>/device/pose            geometry_msgs/msg/PoseStamped   in   the handle in the device's base frame
 //! <ns>/device/twist           geometry_msgs/msg/TwistStamped  in   its twist, base axes
-//! <ns>/device/enable          std_msgs/msg/Bool               in   the dead-man (latched; false until heard)
+//! <ns>/device/enable          std_msgs/msg/Bool               in   the dead-man (a heartbeat; false until heard)
 //! <ns>/device/wrench_command  geometry_msgs/msg/WrenchStamped out  the wrench to render, base axes,
 //!                                                                  moment about the handle point
 //! ```
@@ -14,6 +14,25 @@
 //! otherwise [`HapticDevice::read_handle`] says `NoState` and the site
 //! disengages the slave and sends a zero wrench
 //! ([`crate::node::OperatorNode::tick_device`]).
+//!
+//! What is believed of the device's streams (each refusal counted):
+//!
+//! - **One publisher per topic**: each topic is bound to the publisher (the
+//!   gid in rmw_zenoh's attachment) first heard; another publisher's samples
+//!   are refused until the bound one has been silent `[device] rebind_after`.
+//!   A sample without the attachment is refused.
+//! - **Stamps on time and in order**: `header.stamp` within `max_clock_offset`
+//!   of this machine's clock, then a [`StreamFilter`] per topic on the
+//!   attachment's sequence number and the stamp (duplicates, replays,
+//!   stamps going backwards, running ahead or older than `timeout` beyond
+//!   the fastest delivery refused).
+//! - **One frame**: poses and twists in `[device] frame` (or the first frame
+//!   heard), at most [`MAX_FRAME_ID`] bytes.
+//! - **No glitches**: a pose further from the last than `max_speed` allows
+//!   over the time between their stamps is refused; the handle then falls
+//!   silent and the map is re-indexed when it speaks steadily again.
+//! - **The dead-man is a heartbeat**: released unless `enable` said true
+//!   within `enable_timeout`.
 //!
 //! The tick never waits: the subscribers' callbacks leave the latest
 //! messages behind a mutex the tick only `try_lock`s, and the wrench goes to
@@ -27,38 +46,203 @@ use nalgebra::{IsometryMatrix3, Vector3};
 use serde::Serialize;
 use teleop_core::arm_io::{ArmFault, HandleState, HapticDevice, Switches};
 use teleop_core::{Twist, Wrench};
-use teleop_link::ros2::{self as wire, MessageType, Role};
+use teleop_link::ros2::{self as wire, Attachment, MessageType, Role};
+use teleop_link::stream_filter::StreamFilter;
 use teleop_site::handover::Handover;
 use teleop_site::ros2::Ros2Settings;
 use zenoh::Wait;
 
-use crate::config::DeviceConfig;
+use crate::config::{DeviceConfig, MAX_FRAME_ID};
 
 /// How far a quaternion's norm may be from 1 before the pose is refused.
 pub const QUATERNION_TOLERANCE: f64 = 1e-2;
 
-/// What a subscriber does with a sample: false refuses it (counted).
-type Take = Box<dyn Fn(&zenoh::sample::Sample, &mut Inbox) -> bool + Send + Sync>;
+/// What a subscriber does with a sample (counting what it refuses).
+type Take = Box<dyn Fn(&zenoh::sample::Sample, &mut Inbox) + Send + Sync>;
 
 /// The latest of each stream, left by the subscribers.
-#[derive(Debug, Default)]
+#[derive(Debug)]
 struct Inbox {
-    pose: Option<(IsometryMatrix3<f64>, Instant)>,
+    /// The last pose taken, its stamp (s since the epoch) and arrival.
+    pose: Option<(IsometryMatrix3<f64>, f64, Instant)>,
     twist: Option<(Twist, Instant)>,
-    enabled: bool,
-    /// The pose's `header.frame_id`, echoed in the wrench's.
-    frame: String,
+    enabled: Option<(bool, Instant)>,
+    /// The device's frame (`[device] frame`, or the first heard), echoed in the wrench's.
+    frame: Option<String>,
+    guards: [TopicGuard; 3],
+    limits: Limits,
     counts: DeviceCounts,
 }
 
+/// The `[device]` bounds the callbacks check against.
+#[derive(Clone, Copy, Debug)]
+struct Limits {
+    timeout: f64,
+    max_clock_offset: f64,
+    max_speed: f64,
+    rebind_after: f64,
+}
+
+/// One topic's checks: the publisher it is bound to, and its stamps.
+#[derive(Debug)]
+struct TopicGuard {
+    publisher: Option<[u8; 16]>,
+    heard: Option<Instant>,
+    /// The stamp of the last sample taken (s since the epoch).
+    last_stamp: f64,
+    filter: StreamFilter,
+}
+
+/// The clock the per-topic filters read arrivals on (s since the device started).
+fn since(origin: Instant, at: Instant) -> f64 {
+    at.duration_since(origin).as_secs_f64()
+}
+
+/// This machine's system time (s since the epoch), as ROS stamps are.
+fn system_time() -> f64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs_f64())
+        .unwrap_or(0.0)
+}
+
+impl TopicGuard {
+    fn new(limits: &Limits) -> Self {
+        Self {
+            publisher: None,
+            heard: None,
+            last_stamp: f64::NEG_INFINITY,
+            filter: StreamFilter::new(limits.timeout),
+        }
+    }
+
+    /// Whether to take a sample with `attachment` and header `stamp` (s
+    /// since the epoch) that arrived at `at`; a refusal is counted.
+    fn admit(
+        &mut self,
+        attachment: Option<Attachment>,
+        stamp: f64,
+        at: Instant,
+        origin: Instant,
+        limits: &Limits,
+        counts: &mut DeviceCounts,
+    ) -> bool {
+        let Some(a) = attachment else {
+            counts.refused += 1;
+            return false;
+        };
+        let silent = self
+            .heard
+            .is_none_or(|h| at.duration_since(h).as_secs_f64() > limits.rebind_after);
+        match self.publisher {
+            Some(p) if p != a.gid && !silent => {
+                counts.other_publisher += 1;
+                return false;
+            }
+            Some(p) if p != a.gid => {
+                // The bound publisher fell silent: a restarted driver.
+                self.filter.reset();
+                self.last_stamp = f64::NEG_INFINITY;
+                counts.rebinds += 1;
+            }
+            _ => {}
+        }
+        if !stamp.is_finite() || (system_time() - stamp).abs() > limits.max_clock_offset {
+            counts.clock_offset += 1;
+            return false;
+        }
+        // One publisher's stamps never go backwards.
+        if stamp < self.last_stamp {
+            counts.bad_stamp += 1;
+            return false;
+        }
+        let session = u32::from_le_bytes([a.gid[0], a.gid[1], a.gid[2], a.gid[3]]);
+        let seq = a.sequence.max(0) as u64;
+        if self
+            .filter
+            .check(session, seq, stamp, since(origin, at))
+            .is_err()
+        {
+            counts.bad_stamp += 1;
+            return false;
+        }
+        self.publisher = Some(a.gid);
+        self.heard = Some(at);
+        self.last_stamp = stamp;
+        true
+    }
+}
+
+impl Inbox {
+    fn new(device: &DeviceConfig) -> Self {
+        let limits = Limits {
+            timeout: device.timeout,
+            max_clock_offset: device.max_clock_offset,
+            max_speed: device.max_speed,
+            rebind_after: device.rebind_after,
+        };
+        Self {
+            pose: None,
+            twist: None,
+            enabled: None,
+            frame: device.frame.clone(),
+            guards: [
+                TopicGuard::new(&limits),
+                TopicGuard::new(&limits),
+                TopicGuard::new(&limits),
+            ],
+            limits,
+            counts: DeviceCounts::default(),
+        }
+    }
+
+    /// Whether `frame` is the device's (binding the first one heard).
+    fn in_frame(&mut self, frame: &str) -> bool {
+        if frame.len() > MAX_FRAME_ID {
+            self.counts.wrong_frame += 1;
+            return false;
+        }
+        match &self.frame {
+            Some(f) if f != frame => {
+                self.counts.wrong_frame += 1;
+                false
+            }
+            Some(_) => true,
+            None => {
+                self.frame = Some(frame.to_string());
+                true
+            }
+        }
+    }
+}
+
+/// The topics' slots in [`Inbox::guards`].
+const POSE: usize = 0;
+const TWIST: usize = 1;
+const ENABLE: usize = 2;
+
 /// What the device's streams brought over a run.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, serde::Deserialize)]
 pub struct DeviceCounts {
     pub poses: u64,
     pub twists: u64,
     pub enables: u64,
-    /// Messages refused: not decodable, not finite, a quaternion not of unit norm.
+    /// Messages refused: no attachment, not decodable, not finite, a
+    /// quaternion not of unit norm.
     pub refused: u64,
+    /// Samples of another publisher than the one the topic is bound to.
+    pub other_publisher: u64,
+    /// Stamps stale, duplicated, out of order or running ahead (the topic's
+    /// stream filter on the attachment's sequence number and the stamp).
+    pub bad_stamp: u64,
+    /// Stamps further from this machine's clock than `max_clock_offset`.
+    pub clock_offset: u64,
+    /// Poses and twists in another frame (or a frame_id too long).
+    pub wrong_frame: u64,
+    /// Poses further from the last than the handle's speed allows.
+    pub jumps: u64,
+    /// A topic taken over by a new publisher after its bound one fell silent.
+    pub rebinds: u64,
 }
 
 /// The device's report at the end of a run.
@@ -73,6 +257,8 @@ pub struct DeviceReport {
     /// What the ticks saw (the watchdog, the workspace, the dead-man, the limits).
     #[serde(flatten)]
     pub ticks: crate::node::DeviceTicks,
+    /// The pose, twist and enable streams' checks of sequence and stamp.
+    pub streams: [teleop_link::stream_filter::RejectCounts; 3],
 }
 
 /// One wrench for the publisher (site time, s).
@@ -87,9 +273,10 @@ struct WrenchSample {
 pub struct Ros2Device {
     inbox: Arc<Mutex<Inbox>>,
     timeout: Duration,
+    enable_timeout: Duration,
     /// The last values the tick took (kept when the inbox is busy).
     handle: Option<(HandleState, Instant, Instant)>,
-    enabled: bool,
+    enabled: Option<(bool, Instant)>,
     /// Site time of the tick, for the wrench's stamp.
     t: f64,
     queue: Handover<WrenchSample>,
@@ -104,6 +291,11 @@ const ENTITIES: [u32; 4] = [101, 102, 103, 104];
 
 fn decoded<T: for<'de> serde::Deserialize<'de>>(s: &zenoh::sample::Sample) -> Option<T> {
     wire::decode::<T>(&s.payload().to_bytes()).ok()
+}
+
+/// rmw_zenoh's attachment of a sample (publisher gid, sequence, source time).
+fn attachment(s: &zenoh::sample::Sample) -> Option<Attachment> {
+    s.attachment().and_then(Attachment::from_bytes)
 }
 
 /// A pose to trust: finite, its quaternion of unit norm (then normalised).
@@ -140,7 +332,8 @@ impl Ros2Device {
         if !ros2.enabled {
             tokens.push(token(node.node_token())?);
         }
-        let inbox: Arc<Mutex<Inbox>> = Default::default();
+        let inbox = Arc::new(Mutex::new(Inbox::new(device)));
+        let origin = Instant::now();
         let mut subscribers = Vec::new();
         let mut subscribe =
             |entity: u32, name: &str, ty: &MessageType, take: Take| -> anyhow::Result<()> {
@@ -151,9 +344,7 @@ impl Ros2Device {
                     .declare_subscriber(key.clone())
                     .callback(move |s| {
                         let mut g = slot.lock().unwrap_or_else(|e| e.into_inner());
-                        if !take(&s, &mut g) {
-                            g.counts.refused += 1;
-                        }
+                        take(&s, &mut g);
                     })
                     .wait()
                     .map_err(|e| anyhow::anyhow!("subscribing to `{key}`: {e}"))?;
@@ -170,46 +361,82 @@ impl Ros2Device {
             ENTITIES[0],
             "pose",
             &wire::POSE_STAMPED,
-            Box::new(|s, g| {
+            Box::new(move |s, g| {
+                let at = Instant::now();
                 let Some(m) = decoded::<wire::PoseStamped>(s) else {
-                    return false;
+                    g.counts.refused += 1;
+                    return;
                 };
                 let Some(p) = handle_pose(&m.pose) else {
-                    return false;
+                    g.counts.refused += 1;
+                    return;
                 };
-                g.pose = Some((p, Instant::now()));
-                if g.frame != m.header.frame_id {
-                    g.frame = m.header.frame_id;
+                let stamp = m.header.stamp.as_secs();
+                let limits = g.limits;
+                let Inbox { guards, counts, .. } = &mut *g;
+                if !guards[POSE].admit(attachment(s), stamp, at, origin, &limits, counts)
+                    || !g.in_frame(&m.header.frame_id)
+                {
+                    return;
                 }
+                // A glitch: further than the handle moves between the stamps
+                // (while the stream is live; after a silence it starts over).
+                if let Some((last, last_stamp, last_at)) = g.pose {
+                    let live = at.duration_since(last_at).as_secs_f64() <= limits.timeout;
+                    let reach = limits.max_speed * (stamp - last_stamp).max(0.0) + 1e-3;
+                    if live && (p.translation.vector - last.translation.vector).norm() > reach {
+                        g.counts.jumps += 1;
+                        return;
+                    }
+                }
+                g.pose = Some((p, stamp, at));
                 g.counts.poses += 1;
-                true
             }),
         )?;
         subscribe(
             ENTITIES[1],
             "twist",
             &wire::TWIST_STAMPED,
-            Box::new(|s, g| {
-                let Some(t) = decoded::<wire::TwistStamped>(s).and_then(|m| handle_twist(&m.twist))
+            Box::new(move |s, g| {
+                let at = Instant::now();
+                let Some((m, t)) = decoded::<wire::TwistStamped>(s)
+                    .and_then(|m| handle_twist(&m.twist).map(|t| (m, t)))
                 else {
-                    return false;
+                    g.counts.refused += 1;
+                    return;
                 };
-                g.twist = Some((t, Instant::now()));
+                let limits = g.limits;
+                let Inbox { guards, counts, .. } = &mut *g;
+                let stamp = m.header.stamp.as_secs();
+                if !guards[TWIST].admit(attachment(s), stamp, at, origin, &limits, counts)
+                    || !g.in_frame(&m.header.frame_id)
+                {
+                    return;
+                }
+                g.twist = Some((t, at));
                 g.counts.twists += 1;
-                true
             }),
         )?;
         subscribe(
             ENTITIES[2],
             "enable",
             &wire::BOOL,
-            Box::new(|s, g| {
+            Box::new(move |s, g| {
+                let at = Instant::now();
                 let Some(b) = decoded::<wire::Bool>(s) else {
-                    return false;
+                    g.counts.refused += 1;
+                    return;
                 };
-                g.enabled = b.data;
+                // A Bool has no header: the attachment's source time is its stamp.
+                let a = attachment(s);
+                let stamp = a.map_or(f64::NAN, |a| a.source_time_ns as f64 * 1e-9);
+                let limits = g.limits;
+                let Inbox { guards, counts, .. } = &mut *g;
+                if !guards[ENABLE].admit(a, stamp, at, origin, &limits, counts) {
+                    return;
+                }
+                g.enabled = Some((b.data, at));
                 g.counts.enables += 1;
-                true
             }),
         )?;
         let wrench_topic = topic("wrench_command");
@@ -242,8 +469,9 @@ impl Ros2Device {
         Ok(Self {
             inbox,
             timeout: Duration::from_secs_f64(device.timeout),
+            enable_timeout: Duration::from_secs_f64(device.enable_timeout),
             handle: None,
-            enabled: false,
+            enabled: None,
             t: 0.0,
             queue,
             thread: Some(thread),
@@ -257,6 +485,13 @@ impl Ros2Device {
         self.t = t;
     }
 
+    /// What the device's streams brought so far.
+    pub fn counts(&self) -> DeviceCounts {
+        self.inbox
+            .lock()
+            .map_or_else(|e| e.into_inner().counts, |g| g.counts)
+    }
+
     /// Stops the publisher and reports (`ticks`: what the node saw).
     pub fn finish(mut self, ticks: crate::node::DeviceTicks) -> DeviceReport {
         self.queue.close();
@@ -265,13 +500,17 @@ impl Ros2Device {
             .take()
             .and_then(|t| t.join().ok())
             .unwrap_or_default();
-        let counts = self
-            .inbox
-            .lock()
-            .map(|g| g.counts)
-            .unwrap_or_else(|e| e.into_inner().counts);
+        let g = self.inbox.lock().unwrap_or_else(|e| e.into_inner());
+        let streams = [
+            g.guards[POSE].filter.counts,
+            g.guards[TWIST].filter.counts,
+            g.guards[ENABLE].filter.counts,
+        ];
+        let counts = g.counts;
+        drop(g);
         DeviceReport {
             counts,
+            streams,
             wrenches_published: published,
             wrenches_dropped: self.queue.dropped(),
             put_errors,
@@ -283,7 +522,7 @@ impl Ros2Device {
 impl HapticDevice for Ros2Device {
     fn read_handle(&mut self, out: &mut HandleState) -> Result<(), ArmFault> {
         if let Ok(g) = self.inbox.try_lock() {
-            if let (Some((pose, tp)), Some((twist, tt))) = (g.pose, g.twist) {
+            if let (Some((pose, _, tp)), Some((twist, tt))) = (g.pose, g.twist) {
                 self.handle = Some((HandleState { pose, twist }, tp, tt));
             }
             self.enabled = g.enabled;
@@ -300,9 +539,13 @@ impl HapticDevice for Ros2Device {
     }
 
     fn read_switches(&mut self) -> Option<Switches> {
+        // A heartbeat: true only while it was said recently.
+        let enabled = self
+            .enabled
+            .is_some_and(|(on, at)| on && at.elapsed() <= self.enable_timeout);
         Some(Switches {
             clutch_closed: true,
-            enabled: self.enabled,
+            enabled,
         })
     }
 
@@ -329,14 +572,16 @@ fn publish(
     inbox: Arc<Mutex<Inbox>>,
     rx: std::sync::mpsc::Receiver<WrenchSample>,
 ) -> (u64, u64) {
-    let (mut published, mut failed, mut seq) = (0u64, 0u64, 0i64);
-    let mut buf = Vec::with_capacity(256);
+    let (mut published, mut failed) = (0u64, 0u64);
+    let mut writer = teleop_site::ros2::TopicWriter::new(publisher, gid);
     let mut epoch_offset: Option<f64> = None;
     while let Ok(s) = rx.recv() {
-        seq += 1;
         let offset =
             *epoch_offset.get_or_insert_with(|| teleop_site::ros2::now_ns() as f64 * 1e-9 - s.t);
-        let frame = inbox.lock().map(|g| g.frame.clone()).unwrap_or_default();
+        let frame = inbox
+            .lock()
+            .map(|g| g.frame.clone().unwrap_or_default())
+            .unwrap_or_default();
         let v = |a: &Vector3<f64>| wire::Vector3 {
             x: a.x,
             y: a.y,
@@ -352,7 +597,7 @@ fn publish(
                 torque: v(&s.wrench.torque),
             },
         };
-        if teleop_site::ros2::put(&publisher, gid, seq, &msg, &mut buf) {
+        if writer.write(&msg) {
             published += 1;
         } else {
             failed += 1;

@@ -50,7 +50,7 @@ use teleop_core::arm_io::{
 };
 use teleop_core::jacobian::jacobian_transpose_times;
 use teleop_core::{Model, Twist, Wrench};
-use teleop_link::messages::{GainRequest, MasterCommand, SlaveState};
+use teleop_link::messages::{GainBounds, GainRequest, MasterCommand, SlaveState};
 use teleop_link::passivity::{PassivityMode, PortEnergy};
 use teleop_link::stream_filter::Arrival;
 
@@ -212,6 +212,8 @@ pub struct OperatorNode {
     device_heard: bool,
     /// What the ticks saw of a Cartesian device ([`OperatorNode::tick_device`]).
     pub device: DeviceTicks,
+    /// The remote's bounds on gain requests.
+    gain_bounds: GainBounds,
 }
 
 /// A Cartesian device's ticks over a run.
@@ -235,6 +237,14 @@ pub struct DeviceTicks {
 }
 
 /// The adaptive layer of a node (see [`crate::adaptive`]).
+///
+/// The master's coupling follows what the remote *acknowledged*: K_pm =
+/// α s² K_s of the epoch its states echo (epoch 0: the slave's own gains),
+/// never a request in flight, so eq. 3.15 holds with the gains the slave
+/// runs (one network delay after it switched). A request not acknowledged
+/// within [`ACK_TIMEOUT`] (plus two round trips), or an echo that falls
+/// back (the slave held and returned to its own gains), starts the
+/// schedule again from the acknowledged stiffness.
 #[derive(Clone, Debug)]
 pub struct AdaptiveState {
     pub estimator: HandEstimator,
@@ -242,22 +252,35 @@ pub struct AdaptiveState {
     /// The translational stiffness the remote acknowledged (N/m): the
     /// request whose epoch its states echo.
     pub acknowledged: f64,
+    /// The epoch the remote echoes (0: its own gains).
+    pub acknowledged_epoch: u32,
+    /// When the oldest request not yet acknowledged went out (s), if one is out.
+    unacknowledged_since: Option<f64>,
+    /// Requests that were not acknowledged in time, or reverted by the remote.
+    pub fallbacks: u64,
     /// The stiffness of each recent epoch (ring, by epoch), for the echo.
     sent: [f64; 256],
     /// The master has no handle wrench to estimate from (said once).
     pub no_sensor: bool,
 }
 
+/// How long a gain request may go unacknowledged beyond two round trips (s).
+pub const ACK_TIMEOUT: f64 = 0.1;
+
 impl AdaptiveState {
     fn new(
         config: &OperatorConfig,
         slave_stiffness: &[f64; 6],
         slave_damping: &[f64; 6],
+        bounds: &GainBounds,
     ) -> Option<Self> {
         (config.adaptive.mode != AdaptiveMode::Off).then(|| Self {
             estimator: HandEstimator::new(config.adaptive.clone(), config.period.0),
-            scheduler: GainScheduler::new(*slave_stiffness, *slave_damping),
+            scheduler: GainScheduler::new(*slave_stiffness, *slave_damping).bounded_by(bounds),
             acknowledged: slave_stiffness[0],
+            acknowledged_epoch: 0,
+            unacknowledged_since: None,
+            fallbacks: 0,
             sent: [slave_stiffness[0]; 256],
             no_sensor: false,
         })
@@ -302,10 +325,20 @@ impl OperatorNode {
         slave_damping: &[f64; 6],
     ) -> Result<Self, CouplingError> {
         let coupling = coupling_for(&config, slave_stiffness, slave_damping)?;
-        let adaptive = AdaptiveState::new(&config, slave_stiffness, slave_damping);
+        let bounds = GainBounds::default();
+        let adaptive = AdaptiveState::new(&config, slave_stiffness, slave_damping, &bounds);
         let mut node = Self::with_gains(model, config, coupling);
         node.adaptive = adaptive;
         Ok(node)
+    }
+
+    /// The remote's bounds on gain requests (its session-start answer): the
+    /// adaptive schedule asks only for what the remote takes.
+    pub fn set_gain_bounds(&mut self, bounds: &GainBounds) {
+        if let Some(a) = &mut self.adaptive {
+            a.scheduler = a.scheduler.clone().bounded_by(bounds);
+        }
+        self.gain_bounds = *bounds;
     }
 
     /// Builds the node with the given gains, unchecked (the harness uses this
@@ -347,6 +380,7 @@ impl OperatorNode {
             adaptive: None,
             device_heard: false,
             device: DeviceTicks::default(),
+            gain_bounds: GainBounds::default(),
             config,
         }
     }
@@ -378,10 +412,11 @@ impl OperatorNode {
             Ok(c) => {
                 // A new remote starts from its own gains: so does the schedule
                 // (the estimate is the operator's and carries on).
+                let bounds = self.gain_bounds;
                 if let Some(a) = &mut self.adaptive {
                     let estimator = a.estimator.clone();
                     if let Some(mut fresh) =
-                        AdaptiveState::new(&self.config, slave_stiffness, slave_damping)
+                        AdaptiveState::new(&self.config, slave_stiffness, slave_damping, &bounds)
                     {
                         fresh.estimator = estimator;
                         fresh.scheduler.epoch = a.scheduler.epoch;
@@ -448,10 +483,8 @@ impl OperatorNode {
             );
         }
         self.master.passivity.receive_other(state.energy_in);
-        if let Some(a) = &mut self.adaptive {
-            if state.gains_epoch > 0 && state.gains_epoch <= a.scheduler.epoch {
-                a.acknowledged = a.sent[state.gains_epoch as usize % 256];
-            }
+        if self.pending_session.is_none() {
+            self.acknowledge(state.gains_epoch);
         }
         let rtt = new_echo.then(|| (at - state.last_master_time).max(0.0));
         if let Some(rtt) = rtt {
@@ -461,6 +494,50 @@ impl OperatorNode {
         self.last_slave = Some(*state);
         self.last_slave_sent_here = sent_here;
         rtt
+    }
+
+    /// The epoch the remote echoes, at `now`: the master's coupling takes
+    /// the gains of that epoch (epoch 0: the slave's own), eq. 3.15 with
+    /// what the slave runs. An echo that falls back (the remote held, or a
+    /// new session) starts the schedule again from there.
+    fn acknowledge(&mut self, epoch: u32) {
+        let Some(a) = self.adaptive.as_mut() else {
+            return;
+        };
+        if epoch == a.acknowledged_epoch {
+            return;
+        }
+        // Only an epoch this node sent (within the ring) is believed.
+        if epoch > a.scheduler.epoch || a.scheduler.epoch - epoch >= a.sent.len() as u32 {
+            return;
+        }
+        let fell_back = epoch < a.acknowledged_epoch;
+        a.acknowledged_epoch = epoch;
+        a.acknowledged = if epoch == 0 {
+            a.scheduler.base_stiffness[0]
+        } else {
+            a.sent[epoch as usize % a.sent.len()]
+        };
+        if epoch == a.scheduler.epoch {
+            a.unacknowledged_since = None;
+        }
+        if fell_back {
+            a.scheduler.rebase(a.acknowledged);
+            a.unacknowledged_since = None;
+            a.fallbacks += 1;
+        }
+        let (k, d) = a.scheduler.gains_at(a.acknowledged);
+        // α was checked at session start (eq. 3.15); the acknowledged gains
+        // in the master's axes, without the check's allocations.
+        let s = self.config.mapping.scale();
+        let rotation = &self.map.rotation;
+        if let (Ok(k_m), Ok(d_m)) = (in_master_axes(rotation, &k), in_master_axes(rotation, &d)) {
+            let (km, dm) = gains_from_alpha(self.coupling.alpha, &k_m, &d_m, s);
+            self.master.stiffness = km;
+            self.master.damping = dm;
+            self.coupling.stiffness = km;
+            self.coupling.damping = dm;
+        }
     }
 
     /// The last slave state's send time on this site's clock (s).
@@ -618,7 +695,7 @@ impl OperatorNode {
             })
             .unwrap_or_default();
         let mut command = self.step(now, &state.q, &state.qd, &input);
-        self.adapt(arm, &mut command);
+        self.adapt(now, arm, &mut command);
         match arm.write_torques(&self.master.tau) {
             Ok(()) => self.failures_in_a_row = 0,
             Err(_) => {
@@ -636,10 +713,10 @@ impl OperatorNode {
 
     /// The adaptive layer's tick (module [`crate::adaptive`]): the handle
     /// wrench into the estimator, the dither onto the torques, and in
-    /// `apply` mode the slave gains scheduled, K_pm = α s² K_s and
-    /// K_vm = α s² D_s set in the same step (eq. 3.15) and the request put
-    /// in the command.
-    fn adapt(&mut self, arm: &mut dyn ArmIo, command: &mut MasterCommand) {
+    /// `apply` mode the slave gains scheduled and the request put in the
+    /// command (the master's gains follow the remote's echo,
+    /// [`OperatorNode::acknowledge`]; an unanswered request falls back).
+    fn adapt(&mut self, now: f64, arm: &mut dyn ArmIo, command: &mut MasterCommand) {
         let Some(a) = self.adaptive.as_mut() else {
             return;
         };
@@ -663,10 +740,18 @@ impl OperatorNode {
             // τ += J_vᵀ f_d
         }
         let cfg = &self.config.adaptive;
-        if cfg.mode == AdaptiveMode::Apply {
+        if cfg.mode == AdaptiveMode::Apply && self.gain_bounds.accepts {
             let s = self.config.mapping.scale();
             let alpha = self.coupling.alpha;
             let (e, ed) = (st.coupling_error, st.coupling_rate);
+            // A request the remote did not take in time: start again from
+            // what it has (its refusals are counted there, by reason).
+            let wait = ACK_TIMEOUT + 2.0 * self.round_trip.max(self.expected_round_trip);
+            if a.unacknowledged_since.is_some_and(|t| now - t > wait) {
+                a.scheduler.rebase(a.acknowledged);
+                a.unacknowledged_since = None;
+                a.fallbacks += 1;
+            }
             // What the coupling's damper dissipates (W) fills the tank; ½ α s² |e|²
             // is the potential one N/m more of slave stiffness adds to L (eq. 3.12).
             let power: f64 = (0..3).map(|i| self.master.damping[i] * ed[i] * ed[i]).sum();
@@ -674,20 +759,9 @@ impl OperatorNode {
             if a.scheduler
                 .step(cfg, self.config.period.0, estimate, power, rise_cost)
             {
-                let (k, d) = a.scheduler.gains();
+                let (k, _) = a.scheduler.gains();
                 a.sent[a.scheduler.epoch as usize % 256] = k[0];
-                // α was checked at session start (eq. 3.15); the new gains in
-                // the master's axes, without the check's allocations.
-                let rotation = &self.map.rotation;
-                if let (Ok(k_m), Ok(d_m)) =
-                    (in_master_axes(rotation, &k), in_master_axes(rotation, &d))
-                {
-                    let (km, dm) = gains_from_alpha(alpha, &k_m, &d_m, s);
-                    self.master.stiffness = km;
-                    self.master.damping = dm;
-                    self.coupling.stiffness = km;
-                    self.coupling.damping = dm;
-                }
+                a.unacknowledged_since.get_or_insert(now);
             }
         }
         if a.scheduler.epoch > 0 {
@@ -850,6 +924,7 @@ impl OperatorNode {
             energy_in: self.master.passivity.energy_in,
             passivity: self.master.passivity_active,
             gains: None,
+            remote: self.remote_session.unwrap_or(0),
         };
         (command, fade)
     }

@@ -1,7 +1,7 @@
 //! The operator site as a Zenoh node: the master arm behind [`ArmIo`] (the
 //! simulated one with the simulated operator's hand on it), the site loop at
 //! a fixed rate, commands to `<prefix>/master`, slave state from
-//! `<prefix>/slave`, presence as `<prefix>/presence/operator`. At start it
+//! `<prefix>/slave`, presence as `<prefix>/presence/operator/<session>`. At start it
 //! asks the remote site's `<prefix>/info` for the slave's gains (eq. 3.15 is
 //! checked against them).
 //!
@@ -67,6 +67,8 @@ pub struct RunOptions {
     pub device: crate::device::Device,
     pub twist_scale: f64,
     pub key_step: f64,
+    /// How fast a device moves the hand's intent (m/s).
+    pub intent_speed: f64,
 }
 
 /// The master: an arm behind [`ArmIo`], or a Cartesian haptic device.
@@ -114,7 +116,7 @@ fn open_arm(
             );
             let master = SimMaster::new(arm, o.scenario.clone());
             Ok(Box::new(match input {
-                Some(i) => master.with_input(i),
+                Some(i) => master.with_input(i, o.intent_speed),
                 None => master,
             }))
         }
@@ -196,6 +198,11 @@ pub struct RunSummary {
     pub adaptive: Option<crate::adaptive::AdaptiveSummary>,
     /// A Cartesian haptic device as the master (`--device ros2`): its streams and what the ticks saw.
     pub device: Option<crate::haptic::DeviceReport>,
+    /// Remote sessions other than the followed one that appeared on the
+    /// prefix during the run (each refuses this operator's commands).
+    pub other_remotes_seen: u64,
+    /// `--device ros2-twist`: Twists refused (not finite, or beyond `device::MAX_TWIST`).
+    pub twists_refused: Option<u64>,
     /// The link's security, and whether it ran `--insecure`.
     pub security: String,
     pub insecure: bool,
@@ -273,14 +280,16 @@ pub fn run(mut o: RunOptions) -> Result<RunSummary> {
         master.workspace
     };
     // The access-control policy covers this run's keys, whatever the settings say.
-    let session = transport::open(&SessionSettings {
+    let mut settings = SessionSettings {
         prefix: o.prefix.clone(),
         ..o.session.clone()
-    })?;
+    };
+    settings.security.grants = ros2_grants(&o)?;
+    let session = transport::open(&settings)?;
     // The slave's desired inertia M_d (for the Liapunov plot): known when
     // the remote site says it at session start.
-    let (stiffness, damping, slave_inertia, slave_workspace) = match o.slave_gains {
-        Some((k, d)) => (k, d, None, None),
+    let (stiffness, damping, slave_inertia, slave_workspace, gain_bounds) = match o.slave_gains {
+        Some((k, d)) => (k, d, None, None, Default::default()),
         None => {
             let key = format!("{}/info", o.prefix);
             let info = transport::fetch(
@@ -306,9 +315,15 @@ pub fn run(mut o: RunOptions) -> Result<RunSummary> {
                     },
                     tool_start: info.start_pose.translation.vector,
                 }),
+                info.gain_bounds,
             )
         }
     };
+    if o.config.adaptive.mode == crate::adaptive::AdaptiveMode::Apply && !gain_bounds.accepts {
+        anyhow::bail!(
+            "adaptive.mode apply: the remote's slave law takes no gain requests (position_position and hybrid derive their joint gains once); use `--adaptive estimate`, or run the remote with `--controller impedance`"
+        );
+    }
     let pair = map_to_slave(&mut o.config, &master_workspace, slave_workspace.as_ref());
     tracing::info!(
         "operator site: map to the slave:\n{}",
@@ -329,9 +344,11 @@ pub fn run(mut o: RunOptions) -> Result<RunSummary> {
     }
     // Eq. 3.15 is checked here against the slave's own gains: a mismatch is refused.
     let mut node = OperatorNode::new(model.clone(), o.config.clone(), &stiffness, &damping)?;
+    node.set_gain_bounds(&gain_bounds);
     if let Some((_, remote_session)) = slave_inertia {
         node.set_remote_session(remote_session);
     }
+    let expected_remote = slave_inertia.map(|(_, s)| s);
     let slave_inertia = slave_inertia.map(|(m, _)| m);
     let (ask_info, infos) = info_worker(
         session.clone(),
@@ -340,13 +357,14 @@ pub fn run(mut o: RunOptions) -> Result<RunSummary> {
     );
     let mut info_asked: Option<u32> = None;
     let mut keyboard = None;
+    let mut twist_refused = None;
     let input: Option<Box<dyn teleop_sim::HandInput>> = match o.device {
         Device::Sim | Device::Ros2 => None,
-        Device::Ros2Twist => Some(Box::new(crate::device::TwistInput::start(
-            &session,
-            &o.config.ros2,
-            o.twist_scale,
-        )?)),
+        Device::Ros2Twist => {
+            let t = crate::device::TwistInput::start(&session, &o.config.ros2, o.twist_scale)?;
+            twist_refused = Some(t.refused());
+            Some(Box::new(t))
+        }
         Device::Keyboard => {
             let (input, ui) = crate::device::KeyboardUi::start(o.key_step)?;
             keyboard = Some(ui);
@@ -394,8 +412,32 @@ pub fn run(mut o: RunOptions) -> Result<RunSummary> {
                 }),
         },
     )?;
-    let _presence =
-        transport::declare_presence(&session, &format!("{}/presence/operator", o.prefix))?;
+    let _presence = transport::declare_presence(
+        &session,
+        &transport::presence_key(&o.prefix, "operator", node.session),
+    )?;
+    // One remote per prefix: a second is refused at start, watched after.
+    let remotes = transport::present(
+        &session,
+        &o.prefix,
+        "remote",
+        std::time::Duration::from_millis(500),
+    )?;
+    if remotes.len() > 1 {
+        let list: Vec<String> = remotes.iter().map(|s| format!("{s:08x}")).collect();
+        anyhow::bail!(
+            "{} remote sites are on prefix `{}` (sessions {}): an operator drives one; give each cell its own --prefix",
+            remotes.len(),
+            o.prefix,
+            list.join(", ")
+        );
+    }
+    let remote_watch = transport::PresenceWatch::start(
+        &session,
+        &o.prefix,
+        "remote",
+        expected_remote.or(remotes.first().copied()),
+    )?;
     let clock = SiteClock::new(Instant::now(), &o.faults);
     let rx = Receiver::new(
         &session,
@@ -549,6 +591,8 @@ pub fn run(mut o: RunOptions) -> Result<RunSummary> {
     summary.reindexes = node.reindexes;
     summary.arm = node.arm;
     summary.ros2 = ros2.finish();
+    summary.other_remotes_seen = remote_watch.others();
+    summary.twists_refused = twist_refused.map(|c| c.load(std::sync::atomic::Ordering::Relaxed));
     if let Front::Haptic(device, _) = front {
         summary.device = Some(device.finish(node.device));
     }
@@ -567,19 +611,63 @@ pub fn run(mut o: RunOptions) -> Result<RunSummary> {
     Ok(summary)
 }
 
+/// The keys outside the prefix this run uses, for the access-control policy
+/// (`--peer-identity`): the site's ROS 2 topics (watched), and a device's or
+/// a Twist stream's topics (published by `[device] identity` alone). Without
+/// that identity a device is refused here, naming the setting: under access
+/// control it would never be heard.
+fn ros2_grants(o: &RunOptions) -> Result<Vec<teleop_link::security::Grant>> {
+    let security = &o.session.security;
+    if security.peer_identity.is_none() {
+        return Ok(Vec::new());
+    }
+    let ros2 = &o.config.ros2;
+    let mut grants = Vec::new();
+    if ros2.enabled {
+        anyhow::ensure!(
+            security.observers,
+            "--ros2 with --no-observers: under access control nobody could watch the ROS 2 topics; drop one of them"
+        );
+        grants.push(ros2.watch_grant());
+    }
+    let topics: Vec<String> = match o.device {
+        Device::Ros2 => ["pose", "twist", "enable", "wrench_command"]
+            .iter()
+            .map(|t| format!("{}/{t}", o.config.device.topics))
+            .collect(),
+        Device::Ros2Twist => vec!["cmd_vel".into()],
+        Device::Sim | Device::Keyboard => Vec::new(),
+    };
+    if !topics.is_empty() {
+        let Some(id) = &o.config.device.identity else {
+            anyhow::bail!(
+                "--device {} under --peer-identity: access control lets only the remote site publish here, so the device's driver would never be heard; set `[device] identity` to the driver's certificate common name (or user name), e.g. `remote-site certs --observer driver` makes one",
+                if o.device == Device::Ros2 { "ros2" } else { "ros2-twist" }
+            );
+        };
+        let names: Vec<&str> = topics.iter().map(String::as_str).collect();
+        grants.push(ros2.input_grant(id, &names));
+    }
+    Ok(grants)
+}
+
 /// Checks a new remote session's gains against eq. 3.15 (the worker's answer).
 fn confirm(node: &mut OperatorNode, answer: Result<SlaveInfo>) {
     match answer {
-        Ok(i) => match node.confirm_remote(i.session, &i.stiffness.into(), &i.damping.into()) {
-            Ok(()) => tracing::info!(
-                "operator site: remote session {:08x} checked (eq. 3.15); re-indexing",
-                i.session
-            ),
-            Err(e) => tracing::warn!(
-                "operator site: remote session {:08x} refused, the slave stays disengaged: {e}",
-                i.session
-            ),
-        },
+        Ok(i) => {
+            node.set_gain_bounds(&i.gain_bounds);
+            let checked = node.confirm_remote(i.session, &i.stiffness.into(), &i.damping.into());
+            match checked {
+                Ok(()) => tracing::info!(
+                    "operator site: remote session {:08x} checked (eq. 3.15); re-indexing",
+                    i.session
+                ),
+                Err(e) => tracing::warn!(
+                    "operator site: remote session {:08x} refused, the slave stays disengaged: {e}",
+                    i.session
+                ),
+            }
+        }
         Err(e) => tracing::warn!("operator site: {e:#}"),
     }
 }

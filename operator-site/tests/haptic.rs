@@ -261,14 +261,192 @@ fn the_device_limits_hold_whatever_the_slave_reports() {
     }
 }
 
+/// A device driver on a Zenoh session as rmw_zenoh publishes: the topics'
+/// CDR, the attachment (one gid for the driver here, a sequence number per
+/// publisher, the source time), stamps on this machine's clock.
+struct Driver {
+    pose: TopicWriter,
+    twist: TopicWriter,
+    enable: TopicWriter,
+}
+
+fn now_s() -> f64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_secs_f64()
+}
+
+impl Driver {
+    fn new(session: &zenoh::Session, gid: u8) -> Self {
+        use zenoh::Wait;
+        let writer = |topic: &str, ty: &wire::MessageType| {
+            let key = wire::topic_key(0, &format!("/device/{topic}"), ty);
+            TopicWriter::new(session.declare_publisher(key).wait().unwrap(), [gid; 16])
+        };
+        Self {
+            pose: writer("pose", &wire::POSE_STAMPED),
+            twist: writer("twist", &wire::TWIST_STAMPED),
+            enable: writer("enable", &wire::BOOL),
+        }
+    }
+
+    /// The handle at `x` (m) with `stamp` (s since the epoch) in `frame`, and its twist.
+    fn handle(&mut self, x: f64, stamp: f64, frame: &str) {
+        let header = wire::Header {
+            stamp: wire::Time::from_secs(stamp),
+            frame_id: frame.into(),
+        };
+        let mut p = wire::PoseStamped {
+            header: header.clone(),
+            ..Default::default()
+        };
+        p.pose.position.x = x;
+        p.pose.orientation.w = 1.0;
+        assert!(self.pose.write(&p));
+        let t = wire::TwistStamped {
+            header,
+            ..Default::default()
+        };
+        assert!(self.twist.write(&t));
+    }
+
+    fn enable(&mut self, on: bool) {
+        assert!(self.enable.write(&wire::Bool { data: on }));
+    }
+}
+
+use teleop_link::ros2 as wire;
+use teleop_site::ros2::TopicWriter;
+
+/// A device on a session of its own, and the operator's `Ros2Device` on another.
+fn device_pair() -> (
+    zenoh::Session,
+    operator_site::haptic::Ros2Device,
+    OperatorNode,
+) {
+    let session = teleop_link::transport::open(&Default::default()).unwrap();
+    let n = node();
+    let dev = operator_site::haptic::Ros2Device::start(
+        &session,
+        &n.config.ros2,
+        &n.config.device,
+        n.config.period.0,
+    )
+    .unwrap();
+    (session, dev, n)
+}
+
+/// Polls `cond` every millisecond for up to `secs` (the driver's samples
+/// arrive on Zenoh's thread).
+fn until(secs: f64, mut cond: impl FnMut() -> bool) -> bool {
+    let t0 = std::time::Instant::now();
+    while t0.elapsed().as_secs_f64() < secs {
+        if cond() {
+            return true;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(1));
+    }
+    cond()
+}
+
+/// The dead-man is a heartbeat: one `true` and then silence (the pose and
+/// twist still coming) is released after `[device] enable_timeout`; the
+/// review's driver stayed enabled 6 s on one message and the slave
+/// followed 14 cm.
+#[test]
+fn a_dead_man_that_stops_saying_true_is_released() {
+    let (session, mut dev, n) = device_pair();
+    let mut driver = Driver::new(&session, 1);
+    let mut h = HandleState::default();
+    driver.enable(true);
+    assert!(until(5.0, || {
+        driver.handle(0.0, now_s(), "base");
+        dev.read_handle(&mut h).is_ok() && dev.read_switches().unwrap().enabled
+    }));
+    let released_at = std::time::Instant::now();
+    // Pose and twist go on; enable says nothing more.
+    assert!(until(5.0, || {
+        driver.handle(0.0, now_s(), "base");
+        let _ = dev.read_handle(&mut h);
+        !dev.read_switches().unwrap().enabled
+    }));
+    let after = released_at.elapsed().as_secs_f64();
+    assert!(
+        after >= n.config.device.enable_timeout * 0.9,
+        "released {after} s after the last enable"
+    );
+    assert!(
+        dev.read_handle(&mut h).is_ok(),
+        "the handle itself still streams"
+    );
+}
+
+/// What a second publisher, stale or backward stamps, another frame or a
+/// 6 cm glitch bring is refused and counted, and the handle stays where
+/// the bound driver put it.
+#[test]
+fn another_publisher_stale_stamps_another_frame_and_a_glitch_are_refused() {
+    let (session, mut dev, n) = device_pair();
+    let mut driver = Driver::new(&session, 1);
+    let mut intruder = Driver::new(&session, 2);
+    let mut h = HandleState::default();
+    driver.enable(true);
+    assert!(until(5.0, || {
+        driver.handle(0.01, now_s(), "base");
+        dev.read_handle(&mut h).is_ok()
+    }));
+    let at = |dev: &mut operator_site::haptic::Ros2Device, h: &mut HandleState| {
+        std::thread::sleep(std::time::Duration::from_millis(30));
+        let _ = dev.read_handle(h);
+        h.pose.translation.vector.x
+    };
+    let counts = |dev: &operator_site::haptic::Ros2Device| dev.counts();
+    // Another publisher's pose (the review's D8).
+    for _ in 0..5 {
+        intruder.handle(0.05, now_s(), "base");
+    }
+    assert_eq!(at(&mut dev, &mut h), 0.01);
+    assert!(counts(&dev).other_publisher >= 5, "{:?}", counts(&dev));
+    // An hour-old stamp (D6), then one behind the last.
+    driver.handle(0.02, now_s() - 3600.0, "base");
+    assert_eq!(at(&mut dev, &mut h), 0.01);
+    assert!(counts(&dev).clock_offset >= 1, "{:?}", counts(&dev));
+    let before = counts(&dev).bad_stamp;
+    driver.handle(0.02, now_s() - 0.2, "base");
+    assert_eq!(at(&mut dev, &mut h), 0.01);
+    assert!(counts(&dev).bad_stamp > before, "{:?}", counts(&dev));
+    // Another frame (D7), and a frame id of 60 000 bytes.
+    driver.handle(0.02, now_s(), "world");
+    driver.handle(0.02, now_s(), &"x".repeat(60_000));
+    assert_eq!(at(&mut dev, &mut h), 0.01);
+    assert_eq!(
+        counts(&dev).wrong_frame,
+        4,
+        "pose and twist, twice: {:?}",
+        counts(&dev)
+    );
+    // A 6 cm glitch from one sample to the next (D3).
+    let t = now_s();
+    driver.handle(0.01, t, "base");
+    driver.handle(0.07, t + 0.001, "base");
+    assert_eq!(at(&mut dev, &mut h), 0.01);
+    assert!(counts(&dev).jumps >= 1, "{:?}", counts(&dev));
+    // The bound driver moving at 5 cm/s is followed.
+    for k in 1..=20 {
+        driver.handle(0.01 + 5e-5 * k as f64, now_s(), "base");
+        std::thread::sleep(std::time::Duration::from_millis(1));
+    }
+    assert!(at(&mut dev, &mut h) > 0.01);
+    let _ = n;
+}
+
 /// The tick over the ROS 2 device (`Ros2Device`: the inbox taken with
 /// `try_lock`, the wrench handed to its publisher) allocates nothing, with
 /// a live driver publishing pose, twist and dead-man on a Zenoh session
 /// and the wrench published on the device's own thread.
 #[test]
 fn the_ros2_device_tick_does_not_allocate() {
-    use teleop_link::ros2 as wire;
-    use zenoh::Wait;
     let session = teleop_link::transport::open(&Default::default()).unwrap();
     let mut n = node();
     let mut dev = operator_site::haptic::Ros2Device::start(
@@ -278,26 +456,13 @@ fn the_ros2_device_tick_does_not_allocate() {
         n.config.period.0,
     )
     .unwrap();
-    let driver = session.clone();
     let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
     let stopped = stop.clone();
+    let mut driver = Driver::new(&session, 7);
     let feeder = std::thread::spawn(move || {
-        let key = |t: &str, ty| wire::topic_key(0, &format!("/device/{t}"), ty);
-        let (pose, twist, enable) = (
-            key("pose", &wire::POSE_STAMPED),
-            key("twist", &wire::TWIST_STAMPED),
-            key("enable", &wire::BOOL),
-        );
-        let mut buf = Vec::new();
         while !stopped.load(std::sync::atomic::Ordering::Relaxed) {
-            let mut p = wire::PoseStamped::default();
-            p.pose.orientation.w = 1.0;
-            wire::encode(&p, &mut buf).unwrap();
-            driver.put(&pose, buf.clone()).wait().unwrap();
-            wire::encode(&wire::TwistStamped::default(), &mut buf).unwrap();
-            driver.put(&twist, buf.clone()).wait().unwrap();
-            wire::encode(&wire::Bool { data: true }, &mut buf).unwrap();
-            driver.put(&enable, buf.clone()).wait().unwrap();
+            driver.handle(0.0, now_s(), "base");
+            driver.enable(true);
             std::thread::sleep(std::time::Duration::from_millis(1));
         }
     });

@@ -28,6 +28,7 @@ fn bench(c: &mut Criterion) {
             twist: Twist::new(Vector3::new(0.01, 0.0, 0.0), Vector3::zeros()),
             elbow: Some(Vector3::new(0.1, 0.2, 0.5)),
             time: 0.0,
+            received: 0.0,
         };
         let wrench = WristWrench {
             wrench_in_sensor: Wrench::new(
@@ -80,6 +81,7 @@ fn bench(c: &mut Criterion) {
             energy_in: 0.0,
             passivity: true,
             gains: None,
+            remote: node.session,
         };
         let mut k = 0u64;
         g.bench_function(

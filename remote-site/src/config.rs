@@ -240,6 +240,24 @@ pub struct SafetyConfig {
     /// Joint damping used with gravity compensation when no finite control
     /// torque could be computed (N·m·s/rad) [5].
     pub fault_damping: f64,
+    /// The step between two references is bounded by the speed limits over
+    /// the time between their commands: the sender's times, advancing no
+    /// faster than ours plus the stream filter's future bound, at least one
+    /// tick and at most this (s) [0.005] …
+    pub max_reference_gap: f64,
+    /// … and never more than this per tick (m) [0.01] …
+    pub max_reference_step: f64,
+    /// … or this (rad) [0.05].
+    pub max_reference_step_angle: f64,
+    /// An operator's gain request (adaptive impedance) may set stiffness down
+    /// to this fraction of the site's own, per axis [0.02] …
+    pub min_gain_fraction: f64,
+    /// … with damping no lower than ζ = this: D ≥ 2 ζ √(K M_d), M_d the
+    /// inertia the site's gains were chosen for [0.5] …
+    pub min_damping_ratio: f64,
+    /// … changing the gains by at most this fraction of the site's own per
+    /// second since the last change (at most a tenth per request) [1].
+    pub max_gain_rate: f64,
 }
 
 impl Default for SafetyConfig {
@@ -259,6 +277,12 @@ impl Default for SafetyConfig {
             joint_velocity_scale: 1.0,
             invalid_state_grace: 0.02,
             fault_damping: 5.0,
+            max_reference_gap: 0.005,
+            max_reference_step: 0.01,
+            max_reference_step_angle: 0.05,
+            min_gain_fraction: 0.02,
+            min_damping_ratio: 0.5,
+            max_gain_rate: 1.0,
         }
     }
 }
@@ -513,6 +537,21 @@ impl RemoteConfig {
         positive("safety.joint_velocity_scale", s.joint_velocity_scale)?;
         positive("safety.invalid_state_grace", s.invalid_state_grace)?;
         positive("safety.fault_damping", s.fault_damping)?;
+        positive("safety.max_reference_gap", s.max_reference_gap)?;
+        positive("safety.max_reference_step", s.max_reference_step)?;
+        positive(
+            "safety.max_reference_step_angle",
+            s.max_reference_step_angle,
+        )?;
+        positive("safety.max_gain_rate", s.max_gain_rate)?;
+        for (field, v) in [
+            ("safety.min_gain_fraction", s.min_gain_fraction),
+            ("safety.min_damping_ratio", s.min_damping_ratio),
+        ] {
+            if !(v.is_finite() && v > 0.0 && v <= 1.0) {
+                return Err(err(field, v.to_string(), "must be in (0, 1]"));
+            }
+        }
         if !(s.torque_limit_scale.is_finite()
             && s.torque_limit_scale > 0.0
             && s.torque_limit_scale <= 1.0)

@@ -274,6 +274,7 @@ pub fn fixed(pose: IsometryMatrix3<f64>) -> SlaveReference {
         twist: Twist::default(),
         elbow: None,
         time: 0.0,
+        received: 0.0,
     }
 }
 

@@ -13,6 +13,20 @@
 //! arm through [`ArmIo::stop`]; a refused torque command is counted, and
 //! `MAX_FAILURES_IN_A_ROW` in a row stop the arm. Once stopped, it stays stopped.
 //!
+//! Gain requests (adaptive impedance, report §3.3): an operator may ask for
+//! other task gains; the remote applies a request only while following, only
+//! inside its own bounds (stiffness in [`safety.min_gain_fraction`, 1] × its
+//! own, damping in [2 ζ_min √(K M_d), 2 × its own], a change of at most
+//! `safety.max_gain_rate` × its own per second since the last), and only for
+//! an epoch no further ahead than the operator can have counted; each refusal
+//! is counted by reason. A hold runs on the site's own gains and forgets the
+//! request (the echo goes back to epoch 0), so nothing the operator asked
+//! for acts while the slave is not following it.
+//!
+//! Commands carry the remote session they are for: a command for another
+//! remote session (a second remote on the prefix) is refused and counted, and
+//! one for no session yet never engages the slave.
+//!
 //! Passivity (slave port of [`teleop_link::passivity`]): the port is the
 //! contact. The observer books the power the environment exchanges with the
 //! tool, F_s·ẋ_s (the environment is the passive termination); the
@@ -27,7 +41,7 @@ use nalgebra::{DVector, Rotation3, Vector3, Vector6};
 pub use teleop_core::arm_io::ArmReport;
 use teleop_core::arm_io::{ArmIo, JointState, WristWrench, MAX_FAILURES_IN_A_ROW};
 use teleop_core::Model;
-use teleop_link::messages::{MasterCommand, SlaveInfo, SlaveState};
+use teleop_link::messages::{GainBounds, GainRequest, MasterCommand, SlaveInfo, SlaveState};
 use teleop_link::passivity::{PassivityMode, PortEnergy};
 use teleop_link::stream_filter::Arrival;
 
@@ -59,11 +73,20 @@ pub struct RemoteNode {
     pub passivity_offset: [f64; 6],
     /// Whether the passivity controller may act on this tick.
     pub passivity_active: bool,
-    /// The last gain-request epoch seen and the last applied (0: none), and
-    /// the task gains at start (stiffness, damping) that bound requests.
+    /// The last gain-request epoch taken (applied or refused) and when,
+    /// the epoch in force (0: the site's own gains) and when the gains last
+    /// changed; the task gains at start (stiffness, damping, the inertia
+    /// they were chosen for) that bound requests.
     pub gains_epoch: u32,
+    gains_epoch_at: f64,
     pub gains_applied: u32,
+    gains_changed_at: f64,
     pub base_gains: ([f64; 6], [f64; 6]),
+    design_inertia: [f64; 6],
+    /// Commands addressed to another remote session (refused).
+    pub other_remote: u64,
+    /// The last epoch refused for jumping ahead (counted once).
+    refused_jump: Option<u32>,
     /// F_s and ẋ_s of the last tick (task frame).
     last_wrench: [f64; 6],
     last_tool_twist: [f64; 6],
@@ -83,10 +106,41 @@ pub struct FaultCounts {
     pub reference_jump: u64,
     pub engage_too_far: u64,
     pub joint_too_fast: u64,
-    /// Operator gain requests refused (outside this site's bounds, or for a
-    /// law whose gains cannot change at run time).
-    pub gains_refused: u64,
+    /// Operator gain requests refused, by reason.
+    pub gains_refused: GainRefusals,
 }
+
+/// Why operator gain requests were refused (each epoch counted once).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct GainRefusals {
+    /// Stiffness outside [`min_gain_fraction`, 1] × the site's own, or
+    /// damping above twice its own.
+    pub outside_bounds: u64,
+    /// Damping below 2 ζ_min √(K M_d) on some axis.
+    pub underdamped: u64,
+    /// A change faster than `safety.max_gain_rate` allows.
+    pub too_fast: u64,
+    /// An epoch further ahead than the operator can have counted.
+    pub epoch_jump: u64,
+    /// The law's gains cannot change at run time (position-position, hybrid).
+    pub fixed_law: u64,
+}
+
+impl GainRefusals {
+    pub fn total(&self) -> u64 {
+        self.outside_bounds + self.underdamped + self.too_fast + self.epoch_jump + self.fixed_law
+    }
+}
+
+/// How many gain-request epochs per second an operator can count (its
+/// scheduler changes the gains at most every `adaptive.update_period`,
+/// 20 per second by default), plus a few for the first.
+const EPOCHS_PER_SECOND: f64 = 100.0;
+const EPOCH_SLACK: f64 = 8.0;
+/// The time over which one request's change is judged at most (s): a
+/// request after a long quiet may change the gains by a tenth of the
+/// site's own, at the default rate.
+const GAIN_RATE_WINDOW: f64 = 0.1;
 
 impl FaultCounts {
     pub fn count(&mut self, f: Option<Fault>) {
@@ -108,9 +162,15 @@ impl FaultCounts {
     }
 }
 
-/// The lowest fraction of its own stiffness a remote lets an operator's
-/// gain request set (report §3.3; see `RemoteNode::apply_gains`).
-pub const GAIN_FLOOR: f64 = 0.02;
+/// Why one gain request was refused.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum GainRefusal {
+    OutsideBounds,
+    Underdamped,
+    TooFast,
+    EpochJump,
+    FixedLaw,
+}
 
 /// Fault as a wire code (0: none; else [`Fault`]'s discriminant).
 pub fn fault_code(f: Option<Fault>) -> u8 {
@@ -125,11 +185,17 @@ impl RemoteNode {
     ) -> Result<Self, teleop_core::Invalid> {
         let controller = SlaveController::new(model, config, q0)?;
         let info = Self::task_gains(&controller);
+        let design_inertia = controller.setup.gains.impedance.inertia;
         Ok(Self {
             controller,
             gains_epoch: 0,
+            gains_epoch_at: 0.0,
             gains_applied: 0,
+            gains_changed_at: f64::NEG_INFINITY,
             base_gains: (info.0, info.1),
+            design_inertia,
+            other_remote: 0,
+            refused_jump: None,
             timeout: 0.05,
             last_command: None,
             command_sent_here: f64::NEG_INFINITY,
@@ -161,7 +227,27 @@ impl RemoteNode {
             session: self.session,
             shoulder: self.controller.setup.workspace.shoulder,
             reach: self.controller.setup.workspace.reach,
+            gain_bounds: self.gain_bounds(),
         }
+    }
+
+    /// What this site accepts of gain requests (told at session start).
+    pub fn gain_bounds(&self) -> GainBounds {
+        let s = &self.controller.config.safety;
+        GainBounds {
+            accepts: self.takes_requests(),
+            min_fraction: s.min_gain_fraction,
+            min_damping_ratio: s.min_damping_ratio,
+            max_rate: s.max_gain_rate,
+        }
+    }
+
+    /// Whether the law's task gains can change at run time.
+    fn takes_requests(&self) -> bool {
+        matches!(
+            self.controller.kind,
+            ControllerKind::Impedance | ControllerKind::Roic | ControllerKind::Stiffness
+        )
     }
 
     /// The operator's elbow target of the command in force, if it sends one.
@@ -170,40 +256,35 @@ impl RemoteNode {
     }
 
     /// A command arrived at `at` (our clock), already checked by the
-    /// transport, which puts its send time at `sent_here` on our clock.
+    /// transport, which puts its send time at `sent_here` on our clock. A
+    /// command for another remote session is refused (counted).
     pub fn receive(&mut self, cmd: &MasterCommand, sent_here: f64, at: f64) {
+        if cmd.remote != 0 && cmd.remote != self.session {
+            self.other_remote += 1;
+            return;
+        }
         if self.last_command.is_some_and(|c| c.session != cmd.session) {
             // A new operator session: its energy books start over, so must
             // ours, and the old session's yield offset means nothing to it.
             self.passivity = PortEnergy::new(1.0);
             self.passivity_offset = [0.0; 6];
             // Its gain requests start over too, from this site's own gains.
-            if self.gains_applied > 0 {
-                self.restore_gains();
-            }
+            self.restore_gains(at);
             self.gains_epoch = 0;
-            self.gains_applied = 0;
         }
         self.passivity.receive_other(cmd.energy_in);
-        if let Some(g) = &cmd.gains {
-            if g.epoch > self.gains_epoch {
-                self.apply_gains(g);
-            }
-        }
         self.last_command = Some(*cmd);
         self.command_sent_here = sent_here;
         self.command_received_at = at;
     }
 
-    /// An operator's gain request (adaptive impedance, report §3.3): applied
-    /// when every stiffness lies in [`GAIN_FLOOR`, 1] × this site's own gains
-    /// at start (those the torque limits allowed, `arm_setup`) and every
-    /// damping in [0, 2] × its own; else refused and counted, the gains kept.
-    /// Impedance and ROIC take them as K and D of eq. 4.14, stiffness control
-    /// as K_ps, K_vs; position-position and hybrid refuse (their joint gains
-    /// are derived once). The epoch is taken either way, so one bad request
-    /// is counted once.
-    fn restore_gains(&mut self) {
+    /// Back to this site's own gains (a hold, a new operator session): the
+    /// request in force is forgotten and the echo says epoch 0.
+    fn restore_gains(&mut self, now: f64) {
+        if self.gains_applied == 0 {
+            return;
+        }
+        self.gains_changed_at = now;
         let (k0, d0) = self.base_gains;
         let gains = &mut self.controller.setup.gains;
         match self.controller.kind {
@@ -216,6 +297,7 @@ impl RemoteNode {
                 gains.task_damping = d0;
             }
         }
+        self.gains_applied = 0;
     }
 
     /// The task gains the operator's α refers to (impedance gains for
@@ -223,7 +305,7 @@ impl RemoteNode {
     /// a law without one).
     fn task_gains(c: &SlaveController) -> ([f64; 6], [f64; 6], [f64; 6]) {
         let g = &c.setup.gains;
-        match c.config.controller.kind {
+        match c.kind {
             ControllerKind::Impedance | ControllerKind::Roic => (
                 g.impedance.stiffness,
                 g.impedance.damping,
@@ -233,30 +315,96 @@ impl RemoteNode {
         }
     }
 
-    fn apply_gains(&mut self, g: &teleop_link::messages::GainRequest) {
-        self.gains_epoch = g.epoch;
-        let base = &self.base_gains;
-        let ok = (0..6).all(|i| {
+    /// The gains in force now (stiffness, damping).
+    fn current_gains(&self) -> ([f64; 6], [f64; 6]) {
+        let (k, d, _) = Self::task_gains(&self.controller);
+        (k, d)
+    }
+
+    /// Why `g` would be refused at `now`, if it would (module doc).
+    pub fn judge_gains(&self, g: &GainRequest, now: f64) -> Result<(), GainRefusal> {
+        if !self.takes_requests() {
+            return Err(GainRefusal::FixedLaw);
+        }
+        let ahead = (g.epoch - self.gains_epoch) as f64;
+        let since = (now - self.gains_epoch_at).max(0.0);
+        if ahead > EPOCH_SLACK + EPOCHS_PER_SECOND * since {
+            return Err(GainRefusal::EpochJump);
+        }
+        let s = &self.controller.config.safety;
+        let (k0, d0) = self.base_gains;
+        let (k_now, d_now) = self.current_gains();
+        let window = (now - self.gains_changed_at).clamp(0.0, GAIN_RATE_WINDOW);
+        let window = window.max(self.controller.config.controller.period);
+        let mut refusal = None;
+        for i in 0..6 {
             let (k, d) = (g.stiffness[i], g.damping[i]);
-            k >= GAIN_FLOOR * base.0[i]
-                && k <= base.0[i] * (1.0 + 1e-9)
-                && (0.0..=2.0 * base.1[i]).contains(&d)
-        });
-        let gains = &mut self.controller.setup.gains;
-        let target = match self.controller.kind {
-            ControllerKind::Impedance | ControllerKind::Roic => {
-                Some((&mut gains.impedance.stiffness, &mut gains.impedance.damping))
+            let inside = k >= s.min_gain_fraction * k0[i] * (1.0 - 1e-9)
+                && k <= k0[i] * (1.0 + 1e-9)
+                && d <= 2.0 * d0[i] * (1.0 + 1e-9);
+            if !inside {
+                return Err(GainRefusal::OutsideBounds);
             }
-            ControllerKind::Stiffness => Some((&mut gains.task_stiffness, &mut gains.task_damping)),
-            _ => None,
-        };
-        match (ok, target) {
-            (true, Some((k, d))) => {
+            // ζ = D / (2 √(K M_d)) ≥ ζ_min, or the site's own ratio if lower.
+            let floor = (2.0 * s.min_damping_ratio * (k * self.design_inertia[i]).sqrt())
+                .min(d0[i] * (k / k0[i]).sqrt());
+            if d < floor * (1.0 - 1e-9) {
+                refusal = refusal.or(Some(GainRefusal::Underdamped));
+            }
+            let step = s.max_gain_rate * window;
+            if (k - k_now[i]).abs() > step * k0[i] * (1.0 + 1e-9) + 1e-9
+                || (d - d_now[i]).abs() > step * d0[i] * (1.0 + 1e-9) + 1e-9
+            {
+                refusal = refusal.or(Some(GainRefusal::TooFast));
+            }
+        }
+        refusal.map_or(Ok(()), Err)
+    }
+
+    /// Takes the request of the command in force, if it has a new epoch:
+    /// applied when [`RemoteNode::judge_gains`] allows, else counted by
+    /// reason; either way the epoch is taken (one request, one count). An
+    /// epoch jump is not taken, so the operator's real epochs go on.
+    fn take_gains(&mut self, g: &GainRequest, now: f64) {
+        if g.epoch <= self.gains_epoch {
+            return;
+        }
+        match self.judge_gains(g, now) {
+            Ok(()) => {
+                self.gains_epoch = g.epoch;
+                self.gains_epoch_at = now;
+                let gains = &mut self.controller.setup.gains;
+                let (k, d) = match self.controller.kind {
+                    ControllerKind::Impedance | ControllerKind::Roic => {
+                        (&mut gains.impedance.stiffness, &mut gains.impedance.damping)
+                    }
+                    _ => (&mut gains.task_stiffness, &mut gains.task_damping),
+                };
                 k.copy_from_slice(g.stiffness.as_slice());
                 d.copy_from_slice(g.damping.as_slice());
                 self.gains_applied = g.epoch;
+                self.gains_changed_at = now;
             }
-            _ => self.faults.gains_refused += 1,
+            Err(why) => {
+                if why == GainRefusal::EpochJump {
+                    // Not taken (the operator's real epochs go on), counted once.
+                    if self.refused_jump == Some(g.epoch) {
+                        return;
+                    }
+                    self.refused_jump = Some(g.epoch);
+                } else {
+                    self.gains_epoch = g.epoch;
+                    self.gains_epoch_at = now;
+                }
+                let r = &mut self.faults.gains_refused;
+                *match why {
+                    GainRefusal::OutsideBounds => &mut r.outside_bounds,
+                    GainRefusal::Underdamped => &mut r.underdamped,
+                    GainRefusal::TooFast => &mut r.too_fast,
+                    GainRefusal::EpochJump => &mut r.epoch_jump,
+                    GainRefusal::FixedLaw => &mut r.fixed_law,
+                } += 1;
+            }
         }
     }
 
@@ -338,9 +486,19 @@ impl RemoteNode {
     ) -> SlaveState {
         let fresh = self.command_age(now) <= self.timeout;
         let period = self.controller.config.controller.period;
+        let follow = self
+            .last_command
+            .filter(|c| fresh && c.engaged && c.enabled && c.remote == self.session);
+        if let Some(g) = follow.and_then(|c| c.gains) {
+            self.take_gains(&g, now);
+        }
+        if follow.is_none() {
+            // A hold runs on this site's own gains.
+            self.restore_gains(now);
+        }
         let settings = &self.controller.config.passivity;
-        let reference = match &self.last_command {
-            Some(c) if fresh && c.engaged && c.enabled => {
+        let reference = match &follow {
+            Some(c) => {
                 self.passivity_active = match settings.mode {
                     PassivityMode::On => true,
                     PassivityMode::Off => false,
@@ -365,15 +523,18 @@ impl RemoteNode {
                     twist: teleop_core::Twist::from_vector(&Vector6::from(v)),
                     elbow: c.elbow,
                     time: c.time,
+                    received: self.command_received_at,
                 })
             }
-            _ => None,
+            None => None,
         };
         self.controller
             .step(q, qd, wrench, reference.as_ref(), period);
         if self.controller.status.holding {
-            // The yield offset belongs to one stretch of following.
+            // The yield offset belongs to one stretch of following, and so
+            // does an operator's gain request: the hold runs on our own gains.
             self.passivity_offset = [0.0; 6];
+            self.restore_gains(now);
         }
         self.report(now, reference.is_some())
     }

@@ -1,7 +1,7 @@
 //! The remote site as a Zenoh node: the slave arm behind [`ArmIo`], the
 //! site loop at a fixed rate on its own thread, commands from
 //! `<prefix>/master`, state to `<prefix>/slave`, presence as a liveliness
-//! token `<prefix>/presence/remote`, and the slave's gains and start pose
+//! token `<prefix>/presence/remote/<session>`, and the slave's gains and start pose
 //! answered on `<prefix>/info` (the session-start exchange).
 //!
 //! Each period: [`RemoteNode::tick`] (the only copy of the tick), the send,
@@ -290,6 +290,11 @@ pub struct RunSummary {
     /// Largest tool displacement from its start position in the run's first second (m):
     /// a restarted remote that moved toward an operator's old target shows here.
     pub start_displacement_max_m: f64,
+    /// Largest tool displacement from its start position over the run (m).
+    pub displacement_max_m: f64,
+    /// Commands addressed to another remote session (a second remote on the
+    /// prefix), refused.
+    pub other_remote_commands: u64,
     /// Largest rise of the contact force during a hold over its value when the
     /// hold began (N): a hold never pushes harder.
     pub hold_contact_rise_max_n: f64,
@@ -356,13 +361,24 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
             kinetic_energy: None,
         },
     )?;
-    // The access-control policy covers this run's keys, whatever the settings say.
-    let session = transport::open(&SessionSettings {
+    // The access-control policy covers this run's keys, whatever the settings
+    // say, and the ROS 2 topics when they are published.
+    let mut settings = SessionSettings {
         prefix: o.prefix.clone(),
         ..o.session.clone()
-    })?;
-    let _presence =
-        transport::declare_presence(&session, &format!("{}/presence/remote", o.prefix))?;
+    };
+    if settings.security.peer_identity.is_some() && o.config.ros2.enabled {
+        anyhow::ensure!(
+            settings.security.observers,
+            "--ros2 with --no-observers: under access control nobody could watch the ROS 2 topics; drop one of them"
+        );
+        settings.security.grants.push(o.config.ros2.watch_grant());
+    }
+    let session = transport::open(&settings)?;
+    let _presence = transport::declare_presence(
+        &session,
+        &transport::presence_key(&o.prefix, "remote", node.session),
+    )?;
     let mut info = [0u8; INFO_LEN];
     encode_info(&node.info(tool_pose), &mut info);
     let _info = transport::serve(&session, &format!("{}/info", o.prefix), info.to_vec())?;
@@ -449,6 +465,7 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
     summary.run = site.finish(summary.holding_ticks, summary.rejected);
     summary.arm = node.arm;
     summary.faults = node.faults;
+    summary.other_remote_commands = node.other_remote;
     summary.ros2 = ros2.finish();
     summary.viz_dropped = viz.dropped();
     summary.viz_frames = viz.finish()?;

@@ -168,6 +168,7 @@ impl Telemetry {
         if t < 1.0 {
             sum.start_displacement_max_m = sum.start_displacement_max_m.max((p - start).norm());
         }
+        sum.displacement_max_m = sum.displacement_max_m.max((p - start).norm());
         if s.holding {
             if !self.was_holding {
                 self.hold_contact_start = contact_n;

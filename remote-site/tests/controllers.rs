@@ -200,6 +200,7 @@ fn impedance_closed_loop_in_contact_obeys_the_target_impedance() {
             twist: Twist::new(Vector3::new(vel, 0.0, 0.0), Vector3::zeros()),
             elbow: None,
             time: 0.0,
+            received: 0.0,
         })
     };
     let trace = r.run(1.5, reference);
@@ -284,6 +285,7 @@ fn bad_references_and_readings_hold_with_finite_torques() {
                 twist: Twist::new(Vector3::new(50.0, 0.0, 0.0), Vector3::zeros()),
                 elbow: None,
                 time: 0.0,
+                received: 0.0,
             },
             Fault::ReferenceTooFast,
         ),
@@ -293,6 +295,7 @@ fn bad_references_and_readings_hold_with_finite_torques() {
                 twist: Twist::default(),
                 elbow: Some(Vector3::new(f64::INFINITY, 0.0, 0.0)),
                 time: 0.0,
+                received: 0.0,
             },
             Fault::NonFiniteReference,
         ),

@@ -179,6 +179,7 @@ fn null_damping_power_is_never_positive() {
                     twist,
                     elbow: None,
                     time: 0.0,
+                    received: 0.0,
                 };
                 let tau = r
                     .controller

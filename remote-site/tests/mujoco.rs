@@ -44,6 +44,7 @@ fn circle(home: &IsometryMatrix3<f64>, t: f64) -> SlaveReference {
         twist: Twist::new(v, Vector3::zeros()),
         elbow: None,
         time: t,
+        received: t,
     }
 }
 
@@ -147,6 +148,7 @@ fn ramp(home: &IsometryMatrix3<f64>, d: Vector3<f64>, seconds: f64, t: f64) -> S
         ),
         elbow: None,
         time: t,
+        received: t,
     }
 }
 

@@ -27,6 +27,7 @@ fn controller_ticks_do_not_allocate() {
             twist: Twist::new(Vector3::new(0.01, 0.0, 0.0), Vector3::zeros()),
             elbow: Some(Vector3::new(0.1, 0.2, 0.5)),
             time: 0.0,
+            received: 0.0,
         };
         let mut bad = reference;
         bad.pose.translation.x = f64::NAN;
@@ -85,6 +86,7 @@ fn remote_node_tick_with_the_passivity_controller_does_not_allocate() {
         energy_in: 0.0,
         passivity: true,
         gains: None,
+        remote: node.session,
     };
     let info = allocation_counter::measure(|| {
         for k in 1..10_000u64 {
@@ -156,6 +158,7 @@ fn the_remote_tick_over_arm_io_does_not_allocate() {
         energy_in: 0.0,
         passivity: false,
         gains: None,
+        remote: node.session,
     };
     let info = allocation_counter::measure(|| {
         for k in 1..5_000u64 {

@@ -281,6 +281,7 @@ fn joint_limit_avoidance_keeps_joints_off_their_limits_during_a_self_motion_swee
                 twist: Twist::default(),
                 elbow: Some(Vector3::new(0.0, 0.5 * s, 0.5 - 0.3 * s)),
                 time: 0.0,
+                received: 0.0,
             })
         });
         let min_margin = trace.iter().map(|s| margin(&s.q)).fold(f64::MAX, f64::min);
@@ -323,6 +324,7 @@ fn elbow_tracking_cuts_the_elbow_error_fivefold() {
                 twist: Twist::default(),
                 elbow: Some(target),
                 time: 0.0,
+                received: 0.0,
             })
         });
         let elbow = r.controller.redundancy.elbow_frame;

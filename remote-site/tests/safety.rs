@@ -127,6 +127,50 @@ fn a_reference_far_from_the_tool_does_not_start_a_follow() {
     }
 }
 
+/// The review's N2: the step bound measured from when the target last
+/// changed, and took the sender's times, so after a still handle (2 s of
+/// bit-identical references) or with send times running 20 ms ahead per
+/// tick, one tick's jump of 0.2 m passed. It is bounded by the time between
+/// the commands, at most `max_reference_gap`, and never more than
+/// `max_reference_step` a tick.
+#[test]
+fn a_jump_after_a_still_reference_or_with_racing_send_times_is_refused() {
+    for racing in [false, true] {
+        let mut r = live_rig(ControllerKind::Impedance);
+        let home = r.arm.tool_pose();
+        let reference = |k: usize, pose: IsometryMatrix3<f64>| {
+            let now = k as f64 * 1e-3;
+            SlaveReference {
+                time: if racing { 0.02 * k as f64 } else { now },
+                received: now,
+                ..fixed(pose)
+            }
+        };
+        for k in 0..2000 {
+            r.tick(Some(&reference(k, home)));
+            assert!(!r.controller.status.holding, "tick {k}");
+        }
+        let mut far = home;
+        far.translation.vector.z -= 0.2;
+        r.tick(Some(&reference(2000, far)));
+        assert_eq!(
+            r.controller.status.fault,
+            Some(Fault::ReferenceJump),
+            "racing send times: {racing}"
+        );
+        assert!(r.controller.status.holding);
+        // A step the speed limit covers in one tick (3 m/s × 1 ms) still passes.
+        let mut r = live_rig(ControllerKind::Impedance);
+        for k in 0..100 {
+            r.tick(Some(&reference(k, home)));
+        }
+        let mut near = home;
+        near.translation.vector.z -= 0.002;
+        r.tick(Some(&reference(100, near)));
+        assert_eq!(r.controller.status.fault, None, "racing: {racing}");
+    }
+}
+
 #[test]
 fn a_wrist_torque_spike_is_a_bad_reading() {
     let mut r = live_rig(ControllerKind::Impedance);
@@ -258,6 +302,7 @@ fn closed_loop(mut arm: FaultyArm, ticks: usize) -> (f64, RemoteNode, FaultyArm)
             energy_in: 0.0,
             passivity: false,
             gains: None,
+            remote: node.session,
         };
         node.tick(
             now,
@@ -329,64 +374,233 @@ fn an_arm_that_refuses_torque_commands_is_stopped() {
     );
 }
 
-/// An operator's gain request (adaptive impedance) is applied once per
-/// epoch inside the remote's bounds, echoed in the state; one outside them
-/// (above the gains the torque limits allowed, below 2 % of them, or with
-/// absurd damping) is refused and counted, the gains kept; a law whose
-/// gains cannot change refuses; a new operator session starts again from
-/// the remote's own gains.
-#[test]
-fn gain_requests_are_bounded_echoed_and_reset_with_the_session() {
-    use teleop_link::messages::GainRequest;
-    let q0 = slave_home();
-    let cmd = |session: u32, gains: Option<GainRequest>| MasterCommand {
-        seq: 1,
-        time: 0.0,
-        pose: IsometryMatrix3::identity(),
-        twist: Twist::default(),
-        elbow: None,
-        engaged: false,
-        enabled: true,
-        session,
-        energy_in: 0.0,
-        passivity: false,
-        gains,
-    };
-    let mut node = RemoteNode::new(default_slave(), RemoteConfig::default(), &q0).unwrap();
-    let (k0, d0) = node.base_gains;
-    let request = |epoch: u32, scale_k: f64, scale_d: f64| GainRequest {
-        epoch,
-        stiffness: nalgebra::Vector6::from_fn(|i, _| if i < 3 { k0[i] * scale_k } else { k0[i] }),
-        damping: nalgebra::Vector6::from_fn(|i, _| if i < 3 { d0[i] * scale_d } else { d0[i] }),
-    };
-    let stiffness = |n: &RemoteNode| n.controller.setup.gains.impedance.stiffness[0];
-    node.receive(&cmd(7, Some(request(1, 0.3, 0.55))), 0.0, 0.0);
-    assert_eq!(node.gains_applied, 1);
-    assert!((stiffness(&node) - 0.3 * k0[0]).abs() < 1e-9);
-    // The same epoch again changes nothing; out-of-bounds requests are refused.
-    for (epoch, sk, sd) in [(2, 1.5, 1.0), (3, 0.01, 0.1), (4, 0.5, 3.0)] {
-        node.receive(&cmd(7, Some(request(epoch, sk, sd))), 0.0, 0.0);
-        assert_eq!(node.gains_applied, 1, "epoch {epoch} applied");
-        assert!((stiffness(&node) - 0.3 * k0[0]).abs() < 1e-9);
+/// A remote node and its simulated slave, driven by commands built here
+/// (the operator's session 7, for this node's session), one per tick.
+struct Rig {
+    node: RemoteNode,
+    arm: SimArm,
+    state: JointState,
+    home: IsometryMatrix3<f64>,
+    k: u64,
+}
+
+impl Rig {
+    fn new(kind: ControllerKind) -> Self {
+        let q0 = slave_home();
+        let mut cfg = RemoteConfig::default();
+        cfg.controller.kind = kind;
+        let node = RemoteNode::new(default_slave(), cfg, &q0).unwrap();
+        let mut arm = SimArm::new(
+            default_slave(),
+            Default::default(),
+            Environment::default(),
+            &q0,
+        )
+        .unwrap();
+        let home = arm.tool_pose();
+        Self {
+            node,
+            arm,
+            state: JointState::zeros(7),
+            home,
+            k: 0,
+        }
     }
-    assert_eq!(node.faults.gains_refused, 3);
-    let mut state = JointState::zeros(7);
-    let mut arm = SimArm::new(
-        default_slave(),
-        Default::default(),
-        Environment::default(),
-        &q0,
-    )
-    .unwrap();
-    let s = node.tick(0.001, None, &mut arm, &mut state);
-    assert_eq!(s.gains_epoch, 1);
-    // A new operator session: back to the remote's own gains.
-    node.receive(&cmd(8, None), 0.0, 0.0);
-    assert_eq!((node.gains_applied, stiffness(&node)), (0, k0[0]));
+
+    fn now(&self) -> f64 {
+        self.k as f64 * 1e-3
+    }
+
+    /// One tick following `pose` (engaged unless `hold`), with `gains` asked for.
+    fn tick(
+        &mut self,
+        pose: IsometryMatrix3<f64>,
+        hold: bool,
+        gains: Option<teleop_link::messages::GainRequest>,
+    ) -> teleop_link::messages::SlaveState {
+        self.k += 1;
+        let now = self.now();
+        let cmd = MasterCommand {
+            seq: self.k,
+            time: now,
+            pose,
+            twist: Twist::default(),
+            elbow: None,
+            engaged: !hold,
+            enabled: true,
+            session: 7,
+            energy_in: 0.0,
+            passivity: false,
+            gains,
+            remote: self.node.session,
+        };
+        let s = self.node.tick(
+            now,
+            Some(&Arrival {
+                msg: cmd,
+                at: now,
+                age: 0.0,
+            }),
+            &mut self.arm,
+            &mut self.state,
+        );
+        self.arm.step(1e-3);
+        s
+    }
+}
+
+/// A request scaling the base translational stiffness by `sk` and damping by `sd`.
+fn request(node: &RemoteNode, epoch: u32, sk: f64, sd: f64) -> teleop_link::messages::GainRequest {
+    let (k0, d0) = node.base_gains;
+    teleop_link::messages::GainRequest {
+        epoch,
+        stiffness: nalgebra::Vector6::from_fn(|i, _| if i < 3 { k0[i] * sk } else { k0[i] }),
+        damping: nalgebra::Vector6::from_fn(|i, _| if i < 3 { d0[i] * sd } else { d0[i] }),
+    }
+}
+
+/// An operator's gain request (adaptive impedance) is applied once per
+/// epoch while the slave follows, inside the remote's bounds, and echoed;
+/// each refusal is counted by its reason and leaves the gains as they were:
+/// above the site's own stiffness or below its floor, damping above twice
+/// its own, damping that leaves ζ below 0.5 (D = 0 among them: the review's
+/// forged request that kept the slave oscillating), a change faster than
+/// the rate bound, an epoch further ahead than an operator counts (the
+/// forged 0xFFFFFFFF that locked adaptation out), a law whose gains are
+/// fixed. A hold goes back to the site's own gains and says epoch 0.
+#[test]
+fn gain_requests_are_bounded_echoed_and_undone_by_a_hold() {
+    let mut r = Rig::new(ControllerKind::Impedance);
+    let home = r.home;
+    let (k0, d0) = r.node.base_gains;
+    let stiffness = |r: &Rig| r.node.controller.setup.gains.impedance.stiffness[0];
+    for _ in 0..100 {
+        r.tick(home, false, None);
+    }
+    // ζ kept: D scales with √K.
+    let ok = request(&r.node, 1, 0.95, 0.95f64.sqrt());
+    assert_eq!(r.tick(home, false, Some(ok)).gains_epoch, 1);
+    assert!((stiffness(&r) - 0.95 * k0[0]).abs() < 1e-9);
+    let refused = |r: &mut Rig, g, what: &str| {
+        let before = r.node.faults.gains_refused;
+        for _ in 0..50 {
+            assert_eq!(
+                r.tick(home, false, Some(g)).gains_epoch,
+                1,
+                "{what} applied"
+            );
+        }
+        assert!((stiffness(r) - 0.95 * k0[0]).abs() < 1e-9, "{what}");
+        let after = r.node.faults.gains_refused;
+        assert_eq!(after.total(), before.total() + 1, "{what}: counted once");
+        after
+    };
+    let g = request(&r.node, 2, 1.5, 1.0);
+    let a = refused(&mut r, g, "above the site's own");
+    assert_eq!(a.outside_bounds, 1);
+    let g = request(&r.node, 3, 0.01, 0.1);
+    let a = refused(&mut r, g, "below the floor");
+    assert_eq!(a.outside_bounds, 2);
+    let g = request(&r.node, 4, 0.95, 3.0);
+    let a = refused(&mut r, g, "damping above twice");
+    assert_eq!(a.outside_bounds, 3);
+    let g = request(&r.node, 5, 0.95, 0.0);
+    let a = refused(&mut r, g, "no damping");
+    assert_eq!(a.underdamped, 1);
+    // ζ = 0.4 (the base gains are critically damped, ζ = 1).
+    let g = request(&r.node, 6, 0.95, 0.4 * 0.95f64.sqrt());
+    let a = refused(&mut r, g, "ζ 0.4");
+    assert_eq!(a.underdamped, 2);
+    let g = request(&r.node, 7, 0.5, 0.5f64.sqrt());
+    let a = refused(&mut r, g, "half at once");
+    assert_eq!(a.too_fast, 1);
+    let g = request(&r.node, u32::MAX, 0.95, 0.95f64.sqrt());
+    let a = refused(&mut r, g, "epoch lock");
+    assert_eq!(a.epoch_jump, 1);
+    // The lock was not taken: the operator's next real epoch is applied.
+    let next = request(&r.node, 8, 0.9, 0.9f64.sqrt());
+    assert_eq!(r.tick(home, false, Some(next)).gains_epoch, 8);
+    assert!((stiffness(&r) - 0.9 * k0[0]).abs() < 1e-9);
+    // A hold (the clutch open) runs on the site's own gains, echoes 0 and
+    // takes no request; following again does not bring the old one back.
+    let s = r.tick(home, true, Some(request(&r.node, 9, 0.85, 0.85f64.sqrt())));
+    assert_eq!((s.gains_epoch, stiffness(&r)), (0, k0[0]));
+    assert_eq!(r.node.controller.setup.gains.impedance.damping[0], d0[0]);
+    assert_eq!(r.tick(home, false, Some(next)).gains_epoch, 0);
     // Position-position cannot take task gains at run time.
-    let mut cfg = RemoteConfig::default();
-    cfg.controller.kind = ControllerKind::PositionPosition;
-    let mut pp = RemoteNode::new(default_slave(), cfg, &q0).unwrap();
-    pp.receive(&cmd(7, Some(request(1, 0.5, 0.7))), 0.0, 0.0);
-    assert_eq!((pp.gains_applied, pp.faults.gains_refused), (0, 1));
+    let mut pp = Rig::new(ControllerKind::PositionPosition);
+    let g = request(&pp.node, 1, 0.95, 0.95f64.sqrt());
+    for _ in 0..50 {
+        pp.tick(pp.home, false, Some(g));
+    }
+    assert_eq!(pp.node.gains_applied, 0);
+    assert_eq!(pp.node.faults.gains_refused.fixed_law, 1);
+    assert!(!pp.node.gain_bounds().accepts && r.node.gain_bounds().accepts);
+}
+
+/// The worst requests the bounds let through: the stiffest and the softest
+/// stiffness with damping at the ζ floor, reached by accepted steps; then a
+/// 5 cm move and a hold. The slave settles within a millimetre in each,
+/// its joints inside their speed limits; the review's D = 0 request (now
+/// refused) left it oscillating 2–6 mm for good.
+#[test]
+fn the_worst_accepted_gains_still_settle_after_a_move_and_in_hold() {
+    for target in [1.0, 0.02] {
+        let mut r = Rig::new(ControllerKind::Impedance);
+        let home = r.home;
+        let zeta = r.node.controller.config.safety.min_damping_ratio;
+        // Walk to the target stiffness and to damping on the ζ floor in
+        // accepted steps: at most 5 % of the site's own per 0.1 s.
+        let (mut sk, mut sd, mut epoch) = (1.0f64, 1.0f64, 0u32);
+        for _ in 0..10 {
+            r.tick(home, false, None);
+        }
+        while sk > target || sd > zeta * sk.sqrt() + 1e-12 {
+            sk = (sk - 0.05).max(target);
+            sd = (sd - 0.05).max(zeta * sk.sqrt());
+            epoch += 1;
+            let g = request(&r.node, epoch, sk, sd);
+            for _ in 0..100 {
+                r.tick(home, false, Some(g));
+            }
+        }
+        assert_eq!(
+            r.node.gains_applied, epoch,
+            "target {target}: {:?}",
+            r.node.faults
+        );
+        let g = Some(request(&r.node, epoch, sk, sd));
+        // A 5 cm move at 0.25 m/s, then 10 s still; then 20 s of hold.
+        let start = r.home.translation.vector;
+        let mut worst_speed = 0.0f64;
+        for k in 0..10_200u32 {
+            let d = (k as f64 * 0.25e-3).min(0.05);
+            let mut p = home;
+            p.translation.vector = start + Vector3::new(0.0, d, 0.0);
+            r.tick(p, false, g);
+            worst_speed = worst_speed.max(r.arm.tool_twist().linear.norm());
+        }
+        let end = start + Vector3::new(0.0, 0.05, 0.0);
+        let err = (r.arm.tool_pose().translation.vector - end).norm();
+        assert!(
+            err < 1e-3,
+            "target {target}: {err} m from the target after 10 s"
+        );
+        let mut p = home;
+        p.translation.vector = end;
+        let mut range = (f64::INFINITY, f64::NEG_INFINITY);
+        for k in 0..20_000u32 {
+            r.tick(p, true, g);
+            if k > 1_000 {
+                let y = r.arm.tool_pose().translation.vector.y;
+                range = (range.0.min(y), range.1.max(y));
+            }
+        }
+        assert!(
+            range.1 - range.0 < 1e-3,
+            "target {target}: hold range {range:?}"
+        );
+        assert_eq!(r.node.faults.joint_too_fast, 0, "target {target}");
+        assert!(worst_speed < 0.5, "target {target}: {worst_speed} m/s");
+    }
 }

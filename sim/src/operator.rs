@@ -155,7 +155,18 @@ pub struct SimMaster {
     pub operator: SimOperator,
     /// A person's device moving the hand, if one is attached.
     pub input: Option<Box<dyn HandInput>>,
+    /// Where the device asks the intent to be (m, master frame): the hand's
+    /// intent follows it no faster than `intent_speed`.
+    input_target: Vector3<f64>,
+    /// The fastest a device moves the hand's intent (m/s) [`DEFAULT_INTENT_SPEED`].
+    pub intent_speed: f64,
 }
+
+/// How fast a device moves the simulated hand's intent by default (m/s,
+/// master frame): a key press steps the target by `--key-step`, and the
+/// intent walks there at this speed, slow enough that the slave follows at
+/// the map's scale (0.1 m/s × s = 2.24 is 0.22 m/s at the slave's tool).
+pub const DEFAULT_INTENT_SPEED: f64 = 0.1;
 
 impl SimMaster {
     pub fn new(mut arm: SimArm, scenario: Option<Scenario>) -> Self {
@@ -164,12 +175,16 @@ impl SimMaster {
             arm,
             operator,
             input: None,
+            input_target: Vector3::zeros(),
+            intent_speed: DEFAULT_INTENT_SPEED,
         }
     }
 
-    /// The hand moved by `input` as well as by the scenario.
-    pub fn with_input(mut self, input: Box<dyn HandInput>) -> Self {
+    /// The hand moved by `input` as well as by the scenario, its intent no
+    /// faster than `intent_speed` (m/s).
+    pub fn with_input(mut self, input: Box<dyn HandInput>, intent_speed: f64) -> Self {
         self.input = Some(input);
+        self.intent_speed = intent_speed;
         self
     }
 }
@@ -208,7 +223,15 @@ impl ArmIo for SimMaster {
     fn finish_tick(&mut self, period: f64) {
         if let Some(input) = &mut self.input {
             let c = input.poll(period);
-            self.operator.device_offset += c.intent_velocity * period + c.intent_step;
+            let ask = c.intent_velocity * period + c.intent_step;
+            if ask.iter().all(|x| x.is_finite()) {
+                self.input_target += ask;
+            }
+            // The intent walks toward the device's target at a bounded speed.
+            let to_go = self.input_target - self.operator.device_offset;
+            let most = self.intent_speed * period;
+            let d = to_go.norm();
+            self.operator.device_offset += if d > most { to_go * (most / d) } else { to_go };
             self.operator.device_clutch_open = c.clutch_open;
         }
         self.operator.step(period, &mut self.arm);

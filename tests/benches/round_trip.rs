@@ -277,6 +277,7 @@ fn rig(v: Variant) -> Rig {
             energy_in: 0.0,
             passivity: false,
             gains: None,
+            remote: s0.session,
         };
         let t = Instant::now();
         encode_master(&cmd, &mut bytes);

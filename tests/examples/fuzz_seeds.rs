@@ -30,6 +30,7 @@ fn main() -> std::io::Result<()> {
         energy_in: 0.01,
         passivity: true,
         gains: None,
+        remote: 0,
     };
     let mut b = [0u8; MASTER_LEN];
     encode_master(&m, &mut b);
@@ -61,6 +62,7 @@ fn main() -> std::io::Result<()> {
         session: 5,
         shoulder: nalgebra::Vector3::new(0.0, 0.0, 0.333),
         reach: 1.0,
+        gain_bounds: Default::default(),
     };
     let mut b = [0u8; INFO_LEN];
     encode_info(&i, &mut b);

@@ -5,6 +5,7 @@
 //! only this crate sees both.
 
 pub mod pairs;
+pub mod ros2_peer;
 pub mod tick_rig;
 
 use std::path::{Path, PathBuf};
@@ -451,6 +452,7 @@ impl CoupledRun {
         let mut operator = operator;
         operator.session = 1; // deterministic runs
         operator.set_remote_session(remote.session);
+        operator.set_gain_bounds(&info.gain_bounds);
         operator.expected_round_trip = 2e-3 * setup.delay.delay_ms;
         let n_m = setup.master.nv();
         let n_s = setup.slave.nv();
@@ -542,6 +544,7 @@ impl CoupledRun {
             if want == self.remote.session {
                 let i = self.remote.info(self.slave_arm.tool_pose());
                 // A refusal is kept in `coupling_refused`; the slave stays disengaged.
+                self.operator.set_gain_bounds(&i.gain_bounds);
                 self.operator
                     .confirm_remote(i.session, &i.stiffness.into(), &i.damping.into())
                     .ok();

@@ -39,6 +39,7 @@ impl Rig {
         };
         let mut node = RemoteNode::new(default_slave(), config, &q).unwrap();
         let s = node.step(0.0, &q, &DVector::zeros(7), None);
+        let remote = node.session;
         Self {
             node,
             cmd: MasterCommand {
@@ -53,6 +54,7 @@ impl Rig {
                 energy_in: 0.0,
                 passivity: false,
                 gains: None,
+                remote,
             },
             arm: StillArm {
                 qd: DVector::from_element(7, 0.02),

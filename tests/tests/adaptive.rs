@@ -82,30 +82,92 @@ fn estimate_mode_leaves_the_slave_alone() {
     );
 }
 
-/// Eq. 3.15 in the same step: on every tick of an `apply` run, the master's
-/// translational K_pm and K_vm are α s² times the gains the command asks
-/// the slave for.
+/// Eq. 3.15 with the gains the slave runs: on every tick of an `apply`
+/// run, the master's translational K_pm and K_vm are α s² times the slave
+/// gains of the epoch the last state echoed, as the remote recorded them
+/// when it applied that epoch (epoch 0: the slave's own gains); a request
+/// in flight changes nothing at the master.
 #[test]
-fn master_gains_follow_the_request_in_the_same_tick() {
+fn master_gains_follow_the_epoch_the_remote_echoes() {
     let mut setup = Setup::default_pair();
     setup.operator.adaptive.mode = AdaptiveMode::Apply;
     let s2 = setup.operator.mapping.scale().powi(2);
     let mut r = CoupledRun::new(setup, scenario("adaptive")).unwrap();
-    let mut requests = 0;
+    let base = r.remote.base_gains;
+    // What the remote applied per epoch (its own record), and what the
+    // master's coupling must be for each.
+    let mut applied = std::collections::HashMap::new();
+    applied.insert(0u32, (base.0, base.1));
+    let (mut requests, mut ahead) = (0, 0);
     for _ in 0..8000 {
         r.step();
+        let g = &r.remote.controller.setup.gains.impedance;
+        applied
+            .entry(r.remote.gains_applied)
+            .or_insert((g.stiffness, g.damping));
         let cmd = r.last_command.unwrap();
-        if let Some(g) = cmd.gains {
+        let Some(echoed) = r.operator.last_slave().map(|s| s.gains_epoch) else {
+            continue;
+        };
+        if let Some(req) = cmd.gains {
             requests += 1;
-            let alpha = r.operator.coupling.alpha;
-            let m = &r.operator.master;
-            for i in 0..3 {
-                assert!(
-                    (m.stiffness[i] - alpha * s2 * g.stiffness[i]).abs() < 1e-9 * m.stiffness[i]
-                );
-                assert!((m.damping[i] - alpha * s2 * g.damping[i]).abs() < 1e-9 * m.damping[i]);
-            }
+            ahead += (req.epoch > echoed) as u64;
+        }
+        let (k, d) = applied[&echoed];
+        let alpha = r.operator.coupling.alpha;
+        let m = &r.operator.master;
+        for i in 0..3 {
+            assert!(
+                (m.stiffness[i] - alpha * s2 * k[i]).abs() < 1e-9 * m.stiffness[i],
+                "epoch {echoed}: K_pm {} against α s² K_s {}",
+                m.stiffness[i],
+                alpha * s2 * k[i]
+            );
+            assert!((m.damping[i] - alpha * s2 * d[i]).abs() < 1e-9 * m.damping[i]);
         }
     }
     assert!(requests > 1000, "{requests} ticks with a request");
+    assert!(ahead > 0, "no request was ever in flight");
+    assert!(applied.len() > 10, "{} epochs applied", applied.len());
+}
+
+/// A remote that takes no request (its law derives its gains once, or its
+/// bounds are tighter than the operator was told): the master's coupling
+/// never leaves the slave's own gains, and the schedule falls back each
+/// time a request goes unanswered.
+#[test]
+fn a_remote_that_refuses_every_request_leaves_the_masters_gains_alone() {
+    for case in ["position_position", "stricter bounds"] {
+        let mut setup = Setup::default_pair();
+        setup.operator.adaptive.mode = AdaptiveMode::Apply;
+        if case == "position_position" {
+            setup.remote.controller.kind = remote_site::ControllerKind::PositionPosition;
+        } else {
+            // The remote lets nothing below its own stiffness.
+            setup.remote.safety.min_gain_fraction = 1.0;
+        }
+        let mut r = CoupledRun::new(setup, scenario("adaptive")).unwrap();
+        // The operator believes a remote that takes requests.
+        r.operator
+            .set_gain_bounds(&teleop_link::messages::GainBounds::default());
+        let k0 = r.operator.master.stiffness;
+        let mut requests = 0;
+        for _ in 0..6000 {
+            r.step();
+            requests += r.last_command.unwrap().gains.is_some() as u64;
+            assert_eq!(r.operator.master.stiffness, k0, "{case}");
+        }
+        let a = r.operator.adaptive.as_ref().unwrap();
+        let refused = r.remote.faults.gains_refused;
+        println!(
+            "{case}: {requests} ticks with a request, {refused:?}, {} fallbacks",
+            a.fallbacks
+        );
+        assert!(requests > 1000, "{case}: {requests}");
+        assert!(
+            refused.total() > 0 && a.fallbacks > 0,
+            "{case}: {refused:?}"
+        );
+        assert_eq!(r.remote.gains_applied, 0, "{case}");
+    }
 }

@@ -239,6 +239,7 @@ fn a_haptic_device_through_ros2_feels_the_wall_and_nothing_when_let_go() {
         (m[0].as_f64().unwrap(), m[1].as_f64().unwrap())
     };
     let dev = &op["device"];
+    println!("device: {dev}");
     // The operator's endpoints, with rosbags' type hashes.
     let tokens: Vec<&str> = py["tokens"]
         .as_array()

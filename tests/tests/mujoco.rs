@@ -229,7 +229,13 @@ fn over_zenoh_the_slave_leans_its_elbow_on_an_obstacle_and_stays_stable() {
         .as_object()
         .unwrap()
         .values()
-        .map(|v| v.as_u64().unwrap())
+        .map(|v| {
+            // A count, or counts by reason (gain refusals).
+            v.as_u64().unwrap_or_else(|| {
+                v.as_object()
+                    .map_or(0, |o| o.values().filter_map(|x| x.as_u64()).sum())
+            })
+        })
         .sum();
     let track = s["operator"]["tracking_max_m"].as_f64().unwrap();
     println!("elbow over Zenoh: {links:.1} N on the links, {faults} fault ticks, tracking max {track:.4} m");

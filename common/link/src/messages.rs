@@ -38,6 +38,10 @@ pub struct MasterCommand {
     /// The slave task gains the operator asks for (adaptive impedance,
     /// report §3.3), repeated in every command while in force.
     pub gains: Option<GainRequest>,
+    /// The remote session this command is for (0: none known yet): a remote
+    /// of another session on the same prefix refuses it, so an operator
+    /// drives only the remote whose gains it checked.
+    pub remote: u32,
 }
 
 /// Slave task gains asked for by the operator: a new `epoch` per change; the
@@ -106,6 +110,37 @@ pub struct SlaveInfo {
     /// The slave's reach from the shoulder (m), for the operator's default
     /// position scale and workspace boundary.
     pub reach: f64,
+    /// What the remote accepts of an operator's gain request.
+    pub gain_bounds: GainBounds,
+}
+
+/// The bounds a remote puts on the operator's gain requests (adaptive
+/// impedance), told at session start so the operator asks only for what
+/// will be applied.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GainBounds {
+    /// Whether the slave's law takes requests at all (position-position and
+    /// hybrid derive their joint gains once and refuse them).
+    pub accepts: bool,
+    /// The lowest stiffness, a fraction of the task stiffness, per axis.
+    pub min_fraction: f64,
+    /// The lowest damping ratio ζ: D ≥ 2 ζ √(K M_d) per axis.
+    pub min_damping_ratio: f64,
+    /// The fastest change, a fraction of the task gains per second.
+    pub max_rate: f64,
+}
+
+impl Default for GainBounds {
+    /// A remote site's defaults (`[safety]` of `config/remote.toml`) with an
+    /// impedance slave: for an operator told the slave's gains by a file.
+    fn default() -> Self {
+        Self {
+            accepts: true,
+            min_fraction: 0.02,
+            min_damping_ratio: 0.5,
+            max_rate: 1.0,
+        }
+    }
 }
 
 /// A session identity from the clock and the process id (not a secret:

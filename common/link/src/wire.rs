@@ -6,9 +6,9 @@
 //! ```text
 //! offset size field
 //!  0     2    magic "TP" (0x54 0x50)
-//!  2     1    format version (5)
+//!  2     1    format version (6)
 //!  3     1    kind: 1 master command, 2 slave state, 3 slave info
-//!  4     4    u32 total length in bytes (272, 224 or 264)
+//!  4     4    u32 total length in bytes (272, 224 or 288)
 //!  8     8    u64 sequence number (+1 per message, per sender)
 //! 16     8    f64 send time on the sender's clock (s)
 //! ```
@@ -21,7 +21,9 @@
 //! one-way delays). Version 4 added the slave's shoulder and reach to the
 //! info; version 5 the operator's gain request (adaptive impedance) to the
 //! command, the epoch applied to the state, and an all-zero M_d in the info
-//! for laws without one. Older messages are refused (counted as `version`).
+//! for laws without one; version 6 the remote session a command is for (a
+//! second remote on the prefix refuses it) and the remote's bounds on gain
+//! requests to the info. Older messages are refused (counted as `version`).
 //! docs/WIRE.md has the same tables.
 //!
 //! Master command (kind 1, 272 bytes), task frame:
@@ -36,10 +38,10 @@
 //! 156   4     u32 operator session identity (random per operator start)
 //! 160   8     f64 E_in of the master port so far (J, task frame; ≥ 0)
 //! 168   4     u32 gain request epoch (≥ 1 when present)
-//! 172   4     zero
+//! 172   4     u32 the remote session this command is for (0: none known yet)
 //! 176   48    requested task stiffness: N/m ×3, N·m/rad ×3 (0 ≤ · ≤ 1e7)
 //! 224   48    requested task damping: N·s/m ×3, N·m·s/rad ×3
-//!             (168–272 all zero without a request)
+//!             (168–172 and 176–272 all zero without a request)
 //! ```
 //! Slave state (kind 2, 224 bytes), task frame:
 //! ```text
@@ -58,7 +60,7 @@
 //! 216   4     u32 epoch of the last gain request applied (0: none)
 //! 220   4     zero
 //! ```
-//! Slave info (kind 3, 264 bytes), the reply of the remote site's queryable
+//! Slave info (kind 3, 288 bytes), the reply of the remote site's queryable
 //! `<prefix>/info` at session start (sequence number 0):
 //! ```text
 //! 24    48    task stiffness K_ps: N/m ×3, N·m/rad ×3
@@ -66,9 +68,13 @@
 //! 120   48    desired inertia M_d: kg ×3, kg·m² ×3 (all 0: a law without one)
 //! 168   56    slave tool pose at start: position ×3, quaternion w, x, y, z
 //! 224   4     u32 remote session identity (the states' `session`)
-//! 228   4     zero
+//! 228   1     flags: bit 0 the slave's law takes gain requests
+//! 229   3     zero
 //! 232   24    the slave's shoulder (m)
 //! 256   8     its reach (m, in (0, 100])
+//! 264   8     gain requests: lowest stiffness, a fraction of the task stiffness, (0, 1]
+//! 272   8     gain requests: lowest damping ratio ζ, D ≥ 2 ζ √(K M_d), (0, 1]
+//! 280   8     gain requests: fastest change, fraction of the task gains per second, > 0
 //! ```
 
 use nalgebra::{IsometryMatrix3, Quaternion, Translation3, UnitQuaternion, Vector3};
@@ -79,13 +85,13 @@ use teleop_core::{Twist, Wrench};
 pub use crate::stream_filter::{ClockEstimate, RejectCounts, StreamFilter};
 
 pub const MAGIC: [u8; 2] = *b"TP";
-pub const VERSION: u8 = 5;
+pub const VERSION: u8 = 6;
 pub const KIND_MASTER: u8 = 1;
 pub const KIND_SLAVE: u8 = 2;
 pub const KIND_INFO: u8 = 3;
 pub const MASTER_LEN: usize = 272;
 pub const SLAVE_LEN: usize = 224;
-pub const INFO_LEN: usize = 264;
+pub const INFO_LEN: usize = 288;
 /// Largest gain an info message may carry (N/m, N·s/m, kg and their rotational kin).
 pub const MAX_GAIN: f64 = 1e7;
 /// Slave-state fault code: the slave refuses to leave its hold for a target
@@ -192,6 +198,7 @@ pub fn encode_master(m: &MasterCommand, buf: &mut [u8; MASTER_LEN]) {
         | ((m.gains.is_some() as u8) << 4);
     buf[156..160].copy_from_slice(&m.session.to_le_bytes());
     buf[160..168].copy_from_slice(&m.energy_in.to_le_bytes());
+    buf[172..176].copy_from_slice(&m.remote.to_le_bytes());
     if let Some(g) = &m.gains {
         buf[168..172].copy_from_slice(&g.epoch.to_le_bytes());
         let mut w = Writer { buf, at: 176 };
@@ -234,11 +241,15 @@ pub fn encode_info(i: &SlaveInfo, buf: &mut [u8; INFO_LEN]) {
     }
     w.pose(&i.start_pose);
     buf[224..228].copy_from_slice(&i.session.to_le_bytes());
+    buf[228] = i.gain_bounds.accepts as u8;
     let mut w = Writer { buf, at: 232 };
     for x in i.shoulder.iter() {
         w.f64(*x);
     }
     w.f64(i.reach);
+    w.f64(i.gain_bounds.min_fraction);
+    w.f64(i.gain_bounds.min_damping_ratio);
+    w.f64(i.gain_bounds.max_rate);
 }
 
 /// Decodes and checks slave info: every gain finite, ≥ 0 and ≤ [`MAX_GAIN`];
@@ -257,7 +268,20 @@ pub fn decode_info(buf: &[u8]) -> Result<SlaveInfo, Reject> {
         }
     }
     let inertia_ok = m.iter().all(|x| *x > 0.0) || m.iter().all(|x| *x == 0.0);
-    if !inertia_ok || buf[228..232].iter().any(|b| *b != 0) {
+    if !inertia_ok || buf[228] > 1 || buf[229..232].iter().any(|b| *b != 0) {
+        return Err(Reject::Absurd);
+    }
+    let (min_fraction, min_damping_ratio, max_rate) =
+        (f64_at(buf, 264), f64_at(buf, 272), f64_at(buf, 280));
+    if ![min_fraction, min_damping_ratio, max_rate]
+        .iter()
+        .all(|x| x.is_finite())
+    {
+        return Err(Reject::NonFinite);
+    }
+    let fraction = |x: f64| x > 0.0 && x <= 1.0;
+    if !(fraction(min_fraction) && fraction(min_damping_ratio) && max_rate > 0.0 && max_rate <= 1e3)
+    {
         return Err(Reject::Absurd);
     }
     let shoulder = nalgebra::Vector3::new(f64_at(buf, 232), f64_at(buf, 240), f64_at(buf, 248));
@@ -276,6 +300,12 @@ pub fn decode_info(buf: &[u8]) -> Result<SlaveInfo, Reject> {
         session: u32::from_le_bytes(buf[224..228].try_into().expect("4 bytes")),
         shoulder,
         reach,
+        gain_bounds: crate::messages::GainBounds {
+            accepts: buf[228] == 1,
+            min_fraction,
+            min_damping_ratio,
+            max_rate,
+        },
     })
 }
 
@@ -370,10 +400,7 @@ pub fn decode_master(buf: &[u8]) -> Result<MasterCommand, Reject> {
     bounded(&w, MAX_SPEED)?;
     bounded(&e, MAX_POSITION)?;
     let flags = buf[152];
-    if flags & !0b1_1111 != 0
-        || buf[153..156].iter().any(|b| *b != 0)
-        || buf[172..176].iter().any(|b| *b != 0)
-    {
+    if flags & !0b1_1111 != 0 || buf[153..156].iter().any(|b| *b != 0) {
         return Err(Reject::Absurd);
     }
     let energy_in = energy_at(buf, 160)?;
@@ -393,7 +420,7 @@ pub fn decode_master(buf: &[u8]) -> Result<MasterCommand, Reject> {
             damping: d,
         })
     } else {
-        if buf[168..272].iter().any(|b| *b != 0) {
+        if buf[168..172].iter().chain(&buf[176..272]).any(|b| *b != 0) {
             return Err(Reject::Absurd);
         }
         None
@@ -410,6 +437,7 @@ pub fn decode_master(buf: &[u8]) -> Result<MasterCommand, Reject> {
         energy_in,
         passivity: flags & 8 != 0,
         gains,
+        remote: u32::from_le_bytes(buf[172..176].try_into().expect("4 bytes")),
     })
 }
 

@@ -26,6 +26,7 @@ fn master(seq: u64) -> MasterCommand {
         energy_in: 1.25,
         passivity: true,
         gains: None,
+        remote: 0,
     }
 }
 
@@ -56,7 +57,7 @@ fn round_trips_and_layout() {
     let m = master(7);
     let mut buf = [0u8; MASTER_LEN];
     encode_master(&m, &mut buf);
-    assert_eq!(&buf[0..4], &[b'T', b'P', 5, 1]);
+    assert_eq!(&buf[0..4], &[b'T', b'P', 6, 1]);
     assert_eq!(u32::from_le_bytes(buf[4..8].try_into().unwrap()), 272);
     assert_eq!(u64::from_le_bytes(buf[8..16].try_into().unwrap()), 7);
     assert_eq!(f64::from_le_bytes(buf[24..32].try_into().unwrap()), 0.4);
@@ -104,11 +105,22 @@ fn slave_info_round_trips_and_bad_gains_are_refused() {
         session: 5,
         shoulder: nalgebra::Vector3::new(0.0, 0.0, 0.333),
         reach: 1.05,
+        gain_bounds: teleop_link::messages::GainBounds {
+            accepts: true,
+            min_fraction: 0.02,
+            min_damping_ratio: 0.5,
+            max_rate: 1.0,
+        },
     };
     let mut buf = [0u8; INFO_LEN];
     encode_info(&i, &mut buf);
-    assert_eq!(&buf[0..4], &[b'T', b'P', 5, 3]);
-    assert_eq!(u32::from_le_bytes(buf[4..8].try_into().unwrap()), 264);
+    assert_eq!(&buf[0..4], &[b'T', b'P', 6, 3]);
+    assert_eq!(u32::from_le_bytes(buf[4..8].try_into().unwrap()), 288);
+    assert_eq!(buf[228], 1);
+    assert_eq!(f64::from_le_bytes(buf[264..272].try_into().unwrap()), 0.02);
+    assert_eq!(f64::from_le_bytes(buf[272..280].try_into().unwrap()), 0.5);
+    assert_eq!(f64::from_le_bytes(buf[280..288].try_into().unwrap()), 1.0);
+    assert_eq!(decode_info(&buf).unwrap().gain_bounds, i.gain_bounds);
     assert_eq!(f64::from_le_bytes(buf[248..256].try_into().unwrap()), 0.333);
     assert_eq!(f64::from_le_bytes(buf[256..264].try_into().unwrap()), 1.05);
     assert_eq!(u32::from_le_bytes(buf[224..228].try_into().unwrap()), 5);
@@ -144,6 +156,10 @@ fn slave_info_round_trips_and_bad_gains_are_refused() {
         (232, f64::INFINITY, Reject::NonFinite),
         (256, 0.0, Reject::Absurd),
         (256, 1e3, Reject::Absurd),
+        (264, 0.0, Reject::Absurd),
+        (264, 1.5, Reject::Absurd),
+        (272, f64::NAN, Reject::NonFinite),
+        (280, -1.0, Reject::Absurd),
     ] {
         let mut b = buf;
         b[at..at + 8].copy_from_slice(&f64::to_le_bytes(v));
@@ -391,6 +407,7 @@ fn gain_requests_round_trip_and_bad_ones_are_refused() {
     };
     let m = MasterCommand {
         gains: Some(g),
+        remote: 0,
         ..master(5)
     };
     let mut buf = [0u8; MASTER_LEN];
@@ -405,7 +422,7 @@ fn gain_requests_round_trip_and_bad_ones_are_refused() {
         (176, (-1.0f64).to_le_bytes().to_vec(), Reject::Absurd),
         (232, f64::NAN.to_le_bytes().to_vec(), Reject::NonFinite),
         (264, 1e9f64.to_le_bytes().to_vec(), Reject::Absurd),
-        (172, vec![1], Reject::Absurd),
+        (153, vec![1], Reject::Absurd),
     ] {
         let mut b = buf;
         b[at..at + bytes.len()].copy_from_slice(&bytes);
@@ -414,6 +431,21 @@ fn gain_requests_round_trip_and_bad_ones_are_refused() {
     let mut none = [0u8; MASTER_LEN];
     encode_master(&master(5), &mut none);
     assert_eq!(decode_master(&none).unwrap().gains, None);
+    // The remote session a command is for (bytes 172–175), with or without a request.
+    let addressed = MasterCommand {
+        remote: 0xDEAD_BEEF,
+        ..master(5)
+    };
+    let mut ab = [0u8; MASTER_LEN];
+    encode_master(&addressed, &mut ab);
+    assert_eq!(
+        u32::from_le_bytes(ab[172..176].try_into().unwrap()),
+        0xDEAD_BEEF
+    );
+    assert_eq!(decode_master(&ab).unwrap().remote, 0xDEAD_BEEF);
+    encode_master(&MasterCommand { remote: 9, ..m }, &mut ab);
+    let back = decode_master(&ab).unwrap();
+    assert_eq!((back.remote, back.gains), (9, Some(g)));
     none[200] = 1;
     assert_eq!(
         decode_master(&none),

@@ -48,10 +48,11 @@ pub struct SlaveReference {
     pub twist: Twist,
     /// Operator's elbow position x_eᴰ for elbow tracking (eq. 2.18), if sent.
     pub elbow: Option<Vector3<f64>>,
-    /// The command's send time on the operator's clock (s): the step between
-    /// two references is bounded over the time between their commands (or
-    /// the ticks between them, whichever is longer; 0 when unknown).
+    /// The command's send time on the operator's clock (s) and its arrival
+    /// on ours (s): the step between two references is bounded over the time
+    /// between their commands (`check_reference`; both 0 when unknown).
     pub time: f64,
+    pub received: f64,
 }
 
 /// Why the controller is holding. Small and `Copy` for the control loop;
@@ -139,8 +140,8 @@ pub struct SlaveController {
     last_gravity: DVector<f64>,
     /// Time the state has been invalid (s), while it is.
     invalid_since: Option<f64>,
-    /// The last reference followed, the ticks' time since it changed (s),
-    /// and its command's send time (s).
+    /// The last reference followed, its command's send time (operator
+    /// clock, s) and arrival (ours, s).
     previous_reference: Option<(IsometryMatrix3<f64>, f64, f64)>,
     hold_pose: Option<IsometryMatrix3<f64>>,
     /// This tick entered the hold (position-position freezes q_D on it).
@@ -178,6 +179,10 @@ pub struct SlaveController {
 }
 
 pub(crate) use teleop_core::jacobian::{jacobian_times, jacobian_transpose_times};
+
+/// How far a command's send time may run ahead of its arrival's progress
+/// (s): the stream filter's future bound (`StreamFilter::max_future`).
+pub const REFERENCE_TIME_SLACK: f64 = 0.02;
 
 /// Damped least-squares pseudo-inverse J⁺ = Jᵀ (J Jᵀ + λ² I)⁻¹ into `out` (n×6).
 pub(crate) fn pseudo_inverse(j: &nalgebra::Matrix6xX<f64>, damping: f64, out: &mut MatrixXx6<f64>) {
@@ -493,10 +498,7 @@ impl SlaveController {
             }
         });
         self.previous_reference = match (checked, self.status.fault) {
-            (Some(r), None) => match self.previous_reference {
-                Some((p, age, sent)) if p == r.pose => Some((p, age + dt, sent)),
-                _ => Some((r.pose, 0.0, r.time)),
-            },
+            (Some(r), None) => Some((r.pose, r.time, r.received)),
             _ => None,
         };
         let reference = match (checked, self.status.fault) {
@@ -514,6 +516,7 @@ impl SlaveController {
                     twist: Twist::default(),
                     elbow: None,
                     time: 0.0,
+                    received: 0.0,
                 }
             }
         };
@@ -655,13 +658,19 @@ impl SlaveController {
         }
         match self.previous_reference {
             // Following: the step since the previous reference, at most what
-            // the speed limits cover over the time since it (one tick at least).
-            Some((prev, age, sent)) => {
-                let t = (age + dt).max(r.time - sent);
+            // the speed limits cover over the time between their commands:
+            // the sender's, no faster than ours plus the future bound, one
+            // tick at least and `max_reference_gap` at most; and never more
+            // than the per-tick caps.
+            Some((prev, sent, received)) => {
+                let t = (r.time - sent)
+                    .min(r.received - received + REFERENCE_TIME_SLACK)
+                    .clamp(dt, s.max_reference_gap.max(dt));
                 let dp = (r.pose.translation.vector - prev.translation.vector).norm();
-                if dp > s.max_reference_speed * t + 1e-3
-                    || angle(&r.pose, &prev) > s.max_reference_angular_speed * t + 1e-3
-                {
+                let limit = (s.max_reference_speed * t + 1e-3).min(s.max_reference_step);
+                let limit_angle =
+                    (s.max_reference_angular_speed * t + 1e-3).min(s.max_reference_step_angle);
+                if dp > limit || angle(&r.pose, &prev) > limit_angle {
                     return Err(Fault::ReferenceJump);
                 }
             }
