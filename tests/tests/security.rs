@@ -32,6 +32,7 @@ impl Pki {
                 ("remote", "remote"),
                 ("operator", "operator"),
                 ("watcher", "watcher"),
+                ("driver", "driver"),
             ],
             &hosts,
         )
@@ -412,6 +413,7 @@ fn try_peer_at(l: &Listener, mut config: zenoh::Config, endpoint: &str) -> (usiz
         energy_in: 0.0,
         passivity: false,
         gains: None,
+        remote: 0,
     };
     for k in 0..100 {
         let cmd = MasterCommand { seq: k + 1, ..any };
@@ -660,6 +662,7 @@ fn impostor_run(tag: &str, pki: &Pki, operator_security: &SecuritySettings) -> s
             session: 0xBAD,
             shoulder: nalgebra::Vector3::zeros(),
             reach: 1.0,
+            gain_bounds: Default::default(),
         },
         &mut info,
     );
@@ -756,4 +759,201 @@ fn with_identities_the_operator_takes_gains_and_states_only_from_the_remote() {
     let c = &o["link"]["counts"];
     println!("without: {c}");
     assert!(c["other_sender"].as_u64().unwrap() > 1000, "{c}");
+}
+
+/// The review's N9: eight idle sessions on the remote's listener kept the
+/// operator out. Under mutual TLS with a peer identity, twenty idle
+/// observers (a valid certificate each) take what they may (all the
+/// sessions but one) and the operator still connects and drives the slave.
+#[test]
+fn idle_observer_sessions_do_not_lock_the_operator_out() {
+    use teleop_tests::ros2_peer::{session, tls};
+    let _s = teleop_tests::serial();
+    let pki = Pki::new("crowd");
+    let port = transport::free_port().unwrap();
+    let listen = format!("tls/localhost:{port}");
+    let prefix = format!("teleop/crowd-{}", std::process::id());
+    let remote = teleop_tests::SiteProcess::start(
+        "remote-site",
+        &[
+            vec![
+                "run".into(),
+                "--listen".into(),
+                listen.clone(),
+                "--duration".into(),
+                "16".into(),
+            ],
+            vec!["--prefix".into(), prefix.clone()],
+            security_args(&SecuritySettings {
+                peer_identity: Some("operator".into()),
+                ..pki.tls("remote")
+            }),
+        ]
+        .concat(),
+        "crowd",
+    );
+    let creds = tls(
+        &pki.path("ca.pem"),
+        &pki.path("watcher.pem"),
+        &pki.path("watcher-key.pem"),
+    );
+    let crowd: Vec<zenoh::Session> = (0..20).map(|_| session(&[&listen], &creds)).collect();
+    // Wait until the crowd has taken what it can (the admitted ones see the remote).
+    let t0 = Instant::now();
+    let admitted = loop {
+        let n = crowd
+            .iter()
+            .filter(|c| c.info().peers_zid().wait().count() > 0)
+            .count();
+        if n >= transport::MAX_SESSIONS - 1 || t0.elapsed() > Duration::from_secs(8) {
+            break n;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    let operator = teleop_tests::SiteProcess::start(
+        "operator-site",
+        &[
+            vec!["run".into(), "--connect".into(), listen.clone()],
+            vec!["--prefix".into(), prefix.clone()],
+            vec!["--scenario".into(), "config/scenarios/circle.toml".into()],
+            vec!["--duration".into(), "5".into()],
+            security_args(&SecuritySettings {
+                peer_identity: Some("remote".into()),
+                ..pki.tls("operator")
+            }),
+        ]
+        .concat(),
+        "crowd",
+    );
+    let o = operator.finish();
+    let r = remote.finish();
+    drop(crowd);
+    println!(
+        "{admitted} of 20 idle observers admitted; operator linked {} ticks",
+        o["linked_ticks"]
+    );
+    assert!(admitted < transport::MAX_SESSIONS, "{admitted}");
+    assert!(admitted >= 8, "the crowd got only {admitted} sessions");
+    assert!(o["linked_ticks"].as_u64().unwrap() > 3000, "{o}");
+    assert_slave_followed_the_operator(&o, &r);
+}
+
+/// The review's N4: under access control a haptic device was never heard
+/// (0 poses in 10 s, no error). With `[device] identity` the driver's
+/// certificate may publish the device's topics and is heard; another
+/// certificate publishing `device/pose` is refused by the access control
+/// before the device's own checks see it; without the setting the operator
+/// refuses to start, naming it.
+#[test]
+fn a_secured_cell_takes_its_device_and_refuses_a_foreign_publisher() {
+    use teleop_tests::ros2_peer::{now_s, session, tls, DeviceDriver};
+    let _s = teleop_tests::serial();
+    let pki = Pki::new("device");
+    let (rp, op) = (
+        transport::free_port().unwrap(),
+        transport::free_port().unwrap(),
+    );
+    let (remote_ep, operator_ep) = (format!("tls/localhost:{rp}"), format!("tls/localhost:{op}"));
+    let prefix = format!("teleop/secured-device-{}", std::process::id());
+    let config = std::env::temp_dir().join(format!("secured-device-{}.toml", std::process::id()));
+    let operator_args = |config: Option<&Path>| {
+        let mut a: Vec<String> = vec![
+            "run".into(),
+            "--connect".into(),
+            remote_ep.clone(),
+            "--listen".into(),
+            operator_ep.clone(),
+            "--prefix".into(),
+            prefix.clone(),
+            "--device".into(),
+            "ros2".into(),
+            "--duration".into(),
+            "7".into(),
+        ];
+        if let Some(c) = config {
+            a.extend(["--config".into(), c.display().to_string()]);
+        }
+        a.extend(security_args(&SecuritySettings {
+            peer_identity: Some("remote".into()),
+            ..pki.tls("operator")
+        }));
+        a
+    };
+    // Without `[device] identity`: refused at start, naming it.
+    let (status, err) =
+        teleop_tests::SiteProcess::start("operator-site", &operator_args(None), "no-device-id")
+            .exit();
+    assert!(
+        !status.success() && err.contains("[device] identity"),
+        "{status}: {err}"
+    );
+    std::fs::write(&config, "[device]\nidentity = \"driver\"\n").unwrap();
+    let remote = teleop_tests::SiteProcess::start(
+        "remote-site",
+        &[
+            vec![
+                "run".into(),
+                "--listen".into(),
+                remote_ep.clone(),
+                "--duration".into(),
+                "10".into(),
+            ],
+            vec!["--prefix".into(), prefix.clone()],
+            security_args(&SecuritySettings {
+                peer_identity: Some("operator".into()),
+                ..pki.tls("remote")
+            }),
+        ]
+        .concat(),
+        "secured-device",
+    );
+    let operator = teleop_tests::SiteProcess::start(
+        "operator-site",
+        &operator_args(Some(&config)),
+        "secured-device",
+    );
+    let ca = pki.path("ca.pem");
+    let driver_session = session(
+        &[&operator_ep],
+        &tls(&ca, &pki.path("driver.pem"), &pki.path("driver-key.pem")),
+    );
+    let foreign_session = session(
+        &[&operator_ep],
+        &tls(&ca, &pki.path("watcher.pem"), &pki.path("watcher-key.pem")),
+    );
+    let (mut driver, mut foreign) = (
+        DeviceDriver::new(&driver_session, 1),
+        DeviceDriver::new(&foreign_session, 9),
+    );
+    let t0 = Instant::now();
+    let mut last_enable = -1.0;
+    while t0.elapsed() < Duration::from_secs(5) {
+        let t = t0.elapsed().as_secs_f64();
+        if t - last_enable >= 0.02 {
+            driver.enable(true);
+            foreign.enable(true);
+            last_enable = t;
+        }
+        driver.handle([0.0, 0.0, 0.0], now_s(), "device_base");
+        foreign.handle([0.03, 0.0, 0.0], now_s(), "device_base");
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let o = operator.finish();
+    let r = remote.finish();
+    let _ = std::fs::remove_file(&config);
+    let dev = &o["device"];
+    println!(
+        "device under mTLS: {dev}; remote displacement {}",
+        r["displacement_max_m"]
+    );
+    assert!(
+        dev["poses"].as_u64().unwrap() > 1000,
+        "the driver was heard: {dev}"
+    );
+    assert_eq!(
+        dev["other_publisher"], 0,
+        "the foreign publisher got through: {dev}"
+    );
+    assert!(r["displacement_max_m"].as_f64().unwrap() < 1e-3);
+    assert!(o["linked_ticks"].as_u64().unwrap() > 2000, "{o}");
 }
