@@ -1,15 +1,15 @@
 //! One operator-site tick (`OperatorNode::tick`: state in, arm read, the
 //! probe-method master and the map, torques out, command out) on master6,
 //! over an arm that stands still; and the same tick with a Cartesian haptic
-//! device as the master (`OperatorNode::tick_device`), over a device that
-//! stands still.
+//! device as the master (`MasterIo::Device`), over a device that stands
+//! still.
 //! Usage: cargo bench -p operator-site --bench master_tick
 
 use std::sync::Arc;
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use nalgebra::{DVector, IsometryMatrix3, Vector3};
-use operator_site::{OperatorConfig, OperatorNode};
+use operator_site::{MasterIo, OperatorConfig, OperatorNode};
 use teleop_core::arm_io::{ArmFault, HandleState, HapticDevice};
 use teleop_core::{ChainSpec, Model, Twist, Wrench};
 use teleop_link::messages::SlaveState;
@@ -29,12 +29,14 @@ fn bench(c: &mut Criterion) {
         &[109.5, 109.5, 109.5, 7.75, 7.75, 7.75],
     )
     .unwrap();
-    let mut arm = teleop_sim::StillArm {
-        q: DVector::from_element(6, 0.1),
-        qd: DVector::from_element(6, 0.05),
-        wrench: None,
-    };
-    let mut state = teleop_core::arm_io::JointState::zeros(6);
+    let mut arm = MasterIo::arm(
+        teleop_sim::StillArm {
+            q: DVector::from_element(6, 0.1),
+            qd: DVector::from_element(6, 0.05),
+            wrench: None,
+        },
+        6,
+    );
     let s = SlaveState {
         seq: 1,
         time: 0.0,
@@ -69,14 +71,13 @@ fn bench(c: &mut Criterion) {
                         at: now,
                         age: 0.0,
                     };
-                    std::hint::black_box(n.tick(now, Some(&arrival), &mut arm, &mut state))
+                    std::hint::black_box(n.tick(now, Some(&arrival), &mut arm))
                 })
             },
         );
     }
     n.config.passivity.mode = teleop_link::passivity::PassivityMode::Off;
-    let mut device = StillDevice;
-    let mut handle = HandleState::default();
+    let mut device = MasterIo::device(StillDevice);
     c.bench_function("haptic/operator_tick_device", |b| {
         b.iter(|| {
             now += 0.001;
@@ -85,7 +86,7 @@ fn bench(c: &mut Criterion) {
                 at: now,
                 age: 0.0,
             };
-            std::hint::black_box(n.tick_device(now, Some(&arrival), &mut device, &mut handle))
+            std::hint::black_box(n.tick(now, Some(&arrival), &mut device))
         })
     });
 }

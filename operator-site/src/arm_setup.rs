@@ -37,7 +37,8 @@ impl fmt::Display for Source {
     }
 }
 
-/// The master's start configuration and workspace.
+/// The master's start configuration and workspace (a Cartesian device's:
+/// the `[device]` sphere; its model only names the frames).
 #[derive(Clone, Debug)]
 pub struct MasterArm {
     pub start: DVector<f64>,
@@ -53,7 +54,13 @@ impl MasterArm {
             (q, Some(why)) => (q, Source::Chosen(why)),
         };
         let mut data = Data::new(model);
-        let workspace = arm_defaults::workspace(model, &mut data, &start);
+        let workspace = match config.arm.driver {
+            teleop_site::config_file::ArmDriver::HapticRos2 => Workspace {
+                shoulder: config.device.workspace_center.into(),
+                reach: config.device.workspace_radius,
+            },
+            _ => arm_defaults::workspace(model, &mut data, &start),
+        };
         Ok(Self {
             start,
             start_source,
@@ -151,8 +158,11 @@ pub const MASTER_STIFFNESS_BOUND: f64 = 0.1;
 /// α lowered, where needed, so that the gains it derives (K_pm = α s² K_ps,
 /// K_vm = α s² K_vs, rotation without s²) fit this master's apparent
 /// inertia at its start within [`MASTER_DAMPING_BOUND`] and
-/// [`MASTER_STIFFNESS_BOUND`]. Returns the α used and, when it was lowered,
-/// the configured one. A configured α of 0 (gains given by hand) is kept.
+/// [`MASTER_STIFFNESS_BOUND`]: an arm's from its model at `start`, a
+/// Cartesian device's handle mass and rotational inertia from `[device]`
+/// (the rotation only when it renders moments). Returns the α used and,
+/// when it was lowered, the configured one. A configured α of 0 (gains
+/// given by hand) is kept.
 pub fn limit_alpha(
     config: &mut OperatorConfig,
     model: &Model,
@@ -162,6 +172,12 @@ pub fn limit_alpha(
 ) -> (f64, Option<f64>) {
     if config.master.alpha <= 0.0 {
         return (config.master.alpha, None);
+    }
+    if config.arm.driver == teleop_site::config_file::ArmDriver::HapticRos2 {
+        let d = &config.device;
+        let rotation = (d.torque_limit > 0.0).then_some(d.rotational_inertia);
+        let mass = d.mass;
+        return limit_alpha_to(config, mass, rotation, slave_stiffness, slave_damping);
     }
     let mut data = Data::new(model);
     let Some((lv, lw)) = arm_defaults::apparent_inertia(model, &mut data, start) else {
@@ -175,20 +191,6 @@ pub fn limit_alpha(
         slave_stiffness,
         slave_damping,
     )
-}
-
-/// [`limit_alpha`] for a Cartesian haptic device: its handle's apparent
-/// mass and rotational inertia from `[device]`, the rotation only when the
-/// device renders moments (`torque_limit` > 0).
-pub fn limit_alpha_device(
-    config: &mut OperatorConfig,
-    slave_stiffness: &[f64; 6],
-    slave_damping: &[f64; 6],
-) -> (f64, Option<f64>) {
-    let d = &config.device;
-    let rotation = (d.torque_limit > 0.0).then_some(d.rotational_inertia);
-    let mass = d.mass;
-    limit_alpha_to(config, mass, rotation, slave_stiffness, slave_damping)
 }
 
 /// α within the bounds for the lightest translational inertia `lv` and

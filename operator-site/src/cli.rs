@@ -5,7 +5,11 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};
-use teleop_site::cli::{SiteArgs, SiteDefaults};
+use teleop_site::cli::{OnOff, SiteArgs, SiteDefaults};
+use teleop_site::config_file::{ArmDriver, Role};
+
+use crate::io::hand::Hand;
+use crate::master::adaptive::AdaptiveMode;
 
 use crate::config::OperatorConfig;
 use crate::run::RunOptions;
@@ -100,12 +104,13 @@ pub struct DemoArgs {
     #[arg(long, value_name = "LINK")]
     pub slave_tip: Option<String>,
     /// The remote's tick locked to the phase of the commands (`remote-site run --phase-lock`) [on].
-    #[arg(long, value_name = "on|off", value_parser = ["on", "off"])]
-    pub phase_lock: Option<String>,
-    /// The slave's plant (`remote-site run --plant`): sim or mujoco (a
-    /// remote-site built with `--features mujoco`) [sim].
-    #[arg(long, value_name = "sim|mujoco", value_parser = ["sim", "mujoco"])]
-    pub plant: Option<String>,
+    #[arg(long, value_enum)]
+    pub phase_lock: Option<OnOff>,
+    /// The slave's driver (`remote-site run --driver`): sim or mujoco (a
+    /// remote-site built with `--features mujoco`) [sim]. (`--plant` is the
+    /// same option.)
+    #[arg(long, value_enum, value_name = "DRIVER", alias = "plant")]
+    pub slave: Option<ArmDriver>,
     #[command(flatten)]
     pub run: RunArgs,
 }
@@ -124,23 +129,27 @@ pub struct RunArgs {
     /// the handle (off | estimate | apply: also give it to the slave)
     /// [the configuration's `adaptive.mode`, off].
     #[arg(long, value_enum, value_name = "MODE")]
-    pub adaptive: Option<crate::adaptive::AdaptiveMode>,
-    /// A person's input: sim (the scenario's simulated hand alone),
+    pub adaptive: Option<AdaptiveMode>,
+    /// The master: sim (the simulated arm, a simulated hand on it) or
+    /// haptic-ros2 (a Cartesian haptic device through its own ROS 2 driver;
+    /// `[device]` in the configuration; no simulated hand) [the config's
+    /// `arm.driver`, sim].
+    #[arg(long, value_enum, value_name = "DRIVER")]
+    pub driver: Option<ArmDriver>,
+    /// What moves the simulated master's hand: sim (the scenario alone),
     /// ros2-twist (a geometry_msgs/msg/Twist stream on `cmd_vel`, e.g.
-    /// teleop_twist_keyboard or joy, moves the simulated hand), keyboard
-    /// (keys in this terminal move it), ros2 (the master is a Cartesian
-    /// haptic device through its ROS 2 driver; `[device]` in the
-    /// configuration). With a device the configuration's scenario is not run
-    /// (`--scenario` still is, except with ros2, which has no simulated hand).
-    #[arg(long, value_enum, default_value_t = crate::device::Device::Sim)]
-    pub device: crate::device::Device,
-    /// `--device ros2-twist`: metres the hand's intent moves per metre of the Twist's linear part, > 0.
+    /// teleop_twist_keyboard or joy), keyboard (keys in this terminal). With
+    /// a person's input the configuration's scenario is not run (`--scenario`
+    /// still is).
+    #[arg(long, value_enum, default_value_t = Hand::Sim)]
+    pub hand: Hand,
+    /// `--hand ros2-twist`: metres the hand's intent moves per metre of the Twist's linear part, > 0.
     #[arg(long, default_value_t = 0.2, value_name = "S")]
     pub twist_scale: f64,
-    /// `--device keyboard`: the intent's move per key press (m), > 0.
+    /// `--hand keyboard`: the intent's move per key press (m), > 0.
     #[arg(long, default_value_t = 0.01, value_name = "M")]
     pub key_step: f64,
-    /// `--device keyboard` and `ros2-twist`: the fastest the hand's intent
+    /// `--hand keyboard` and `ros2-twist`: the fastest the hand's intent
     /// follows the device (m/s, master frame), > 0: key presses and Twists
     /// move a target the intent walks to at this speed.
     #[arg(long, default_value_t = teleop_sim::operator::DEFAULT_INTENT_SPEED, value_name = "M/S")]
@@ -188,6 +197,20 @@ impl RunArgs {
         if let Some(m) = self.adaptive {
             config.adaptive.mode = m;
         }
+        if let Some(d) = self.driver {
+            config.arm.driver = d;
+        }
+        config
+            .arm
+            .driver
+            .check_for(Role::Master)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", config_path.display()))?;
+        let haptic = config.arm.driver == ArmDriver::HapticRos2;
+        anyhow::ensure!(
+            !haptic || self.hand == Hand::Sim,
+            "--hand {:?} with the haptic-ros2 driver: the device is the master, there is no simulated hand to move",
+            self.hand
+        );
         config.ros2 = a.ros2.over(config.ros2)?;
         let security = a.security.over_file(&config.security, &config_path)?;
         let slave_gains = self
@@ -197,21 +220,21 @@ impl RunArgs {
             .transpose()?;
         // A person at a device drives the hand: the configuration's scripted
         // scenario would fight them (an explicit --scenario still runs).
-        let path = match self.device {
-            crate::device::Device::Sim => self.scenario_path(&config),
-            crate::device::Device::Ros2 => {
-                anyhow::ensure!(
-                    self.site.run.scenario.is_none(),
-                    "--scenario with --device ros2: the master is the haptic device, there is no simulated hand to run it"
-                );
-                anyhow::ensure!(
-                    config.adaptive.mode == crate::adaptive::AdaptiveMode::Off,
-                    "adaptive.mode {:?} with --device ros2: adaptive impedance needs the hand's force on the handle, which a haptic device's driver does not publish (set it off)",
-                    config.adaptive.mode
-                );
-                None
-            }
-            _ => self.site.run.scenario.clone(),
+        let path = if haptic {
+            anyhow::ensure!(
+                self.site.run.scenario.is_none(),
+                "--scenario with the haptic-ros2 driver: the master is the haptic device, there is no simulated hand to run it"
+            );
+            anyhow::ensure!(
+                config.adaptive.mode == AdaptiveMode::Off,
+                "adaptive.mode {:?} with the haptic-ros2 driver: adaptive impedance needs the hand's force on the handle, which a haptic device's driver does not publish (set it off)",
+                config.adaptive.mode
+            );
+            None
+        } else if self.hand == Hand::Sim {
+            self.scenario_path(&config)
+        } else {
+            self.site.run.scenario.clone()
         };
         let scenario = match path {
             Some(p) => {
@@ -235,7 +258,7 @@ impl RunArgs {
             stats: a.stats.clone(),
             realtime: a.realtime.clone(),
             faults: a.faults,
-            device: self.device,
+            hand: self.hand,
             twist_scale: self.twist_scale,
             key_step: self.key_step,
             intent_speed: self.intent_speed,

@@ -39,6 +39,9 @@ pub struct MasterGains {
     /// Fraction of the URDF's joint friction the master cancels, in [0, 1]
     /// [1]: a master with geared joints then moves under the operator's hand.
     pub friction_compensation: f64,
+    /// A master whose driver reports no dead-man switch is never enabled
+    /// (the slave holds) [true]; false says it has none on purpose.
+    pub require_deadman: bool,
 }
 
 impl Default for MasterGains {
@@ -53,6 +56,7 @@ impl Default for MasterGains {
             axis_limit: [8.0, 8.0, 8.0, 0.8, 0.8, 0.8],
             reflection_ramp: 0.2,
             friction_compensation: 1.0,
+            require_deadman: true,
         }
     }
 }
@@ -148,8 +152,8 @@ pub struct OperatorConfig {
     pub passivity: PassivitySettings,
     /// TLS, login and access control of the link (see teleop_link::security).
     pub security: teleop_link::security::SecuritySettings,
-    /// Adaptive impedance (report §3.3; see [`crate::adaptive`]) [off].
-    pub adaptive: crate::adaptive::AdaptiveConfig,
+    /// Adaptive impedance (report §3.3; see [`crate::master::adaptive`]) [off].
+    pub adaptive: crate::master::adaptive::AdaptiveConfig,
     /// ROS 2 topics from this site (see teleop_site::ros2) [off].
     pub ros2: teleop_site::ros2::Ros2Settings,
     /// A Cartesian haptic device as the master (`--device ros2`).
@@ -482,4 +486,4 @@ impl OperatorConfig {
     }
 }
 
-pub use crate::coupling::{check_coupling, gains_from_alpha, Coupling, CouplingError};
+pub use crate::master::coupling::{check_coupling, gains_from_alpha, Coupling, CouplingError};

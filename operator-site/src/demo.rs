@@ -11,7 +11,7 @@ use teleop_link::wire::RejectCounts;
 use teleop_site::viz::Sink;
 
 use crate::cli::DemoArgs;
-use crate::run::RunSummary;
+use crate::telemetry::RunSummary;
 
 /// What the demo reads back from the remote site's summary (the operator
 /// site does not depend on the remote site's crate).
@@ -50,7 +50,7 @@ pub fn run(d: DemoArgs) -> Result<()> {
         slave_urdf,
         slave_tip,
         phase_lock,
-        plant,
+        slave,
         run: mut a,
     } = d;
     let port = teleop_link::transport::free_port()?;
@@ -114,11 +114,11 @@ pub fn run(d: DemoArgs) -> Result<()> {
     if let Some(t) = &slave_tip {
         cmd.args(["--tip", t]);
     }
-    if let Some(p) = &phase_lock {
-        cmd.args(["--phase-lock", p]);
+    if let Some(p) = phase_lock {
+        cmd.args(["--phase-lock", p.name()]);
     }
-    if let Some(p) = &plant {
-        cmd.args(["--plant", p]);
+    if let Some(d) = slave {
+        cmd.args(["--driver", d.cli_name()]);
     }
     let mut child = cmd
         .spawn()

@@ -1,20 +1,20 @@
 //! The operator site: the probe-method master controller of report §3.2,
 //! the map between dissimilar arms with clutch, and the node that ties them
 //! to the messages exchanged with the remote site.
+//!
+//! - [`master`]: the control laws (probe, mapping, coupling, adaptive);
+//! - [`io`]: the master as one type over an arm or a device, and the inputs;
+//! - [`node`]: the tick, and the remote-session handshake;
+//! - the program: [`config`], [`arm_setup`], [`cli`], [`run`], [`demo`],
+//!   [`telemetry`].
 
-pub mod adaptive;
 pub mod arm_setup;
 #[cfg(feature = "site")]
 pub mod cli;
 pub mod config;
-pub mod coupling;
 #[cfg(feature = "site")]
 pub mod demo;
-#[cfg(feature = "site")]
-pub mod device;
-#[cfg(feature = "site")]
-pub mod haptic;
-pub mod mapping;
+pub mod io;
 pub mod master;
 pub mod node;
 #[cfg(feature = "site")]
@@ -23,6 +23,6 @@ pub mod run;
 pub mod telemetry;
 
 pub use config::{check_coupling, OperatorConfig};
-pub use mapping::TaskMap;
-pub use master::{MappedSlave, ProbeMaster};
+pub use io::MasterIo;
+pub use master::{MappedSlave, ProbeMaster, TaskMap};
 pub use node::{OperatorInput, OperatorNode, OperatorTick};

@@ -9,7 +9,90 @@ use teleop_site::site_loop::Tick;
 use teleop_site::viz::{Arrow, Sample, Viz};
 
 use crate::node::{Echo, OperatorNode};
-use crate::run::RunSummary;
+
+/// What a run reports: printed and written at its end (docs/OPERATIONS.md
+/// says what each field means).
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct RunSummary {
+    /// The loop: scheduling, ticks, late ticks.
+    #[serde(flatten)]
+    pub run: teleop_site::site_loop::LoopSummary,
+    /// Ticks with a fresh slave state.
+    pub linked_ticks: u64,
+    pub tracking_rms_m: f64,
+    pub tracking_max_m: f64,
+    pub contact_peak_n: f64,
+    pub felt_peak_n: f64,
+    /// The force loop's round trip: from a command's tick to the tick that
+    /// uses the state answering it (this site's clock), p50 and p99 of
+    /// `round_trip` below.
+    pub round_trip_p50_ms: f64,
+    pub round_trip_p99_ms: f64,
+    pub round_trip: teleop_site::phase_lock::Distribution,
+    /// From a command's tick to the answering state's arrival here.
+    pub round_trip_at_arrival: teleop_site::phase_lock::Distribution,
+    /// How long each new state waited here for this site's tick (the
+    /// operator's phase to the remote's).
+    pub state_wait: teleop_site::phase_lock::Distribution,
+    /// How long each command waited at the remote for its tick, as the
+    /// remote's states echo it (the remote's phase lock, seen from here).
+    pub remote_command_wait: teleop_site::phase_lock::Distribution,
+    pub rejected: teleop_link::wire::RejectCounts,
+    /// Rerun: frames posed and samples the logging queue dropped.
+    pub viz_frames: u64,
+    pub viz_dropped: u64,
+    /// ROS 2 publishing (`--ros2`): samples published and dropped.
+    pub ros2: teleop_site::ros2::Ros2Report,
+    /// The slave gains the master's were derived from and checked against
+    /// (eq. 3.15), and where they came from (`remote` or a file).
+    pub slave_stiffness: [f64; 6],
+    pub slave_damping: [f64; 6],
+    pub slave_gains_from: String,
+    /// s in use (task metres per master metre) and α of eq. 3.15.
+    pub position_scale: f64,
+    pub alpha: f64,
+    /// The master port's passivity books (task joules) and the mode it ran in.
+    pub passivity: teleop_link::passivity::PortEnergy,
+    pub passivity_mode: &'static str,
+    /// Ticks on which the passivity controllers were requested.
+    pub passivity_active_ticks: u64,
+    /// Remote restarts noticed (a new remote session), each re-checked
+    /// against eq. 3.15 and re-indexed before the slave followed again.
+    pub remote_restarts: u64,
+    /// The remote session followed at the end, and why a new session's gains
+    /// were refused, if they were.
+    pub remote_session: Option<u32>,
+    pub coupling_refused: Option<String>,
+    /// The oldest slave state an engaged command was based on (s), its age
+    /// from its send time on the remote's clock, mapped onto this site's.
+    pub engaged_state_age_max_s: f64,
+    /// What the slave-state stream saw: counts, the remote clock's offset and
+    /// drift as estimated here, restarts, messages cut.
+    pub link: teleop_link::transport::StreamReport,
+    /// The four-timestamp estimate of the remote's clock offset and both one-way delays.
+    pub clock_sync: teleop_link::clock_sync::ClockSync,
+    /// Times the map was indexed on the slave's pose: each after a silence
+    /// keeps whatever tracking error the slave had then as an offset.
+    pub reindexes: u64,
+    /// With `--cut-after`: when commands stopped engaging the slave.
+    pub cut: Option<teleop_link::site_clock::CutReport>,
+    /// What the master's interface reported (a tick without a state sends
+    /// no command), and the stop if there was one.
+    pub arm: teleop_core::arm_io::ArmReport,
+    /// Adaptive impedance (report §3.3), when it ran: per phase of the
+    /// scenario's hand stiffness, the true value, the estimate, the slave's.
+    pub adaptive: Option<crate::master::adaptive::AdaptiveSummary>,
+    /// A Cartesian haptic device as the master (`--device ros2`): its streams and what the ticks saw.
+    pub device: Option<crate::io::haptic::DeviceReport>,
+    /// Remote sessions other than the followed one that appeared on the
+    /// prefix during the run (each refuses this operator's commands).
+    pub other_remotes_seen: u64,
+    /// `--device ros2-twist`: Twists refused (not finite, or beyond `device::MAX_TWIST`).
+    pub twists_refused: Option<u64>,
+    /// The link's security, and whether it ran `--insecure`.
+    pub security: String,
+    pub insecure: bool,
+}
 
 /// The operator site's plots, by name. The Liapunov function of eq. 3.12
 /// term by term: L = ½ ẋ_mᵀ Λ_m ẋ_m + ½ α ẋ_sᵀ M_d ẋ_s + ½ eᵀ K_pm e; the
@@ -135,7 +218,7 @@ impl Telemetry {
         arrived: bool,
         echo: Option<&Echo>,
         node: &OperatorNode,
-        state: &JointState,
+        joints: Option<&JointState>,
         late_ticks: u64,
         viz: &Viz,
         rejected: impl FnOnce() -> Option<u64>,
@@ -174,7 +257,7 @@ impl Telemetry {
         sum.passivity_active_ticks += cmd.passivity as u64;
         sum.felt_peak_n = sum.felt_peak_n.max(node.master.status.felt.force.norm());
         if viz.wants(t) {
-            self.log(t, now, cmd, node, state, late_ticks, viz, rejected);
+            self.log(t, now, cmd, node, joints, late_ticks, viz, rejected);
         }
         tracking
     }
@@ -186,7 +269,7 @@ impl Telemetry {
         now: f64,
         cmd: &MasterCommand,
         node: &OperatorNode,
-        state: &JointState,
+        joints: Option<&JointState>,
         late_ticks: u64,
         viz: &Viz,
         rejected: impl FnOnce() -> Option<u64>,
@@ -202,9 +285,11 @@ impl Telemetry {
         sample.sim_time = t;
         let q = nalgebra::UnitQuaternion::from_rotation_matrix(&map.rotation);
         sample.base = Some([map.offset.x, map.offset.y, map.offset.z, q.w, q.i, q.j, q.k]);
-        for i in 0..state.q.len() {
-            sample.q[i] = state.q[i];
-            sample.qd[i] = state.qd[i];
+        if let Some(state) = joints {
+            for i in 0..state.q.len() {
+                sample.q[i] = state.q[i];
+                sample.qd[i] = state.qd[i];
+            }
         }
         sample.target = Some(teleop_site::viz::pose7(&cmd.pose));
         let st = &node.master.status;

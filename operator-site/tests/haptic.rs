@@ -1,11 +1,11 @@
 //! The operator's tick with a Cartesian haptic device as the master
-//! (`OperatorNode::tick_device`): the probe law in task space against its
+//! (`OperatorNode::tick` over `MasterIo::Device`): the probe law in task space against its
 //! closed form, the device's watchdog, dead-man, workspace and limits.
 
 use std::sync::Arc;
 
 use nalgebra::{IsometryMatrix3, Vector3};
-use operator_site::OperatorNode;
+use operator_site::{MasterIo, OperatorNode};
 use teleop_core::arm_io::{ArmFault, HandleState, HapticDevice, Switches};
 use teleop_core::{ChainSpec, Model, Twist, Wrench};
 use teleop_link::messages::SlaveState;
@@ -13,6 +13,17 @@ use teleop_link::stream_filter::Arrival;
 
 const K_S: [f64; 6] = [1000.0, 1000.0, 1000.0, 30.0, 30.0, 30.0];
 const D_S: [f64; 6] = [109.5, 109.5, 109.5, 7.75, 7.75, 7.75];
+
+/// The master as the node sees it: the fake device behind `MasterIo`.
+type Dev = MasterIo<Box<dyn teleop_core::arm_io::ArmIo + Send>, Fake>;
+
+/// The fake inside.
+fn fake(m: &mut Dev) -> &mut Fake {
+    match m {
+        MasterIo::Device(d) => &mut d.io,
+        MasterIo::Arm(_) => unreachable!(),
+    }
+}
 
 /// A device whose handle, freshness and dead-man the test sets.
 #[derive(Debug, Default)]
@@ -99,22 +110,20 @@ fn tool(dx: f64) -> IsometryMatrix3<f64> {
 #[test]
 fn the_device_is_sent_the_probe_law_in_task_space() {
     let mut n = node();
-    let mut dev = Fake {
+    let mut dev = MasterIo::device(Fake {
         handle: Some(handle_at(0.0)),
         ..Default::default()
-    };
-    let mut h = HandleState::default();
+    });
     // Engage with the slave where it starts: nothing is felt.
     for k in 1..=300 {
-        let out = n.tick_device(
+        let out = n.tick(
             k as f64 * 0.001,
             Some(&state(k, tool(0.0), Wrench::default())),
             &mut dev,
-            &mut h,
         );
         assert!(out.command.is_some());
     }
-    let last = *dev.written.last().unwrap();
+    let last = *fake(&mut dev).written.last().unwrap();
     assert!(last.force.norm() < 1e-9, "{last:?}");
     assert!(n.last_slave().is_some() && n.reindexes == 1);
     // The slave held 20 mm short along x (task) against a 30 N wall: with
@@ -122,11 +131,10 @@ fn the_device_is_sent_the_probe_law_in_task_space() {
     // the master's frame (x_s − x_m) = −0.02 / s (eq. 3.1, 3.4).
     let f_s = Wrench::new(Vector3::new(-30.0, 0.0, 0.0), Vector3::zeros());
     for k in 301..=700 {
-        n.tick_device(
+        n.tick(
             k as f64 * 0.001,
             Some(&state(k, tool(-0.02), f_s)),
             &mut dev,
-            &mut h,
         );
     }
     let (sigma, s) = (0.1, 10.0);
@@ -136,7 +144,7 @@ fn the_device_is_sent_the_probe_law_in_task_space() {
         "K_pm = α s² K_ps (3.15)"
     );
     let expected = sigma * -30.0 + k_pm * (-0.02 / s);
-    let got = dev.written.last().unwrap();
+    let got = fake(&mut dev).written.last().unwrap();
     assert!(
         (got.force.x - expected).abs() < 1e-9
             && got.force.y.abs() < 1e-9
@@ -154,48 +162,46 @@ fn the_device_is_sent_the_probe_law_in_task_space() {
 #[test]
 fn a_silent_device_disengages_the_slave_and_is_re_indexed_when_it_returns() {
     let mut n = node();
-    let mut dev = Fake::default();
-    let mut h = HandleState::default();
+    let mut dev = MasterIo::device(Fake::default());
     // Never heard: no command at all.
     for k in 1..=50 {
-        let out = n.tick_device(
+        let out = n.tick(
             k as f64 * 0.001,
             Some(&state(k, tool(0.0), Wrench::default())),
             &mut dev,
-            &mut h,
         );
         assert!(out.command.is_none());
     }
-    assert_eq!(n.device.waiting_ticks, 50);
-    dev.handle = Some(handle_at(0.0));
+    assert_eq!(dev.device_ticks().unwrap().waiting_ticks, 50);
+    fake(&mut dev).handle = Some(handle_at(0.0));
     let wall = Wrench::new(Vector3::new(-20.0, 0.0, 0.0), Vector3::zeros());
     let mut k = 50;
-    let mut tick = |n: &mut OperatorNode, dev: &mut Fake, h: &mut HandleState| {
+    let mut tick = |n: &mut OperatorNode, dev: &mut Dev| {
         k += 1;
-        n.tick_device(k as f64 * 0.001, Some(&state(k, tool(0.0), wall)), dev, h)
+        n.tick(k as f64 * 0.001, Some(&state(k, tool(0.0), wall)), dev)
     };
     for _ in 0..300 {
-        tick(&mut n, &mut dev, &mut h);
+        tick(&mut n, &mut dev);
     }
-    let engaged = tick(&mut n, &mut dev, &mut h).command.unwrap();
+    let engaged = tick(&mut n, &mut dev).command.unwrap();
     assert!(engaged.engaged && engaged.enabled);
-    assert!(dev.written.last().unwrap().force.norm() > 1.0);
+    assert!(fake(&mut dev).written.last().unwrap().force.norm() > 1.0);
     // Silent: disengaged at once, nothing rendered.
-    dev.silent = true;
+    fake(&mut dev).silent = true;
     for _ in 0..100 {
-        let c = tick(&mut n, &mut dev, &mut h).command.unwrap();
+        let c = tick(&mut n, &mut dev).command.unwrap();
         assert!(!c.engaged && !c.enabled);
-        assert_eq!(*dev.written.last().unwrap(), Wrench::default());
+        assert_eq!(*fake(&mut dev).written.last().unwrap(), Wrench::default());
     }
-    assert_eq!(n.device.silent_ticks, 100);
+    assert_eq!(dev.device_ticks().unwrap().silent_ticks, 100);
     // Back, from a handle 10 mm further along y: re-indexed, so the target
     // is the slave's pose, not 10 cm away from it.
-    dev.silent = false;
-    dev.handle = Some(HandleState {
+    fake(&mut dev).silent = false;
+    fake(&mut dev).handle = Some(HandleState {
         pose: IsometryMatrix3::translation(0.0, 0.01, 0.0),
         twist: Twist::default(),
     });
-    let c = tick(&mut n, &mut dev, &mut h).command.unwrap();
+    let c = tick(&mut n, &mut dev).command.unwrap();
     assert!(c.engaged);
     assert_eq!(n.reindexes, 2);
     assert!((c.pose.translation.vector - tool(0.0).translation.vector).norm() < 1e-9);
@@ -204,33 +210,32 @@ fn a_silent_device_disengages_the_slave_and_is_re_indexed_when_it_returns() {
 #[test]
 fn the_dead_man_and_the_workspace_stop_the_wrench() {
     let mut n = node();
-    let mut dev = Fake {
+    let mut dev = MasterIo::device(Fake {
         handle: Some(handle_at(0.0)),
         ..Default::default()
-    };
-    let mut h = HandleState::default();
+    });
     let wall = Wrench::new(Vector3::new(-20.0, 0.0, 0.0), Vector3::zeros());
     let mut k = 0;
-    let mut tick = |n: &mut OperatorNode, dev: &mut Fake, h: &mut HandleState| {
+    let mut tick = |n: &mut OperatorNode, dev: &mut Dev| {
         k += 1;
-        n.tick_device(k as f64 * 0.001, Some(&state(k, tool(-0.01), wall)), dev, h)
+        n.tick(k as f64 * 0.001, Some(&state(k, tool(-0.01), wall)), dev)
     };
     for _ in 0..300 {
-        tick(&mut n, &mut dev, &mut h);
+        tick(&mut n, &mut dev);
     }
-    assert!(dev.written.last().unwrap().force.norm() > 1.0);
-    dev.released = true;
-    let c = tick(&mut n, &mut dev, &mut h).command.unwrap();
+    assert!(fake(&mut dev).written.last().unwrap().force.norm() > 1.0);
+    fake(&mut dev).released = true;
+    let c = tick(&mut n, &mut dev).command.unwrap();
     assert!(!c.engaged && !c.enabled);
-    assert_eq!(*dev.written.last().unwrap(), Wrench::default());
-    assert_eq!(n.device.released_ticks, 1);
-    dev.released = false;
+    assert_eq!(*fake(&mut dev).written.last().unwrap(), Wrench::default());
+    assert_eq!(dev.device_ticks().unwrap().released_ticks, 1);
+    fake(&mut dev).released = false;
     // 0.08 m workspace + 1 cm: a handle reported at 0.1 m is not trusted.
-    dev.handle = Some(handle_at(0.1));
-    let c = tick(&mut n, &mut dev, &mut h).command.unwrap();
+    fake(&mut dev).handle = Some(handle_at(0.1));
+    let c = tick(&mut n, &mut dev).command.unwrap();
     assert!(!c.engaged);
-    assert_eq!(*dev.written.last().unwrap(), Wrench::default());
-    assert_eq!(n.device.outside_workspace_ticks, 1);
+    assert_eq!(*fake(&mut dev).written.last().unwrap(), Wrench::default());
+    assert_eq!(dev.device_ticks().unwrap().outside_workspace_ticks, 1);
 }
 
 #[test]
@@ -238,26 +243,24 @@ fn the_device_limits_hold_whatever_the_slave_reports() {
     for torque_limit in [0.0, 0.05] {
         let mut n = node();
         n.config.device.torque_limit = torque_limit;
-        let mut dev = Fake {
+        let mut dev = MasterIo::device(Fake {
             handle: Some(handle_at(0.0)),
             ..Default::default()
-        };
-        let mut h = HandleState::default();
+        });
         let absurd = Wrench::new(Vector3::new(1e9, -1e6, 1e12), Vector3::new(1e6, 0.0, -1e9));
         for k in 1..=600u64 {
             let far = IsometryMatrix3::translation(10.0, -5.0, 3.0);
-            n.tick_device(
+            n.tick(
                 k as f64 * 0.001,
                 Some(&state(k, if k < 10 { tool(0.0) } else { far }, absurd)),
                 &mut dev,
-                &mut h,
             );
-            let w = dev.written.last().unwrap();
+            let w = fake(&mut dev).written.last().unwrap();
             assert!(w.force.norm() <= 8.0 * (1.0 + 1e-12), "{w:?}");
             assert!(w.torque.norm() <= torque_limit * (1.0 + 1e-12), "{w:?}");
         }
-        assert!(n.device.limited_ticks > 0);
-        assert!(n.device.peak_force_n <= 8.0 * (1.0 + 1e-12));
+        assert!(dev.device_ticks().unwrap().limited_ticks > 0);
+        assert!(dev.device_ticks().unwrap().peak_force_n <= 8.0 * (1.0 + 1e-12));
     }
 }
 
@@ -322,12 +325,12 @@ use teleop_site::ros2::TopicWriter;
 /// A device on a session of its own, and the operator's `Ros2Device` on another.
 fn device_pair() -> (
     zenoh::Session,
-    operator_site::haptic::Ros2Device,
+    operator_site::io::haptic::Ros2Device,
     OperatorNode,
 ) {
     let session = teleop_link::transport::open(&Default::default()).unwrap();
     let n = node();
-    let dev = operator_site::haptic::Ros2Device::start(
+    let dev = operator_site::io::haptic::Ros2Device::start(
         &session,
         &n.config.ros2,
         &n.config.device,
@@ -396,12 +399,12 @@ fn another_publisher_stale_stamps_another_frame_and_a_glitch_are_refused() {
         driver.handle(0.01, now_s(), "base");
         dev.read_handle(&mut h).is_ok()
     }));
-    let at = |dev: &mut operator_site::haptic::Ros2Device, h: &mut HandleState| {
+    let at = |dev: &mut operator_site::io::haptic::Ros2Device, h: &mut HandleState| {
         std::thread::sleep(std::time::Duration::from_millis(30));
         let _ = dev.read_handle(h);
         h.pose.translation.vector.x
     };
-    let counts = |dev: &operator_site::haptic::Ros2Device| dev.counts();
+    let counts = |dev: &operator_site::io::haptic::Ros2Device| dev.counts();
     // Another publisher's pose (the review's D8).
     for _ in 0..5 {
         intruder.handle(0.05, now_s(), "base");
@@ -449,13 +452,15 @@ fn another_publisher_stale_stamps_another_frame_and_a_glitch_are_refused() {
 fn the_ros2_device_tick_does_not_allocate() {
     let session = teleop_link::transport::open(&Default::default()).unwrap();
     let mut n = node();
-    let mut dev = operator_site::haptic::Ros2Device::start(
-        &session,
-        &n.config.ros2,
-        &n.config.device,
-        n.config.period.0,
-    )
-    .unwrap();
+    let mut dev = MasterIo::device(
+        operator_site::io::haptic::Ros2Device::start(
+            &session,
+            &n.config.ros2,
+            &n.config.device,
+            n.config.period.0,
+        )
+        .unwrap(),
+    );
     let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
     let stopped = stop.clone();
     let mut driver = Driver::new(&session, 7);
@@ -466,33 +471,32 @@ fn the_ros2_device_tick_does_not_allocate() {
             std::thread::sleep(std::time::Duration::from_millis(1));
         }
     });
-    let mut h = HandleState::default();
     let wall = Wrench::new(Vector3::new(-20.0, 0.0, 0.0), Vector3::zeros());
+    let waiting = |m: &MasterIo<Box<dyn teleop_core::arm_io::ArmIo + Send>, _>| {
+        m.device_ticks().unwrap().waiting_ticks
+    };
     // Until the driver is heard and the slave engaged.
     let mut k = 0;
-    while n.device.waiting_ticks == k && k < 5000 {
+    while waiting(&dev) == k && k < 5000 {
         k += 1;
-        dev.at(k as f64 * 1e-3);
-        n.tick_device(
-            k as f64 * 1e-3,
-            Some(&state(k, tool(0.0), wall)),
-            &mut dev,
-            &mut h,
-        );
+        n.tick(k as f64 * 1e-3, Some(&state(k, tool(0.0), wall)), &mut dev);
         std::thread::sleep(std::time::Duration::from_micros(200));
     }
     let info = allocation_counter::measure(|| {
         for j in k + 1..k + 2001 {
             let t = j as f64 * 1e-3;
-            dev.at(t);
             let a = state(j, tool(0.0), wall);
-            std::hint::black_box(n.tick_device(t, Some(&a), &mut dev, &mut h));
+            std::hint::black_box(n.tick(t, Some(&a), &mut dev));
             std::thread::sleep(std::time::Duration::from_micros(200));
         }
     });
     stop.store(true, std::sync::atomic::Ordering::Relaxed);
     feeder.join().unwrap();
-    let report = dev.finish(n.device);
+    let MasterIo::Device(d) = dev else {
+        unreachable!()
+    };
+    let ticks = d.ticks;
+    let report = d.io.finish(ticks);
     assert_eq!(info.count_total, 0, "{info:?}");
     assert!(
         report.counts.poses > 100,
@@ -502,9 +506,5 @@ fn the_ros2_device_tick_does_not_allocate() {
         report.wrenches_published > 1000,
         "the wrench was published: {report:?}"
     );
-    assert!(
-        n.device.peak_force_n > 1.0,
-        "a wrench was rendered: {:?}",
-        n.device
-    );
+    assert!(ticks.peak_force_n > 1.0, "a wrench was rendered: {ticks:?}");
 }

@@ -211,7 +211,7 @@ fn coupling_gains_follow_the_maps_rotation() {
     let mut cfg = config();
     cfg.mapping.rotation_rpy = [0.0, 0.0, std::f64::consts::FRAC_PI_2];
     let node = OperatorNode::new(master(), cfg.clone(), &k_s, &d_s).unwrap();
-    let map = operator_site::mapping::TaskMap::new(&cfg.mapping);
+    let map = operator_site::TaskMap::new(&cfg.mapping);
     let (alpha, s) = (node.coupling.alpha, cfg.mapping.scale());
     for seed in 0..5 {
         let e = nalgebra::Vector6::from_fn(|i, _| ((seed * 6 + i) as f64 * 1.7).sin());
@@ -271,7 +271,7 @@ fn adaptive_tick_does_not_allocate() {
         }
     }
     let mut cfg = config();
-    cfg.adaptive.mode = operator_site::adaptive::AdaptiveMode::Apply;
+    cfg.adaptive.mode = operator_site::master::adaptive::AdaptiveMode::Apply;
     let mut n = OperatorNode::new(
         master(),
         cfg,
@@ -279,14 +279,13 @@ fn adaptive_tick_does_not_allocate() {
         &[109.5, 109.5, 109.5, 7.75, 7.75, 7.75],
     )
     .unwrap();
-    let mut arm = Handle(0.0);
-    let mut state = JointState::zeros(6);
+    let mut arm = operator_site::MasterIo::arm(Handle(0.0), 6);
     let s = slave_state(
         1,
         IsometryMatrix3::translation(0.5, 0.0, 0.4),
         Wrench::default(),
     );
-    n.tick(0.0, None, &mut arm, &mut state);
+    n.tick(0.0, None, &mut arm);
     let info = allocation_counter::measure(|| {
         for k in 1..10_000 {
             let now = k as f64 * 0.001;
@@ -295,7 +294,7 @@ fn adaptive_tick_does_not_allocate() {
                 at: now,
                 age: 0.0,
             };
-            std::hint::black_box(n.tick(now, Some(&arrival), &mut arm, &mut state));
+            std::hint::black_box(n.tick(now, Some(&arrival), &mut arm));
         }
     });
     let a = n.adaptive.as_ref().unwrap();

@@ -5,7 +5,8 @@ use std::path::PathBuf;
 
 use anyhow::Result;
 use clap::{Args, Parser, Subcommand};
-use teleop_site::cli::{SiteArgs, SiteDefaults};
+use teleop_site::cli::{OnOff, SiteArgs, SiteDefaults};
+use teleop_site::config_file::{ArmDriver, Role};
 
 use crate::config::{ControllerKind, RemoteConfig};
 use crate::run::RunOptions;
@@ -89,25 +90,17 @@ pub struct RunArgs {
     #[arg(long, value_name = "LINK")]
     pub elbow: Option<String>,
     /// Lock the tick to the phase of the operator's commands [the config's `phase_lock.enabled`, on].
-    #[arg(long, value_name = "on|off", value_parser = on_off)]
-    pub phase_lock: Option<bool>,
-    /// The plant the slave runs on: sim (the project's simulator) or mujoco
-    /// (MuJoCo 3.17; a build with the `mujoco` feature) [the config's `arm.driver`, sim].
-    #[arg(long, value_enum, value_name = "PLANT")]
-    pub plant: Option<Plant>,
+    #[arg(long, value_enum)]
+    pub phase_lock: Option<OnOff>,
+    /// The slave's driver: sim (the project's simulator) or mujoco
+    /// (MuJoCo 3.17; a build with the `mujoco` feature) [the config's
+    /// `arm.driver`, sim]. (`--plant` is the same option.)
+    #[arg(long, value_enum, value_name = "DRIVER", alias = "plant")]
+    pub driver: Option<ArmDriver>,
     /// The options both sites share (last, so that `--help` lists this
     /// site's own first, under Options).
     #[command(flatten)]
     pub site: SiteArgs,
-}
-
-/// `--plant`.
-#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Plant {
-    /// The project's simulator (`teleop-sim`).
-    Sim,
-    /// MuJoCo 3.17 (`teleop_sim::mujoco`).
-    Mujoco,
 }
 
 impl RunArgs {
@@ -127,14 +120,16 @@ impl RunArgs {
             config.passivity.mode = m;
         }
         if let Some(on) = self.phase_lock {
-            config.phase_lock.enabled = on;
+            config.phase_lock.enabled = on.is_on();
         }
-        if let Some(p) = self.plant {
-            config.arm.driver = match p {
-                Plant::Sim => teleop_site::config_file::ArmDriver::Sim,
-                Plant::Mujoco => teleop_site::config_file::ArmDriver::Mujoco,
-            };
+        if let Some(d) = self.driver {
+            config.arm.driver = d;
         }
+        config
+            .arm
+            .driver
+            .check_for(Role::Slave)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", config_path.display()))?;
         config.ros2 = a.ros2.over(config.ros2)?;
         let security = a.security.over_file(&config.security, &config_path)?;
         let scenario = match &a.run.scenario {
@@ -162,14 +157,6 @@ impl RunArgs {
     }
 }
 
-fn on_off(s: &str) -> Result<bool, String> {
-    match s {
-        "on" => Ok(true),
-        "off" => Ok(false),
-        _ => Err(format!("`{s}`: expected on or off")),
-    }
-}
-
 /// Options of `remote-site table2`.
 #[derive(Args, Debug)]
 pub struct Table2Args {
@@ -190,9 +177,15 @@ pub struct Table2Args {
     pub json: Option<PathBuf>,
     /// sim: every column on the project's simulator; mujoco: also the
     /// stiffness and coupling columns on MuJoCo, same configurations (a
-    /// build with the `mujoco` feature).
-    #[arg(long, value_enum, value_name = "PLANT", default_value = "sim")]
-    pub plant: Plant,
+    /// build with the `mujoco` feature). (`--plant` is the same option.)
+    #[arg(
+        long,
+        value_enum,
+        value_name = "DRIVER",
+        default_value = "sim",
+        alias = "plant"
+    )]
+    pub driver: ArmDriver,
 }
 
 /// Options of `remote-site certs`.

@@ -2,13 +2,14 @@
 //!
 //! Usage:
 //!   remote-site run                      # the simulated slave, listening on this machine
-//!   remote-site table2 [--urdf FILE --tip LINK] [--json FILE] [--plant mujoco]
+//!   remote-site table2 [--urdf FILE --tip LINK] [--json FILE] [--driver mujoco]
 //!   remote-site certs --host remote.lab.example
 //!   remote-site check-config config/remote.toml [--urdf FILE --tip LINK]
 
 use anyhow::{Context, Result};
 use clap::Parser;
-use remote_site::cli::{Cli, Command, Plant, DEFAULTS};
+use remote_site::cli::{Cli, Command, DEFAULTS};
+use teleop_site::config_file::ArmDriver;
 
 fn main() -> Result<()> {
     teleop_site::logging::init();
@@ -34,15 +35,19 @@ fn main() -> Result<()> {
         Command::Certs(c) => c.write()?,
         Command::Table2(t) => {
             let (urdf, model) = t.arm.load(&DEFAULTS)?;
-            let mujoco = match t.plant {
-                Plant::Sim => None,
-                Plant::Mujoco => {
+            let mujoco = match t.driver {
+                ArmDriver::Sim => None,
+                ArmDriver::Mujoco => {
                     let file = teleop_site::shipped::read(&urdf)?;
                     Some(remote_site::table2::UrdfText {
                         text: file.text.into_owned(),
                         origin: file.origin,
                     })
                 }
+                other => anyhow::bail!(
+                    "table2 --driver {}: Table 2 runs on sim or mujoco",
+                    other.name()
+                ),
             };
             let options = remote_site::table2::Options {
                 configurations: t.configs,

@@ -153,7 +153,7 @@ fn open_arm(o: &RunOptions, model: &Arc<Model>, setup: &SlaveSetup) -> Result<Sl
                 arm.environment = sc.environment(&tool, arm.settings.tool_radius);
                 if !sc.scene.is_empty() || sc.floor.is_some() {
                     tracing::warn!(
-                        "remote site: scenario `{}` has {} scene bodies{}; only the MuJoCo plant has them (--plant mujoco)",
+                        "remote site: scenario `{}` has {} scene bodies{}; only the MuJoCo plant has them (--driver mujoco)",
                         sc.name,
                         sc.scene.len(),
                         if sc.floor.is_some() { " and a floor" } else { "" }
@@ -173,10 +173,17 @@ fn open_arm(o: &RunOptions, model: &Arc<Model>, setup: &SlaveSetup) -> Result<Sl
             })
         }
         ArmDriver::Mujoco => open_mujoco(o, model, setup),
+        other => anyhow::bail!(
+            "{}",
+            other
+                .check_for(teleop_site::config_file::Role::Slave)
+                .err()
+                .unwrap_or_default()
+        ),
     }
 }
 
-/// The slave in MuJoCo (`--plant mujoco`): the scenario's walls placed
+/// The slave in MuJoCo (`--driver mujoco`): the scenario's walls placed
 /// from the tool's start as for the simulated arm.
 #[cfg(feature = "mujoco")]
 fn open_mujoco(o: &RunOptions, model: &Arc<Model>, setup: &SlaveSetup) -> Result<SlaveArm> {
@@ -238,7 +245,7 @@ fn open_mujoco(o: &RunOptions, model: &Arc<Model>, setup: &SlaveSetup) -> Result
 #[cfg(not(feature = "mujoco"))]
 fn open_mujoco(_: &RunOptions, _: &Arc<Model>, _: &SlaveSetup) -> Result<SlaveArm> {
     anyhow::bail!(
-        "--plant mujoco (arm.driver = \"mujoco\"): this remote-site was built without the `mujoco` feature; \
+        "--driver mujoco (arm.driver = \"mujoco\"): this remote-site was built without the `mujoco` feature; \
          build it with `cargo build -p remote-site --features mujoco` (README, \"The slave in MuJoCo\")"
     )
 }

@@ -104,7 +104,7 @@ pub struct Row {
     pub settle_s: f64,
     pub tick_ns: f64,
     /// Stiffness and coupling measured the same way on MuJoCo, same
-    /// configurations (`--plant mujoco`); absent from the JSON otherwise.
+    /// configurations (`--driver mujoco`); absent from the JSON otherwise.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub mujoco: Option<PlantRow>,
 }
@@ -371,7 +371,7 @@ fn mujoco_row(
     _: &[DVector<f64>],
 ) -> anyhow::Result<PlantRow> {
     anyhow::bail!(
-        "table2 --plant mujoco: this remote-site was built without the `mujoco` feature; \
+        "table2 --driver mujoco: this remote-site was built without the `mujoco` feature; \
          build it with `cargo build -p remote-site --features mujoco` (README, \"The slave in MuJoCo\")"
     )
 }

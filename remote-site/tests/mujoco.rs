@@ -294,7 +294,7 @@ fn the_tick_on_mujoco_does_not_allocate() {
 }
 
 /// Table 2's stiffness and coupling columns on MuJoCo (`remote-site table2
-/// --plant mujoco`), shortened to 4 configurations: the same
+/// --driver mujoco`), shortened to 4 configurations: the same
 /// configurations, gains and probes as on the simulator, the same verdicts.
 #[test]
 fn table2_stiffness_and_coupling_on_mujoco_give_the_simulators_verdicts() {

@@ -45,8 +45,8 @@ fn main() {
         setup.operator.boundary.radius()
     );
     let mut run = CoupledRun::new(setup, scenario(name)).unwrap();
-    let handle0 = run.master.arm.tool_pose().translation.vector;
-    let r0 = run.master.arm.tool_pose().rotation;
+    let handle0 = run.sim_master_mut().arm.tool_pose().translation.vector;
+    let r0 = run.sim_master_mut().arm.tool_pose().rotation;
     let ticks = (run.scenario.duration / run.period).round() as usize;
     let (mut handle_max, mut tool_max) = (0.0f64, 0.0f64);
     let tool0 = run.slave_arm.tool_pose().translation.vector;
@@ -67,7 +67,7 @@ fn main() {
                     c.engaged
                 );
             }
-            let r = run.master.arm.tool_pose().rotation;
+            let r = run.sim_master_mut().arm.tool_pose().rotation;
             let tool_r = run.slave_arm.tool_pose();
             println!(
                 "  handle turned {:.3} rad; slave q {:.2?}; tool {:.3} m from the shoulder",

@@ -5,7 +5,7 @@
 //! in each phase; with `apply` the slave's stiffness follows it, within the
 //! slave's own bounds; nothing goes unstable.
 
-use operator_site::adaptive::AdaptiveMode;
+use operator_site::master::adaptive::AdaptiveMode;
 use teleop_tests::{scenario, CoupledRun, Setup};
 
 fn run(mode: AdaptiveMode) -> teleop_tests::Summary {

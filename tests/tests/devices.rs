@@ -50,7 +50,7 @@ fn a_ros2_twist_stream_moves_the_hand_and_the_slave_that_way() {
             &operator_ep,
             "--prefix",
             &prefix,
-            "--device",
+            "--hand",
             "ros2-twist",
             "--ros2",
             "--duration",
@@ -205,8 +205,8 @@ fn a_haptic_device_through_ros2_feels_the_wall_and_nothing_when_let_go() {
             &operator_ep,
             "--prefix",
             &prefix,
-            "--device",
-            "ros2",
+            "--driver",
+            "haptic-ros2",
             "--duration",
             "11",
         ]),
@@ -419,7 +419,7 @@ fn the_keyboard_drives_the_hand_in_a_real_terminal() {
     let summary = std::env::temp_dir().join(format!("{session}.json"));
     let _ = std::fs::remove_file(&summary);
     let cmd = format!(
-        "cd {} && {} run --device keyboard --connect {remote_ep} --prefix {prefix} --summary {} 2>/dev/null",
+        "cd {} && {} run --hand keyboard --connect {remote_ep} --prefix {prefix} --summary {} 2>/dev/null",
         repo().display(),
         bin("operator-site").display(),
         summary.display()

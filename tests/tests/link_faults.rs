@@ -233,7 +233,7 @@ fn a_restarted_remote_does_not_move_toward_the_old_target() {
             engaged_at.get_or_insert(k as f64 * 1e-3);
         }
     }
-    assert_eq!(run.operator.remote_restarts, 1);
+    assert_eq!(run.operator.remote.restarts, 1);
     let engaged_at = engaged_at.expect("the slave followed again");
     println!("held still ({moved} m) until it followed again {engaged_at} s after the restart");
     assert!(

@@ -4,7 +4,7 @@
 //! contact is the simulator's at the position scale chosen from the arms'
 //! reach, and the passivity layer keeps the wall stable at 350 ms round
 //! trip where the plain probe method is not. Over Zenoh: `operator-site
-//! demo --plant mujoco` pushes the box of `config/scenarios/box_push.toml`
+//! demo --slave mujoco` pushes the box of `config/scenarios/box_push.toml`
 //! along its table, and the remote's Rerun recording, read back with
 //! Rerun's own decoder, draws the box where MuJoCo moved it.
 #![cfg(feature = "mujoco")]
@@ -170,7 +170,7 @@ fn the_demo_on_mujoco_pushes_the_box_and_the_recording_shows_it_moving() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// The demo on MuJoCo (`--plant mujoco`, the wall scenario) over Zenoh with
+/// The demo on MuJoCo (`--slave mujoco`, the wall scenario) over Zenoh with
 /// `args`; its summary.
 fn wall_demo(args: &[&str]) -> serde_json::Value {
     let mut all = vec!["--rerun", "off"];
@@ -181,7 +181,7 @@ fn wall_demo(args: &[&str]) -> serde_json::Value {
 /// The demo on MuJoCo with `scenario` over Zenoh with `args`; its summary
 /// and standard error, the remote site having ended cleanly.
 fn mujoco_demo(scenario: &str, args: &[&str]) -> (serde_json::Value, String) {
-    let mut all = vec!["--plant", "mujoco", "--scenario", scenario];
+    let mut all = vec!["--slave", "mujoco", "--scenario", scenario];
     all.extend_from_slice(args);
     let run = teleop_tests::run_demo(&all);
     assert_eq!(

@@ -865,8 +865,8 @@ fn a_secured_cell_takes_its_device_and_refuses_a_foreign_publisher() {
             operator_ep.clone(),
             "--prefix".into(),
             prefix.clone(),
-            "--device".into(),
-            "ros2".into(),
+            "--driver".into(),
+            "haptic-ros2".into(),
             "--duration".into(),
             "7".into(),
         ];

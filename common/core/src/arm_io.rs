@@ -108,7 +108,9 @@ pub trait ArmIo {
     /// own safe stop. Called when no valid state or torque can be had; the
     /// arm stays stopped until the program restarts.
     fn stop(&mut self) -> Result<(), ArmFault>;
-    /// The operator's switches, on a master device that has them [none].
+    /// The operator's switches, on a master device that has them [none: a
+    /// master without switches is never enabled unless the site is told it
+    /// has none on purpose].
     fn read_switches(&mut self) -> Option<Switches> {
         None
     }
@@ -164,7 +166,7 @@ pub trait HapticDevice {
     /// device has said nothing for longer than its watchdog allows (or
     /// never): `out` keeps the last state, and the site disengages.
     fn read_handle(&mut self, out: &mut HandleState) -> Result<(), ArmFault>;
-    /// The dead-man and clutch switches [the dead-man held, the clutch closed].
+    /// The dead-man and clutch switches [none: as for [`ArmIo::read_switches`]].
     fn read_switches(&mut self) -> Option<Switches> {
         None
     }
@@ -176,5 +178,60 @@ pub trait HapticDevice {
     /// A failure that ends the run [none].
     fn failure(&self) -> Option<&str> {
         None
+    }
+}
+
+/// A boxed driver is a driver (the sites hold theirs as `Box<dyn ArmIo + Send>`).
+impl<T: ArmIo + ?Sized> ArmIo for Box<T> {
+    fn dof(&self) -> usize {
+        (**self).dof()
+    }
+    fn read_state(&mut self, state: &mut JointState) -> Result<(), ArmFault> {
+        (**self).read_state(state)
+    }
+    fn read_wrist_wrench(&mut self) -> Option<WristWrench> {
+        (**self).read_wrist_wrench()
+    }
+    fn write_torques(&mut self, tau: &DVector<f64>) -> Result<(), ArmFault> {
+        (**self).write_torques(tau)
+    }
+    fn stop(&mut self) -> Result<(), ArmFault> {
+        (**self).stop()
+    }
+    fn read_switches(&mut self) -> Option<Switches> {
+        (**self).read_switches()
+    }
+    fn finish_tick(&mut self, period: f64) {
+        (**self).finish_tick(period)
+    }
+    fn contact_wrench(&self) -> Option<crate::Wrench> {
+        (**self).contact_wrench()
+    }
+    fn link_contact_force(&self) -> Option<f64> {
+        (**self).link_contact_force()
+    }
+    fn moving_bodies(&self, out: &mut [nalgebra::IsometryMatrix3<f64>]) -> usize {
+        (**self).moving_bodies(out)
+    }
+    fn failure(&self) -> Option<&str> {
+        (**self).failure()
+    }
+}
+
+impl<T: HapticDevice + ?Sized> HapticDevice for Box<T> {
+    fn read_handle(&mut self, out: &mut HandleState) -> Result<(), ArmFault> {
+        (**self).read_handle(out)
+    }
+    fn read_switches(&mut self) -> Option<Switches> {
+        (**self).read_switches()
+    }
+    fn write_wrench(&mut self, wrench: &Wrench) -> Result<(), ArmFault> {
+        (**self).write_wrench(wrench)
+    }
+    fn finish_tick(&mut self, period: f64) {
+        (**self).finish_tick(period)
+    }
+    fn failure(&self) -> Option<&str> {
+        (**self).failure()
     }
 }

@@ -9,13 +9,16 @@
 //!   in every message (TDPA, beyond the report, for delay; docs/COMPONENTS.md).
 //! - [`ros2`]: ROS 2's wire format over Zenoh (rmw_zenoh's keys, CDR,
 //!   attachments, liveliness tokens), for standard tools and device drivers.
-//! - [`site_clock`]: each site's clock, with injected offset and drift.
+//! - [`site_clock`]: each site's clock, with injected offset and drift;
+//!   [`clock_sync`]: the other site's clock offset and both one-way delays
+//!   from echoed timestamps (NTP's four-timestamp exchange).
 //! - [`security`]: TLS, login and access control of the link; with the
 //!   `zenoh` feature, [`transport`] opens the sessions and carries the bytes.
 //!
 //! Needs no Zenoh without its `zenoh` feature: the lock-step harness and the
 //! fuzz targets use the link in memory.
 
+pub mod clock_sync;
 pub mod delay;
 pub mod messages;
 pub mod passivity;

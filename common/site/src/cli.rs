@@ -251,6 +251,27 @@ impl VizArgs {
     }
 }
 
+/// An on/off switch on the command line (`--phase-lock on`), typed once for
+/// every program that takes or forwards one.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum OnOff {
+    On,
+    Off,
+}
+
+impl OnOff {
+    pub fn is_on(self) -> bool {
+        self == OnOff::On
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            OnOff::On => "on",
+            OnOff::Off => "off",
+        }
+    }
+}
+
 /// Checks a run length (`--duration`): a positive, finite number of seconds.
 pub fn validate_duration(duration: Option<f64>) -> Result<(), Invalid> {
     match duration {

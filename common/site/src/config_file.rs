@@ -37,9 +37,22 @@ pub fn read(path: &Path) -> Result<crate::shipped::Source, ConfigError> {
     Ok(crate::shipped::read(path)?)
 }
 
-/// Which arm a site drives (`[arm] driver`): the loop talks to it through
-/// `teleop_core::arm_io::ArmIo` and does not know which.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+/// Which arm a site drives (`[arm] driver`, `--driver`): the one type both
+/// programs, their configuration files and the demo name a driver by. The
+/// loop talks to it through `teleop_core::arm_io::ArmIo` (a Cartesian
+/// device through `HapticDevice`) and does not know which. Each site refuses
+/// the drivers it has no use for, naming them ([`ArmDriver::check_for`]).
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    Default,
+    PartialEq,
+    Eq,
+    serde::Serialize,
+    serde::Deserialize,
+    clap::ValueEnum,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum ArmDriver {
     /// The simulated arm of `teleop-sim` (at the operator site with the
@@ -48,13 +61,64 @@ pub enum ArmDriver {
     Sim,
     /// The slave in MuJoCo (remote site; a build with the `mujoco` feature).
     Mujoco,
+    /// A Cartesian haptic device run by its own ROS 2 driver (operator
+    /// site: `device/pose`, `twist`, `enable` in, `device/wrench_command` out).
+    #[value(name = "haptic-ros2")]
+    HapticRos2,
+}
+
+/// Which site a driver is for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Role {
+    /// The operator site's master.
+    Master,
+    /// The remote site's slave.
+    Slave,
+}
+
+impl ArmDriver {
+    /// Its name in the configuration file (`[arm] driver = "…"`).
+    pub fn name(self) -> &'static str {
+        match self {
+            ArmDriver::Sim => "sim",
+            ArmDriver::Mujoco => "mujoco",
+            ArmDriver::HapticRos2 => "haptic_ros2",
+        }
+    }
+
+    /// Its name on the command line (`--driver …`).
+    pub fn cli_name(self) -> &'static str {
+        match self {
+            ArmDriver::Sim => "sim",
+            ArmDriver::Mujoco => "mujoco",
+            ArmDriver::HapticRos2 => "haptic-ros2",
+        }
+    }
+
+    /// Whether a site in `role` can drive it; the error says which can.
+    pub fn check_for(self, role: Role) -> Result<(), String> {
+        match (role, self) {
+            (_, ArmDriver::Sim)
+            | (Role::Slave, ArmDriver::Mujoco)
+            | (Role::Master, ArmDriver::HapticRos2) => Ok(()),
+            (Role::Master, d) => Err(format!(
+                "arm.driver = \"{}\" is a slave's (the remote site's); the master is `sim` or `haptic_ros2`",
+                d.name()
+            )),
+            (Role::Slave, d) => Err(format!(
+                "arm.driver = \"{}\" is a master's (the operator site's); the slave is `sim` or `mujoco`",
+                d.name()
+            )),
+        }
+    }
 }
 
 /// `[arm]`: the driver, and what is otherwise chosen from the arm's URDF.
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ArmSection {
-    /// The arm's driver: sim, or mujoco (the remote site's slave in MuJoCo) [sim].
+    /// The arm's driver: sim; mujoco (the remote site's slave in MuJoCo);
+    /// haptic_ros2 (the operator site's master, a Cartesian device) [sim].
     pub driver: ArmDriver,
     /// Start configuration, one entry per joint (rad or m) [empty: chosen
     /// from the arm, well-conditioned and inside its limits with margin].

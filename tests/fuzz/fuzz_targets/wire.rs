@@ -18,9 +18,8 @@ struct Sites {
     remote: remote_site::node::RemoteNode,
     operator: operator_site::OperatorNode,
     slave_arm: SimArm,
-    master_arm: SimArm,
+    master_arm: operator_site::MasterIo<SimArm>,
     slave_state: JointState,
-    master_state: JointState,
     now: f64,
 }
 
@@ -50,9 +49,8 @@ fn sites() -> &'static Mutex<Sites> {
         };
         Mutex::new(Sites {
             slave_arm: arm(&remote.controller.model, &slave_q),
-            master_arm: arm(&master, &master_q),
+            master_arm: operator_site::MasterIo::arm(arm(&master, &master_q), master_q.len()),
             slave_state: JointState::zeros(slave_q.len()),
-            master_state: JointState::zeros(master_q.len()),
             remote,
             operator,
             now: 0.0,
@@ -95,8 +93,7 @@ fuzz_target!(|data: &[u8]| {
         );
         let s = &mut *s;
         let arrival = Arrival { msg: st, at: now, age: 0.0 };
-        s.operator
-            .tick(now, Some(&arrival), &mut s.master_arm, &mut s.master_state);
+        s.operator.tick(now, Some(&arrival), &mut s.master_arm);
         assert!(
             finite(s.operator.master.tau.as_slice()),
             "non-finite master torque"

@@ -1,4 +1,4 @@
-//! A person in the loop at the operator site (`operator-site run --device`):
+//! A person in the loop at the operator site (`operator-site run --hand`):
 //! an input device moves the simulated hand's intent (sim::HandInput), so a
 //! person drives the simulated master and feels, through the numbers and in
 //! Rerun, what the slave touches.
@@ -6,15 +6,17 @@
 //! - `ros2-twist`: a `geometry_msgs/msg/Twist` stream on `<namespace>/cmd_vel`
 //!   (what `teleop_twist_keyboard` and `joy`'s `teleop_twist_joy` publish),
 //!   in rmw_zenoh's format on this site's session: the intent moves at
-//!   `--twist-scale` × the linear velocity; silence for 0.5 s stops it.
+//!   `--twist-scale` × the linear velocity; silence for 0.5 s stops it; a
+//!   non-finite or absurd Twist is refused and counted.
 //! - `keyboard`: keys in this terminal (crossterm): arrows move the intent
 //!   along ±x and ±y of the master frame, page up/down along ±z, by
 //!   `--key-step` per press; space opens and closes the clutch; q (or
 //!   Ctrl-C) ends the run cleanly with its summary. One status line shows
 //!   the felt force and the link's state.
 //!
-//! - `ros2`: not a hand on the simulated master but the master itself, a
-//!   Cartesian haptic device through its ROS 2 driver ([`crate::haptic`]).
+//! Either moves a target the hand's intent walks to no faster than
+//! `--intent-speed` (`SimMaster::with_input`). A Cartesian haptic device is
+//! not a hand but the master itself: `--driver haptic-ros2` ([`crate::io::haptic`]).
 //!
 //! Neither waits in the tick: the device's own thread (Zenoh's callback, the
 //! terminal reader) leaves its latest state behind a mutex the tick only
@@ -30,9 +32,9 @@ use teleop_link::ros2 as wire;
 use teleop_sim::{HandCommand, HandInput};
 use zenoh::Wait;
 
-/// `--device`.
+/// `--hand`: what moves the simulated master's hand.
 #[derive(clap::ValueEnum, Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub enum Device {
+pub enum Hand {
     /// The scenario's simulated hand alone.
     #[default]
     Sim,
@@ -40,10 +42,6 @@ pub enum Device {
     Ros2Twist,
     /// Keys in this terminal move the hand's intent.
     Keyboard,
-    /// The master is a Cartesian haptic device run by its own ROS 2 driver
-    /// (`device/pose`, `device/twist`, `device/enable` in,
-    /// `device/wrench_command` out; `[device]` in the configuration).
-    Ros2,
 }
 
 /// A Twist older than this stops the intent (as cmd_vel consumers do).
@@ -53,7 +51,7 @@ pub const TWIST_TIMEOUT: Duration = Duration::from_millis(500);
 /// teleop_twist_* node sends more; a larger number is a bug or an attack.
 pub const MAX_TWIST: f64 = 10.0;
 
-/// `--device ros2-twist`. A Twist with a non-finite or absurd number
+/// `--hand ros2-twist`. A Twist with a non-finite or absurd number
 /// (beyond [`MAX_TWIST`]) is refused and counted, never fatal; the hand's
 /// intent itself moves no faster than the simulated master allows
 /// (`SimMaster::with_input`).
@@ -172,7 +170,7 @@ struct Keys {
     intent: Vector3<f64>,
 }
 
-/// `--device keyboard`: the tick's end.
+/// `--hand keyboard`: the tick's end.
 #[derive(Debug)]
 pub struct KeyboardInput {
     keys: Arc<Mutex<Keys>>,
@@ -194,7 +192,7 @@ impl HandInput for KeyboardInput {
     }
 }
 
-/// `--device keyboard`: the terminal's end, a thread reading keys and
+/// `--hand keyboard`: the terminal's end, a thread reading keys and
 /// drawing the status line. Dropping it restores the terminal.
 #[derive(Debug)]
 pub struct KeyboardUi {
@@ -208,7 +206,7 @@ impl KeyboardUi {
     /// Puts the terminal in raw mode and starts the reader; `step` is the intent's move per key (m).
     pub fn start(step: f64) -> anyhow::Result<(KeyboardInput, KeyboardUi)> {
         crossterm::terminal::enable_raw_mode()
-            .map_err(|e| anyhow::anyhow!("--device keyboard needs a terminal: {e}"))?;
+            .map_err(|e| anyhow::anyhow!("--hand keyboard needs a terminal: {e}"))?;
         let keys: Arc<Mutex<Keys>> = Default::default();
         let status: Arc<Mutex<DeviceStatus>> = Default::default();
         let quit = Arc::new(AtomicBool::new(false));

@@ -428,6 +428,157 @@ impl GainScheduler {
     }
 }
 
+/// The adaptive layer of a node: the estimator, the schedule, and what the
+/// remote acknowledged.
+///
+/// The master's coupling follows what the remote *acknowledged*: K_pm =
+/// α s² K_s of the epoch its states echo (epoch 0: the slave's own gains),
+/// never a request in flight, so eq. 3.15 holds with the gains the slave
+/// runs (one network delay after it switched). A request not acknowledged
+/// within [`ACK_TIMEOUT`] (plus two round trips), or an echo that falls
+/// back (the slave held and returned to its own gains), starts the
+/// schedule again from the acknowledged stiffness.
+#[derive(Clone, Debug)]
+pub struct AdaptiveState {
+    pub estimator: HandEstimator,
+    pub scheduler: GainScheduler,
+    /// The translational stiffness the remote acknowledged (N/m): the
+    /// request whose epoch its states echo.
+    pub acknowledged: f64,
+    /// The epoch the remote echoes (0: its own gains).
+    pub acknowledged_epoch: u32,
+    /// When the oldest request not yet acknowledged went out (s), if one is out.
+    unacknowledged_since: Option<f64>,
+    /// Requests that were not acknowledged in time, or reverted by the remote.
+    pub fallbacks: u64,
+    /// The stiffness of each recent epoch (ring, by epoch), for the echo.
+    sent: [f64; 256],
+    /// The master has no handle wrench to estimate from (said once).
+    pub no_sensor: bool,
+}
+
+/// How long a gain request may go unacknowledged beyond two round trips (s).
+pub const ACK_TIMEOUT: f64 = 0.1;
+
+/// What the coupling is doing this tick, for the schedule's tank (master frame).
+#[derive(Clone, Copy, Debug)]
+pub struct CouplingNow {
+    /// e = x_s − x_m and ė (the translational part is read).
+    pub error: nalgebra::Vector6<f64>,
+    pub rate: nalgebra::Vector6<f64>,
+    /// K_vm in use (N·s/m ×3, …): its dissipation fills the tank.
+    pub damping: [f64; 6],
+    /// α of eq. 3.15 and the position scale s.
+    pub alpha: f64,
+    pub scale: f64,
+    /// How long an answer takes: the round trip measured or expected (s).
+    pub round_trip: f64,
+}
+
+impl AdaptiveState {
+    /// The layer for `config` against the slave's gains and the remote's
+    /// bounds; None when `adaptive.mode` is off.
+    pub fn new(
+        config: &AdaptiveConfig,
+        period: f64,
+        slave_stiffness: &[f64; 6],
+        slave_damping: &[f64; 6],
+        bounds: &teleop_link::messages::GainBounds,
+    ) -> Option<Self> {
+        (config.mode != AdaptiveMode::Off).then(|| Self {
+            estimator: HandEstimator::new(config.clone(), period),
+            scheduler: GainScheduler::new(*slave_stiffness, *slave_damping).bounded_by(bounds),
+            acknowledged: slave_stiffness[0],
+            acknowledged_epoch: 0,
+            unacknowledged_since: None,
+            fallbacks: 0,
+            sent: [slave_stiffness[0]; 256],
+            no_sensor: false,
+        })
+    }
+
+    /// The epoch the remote echoes: the slave gains the master's coupling
+    /// must match now, if they changed (epoch 0: the slave's own). An echo
+    /// that falls back starts the schedule again from there. Only an epoch
+    /// this layer sent (within its ring) is believed.
+    pub fn acknowledge(&mut self, epoch: u32) -> Option<([f64; 6], [f64; 6])> {
+        if epoch == self.acknowledged_epoch
+            || epoch > self.scheduler.epoch
+            || self.scheduler.epoch - epoch >= self.sent.len() as u32
+        {
+            return None;
+        }
+        let fell_back = epoch < self.acknowledged_epoch;
+        self.acknowledged_epoch = epoch;
+        self.acknowledged = if epoch == 0 {
+            self.scheduler.base_stiffness[0]
+        } else {
+            self.sent[epoch as usize % self.sent.len()]
+        };
+        if epoch == self.scheduler.epoch {
+            self.unacknowledged_since = None;
+        }
+        if fell_back {
+            self.scheduler.rebase(self.acknowledged);
+            self.unacknowledged_since = None;
+            self.fallbacks += 1;
+        }
+        Some(self.scheduler.gains_at(self.acknowledged))
+    }
+
+    /// One tick at `now` with the hand's force on the handle `force` and the
+    /// handle's position `x` (base frame): the estimate updated; in `apply`
+    /// mode (and `accepts`: the remote takes requests) the schedule stepped,
+    /// paid from the coupling's dissipation. Returns the dither force to add
+    /// at the handle (translational, base frame) and the request for the
+    /// command (None before the first).
+    pub fn tick(
+        &mut self,
+        config: &AdaptiveConfig,
+        period: f64,
+        now: f64,
+        x: &Vector3<f64>,
+        force: &Vector3<f64>,
+        coupling: &CouplingNow,
+        accepts: bool,
+    ) -> (Vector3<f64>, Option<teleop_link::messages::GainRequest>) {
+        let estimate = self.estimator.update(x, force);
+        let f_d = self.estimator.dither();
+        if config.mode == AdaptiveMode::Apply && accepts {
+            let (e, ed, s) = (&coupling.error, &coupling.rate, coupling.scale);
+            // A request the remote did not take in time: start again from
+            // what it has (its refusals are counted there, by reason).
+            let wait = ACK_TIMEOUT + 2.0 * coupling.round_trip;
+            if self.unacknowledged_since.is_some_and(|t| now - t > wait) {
+                self.scheduler.rebase(self.acknowledged);
+                self.unacknowledged_since = None;
+                self.fallbacks += 1;
+            }
+            // What the coupling's damper dissipates (W) fills the tank; ½ α s² |e|²
+            // is the potential one N/m more of slave stiffness adds to L (eq. 3.12).
+            let power: f64 = (0..3).map(|i| coupling.damping[i] * ed[i] * ed[i]).sum();
+            let rise_cost = 0.5 * coupling.alpha * s * s * (0..3).map(|i| e[i] * e[i]).sum::<f64>();
+            if self
+                .scheduler
+                .step(config, period, estimate, power, rise_cost)
+            {
+                let (k, _) = self.scheduler.gains();
+                self.sent[self.scheduler.epoch as usize % self.sent.len()] = k[0];
+                self.unacknowledged_since.get_or_insert(now);
+            }
+        }
+        let request = (self.scheduler.epoch > 0).then(|| {
+            let (k, d) = self.scheduler.gains();
+            teleop_link::messages::GainRequest {
+                epoch: self.scheduler.epoch,
+                stiffness: nalgebra::Vector6::from_row_slice(&k),
+                damping: nalgebra::Vector6::from_row_slice(&d),
+            }
+        });
+        (f_d, request)
+    }
+}
+
 /// One phase of an adaptive run (between the hand's impedance changes).
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct AdaptivePhase {

@@ -13,7 +13,7 @@
 //! while both the pose and the twist arrived within `[device] timeout`;
 //! otherwise [`HapticDevice::read_handle`] says `NoState` and the site
 //! disengages the slave and sends a zero wrench
-//! ([`crate::node::OperatorNode::tick_device`]).
+//! ([`crate::io::master_io`]).
 //!
 //! What is believed of the device's streams (each refusal counted):
 //!
@@ -256,7 +256,7 @@ pub struct DeviceReport {
     pub put_errors: u64,
     /// What the ticks saw (the watchdog, the workspace, the dead-man, the limits).
     #[serde(flatten)]
-    pub ticks: crate::node::DeviceTicks,
+    pub ticks: crate::io::master_io::DeviceTicks,
     /// The pose, twist and enable streams' checks of sequence and stamp.
     pub streams: [teleop_link::stream_filter::RejectCounts; 3],
 }
@@ -277,7 +277,8 @@ pub struct Ros2Device {
     /// The last values the tick took (kept when the inbox is busy).
     handle: Option<(HandleState, Instant, Instant)>,
     enabled: Option<(bool, Instant)>,
-    /// Site time of the tick, for the wrench's stamp.
+    /// Site time of the tick (the periods finished), for the wrench's
+    /// stamp and schedule.
     t: f64,
     queue: Handover<WrenchSample>,
     thread: Option<JoinHandle<(u64, u64)>>,
@@ -480,11 +481,6 @@ impl Ros2Device {
         })
     }
 
-    /// The site time of this tick (for the wrench's stamp and schedule).
-    pub fn at(&mut self, t: f64) {
-        self.t = t;
-    }
-
     /// What the device's streams brought so far.
     pub fn counts(&self) -> DeviceCounts {
         self.inbox
@@ -493,7 +489,7 @@ impl Ros2Device {
     }
 
     /// Stops the publisher and reports (`ticks`: what the node saw).
-    pub fn finish(mut self, ticks: crate::node::DeviceTicks) -> DeviceReport {
+    pub fn finish(mut self, ticks: crate::io::master_io::DeviceTicks) -> DeviceReport {
         self.queue.close();
         let (published, put_errors) = self
             .thread
@@ -547,6 +543,10 @@ impl HapticDevice for Ros2Device {
             clutch_closed: true,
             enabled,
         })
+    }
+
+    fn finish_tick(&mut self, period: f64) {
+        self.t += period;
     }
 
     fn write_wrench(&mut self, wrench: &Wrench) -> Result<(), ArmFault> {

@@ -77,6 +77,12 @@ pub struct ProbeMaster {
     qd: DVector<f64>,
 }
 
+/// Viscous friction (N·m·s/rad) each master joint keeps uncompensated: the
+/// sampled coupling leaks a little energy that the joints' own friction
+/// absorbs (with master6's 0.002 cancelled, L rose by a fifth after the
+/// operator let go; kept, it does not rise).
+pub const MASTER_KEPT_VISCOUS: f64 = 0.1;
+
 /// The slave's state mapped into the master frame.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct MappedSlave {
@@ -108,7 +114,7 @@ impl ProbeMaster {
                 &model,
                 gains.friction_compensation,
             )
-            .keeping_viscous(gains.friction_compensation * crate::node::MASTER_KEPT_VISCOUS),
+            .keeping_viscous(gains.friction_compensation * MASTER_KEPT_VISCOUS),
             qd: DVector::zeros(n),
             gains,
             model,
@@ -156,6 +162,25 @@ impl ProbeMaster {
         jacobian_transpose_times(&self.data.jacobian, f, &mut self.tau, true); // τ_m = J_mᵀ F + τ_grav (3.2)
         self.friction.add_to(&self.qd, &mut self.tau); // + the joints' own friction, cancelled
         &self.tau
+    }
+
+    /// A joint-space master's torques for the task wrench in
+    /// `status.felt`, with the free damping `fade` F_c = −D_free ẋ_m while
+    /// the slave is silent and the reflection fades (outside the limits).
+    pub fn arm_torques(&mut self, fade: Option<&Vector6<f64>>) {
+        let f = self.status.felt.to_vector();
+        self.joint_torques(&f); // τ_m = J_mᵀ F + τ_grav (3.2)
+        if let Some(f_c) = fade {
+            jacobian_transpose_times(&self.data.jacobian, f_c, &mut self.tau, true);
+            // τ_m += J_mᵀ F_c (3.2)
+        }
+    }
+
+    /// τ += J_vᵀ f: a force `f` (base frame, N) at the handle point added to
+    /// a joint-space master's torques (the adaptive layer's dither).
+    pub fn add_handle_force(&mut self, f: &nalgebra::Vector3<f64>) {
+        let w = Vector6::new(f.x, f.y, f.z, 0.0, 0.0, 0.0);
+        jacobian_transpose_times(&self.data.jacobian, &w, &mut self.tau, true); // τ += J_vᵀ f
     }
 
     /// The task wrench F = F_r + F_c + F_b on the handle, limited (the

@@ -1,0 +1,216 @@
+//! Starting the site programs from a test: a process that is killed when
+//! the test ends however it ends, the demo runner, skips that fail under
+//! CI, free loopback endpoints.
+
+use std::path::PathBuf;
+
+use crate::repo;
+
+/// A program of this workspace built next to the running test
+/// (`target/<profile>/deps/<test>` → `target/<profile>/<name>`).
+pub fn bin(name: &str) -> PathBuf {
+    let exe = std::env::current_exe().unwrap();
+    let dir = exe.parent().unwrap().parent().unwrap();
+    let p = dir.join(name);
+    assert!(p.is_file(), "{p:?} is built by `cargo test --workspace`");
+    p
+}
+
+/// Holds the test binary's one lock while a test that starts programs runs:
+/// those tests run one at a time, since each starts 1 kHz loops and two
+/// cores shared by all of them would make timing assertions measure the
+/// machine instead of the code. (Each test binary has its own lock.)
+pub fn serial() -> std::sync::MutexGuard<'static, ()> {
+    static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// What an `operator-site demo` run left: the summary of both sites
+/// (`--summary`), and what the program printed.
+#[derive(Debug)]
+pub struct DemoRun {
+    pub summary: serde_json::Value,
+    pub stdout: String,
+    pub stderr: String,
+}
+
+/// Runs `operator-site demo ARGS --summary FILE` from the repository and
+/// reads the summary back; panics with the program's output when it fails.
+pub fn run_demo<S: AsRef<std::ffi::OsStr>>(args: &[S]) -> DemoRun {
+    static RUNS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let n = RUNS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let summary = std::env::temp_dir().join(format!("demo-{}-{n}.json", std::process::id()));
+    let out = std::process::Command::new(bin("operator-site"))
+        .current_dir(repo())
+        .arg("demo")
+        .args(args)
+        .arg("--summary")
+        .arg(&summary)
+        .output()
+        .unwrap();
+    let (stdout, stderr) = (
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    );
+    assert!(out.status.success(), "{stdout}\n{stderr}");
+    let text = std::fs::read_to_string(&summary).unwrap();
+    let _ = std::fs::remove_file(&summary);
+    DemoRun {
+        summary: serde_json::from_str(&text).unwrap(),
+        stdout,
+        stderr,
+    }
+}
+
+/// A site program started by a test. Dropping it kills and reaps the
+/// process, so a failing test leaves nothing running.
+#[derive(Debug)]
+pub struct SiteProcess {
+    child: Option<std::process::Child>,
+    /// Where the program writes its JSON summary (`--summary`).
+    pub summary: PathBuf,
+    /// Its standard error, kept for the failure message.
+    pub stderr: PathBuf,
+    name: String,
+}
+
+impl SiteProcess {
+    /// Starts `program` (`remote-site` or `operator-site`) with `args`, a
+    /// `--summary` file of its own, standard output discarded and standard
+    /// error kept; `tag` names the files.
+    pub fn start(program: &str, args: &[String], tag: &str) -> Self {
+        let dir = std::env::temp_dir();
+        let stem = format!("{program}-{tag}-{}", std::process::id());
+        let summary = dir.join(format!("{stem}.json"));
+        let stderr = dir.join(format!("{stem}.err"));
+        let _ = std::fs::remove_file(&summary);
+        let child = std::process::Command::new(bin(program))
+            .current_dir(repo())
+            .args(args)
+            .arg("--summary")
+            .arg(&summary)
+            .stdout(std::process::Stdio::null())
+            .stderr(std::fs::File::create(&stderr).expect("stderr file"))
+            .spawn()
+            .unwrap_or_else(|e| panic!("starting {program}: {e}"));
+        Self {
+            child: Some(child),
+            summary,
+            stderr,
+            name: format!("{program} {}", args.join(" ")),
+        }
+    }
+
+    pub fn id(&self) -> u32 {
+        self.child.as_ref().map_or(0, |c| c.id())
+    }
+
+    /// Kills the process now (SIGKILL), as a crash or a pulled plug would.
+    pub fn kill(&mut self) {
+        if let Some(mut c) = self.child.take() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+
+    /// Waits for a clean exit and returns the summary; panics with the
+    /// program's standard error otherwise.
+    pub fn finish(mut self) -> serde_json::Value {
+        let status = self.child.take().expect("running").wait().expect("wait");
+        let err = std::fs::read_to_string(&self.stderr).unwrap_or_default();
+        assert!(status.success(), "{} exited {status}:\n{err}", self.name);
+        let text = std::fs::read_to_string(&self.summary)
+            .unwrap_or_else(|e| panic!("{}: no summary ({e}):\n{err}", self.name));
+        let _ = std::fs::remove_file(&self.summary);
+        let _ = std::fs::remove_file(&self.stderr);
+        serde_json::from_str(&text).expect("summary JSON")
+    }
+
+    /// Waits for the exit and returns its status and standard error.
+    pub fn exit(mut self) -> (std::process::ExitStatus, String) {
+        let status = self.child.take().expect("running").wait().expect("wait");
+        let err = std::fs::read_to_string(&self.stderr).unwrap_or_default();
+        let _ = std::fs::remove_file(&self.stderr);
+        (status, err)
+    }
+}
+
+impl Drop for SiteProcess {
+    fn drop(&mut self) {
+        self.kill();
+    }
+}
+
+/// Arguments as owned strings.
+pub fn args(a: &[&str]) -> Vec<String> {
+    a.iter().map(|s| s.to_string()).collect()
+}
+
+/// A test that cannot run here (a missing tool or privilege): under
+/// `CI=true` that is a failure, elsewhere a printed skip. Returns so the
+/// test can `return` after it.
+pub fn skip(reason: &str) {
+    if std::env::var("CI").is_ok_and(|v| v == "true") {
+        panic!("{reason}; CI=true requires it (.ci/run installs and starts what the tests need)");
+    }
+    println!("skipped: {reason}");
+}
+
+/// A TCP endpoint on loopback at a port free now (`tcp/127.0.0.1:PORT`).
+pub fn loopback_endpoint() -> String {
+    format!(
+        "tcp/127.0.0.1:{}",
+        teleop_link::transport::free_port().unwrap()
+    )
+}
+
+/// Whether `python3` imports every module in `modules` (`"rosbags, zenoh"`).
+pub fn python_has(modules: &str) -> bool {
+    std::process::Command::new("python3")
+        .args(["-c", &format!("import {modules}")])
+        .output()
+        .is_ok_and(|o| o.status.success())
+}
+
+/// A helper program started by a test in its own process group, killed as
+/// a group when dropped (panics included). A launcher such as pyenv's
+/// `rerun` shim starts the real program as its child: killing the launcher
+/// alone leaves the server running.
+#[derive(Debug)]
+pub struct ProcessGroup(Option<std::process::Child>);
+
+impl ProcessGroup {
+    pub fn spawn(cmd: &mut std::process::Command) -> std::io::Result<Self> {
+        use std::os::unix::process::CommandExt;
+        cmd.process_group(0).spawn().map(|c| Self(Some(c)))
+    }
+
+    /// Stops every process of the group: SIGINT (a server flushes what it
+    /// writes), then SIGKILL for whatever is left after 5 s; reaps the leader.
+    pub fn kill(&mut self) {
+        let Some(mut c) = self.0.take() else { return };
+        let group = format!("-{}", c.id());
+        let signal = |s: &str| {
+            std::process::Command::new("kill")
+                .args([s, "--", &group])
+                .stderr(std::process::Stdio::null())
+                .status()
+                .is_ok_and(|st| st.success())
+        };
+        signal("-INT");
+        let t0 = std::time::Instant::now();
+        while signal("-0") && t0.elapsed() < std::time::Duration::from_secs(5) {
+            let _ = c.try_wait();
+            std::thread::sleep(std::time::Duration::from_millis(50));
+        }
+        signal("-KILL");
+        let _ = c.kill();
+        let _ = c.wait();
+    }
+}
+
+impl Drop for ProcessGroup {
+    fn drop(&mut self) {
+        self.kill();
+    }
+}
