@@ -4,6 +4,7 @@
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
+use teleop_core::Invalid;
 pub use teleop_link::passivity::PassivitySettings;
 
 /// `[master]`: the probe-method master controller (report §3.2).
@@ -280,12 +281,16 @@ impl DeviceConfig {
                 <= self.workspace_radius + WORKSPACE_MARGIN
     }
 
-    fn validate(&self, period: f64) -> Result<(), (String, f64, String)> {
+    fn validate(&self, period: f64) -> Result<(), Invalid> {
         let positive = |f: &str, v: f64| {
             if v.is_finite() && v > 0.0 {
                 Ok(())
             } else {
-                Err((format!("device.{f}"), v, "must be finite and > 0".into()))
+                Err(Invalid::new(
+                    format!("device.{f}"),
+                    v,
+                    "must be finite and > 0",
+                ))
             }
         };
         positive("timeout", self.timeout)?;
@@ -295,8 +300,8 @@ impl DeviceConfig {
         positive("rebind_after", self.rebind_after)?;
         if let Some(f) = &self.frame {
             if f.is_empty() || f.len() > MAX_FRAME_ID {
-                return Err((
-                    "device.frame".into(),
+                return Err(Invalid::new(
+                    "device.frame",
                     f.len() as f64,
                     format!("must be 1 to {MAX_FRAME_ID} bytes long"),
                 ));
@@ -307,25 +312,25 @@ impl DeviceConfig {
         positive("mass", self.mass)?;
         positive("rotational_inertia", self.rotational_inertia)?;
         if !(self.torque_limit.is_finite() && self.torque_limit >= 0.0) {
-            return Err((
-                "device.torque_limit".into(),
+            return Err(Invalid::new(
+                "device.torque_limit",
                 self.torque_limit,
-                "must be finite and ≥ 0 (0: the device renders no moment)".into(),
+                "must be finite and ≥ 0 (0: the device renders no moment)",
             ));
         }
         for (i, v) in self.workspace_center.iter().enumerate() {
             if !v.is_finite() {
-                return Err((
+                return Err(Invalid::new(
                     format!("device.workspace_center[{i}]"),
                     *v,
-                    "must be finite (m)".into(),
+                    "must be finite (m)",
                 ));
             }
         }
         if !(self.rate_hz.is_finite() && self.rate_hz > 0.0 && self.rate_hz <= 1.0 / period + 1e-9)
         {
-            return Err((
-                "device.rate_hz".into(),
+            return Err(Invalid::new(
+                "device.rate_hz",
                 self.rate_hz,
                 format!("must be in (0, {}] Hz (the control rate)", 1.0 / period),
             ));
@@ -454,15 +459,15 @@ impl OperatorConfig {
         if !(p.is_finite() && (1e-5..=0.1).contains(&p)) {
             return Err(err("period".into(), p, "must be in [1e-5, 0.1] s"));
         }
-        self.passivity
-            .validate("passivity")
-            .map_err(|(field, v, allowed)| err(field, v, allowed))?;
         let invalid = |field: String, value: String, allowed: String| ConfigError::Invalid {
             path: origin.to_string(),
             field,
             value,
             allowed,
         };
+        self.passivity
+            .validate("passivity")
+            .map_err(|e| invalid(e.field, e.value, e.allowed))?;
         self.security
             .validate("security")
             .map_err(|e| invalid(e.field, e.value, e.allowed))?;
@@ -471,10 +476,10 @@ impl OperatorConfig {
             .map_err(|e| invalid(e.field, e.value, e.allowed))?;
         self.ros2
             .validate("ros2")
-            .map_err(|(field, v, allowed)| invalid(field, v, allowed))?;
+            .map_err(|e| invalid(e.field, e.value, e.allowed))?;
         self.device
             .validate(self.period.0)
-            .map_err(|(field, v, allowed)| err(field, v, &allowed))?;
+            .map_err(|e| invalid(e.field, e.value, e.allowed))?;
         if let Err(e) = teleop_link::ros2::validate_name("topic", &self.device.topics) {
             return Err(invalid(
                 "device.topics".into(),

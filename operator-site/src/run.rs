@@ -362,7 +362,7 @@ pub fn run(mut o: RunOptions) -> Result<RunSummary> {
     summary.viz_dropped = viz.dropped();
     summary.viz_frames = viz.finish()?;
     summary.passivity = node.master.passivity;
-    summary.passivity_mode = node.config.passivity.mode.name();
+    summary.passivity_mode = node.config.passivity.mode.name().into();
     summary.adaptive = node.adaptive.as_ref().map(|a| {
         phases.summary(
             node.config.adaptive.mode,

@@ -12,7 +12,8 @@ use crate::node::{Echo, OperatorNode};
 
 /// What a run reports: printed and written at its end (docs/OPERATIONS.md
 /// says what each field means).
-#[derive(Clone, Debug, Default, serde::Serialize)]
+#[derive(Clone, Debug, Default, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
 pub struct RunSummary {
     /// The loop: scheduling, ticks, late ticks.
     #[serde(flatten)]
@@ -53,7 +54,7 @@ pub struct RunSummary {
     pub alpha: f64,
     /// The master port's passivity books (task joules) and the mode it ran in.
     pub passivity: teleop_link::passivity::PortEnergy,
-    pub passivity_mode: &'static str,
+    pub passivity_mode: String,
     /// Ticks on which the passivity controllers were requested.
     pub passivity_active_ticks: u64,
     /// Remote restarts noticed (a new remote session), each re-checked

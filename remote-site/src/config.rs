@@ -564,16 +564,16 @@ impl RemoteConfig {
         }
         self.passivity
             .validate("passivity")
-            .map_err(|(field, v, allowed)| err(&field, v.to_string(), allowed))?;
+            .map_err(|e| err(&e.field, e.value, &e.allowed))?;
         self.phase_lock
             .validate("phase_lock", c.period)
-            .map_err(|(field, v, allowed)| err(&field, v, &allowed))?;
+            .map_err(|e| err(&e.field, e.value, &e.allowed))?;
         self.security
             .validate("security")
             .map_err(|e| err(&e.field, e.value, &e.allowed))?;
         self.ros2
             .validate("ros2")
-            .map_err(|(field, v, allowed)| err(&field, v, &allowed))?;
+            .map_err(|e| err(&e.field, e.value, &e.allowed))?;
         Ok(())
     }
 }

@@ -93,7 +93,8 @@ pub struct RemoteNode {
 }
 
 /// Ticks on which each fault held the slave (or, for `BadWrench`, ignored the reading).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
 pub struct FaultCounts {
     pub invalid_state: u64,
     pub non_finite_reference: u64,
@@ -459,7 +460,8 @@ impl RemoteNode {
         }
         if self.arm.stopped_at.is_none() {
             if self.controller.status.stop {
-                self.arm.stop(arm, now, "no valid joint state or torque");
+                self.arm
+                    .stop(arm, now, teleop_core::arm_io::StopReason::NoValidState);
             } else {
                 match arm.write_torques(&self.controller.tau) {
                     Ok(()) => self.write_failures_in_a_row = 0,
@@ -467,7 +469,11 @@ impl RemoteNode {
                         self.arm.write_failures += 1;
                         self.write_failures_in_a_row += 1;
                         if self.write_failures_in_a_row >= MAX_FAILURES_IN_A_ROW {
-                            self.arm.stop(arm, now, "the arm refused torque commands");
+                            self.arm.stop(
+                                arm,
+                                now,
+                                teleop_core::arm_io::StopReason::TorquesRefused,
+                            );
                         }
                     }
                 }

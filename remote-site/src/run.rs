@@ -251,7 +251,8 @@ fn open_mujoco(_: &RunOptions, _: &Arc<Model>, _: &SlaveSetup) -> Result<SlaveAr
 }
 
 /// What a run reports.
-#[derive(Clone, Debug, Default, Serialize)]
+#[derive(Clone, Debug, Default, Serialize, serde::Deserialize)]
+#[serde(default)]
 pub struct RunSummary {
     /// The loop: scheduling, ticks, late ticks.
     #[serde(flatten)]
@@ -316,7 +317,7 @@ pub struct RunSummary {
     pub ros2: teleop_site::ros2::Ros2Report,
     /// The slave port's passivity books (task joules) and the mode it ran in.
     pub passivity: teleop_link::passivity::PortEnergy,
-    pub passivity_mode: &'static str,
+    pub passivity_mode: String,
     /// The largest reference offset the passivity controller accumulated (m).
     pub passivity_offset_max_m: f64,
 }
@@ -478,7 +479,7 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
     summary.viz_frames = viz.finish()?;
     summary.operator_restarts = summary.link.restarts;
     summary.passivity = node.passivity;
-    summary.passivity_mode = node.controller.config.passivity.mode.name();
+    summary.passivity_mode = node.controller.config.passivity.mode.name().into();
     summary.phase_lock = lock.report();
     Ok(summary)
 }

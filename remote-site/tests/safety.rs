@@ -370,7 +370,7 @@ fn an_arm_that_refuses_torque_commands_is_stopped() {
     assert!(arm.arm.stopped);
     assert_eq!(
         node.arm.stop_reason,
-        Some("the arm refused torque commands")
+        Some(teleop_core::arm_io::StopReason::TorquesRefused)
     );
 }
 

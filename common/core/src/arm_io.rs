@@ -46,9 +46,42 @@ pub struct WristWrench {
     pub wrench_in_sensor: Wrench,
 }
 
+/// Why a site stopped its arm ([`ArmReport::stop`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum StopReason {
+    /// No valid joint state or torque could be had (the slave).
+    #[serde(rename = "no valid joint state or torque")]
+    NoValidState,
+    /// The arm refused torque commands, [`MAX_FAILURES_IN_A_ROW`] in a row.
+    #[serde(rename = "the arm refused torque commands")]
+    TorquesRefused,
+    /// The master gave no joint state, [`MAX_FAILURES_IN_A_ROW`] in a row.
+    #[serde(rename = "no joint state from the master")]
+    NoMasterState,
+    /// The master refused torque commands.
+    #[serde(rename = "the master refused torque commands")]
+    MasterTorquesRefused,
+    /// The arm's driver lost its robot (the connection to its controller).
+    #[serde(rename = "the robot's connection was lost")]
+    RobotLost,
+}
+
+impl std::fmt::Display for StopReason {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            StopReason::NoValidState => "no valid joint state or torque",
+            StopReason::TorquesRefused => "the arm refused torque commands",
+            StopReason::NoMasterState => "no joint state from the master",
+            StopReason::MasterTorquesRefused => "the master refused torque commands",
+            StopReason::RobotLost => "the robot's connection was lost",
+        })
+    }
+}
+
 /// What a site's tick saw of its arm over a run, and how it reacted
 /// (docs/ARCHITECTURE.md, "Arm faults").
-#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
 pub struct ArmReport {
     pub read_failures: u64,
     pub write_failures: u64,
@@ -58,7 +91,7 @@ pub struct ArmReport {
     pub non_finite_torque_ticks: u64,
     /// The arm was stopped ([`ArmIo::stop`]) at this time (s), and why.
     pub stopped_at: Option<f64>,
-    pub stop_reason: Option<&'static str>,
+    pub stop_reason: Option<StopReason>,
     /// The driver refused the stop itself.
     pub stop_refused: bool,
 }
@@ -66,12 +99,12 @@ pub struct ArmReport {
 impl ArmReport {
     /// Stops `arm` at `now` for `why` and books it; a stop the driver
     /// refuses leaves nothing more to do: it is reported.
-    pub fn stop(&mut self, arm: &mut dyn ArmIo, now: f64, why: &'static str) {
+    pub fn stop(&mut self, arm: &mut dyn ArmIo, now: f64, why: StopReason) {
         self.booked_stop(arm.stop(), now, why);
     }
 
     /// Books a stop already asked of a driver (`result` its answer).
-    pub fn booked_stop(&mut self, result: Result<(), ArmFault>, now: f64, why: &'static str) {
+    pub fn booked_stop(&mut self, result: Result<(), ArmFault>, now: f64, why: StopReason) {
         self.stop_refused = result.is_err();
         self.stopped_at = Some(now);
         self.stop_reason = Some(why);

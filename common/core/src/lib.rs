@@ -56,6 +56,7 @@ pub mod model;
 pub mod opspace;
 pub mod pose;
 pub mod rnea;
+pub mod serde_nan;
 pub mod spatial;
 pub mod urdf;
 

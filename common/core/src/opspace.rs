@@ -1,5 +1,5 @@
 //! Operational-space quantities at the tip (report §2, eq. 2.2–2.15, with the
-//! errata of DESIGN.md §5 items 1, 2 and 4) [Khatib 1987].
+//! errata 1, 2 and 4 of docs/REPORT.md) [Khatib 1987].
 //!
 //! ```text
 //! Λ⁻¹ = J M⁻¹ Jᵀ                     (2.2, M_x⁻¹)

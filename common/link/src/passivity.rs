@@ -48,6 +48,7 @@
 //! worked off over the next steps.
 
 use serde::{Deserialize, Serialize};
+use teleop_core::Invalid;
 
 /// When the passivity controllers act (the observers always run).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -130,12 +131,16 @@ impl PassivitySettings {
     }
 
     /// Checks ranges; `section` names the TOML table in errors.
-    pub fn validate(&self, section: &str) -> Result<(), (String, f64, &'static str)> {
+    pub fn validate(&self, section: &str) -> Result<(), Invalid> {
         let positive = |field: &str, v: f64| {
             if v.is_finite() && v > 0.0 {
                 Ok(())
             } else {
-                Err((format!("{section}.{field}"), v, "must be finite and > 0"))
+                Err(Invalid::new(
+                    format!("{section}.{field}"),
+                    v,
+                    "must be finite and > 0",
+                ))
             }
         };
         positive("auto_threshold_ms", self.auto_threshold_ms)?;
@@ -145,7 +150,7 @@ impl PassivitySettings {
         positive("max_reserve", self.max_reserve)?;
         for (i, w) in self.weights.iter().enumerate() {
             if !(w.is_finite() && *w >= 0.0) {
-                return Err((
+                return Err(Invalid::new(
                     format!("{section}.weights[{i}]"),
                     *w,
                     "must be finite and ≥ 0",
@@ -153,7 +158,7 @@ impl PassivitySettings {
             }
         }
         if self.weights.iter().all(|w| *w == 0.0) {
-            return Err((
+            return Err(Invalid::new(
                 format!("{section}.weights"),
                 0.0,
                 "at least one weight must be > 0",

@@ -104,7 +104,8 @@ impl LinkFaults {
 /// What a site did after `--cut-after` (run times, s; forces, N): at the
 /// remote "hold" is the slave holding, at the operator a command that does
 /// not engage the slave.
-#[derive(Clone, Copy, Debug, Default, serde::Serialize)]
+#[derive(Clone, Copy, Debug, Default, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
 pub struct CutReport {
     pub at_s: f64,
     pub first_hold_s: Option<f64>,

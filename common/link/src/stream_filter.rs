@@ -121,7 +121,8 @@ impl RejectCounts {
 }
 
 /// What a receiver knows of the sender's clock (for summaries).
-#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
 pub struct ClockEstimate {
     /// θ̂: receiver clock − sender clock + the fastest delivery in the window (ms);
     /// null before the first message.

@@ -532,7 +532,8 @@ impl<T: Copy + Send + 'static> Receiver<T> {
 }
 
 /// What a receive path saw over a run (for summaries).
-#[derive(Clone, Copy, Debug, Default, serde::Serialize)]
+#[derive(Clone, Copy, Debug, Default, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
 pub struct StreamReport {
     pub counts: RejectCounts,
     pub clock: crate::stream_filter::ClockEstimate,

@@ -23,6 +23,7 @@
 
 use hdrhistogram::Histogram;
 use serde::{Deserialize, Serialize};
+use teleop_core::Invalid;
 
 /// The `[phase_lock]` section of the remote's configuration.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -55,9 +56,9 @@ impl Default for PhaseLockSettings {
 impl PhaseLockSettings {
     /// Checks the ranges against the loop's `period`; the error names the
     /// field (under `section`), its value and the allowed range.
-    pub fn validate(&self, section: &str, period: f64) -> Result<(), (String, String, String)> {
+    pub fn validate(&self, section: &str, period: f64) -> Result<(), Invalid> {
         let bad = |field: &str, v: f64, allowed: String| {
-            Err((format!("{section}.{field}"), v.to_string(), allowed))
+            Err(Invalid::new(format!("{section}.{field}"), v, allowed))
         };
         if !(self.margin.is_finite() && self.margin >= 0.0 && self.margin <= period / 2.0) {
             return bad(
@@ -404,7 +405,7 @@ mod tests {
             margin: 0.002,
             ..Default::default()
         };
-        let (field, _, allowed) = bad.validate("phase_lock", P).unwrap_err();
+        let Invalid { field, allowed, .. } = bad.validate("phase_lock", P).unwrap_err();
         assert_eq!(field, "phase_lock.margin");
         assert!(allowed.contains("0.0005"), "{allowed}");
         for (f, s) in [
@@ -431,7 +432,7 @@ mod tests {
             ),
         ] {
             assert_eq!(
-                s.validate("phase_lock", P).unwrap_err().0,
+                s.validate("phase_lock", P).unwrap_err().field,
                 format!("phase_lock.{f}")
             );
         }

@@ -40,24 +40,24 @@ impl Default for Ros2Settings {
 
 impl Ros2Settings {
     /// Checks the ranges; the error names the field (under `section`), its value and what is allowed.
-    pub fn validate(&self, section: &str) -> Result<(), (String, String, String)> {
+    pub fn validate(&self, section: &str) -> Result<(), teleop_core::Invalid> {
         let field = |f: &str| format!("{section}.{f}");
         if self.domain > 232 {
-            return Err((
+            return Err(teleop_core::Invalid::new(
                 field("domain"),
-                self.domain.to_string(),
-                "must be in 0–232".into(),
+                self.domain,
+                "must be in 0–232",
             ));
         }
         if !(self.rate_hz.is_finite() && self.rate_hz > 0.0 && self.rate_hz <= 1000.0) {
-            return Err((
+            return Err(teleop_core::Invalid::new(
                 field("rate_hz"),
-                self.rate_hz.to_string(),
-                "must be in (0, 1000] Hz".into(),
+                self.rate_hz,
+                "must be in (0, 1000] Hz",
             ));
         }
         teleop_link::ros2::validate_name("namespace", &self.namespace).map_err(|e| {
-            (
+            teleop_core::Invalid::new(
                 field("namespace"),
                 format!("{:?}", self.namespace),
                 format!("a ROS 2 namespace: {e}"),
@@ -223,7 +223,8 @@ mod publisher {
     }
 
     /// Counts at the end of a run.
-    #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+    #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, serde::Deserialize)]
+    #[serde(default)]
     pub struct Ros2Report {
         /// Samples published (each on every topic).
         pub published: u64,
@@ -559,17 +560,17 @@ mod tests {
             rate_hz: 0.0,
             ..Default::default()
         };
-        assert_eq!(bad.validate("ros2").unwrap_err().0, "ros2.rate_hz");
+        assert_eq!(bad.validate("ros2").unwrap_err().field, "ros2.rate_hz");
         let bad = Ros2Settings {
             domain: 300,
             ..Default::default()
         };
-        assert_eq!(bad.validate("ros2").unwrap_err().0, "ros2.domain");
+        assert_eq!(bad.validate("ros2").unwrap_err().field, "ros2.domain");
         let bad = Ros2Settings {
             namespace: "cell-1".into(),
             ..Default::default()
         };
-        assert_eq!(bad.validate("ros2").unwrap_err().0, "ros2.namespace");
+        assert_eq!(bad.validate("ros2").unwrap_err().field, "ros2.namespace");
         let s = Ros2Args { ros2: Some(-1) }
             .over(Ros2Settings {
                 domain: 7,

@@ -246,7 +246,8 @@ pub struct DeviceCounts {
 }
 
 /// The device's report at the end of a run.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, serde::Deserialize)]
+#[serde(default)]
 pub struct DeviceReport {
     #[serde(flatten)]
     pub counts: DeviceCounts,

@@ -176,8 +176,11 @@ impl<A: ArmIo, D: HapticDevice> MasterIo<A, D> {
                     m.report.invalid_state_ticks += 1;
                     m.failures_in_a_row += 1;
                     if m.failures_in_a_row >= MAX_FAILURES_IN_A_ROW {
-                        m.report
-                            .stop(&mut m.io, now, "no joint state from the master");
+                        m.report.stop(
+                            &mut m.io,
+                            now,
+                            teleop_core::arm_io::StopReason::NoMasterState,
+                        );
                     }
                     return None;
                 }
@@ -272,8 +275,11 @@ impl<A: ArmIo, D: HapticDevice> MasterIo<A, D> {
                     m.report.write_failures += 1;
                     m.failures_in_a_row += 1;
                     if m.failures_in_a_row >= MAX_FAILURES_IN_A_ROW {
-                        m.report
-                            .stop(&mut m.io, now, "the master refused torque commands");
+                        m.report.stop(
+                            &mut m.io,
+                            now,
+                            teleop_core::arm_io::StopReason::MasterTorquesRefused,
+                        );
                         return false;
                     }
                     true

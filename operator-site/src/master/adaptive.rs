@@ -580,23 +580,26 @@ impl AdaptiveState {
 }
 
 /// One phase of an adaptive run (between the hand's impedance changes).
-#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct AdaptivePhase {
     pub start_s: f64,
     pub end_s: f64,
     /// The hand's static stiffness at the handle: arm and grip in series (N/m).
     pub true_stiffness_n_per_m: f64,
     /// The mean estimate over the phase's last 40 % (NaN if the run ended before).
+    #[serde(deserialize_with = "teleop_core::serde_nan::or_nan")]
     pub estimated_stiffness_n_per_m: f64,
     /// The slave's translational stiffness over the same window (N/m), as
     /// the remote acknowledged it.
+    #[serde(deserialize_with = "teleop_core::serde_nan::or_nan")]
     pub slave_stiffness_n_per_m: f64,
 }
 
 /// `adaptive` of a run's summary.
-#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
 pub struct AdaptiveSummary {
-    pub mode: &'static str,
+    pub mode: String,
     pub phases: Vec<AdaptivePhase>,
     /// Energy drawn from the tank by stiffness rises (J), and the rises it cut.
     pub tank_paid_j: f64,
@@ -651,7 +654,7 @@ impl PhaseLog {
             })
             .collect();
         AdaptiveSummary {
-            mode: mode.name(),
+            mode: mode.name().into(),
             phases,
             tank_paid_j,
             cut_rises,

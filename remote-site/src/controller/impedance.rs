@@ -1,4 +1,4 @@
-//! Impedance control (report eq. 4.14, with DESIGN.md errata 2 and 3).
+//! Impedance control (report eq. 4.14, with errata 2 and 3 of docs/REPORT.md).
 //!
 //! ```text
 //! a* = M_d⁻¹ (K e + D ė + F_s)                    (ẍ_m = 0: the master sends pose and twist)

@@ -1,6 +1,6 @@
 //! Describing functions (report §6.1.2.3), every one computed the same way:
 //! numerical Fourier integration of the nonlinearity's response to a
-//! sinusoid (the method of eq. 6.42–6.45, DESIGN.md errata 9):
+//! sinusoid (the method of eq. 6.42–6.45, errata 9 of docs/REPORT.md):
 //! ```text
 //! x(t) = A sin ωt,   y = NL(x)   (a memory nonlinearity runs one period first)
 //! b₁ = (2/T) ∫ y sin ωt dt,  a₁ = (2/T) ∫ y cos ωt dt,   N(A) = (b₁ + j a₁) / A

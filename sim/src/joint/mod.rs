@@ -1,7 +1,7 @@
 //! The single geared joint of report §6.1.2 and its analysis.
 //!
 //! Block diagram (Fig. 6.1/6.2 are lost; reconstructed from eq. 6.1–6.4 and
-//! 6.59–6.65, with DESIGN.md errata 8):
+//! 6.59–6.65, with errata 8 of docs/REPORT.md):
 //! ```text
 //!            θ_d ──►(+)── K_p ──►(+)──► K_T ──► NLSat ──► τ_e ─►(+)──► 1/(J_m s) ──► θ̇_m ──► 1/s ──► θ_m
 //!                  ▲(−)          ▲(−) ▲(−)                      ▲(−) ▲(−) ▲(−)                      │
