@@ -111,6 +111,25 @@ pub struct FaultCounts {
     pub gains_refused: GainRefusals,
 }
 
+impl FaultCounts {
+    /// Every count: the ticks held for a fault, the wrench readings ignored
+    /// and the gain requests refused.
+    pub fn total(&self) -> u64 {
+        self.invalid_state
+            + self.non_finite_reference
+            + self.target_outside_workspace
+            + self.target_too_far
+            + self.reference_too_fast
+            + self.bad_wrench
+            + self.non_finite_torque
+            + self.target_angle_too_far
+            + self.reference_jump
+            + self.engage_too_far
+            + self.joint_too_fast
+            + self.gains_refused.total()
+    }
+}
+
 /// Why operator gain requests were refused (each epoch counted once).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct GainRefusals {

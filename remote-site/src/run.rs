@@ -173,12 +173,11 @@ fn open_arm(o: &RunOptions, model: &Arc<Model>, setup: &SlaveSetup) -> Result<Sl
             })
         }
         ArmDriver::Mujoco => open_mujoco(o, model, setup),
-        other => anyhow::bail!(
-            "{}",
-            other
-                .check_for(teleop_site::config_file::Role::Slave)
-                .err()
-                .unwrap_or_default()
+        other => Err(
+            match other.check_for(teleop_site::config_file::Role::Slave) {
+                Err(e) => e.into(),
+                Ok(()) => anyhow::anyhow!("arm.driver = \"{}\" is not built in", other.name()),
+            },
         ),
     }
 }

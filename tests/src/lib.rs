@@ -68,9 +68,8 @@ pub const HAND_TRACKING_BOUND: f64 = 5e-3 / 1.5;
 
 /// An operator summary's tracking error at the hand (m): its task-frame
 /// RMS over its position scale.
-pub fn hand_tracking(o: &serde_json::Value) -> f64 {
-    o["tracking_rms_m"].as_f64().expect("tracking_rms_m")
-        / o["position_scale"].as_f64().expect("position_scale")
+pub fn hand_tracking(o: &OperatorSummary) -> f64 {
+    o.tracking_rms_m / o.position_scale
 }
 
 /// Start configuration of master6: handle in front, wrist level.

@@ -6,6 +6,42 @@ use std::path::PathBuf;
 
 use crate::repo;
 
+pub use operator_site::telemetry::RunSummary as OperatorSummary;
+pub use remote_site::run::RunSummary as RemoteSummary;
+
+/// What `operator-site demo --summary FILE` writes: both sites' summaries,
+/// the remote program's exit code and the energy the channel created.
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+pub struct DemoSummary {
+    pub operator: OperatorSummary,
+    /// Empty (`null` in the file) when the remote wrote none.
+    #[serde(deserialize_with = "null_as_default")]
+    pub remote: RemoteSummary,
+    pub remote_exit: Option<i32>,
+    pub channel_created_j: f64,
+}
+
+fn null_as_default<'de, D, T>(d: D) -> Result<T, D::Error>
+where
+    D: serde::Deserializer<'de>,
+    T: Default + serde::Deserialize<'de>,
+{
+    <Option<T> as serde::Deserialize>::deserialize(d).map(Option::unwrap_or_default)
+}
+
+/// Reads a summary file as the type its program wrote; panics naming the
+/// file and the field that does not fit.
+pub fn read_summary<T: serde::de::DeserializeOwned>(path: &std::path::Path) -> T {
+    let text = std::fs::read_to_string(path)
+        .unwrap_or_else(|e| panic!("reading the summary {}: {e}", path.display()));
+    parse_summary(&text, &path.display().to_string())
+}
+
+/// Parses a summary's JSON as `T`; panics naming `origin` and the error.
+pub fn parse_summary<T: serde::de::DeserializeOwned>(text: &str, origin: &str) -> T {
+    serde_json::from_str(text).unwrap_or_else(|e| panic!("the summary {origin}: {e}\n{text}"))
+}
+
 /// A program of this workspace built next to the running test
 /// (`target/<profile>/deps/<test>` → `target/<profile>/<name>`).
 pub fn bin(name: &str) -> PathBuf {
@@ -29,7 +65,7 @@ pub fn serial() -> std::sync::MutexGuard<'static, ()> {
 /// (`--summary`), and what the program printed.
 #[derive(Debug)]
 pub struct DemoRun {
-    pub summary: serde_json::Value,
+    pub summary: DemoSummary,
     pub stdout: String,
     pub stderr: String,
 }
@@ -56,7 +92,7 @@ pub fn run_demo<S: AsRef<std::ffi::OsStr>>(args: &[S]) -> DemoRun {
     let text = std::fs::read_to_string(&summary).unwrap();
     let _ = std::fs::remove_file(&summary);
     DemoRun {
-        summary: serde_json::from_str(&text).unwrap(),
+        summary: parse_summary(&text, "of the demo"),
         stdout,
         stderr,
     }
@@ -113,9 +149,19 @@ impl SiteProcess {
         }
     }
 
-    /// Waits for a clean exit and returns the summary; panics with the
-    /// program's standard error otherwise.
-    pub fn finish(mut self) -> serde_json::Value {
+    /// Waits for a clean exit and returns the operator site's summary.
+    pub fn finish_operator(self) -> OperatorSummary {
+        self.finish()
+    }
+
+    /// Waits for a clean exit and returns the remote site's summary.
+    pub fn finish_remote(self) -> RemoteSummary {
+        self.finish()
+    }
+
+    /// Waits for a clean exit and returns the summary as `T`; panics with
+    /// the program's standard error otherwise.
+    pub fn finish<T: serde::de::DeserializeOwned>(mut self) -> T {
         let status = self.child.take().expect("running").wait().expect("wait");
         let err = std::fs::read_to_string(&self.stderr).unwrap_or_default();
         assert!(status.success(), "{} exited {status}:\n{err}", self.name);
@@ -123,7 +169,7 @@ impl SiteProcess {
             .unwrap_or_else(|e| panic!("{}: no summary ({e}):\n{err}", self.name));
         let _ = std::fs::remove_file(&self.summary);
         let _ = std::fs::remove_file(&self.stderr);
-        serde_json::from_str(&text).expect("summary JSON")
+        parse_summary(&text, &self.name)
     }
 
     /// Waits for the exit and returns its status and standard error.

@@ -93,10 +93,6 @@ fn send(tx: &zenoh::pubsub::Publisher<'_>, cmd: &MasterCommand) {
     tx.put(b.to_vec()).wait().unwrap();
 }
 
-fn u(v: &serde_json::Value) -> u64 {
-    v.as_u64().unwrap_or_else(|| panic!("not a count: {v}"))
-}
-
 /// The review's A3–A5, B and H against a slave held at rest by a live
 /// operator: a gain request without damping, an epoch that would lock
 /// adaptation out, six 4 cm steps stamped 19 ms further ahead each, five
@@ -215,7 +211,7 @@ fn forged_gains_steps_clock_walks_and_replays_move_nothing() {
         );
         std::thread::sleep(Duration::from_millis(1));
     }
-    let op = operator.finish();
+    let op = operator.finish_operator();
     // B: 0.8 s after the operator's last command, its own commands from
     // the start of the hold replayed byte for byte at 1 kHz.
     std::thread::sleep(Duration::from_millis(800));
@@ -231,30 +227,32 @@ fn forged_gains_steps_clock_walks_and_replays_move_nothing() {
         tx.put(b.to_vec()).wait().unwrap();
         std::thread::sleep(Duration::from_millis(1));
     }
-    let r = remote.finish();
+    let r = remote.finish_remote();
     let _ = std::fs::remove_file(&scenario);
-    let (faults, rejected) = (&r["faults"], &r["rejected"]);
-    println!("remote: faults {faults}\nrejected {rejected}\ndisplacement {} m, holding {} ticks; operator holding {}",
-        r["displacement_max_m"], r["holding_ticks"], op["holding_ticks"]);
-    let refused = &faults["gains_refused"];
-    assert_eq!(u(&refused["underdamped"]), 1, "{refused}");
-    assert_eq!(u(&refused["epoch_jump"]), 1, "{refused}");
+    let (faults, rejected) = (&r.faults, &r.rejected);
+    println!(
+        "remote: faults {faults:?}\nrejected {rejected:?}\ndisplacement {} m, holding {} ticks; operator linked {}",
+        r.displacement_max_m, r.holding_ticks, op.linked_ticks
+    );
+    let refused = &faults.gains_refused;
+    assert_eq!(refused.underdamped, 1, "{refused:?}");
+    assert_eq!(refused.epoch_jump, 1, "{refused:?}");
     // A3: the first within the future bound, stopped by the step bound; the
     // rest refused by the filter. A4: four of five refused.
-    assert!(u(&faults["reference_jump"]) >= 1, "{faults}");
-    assert!(u(&rejected["future"]) >= 5 + 4, "{rejected}");
+    assert!(faults.reference_jump >= 1, "{faults:?}");
+    assert!(rejected.future >= 5 + 4, "{rejected:?}");
     // B: the replay is older than the session's last command.
     assert!(replay.len() >= 1000, "{} captured", replay.len());
     assert!(
-        u(&rejected["out_of_order"]) + u(&rejected["duplicate"]) >= replay.len() as u64,
-        "{rejected}"
+        rejected.out_of_order + rejected.duplicate >= replay.len() as u64,
+        "{rejected:?}"
     );
     // The walk-down made the real stream stale for 1.9 s before; only this
     // machine's stalls may leave a few stale commands now.
-    assert!(u(&rejected["stale"]) < 300, "{rejected}");
-    let moved = r["displacement_max_m"].as_f64().unwrap();
+    assert!(rejected.stale < 300, "{rejected:?}");
+    let moved = r.displacement_max_m;
     assert!(moved < 1e-3, "the slave moved {moved} m");
-    assert_eq!(u(&faults["joint_too_fast"]), 0, "{faults}");
+    assert_eq!(faults.joint_too_fast, 0, "{faults:?}");
 }
 
 /// The review's D3, D5, D6 and D8 end to end: a haptic device's driver over
@@ -340,21 +338,21 @@ fn a_devices_silent_dead_man_glitch_and_intruder_move_nothing() {
         }
         std::thread::sleep(Duration::from_millis(2));
     }
-    let op = operator.finish();
-    let r = remote.finish();
-    let dev = &op["device"];
+    let op = operator.finish_operator();
+    let r = remote.finish_remote();
+    let dev = op.device.as_ref().expect("the device's report");
     println!(
-        "device {dev}\nremote displacement {} final {}",
-        r["displacement_max_m"], r["final_tool_position"]
+        "device {dev:?}\nremote displacement {} final {:?}",
+        r.displacement_max_m, r.final_tool_position
     );
-    assert!(u(&dev["jumps"]) >= 1, "{dev}");
-    assert!(u(&dev["other_publisher"]) > 100, "{dev}");
-    assert!(u(&dev["clock_offset"]) > 100, "{dev}");
-    assert!(u(&dev["released_ticks"]) > 500, "{dev}");
+    assert!(dev.counts.jumps >= 1, "{dev:?}");
+    assert!(dev.counts.other_publisher > 100, "{dev:?}");
+    assert!(dev.counts.clock_offset > 100, "{dev:?}");
+    assert!(dev.ticks.released_ticks > 500, "{dev:?}");
     // The slave followed the driver's last millimetre (× the map's scale)
     // and nothing else: its largest excursion is where it ended.
-    let s_map = op["position_scale"].as_f64().unwrap();
-    let moved = r["displacement_max_m"].as_f64().unwrap();
+    let s_map = op.position_scale;
+    let moved = r.displacement_max_m;
     assert!(
         (moved - 0.001 * s_map).abs() < 0.3 * 0.001 * s_map + 1e-3,
         "the slave moved {moved} m at most; the driver asked for {} m",
@@ -418,15 +416,15 @@ fn non_finite_and_absurd_twists_are_refused_not_fatal() {
         twist.send([0.05, 0.0, 0.0]);
         std::thread::sleep(Duration::from_millis(20));
     }
-    let op = operator.finish();
-    let r = remote.finish();
+    let op = operator.finish_operator();
+    let r = remote.finish_remote();
     println!(
-        "twists refused {}, remote tool speed {} m/s",
-        op["twists_refused"], r["tool_speed_max"]
+        "twists refused {:?}, remote tool speed {} m/s",
+        op.twists_refused, r.tool_speed_max
     );
-    assert!(u(&op["twists_refused"]) >= 60, "{}", op["twists_refused"]);
-    assert!(r["tool_speed_max"].as_f64().unwrap() < 0.3);
-    assert_eq!(u(&r["faults"]["joint_too_fast"]), 0);
+    assert!(op.twists_refused >= Some(60), "{:?}", op.twists_refused);
+    assert!(r.tool_speed_max < 0.3);
+    assert_eq!(r.faults.joint_too_fast, 0);
 }
 
 /// The review's N11: two remotes on one prefix, the operator connected to
@@ -472,14 +470,14 @@ fn a_second_remote_on_the_prefix_is_refused_and_never_driven() {
         "twins",
     );
     let (status, err) = operator.exit();
-    let (ra, rb) = (a.finish(), b.finish());
-    let moved = |r: &serde_json::Value| r["displacement_max_m"].as_f64().unwrap();
+    let (ra, rb) = (a.finish_remote(), b.finish_remote());
+    let moved = |r: &teleop_tests::RemoteSummary| r.displacement_max_m;
     println!(
         "operator {status}; displacement {} / {} m; commands for the other {} / {}",
         moved(&ra),
         moved(&rb),
-        ra["other_remote_commands"],
-        rb["other_remote_commands"]
+        ra.other_remote_commands,
+        rb.other_remote_commands
     );
     let refused_at_start = !status.success() && err.contains("remote sites are on prefix");
     if !refused_at_start {
@@ -489,7 +487,7 @@ fn a_second_remote_on_the_prefix_is_refused_and_never_driven() {
     let (ma, mb) = (moved(&ra), moved(&rb));
     assert!(ma.min(mb) < 1e-3, "both slaves moved: {ma} and {mb} m");
     if !refused_at_start {
-        let other = u(&ra["other_remote_commands"]) + u(&rb["other_remote_commands"]);
+        let other = ra.other_remote_commands + rb.other_remote_commands;
         assert!(other > 1000, "{other} commands refused as another remote's");
     }
 }
@@ -556,10 +554,10 @@ fn without_authentication_a_plausible_forgery_moves_the_slave() {
         send(&tx, &c);
         std::thread::sleep(Duration::from_millis(1));
     }
-    let _ = operator.finish();
-    let r = remote.finish();
+    let _ = operator.finish_operator();
+    let r = remote.finish_remote();
     let _ = std::fs::remove_file(&scenario);
-    let moved = r["displacement_max_m"].as_f64().unwrap();
+    let moved = r.displacement_max_m;
     println!("a plausible forgery moved the slave {moved} m");
     assert!(moved > 0.03, "the forgery moved the slave only {moved} m");
 }

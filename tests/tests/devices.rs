@@ -82,8 +82,8 @@ fn a_ros2_twist_stream_moves_the_hand_and_the_slave_that_way() {
         ])
         .output()
         .unwrap();
-    let op = operator.finish();
-    let _ = remote.finish();
+    let op = operator.finish_operator();
+    let _ = remote.finish_remote();
     assert!(
         out.status.success(),
         "ros2_side.py: {}",
@@ -114,7 +114,7 @@ fn a_ros2_twist_stream_moves_the_hand_and_the_slave_that_way() {
         m[0].abs() < 5e-3 && m[2].abs() < 5e-3,
         "the handle moved off +y: {m:?}"
     );
-    let scale = op["position_scale"].as_f64().unwrap();
+    let scale = op.position_scale;
     assert!(
         (s[1] - scale * m[1]).abs() < 0.1 * scale * m[1],
         "the slave moved {s:?} m, the handle {m:?} m, the scale is {scale}"
@@ -225,8 +225,8 @@ fn a_haptic_device_through_ros2_feels_the_wall_and_nothing_when_let_go() {
         ])
         .output()
         .unwrap();
-    let op = operator.finish();
-    let _ = remote.finish();
+    let op = operator.finish_operator();
+    let _ = remote.finish_remote();
     let _ = std::fs::remove_file(&config);
     assert!(
         out.status.success(),
@@ -238,8 +238,8 @@ fn a_haptic_device_through_ros2_feels_the_wall_and_nothing_when_let_go() {
         let m = py["marks"][name].as_array().unwrap();
         (m[0].as_f64().unwrap(), m[1].as_f64().unwrap())
     };
-    let dev = &op["device"];
-    println!("device: {dev}");
+    let dev = op.device.as_ref().expect("the device's report");
+    println!("device: {dev:?}");
     // The operator's endpoints, with rosbags' type hashes.
     let tokens: Vec<&str> = py["tokens"]
         .as_array()
@@ -300,10 +300,7 @@ fn a_haptic_device_through_ros2_feels_the_wall_and_nothing_when_let_go() {
         felt < -1.0 && slave_fx < -5.0,
         "no push-back: felt {felt} N, the slave's {slave_fx} N"
     );
-    let (alpha, s) = (
-        op["alpha"].as_f64().unwrap(),
-        op["position_scale"].as_f64().unwrap(),
-    );
+    let (alpha, s) = (op.alpha, op.position_scale);
     let (ratio, expected) = (felt / slave_fx, sigma + alpha * s);
     assert!(
         (ratio - expected).abs() < 0.05 * expected,
@@ -336,7 +333,7 @@ fn a_haptic_device_through_ros2_feels_the_wall_and_nothing_when_let_go() {
             .all(|r| r[1..7].iter().all(|x| *x == 0.0)),
         "a wrench after the first zero one, with the dead-man let go"
     );
-    assert!(dev["released_ticks"].as_u64().unwrap() > 400, "{dev}");
+    assert!(dev.ticks.released_ticks > 400, "{dev:?}");
     // Silence: no wrench rendered, the slave held, and when the device speaks
     // again from a handle moved along +y the map is re-indexed, not jumped.
     let (s0, s1) = mark("silent");
@@ -349,9 +346,9 @@ fn a_haptic_device_through_ros2_feels_the_wall_and_nothing_when_let_go() {
         "a wrench while the device was silent"
     );
     assert!(
-        dev["silent_ticks"].as_u64().unwrap() >= 500,
+        dev.ticks.silent_ticks >= 500,
         "the watchdog saw {} silent ticks of a 0.6 s silence",
-        dev["silent_ticks"]
+        dev.ticks.silent_ticks
     );
     let (_, again1) = mark("again");
     let before = within(&py["slave_pose"], s0 - 0.3, s0);
@@ -363,15 +360,15 @@ fn a_haptic_device_through_ros2_feels_the_wall_and_nothing_when_let_go() {
         "the slave moved {moved} m along y after the silence (following would be {shift} m)"
     );
     assert!(
-        op["reindexes"].as_u64().unwrap() >= 3,
+        op.reindexes >= 3,
         "engaging, the dead-man taken again, the device back: {}",
-        op["reindexes"]
+        op.reindexes
     );
-    assert_eq!(dev["refused"].as_u64(), Some(0), "{dev}");
-    assert_eq!(dev["put_errors"].as_u64(), Some(0), "{dev}");
+    assert_eq!(dev.counts.refused, 0, "{dev:?}");
+    assert_eq!(dev.put_errors, 0, "{dev:?}");
     assert!(
-        dev["poses"].as_u64().unwrap() + 50 >= py["poses_published"].as_u64().unwrap(),
-        "{dev}: poses lost of {}",
+        dev.counts.poses + 50 >= py["poses_published"].as_u64().unwrap(),
+        "{dev:?}: poses lost of {}",
         py["poses_published"]
     );
 }
@@ -484,13 +481,9 @@ fn the_keyboard_drives_the_hand_in_a_real_terminal() {
     std::thread::sleep(Duration::from_millis(300));
     let text =
         std::fs::read_to_string(&summary).unwrap_or_else(|e| panic!("q wrote no summary ({e})"));
-    let op: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let op: teleop_tests::OperatorSummary = teleop_tests::parse_summary(&text, "of q");
     let _ = std::fs::remove_file(&summary);
-    assert!(op["linked_ticks"].as_u64().unwrap() > 1000, "{op}");
-    assert_eq!(
-        op["reindexes"].as_u64().unwrap(),
-        2,
-        "the clutch re-indexed the map once more"
-    );
+    assert!(op.linked_ticks > 1000, "{op:?}");
+    assert_eq!(op.reindexes, 2, "the clutch re-indexed the map once more");
     drop(remote);
 }

@@ -123,10 +123,10 @@ fn the_demo_on_mujoco_pushes_the_box_and_the_recording_shows_it_moving() {
         stderr.contains("the slave in MuJoCo 3.17.0"),
         "the remote ran MuJoCo:\n{stderr}"
     );
-    let remote = &s["remote"];
-    assert_eq!(remote["faults"]["joint_too_fast"], 0, "{remote}");
-    let ticks = s["operator"]["ticks"].as_u64().unwrap();
-    let holding = remote["holding_ticks"].as_u64().unwrap();
+    let remote = &s.remote;
+    assert_eq!(remote.faults.joint_too_fast, 0, "{remote:?}");
+    let ticks = s.operator.run.ticks;
+    let holding = remote.holding_ticks;
     // Linked and following for most of the 7 s (the link's start, the
     // engage and the last half second aside).
     assert!(
@@ -172,7 +172,7 @@ fn the_demo_on_mujoco_pushes_the_box_and_the_recording_shows_it_moving() {
 
 /// The demo on MuJoCo (`--slave mujoco`, the wall scenario) over Zenoh with
 /// `args`; its summary.
-fn wall_demo(args: &[&str]) -> serde_json::Value {
+fn wall_demo(args: &[&str]) -> teleop_tests::DemoSummary {
     let mut all = vec!["--rerun", "off"];
     all.extend_from_slice(args);
     mujoco_demo("config/scenarios/wall.toml", &all).0
@@ -180,12 +180,13 @@ fn wall_demo(args: &[&str]) -> serde_json::Value {
 
 /// The demo on MuJoCo with `scenario` over Zenoh with `args`; its summary
 /// and standard error, the remote site having ended cleanly.
-fn mujoco_demo(scenario: &str, args: &[&str]) -> (serde_json::Value, String) {
+fn mujoco_demo(scenario: &str, args: &[&str]) -> (teleop_tests::DemoSummary, String) {
     let mut all = vec!["--slave", "mujoco", "--scenario", scenario];
     all.extend_from_slice(args);
     let run = teleop_tests::run_demo(&all);
     assert_eq!(
-        run.summary["remote_exit"], 0,
+        run.summary.remote_exit,
+        Some(0),
         "the remote site ended cleanly"
     );
     (run.summary, run.stderr)
@@ -196,8 +197,8 @@ fn over_zenoh_at_350_ms_the_layer_keeps_the_channel_passive_on_mujoco() {
     let _serial = teleop_tests::serial();
     let on = wall_demo(&["--delay-ms", "175", "--passivity", "on"]);
     let off = wall_demo(&["--delay-ms", "175", "--passivity", "off"]);
-    let created = |s: &serde_json::Value| s["channel_created_j"].as_f64().unwrap();
-    let peak = |s: &serde_json::Value| s["remote"]["contact_peak_n"].as_f64().unwrap();
+    let created = |s: &teleop_tests::DemoSummary| s.channel_created_j;
+    let peak = |s: &teleop_tests::DemoSummary| s.remote.contact_peak_n;
     println!(
         "350 ms over Zenoh on MuJoCo: layer on created {:.3} J, peak {:.2} N; off created {:.3} J, peak {:.2} N",
         created(&on),
@@ -205,7 +206,7 @@ fn over_zenoh_at_350_ms_the_layer_keeps_the_channel_passive_on_mujoco() {
         created(&off),
         peak(&off)
     );
-    let rt = on["operator"]["round_trip_p50_ms"].as_f64().unwrap();
+    let rt = on.operator.round_trip_p50_ms;
     assert!((340.0..360.0).contains(&rt), "round trip {rt} ms");
     assert!(
         created(&on) <= teleop_tests::CREATED_LIMIT,
@@ -223,26 +224,15 @@ fn over_zenoh_at_350_ms_the_layer_keeps_the_channel_passive_on_mujoco() {
 fn over_zenoh_the_slave_leans_its_elbow_on_an_obstacle_and_stays_stable() {
     let _serial = teleop_tests::serial();
     let (s, _) = mujoco_demo("config/scenarios/elbow_obstacle.toml", &["--rerun", "off"]);
-    let remote = &s["remote"];
-    let links = remote["link_contact_peak_n"].as_f64().unwrap();
-    let faults: u64 = remote["faults"]
-        .as_object()
-        .unwrap()
-        .values()
-        .map(|v| {
-            // A count, or counts by reason (gain refusals).
-            v.as_u64().unwrap_or_else(|| {
-                v.as_object()
-                    .map_or(0, |o| o.values().filter_map(|x| x.as_u64()).sum())
-            })
-        })
-        .sum();
-    let track = s["operator"]["tracking_max_m"].as_f64().unwrap();
+    let remote = &s.remote;
+    let links = remote.link_contact_peak_n;
+    let faults = remote.faults.total();
+    let track = s.operator.tracking_max_m;
     println!("elbow over Zenoh: {links:.1} N on the links, {faults} fault ticks, tracking max {track:.4} m");
     // The elbow meets the sphere (the free path would pass 2.7 cm into it);
     // the slave keeps following, without a fault, and the tool still
     // reaches the operator's target (the redundant joint gives way).
     assert!(links > 5.0, "the elbow met the obstacle with {links} N");
-    assert_eq!(faults, 0, "{remote}");
+    assert_eq!(faults, 0, "{remote:?}");
     assert!(track < 0.01, "the tool followed within {track} m");
 }

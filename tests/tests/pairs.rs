@@ -194,20 +194,14 @@ fn both_programs_run_a_third_party_pair_with_only_urdf_and_tip() {
     );
     let operator_err = String::from_utf8_lossy(&operator.stderr);
     assert!(operator_err.contains("s = "), "{operator_err}");
-    let read = |p: &std::path::Path| -> serde_json::Value {
-        serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
-    };
-    let (o, r) = (read(&os), read(&rs));
+    let (o, r): (teleop_tests::OperatorSummary, teleop_tests::RemoteSummary) = (
+        teleop_tests::read_summary(&os),
+        teleop_tests::read_summary(&rs),
+    );
     let _ = std::fs::remove_file(&os);
     let _ = std::fs::remove_file(&rs);
-    assert!(o["linked_ticks"].as_u64().unwrap() > 3000, "{o}");
-    assert!(
-        o["contact_peak_n"].as_f64().unwrap() > 1.0,
-        "the panda reached the wall: {o}"
-    );
-    assert!(r["arm"]["stopped_at"].is_null(), "{r}");
-    assert!(
-        r["tool_speed_max"].as_f64().unwrap() < 1.0,
-        "no blow-up: {r}"
-    );
+    assert!(o.linked_ticks > 3000, "{o:?}");
+    assert!(o.contact_peak_n > 1.0, "the panda reached the wall: {o:?}");
+    assert!(r.arm.stopped_at.is_none(), "{r:?}");
+    assert!(r.tool_speed_max < 1.0, "no blow-up: {r:?}");
 }

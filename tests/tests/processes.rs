@@ -8,22 +8,16 @@ use teleop_tests::bin;
 fn demo_runs_both_sites_as_separate_processes() {
     let _serial = teleop_tests::serial();
     let v = teleop_tests::run_demo(&["--scenario", "config/scenarios/wall.toml"]).summary;
-    let op = &v["operator"];
-    let remote = &v["remote"];
+    let op = &v.operator;
+    let remote = &v.remote;
     println!("{}", serde_json::to_string_pretty(&v).unwrap());
-    assert_eq!(v["remote_exit"], 0);
-    assert!(
-        op["linked_ticks"].as_u64().unwrap() > 3000,
-        "the sites exchanged state"
-    );
-    assert!(
-        op["contact_peak_n"].as_f64().unwrap() > 1.0,
-        "the slave reached the wall"
-    );
-    assert!(op["tracking_max_m"].as_f64().unwrap() < 0.02);
-    assert!(op["round_trip_p50_ms"].as_f64().unwrap() > 0.0);
-    assert!(remote["rejected"]["accepted"].as_u64().unwrap() > 3000);
-    assert_eq!(remote["rejected"]["malformed"], 0);
+    assert_eq!(v.remote_exit, Some(0));
+    assert!(op.linked_ticks > 3000, "the sites exchanged state");
+    assert!(op.contact_peak_n > 1.0, "the slave reached the wall");
+    assert!(op.tracking_max_m < 0.02);
+    assert!(op.round_trip_p50_ms > 0.0);
+    assert!(remote.rejected.accepted > 3000);
+    assert_eq!(remote.rejected.malformed, 0);
 }
 
 #[test]
@@ -45,10 +39,8 @@ fn demo_runs_from_any_folder_on_the_shipped_files_built_in() {
         String::from_utf8_lossy(&out.stdout),
         String::from_utf8_lossy(&out.stderr)
     );
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("demo-summary.json")).unwrap())
-            .unwrap();
-    assert_eq!(v["remote_exit"], 0);
+    let v: teleop_tests::DemoSummary = teleop_tests::read_summary(&dir.join("demo-summary.json"));
+    assert_eq!(v.remote_exit, Some(0));
     // The built-in copies were what ran (the operator site's, at least;
     // the remote's stderr goes to the demo's child).
     let err = String::from_utf8_lossy(&out.stderr);
@@ -65,12 +57,12 @@ fn demo_runs_from_any_folder_on_the_shipped_files_built_in() {
         );
     }
     // The shipped configuration names the wall scenario: the slave met the wall.
-    assert!(v["operator"]["linked_ticks"].as_u64().unwrap() > 3000);
-    assert!(v["operator"]["contact_peak_n"].as_f64().unwrap() > 1.0);
+    assert!(v.operator.linked_ticks > 3000);
+    assert!(v.operator.contact_peak_n > 1.0);
     std::fs::remove_dir_all(&dir).ok();
 }
 
-fn demo(extra: &[&str]) -> serde_json::Value {
+fn demo(extra: &[&str]) -> teleop_tests::DemoSummary {
     let mut args = vec!["--scenario", "config/scenarios/free_motion.toml"];
     args.extend_from_slice(extra);
     teleop_tests::run_demo(&args).summary
@@ -79,10 +71,8 @@ fn demo(extra: &[&str]) -> serde_json::Value {
 #[test]
 fn inserted_delay_grows_the_measured_round_trip_over_zenoh() {
     let _serial = teleop_tests::serial();
-    let base = demo(&[])["operator"]["round_trip_p50_ms"].as_f64().unwrap();
-    let delayed = demo(&["--delay-ms", "20"])["operator"]["round_trip_p50_ms"]
-        .as_f64()
-        .unwrap();
+    let base = demo(&[]).operator.round_trip_p50_ms;
+    let delayed = demo(&["--delay-ms", "20"]).operator.round_trip_p50_ms;
     println!("round trip p50: {base:.2} ms → {delayed:.2} ms");
     // 20 ms in each receive path: +40 ms, within the 1 ms tick and the loop's scheduling.
     assert!((delayed - base - 40.0).abs() < 4.0, "{base} → {delayed}");
@@ -97,32 +87,31 @@ fn the_remote_tick_locks_to_the_commands_phase() {
     // period) and half the round trips or more at two ticks.
     let _serial = teleop_tests::serial();
     let v = demo(&["--phase-lock", "on"]);
-    let (op, lock) = (&v["operator"], &v["remote"]["phase_lock"]);
+    let (op, lock) = (&v.operator, &v.remote.phase_lock);
     println!("{}", serde_json::to_string_pretty(lock).unwrap());
-    let f = |x: &serde_json::Value| x.as_f64().unwrap();
-    let margin = f(&lock["margin_ms"]);
-    assert_eq!(lock["enabled"], true);
-    let (locked, free) = (f(&lock["locked_ticks"]), f(&lock["free_ticks"]));
+    let margin = lock.margin_ms;
+    assert!(lock.enabled);
+    let (locked, free) = (lock.locked_ticks, lock.free_ticks);
     assert!(
-        locked > 0.7 * (locked + free),
+        locked as f64 > 0.7 * (locked + free) as f64,
         "{locked} of {} locked",
         locked + free
     );
     // The median wait is the lock's target, seen at the remote and in its echoes.
-    for wait in [&lock["command_wait"], &op["remote_command_wait"]] {
+    for wait in [&lock.command_wait, &op.remote_command_wait] {
         assert!(
-            (f(&wait["p50_ms"]) - margin).abs() < 0.1,
+            (wait.p50_ms - margin).abs() < 0.1,
             "median wait {} ms, margin {margin} ms",
-            wait["p50_ms"]
+            wait.p50_ms
         );
     }
     let period_ms = 1.0;
     assert!(
-        f(&op["round_trip"]["p50_ms"]) < 1.1 * period_ms,
-        "round trip at use {}",
-        op["round_trip"]
+        op.round_trip.p50_ms < 1.1 * period_ms,
+        "round trip at use {:?}",
+        op.round_trip
     );
-    assert!(f(&op["round_trip"]["samples"]) > 3000.0);
+    assert!(op.round_trip.samples > 3000);
 }
 
 /// Runs `ip` with arguments; false if it failed.
@@ -249,26 +238,17 @@ fn sites_in_separate_network_namespaces_joined_by_a_veth_pair() {
         String::from_utf8_lossy(&operator.stderr)
     );
     assert!(remote_status.success());
-    let o: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&os).unwrap()).unwrap();
-    let r: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&rs).unwrap()).unwrap();
-    println!("operator {o}\nremote {r}");
+    let o: teleop_tests::OperatorSummary = teleop_tests::read_summary(&os);
+    let r: teleop_tests::RemoteSummary = teleop_tests::read_summary(&rs);
+    println!("operator {o:?}\nremote {r:?}");
+    assert!(o.linked_ticks > 3000, "state crossed the veth pair");
     assert!(
-        o["linked_ticks"].as_u64().unwrap() > 3000,
-        "state crossed the veth pair"
-    );
-    assert!(
-        o["contact_peak_n"].as_f64().unwrap() > 1.0,
+        o.contact_peak_n > 1.0,
         "the scenario completed against the wall"
     );
-    assert!(r["rejected"]["accepted"].as_u64().unwrap() > 3000);
-    assert!(
-        o["security"].as_str().unwrap().contains("mutual TLS"),
-        "{}",
-        o["security"]
-    );
-    let k = o["slave_stiffness"][0].as_f64().unwrap();
+    assert!(r.rejected.accepted > 3000);
+    assert!(o.security.as_str().contains("mutual TLS"), "{}", o.security);
+    let k = o.slave_stiffness[0];
     assert!(
         (k - teleop_tests::served_slave_stiffness()[0]).abs() < 1e-9 * k,
         "gains from the remote over TLS: {k}"
@@ -354,12 +334,11 @@ fn the_operator_takes_the_slave_gains_from_the_remote_site_at_session_start() {
         "{}",
         String::from_utf8_lossy(&operator.stderr)
     );
-    let o: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&os).unwrap()).unwrap();
+    let o: teleop_tests::OperatorSummary = teleop_tests::read_summary(&os);
     let _ = std::fs::remove_file(&os);
-    assert_eq!(o["slave_gains_from"], "remote");
-    assert_eq!(o["slave_stiffness"][0], 1500.0);
-    assert!(o["linked_ticks"].as_u64().unwrap() > 500);
+    assert_eq!(o.slave_gains_from, "remote");
+    assert_eq!(o.slave_stiffness[0], 1500.0);
+    assert!(o.linked_ticks > 500);
 }
 
 #[test]
@@ -414,16 +393,12 @@ fn killed_operator_leaves_the_slave_holding_and_a_restart_resumes_without_a_jump
     let mut second = operator("3");
     second.wait().unwrap();
     assert!(remote.wait().unwrap().success());
-    let r: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&rs).unwrap()).unwrap();
-    println!("{r}");
-    let drift = r["hold_drift_max_m"].as_f64().unwrap();
-    let reaction = r["hold_reaction_max_s"].as_f64().unwrap();
+    let r: teleop_tests::RemoteSummary = teleop_tests::read_summary(&rs);
+    println!("{r:?}");
+    let drift = r.hold_drift_max_m;
+    let reaction = r.hold_reaction_max_s;
     assert!(drift < 1e-3, "drift while holding {drift} m");
-    assert!(
-        r["hold_stopping_max_m"].as_f64().unwrap() < 0.01,
-        "stopped within 1 cm"
-    );
+    assert!(r.hold_stopping_max_m < 0.01, "stopped within 1 cm");
     // No tick followed a command older than T_w = 50 ms, its age measured
     // from its send time on the operator's clock (mapped by the remote's
     // offset estimate). On the wall clock the hold comes at most one tick
@@ -433,22 +408,22 @@ fn killed_operator_leaves_the_slave_holding_and_a_restart_resumes_without_a_jump
         reaction > 0.05,
         "a hold began because the commands stopped (reaction {reaction} s)"
     );
-    let followed = r["followed_command_age_max_s"].as_f64().unwrap();
+    let followed = r.followed_command_age_max_s;
     assert!(
         followed <= 0.05 + 1e-9,
         "followed a {followed} s old command"
     );
-    let stall = r["worst_lateness_ms"].as_f64().unwrap() * 1e-3;
+    let stall = r.run.worst_lateness_ms * 1e-3;
     assert!(
         reaction <= 0.05 + 0.002 + stall,
         "held {reaction} s after the last command (worst stall {stall} s)"
     );
     assert!(
-        r["operator_restarts"].as_u64().unwrap() >= 1,
+        r.operator_restarts >= 1,
         "the second operator session was accepted"
     );
     assert!(
-        r["tool_speed_max"].as_f64().unwrap() < 0.3,
+        r.tool_speed_max < 0.3,
         "no jump toward the new operator's pose"
     );
     let _ = std::fs::remove_file(rs);
@@ -514,17 +489,12 @@ fn a_remote_killed_mid_run_fails_the_demo_after_its_summary() {
         err.contains("the remote site ended with signal: 9"),
         "the error names the remote's end:\n{err}"
     );
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&summary).expect("the summary is written"))
-            .unwrap();
+    let v: teleop_tests::DemoSummary = teleop_tests::read_summary(&summary);
     let _ = std::fs::remove_file(&summary);
-    let op = &v["operator"];
+    let op = &v.operator;
     println!("{}", serde_json::to_string_pretty(op).unwrap());
-    assert!(v["remote_exit"].is_null(), "no exit code after a signal");
-    let (linked, ticks) = (
-        op["linked_ticks"].as_u64().unwrap(),
-        op["ticks"].as_u64().unwrap(),
-    );
+    assert!(v.remote_exit.is_none(), "no exit code after a signal");
+    let (linked, ticks) = (op.linked_ticks, op.run.ticks);
     assert!(
         linked > 500 && linked + 1000 < ticks,
         "linked for {linked} of {ticks} ticks: up, then lost well before the end"
@@ -532,7 +502,7 @@ fn a_remote_killed_mid_run_fails_the_demo_after_its_summary() {
     // The slave was disengaged once its states stopped: no engaged command
     // rested on a state older than the operator's timeout (0.05 s,
     // config/operator.toml), on the remote's send clock.
-    let age = op["engaged_state_age_max_s"].as_f64().unwrap();
+    let age = op.engaged_state_age_max_s;
     assert!(age <= 0.05 + 1e-9, "engaged on a {age} s old state");
 }
 
@@ -542,7 +512,7 @@ fn a_remote_killed_mid_run_fails_the_demo_after_its_summary() {
 /// (its session id, the next sequence number, its send time) damaged in one
 /// way, so that only the decoder can refuse it: were it let through, the
 /// stream filter would accept it. Returns (operator, remote) summaries.
-fn circle_run(bad: usize) -> (serde_json::Value, serde_json::Value) {
+fn circle_run(bad: usize) -> (teleop_tests::OperatorSummary, teleop_tests::RemoteSummary) {
     use rand::{Rng, SeedableRng};
     use teleop_link::wire::{decode_master, encode_master, MASTER_LEN};
     use teleop_tests::{args, SiteProcess};
@@ -641,7 +611,7 @@ fn circle_run(bad: usize) -> (serde_json::Value, serde_json::Value) {
             std::thread::sleep(std::time::Duration::from_micros(350));
         }
     }
-    (operator.finish(), remote.finish())
+    (operator.finish_operator(), remote.finish_remote())
 }
 
 #[test]
@@ -649,18 +619,17 @@ fn ten_thousand_bad_messages_through_zenoh_are_rejected_and_change_nothing() {
     let _serial = teleop_tests::serial();
     let (clean_o, clean_r) = circle_run(0);
     let (o, r) = circle_run(10_000);
-    println!("clean {clean_o}\nattacked {o}\nremote {r}");
-    let rej = &r["rejected"];
-    let n = |k: &str| rej[k].as_u64().unwrap();
+    println!("clean {clean_o:?}\nattacked {o:?}\nremote {r:?}");
+    let rej = &r.rejected;
     // Each class refused by the decoder and counted as itself: garbage and
     // truncated messages as malformed, then 2 000 of each other class.
-    assert_eq!(n("malformed"), 4000, "{rej}");
-    assert_eq!(n("version"), 2000, "{rej}");
-    assert_eq!(n("non_finite"), 2000, "{rej}");
-    assert_eq!(n("absurd"), 2000, "{rej}");
-    assert_eq!(n("other_sender"), 0, "the live session was used");
+    assert_eq!(rej.malformed, 4000, "{rej:?}");
+    assert_eq!(rej.version, 2000, "{rej:?}");
+    assert_eq!(rej.non_finite, 2000, "{rej:?}");
+    assert_eq!(rej.absurd, 2000, "{rej:?}");
+    assert_eq!(rej.other_sender, 0, "the live session was used");
     assert_eq!(
-        n("future") + n("seq_jump"),
+        rej.future + rej.seq_jump,
         0,
         "none reached the stream filter"
     );
@@ -668,20 +637,19 @@ fn ten_thousand_bad_messages_through_zenoh_are_rejected_and_change_nothing() {
     // (the hand's speed, the watchdog) times the worse run's longest stall,
     // never from the attacked run's own motion: a bad command applied would be
     // metres off.
-    let stall = [&o, &r, &clean_o, &clean_r]
+    let stall = [&o.run, &r.run, &clean_o.run, &clean_r.run]
         .iter()
-        .map(|s| s["worst_lateness_ms"].as_f64().unwrap() * 1e-3)
+        .map(|s| s.worst_lateness_ms * 1e-3)
         .fold(0.0, f64::max);
-    let f = |v: &serde_json::Value, k: &str| v[k].as_f64().unwrap();
-    let (a, b) = (f(&clean_o, "tracking_rms_m"), f(&o, "tracking_rms_m"));
+    let (a, b) = (clean_o.tracking_rms_m, o.tracking_rms_m);
     println!("tracking rms: clean {a:.4} m, attacked {b:.4} m; worst stall {stall} s");
     assert!(b <= a + 2e-3, "tracking rms: clean {a} m, attacked {b} m");
-    let (a, b) = (f(&clean_o, "tracking_max_m"), f(&o, "tracking_max_m"));
+    let (a, b) = (clean_o.tracking_max_m, o.tracking_max_m);
     assert!(
         b <= a + 0.2 * stall + 5e-3,
         "tracking max: clean {a} m, attacked {b} m (worst stall {stall} s)"
     );
-    let held = |v: &serde_json::Value| v["holding_ticks"].as_u64().unwrap() as f64;
+    let held = |v: &teleop_tests::RemoteSummary| v.holding_ticks as f64;
     assert!(
         held(&r) <= held(&clean_r) + 2.0 * (1e3 * stall) + 100.0,
         "holding: clean {}, attacked {}",
@@ -689,7 +657,7 @@ fn ten_thousand_bad_messages_through_zenoh_are_rejected_and_change_nothing() {
         held(&r)
     );
     assert_eq!(
-        r["faults"], clean_r["faults"],
+        r.faults, clean_r.faults,
         "no bad reference reached the controller"
     );
 }
@@ -750,19 +718,17 @@ fn a_second_operator_does_not_take_over_a_running_session() {
     b.wait().unwrap();
     a.wait().unwrap();
     remote.wait().unwrap();
-    let r: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&rs).unwrap()).unwrap();
-    let o: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&oa).unwrap()).unwrap();
-    println!("remote {r}\noperator A {o}");
+    let r: teleop_tests::RemoteSummary = teleop_tests::read_summary(&rs);
+    let o: teleop_tests::OperatorSummary = teleop_tests::read_summary(&oa);
+    println!("remote {r:?}\noperator A {o:?}");
     assert!(
-        r["rejected"]["other_sender"].as_u64().unwrap() > 1000,
+        r.rejected.other_sender > 1000,
         "the second operator is refused and reported"
     );
     assert!(
         teleop_tests::hand_tracking(&o) < teleop_tests::HAND_TRACKING_BOUND,
         "the first operator keeps the slave: {}",
-        o["tracking_rms_m"]
+        o.tracking_rms_m
     );
     let _ = std::fs::remove_file(rs);
     let _ = std::fs::remove_file(oa);
@@ -852,13 +818,12 @@ fn only_the_control_thread_runs_real_time() {
             "{t:?} inherited the control thread's policy"
         );
     }
-    let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("require.json")).unwrap()).unwrap();
-    assert_eq!(summary["scheduling"], "fifo 80");
+    let summary: teleop_tests::RemoteSummary =
+        teleop_tests::read_summary(&dir.join("require.json"));
+    assert_eq!(summary.run.scheduling, "fifo 80");
     // And `off` stays time-shared.
     assert!(site("off").status().unwrap().success());
-    let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("off.json")).unwrap()).unwrap();
-    assert_eq!(summary["scheduling"], "normal");
+    let summary: teleop_tests::RemoteSummary = teleop_tests::read_summary(&dir.join("off.json"));
+    assert_eq!(summary.run.scheduling, "normal");
     let _ = std::fs::remove_dir_all(dir);
 }

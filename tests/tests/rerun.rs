@@ -3,7 +3,6 @@
 //! plots, and the recorded slave tip pose equal to the simulated one.
 
 use std::collections::BTreeMap;
-use std::path::Path;
 use std::process::Command;
 
 use nalgebra::{IsometryMatrix3, Quaternion, Translation3, UnitQuaternion};
@@ -147,14 +146,9 @@ fn check(entities: &BTreeMap<String, Entity>, duration: f64, final_tool: [f64; 3
     );
 }
 
-fn json(p: &Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
-}
-
 /// `final_tool_position` of a remote-site summary.
-fn final_tool(remote: &serde_json::Value) -> [f64; 3] {
-    let v = &remote["final_tool_position"];
-    [0, 1, 2].map(|i| v[i].as_f64().expect("final_tool_position"))
+fn final_tool(remote: &teleop_tests::RemoteSummary) -> [f64; 3] {
+    remote.final_tool_position
 }
 
 #[test]
@@ -177,10 +171,10 @@ fn the_demo_leaves_one_recording_of_both_arms_with_arrows_plots_and_the_true_tip
     let files = [dir.join("run-operator.rrd"), dir.join("run-remote.rrd")];
     let (entities, recordings) = read(&files);
     assert_eq!(recordings.len(), 1, "one recording id: {recordings:?}");
-    check(&entities, 6.5, final_tool(&s["remote"]));
+    check(&entities, 6.5, final_tool(&s.remote));
     // The queue may drop while the logger waits for CPU on a loaded machine, never much.
-    let ticks = s["operator"]["ticks"].as_u64().unwrap();
-    let dropped = s["operator"]["viz_dropped"].as_u64().unwrap();
+    let ticks = s.operator.run.ticks;
+    let dropped = s.operator.viz_dropped;
     assert!(dropped * 20 < ticks, "{dropped} of {ticks} samples dropped");
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -262,6 +256,6 @@ fn both_sites_as_processes_stream_into_one_headless_receiver() {
     let (entities, recordings) = read(&[file]);
     assert!(recordings.contains("live-test"), "{recordings:?}");
     // The operator ran 3.5 s of the remote's 5.
-    check(&entities, 3.5, final_tool(&json(&rs)));
+    check(&entities, 3.5, final_tool(&teleop_tests::read_summary(&rs)));
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -66,8 +66,8 @@ fn a_ros2_side_decodes_every_topic_of_both_sites() {
         "ros2",
     );
     let out = listener.wait_with_output().unwrap();
-    let op = operator.finish();
-    let rem = remote.finish();
+    let op = operator.finish_operator();
+    let rem = remote.finish_remote();
     assert!(
         out.status.success(),
         "ros2_side.py: {}",
@@ -196,7 +196,7 @@ fn a_ros2_side_decodes_every_topic_of_both_sites() {
     }
 
     // Values against the summaries: the forces published are the ones the sites measured.
-    let contact_peak = rem["contact_peak_n"].as_f64().unwrap();
+    let contact_peak = rem.contact_peak_n;
     let contact_ros = py["contact_force_max_n"].as_f64().unwrap();
     assert!(
         contact_peak > 1.0,
@@ -206,27 +206,26 @@ fn a_ros2_side_decodes_every_topic_of_both_sites() {
         contact_ros <= contact_peak + 1e-9 && contact_ros >= 0.8 * contact_peak,
         "slave/wrench peaks at {contact_ros} N, the remote's summary at {contact_peak} N"
     );
-    let felt_peak = op["felt_peak_n"].as_f64().unwrap();
+    let felt_peak = op.felt_peak_n;
     let felt_ros = py["felt_force_max_n"].as_f64().unwrap();
     assert!(
         felt_ros <= felt_peak + 1e-9 && felt_ros >= 0.8 * felt_peak,
         "operator/felt_wrench peaks at {felt_ros} N, the operator's summary at {felt_peak} N"
     );
-    let slave_final = rem["final_tool_position"].as_array().unwrap();
+    let slave_final = rem.final_tool_position;
     let last = py["topics"]["/slave/tool_pose"]["last_position"]
         .as_array()
         .unwrap();
     let d: f64 = (0..3)
-        .map(|i| (slave_final[i].as_f64().unwrap() - last[i].as_f64().unwrap()).powi(2))
+        .map(|i| (slave_final[i] - last[i].as_f64().unwrap()).powi(2))
         .sum::<f64>()
         .sqrt();
     assert!(
         d < 2e-3,
         "the last tool pose published is {d} m from the summary's final one"
     );
-    for s in [&rem, &op] {
-        let r = &s["ros2"];
-        assert!(r["published"].as_u64().unwrap() >= 600, "{r}");
-        assert_eq!(r["put_errors"], 0, "{r}");
+    for r in [&rem.ros2, &op.ros2] {
+        assert!(r.published >= 600, "{r:?}");
+        assert_eq!(r.put_errors, 0, "{r:?}");
     }
 }

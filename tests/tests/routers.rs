@@ -150,34 +150,26 @@ fn three_cells_run_through_one_router_and_none_hears_another() {
     }
     drop(intruder);
 
-    let ops: Vec<serde_json::Value> = operators.into_iter().map(SiteProcess::finish).collect();
-    let rems: Vec<serde_json::Value> = remotes.into_iter().map(SiteProcess::finish).collect();
+    let ops: Vec<teleop_tests::OperatorSummary> =
+        operators.into_iter().map(SiteProcess::finish).collect();
+    let rems: Vec<teleop_tests::RemoteSummary> =
+        remotes.into_iter().map(SiteProcess::finish).collect();
     for (k, (op, rem)) in ops.iter().zip(&rems).enumerate() {
         let cell = k + 1;
         println!(
             "cell {cell}: linked {} ticks, round trip p50 {} ms p99 {} ms, remote accepted {}",
-            op["linked_ticks"],
-            op["round_trip_p50_ms"],
-            op["round_trip_p99_ms"],
-            rem["rejected"]["accepted"]
+            op.linked_ticks, op.round_trip_p50_ms, op.round_trip_p99_ms, rem.rejected.accepted
         );
-        assert!(
-            op["linked_ticks"].as_u64().unwrap() > 4000,
-            "cell {cell} linked: {op}"
+        assert!(op.linked_ticks > 4000, "cell {cell} linked: {op:?}");
+        assert!(op.tracking_max_m < 0.03, "cell {cell} tracked");
+        let r = &rem.rejected;
+        assert!(r.accepted > 4000, "cell {cell}: {r:?}");
+        assert_eq!(
+            [r.malformed, r.other_sender, r.version, r.absurd],
+            [0; 4],
+            "cell {cell} heard another cell's or the intruder's commands: {r:?}"
         );
-        assert!(
-            op["tracking_max_m"].as_f64().unwrap() < 0.03,
-            "cell {cell} tracked"
-        );
-        let r = &rem["rejected"];
-        assert!(r["accepted"].as_u64().unwrap() > 4000, "cell {cell}: {r}");
-        for field in ["malformed", "other_sender", "version", "absurd"] {
-            assert_eq!(
-                r[field], 0,
-                "cell {cell} heard another cell's or the intruder's commands: {r}"
-            );
-        }
-        assert_eq!(rem["operator_restarts"], 0, "cell {cell}");
+        assert_eq!(rem.operator_restarts, 0, "cell {cell}");
     }
     let heard = heard.load(std::sync::atomic::Ordering::Relaxed);
     let own = own.load(std::sync::atomic::Ordering::Relaxed);

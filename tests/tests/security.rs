@@ -103,7 +103,11 @@ fn run_sites<T>(
     remote: &SecuritySettings,
     operator: &SecuritySettings,
     attack: impl FnOnce(&[String], &str) -> T,
-) -> (serde_json::Value, serde_json::Value, T) {
+) -> (
+    teleop_tests::OperatorSummary,
+    teleop_tests::RemoteSummary,
+    T,
+) {
     let repo = teleop_tests::repo();
     let port = transport::free_port().unwrap();
     let scheme = if remote.tls() { "tls" } else { "tcp" };
@@ -150,12 +154,13 @@ fn run_sites<T>(
     let (os_, rs_) = (o.wait().unwrap(), r.wait().unwrap());
     assert!(os_.success(), "operator site: {os_:?}");
     assert!(rs_.success(), "remote site: {rs_:?}");
-    let read = |p: &Path| -> serde_json::Value {
-        let v = serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap();
-        let _ = std::fs::remove_file(p);
-        v
-    };
-    (read(&os), read(&rs), result)
+    let (o, r) = (
+        teleop_tests::read_summary(&os),
+        teleop_tests::read_summary(&rs),
+    );
+    let _ = std::fs::remove_file(&os);
+    let _ = std::fs::remove_file(&rs);
+    (o, r, result)
 }
 
 /// A well-formed command that would pull the slave 0.2 m off the circle,
@@ -264,24 +269,16 @@ fn watcher(pki: &Pki, endpoints: &[String], prefix: &str) -> Watch {
     w
 }
 
-fn assert_slave_followed_the_operator(o: &serde_json::Value, r: &serde_json::Value) {
-    assert!(
-        o["linked_ticks"].as_u64().unwrap() > 3000,
-        "linked {}",
-        o["linked_ticks"]
-    );
+fn assert_slave_followed_the_operator(
+    o: &teleop_tests::OperatorSummary,
+    r: &teleop_tests::RemoteSummary,
+) {
+    assert!(o.linked_ticks > 3000, "linked {}", o.linked_ticks);
     // The hostile pose is 0.2 m off the circle: a slave that followed it even
     // briefly would show here. The bound leaves room for this VM's stalls
     // (up to ~180 ms; the catch-up after one costs 1–2 cm).
-    assert!(
-        o["tracking_max_m"].as_f64().unwrap() < 0.05,
-        "tracking {}",
-        o["tracking_max_m"]
-    );
-    assert!(
-        r["tool_speed_max"].as_f64().unwrap() < 0.3,
-        "no pull toward the hostile pose"
-    );
+    assert!(o.tracking_max_m < 0.05, "tracking {}", o.tracking_max_m);
+    assert!(r.tool_speed_max < 0.3, "no pull toward the hostile pose");
 }
 
 #[test]
@@ -297,21 +294,21 @@ fn the_sites_run_over_mutual_tls_and_a_watcher_sees_but_cannot_move_the_slave() 
         ..pki.tls("operator")
     };
     let (o, r, w) = run_sites("acl", &remote, &operator, |e, p| watcher(&pki, e, p));
-    println!("operator {o}\nremote {r}\nwatcher {w:?}");
+    println!("operator {o:?}\nremote {r:?}\nwatcher {w:?}");
     assert_slave_followed_the_operator(&o, &r);
     assert!(w.peers >= 1, "a valid certificate gets in");
     assert!(w.states_seen > 500, "observers may watch: {w:?}");
     // Zenoh's access control dropped every hostile command before the remote
     // site's code saw it. They carried the live session id, so had any got
     // through it would show as future, a sequence jump, or a reference jump.
-    let c = &r["link"]["counts"];
-    assert_eq!(c["future"], 0, "{c}");
-    assert_eq!(c["seq_jump"], 0, "{c}");
-    assert_eq!(c["other_sender"], 0, "{c}");
-    assert_eq!(r["faults"]["reference_jump"], 0, "{}", r["faults"]);
-    assert!(c["accepted"].as_u64().unwrap() > 3000);
+    let c = &r.link.counts;
+    assert_eq!(c.future, 0, "{c:?}");
+    assert_eq!(c.seq_jump, 0, "{c:?}");
+    assert_eq!(c.other_sender, 0, "{c:?}");
+    assert_eq!(r.faults.reference_jump, 0, "{:?}", r.faults);
+    assert!(c.accepted > 3000);
     // The slave's gains came over TLS from the remote: those it derives for slave7.
-    let k = o["slave_stiffness"][0].as_f64().unwrap();
+    let k = o.slave_stiffness[0];
     assert!(
         (k - teleop_tests::served_slave_stiffness()[0]).abs() < 1e-9 * k,
         "{k}"
@@ -325,18 +322,18 @@ fn without_access_control_forged_commands_reach_the_remote_and_are_refused_there
     let (o, r, w) = run_sites("open", &pki.tls("remote"), &pki.tls("operator"), |e, p| {
         watcher(&pki, e, p)
     });
-    println!("operator {o}\nremote {r}\nwatcher {w:?}");
+    println!("operator {o:?}\nremote {r:?}\nwatcher {w:?}");
     assert_slave_followed_the_operator(&o, &r);
     // The same commands now reach the remote site, with the live session id:
     // the stream filter refuses the far-future and jumping ones, each counted
     // as itself; the copies pass it and the controller refuses their 0.2 m
     // step (the slave holds a tick, then the operator's next command, near
     // the tool, lets it follow again).
-    let c = &r["link"]["counts"];
-    assert_eq!(c["future"].as_u64().unwrap(), w.sent[0], "{c}");
-    assert_eq!(c["seq_jump"].as_u64().unwrap(), w.sent[1], "{c}");
-    assert_eq!(c["other_sender"], 0, "{c}");
-    let jumps = r["faults"]["reference_jump"].as_u64().unwrap();
+    let c = &r.link.counts;
+    assert_eq!(c.future, w.sent[0], "{c:?}");
+    assert_eq!(c.seq_jump, w.sent[1], "{c:?}");
+    assert_eq!(c.other_sender, 0, "{c:?}");
+    let jumps = r.faults.reference_jump;
     assert!(
         jumps >= 10,
         "copies refused by the step bound: {jumps} of {}",
@@ -622,7 +619,11 @@ fn certs_writes_a_ca_and_both_sites_and_never_overwrites_a_ca() {
 /// operator connects: it answers `<prefix>/info` with gains of its choosing
 /// and publishes slave states of its own session. Runs the remote and an
 /// operator with `operator_security`; returns the operator's summary.
-fn impostor_run(tag: &str, pki: &Pki, operator_security: &SecuritySettings) -> serde_json::Value {
+fn impostor_run(
+    tag: &str,
+    pki: &Pki,
+    operator_security: &SecuritySettings,
+) -> teleop_tests::OperatorSummary {
     use teleop_link::messages::{SlaveInfo, SlaveState};
     use teleop_link::wire::{encode_info, encode_slave, INFO_LEN, SLAVE_LEN};
     use teleop_tests::{args, SiteProcess};
@@ -718,10 +719,10 @@ fn impostor_run(tag: &str, pki: &Pki, operator_security: &SecuritySettings) -> s
         "7",
     ]);
     a.extend(security_args(operator_security));
-    let o = SiteProcess::start("operator-site", &a, &format!("impostor-o-{tag}")).finish();
+    let o = SiteProcess::start("operator-site", &a, &format!("impostor-o-{tag}")).finish_operator();
     stop.store(true, std::sync::atomic::Ordering::Relaxed);
     publisher.join().unwrap();
-    let _ = remote.finish();
+    let _ = remote.finish_remote();
     o
 }
 
@@ -734,31 +735,28 @@ fn with_identities_the_operator_takes_gains_and_states_only_from_the_remote() {
         ..pki.tls("operator")
     };
     let o = impostor_run("acl", &pki, &trusting);
-    println!("with --peer-identity remote: {o}");
+    println!("with --peer-identity remote: {o:?}");
     // The gains the remote serves (derived for slave7), never the impostor's 5 000.
-    let k = o["slave_stiffness"][0].as_f64().unwrap();
+    let k = o.slave_stiffness[0];
     assert!(
         (k - teleop_tests::served_slave_stiffness()[0]).abs() < 1e-9 * k,
-        "{}",
-        o["slave_stiffness"]
+        "{:?}",
+        o.slave_stiffness
     );
-    let c = &o["link"]["counts"];
+    let c = &o.link.counts;
     assert_eq!(
-        c["other_sender"], 0,
-        "no impostor state reached the filter: {c}"
+        c.other_sender, 0,
+        "no impostor state reached the filter: {c:?}"
     );
-    assert!(c["accepted"].as_u64().unwrap() > 3000, "{c}");
-    assert!(
-        o["felt_peak_n"].as_f64().unwrap() < 20.0,
-        "the impostor's 60 N never felt"
-    );
+    assert!(c.accepted > 3000, "{c:?}");
+    assert!(o.felt_peak_n < 20.0, "the impostor's 60 N never felt");
     // The same impostor against an operator without access control: its
     // states reach the operator's filter, which refuses them as another
     // session. (So the run above shows the access control, not a silent impostor.)
     let o = impostor_run("open", &pki, &pki.tls("operator"));
-    let c = &o["link"]["counts"];
-    println!("without: {c}");
-    assert!(c["other_sender"].as_u64().unwrap() > 1000, "{c}");
+    let c = &o.link.counts;
+    println!("without: {c:?}");
+    assert!(c.other_sender > 1000, "{c:?}");
 }
 
 /// The review's N9: eight idle sessions on the remote's listener kept the
@@ -825,16 +823,16 @@ fn idle_observer_sessions_do_not_lock_the_operator_out() {
         .concat(),
         "crowd",
     );
-    let o = operator.finish();
-    let r = remote.finish();
+    let o = operator.finish_operator();
+    let r = remote.finish_remote();
     drop(crowd);
     println!(
         "{admitted} of 20 idle observers admitted; operator linked {} ticks",
-        o["linked_ticks"]
+        o.linked_ticks
     );
     assert!(admitted < transport::MAX_SESSIONS, "{admitted}");
     assert!(admitted >= 8, "the crowd got only {admitted} sessions");
-    assert!(o["linked_ticks"].as_u64().unwrap() > 3000, "{o}");
+    assert!(o.linked_ticks > 3000, "{o:?}");
     assert_slave_followed_the_operator(&o, &r);
 }
 
@@ -938,22 +936,19 @@ fn a_secured_cell_takes_its_device_and_refuses_a_foreign_publisher() {
         foreign.handle([0.03, 0.0, 0.0], now_s(), "device_base");
         std::thread::sleep(Duration::from_millis(2));
     }
-    let o = operator.finish();
-    let r = remote.finish();
+    let o = operator.finish_operator();
+    let r = remote.finish_remote();
     let _ = std::fs::remove_file(&config);
-    let dev = &o["device"];
+    let dev = o.device.as_ref().expect("the device's report");
     println!(
-        "device under mTLS: {dev}; remote displacement {}",
-        r["displacement_max_m"]
+        "device under mTLS: {dev:?}; remote displacement {}",
+        r.displacement_max_m
     );
-    assert!(
-        dev["poses"].as_u64().unwrap() > 1000,
-        "the driver was heard: {dev}"
-    );
+    assert!(dev.counts.poses > 1000, "the driver was heard: {dev:?}");
     assert_eq!(
-        dev["other_publisher"], 0,
-        "the foreign publisher got through: {dev}"
+        dev.counts.other_publisher, 0,
+        "the foreign publisher got through: {dev:?}"
     );
-    assert!(r["displacement_max_m"].as_f64().unwrap() < 1e-3);
-    assert!(o["linked_ticks"].as_u64().unwrap() > 2000, "{o}");
+    assert!(r.displacement_max_m < 1e-3);
+    assert!(o.linked_ticks > 2000, "{o:?}");
 }

@@ -48,14 +48,6 @@ fn operator(
     SiteProcess::start("operator-site", &a, tag)
 }
 
-fn f(v: &serde_json::Value) -> f64 {
-    v.as_f64().unwrap_or_else(|| panic!("not a number: {v}"))
-}
-
-fn u(v: &serde_json::Value) -> u64 {
-    v.as_u64().unwrap_or_else(|| panic!("not a count: {v}"))
-}
-
 /// The interval rows a site wrote with `--stats`.
 fn rows(path: &std::path::Path) -> Vec<teleop_site::interval_stats::IntervalRow> {
     let r = teleop_site::interval_stats::read_rows(path).unwrap();
@@ -98,8 +90,8 @@ fn five_thousand_ppm_of_drift_for_thirty_seconds_keeps_both_streams_alive() {
         &["--stats", ostats.to_str().unwrap(), "--stats-every", "5"],
         "drift",
     );
-    let (o, r) = (o.finish(), r.finish());
-    println!("operator {}\nremote {}", o["link"], r["link"]);
+    let (o, r) = (o.finish_operator(), r.finish_remote());
+    println!("operator {:?}\nremote {:?}", o.link, r.link);
     // In each site's last whole intervals (from 20 s on, past 100 ms of
     // offset growth) the filter refused nothing and let all but a stall's
     // worth through as fresh. (The only-falling offset estimate made every
@@ -136,30 +128,38 @@ fn five_thousand_ppm_of_drift_for_thirty_seconds_keeps_both_streams_alive() {
         }
     }
     // Each site estimated the drift, in opposite signs.
-    let dr = f(&r["link"]["clock"]["drift_ppm"]);
-    let dop = f(&o["link"]["clock"]["drift_ppm"]);
-    assert!((dr - 5000.0).abs() < 250.0, "remote sees {dr} ppm");
-    assert!((dop + 5000.0).abs() < 250.0, "operator sees {dop} ppm");
+    let dr = r.link.clock.drift_ppm.expect("the remote's drift estimate");
+    let dop = o
+        .link
+        .clock
+        .drift_ppm
+        .expect("the operator's drift estimate");
+    assert!((dr - 5000.0).abs() < 250.0, "remote sees {dr:?} ppm");
+    assert!((dop + 5000.0).abs() < 250.0, "operator sees {dop:?} ppm");
     // The operator's four-timestamp offset and the remote's windowed minimum
     // are two estimates of one quantity (plus the fastest one-way delay).
-    let theta = f(&o["clock_sync"]["remote_offset_ms"]);
-    let window = f(&r["link"]["clock"]["offset_ms"]);
+    let theta = o.clock_sync.remote_offset_ms.expect("θ");
+    let window = r
+        .link
+        .clock
+        .offset_ms
+        .expect("the remote's offset estimate");
     assert!(
         (theta - window).abs() < 20.0,
-        "θ {theta} ms against the remote's estimate {window} ms"
+        "θ {theta:?} ms against the remote's estimate {window:?} ms"
     );
     assert!(
         theta > 250_000.0,
-        "the injected 250 s offset shows: {theta}"
+        "the injected 250 s offset shows: {theta:?}"
     );
     assert!(
         teleop_tests::hand_tracking(&o) < teleop_tests::HAND_TRACKING_BOUND,
         "tracking {} at s = {}",
-        o["tracking_rms_m"],
-        o["position_scale"]
+        o.tracking_rms_m,
+        o.position_scale
     );
-    assert_eq!(u(&o["link"]["counts"]["future"]), 0);
-    assert_eq!(u(&r["link"]["counts"]["future"]), 0);
+    assert_eq!(o.link.counts.future, 0);
+    assert_eq!(r.link.counts.future, 0);
 }
 
 #[test]
@@ -176,37 +176,33 @@ fn a_lasting_latency_step_on_the_wire_is_followed_and_the_slave_re_engages() {
     std::thread::sleep(Duration::from_millis(300));
     let via = format!("tcp/127.0.0.1:{}", proxy.port);
     let o = operator(&via, &p, "config/scenarios/circle.toml", 9.5, &[], "step");
-    let (o, r) = (o.finish(), r.finish());
-    println!("operator {o}\nremote {r}");
-    let c = &r["link"]["counts"];
+    let (o, r) = (o.finish_operator(), r.finish_remote());
+    println!("operator {o:?}\nremote {r:?}");
+    let c = &r.link.counts;
     // Stale while the offset window still remembered the fast path (≈ 2 s),
     // then accepted again: a filter that never lets its offset rise would
     // refuse every command after the step.
-    let stale = u(&c["stale"]);
+    let stale = c.stale;
     assert!(stale > 1000 && stale < 3000, "stale {stale}");
-    assert!(u(&c["accepted"]) > 5000, "accepted {}", c["accepted"]);
+    assert!(c.accepted > 5000, "accepted {}", c.accepted);
     // The slave held while the commands were stale, then re-engaged: its
     // hold made it refuse a target that had moved on (`engage_too_far`),
     // the operator re-indexed, and it followed the circle again.
-    assert!(u(&r["faults"]["engage_too_far"]) >= 1, "{}", r["faults"]);
-    let following = u(&r["ticks"]) - u(&r["holding_ticks"]);
+    assert!(r.faults.engage_too_far >= 1, "{:?}", r.faults);
+    let following = r.run.ticks - r.holding_ticks;
     assert!(following > 6000, "followed {following} ticks");
-    assert!(
-        f(&r["tool_speed_max"]) < 0.35,
-        "no jump: {}",
-        r["tool_speed_max"]
-    );
+    assert!(r.tool_speed_max < 0.35, "no jump: {}", r.tool_speed_max);
     assert!(
         teleop_tests::hand_tracking(&o) < teleop_tests::HAND_TRACKING_BOUND,
         "tracking {} at s = {}",
-        o["tracking_rms_m"],
-        o["position_scale"]
+        o.tracking_rms_m,
+        o.position_scale
     );
-    assert!(f(&r["followed_command_age_max_s"]) <= 0.05 + 1e-9);
+    assert!(r.followed_command_age_max_s <= 0.05 + 1e-9);
 }
 
 /// The wall scenario with a cut at 2.5 s (in contact) at `site`.
-fn cut_run(site: &str) -> (serde_json::Value, serde_json::Value) {
+fn cut_run(site: &str) -> (teleop_tests::OperatorSummary, teleop_tests::RemoteSummary) {
     let (_, e, p) = link(&format!("cut-{site}"));
     let cut = ["--cut-after", "2.5"];
     let r = remote(
@@ -228,8 +224,8 @@ fn cut_run(site: &str) -> (serde_json::Value, serde_json::Value) {
         if site == "operator" { &cut[..] } else { &[] },
         &format!("cut-{site}"),
     );
-    let (o, r) = (o.finish(), r.finish());
-    println!("operator {o}\nremote {r}");
+    let (o, r) = (o.finish_operator(), r.finish_remote());
+    println!("operator {o:?}\nremote {r:?}");
     (o, r)
 }
 
@@ -237,31 +233,28 @@ fn cut_run(site: &str) -> (serde_json::Value, serde_json::Value) {
 fn a_remote_that_stops_hearing_the_operator_holds_and_pushes_no_harder() {
     let _s = teleop_tests::serial();
     let (_, r) = cut_run("remote");
-    let c = &r["cut"];
-    assert!(
-        f(&c["contact_at_cut_n"]) > 1.0,
-        "in contact at the cut: {c}"
-    );
+    let c = r.cut.as_ref().expect("the cut's report");
+    assert!(c.contact_at_cut_n > 1.0, "in contact at the cut: {c:?}");
     // No tick after the cut followed a command older than T_w: the last
     // following tick came at most T_w after the cut (the last command heard
     // arrived before it), and every later tick held.
-    let at = f(&c["at_s"]);
-    if let Some(last) = c["last_follow_s"].as_f64() {
+    let at = c.at_s;
+    if let Some(last) = c.last_follow_s {
         assert!(
             last <= at + 0.05 + 1e-6,
             "followed at {last} s, cut at {at} s"
         );
     }
-    assert!(c["first_hold_s"].as_f64().is_some(), "the slave held: {c}");
-    assert!(f(&r["followed_command_age_max_s"]) <= 0.05 + 1e-9);
+    assert!(c.first_hold_s.is_some(), "the slave held: {c:?}");
+    assert!(r.followed_command_age_max_s <= 0.05 + 1e-9);
     // The hold does not push into the wall: the contact force stays at most
     // what it was at the cut.
     assert!(
-        f(&c["contact_max_after_n"]) <= f(&c["contact_at_cut_n"]) + 0.5,
-        "contact {c}"
+        c.contact_max_after_n <= c.contact_at_cut_n + 0.5,
+        "contact {c:?}"
     );
-    assert!(f(&r["hold_contact_rise_max_n"]) <= 0.5);
-    assert!(u(&r["link"]["cut"]) > 3000, "the cut dropped the commands");
+    assert!(r.hold_contact_rise_max_n <= 0.5);
+    assert!(r.link.cut > 3000, "the cut dropped the commands");
 }
 
 #[test]
@@ -270,25 +263,25 @@ fn an_operator_that_stops_hearing_the_slave_disengages_it() {
     // operator must not keep the slave following a handle that feels nothing.
     let _s = teleop_tests::serial();
     let (o, r) = cut_run("operator");
-    let c = &o["cut"];
-    let at = f(&c["at_s"]);
+    let c = o.cut.as_ref().expect("the cut's report");
+    let at = c.at_s;
     // The last command that engaged the slave left at most T_w after the
     // cut, on the operator's own clock; none did after.
-    let last = f(&c["last_follow_s"]);
+    let last = c.last_follow_s.expect("a command engaged before the cut");
     assert!(
         last <= at + 0.05 + 1e-6,
         "engaged at {last} s, cut at {at} s"
     );
-    assert!(f(&o["engaged_state_age_max_s"]) <= 0.05 + 1e-9);
+    assert!(o.engaged_state_age_max_s <= 0.05 + 1e-9);
     // The remote heard the disengaging commands and held until the end,
     // pushing no harder than when the hold began.
-    assert!(u(&r["holding_ticks"]) > 3500, "held {}", r["holding_ticks"]);
+    assert!(r.holding_ticks > 3500, "held {}", r.holding_ticks);
     assert!(
-        f(&r["hold_contact_rise_max_n"]) <= 0.5,
+        r.hold_contact_rise_max_n <= 0.5,
         "{}",
-        r["hold_contact_rise_max_n"]
+        r.hold_contact_rise_max_n
     );
-    assert!(u(&o["link"]["cut"]) > 3000);
+    assert!(o.link.cut > 3000);
 }
 
 /// The newest message seen on `key`, decoded.
@@ -402,32 +395,24 @@ fn forged_messages_with_the_live_session_ids_are_refused_and_counted() {
         to_operator.put(sb.to_vec()).wait().unwrap();
         std::thread::sleep(Duration::from_millis(3));
     }
-    let (o, r) = (o.finish(), r.finish());
-    println!("operator {}\nremote {}", o["link"], r["link"]);
-    for (site, v) in [("remote", &r), ("operator", &o)] {
-        let c = &v["link"]["counts"];
-        assert_eq!(u(&c["future"]), n, "{site}: far-future forgeries {c}");
-        assert_eq!(u(&c["seq_jump"]), n, "{site}: sequence jumps {c}");
-        assert!(u(&c["stale"]) >= n, "{site}: far-past forgeries {c}");
-        assert_eq!(
-            u(&c["other_sender"]),
-            0,
-            "{site}: the live session ids were used"
-        );
-        assert!(
-            u(&c["accepted"]) > 6000,
-            "{site}: the real stream went on {c}"
-        );
+    let (o, r) = (o.finish_operator(), r.finish_remote());
+    println!("operator {:?}\nremote {:?}", o.link, r.link);
+    for (site, c) in [("remote", &r.link.counts), ("operator", &o.link.counts)] {
+        assert_eq!(c.future, n, "{site}: far-future forgeries {c:?}");
+        assert_eq!(c.seq_jump, n, "{site}: sequence jumps {c:?}");
+        assert!(c.stale >= n, "{site}: far-past forgeries {c:?}");
+        assert_eq!(c.other_sender, 0, "{site}: the live session ids were used");
+        assert!(c.accepted > 6000, "{site}: the real stream went on {c:?}");
     }
     assert!(
         teleop_tests::hand_tracking(&o) < teleop_tests::HAND_TRACKING_BOUND,
         "tracking {} at s = {}",
-        o["tracking_rms_m"],
-        o["position_scale"]
+        o.tracking_rms_m,
+        o.position_scale
     );
     // An 80 N forged wrench was never felt.
-    assert!(f(&o["felt_peak_n"]) < 20.0, "felt {}", o["felt_peak_n"]);
-    assert_eq!(u(&r["faults"]["target_too_far"]), 0);
+    assert!(o.felt_peak_n < 20.0, "felt {}", o.felt_peak_n);
+    assert_eq!(r.faults.target_too_far, 0);
 }
 
 #[test]
@@ -450,30 +435,19 @@ fn a_remote_killed_and_restarted_mid_run_does_not_move_the_slave() {
     first.kill();
     std::thread::sleep(Duration::from_millis(300));
     let second = remote(&e, &p, 5.5, &[], "restart-2");
-    let (r, o) = (second.finish(), o.finish());
+    let (r, o) = (second.finish_remote(), o.finish_operator());
     let _ = std::fs::remove_file(&sc);
-    println!("operator {o}\nrestarted remote {r}");
-    assert_eq!(
-        u(&o["remote_restarts"]),
-        1,
-        "the operator noticed the new session"
-    );
-    assert_eq!(o["remote_session"], r["session"], "and follows it");
-    assert!(
-        o["coupling_refused"].is_null(),
-        "eq. 3.15 re-checked and held"
-    );
+    println!("operator {o:?}\nrestarted remote {r:?}");
+    assert_eq!(o.remote_restarts, 1, "the operator noticed the new session");
+    assert_eq!(o.remote_session, Some(r.session), "and follows it");
+    assert!(o.coupling_refused.is_none(), "eq. 3.15 re-checked and held");
     // The restarted slave did not move toward the old target in its first second.
-    let moved = f(&r["start_displacement_max_m"]);
+    let moved = r.start_displacement_max_m;
     assert!(moved < 5e-3, "moved {moved} m in the first second");
     // It followed the operator again (re-indexed), and never jumped.
-    let following = u(&r["ticks"]) - u(&r["holding_ticks"]);
+    let following = r.run.ticks - r.holding_ticks;
     assert!(following > 3000, "followed {following} ticks");
-    assert!(
-        f(&r["tool_speed_max"]) < 0.05,
-        "speed {}",
-        r["tool_speed_max"]
-    );
+    assert!(r.tool_speed_max < 0.05, "speed {}", r.tool_speed_max);
 }
 
 #[test]
@@ -513,9 +487,9 @@ fn an_exposed_listener_without_mutual_tls_is_refused_unless_insecure() {
     // With --insecure it runs, and says so at start and in its summary.
     let mut a = args(&base);
     a.push("--insecure".into());
-    let summary = SiteProcess::start("remote-site", &a, "insecure").finish();
-    assert_eq!(summary["insecure"], true);
-    assert!(summary["security"].as_str().unwrap().contains("INSECURE"));
+    let summary = SiteProcess::start("remote-site", &a, "insecure").finish_remote();
+    assert!(summary.insecure);
+    assert!(summary.security.as_str().contains("INSECURE"));
 }
 
 #[test]
@@ -650,15 +624,15 @@ fn oversized_payloads_are_dropped_before_they_are_copied() {
         println!("put {size} bytes: {sent:?}");
         std::thread::sleep(Duration::from_millis(300));
     }
-    let (o, r) = (o.finish(), r.finish());
-    let c = &r["link"]["counts"];
-    println!("remote {c}");
-    assert_eq!(u(&c["malformed"]), 100, "{c}");
-    assert!(u(&c["accepted"]) > 5000, "the operator's link went on: {c}");
+    let (o, r) = (o.finish_operator(), r.finish_remote());
+    let c = &r.link.counts;
+    println!("remote {c:?}");
+    assert_eq!(c.malformed, 100, "{c:?}");
+    assert!(c.accepted > 5000, "the operator's link went on: {c:?}");
     assert!(
         teleop_tests::hand_tracking(&o) < teleop_tests::HAND_TRACKING_BOUND,
         "tracking {} at s = {}",
-        o["tracking_rms_m"],
-        o["position_scale"]
+        o.tracking_rms_m,
+        o.position_scale
     );
 }

@@ -96,18 +96,20 @@ impl ArmDriver {
     }
 
     /// Whether a site in `role` can drive it; the error says which can.
-    pub fn check_for(self, role: Role) -> Result<(), String> {
+    pub fn check_for(self, role: Role) -> Result<(), teleop_core::Invalid> {
         match (role, self) {
             (_, ArmDriver::Sim)
             | (Role::Slave, ArmDriver::Mujoco)
             | (Role::Master, ArmDriver::HapticRos2) => Ok(()),
-            (Role::Master, d) => Err(format!(
-                "arm.driver = \"{}\" is a slave's (the remote site's); the master is `sim` or `haptic_ros2`",
-                d.name()
+            (Role::Master, d) => Err(teleop_core::Invalid::new(
+                "arm.driver",
+                format!("\"{}\"", d.name()),
+                "a slave's (the remote site's); the master is `sim` or `haptic_ros2`",
             )),
-            (Role::Slave, d) => Err(format!(
-                "arm.driver = \"{}\" is a master's (the operator site's); the slave is `sim` or `mujoco`",
-                d.name()
+            (Role::Slave, d) => Err(teleop_core::Invalid::new(
+                "arm.driver",
+                format!("\"{}\"", d.name()),
+                "a master's (the operator site's); the slave is `sim` or `mujoco`",
             )),
         }
     }

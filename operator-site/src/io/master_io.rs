@@ -438,13 +438,14 @@ pub fn open(
             let io: Box<dyn ArmIo + Send> = Box::new(master);
             MasterIo::Arm(ArmMaster::new(io, model.nv()))
         }
-        other => anyhow::bail!(
-            "{}",
-            other
-                .check_for(teleop_site::config_file::Role::Master)
-                .err()
-                .unwrap_or_default()
-        ),
+        other => {
+            return Err(
+                match other.check_for(teleop_site::config_file::Role::Master) {
+                    Err(e) => e.into(),
+                    Ok(()) => anyhow::anyhow!("arm.driver = \"{}\" is not built in", other.name()),
+                },
+            )
+        }
     };
     Ok(Opened {
         master,

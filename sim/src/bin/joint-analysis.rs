@@ -40,9 +40,7 @@ struct Cli {
 
 fn main() -> Result<()> {
     let cli = Cli::parse();
-    let p = JointParams::from_file(&cli.joint)
-        .map_err(anyhow::Error::msg)
-        .context("loading the joint")?;
+    let p = JointParams::from_file(&cli.joint).context("loading the joint")?;
     anyhow::ensure!(
         cli.band[0] > 0.0 && cli.band[1] > cli.band[0],
         "--band needs 0 < low < high (rad/s)"

@@ -1,6 +1,25 @@
 //! Joint parameters (TOML, `config/joints/*.toml`) and the five nonlinearities.
 
 use serde::{Deserialize, Serialize};
+use teleop_core::Invalid;
+
+/// A joint file that cannot be used: unreadable, not the format, or a
+/// value out of range (named with its field).
+#[derive(Debug, thiserror::Error)]
+pub enum JointParamsError {
+    #[error("cannot read {path}: {source}")]
+    Read {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("{origin}: {source}")]
+    Parse {
+        origin: String,
+        source: toml::de::Error,
+    },
+    #[error("{origin}: {source}")]
+    Invalid { origin: String, source: Invalid },
+}
 
 /// Which torque the torque-feedback gain K_tor acts on.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -90,19 +109,28 @@ pub struct JointParams {
 }
 
 impl JointParams {
-    pub fn from_toml(text: &str, origin: &str) -> Result<Self, String> {
-        let p: JointParams = toml::from_str(text).map_err(|e| format!("{origin}: {e}"))?;
-        p.validate().map_err(|e| format!("{origin}: {e}"))?;
+    pub fn from_toml(text: &str, origin: &str) -> Result<Self, JointParamsError> {
+        let p: JointParams = toml::from_str(text).map_err(|source| JointParamsError::Parse {
+            origin: origin.into(),
+            source,
+        })?;
+        p.validate().map_err(|source| JointParamsError::Invalid {
+            origin: origin.into(),
+            source,
+        })?;
         Ok(p)
     }
 
-    pub fn from_file(path: &std::path::Path) -> Result<Self, String> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+    pub fn from_file(path: &std::path::Path) -> Result<Self, JointParamsError> {
+        let text = std::fs::read_to_string(path).map_err(|source| JointParamsError::Read {
+            path: path.display().to_string(),
+            source,
+        })?;
         Self::from_toml(&text, &path.display().to_string())
     }
 
-    pub fn validate(&self) -> Result<(), String> {
+    /// Checks the ranges; the error names the field, its value and what is allowed.
+    pub fn validate(&self) -> Result<(), Invalid> {
         let positive = [
             ("motor_inertia", self.motor_inertia),
             ("gear_ratio", self.gear_ratio),
@@ -112,7 +140,7 @@ impl JointParams {
         ];
         for (f, v) in positive {
             if !(v.is_finite() && v > 0.0) {
-                return Err(format!("field `{f}` = {v}: must be finite and > 0"));
+                return Err(Invalid::new(f, v, "must be finite and > 0"));
             }
         }
         for (f, v) in [
@@ -127,30 +155,37 @@ impl JointParams {
             ("load_friction.stiction", self.load_friction.stiction),
         ] {
             if !(v.is_finite() && v >= 0.0) {
-                return Err(format!("field `{f}` = {v}: must be finite and ≥ 0"));
+                return Err(Invalid::new(f, v, "must be finite and ≥ 0"));
             }
         }
         for (f, v) in [("kp", self.kp), ("kv", self.kv), ("ktor", self.ktor)] {
             if !v.is_finite() {
-                return Err(format!("field `{f}` = {v}: must be finite"));
+                return Err(Invalid::new(f, v, "must be finite"));
             }
         }
         if !(0.0..1.0).contains(&self.gearbox.mu) {
-            return Err(format!(
-                "field `gearbox.mu` = {}: must be in [0, 1)",
-                self.gearbox.mu
+            return Err(Invalid::new(
+                "gearbox.mu",
+                self.gearbox.mu,
+                "must be in [0, 1)",
             ));
         }
         if self.saturation.enabled && self.saturation.t_max <= 0.0 {
-            return Err("field `saturation.t_max` must be > 0 when saturation is enabled".into());
+            return Err(Invalid::new(
+                "saturation.t_max",
+                self.saturation.t_max,
+                "must be > 0 when saturation is enabled",
+            ));
         }
         for (f, fr) in [
-            ("motor_friction", &self.motor_friction),
-            ("load_friction", &self.load_friction),
+            ("motor_friction.stribeck_speed", &self.motor_friction),
+            ("load_friction.stribeck_speed", &self.load_friction),
         ] {
             if fr.enabled && !(fr.stribeck_speed.is_finite() && fr.stribeck_speed > 0.0) {
-                return Err(format!(
-                    "field `{f}.stribeck_speed` must be > 0 when enabled"
+                return Err(Invalid::new(
+                    f,
+                    fr.stribeck_speed,
+                    "must be finite and > 0 when the friction is enabled",
                 ));
             }
         }
