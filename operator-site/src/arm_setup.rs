@@ -82,13 +82,17 @@ pub struct SlaveGeometry {
     pub workspace: Workspace,
     /// The tool's position at start (task frame, m).
     pub tool_start: Vector3<f64>,
+    /// The sphere the slave follows in (m; inside its stretch).
+    pub follow_center: Vector3<f64>,
+    pub follow_radius: f64,
 }
 
 /// Fills the configuration's open `[mapping] position_scale` and
 /// `[boundary] center`, `radius` from the slave's geometry (None: the
 /// slave's gains came from a file, its reach is not known; the fallbacks of
-/// [`crate::config`] stay). The boundary always holds the tool's start
-/// with 5 cm to spare, within the reach.
+/// [`crate::config`] stay). The boundary holds the tool's start with 5 cm
+/// to spare, within the reach, and never beyond the slave's follow radius
+/// (a configured radius included: the slave would refuse those targets).
 pub fn map_to_slave(
     config: &mut OperatorConfig,
     master: &Workspace,
@@ -106,17 +110,31 @@ pub fn map_to_slave(
         (None, _) => Source::Chosen("the slave's reach is not known: the fallback".into()),
     };
     let boundary_source = match (config.boundary.center, config.boundary.radius, slave) {
-        (Some(_), Some(_), _) => Source::Config,
+        (Some(_), Some(_), None) => Source::Config,
         (center, radius, Some(g)) => {
             let s = &g.workspace;
-            let start_out = (g.tool_start - s.shoulder).norm() + 0.05;
-            config.boundary.center = Some(center.unwrap_or(s.shoulder.into()));
-            config.boundary.radius = Some(
-                radius.unwrap_or((BOUNDARY_REACH_FRACTION * s.reach).max(start_out.min(s.reach))),
-            );
-            Source::Chosen(format!(
-                "the slave's shoulder, {BOUNDARY_REACH_FRACTION} × its reach (at least its tool's start + 5 cm)"
-            ))
+            // Centred where the slave's follow sphere is, unless configured.
+            let c = center.map_or(g.follow_center, Vector3::from);
+            let start_out = (g.tool_start - c).norm() + 0.05;
+            let wanted =
+                radius.unwrap_or((BOUNDARY_REACH_FRACTION * s.reach).max(start_out.min(s.reach)));
+            let within = g.follow_radius - (c - g.follow_center).norm();
+            config.boundary.center = Some(c.into());
+            config.boundary.radius = Some(wanted.min(within));
+            let follows = if wanted > within {
+                format!(
+                    ", kept within the {:.3} m the slave follows",
+                    g.follow_radius
+                )
+            } else {
+                String::new()
+            };
+            match (center, radius) {
+                (Some(_), Some(_)) => Source::Chosen(format!("the configuration's{follows}")),
+                _ => Source::Chosen(format!(
+                    "the slave's follow sphere's centre, {BOUNDARY_REACH_FRACTION} × its reach (at least its tool's start + 5 cm){follows}"
+                )),
+            }
         }
         (_, _, None) => Source::Chosen("the slave's workspace is not known: the fallback".into()),
     };
@@ -279,6 +297,8 @@ mod tests {
                 reach: 1.0,
             },
             tool_start: Vector3::new(0.7, 0.0, 0.3),
+            follow_center: Vector3::new(0.0, 0.0, 0.3),
+            follow_radius: 1.0,
         }
     }
 
@@ -312,5 +332,41 @@ mod tests {
             err.contains("boundary.radius") && err.contains("0.700 m"),
             "{err}"
         );
+    }
+
+    #[test]
+    fn the_boundary_stays_inside_what_the_slave_follows() {
+        let master = Workspace {
+            shoulder: Vector3::zeros(),
+            reach: 0.5,
+        };
+        // The slave stretches 0.78 m out: the derived 0.75 stays (inside) …
+        let stretched = SlaveGeometry {
+            follow_radius: 0.78,
+            ..slave()
+        };
+        let mut config = OperatorConfig::default();
+        map_to_slave(&mut config, &master, Some(&stretched));
+        assert!((config.boundary.radius() - 0.75).abs() < 1e-12);
+        // … at 0.73 m the boundary comes in to it, …
+        let near = SlaveGeometry {
+            follow_radius: 0.73,
+            ..slave()
+        };
+        let mut config = OperatorConfig::default();
+        let map = map_to_slave(&mut config, &master, Some(&near));
+        assert!((config.boundary.radius() - 0.73).abs() < 1e-12);
+        assert!(
+            map.boundary_source.to_string().contains("0.730 m"),
+            "{}",
+            map.boundary_source
+        );
+        // … and a configured centre 2 cm off the shoulder and a wide radius
+        // are kept within it too.
+        let mut config = OperatorConfig::default();
+        config.boundary.center = Some([0.02, 0.0, 0.3]);
+        config.boundary.radius = Some(1.0);
+        map_to_slave(&mut config, &master, Some(&near));
+        assert!((config.boundary.radius() - 0.71).abs() < 1e-12);
     }
 }

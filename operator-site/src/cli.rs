@@ -111,6 +111,10 @@ pub struct DemoArgs {
     /// same option.)
     #[arg(long, value_enum, value_name = "DRIVER", alias = "plant")]
     pub slave: Option<ArmDriver>,
+    /// A run with faults (or an unstable channel) still exits 0: for runs
+    /// that provoke them on purpose. The verdict is printed either way.
+    #[arg(long)]
+    pub expect_faults: bool,
     #[command(flatten)]
     pub run: RunArgs,
 }

@@ -30,6 +30,10 @@ fn main() -> Result<()> {
             if let Some(p) = &a.site.run.summary {
                 std::fs::write(p, text).with_context(|| format!("writing {}", p.display()))?;
             }
+            // The summary is written either way; a failed master fails the program.
+            if let Some(why) = s.run.failure {
+                anyhow::bail!("{why} (the summary above says what the run did before)");
+            }
         }
         Command::Demo(a) => operator_site::demo::run(*a)?,
     }

@@ -23,7 +23,7 @@ use teleop_link::wire::{decode_info, decode_slave, encode_master, MASTER_LEN};
 use teleop_sim::Scenario;
 use teleop_site::config_file::ArmDriver;
 use teleop_site::ros2::{Ros2, Ros2Sample, Ros2Topics};
-use teleop_site::site_loop::SiteLoop;
+use teleop_site::site_loop::{RunEnd, SiteLoop};
 
 use crate::arm_setup::{check_engageable, limit_alpha, map_to_slave, MasterArm, SlaveGeometry};
 use crate::config::OperatorConfig;
@@ -115,12 +115,19 @@ fn slave_side(o: &RunOptions, session: &transport::Session) -> Result<SlaveSide>
                 reach: info.reach,
             },
             tool_start: info.start_pose.translation.vector,
+            follow_center: info.follow_center,
+            follow_radius: info.follow_radius,
         }),
         bounds: info.gain_bounds,
     })
 }
 
-/// Runs the site until the duration ends.
+/// Commands that tell the slave to hold before the run ends on a signal
+/// (20 ms at 1 kHz: the hold does not wait for the remote's watchdog).
+const STOP_TICKS: u32 = 20;
+
+/// Runs the site until the duration ends, a signal ends it (module doc of
+/// [`teleop_site::site_loop`]) or the master fails (`run.failure`).
 pub fn run(mut o: RunOptions) -> Result<RunSummary> {
     let model = Arc::new(teleop_site::shipped::load_model(&o.urdf, &o.chain)?);
     let haptic = o.config.arm.driver == ArmDriver::HapticRos2;
@@ -260,7 +267,15 @@ pub fn run(mut o: RunOptions) -> Result<RunSummary> {
     );
     // The status line's 10 Hz, and the last tick a slave state arrived.
     let (mut shown, mut last_state) = (f64::NEG_INFINITY, f64::NEG_INFINITY);
+    // SIGINT/SIGTERM: the slave is told to hold for STOP_TICKS commands, then the run ends.
+    let mut stop_ticks = 0;
     while let Some(tick) = site.wait_tick() {
+        if site.stop_requested() {
+            if !node.stopping {
+                tracing::info!("operator site: ending the run: the slave is told to hold");
+            }
+            node.stopping = true;
+        }
         // The tick.
         let arrival = rx.take(tick.now);
         let out = node.tick(tick.now, arrival.as_ref(), &mut master);
@@ -269,7 +284,17 @@ pub fn run(mut o: RunOptions) -> Result<RunSummary> {
             tx.send(&bytes);
         }
         if let Some(why) = master.failure() {
-            anyhow::bail!("master ({}): {why}", model.name);
+            let why = format!("master ({}): {why}", model.name);
+            tracing::error!("operator site: {why}; the run ends here");
+            site.end(RunEnd::Failure, Some(why));
+            break;
+        }
+        if node.stopping {
+            stop_ticks += 1;
+            if stop_ticks >= STOP_TICKS {
+                site.end(RunEnd::Signal, None);
+                break;
+            }
         }
         if let Some(a) = &node.adaptive {
             phases.record(tick.t, a.estimator.stiffness(), a.acknowledged);
@@ -307,6 +332,7 @@ pub fn run(mut o: RunOptions) -> Result<RunSummary> {
         }
         if let Some(k) = &keyboard {
             if k.quit() {
+                site.end(RunEnd::Quit, None);
                 break;
             }
             if arrival.is_some() {

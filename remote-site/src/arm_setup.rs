@@ -15,6 +15,7 @@ use std::fmt;
 
 use nalgebra::DVector;
 use teleop_core::arm_defaults::{self, DerivedGains, GainTargets, Workspace};
+use teleop_core::reach::StretchStop;
 use teleop_core::{Data, Invalid, Model};
 
 use crate::config::RemoteConfig;
@@ -94,7 +95,18 @@ pub struct SlaveSetup {
     /// The derivation, when any gain was derived.
     pub derived: Option<DerivedGains>,
     pub workspace: Workspace,
+    /// Targets must lie within `follow_radius` of `follow_center` (m, base
+    /// frame): inside the arm's stretch (`safety.follow_radius`,
+    /// `follow_center`, else chosen).
+    pub follow_center: nalgebra::Vector3<f64>,
+    pub follow_radius: f64,
+    pub follow_source: Source,
 }
+
+/// How far inside its stretch the slave follows (m) …
+pub const FOLLOW_MARGIN: f64 = 0.02;
+/// … and at least this far beyond its tool's start (m), so it can engage.
+pub const FOLLOW_BEYOND_START: f64 = 0.03;
 
 /// Whether a frame can carry the wrist sensor: on the chain after the last joint.
 fn after_last_joint(model: &Model, frame: usize) -> bool {
@@ -249,6 +261,41 @@ impl SlaveSetup {
         };
         let mut data = Data::new(model);
         let workspace = arm_defaults::workspace(model, &mut data, &start);
+        teleop_core::kinematics::forward_kinematics(model, &mut data, &start);
+        let tool_start = data.base_from_tip.translation.vector;
+        let (follow_center, follow_radius, follow_source) = match config.safety.follow_radius {
+            Some(r) => {
+                let c = config
+                    .safety
+                    .follow_center
+                    .map_or(workspace.shoulder, nalgebra::Vector3::from);
+                (c, r, Source::Config)
+            }
+            None => {
+                let s = teleop_core::reach::follow_sphere(model, &start, &workspace.shoulder);
+                let from_start = (tool_start - s.center).norm();
+                let what = match s.stop {
+                    StretchStop::JointLimit(i) => format!("{}'s limit", model.joints[i].name),
+                    StretchStop::Singular => "a singularity".into(),
+                    StretchStop::Unreachable => "the end of its reach".into(),
+                    StretchStop::Reach => "its reach".into(),
+                };
+                let (d, c) = (s.direction, s.center);
+                let around = if c == workspace.shoulder {
+                    "the shoulder".to_string()
+                } else {
+                    format!("[{:.3}, {:.3}, {:.3}] m", c.x, c.y, c.z)
+                };
+                (
+                    c,
+                    (s.radius - FOLLOW_MARGIN).max(from_start + FOLLOW_BEYOND_START),
+                    Source::Chosen(format!(
+                        "the arm meets {what} {:.3} m from {around} towards [{:.2}, {:.2}, {:.2}], holding the tool's start orientation; {:.0} cm inside",
+                        s.radius, d.x, d.y, d.z, FOLLOW_MARGIN * 100.0
+                    )),
+                )
+            }
+        };
         Ok(Self {
             start,
             start_source,
@@ -260,6 +307,9 @@ impl SlaveSetup {
             gains_source,
             derived,
             workspace,
+            follow_center,
+            follow_radius,
+            follow_source,
         })
     }
 }
@@ -300,6 +350,8 @@ impl SlaveSetup {
         config.impedance.inertia = Some(g.impedance.inertia);
         config.stiffness.stiffness = Some(g.task_stiffness);
         config.stiffness.damping = Some(g.task_damping);
+        config.safety.follow_radius = Some(self.follow_radius);
+        config.safety.follow_center = Some(self.follow_center.into());
     }
 
     /// Whether the arm has a link named as a force/torque sensor (else the
@@ -336,6 +388,13 @@ impl fmt::Display for SlaveSetup {
             "workspace  shoulder {} m, reach {:.3} m",
             list(w.shoulder.as_slice()),
             w.reach
+        )?;
+        writeln!(
+            f,
+            "follows    targets within {:.3} m of {} m ({})",
+            self.follow_radius,
+            list(self.follow_center.as_slice()),
+            self.follow_source
         )?;
         writeln!(f, "gains      {}", self.gains_source)?;
         writeln!(f, "  impedance K   {}", six(&g.impedance.stiffness))?;

@@ -214,6 +214,20 @@ pub struct SafetyConfig {
     /// Workspace box the target must lie in, base frame (m) [±1.2, ±1.2, −0.5..1.5].
     pub workspace_min: [f64; 3],
     pub workspace_max: [f64; 3],
+    /// The target must also lie within this distance (m) of this centre
+    /// (base frame, m) [none: chosen from the arm, 2 cm inside where it
+    /// stretches into a joint limit or a singularity holding the tool's
+    /// start orientation, around the shoulder or the centre the stretch is
+    /// nearest to equidistant from; `teleop_core::reach`]. A radius alone
+    /// is taken around the shoulder.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub follow_radius: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub follow_center: Option<[f64; 3]>,
+    /// Within 0.1 rad of a joint limit, no torque drives the joint towards
+    /// it (`SlaveController::hold_limits`) [true]. Off only to study the
+    /// laws alone (Table 2, the null-space potential's tests).
+    pub limit_hold: bool,
     /// Largest accepted distance between target and current tool position (m) [0.3].
     pub max_target_distance: f64,
     /// Largest accepted reference speed (m/s) [3].
@@ -265,6 +279,9 @@ impl Default for SafetyConfig {
         Self {
             workspace_min: [-1.2, -1.2, -0.5],
             workspace_max: [1.2, 1.2, 1.5],
+            follow_radius: None,
+            follow_center: None,
+            limit_hold: true,
             max_target_distance: 0.3,
             max_reference_speed: 3.0,
             max_reference_angular_speed: 6.0,
@@ -520,6 +537,18 @@ impl RemoteConfig {
                     &format!("safety.workspace_min[{i}]"),
                     format!("{} / max {}", s.workspace_min[i], s.workspace_max[i]),
                     "must be finite and below safety.workspace_max",
+                ));
+            }
+        }
+        if let Some(r) = s.follow_radius {
+            positive("safety.follow_radius", r)?;
+        }
+        if let Some(c) = s.follow_center {
+            if !c.iter().all(|x| x.is_finite()) {
+                return Err(err(
+                    "safety.follow_center",
+                    format!("{c:?}"),
+                    "must be finite",
                 ));
             }
         }

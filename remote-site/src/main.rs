@@ -31,6 +31,10 @@ fn main() -> Result<()> {
             if let Some(p) = &a.site.run.summary {
                 std::fs::write(p, text).with_context(|| format!("writing {}", p.display()))?;
             }
+            // The summary is written either way; a failed arm fails the program.
+            if let Some(why) = summary.run.failure {
+                anyhow::bail!("{why} (the summary above says what the run did before)");
+            }
         }
         Command::Certs(c) => c.write()?,
         Command::Table2(t) => {

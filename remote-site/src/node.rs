@@ -90,7 +90,27 @@ pub struct RemoteNode {
     /// F_s and ẋ_s of the last tick (task frame).
     last_wrench: [f64; 6],
     last_tool_twist: [f64; 6],
+    /// When the run began to end ([`RemoteNode::wind_down`]): from then the
+    /// slave holds, and it is stopped once still.
+    winding_down: Option<f64>,
+    /// How the wind-down went, once the slave was stopped.
+    pub wind_down: Option<WindDown>,
 }
+
+/// A run's end on a signal: when the hold began and the slave was stopped
+/// (site time, s), and its fastest joint then (rad/s or m/s).
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct WindDown {
+    pub began: f64,
+    pub stopped: f64,
+    pub joint_speed: f64,
+}
+
+/// Winding down, the slave is stopped once every joint is slower than
+/// this (rad/s or m/s) …
+pub const STILL_SPEED: f64 = 0.01;
+/// … or this long after the hold began (s), whichever comes first.
+pub const WIND_DOWN_MAX: f64 = 1.0;
 
 /// Ticks on which each fault held the slave (or, for `BadWrench`, ignored the reading).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -230,6 +250,8 @@ impl RemoteNode {
             passivity_active: false,
             last_wrench: [0.0; 6],
             last_tool_twist: [0.0; 6],
+            winding_down: None,
+            wind_down: None,
         })
     }
 
@@ -247,6 +269,8 @@ impl RemoteNode {
             session: self.session,
             shoulder: self.controller.setup.workspace.shoulder,
             reach: self.controller.setup.workspace.reach,
+            follow_center: self.controller.setup.follow_center,
+            follow_radius: self.controller.setup.follow_radius,
             gain_bounds: self.gain_bounds(),
         }
     }
@@ -428,6 +452,18 @@ impl RemoteNode {
         }
     }
 
+    /// The run is ending (at `now`): the slave holds from this tick on
+    /// whatever the commands say, and is stopped (brakes) once still,
+    /// [`STILL_SPEED`], or [`WIND_DOWN_MAX`] after the hold began.
+    pub fn wind_down(&mut self, now: f64) {
+        self.winding_down.get_or_insert(now);
+    }
+
+    /// Whether the run may end: it was wound down and the slave stopped.
+    pub fn wound_down(&self) -> bool {
+        self.winding_down.is_some() && self.arm.stopped_at.is_some()
+    }
+
     /// Age of the command in force at `now` (s), from its send time.
     pub fn command_age(&self, now: f64) -> f64 {
         now - self.command_sent_here
@@ -477,6 +513,19 @@ impl RemoteNode {
             Some(Fault::NonFiniteTorque) => self.arm.non_finite_torque_ticks += 1,
             _ => {}
         }
+        if let (Some(t0), None) = (self.winding_down, self.arm.stopped_at) {
+            let speed = state.qd.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            if (read.is_ok() && speed < STILL_SPEED) || now - t0 >= WIND_DOWN_MAX {
+                self.wind_down = Some(WindDown {
+                    began: t0,
+                    stopped: now,
+                    joint_speed: speed,
+                });
+                self.arm
+                    .stop(arm, now, teleop_core::arm_io::StopReason::Shutdown);
+                return s;
+            }
+        }
         if self.arm.stopped_at.is_none() {
             if self.controller.status.stop {
                 self.arm
@@ -511,9 +560,13 @@ impl RemoteNode {
     ) -> SlaveState {
         let fresh = self.command_age(now) <= self.timeout;
         let period = self.controller.config.controller.period;
-        let follow = self
-            .last_command
-            .filter(|c| fresh && c.engaged && c.enabled && c.remote == self.session);
+        let follow = self.last_command.filter(|c| {
+            fresh
+                && c.engaged
+                && c.enabled
+                && c.remote == self.session
+                && self.winding_down.is_none()
+        });
         if let Some(g) = follow.and_then(|c| c.gains) {
             self.take_gains(&g, now);
         }
@@ -539,6 +592,11 @@ impl RemoteNode {
                     period,
                     settings,
                     self.passivity_active,
+                    // Within what the slave accepts as a reference (the checks).
+                    (
+                        0.9 * self.controller.config.safety.max_reference_speed,
+                        0.9 * self.controller.config.safety.max_reference_angular_speed,
+                    ),
                 );
                 let mut pose = c.pose;
                 pose.translation.vector += Vector3::new(d[0], d[1], d[2]);

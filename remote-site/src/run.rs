@@ -25,7 +25,7 @@ use teleop_link::wire::{
 use teleop_sim::{Environment, FtSensorSettings, Scenario, SimArm, SimArmSettings};
 use teleop_site::phase_lock::PhaseLock;
 use teleop_site::ros2::{Ros2, Ros2Sample, Ros2Topics};
-use teleop_site::site_loop::{LoopSummary, SiteLoop};
+use teleop_site::site_loop::{LoopSummary, RunEnd, SiteLoop};
 
 use crate::arm_setup::SlaveSetup;
 use crate::config::{ArmDriver, RemoteConfig};
@@ -257,6 +257,9 @@ pub struct RunSummary {
     #[serde(flatten)]
     pub run: LoopSummary,
     pub holding_ticks: u64,
+    /// Ticks on which the joint-limit hold capped a joint's torque
+    /// (`[safety] limit_hold`: a joint within its zone, driven towards the limit).
+    pub at_limit_ticks: u64,
     pub contact_peak_n: f64,
     /// Peak contact force on the links other than the tool (N), where the
     /// plant knows it (MuJoCo); 0 otherwise.
@@ -302,6 +305,8 @@ pub struct RunSummary {
     /// Commands addressed to another remote session (a second remote on the
     /// prefix), refused.
     pub other_remote_commands: u64,
+    /// A run ended by SIGINT or SIGTERM: the hold, then the stop.
+    pub wind_down: Option<crate::node::WindDown>,
     /// Largest rise of the contact force during a hold over its value when the
     /// hold began (N): a hold never pushes harder.
     pub hold_contact_rise_max_n: f64,
@@ -426,13 +431,28 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
     let mut lock = PhaseLock::new(o.config.phase_lock, period);
     let mut site = SiteLoop::start("remote", period, clock, o.duration, &o.stats, &o.realtime)?;
     while let Some(tick) = site.wait_tick() {
+        if site.stop_requested() && !node.wound_down() {
+            if node.arm.stopped_at.is_none() {
+                tracing::info!(
+                    "remote site: ending the run: holding the slave still, then stopping it"
+                );
+            }
+            node.wind_down(tick.now);
+        }
         // The tick.
         let command = rx.take(tick.now);
         let s = node.tick(tick.now, command.as_ref(), arm.as_mut(), &mut state);
         encode_slave(&s, &mut bytes);
         tx.send(&bytes);
         if let Some(why) = arm.failure() {
-            anyhow::bail!("slave arm ({}): {why}", model.name);
+            let why = format!("slave arm ({}): {why}", model.name);
+            tracing::error!("remote site: {why}; the run ends here");
+            site.end(RunEnd::Failure, Some(why));
+            break;
+        }
+        if node.wound_down() {
+            site.end(RunEnd::Signal, None);
+            break;
         }
         // The next deadline follows the commands' phase.
         site.rate
@@ -473,6 +493,7 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
     summary.arm = node.arm;
     summary.faults = node.faults;
     summary.other_remote_commands = node.other_remote;
+    summary.wind_down = node.wind_down;
     summary.ros2 = ros2.finish();
     summary.viz_dropped = viz.dropped();
     summary.viz_frames = viz.finish()?;

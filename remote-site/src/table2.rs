@@ -193,6 +193,11 @@ pub fn config_for(model: &Arc<Model>) -> RemoteConfig {
         }
         cfg.arm.start.clear();
     }
+    // The laws alone, as the report studies them: its configurations span
+    // the workspace, beyond where the programs' slave follows, and the
+    // joint-limit hold (a safety layer under every law) is off.
+    cfg.safety.follow_radius = Some(10.0);
+    cfg.safety.limit_hold = false;
     if !crate::arm_setup::SlaveSetup::has_named_sensor(model) {
         cfg.impedance.wrench_feedback = false;
     }

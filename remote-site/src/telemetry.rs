@@ -163,6 +163,7 @@ impl Telemetry {
             c.tick(t, s.holding, contact_n);
         }
         sum.holding_ticks += s.holding as u64;
+        sum.at_limit_ticks += node.controller.status.at_limit as u64;
         let p = s.pose.translation.vector;
         let start = *self.start_position.get_or_insert(p);
         if t < 1.0 {

@@ -276,7 +276,9 @@ fn bad_references_and_readings_hold_with_finite_torques() {
             Fault::TargetOutsideWorkspace,
         ),
         (
-            fixed(shifted(&home, Vector3::new(0.0, 0.0, 0.5))),
+            // Towards the shoulder: inside the sphere the slave follows in,
+            // 0.35 m from the tool (more than `max_target_distance`).
+            fixed(shifted(&home, Vector3::new(-0.35, 0.0, 0.0))),
             Fault::TargetTooFar,
         ),
         (

@@ -262,9 +262,11 @@ fn margin(q: &DVector<f64>) -> f64 {
 #[test]
 fn joint_limit_avoidance_keeps_joints_off_their_limits_during_a_self_motion_sweep() {
     // Elbow tracking drags the elbow sideways (self-motion with the tool fixed);
-    // without limit avoidance a joint reaches its limit.
+    // without limit avoidance a joint reaches its limit. (The potential
+    // alone: the limit hold, which acts within 0.1 rad whatever the
+    // objectives, is off.)
     let run = |limit_weight: f64| {
-        let mut r = impedance_rig(RedundancyConfig {
+        let mut config = config_with(RedundancyConfig {
             joint_limit_weight: limit_weight,
             joint_limit_threshold: 0.3,
             joint_limit_eta: 0.05,
@@ -272,6 +274,15 @@ fn joint_limit_avoidance_keeps_joints_off_their_limits_during_a_self_motion_swee
             elbow_tracking_stiffness: 400.0,
             ..Default::default()
         });
+        config.safety.limit_hold = false;
+        let mut r = SlaveRig::new(
+            default_slave(),
+            config,
+            ControllerKind::Impedance,
+            &asymmetric(),
+            Environment::default(),
+        )
+        .unwrap();
         let home = r.arm.tool_pose();
         // The elbow target moves from (0, 0, 0.5) to (0, 0.5, 0.2) in 3 s: joint 2 runs into its limit.
         let trace = r.run(4.0, |t| {

@@ -604,3 +604,127 @@ fn the_worst_accepted_gains_still_settle_after_a_move_and_in_hold() {
         assert!(worst_speed < 0.5, "target {target}: {worst_speed} m/s");
     }
 }
+
+/// Turns the slave's target about the tool's own z axis at 0.5 rad/s up to
+/// `turn` rad, on law `kind` (the target-angle check opened, which would
+/// otherwise hold first); returns the closest approach of any joint to its
+/// limits (rad, negative beyond), that joint, whether the limit hold acted,
+/// and the faults seen.
+fn turn_past_the_limits(kind: ControllerKind, turn: f64) -> (f64, usize, bool, Vec<Fault>) {
+    let mut config = RemoteConfig::default();
+    config.safety.max_target_angle = 3.0;
+    let mut r = SlaveRig::new(
+        default_slave(),
+        config,
+        kind,
+        &slave_home(),
+        Environment::default(),
+    )
+    .unwrap();
+    let home = r.arm.tool_pose();
+    let model = default_slave();
+    let axis = home.rotation * Vector3::z();
+    let (mut closest, mut joint, mut held, mut faults) = (f64::INFINITY, 0, false, Vec::new());
+    for s in r.run(turn / 0.5 + 1.0, |t| {
+        let a = (0.5 * t).min(turn);
+        let mut p = home;
+        p.rotation = Rotation3::new(axis * a) * home.rotation;
+        let w = if a < turn { 0.5 } else { 0.0 };
+        Some(SlaveReference {
+            twist: Twist::new(Vector3::zeros(), axis * w),
+            ..fixed(p)
+        })
+    }) {
+        for (i, j) in model.joints.iter().enumerate() {
+            let d = (s.q[i] - j.limits.lower).min(j.limits.upper - s.q[i]);
+            if d < closest {
+                (closest, joint) = (d, i);
+            }
+        }
+        held |= r.controller.status.at_limit;
+        if let Some(f) = r.controller.status.fault {
+            if !faults.contains(&f) {
+                faults.push(f);
+            }
+        }
+    }
+    (closest, joint, held, faults)
+}
+
+#[test]
+fn no_law_drives_a_joint_past_its_limit_whatever_the_target() {
+    // A turn of 3.4 rad about the tool: the last joint (±2.9 rad) meets its
+    // limit unless something holds it (the simulated arm's limit is a stiff
+    // spring beyond it; the hold acts before it).
+    let runs: Vec<_> = ControllerKind::ALL
+        .into_iter()
+        .map(|kind| (kind, turn_past_the_limits(kind, 3.4)))
+        .collect();
+    for (kind, (closest, joint, held, faults)) in &runs {
+        println!(
+            "{kind:?}: joint {joint} came {closest:.4} rad from its limit; held {held}; {faults:?}"
+        );
+    }
+    // Without the hold every law took a joint 5–10 mrad past its limit.
+    for (kind, (closest, joint, held, faults)) in runs {
+        assert!(
+            closest < remote_site::controller::LIMIT_ZONE,
+            "{kind:?}: no joint reached its limit zone: not a test of the hold"
+        );
+        assert!(
+            closest >= 0.0,
+            "{kind:?}: joint {joint} went {:.4} rad past its limit",
+            -closest
+        );
+        if kind == ControllerKind::Hybrid {
+            // Its joint gains are fixed at the start; turned this far with
+            // the last joint held, its shoulder races and the speed check
+            // holds it (`max_target_angle` would have held first).
+            continue;
+        }
+        assert!(held, "{kind:?}: the hold never acted");
+        assert!(
+            !faults.contains(&Fault::JointTooFast),
+            "{kind:?}: {faults:?}"
+        );
+    }
+}
+
+#[test]
+fn a_target_beyond_the_arms_stretch_is_refused() {
+    // 40 cm out along +x is past slave7's stretch (its elbow nearly
+    // straight, near a singularity): the target leaves the follow radius
+    // and the slave holds inside it, without a joint too fast.
+    let mut r = live_rig(ControllerKind::Impedance);
+    let follow = r.controller.setup.follow_radius;
+    let shoulder = r.controller.setup.workspace.shoulder;
+    let home = r.arm.tool_pose();
+    let mut faults = Vec::new();
+    let mut farthest = 0.0f64;
+    for s in r.run(5.0, |t| {
+        let mut p = home;
+        p.translation.vector.x += (0.1 * t).min(0.4);
+        Some(SlaveReference {
+            twist: Twist::new(Vector3::new(0.1, 0.0, 0.0), Vector3::zeros()),
+            ..fixed(p)
+        })
+    }) {
+        farthest = farthest.max((s.tool_pose.translation.vector - shoulder).norm());
+        if let Some(f) = r.controller.status.fault {
+            if !faults.contains(&f) {
+                faults.push(f);
+            }
+        }
+    }
+    println!("follow radius {follow:.3} m; the tool went {farthest:.3} m out; {faults:?}");
+    assert!(
+        faults.contains(&Fault::TargetOutsideWorkspace),
+        "{faults:?}"
+    );
+    assert!(!faults.contains(&Fault::JointTooFast), "{faults:?}");
+    // The target stops at the radius (and its tolerance); the tool trails it by the law's error.
+    assert!(
+        farthest <= follow + remote_site::controller::FOLLOW_TOLERANCE + 5e-3,
+        "{farthest} m out"
+    );
+}

@@ -62,6 +62,8 @@ fn main() -> std::io::Result<()> {
         session: 5,
         shoulder: nalgebra::Vector3::new(0.0, 0.0, 0.333),
         reach: 1.0,
+        follow_center: nalgebra::Vector3::new(0.0, 0.0, 0.333),
+        follow_radius: 0.7,
         gain_bounds: Default::default(),
     };
     let mut b = [0u8; INFO_LEN];

@@ -18,7 +18,10 @@ pub struct DemoSummary {
     #[serde(deserialize_with = "null_as_default")]
     pub remote: RemoteSummary,
     pub remote_exit: Option<i32>,
+    /// NaN (`null`) when the remote wrote no summary.
+    #[serde(deserialize_with = "teleop_core::serde_nan::or_nan")]
     pub channel_created_j: f64,
+    pub verdict: operator_site::demo::Verdict,
 }
 
 fn null_as_default<'de, D, T>(d: D) -> Result<T, D::Error>
@@ -139,6 +142,41 @@ impl SiteProcess {
 
     pub fn id(&self) -> u32 {
         self.child.as_ref().map_or(0, |c| c.id())
+    }
+
+    /// Waits until the program's standard error has a line containing
+    /// `text` (as `… site: running …` once its loop started), at most
+    /// `timeout`; whether it came. Polls, so it waits no longer than needed.
+    pub fn wait_for(&self, text: &str, timeout: std::time::Duration) -> bool {
+        let start = std::time::Instant::now();
+        loop {
+            if std::fs::read_to_string(&self.stderr).is_ok_and(|e| e.contains(text)) {
+                return true;
+            }
+            if start.elapsed() > timeout {
+                return false;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
+    }
+
+    /// Waits until its loop runs (`… site: running`); panics with its
+    /// standard error after `timeout` (30 s: a loaded machine is slow, not broken).
+    pub fn wait_running(&self) {
+        assert!(
+            self.wait_for(" site: running at ", std::time::Duration::from_secs(30)),
+            "{} did not start its loop:\n{}",
+            self.name,
+            std::fs::read_to_string(&self.stderr).unwrap_or_default()
+        );
+    }
+
+    /// Sends `signal` (SIGINT, SIGTERM) to the program.
+    pub fn signal(&self, signal: nix::sys::signal::Signal) {
+        if let Some(c) = &self.child {
+            let pid = nix::unistd::Pid::from_raw(c.id() as i32);
+            nix::sys::signal::kill(pid, signal).expect("the program is running");
+        }
     }
 
     /// Kills the process now (SIGKILL), as a crash or a pulled plug would.

@@ -195,8 +195,21 @@ fn mujoco_demo(scenario: &str, args: &[&str]) -> (teleop_tests::DemoSummary, Str
 #[test]
 fn over_zenoh_at_350_ms_the_layer_keeps_the_channel_passive_on_mujoco() {
     let _serial = teleop_tests::serial();
-    let on = wall_demo(&["--delay-ms", "175", "--passivity", "on"]);
-    let off = wall_demo(&["--delay-ms", "175", "--passivity", "off"]);
+    // At 350 ms the hand rebounds off the delayed wall fast enough to trip
+    // the slave's reference checks (docs/OPERATIONS.md): faults expected.
+    let on = wall_demo(&["--delay-ms", "175", "--passivity", "on", "--expect-faults"]);
+    let off = wall_demo(&["--delay-ms", "175", "--passivity", "off", "--expect-faults"]);
+    use operator_site::demo::Verdict;
+    assert!(
+        matches!(on.verdict, Verdict::Faults { .. }),
+        "{:?}",
+        on.verdict
+    );
+    assert!(
+        matches!(off.verdict, Verdict::Unstable { .. }),
+        "{:?}",
+        off.verdict
+    );
     let created = |s: &teleop_tests::DemoSummary| s.channel_created_j;
     let peak = |s: &teleop_tests::DemoSummary| s.remote.contact_peak_n;
     println!(

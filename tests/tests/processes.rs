@@ -7,11 +7,26 @@ use teleop_tests::bin;
 #[test]
 fn demo_runs_both_sites_as_separate_processes() {
     let _serial = teleop_tests::serial();
-    let v = teleop_tests::run_demo(&["--scenario", "config/scenarios/wall.toml"]).summary;
+    let run = teleop_tests::run_demo(&["--scenario", "config/scenarios/wall.toml"]);
+    let v = run.summary;
     let op = &v.operator;
     let remote = &v.remote;
     println!("{}", serde_json::to_string_pretty(&v).unwrap());
     assert_eq!(v.remote_exit, Some(0));
+    // The printed summary leads with the verdict, and it is the file's.
+    assert!(v.verdict.is_clean(), "{:?}", v.verdict);
+    assert!(
+        run.stdout.contains(
+            "  verdict                 clean: no fault, no unintended hold, the channel passive"
+        ),
+        "{}",
+        run.stdout
+    );
+    assert!(
+        run.stdout.contains("contact force (remote)  peak"),
+        "{}",
+        run.stdout
+    );
     assert!(op.linked_ticks > 3000, "the sites exchanged state");
     assert!(op.contact_peak_n > 1.0, "the slave reached the wall");
     assert!(op.tracking_max_m < 0.02);
@@ -479,8 +494,11 @@ fn a_remote_killed_mid_run_fails_the_demo_after_its_summary() {
         .status()
         .unwrap()
         .success());
+    let mut stdout = demo.stdout.take().unwrap();
     let status = demo.wait().unwrap();
     let err = reader.join().unwrap();
+    let mut printed = String::new();
+    std::io::Read::read_to_string(&mut stdout, &mut printed).unwrap();
     assert!(
         !status.success(),
         "the demo succeeded with its remote killed:\n{err}"
@@ -494,6 +512,17 @@ fn a_remote_killed_mid_run_fails_the_demo_after_its_summary() {
     let op = &v.operator;
     println!("{}", serde_json::to_string_pretty(op).unwrap());
     assert!(v.remote_exit.is_none(), "no exit code after a signal");
+    // The verdict says so, and the remote's numbers are not printed as measured.
+    assert!(
+        matches!(&v.verdict, operator_site::demo::Verdict::RemoteFailed { why } if why.contains("signal: 9")),
+        "{:?}",
+        v.verdict
+    );
+    assert!(
+        printed.contains("REMOTE FAILED")
+            && printed.contains("slave holding           not measured"),
+        "{printed}"
+    );
     let (linked, ticks) = (op.linked_ticks, op.run.ticks);
     assert!(
         linked > 500 && linked + 1000 < ticks,

@@ -663,6 +663,8 @@ fn impostor_run(
             session: 0xBAD,
             shoulder: nalgebra::Vector3::zeros(),
             reach: 1.0,
+            follow_center: nalgebra::Vector3::new(0.0, 0.0, 0.333),
+            follow_radius: 0.7,
             gain_bounds: Default::default(),
         },
         &mut info,

@@ -64,6 +64,9 @@ pub enum StopReason {
     /// The arm's driver lost its robot (the connection to its controller).
     #[serde(rename = "the robot's connection was lost")]
     RobotLost,
+    /// The run was ended (SIGINT, SIGTERM): held still, then stopped.
+    #[serde(rename = "the run was ended")]
+    Shutdown,
 }
 
 impl std::fmt::Display for StopReason {
@@ -74,6 +77,7 @@ impl std::fmt::Display for StopReason {
             StopReason::NoMasterState => "no joint state from the master",
             StopReason::MasterTorquesRefused => "the master refused torque commands",
             StopReason::RobotLost => "the robot's connection was lost",
+            StopReason::Shutdown => "the run was ended",
         })
     }
 }

@@ -55,6 +55,7 @@ pub mod manipulability;
 pub mod model;
 pub mod opspace;
 pub mod pose;
+pub mod reach;
 pub mod rnea;
 pub mod serde_nan;
 pub mod spatial;

@@ -110,6 +110,10 @@ pub struct SlaveInfo {
     /// The slave's reach from the shoulder (m), for the operator's default
     /// position scale and workspace boundary.
     pub reach: f64,
+    /// The sphere the slave follows targets in (task frame, m): inside its
+    /// stretch. The operator keeps its boundary within it.
+    pub follow_center: Vector3<f64>,
+    pub follow_radius: f64,
     /// What the remote accepts of an operator's gain request.
     pub gain_bounds: GainBounds,
 }

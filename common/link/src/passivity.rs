@@ -273,7 +273,11 @@ impl PortEnergy {
     /// makes the reference yield to the environment, v_r ← v_r + γ w∘F
     /// (the arm follows its reference through its own impedance, so a
     /// deficit is worked off over the next few ticks rather than in this
-    /// one), and δ returns towards zero while energy allows.
+    /// one), and δ returns towards zero while energy allows. `speed_limit`
+    /// (linear m/s, angular rad/s) bounds the yielding reference: γ is cut
+    /// so that |v_r| stays within it (what the slave accepts as a reference;
+    /// a deficit not worked off in one tick stays in the books for the next).
+    #[allow(clippy::too_many_arguments)]
     pub fn limit_velocity(
         &mut self,
         force: &[f64; 6],
@@ -283,6 +287,7 @@ impl PortEnergy {
         dt: f64,
         settings: &PassivitySettings,
         act: bool,
+        speed_limit: (f64, f64),
     ) {
         self.gain = 0.0;
         let p: f64 = (0..6).map(|i| force[i] * v_tool[i]).sum();
@@ -311,7 +316,10 @@ impl PortEnergy {
                     .map(|i| settings.weights[i] * force[i] * force[i])
                     .sum();
                 if wf2 > 1e-12 {
-                    let gamma = (-reserve / (dt * self.scale * wf2)).min(settings.max_gain);
+                    let mut gamma = (-reserve / (dt * self.scale * wf2)).min(settings.max_gain);
+                    let step: [f64; 6] = std::array::from_fn(|i| settings.weights[i] * force[i]);
+                    gamma *= within_speed(&v_ref[..3], &step[..3], gamma, speed_limit.0)
+                        .min(within_speed(&v_ref[3..], &step[3..], gamma, speed_limit.1));
                     for i in 0..6 {
                         let dv = gamma * settings.weights[i] * force[i];
                         v_ref[i] += dv;
@@ -330,6 +338,21 @@ impl PortEnergy {
         self.dissipated += dissipated;
         self.active_steps += 1;
     }
+}
+
+/// The largest share s ∈ [0, 1] of the step γ b that keeps |a + s γ b| ≤
+/// `limit` (0 when |a| is beyond it already): the root of
+/// |b|² γ² s² + 2 γ a·b s + |a|² − limit² = 0.
+fn within_speed(a: &[f64], b: &[f64], gamma: f64, limit: f64) -> f64 {
+    let dot = |x: &[f64], y: &[f64]| x.iter().zip(y).map(|(p, q)| p * q).sum::<f64>();
+    let (aa, ab, bb) = (dot(a, a), gamma * dot(a, b), gamma * gamma * dot(b, b));
+    if aa + 2.0 * ab + bb <= limit * limit {
+        return 1.0;
+    }
+    if aa >= limit * limit || bb <= 0.0 {
+        return 0.0;
+    }
+    ((-ab + (ab * ab - bb * (aa - limit * limit)).sqrt()) / bb).clamp(0.0, 1.0)
 }
 
 /// Net energy the channel created so far, from both ports' books (J):

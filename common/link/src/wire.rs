@@ -6,9 +6,9 @@
 //! ```text
 //! offset size field
 //!  0     2    magic "TP" (0x54 0x50)
-//!  2     1    format version (6)
+//!  2     1    format version (7)
 //!  3     1    kind: 1 master command, 2 slave state, 3 slave info
-//!  4     4    u32 total length in bytes (272, 224 or 288)
+//!  4     4    u32 total length in bytes (272, 224 or 320)
 //!  8     8    u64 sequence number (+1 per message, per sender)
 //! 16     8    f64 send time on the sender's clock (s)
 //! ```
@@ -23,7 +23,9 @@
 //! command, the epoch applied to the state, and an all-zero M_d in the info
 //! for laws without one; version 6 the remote session a command is for (a
 //! second remote on the prefix refuses it) and the remote's bounds on gain
-//! requests to the info. Older messages are refused (counted as `version`).
+//! requests to the info; version 7 the sphere the slave follows targets in
+//! (inside its stretch) to the info. Older messages are refused
+//! (counted as `version`).
 //! docs/WIRE.md has the same tables.
 //!
 //! Master command (kind 1, 272 bytes), task frame:
@@ -60,7 +62,7 @@
 //! 216   4     u32 epoch of the last gain request applied (0: none)
 //! 220   4     zero
 //! ```
-//! Slave info (kind 3, 288 bytes), the reply of the remote site's queryable
+//! Slave info (kind 3, 320 bytes), the reply of the remote site's queryable
 //! `<prefix>/info` at session start (sequence number 0):
 //! ```text
 //! 24    48    task stiffness K_ps: N/m ×3, N·m/rad ×3
@@ -75,6 +77,8 @@
 //! 264   8     gain requests: lowest stiffness, a fraction of the task stiffness, (0, 1]
 //! 272   8     gain requests: lowest damping ratio ζ, D ≥ 2 ζ √(K M_d), (0, 1]
 //! 280   8     gain requests: fastest change, fraction of the task gains per second, > 0
+//! 288   24    the centre of the sphere the slave follows targets in (m)
+//! 312   8     its radius (m, in (0, 100]): inside the slave's stretch
 //! ```
 
 use nalgebra::{IsometryMatrix3, Quaternion, Translation3, UnitQuaternion, Vector3};
@@ -85,13 +89,13 @@ use teleop_core::{Twist, Wrench};
 pub use crate::stream_filter::{ClockEstimate, RejectCounts, StreamFilter};
 
 pub const MAGIC: [u8; 2] = *b"TP";
-pub const VERSION: u8 = 6;
+pub const VERSION: u8 = 7;
 pub const KIND_MASTER: u8 = 1;
 pub const KIND_SLAVE: u8 = 2;
 pub const KIND_INFO: u8 = 3;
 pub const MASTER_LEN: usize = 272;
 pub const SLAVE_LEN: usize = 224;
-pub const INFO_LEN: usize = 288;
+pub const INFO_LEN: usize = 320;
 /// Largest gain an info message may carry (N/m, N·s/m, kg and their rotational kin).
 pub const MAX_GAIN: f64 = 1e7;
 /// Slave-state fault code: the slave refuses to leave its hold for a target
@@ -250,6 +254,10 @@ pub fn encode_info(i: &SlaveInfo, buf: &mut [u8; INFO_LEN]) {
     w.f64(i.gain_bounds.min_fraction);
     w.f64(i.gain_bounds.min_damping_ratio);
     w.f64(i.gain_bounds.max_rate);
+    for x in i.follow_center.iter() {
+        w.f64(*x);
+    }
+    w.f64(i.follow_radius);
 }
 
 /// Decodes and checks slave info: every gain finite, ≥ 0 and ≤ [`MAX_GAIN`];
@@ -285,11 +293,21 @@ pub fn decode_info(buf: &[u8]) -> Result<SlaveInfo, Reject> {
         return Err(Reject::Absurd);
     }
     let shoulder = nalgebra::Vector3::new(f64_at(buf, 232), f64_at(buf, 240), f64_at(buf, 248));
-    let reach = f64_at(buf, 256);
-    if !(shoulder.iter().all(|x| x.is_finite()) && reach.is_finite()) {
+    let follow_center =
+        nalgebra::Vector3::new(f64_at(buf, 288), f64_at(buf, 296), f64_at(buf, 304));
+    let (reach, follow_radius) = (f64_at(buf, 256), f64_at(buf, 312));
+    let finite = shoulder
+        .iter()
+        .chain(follow_center.iter())
+        .all(|x| x.is_finite());
+    if !(finite && reach.is_finite() && follow_radius.is_finite()) {
         return Err(Reject::NonFinite);
     }
-    if shoulder.norm() > 100.0 || !(reach > 0.0 && reach <= 100.0) {
+    if shoulder.norm() > 100.0
+        || follow_center.norm() > 100.0
+        || !(reach > 0.0 && reach <= 100.0)
+        || !(follow_radius > 0.0 && follow_radius <= 100.0)
+    {
         return Err(Reject::Absurd);
     }
     Ok(SlaveInfo {
@@ -300,6 +318,8 @@ pub fn decode_info(buf: &[u8]) -> Result<SlaveInfo, Reject> {
         session: u32::from_le_bytes(buf[224..228].try_into().expect("4 bytes")),
         shoulder,
         reach,
+        follow_center,
+        follow_radius,
         gain_bounds: crate::messages::GainBounds {
             accepts: buf[228] == 1,
             min_fraction,

@@ -4,6 +4,8 @@ use proptest::prelude::*;
 use teleop_link::passivity::{channel_created, PassivitySettings, PortEnergy};
 
 const DT: f64 = 0.001;
+/// No bound on the slave's yielding reference.
+const FREE: (f64, f64) = (f64::INFINITY, f64::INFINITY);
 
 #[test]
 fn books_split_the_power_by_sign_and_add_up_to_its_integral() {
@@ -86,12 +88,12 @@ fn slave_observer_books_the_contact_power_and_the_reference_yields_along_the_for
     let v_tool = [0.05, 0.0, 0.0, 0.0, 0.0, 0.0]; // the tool moves into it: 1 W into the wall
     let mut v = [0.05, 0.0, 0.0, 0.0, 0.0, 0.0];
     let mut offset = [0.0; 6];
-    p.limit_velocity(&force, &v_tool, &mut v, &mut offset, DT, &s, false);
+    p.limit_velocity(&force, &v_tool, &mut v, &mut offset, DT, &s, false, FREE);
     assert_eq!(v[0], 0.05, "off: untouched");
     assert!((p.energy_out - 1e-3).abs() < 1e-15);
     // On, with no credit: the reference yields by γ F, γ = deficit / (Δt |F|²).
     let mut p = PortEnergy::new(1.0);
-    p.limit_velocity(&force, &v_tool, &mut v, &mut offset, DT, &s, true);
+    p.limit_velocity(&force, &v_tool, &mut v, &mut offset, DT, &s, true, FREE);
     let gamma = 1e-3 / (DT * 400.0);
     assert!((v[0] - (0.05 - gamma * 20.0)).abs() < 1e-12, "{v:?}");
     assert!((offset[0] + gamma * 20.0 * DT).abs() < 1e-12, "{offset:?}");
@@ -111,7 +113,7 @@ fn slave_offset_returns_to_zero_in_free_space_at_no_cost() {
     let start = offset;
     for _ in 0..1000 {
         let mut v = [0.0; 6];
-        p.limit_velocity(&force, &[0.0; 6], &mut v, &mut offset, DT, &s, true);
+        p.limit_velocity(&force, &[0.0; 6], &mut v, &mut offset, DT, &s, true, FREE);
     }
     // d/dt δ = −λ δ, below the speed cap: δ(1 s) = δ(0) e^{−2} (explicit Euler: (1 − λΔt)^1000).
     let k = (1.0 - s.drift_rate * DT).powi(1000);
@@ -167,6 +169,7 @@ fn delayed_pair(flows: &[(f64, f64, f64, f64)], d: usize) -> (PortEnergy, PortEn
             DT,
             &s_s,
             true,
+            FREE,
         );
         tool = vs;
         m_hist[k % (d + 1)] = m.energy_in;
@@ -191,4 +194,56 @@ proptest! {
         // Whatever the channel created is the slave observer's (lagging) deficit, no more.
         prop_assert!(worst <= deficit + 1e-9, "created {worst} > slave deficit {deficit}");
     }
+}
+
+/// The slave's yield never makes a reference faster than the slave
+/// accepts: a deficit too large for one tick is cut to the speed bound
+/// (|v_r| = the bound, along the same direction) and what is left stays in
+/// the books, worked off on the next ticks.
+#[test]
+fn the_slave_yield_stays_within_the_reference_speed_bound() {
+    let s = PassivitySettings::slave();
+    let force = [-20.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+    let v_tool = [0.5, 0.0, 0.0, 0.0, 0.0, 0.0]; // 10 W into the wall, no credit
+    let unbounded = {
+        let mut p = PortEnergy::new(1.0);
+        let (mut v, mut offset) = ([0.05, 0.0, 0.0, 0.0, 0.0, 0.0], [0.0; 6]);
+        p.limit_velocity(&force, &v_tool, &mut v, &mut offset, DT, &s, true, FREE);
+        v[0]
+    };
+    let limit = 0.3;
+    assert!(
+        unbounded < -limit,
+        "the case needs a yield beyond the bound: {unbounded}"
+    );
+    let mut p = PortEnergy::new(1.0);
+    let (mut v, mut offset) = ([0.05, 0.0, 0.0, 0.0, 0.0, 0.0], [0.0; 6]);
+    p.limit_velocity(
+        &force,
+        &v_tool,
+        &mut v,
+        &mut offset,
+        DT,
+        &s,
+        true,
+        (limit, 1.0),
+    );
+    assert!((v[0] + limit).abs() < 1e-12, "cut to the bound: {v:?}");
+    assert!(v[1..].iter().all(|x| *x == 0.0), "{v:?}");
+    assert!((offset[0] - (v[0] - 0.05) * DT).abs() < 1e-15, "{offset:?}");
+    assert!(p.observed() < 0.0, "the rest of the deficit stays booked");
+    // A reference beyond the bound already is not made faster.
+    let mut p = PortEnergy::new(1.0);
+    let (mut v, mut offset) = ([-0.4, 0.0, 0.0, 0.0, 0.0, 0.0], [0.0; 6]);
+    p.limit_velocity(
+        &force,
+        &v_tool,
+        &mut v,
+        &mut offset,
+        DT,
+        &s,
+        true,
+        (limit, 1.0),
+    );
+    assert_eq!(v[0], -0.4);
 }

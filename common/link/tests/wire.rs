@@ -57,7 +57,7 @@ fn round_trips_and_layout() {
     let m = master(7);
     let mut buf = [0u8; MASTER_LEN];
     encode_master(&m, &mut buf);
-    assert_eq!(&buf[0..4], &[b'T', b'P', 6, 1]);
+    assert_eq!(&buf[0..4], &[b'T', b'P', 7, 1]);
     assert_eq!(u32::from_le_bytes(buf[4..8].try_into().unwrap()), 272);
     assert_eq!(u64::from_le_bytes(buf[8..16].try_into().unwrap()), 7);
     assert_eq!(f64::from_le_bytes(buf[24..32].try_into().unwrap()), 0.4);
@@ -105,6 +105,8 @@ fn slave_info_round_trips_and_bad_gains_are_refused() {
         session: 5,
         shoulder: nalgebra::Vector3::new(0.0, 0.0, 0.333),
         reach: 1.05,
+        follow_center: nalgebra::Vector3::new(0.0, 0.0, 0.333),
+        follow_radius: 0.7,
         gain_bounds: teleop_link::messages::GainBounds {
             accepts: true,
             min_fraction: 0.02,
@@ -114,8 +116,10 @@ fn slave_info_round_trips_and_bad_gains_are_refused() {
     };
     let mut buf = [0u8; INFO_LEN];
     encode_info(&i, &mut buf);
-    assert_eq!(&buf[0..4], &[b'T', b'P', 6, 3]);
-    assert_eq!(u32::from_le_bytes(buf[4..8].try_into().unwrap()), 288);
+    assert_eq!(&buf[0..4], &[b'T', b'P', 7, 3]);
+    assert_eq!(u32::from_le_bytes(buf[4..8].try_into().unwrap()), 320);
+    assert_eq!(f64::from_le_bytes(buf[304..312].try_into().unwrap()), 0.333);
+    assert_eq!(f64::from_le_bytes(buf[312..320].try_into().unwrap()), 0.7);
     assert_eq!(buf[228], 1);
     assert_eq!(f64::from_le_bytes(buf[264..272].try_into().unwrap()), 0.02);
     assert_eq!(f64::from_le_bytes(buf[272..280].try_into().unwrap()), 0.5);
@@ -461,4 +465,38 @@ fn gain_requests_round_trip_and_bad_ones_are_refused() {
     assert_eq!(decode_slave(&sb).unwrap().gains_epoch, 42);
     sb[221] = 1;
     assert_eq!(decode_slave(&sb), Err(Reject::Absurd));
+}
+
+/// The documents state the sizes and the version the code has: each
+/// message's length in docs/WIRE.md's table and in docs/OPERATIONS.md, and
+/// the version WIRE.md's history ends at.
+#[test]
+fn the_docs_state_the_wire_the_code_has() {
+    let read = |name: &str| {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../docs/").to_string() + name;
+        std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{path}: {e}"))
+    };
+    let (wire, ops) = (read("WIRE.md"), read("OPERATIONS.md"));
+    for (row, len) in [
+        ("master command", MASTER_LEN),
+        ("slave state", SLAVE_LEN),
+        ("slave info", INFO_LEN),
+    ] {
+        let want = format!("| {row} | {len} |");
+        assert!(wire.contains(&want), "docs/WIRE.md has no `{want}`");
+    }
+    for want in [
+        format!("{MASTER_LEN}-byte master"),
+        format!("{SLAVE_LEN}-byte slave"),
+        format!("({INFO_LEN} bytes"),
+    ] {
+        assert!(ops.contains(&want), "docs/OPERATIONS.md has no `{want}`");
+    }
+    let newest = format!("version {VERSION} ");
+    assert!(
+        wire.contains(&newest),
+        "docs/WIRE.md's history has no `{newest}`"
+    );
+    let next = format!("version {} ", VERSION + 1);
+    assert!(!wire.contains(&next), "docs/WIRE.md speaks of `{next}`");
 }

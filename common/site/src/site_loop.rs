@@ -17,6 +17,16 @@
 //! Start order: the loop enters real-time scheduling last, after every other
 //! thread (session, logger, workers) was made, so that they stay time-shared
 //! (threads inherit their creator's policy; see [`crate::realtime`]).
+//!
+//! Ending: a run ends at its duration, or when SIGINT (Ctrl-C) or SIGTERM
+//! asks it to ([`SiteLoop::stop_requested`]): each site then winds down on
+//! its own ticks (the remote holds and brakes its slave, the operator
+//! disengages it) and writes its summary; a second signal exits at once
+//! (status 1). Once started, the loop says so on one line (`… site:
+//! running …`), which is what a script or a test waits for.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, OnceLock};
 
 use serde::{Deserialize, Serialize};
 use teleop_link::site_clock::SiteClock;
@@ -35,6 +45,42 @@ pub struct Tick {
     pub now: f64,
 }
 
+/// Why a run ended.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RunEnd {
+    /// Its `--duration` (or the scenario's) was reached.
+    #[default]
+    Duration,
+    /// SIGINT or SIGTERM asked it to end; it wound down first.
+    Signal,
+    /// The operator quit (the keyboard's `q`).
+    Quit,
+    /// The arm failed (the summary's `failure` says how).
+    Failure,
+}
+
+/// The flag SIGINT and SIGTERM set, registered once per process: the
+/// first signal sets it, a second one (the flag already set) exits at
+/// once with status 1.
+fn stop_flag() -> &'static Arc<AtomicBool> {
+    static FLAG: OnceLock<Arc<AtomicBool>> = OnceLock::new();
+    FLAG.get_or_init(|| {
+        let flag = Arc::new(AtomicBool::new(false));
+        for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+            let registered =
+                signal_hook::flag::register_conditional_shutdown(signal, 1, flag.clone())
+                    .and_then(|_| signal_hook::flag::register(signal, flag.clone()));
+            if let Err(e) = registered {
+                tracing::warn!(
+                    "signal {signal} not handled ({e}): it will end the run without a summary"
+                );
+            }
+        }
+        flag
+    })
+}
+
 /// What every site's run reports about its loop; flattened into each
 /// site's summary.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -47,6 +93,12 @@ pub struct LoopSummary {
     /// The largest lateness of a tick (ms) and when it happened (s into the run).
     pub worst_lateness_ms: f64,
     pub worst_lateness_at_s: f64,
+    /// Why the run ended, when (s into the run), and the arm's failure if
+    /// that was why.
+    pub ended_by: RunEnd,
+    pub ended_at_s: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub failure: Option<String>,
 }
 
 /// The loop: its clock, its length, its statistics.
@@ -72,8 +124,17 @@ impl SiteLoop {
         realtime: &RealtimeArgs,
     ) -> anyhow::Result<Self> {
         let stats = IntervalStats::open(site, stats)?;
+        stop_flag();
         let scheduling = crate::realtime::enter(realtime)?.label();
         tracing::info!("{site} site: control thread {scheduling}");
+        let length = duration.map_or_else(
+            || "until Ctrl-C (SIGINT) or SIGTERM".to_string(),
+            |d| format!("for {d} s (Ctrl-C ends it sooner)"),
+        );
+        tracing::info!(
+            "{site} site: running at {:.0} Hz {length}; the summary comes at the end",
+            1.0 / period
+        );
         Ok(Self {
             rate: RateLoop::new(clock.epoch, period),
             clock,
@@ -86,12 +147,25 @@ impl SiteLoop {
         })
     }
 
+    /// Whether SIGINT or SIGTERM asked the run to end (the site winds
+    /// down on its next ticks, then stops calling [`SiteLoop::wait_tick`]).
+    pub fn stop_requested(&self) -> bool {
+        stop_flag().load(Ordering::Relaxed)
+    }
+
+    /// Ends the run early, saying why (`failure`: the arm's).
+    pub fn end(&mut self, why: RunEnd, failure: Option<String>) {
+        self.summary.ended_by = why;
+        self.summary.failure = failure;
+    }
+
     /// Waits for the next tick; None when the run's length is reached.
     pub fn wait_tick(&mut self) -> Option<Tick> {
         let t = self.rate.wait_next();
         if self.duration.is_some_and(|d| t >= d) {
             return None;
         }
+        self.summary.ended_at_s = t;
         self.summary.ticks += 1;
         Some(Tick {
             t,

@@ -144,6 +144,8 @@ pub struct OperatorNode {
     pub adaptive: Option<AdaptiveState>,
     /// The remote's bounds on gain requests.
     gain_bounds: GainBounds,
+    /// The run is ending: every command disengages the slave.
+    pub stopping: bool,
 }
 
 impl OperatorNode {
@@ -195,6 +197,7 @@ impl OperatorNode {
             expected_round_trip: 0.0,
             adaptive: None,
             gain_bounds: GainBounds::default(),
+            stopping: false,
             config,
         }
     }
@@ -360,7 +363,7 @@ impl OperatorNode {
         };
         let x_m = self.master.status.handle_pose;
         let fresh = self.linked(now);
-        let engaged = input.engaged && input.enabled;
+        let engaged = input.engaged && input.enabled && !self.stopping;
         // Re-index on engaging (and on the first fresh slave state).
         if engaged && fresh && (!self.was_engaged || !self.indexed) {
             if let Some(s) = &self.last_slave {

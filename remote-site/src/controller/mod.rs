@@ -55,6 +55,14 @@ pub struct SlaveReference {
     pub received: f64,
 }
 
+/// How far beyond its follow radius a target may lie (m): the operator's
+/// boundary puts targets on that sphere, to within round-off and a tick's step.
+pub const FOLLOW_TOLERANCE: f64 = 0.01;
+
+/// How near a joint limit the limit hold acts (rad or m; at most a tenth of
+/// the joint's range): [`SlaveController::hold_limits`].
+pub const LIMIT_ZONE: f64 = 0.1;
+
 /// Why the controller is holding. Small and `Copy` for the control loop;
 /// the discriminant is the slave state's wire fault code (0: none).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -65,7 +73,8 @@ pub enum Fault {
     InvalidState = 1,
     /// A reference with a non-finite number.
     NonFiniteReference = 2,
-    /// The target lies outside the configured workspace box.
+    /// The target lies outside the configured workspace box, or further
+    /// from the follow sphere's centre than the slave follows (`SlaveSetup::follow_radius`).
     TargetOutsideWorkspace = 3,
     /// The target is farther from the tool than `safety.max_target_distance`.
     TargetTooFar = 4,
@@ -98,6 +107,8 @@ pub struct ControllerStatus {
     pub fault: Option<Fault>,
     /// Whether any joint torque was clipped to its limit.
     pub saturated: bool,
+    /// Whether the joint-limit hold capped a torque this step.
+    pub at_limit: bool,
     /// Pose error e = x_m − x_s used this step.
     pub pose_error: Vector6<f64>,
     /// F_s: the environment's wrench on the tool, base frame, about the tool centre.
@@ -346,6 +357,7 @@ impl SlaveController {
                 holding: true,
                 fault: None,
                 saturated: false,
+                at_limit: false,
                 pose_error: Vector6::zeros(),
                 wrench: Wrench::default(),
                 tool_pose: IsometryMatrix3::identity(),
@@ -427,6 +439,7 @@ impl SlaveController {
         let n = self.model.nv();
         self.status.fault = None;
         self.status.saturated = false;
+        self.status.at_limit = false;
         let finite = |v: &DVector<f64>| v.as_slice().iter().all(|x| x.is_finite());
         if q.len() != n || qd.len() != n || !finite(q) || !finite(qd) {
             return self.invalid_state(dt);
@@ -574,6 +587,10 @@ impl SlaveController {
 
         // The joints' own friction, as the URDF gives it, cancelled.
         self.friction.add_to(qd, &mut self.tau);
+        // The joints' limits, whatever the law, the reference and the operator.
+        if self.config.safety.limit_hold {
+            self.hold_limits(model, q, qd);
+        }
         // Saturation and a last check.
         for (t, lim) in self
             .tau
@@ -603,6 +620,45 @@ impl SlaveController {
             }
         }
         &self.tau
+    }
+
+    /// The joint-limit hold: within [`LIMIT_ZONE`] of a limit, no more torque
+    /// towards it than gravity's, less a spring that reaches the joint's
+    /// effort at the limit and a damper that reaches it at the joint's speed
+    /// limit (towards the limit only). The law's torques cannot drive a
+    /// joint into its limit; the null-space potential (eq. 2.16) keeps it
+    /// away first where the task allows.
+    ///
+    /// ```text
+    /// upper: τ_i ≤ g_i − k_i (q_i − (u_i − δ_i)) − c_i max(q̇_i, 0)     while q_i > u_i − δ_i
+    /// lower: τ_i ≥ g_i + k_i ((l_i + δ_i) − q_i) − c_i min(q̇_i, 0)     while q_i < l_i + δ_i
+    /// δ_i = min(LIMIT_ZONE, range_i / 10),  k_i = effort_i / δ_i,  c_i = effort_i / speed_i
+    /// ```
+    fn hold_limits(&mut self, model: &Model, q: &DVector<f64>, qd: &DVector<f64>) {
+        for (i, joint) in model.joints.iter().enumerate() {
+            let (lo, hi) = (joint.limits.lower, joint.limits.upper);
+            if !(lo.is_finite() && hi.is_finite()) {
+                continue;
+            }
+            let zone = LIMIT_ZONE.min(0.1 * (hi - lo));
+            let (effort, g) = (self.effort[i], self.data.gravity_torque[i]);
+            let k = effort / zone;
+            let c = effort / self.velocity_limit[i].max(1e-3);
+            let t = &mut self.tau[i];
+            if q[i] > hi - zone {
+                let cap = g - k * (q[i] - (hi - zone)) - c * qd[i].max(0.0);
+                if *t > cap {
+                    *t = cap;
+                    self.status.at_limit = true;
+                }
+            } else if q[i] < lo + zone {
+                let floor = g + k * ((lo + zone) - q[i]) - c * qd[i].min(0.0);
+                if *t < floor {
+                    *t = floor;
+                    self.status.at_limit = true;
+                }
+            }
+        }
     }
 
     /// A tick without a valid state: the last good gravity torque while the
@@ -636,7 +692,9 @@ impl SlaveController {
         }
         let s = &self.config.safety;
         let p = r.pose.translation.vector;
-        if (0..3).any(|i| p[i] < s.workspace_min[i] || p[i] > s.workspace_max[i]) {
+        if (0..3).any(|i| p[i] < s.workspace_min[i] || p[i] > s.workspace_max[i])
+            || (p - self.setup.follow_center).norm() > self.setup.follow_radius + FOLLOW_TOLERANCE
+        {
             return Err(Fault::TargetOutsideWorkspace);
         }
         if (p - x_s.translation.vector).norm() > s.max_target_distance {

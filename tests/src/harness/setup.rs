@@ -67,6 +67,8 @@ impl Setup {
         let geometry = operator_site::arm_setup::SlaveGeometry {
             workspace: slave_setup.workspace,
             tool_start: data.base_from_tip.translation.vector,
+            follow_center: slave_setup.follow_center,
+            follow_radius: slave_setup.follow_radius,
         };
         operator_site::arm_setup::map_to_slave(
             &mut operator,

@@ -6,24 +6,14 @@ use std::path::PathBuf;
 use std::process::{Command, Stdio};
 
 use anyhow::{Context, Result};
-use teleop_link::passivity::PortEnergy;
-use teleop_link::wire::RejectCounts;
+use teleop_site::site_loop::RunEnd;
 use teleop_site::viz::Sink;
 
 use crate::cli::DemoArgs;
-use crate::telemetry::RunSummary;
 
-/// What the demo reads back from the remote site's summary (the operator
-/// site does not depend on the remote site's crate).
-#[derive(Clone, Debug, Default, serde::Deserialize)]
-#[serde(default)]
-struct RemoteView {
-    late_ticks: u64,
-    link_contact_peak_n: f64,
-    passivity: PortEnergy,
-    rejected: RejectCounts,
-    phase_lock: teleop_site::phase_lock::PhaseLockReport,
-}
+pub mod report;
+
+pub use report::{RemoteView, Verdict};
 
 /// Where each site's recording goes for the `--rerun` asked: each site
 /// writes its own file (one recording id: a viewer opening both shows one
@@ -51,6 +41,7 @@ pub fn run(d: DemoArgs) -> Result<()> {
         slave_tip,
         phase_lock,
         slave,
+        expect_faults,
         run: mut a,
     } = d;
     let port = teleop_link::transport::free_port()?;
@@ -131,6 +122,13 @@ pub fn run(d: DemoArgs) -> Result<()> {
             .map_or("free motion".into(), |p| p.display().to_string())
     );
     let s = crate::run::run(o);
+    // Ended early (a signal, the keyboard's quit, a failure): the remote
+    // ends its run too, winding down as it does on SIGTERM. (Ctrl-C in a
+    // terminal reaches both already; a SIGTERM to the demo reaches only it.)
+    if !s.as_ref().is_ok_and(|s| s.run.ended_by == RunEnd::Duration) {
+        let pid = nix::unistd::Pid::from_raw(child.id() as i32);
+        nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM).ok();
+    }
     let status = child.wait()?;
     let s = s?;
     let remote: serde_json::Value = std::fs::read_to_string(&remote_summary)
@@ -138,16 +136,25 @@ pub fn run(d: DemoArgs) -> Result<()> {
         .and_then(|t| serde_json::from_str(&t).ok())
         .unwrap_or(serde_json::Value::Null);
     std::fs::remove_file(&remote_summary).ok();
-    let view: RemoteView = serde_json::from_value(remote.clone()).unwrap_or_default();
-    let created = s.passivity.energy_out + view.passivity.energy_out
-        - s.passivity.energy_in
-        - view.passivity.energy_in;
-    print(&s, &view, created);
+    let view: Option<RemoteView> = serde_json::from_value(remote.clone()).ok();
+    let created = view.as_ref().map_or(f64::NAN, |v| {
+        s.passivity.energy_out + v.passivity.energy_out
+            - s.passivity.energy_in
+            - v.passivity.energy_in
+    });
+    let remote_ok = if status.success() {
+        Ok(())
+    } else {
+        Err(format!("the remote site ended with {status}"))
+    };
+    let verdict = Verdict::of(&s, view.as_ref(), remote_ok, created);
+    report::print(&s, view.as_ref(), created, &verdict);
     let all = serde_json::json!({
         "operator": s,
         "remote": remote,
         "remote_exit": status.code(),
         "channel_created_j": created,
+        "verdict": verdict,
     });
     let path = a
         .site
@@ -163,84 +170,18 @@ pub fn run(d: DemoArgs) -> Result<()> {
         println!("  Rerun recording: {op} and {re} (one recording id); open both with");
         println!("    rerun {op} {re}        (viewer: pip install rerun-sdk==0.36.3)");
     }
-    // The run's summary is written either way; a remote that failed fails the demo.
+    // The run's summary is written either way; a run that was not clean
+    // fails the demo, unless its faults were expected.
     anyhow::ensure!(
         status.success(),
         "the remote site ended with {status} (its error is in the log above; the summary, with \"remote_exit\", is {})",
         path.display()
     );
+    anyhow::ensure!(
+        verdict.is_clean() || expect_faults,
+        "the run was not clean: {} (the summary is {}; --expect-faults when they are meant)",
+        verdict.line(),
+        path.display()
+    );
     Ok(())
-}
-
-fn print(s: &RunSummary, remote: &RemoteView, created: f64) {
-    println!("demo summary (both sites, real Zenoh sessions over loopback TCP)");
-    println!(
-        "  tracking error          rms {:.2} mm, max {:.2} mm",
-        s.tracking_rms_m * 1e3,
-        s.tracking_max_m * 1e3
-    );
-    if remote.link_contact_peak_n > 0.0 {
-        println!(
-            "  contact force (slave)   peak {:.2} N at the tool, {:.2} N on the links",
-            s.contact_peak_n, remote.link_contact_peak_n
-        );
-    } else {
-        println!("  contact force (slave)   peak {:.2} N", s.contact_peak_n);
-    }
-    println!("  force felt (operator)   peak {:.2} N", s.felt_peak_n);
-    println!(
-        "  round trip              p50 {:.2} ms, p99 {:.2} ms (a command's tick to the tick using its answer; at arrival {:.2} / {:.2} ms)",
-        s.round_trip_p50_ms,
-        s.round_trip_p99_ms,
-        s.round_trip_at_arrival.p50_ms,
-        s.round_trip_at_arrival.p99_ms
-    );
-    let p = &remote.phase_lock;
-    println!(
-        "  remote tick phase       lock {}, margin {:.2} ms: commands waited p50 {:.2} ms, p99 {:.2} ms; {} of {} ticks locked, {} missed",
-        if p.enabled { "on" } else { "off" },
-        p.margin_ms,
-        p.command_wait.p50_ms,
-        p.command_wait.p99_ms,
-        p.locked_ticks,
-        p.locked_ticks + p.free_ticks,
-        p.missed_ticks
-    );
-    println!(
-        "  passivity ({:<4})        channel created {:+.3} J; dissipated operator {:.3} J, remote yielded {} ticks",
-        s.passivity_mode, created, s.passivity.dissipated, remote.passivity.active_steps
-    );
-    println!(
-        "  late ticks              operator {}, remote {}",
-        s.run.late_ticks, remote.late_ticks
-    );
-    let c = &s.clock_sync;
-    if let (Some(theta), Some(up), Some(down)) =
-        (c.remote_offset_ms, c.up_delay_ms, c.down_delay_ms)
-    {
-        println!(
-            "  clocks and delays       remote clock {theta:+.1} ms from ours; one way {up:.1} ms out, {down:.1} ms back (NTP exchange)"
-        );
-    }
-    println!(
-        "  rejected messages       operator {}, remote {}",
-        s.rejected.rejected(),
-        remote.rejected.rejected()
-    );
-    if let Some(a) = &s.adaptive {
-        println!(
-            "  adaptive ({})       hand stiffness per phase: true / estimated / slave (N/m); tank paid {:.4} J, {} rises cut",
-            a.mode, a.tank_paid_j, a.cut_rises
-        );
-        for p in &a.phases {
-            println!(
-                "    {:>5.1}–{:<5.1} s         {:7.1} / {:7.1} / {:7.1}",
-                p.start_s,
-                p.end_s,
-                p.true_stiffness_n_per_m,
-                p.estimated_stiffness_n_per_m,
-                p.slave_stiffness_n_per_m
-            );
-        }
-    }
 }
