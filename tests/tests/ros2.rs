@@ -29,7 +29,7 @@ fn a_ros2_side_decodes_every_topic_of_both_sites() {
         ]),
         "ros2",
     );
-    std::thread::sleep(std::time::Duration::from_millis(800));
+    remote.wait_running();
     let listener = std::process::Command::new("python3")
         .current_dir(repo())
         .args([

@@ -108,7 +108,7 @@ fn three_cells_run_through_one_router_and_none_hears_another() {
     let remotes: Vec<SiteProcess> = (1..=CELLS)
         .map(|k| site("remote-site", k, "remote", &["--duration", "9"]))
         .collect();
-    std::thread::sleep(Duration::from_millis(1000));
+    remotes.iter().for_each(SiteProcess::wait_running);
     let operators: Vec<SiteProcess> = (1..=CELLS)
         .map(|k| {
             site(
@@ -126,7 +126,7 @@ fn three_cells_run_through_one_router_and_none_hears_another() {
         .collect();
 
     // A client of cell 1 tries cell 2's keys: its puts and its subscription are refused.
-    std::thread::sleep(Duration::from_millis(1500));
+    operators.iter().for_each(SiteProcess::wait_running);
     let intruder = client(&endpoint, "cell1-operator", password);
     let count = |key: &'static str| {
         let n = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));

@@ -97,6 +97,13 @@ impl Time {
             nanosec: (((t - sec) * 1e9) as u32).min(999_999_999),
         }
     }
+    /// From nanoseconds since the epoch (exact).
+    pub fn from_nanos(ns: i64) -> Self {
+        Self {
+            sec: ns.div_euclid(1_000_000_000) as i32,
+            nanosec: ns.rem_euclid(1_000_000_000) as u32,
+        }
+    }
     pub fn as_secs(&self) -> f64 {
         self.sec as f64 + self.nanosec as f64 * 1e-9
     }

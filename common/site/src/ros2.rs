@@ -173,6 +173,10 @@ mod publisher {
     pub struct Ros2Sample {
         /// Site time (s).
         pub t: f64,
+        /// When the tick took it: wall-clock ns since the epoch, the
+        /// messages' stamp (read in the tick, so a stall of the publishing
+        /// thread does not move it).
+        pub stamp_ns: i64,
         pub q: [f64; MAX_DOF],
         pub qd: [f64; MAX_DOF],
         /// Joint torques commanded (N·m or N).
@@ -188,6 +192,7 @@ mod publisher {
         fn default() -> Self {
             Self {
                 t: 0.0,
+                stamp_ns: 0,
                 q: [0.0; MAX_DOF],
                 qd: [0.0; MAX_DOF],
                 effort: [0.0; MAX_DOF],
@@ -211,6 +216,7 @@ mod publisher {
             wrench: &teleop_core::Wrench,
         ) {
             self.t = t;
+            self.stamp_ns = now_ns();
             for i in 0..q.len() {
                 self.q[i] = q[i];
                 self.qd[i] = qd[i];
@@ -477,12 +483,9 @@ mod publisher {
         let base = format!("{}/{}", t.arm, model.base_link);
         let names: Vec<String> = model.joints.iter().map(|j| j.name.clone()).collect();
         let mut report = Ros2Report::default();
-        // Site time → time since the epoch, fixed at the first sample.
-        let mut epoch_offset: Option<f64> = None;
         while let Ok(s) = rx.recv() {
-            let offset = *epoch_offset.get_or_insert_with(|| now_ns() as f64 * 1e-9 - s.t);
             let header = |frame: &str| wire::Header {
-                stamp: wire::Time::from_secs(s.t + offset),
+                stamp: wire::Time::from_nanos(s.stamp_ns),
                 frame_id: frame.to_string(),
             };
             let mut ok = true;

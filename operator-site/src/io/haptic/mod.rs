@@ -81,7 +81,9 @@ pub struct DeviceReport {
 /// One wrench for the publisher (site time, s).
 #[derive(Clone, Copy, Debug, Default)]
 struct WrenchSample {
-    t: f64,
+    /// When the tick made it: wall-clock ns since the epoch, read in the
+    /// tick (a stall of the publishing thread does not move it).
+    stamp_ns: i64,
     wrench: Wrench,
 }
 
@@ -279,7 +281,7 @@ impl HapticDevice for Ros2Device {
         }
         if self.queue.wants(self.t) {
             self.queue.offer(&WrenchSample {
-                t: self.t,
+                stamp_ns: teleop_site::ros2::now_ns(),
                 wrench: *wrench,
             });
         }
@@ -297,10 +299,7 @@ fn publish(
 ) -> (u64, u64) {
     let (mut published, mut failed) = (0u64, 0u64);
     let mut writer = teleop_site::ros2::TopicWriter::new(publisher, gid);
-    let mut epoch_offset: Option<f64> = None;
     while let Ok(s) = rx.recv() {
-        let offset =
-            *epoch_offset.get_or_insert_with(|| teleop_site::ros2::now_ns() as f64 * 1e-9 - s.t);
         let frame = inbox
             .lock()
             .map(|g| g.frame.clone().unwrap_or_default())
@@ -312,7 +311,7 @@ fn publish(
         };
         let msg = wire::WrenchStamped {
             header: wire::Header {
-                stamp: wire::Time::from_secs(s.t + offset),
+                stamp: wire::Time::from_nanos(s.stamp_ns),
                 frame_id: frame,
             },
             wrench: wire::Wrench {
