@@ -6,6 +6,7 @@ pub mod arm_setup;
 pub mod cli;
 pub mod config;
 pub mod controller;
+mod faults;
 pub mod lockstep;
 pub mod node;
 pub mod redundancy;

@@ -39,7 +39,7 @@ use std::sync::Arc;
 
 use nalgebra::{DVector, Rotation3, Vector3, Vector6};
 pub use teleop_core::arm_io::ArmReport;
-use teleop_core::arm_io::{ArmIo, JointState, WristWrench, MAX_FAILURES_IN_A_ROW};
+use teleop_core::arm_io::{ArmIo, FailureStreak, JointState, WristWrench};
 use teleop_core::Model;
 use teleop_link::messages::{GainBounds, GainRequest, MasterCommand, SlaveInfo, SlaveState};
 use teleop_link::passivity::{PassivityMode, PortEnergy};
@@ -47,6 +47,7 @@ use teleop_link::stream_filter::Arrival;
 
 use crate::config::{ControllerKind, RemoteConfig};
 use crate::controller::{Fault, SlaveController, SlaveReference};
+pub use crate::faults::{fault_code, FaultCounts, GainRefusal, GainRefusals};
 
 /// The remote site's logic, transport-agnostic.
 #[derive(Debug)]
@@ -66,7 +67,7 @@ pub struct RemoteNode {
     pub arm: ArmReport,
     /// Ticks per fault.
     pub faults: FaultCounts,
-    write_failures_in_a_row: u32,
+    write_failures: FailureStreak,
     /// The slave port's passivity observer and controller.
     pub passivity: PortEnergy,
     /// The reference offset δ the passivity controller accumulated (task frame: m, rad).
@@ -112,66 +113,6 @@ pub const STILL_SPEED: f64 = 0.01;
 /// … or this long after the hold began (s), whichever comes first.
 pub const WIND_DOWN_MAX: f64 = 1.0;
 
-/// Ticks on which each fault held the slave (or, for `BadWrench`, ignored the reading).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(default)]
-pub struct FaultCounts {
-    pub invalid_state: u64,
-    pub non_finite_reference: u64,
-    pub target_outside_workspace: u64,
-    pub target_too_far: u64,
-    pub reference_too_fast: u64,
-    pub bad_wrench: u64,
-    pub non_finite_torque: u64,
-    pub target_angle_too_far: u64,
-    pub reference_jump: u64,
-    pub engage_too_far: u64,
-    pub joint_too_fast: u64,
-    /// Operator gain requests refused, by reason.
-    pub gains_refused: GainRefusals,
-}
-
-impl FaultCounts {
-    /// Every count: the ticks held for a fault, the wrench readings ignored
-    /// and the gain requests refused.
-    pub fn total(&self) -> u64 {
-        self.invalid_state
-            + self.non_finite_reference
-            + self.target_outside_workspace
-            + self.target_too_far
-            + self.reference_too_fast
-            + self.bad_wrench
-            + self.non_finite_torque
-            + self.target_angle_too_far
-            + self.reference_jump
-            + self.engage_too_far
-            + self.joint_too_fast
-            + self.gains_refused.total()
-    }
-}
-
-/// Why operator gain requests were refused (each epoch counted once).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-pub struct GainRefusals {
-    /// Stiffness outside [`min_gain_fraction`, 1] × the site's own, or
-    /// damping above twice its own.
-    pub outside_bounds: u64,
-    /// Damping below 2 ζ_min √(K M_d) on some axis.
-    pub underdamped: u64,
-    /// A change faster than `safety.max_gain_rate` allows.
-    pub too_fast: u64,
-    /// An epoch further ahead than the operator can have counted.
-    pub epoch_jump: u64,
-    /// The law's gains cannot change at run time (position-position, hybrid).
-    pub fixed_law: u64,
-}
-
-impl GainRefusals {
-    pub fn total(&self) -> u64 {
-        self.outside_bounds + self.underdamped + self.too_fast + self.epoch_jump + self.fixed_law
-    }
-}
-
 /// How many gain-request epochs per second an operator can count (its
 /// scheduler changes the gains at most every `adaptive.update_period`,
 /// 20 per second by default), plus a few for the first.
@@ -181,41 +122,6 @@ const EPOCH_SLACK: f64 = 8.0;
 /// request after a long quiet may change the gains by a tenth of the
 /// site's own, at the default rate.
 const GAIN_RATE_WINDOW: f64 = 0.1;
-
-impl FaultCounts {
-    pub fn count(&mut self, f: Option<Fault>) {
-        let c = match f {
-            None => return,
-            Some(Fault::InvalidState) => &mut self.invalid_state,
-            Some(Fault::NonFiniteReference) => &mut self.non_finite_reference,
-            Some(Fault::TargetOutsideWorkspace) => &mut self.target_outside_workspace,
-            Some(Fault::TargetTooFar) => &mut self.target_too_far,
-            Some(Fault::ReferenceTooFast) => &mut self.reference_too_fast,
-            Some(Fault::BadWrench) => &mut self.bad_wrench,
-            Some(Fault::NonFiniteTorque) => &mut self.non_finite_torque,
-            Some(Fault::TargetAngleTooFar) => &mut self.target_angle_too_far,
-            Some(Fault::ReferenceJump) => &mut self.reference_jump,
-            Some(Fault::EngageTooFar) => &mut self.engage_too_far,
-            Some(Fault::JointTooFast) => &mut self.joint_too_fast,
-        };
-        *c += 1;
-    }
-}
-
-/// Why one gain request was refused.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum GainRefusal {
-    OutsideBounds,
-    Underdamped,
-    TooFast,
-    EpochJump,
-    FixedLaw,
-}
-
-/// Fault as a wire code (0: none; else [`Fault`]'s discriminant).
-pub fn fault_code(f: Option<Fault>) -> u8 {
-    f.map_or(0, |f| f as u8)
-}
 
 impl RemoteNode {
     pub fn new(
@@ -244,7 +150,7 @@ impl RemoteNode {
             session: teleop_link::messages::session_id(),
             arm: ArmReport::default(),
             faults: FaultCounts::default(),
-            write_failures_in_a_row: 0,
+            write_failures: FailureStreak::default(),
             passivity: PortEnergy::new(1.0),
             passivity_offset: [0.0; 6],
             passivity_active: false,
@@ -532,17 +438,15 @@ impl RemoteNode {
                     .stop(arm, now, teleop_core::arm_io::StopReason::NoValidState);
             } else {
                 match arm.write_torques(&self.controller.tau) {
-                    Ok(()) => self.write_failures_in_a_row = 0,
+                    Ok(()) => self.write_failures.ok(),
                     Err(_) => {
                         self.arm.write_failures += 1;
-                        self.write_failures_in_a_row += 1;
-                        if self.write_failures_in_a_row >= MAX_FAILURES_IN_A_ROW {
-                            self.arm.stop(
-                                arm,
-                                now,
-                                teleop_core::arm_io::StopReason::TorquesRefused,
-                            );
-                        }
+                        self.write_failures.fail(
+                            &mut self.arm,
+                            arm,
+                            now,
+                            teleop_core::arm_io::StopReason::TorquesRefused,
+                        );
                     }
                 }
             }

@@ -140,6 +140,34 @@ impl SiteProcess {
         }
     }
 
+    /// `remote-site run` listening on `endpoint`, keys under `prefix`, then `extra`.
+    pub fn remote(endpoint: &str, prefix: &str, extra: &[&str], tag: &str) -> Self {
+        let mut a = args(&["run", "--listen", endpoint, "--prefix", prefix]);
+        a.extend(args(extra));
+        Self::start("remote-site", &a, tag)
+    }
+
+    /// `operator-site run` connecting to `remote` and listening on `listen`,
+    /// keys under `prefix`, then `extra`.
+    pub fn operator(remote: &str, listen: &str, prefix: &str, extra: &[&str], tag: &str) -> Self {
+        let mut a = args(&[
+            "run",
+            "--connect",
+            remote,
+            "--listen",
+            listen,
+            "--prefix",
+            prefix,
+        ]);
+        a.extend(args(extra));
+        Self::start("operator-site", &a, tag)
+    }
+
+    /// Where the program writes its summary (`--summary`).
+    pub fn summary_path(&self) -> &std::path::Path {
+        &self.summary
+    }
+
     pub fn id(&self) -> u32 {
         self.child.as_ref().map_or(0, |c| c.id())
     }

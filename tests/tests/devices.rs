@@ -25,37 +25,18 @@ fn a_ros2_twist_stream_moves_the_hand_and_the_slave_that_way() {
     }
     let (remote_ep, operator_ep) = (loopback_endpoint(), loopback_endpoint());
     let prefix = format!("teleop/twist-{}", std::process::id());
-    let remote = SiteProcess::start(
-        "remote-site",
-        &args(&[
-            "run",
-            "--listen",
-            &remote_ep,
-            "--duration",
-            "14",
-            "--prefix",
-            &prefix,
-            "--ros2",
-        ]),
+    let remote = SiteProcess::remote(
+        &remote_ep,
+        &prefix,
+        &["--duration", "14", "--ros2"],
         "twist",
     );
     remote.wait_running();
-    let operator = SiteProcess::start(
-        "operator-site",
-        &args(&[
-            "run",
-            "--connect",
-            &remote_ep,
-            "--listen",
-            &operator_ep,
-            "--prefix",
-            &prefix,
-            "--hand",
-            "ros2-twist",
-            "--ros2",
-            "--duration",
-            "11",
-        ]),
+    let operator = SiteProcess::operator(
+        &remote_ep,
+        &operator_ep,
+        &prefix,
+        &["--hand", "ros2-twist", "--ros2", "--duration", "11"],
         "twist",
     );
     operator.wait_running();
@@ -177,20 +158,16 @@ fn a_haptic_device_through_ros2_feels_the_wall_and_nothing_when_let_go() {
         format!("[mapping]\nforce_scale = {sigma}\n[device]\nforce_limit = {limit}\n"),
     )
     .unwrap();
-    let remote = SiteProcess::start(
-        "remote-site",
-        &args(&[
-            "run",
-            "--listen",
-            &remote_ep,
+    let remote = SiteProcess::remote(
+        &remote_ep,
+        &prefix,
+        &[
             "--duration",
             "17",
-            "--prefix",
-            &prefix,
             "--scenario",
             "config/scenarios/wall.toml",
             "--ros2",
-        ]),
+        ],
         "haptic",
     );
     remote.wait_running();
@@ -426,19 +403,7 @@ fn the_keyboard_drives_the_hand_in_a_real_terminal() {
     }
     let remote_ep = loopback_endpoint();
     let prefix = format!("teleop/keys-{}", std::process::id());
-    let remote = SiteProcess::start(
-        "remote-site",
-        &args(&[
-            "run",
-            "--listen",
-            &remote_ep,
-            "--duration",
-            "30",
-            "--prefix",
-            &prefix,
-        ]),
-        "keys",
-    );
+    let remote = SiteProcess::remote(&remote_ep, &prefix, &["--duration", "30"], "keys");
     remote.wait_running();
     let session = format!("teleop-keys-{}", std::process::id());
     let summary = std::env::temp_dir().join(format!("{session}.json"));

@@ -544,7 +544,7 @@ fn a_remote_killed_mid_run_fails_the_demo_after_its_summary() {
 fn circle_run(bad: usize) -> (teleop_tests::OperatorSummary, teleop_tests::RemoteSummary) {
     use rand::{Rng, SeedableRng};
     use teleop_link::wire::{decode_master, encode_master, MASTER_LEN};
-    use teleop_tests::{args, SiteProcess};
+    use teleop_tests::SiteProcess;
     let port = teleop_link::transport::free_port().unwrap();
     let endpoint = format!("tcp/127.0.0.1:{port}");
     let op_listen = format!(
@@ -552,34 +552,22 @@ fn circle_run(bad: usize) -> (teleop_tests::OperatorSummary, teleop_tests::Remot
         teleop_link::transport::free_port().unwrap()
     );
     let prefix = format!("teleop/bad-{}-{bad}", std::process::id());
-    let remote = SiteProcess::start(
-        "remote-site",
-        &args(&[
-            "run",
-            "--listen",
-            &endpoint,
-            "--duration",
-            "8.5",
-            "--prefix",
-            &prefix,
-        ]),
+    let remote = SiteProcess::remote(
+        &endpoint,
+        &prefix,
+        &["--duration", "8.5"],
         &format!("bad-{bad}"),
     );
-    let operator = SiteProcess::start(
-        "operator-site",
-        &args(&[
-            "run",
-            "--connect",
-            &endpoint,
-            "--listen",
-            &op_listen,
-            "--prefix",
-            &prefix,
+    let operator = SiteProcess::operator(
+        &endpoint,
+        &op_listen,
+        &prefix,
+        &[
             "--scenario",
             "config/scenarios/circle.toml",
             "--duration",
             "7.5",
-        ]),
+        ],
         &format!("bad-{bad}"),
     );
     if bad > 0 {

@@ -13,20 +13,16 @@ fn a_ros2_side_decodes_every_topic_of_both_sites() {
     assert!(bin("remote-site").exists(), "build the site programs first");
     let endpoint = teleop_tests::loopback_endpoint();
     let prefix = format!("teleop/ros2-{}", std::process::id());
-    let remote = SiteProcess::start(
-        "remote-site",
-        &args(&[
-            "run",
-            "--listen",
-            &endpoint,
+    let remote = SiteProcess::remote(
+        &endpoint,
+        &prefix,
+        &[
             "--duration",
             "14",
-            "--prefix",
-            &prefix,
             "--ros2",
             "--scenario",
             "config/scenarios/wall.toml",
-        ]),
+        ],
         "ros2",
     );
     remote.wait_running();

@@ -85,13 +85,7 @@ fn start_objective(model: &Model, data: &mut Data, q: &DVector<f64>, length: f64
         let half = 0.5 * (hi - lo);
         limits += ((q[i] - lo).min(hi - q[i]) / half).ln();
     }
-    tip_jacobian(model, data, q);
-    let mut j = data.jacobian.clone();
-    for r in 3..6 {
-        for c in 0..n {
-            j[(r, c)] *= length;
-        }
-    }
+    let j = crate::reach::scaled_jacobian(model, data, q, length);
     // The Gram matrix of the smaller side: J Jᵀ (6×6) when n ≥ 6, else Jᵀ J.
     let det = if n >= 6 {
         (&j * j.transpose()).determinant()

@@ -118,6 +118,34 @@ impl ArmReport {
 /// Failed reads, or refused torque commands, in a row before a site stops its arm.
 pub const MAX_FAILURES_IN_A_ROW: u32 = 20;
 
+/// Failed reads or refused commands in a row, and the stop they lead to.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct FailureStreak(u32);
+
+impl FailureStreak {
+    /// A success ends the streak.
+    pub fn ok(&mut self) {
+        self.0 = 0;
+    }
+
+    /// One more failure: the [`MAX_FAILURES_IN_A_ROW`]th stops `arm` at
+    /// `now` for `why`, booked in `report`; true then.
+    pub fn fail(
+        &mut self,
+        report: &mut ArmReport,
+        arm: &mut dyn ArmIo,
+        now: f64,
+        why: StopReason,
+    ) -> bool {
+        self.0 += 1;
+        if self.0 < MAX_FAILURES_IN_A_ROW {
+            return false;
+        }
+        report.stop(arm, now, why);
+        true
+    }
+}
+
 /// The operator's switches on a master device (a slave arm has none).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Switches {

@@ -70,8 +70,14 @@ fn sigma_min(j: &DMatrix<f64>) -> f64 {
         .fold(f64::INFINITY, f64::min)
 }
 
-/// The reach-scaled Jacobian at `q` (forward kinematics included).
-fn scaled_jacobian(model: &Model, data: &mut Data, q: &DVector<f64>, length: f64) -> DMatrix<f64> {
+/// The reach-scaled Jacobian J_L = diag(1,1,1,L,L,L) J at `q` (forward
+/// kinematics included): rotation rows weigh like the tip's translation.
+pub(crate) fn scaled_jacobian(
+    model: &Model,
+    data: &mut Data,
+    q: &DVector<f64>,
+    length: f64,
+) -> DMatrix<f64> {
     tip_jacobian(model, data, q);
     let mut j = DMatrix::from_fn(6, model.nv(), |r, c| data.jacobian[(r, c)]);
     for r in 3..6 {

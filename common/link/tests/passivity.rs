@@ -205,45 +205,24 @@ fn the_slave_yield_stays_within_the_reference_speed_bound() {
     let s = PassivitySettings::slave();
     let force = [-20.0, 0.0, 0.0, 0.0, 0.0, 0.0];
     let v_tool = [0.5, 0.0, 0.0, 0.0, 0.0, 0.0]; // 10 W into the wall, no credit
-    let unbounded = {
+                                                 // A fresh port's yield from the reference `v0` along x: (v_r, δ, port).
+    let yielded = |v0: f64, bound: (f64, f64)| {
         let mut p = PortEnergy::new(1.0);
-        let (mut v, mut offset) = ([0.05, 0.0, 0.0, 0.0, 0.0, 0.0], [0.0; 6]);
-        p.limit_velocity(&force, &v_tool, &mut v, &mut offset, DT, &s, true, FREE);
-        v[0]
+        let (mut v, mut offset) = ([v0, 0.0, 0.0, 0.0, 0.0, 0.0], [0.0; 6]);
+        p.limit_velocity(&force, &v_tool, &mut v, &mut offset, DT, &s, true, bound);
+        (v, offset, p)
     };
+    let unbounded = yielded(0.05, FREE).0[0];
     let limit = 0.3;
     assert!(
         unbounded < -limit,
         "the case needs a yield beyond the bound: {unbounded}"
     );
-    let mut p = PortEnergy::new(1.0);
-    let (mut v, mut offset) = ([0.05, 0.0, 0.0, 0.0, 0.0, 0.0], [0.0; 6]);
-    p.limit_velocity(
-        &force,
-        &v_tool,
-        &mut v,
-        &mut offset,
-        DT,
-        &s,
-        true,
-        (limit, 1.0),
-    );
+    let (v, offset, p) = yielded(0.05, (limit, 1.0));
     assert!((v[0] + limit).abs() < 1e-12, "cut to the bound: {v:?}");
     assert!(v[1..].iter().all(|x| *x == 0.0), "{v:?}");
     assert!((offset[0] - (v[0] - 0.05) * DT).abs() < 1e-15, "{offset:?}");
     assert!(p.observed() < 0.0, "the rest of the deficit stays booked");
     // A reference beyond the bound already is not made faster.
-    let mut p = PortEnergy::new(1.0);
-    let (mut v, mut offset) = ([-0.4, 0.0, 0.0, 0.0, 0.0, 0.0], [0.0; 6]);
-    p.limit_velocity(
-        &force,
-        &v_tool,
-        &mut v,
-        &mut offset,
-        DT,
-        &s,
-        true,
-        (limit, 1.0),
-    );
-    assert_eq!(v[0], -0.4);
+    assert_eq!(yielded(-0.4, (limit, 1.0)).0[0], -0.4);
 }

@@ -15,7 +15,7 @@
 //!
 //! - **arm**: a failed read sends no command (the remote's watchdog holds
 //!   the slave) and a refused torque write is counted; either
-//!   [`MAX_FAILURES_IN_A_ROW`] times in a row stops the master
+//!   [`teleop_core::arm_io::MAX_FAILURES_IN_A_ROW`] times in a row stops the master
 //!   ([`ArmIo::stop`]), and a stopped master sends nothing until restarted.
 //! - **device**: a silent device (no handle state within its watchdog) or
 //!   a handle outside its workspace disengages the slave and renders no
@@ -29,8 +29,7 @@
 
 use nalgebra::Vector6;
 use teleop_core::arm_io::{
-    ArmIo, ArmReport, HandleState, HapticDevice, JointState, Switches, WristWrench,
-    MAX_FAILURES_IN_A_ROW,
+    ArmIo, ArmReport, FailureStreak, HandleState, HapticDevice, JointState, Switches, WristWrench,
 };
 use teleop_core::Wrench;
 
@@ -52,7 +51,7 @@ pub struct ArmMaster<A> {
     pub state: JointState,
     /// Faults the arm reported, and the stop if there was one.
     pub report: ArmReport,
-    failures_in_a_row: u32,
+    failures: FailureStreak,
 }
 
 /// A Cartesian device as the master.
@@ -118,7 +117,7 @@ impl<A> ArmMaster<A> {
             io,
             state: JointState::zeros(dof),
             report: ArmReport::default(),
-            failures_in_a_row: 0,
+            failures: FailureStreak::default(),
         }
     }
 }
@@ -174,14 +173,12 @@ impl<A: ArmIo, D: HapticDevice> MasterIo<A, D> {
                 if m.io.read_state(&mut m.state).is_err() {
                     m.report.read_failures += 1;
                     m.report.invalid_state_ticks += 1;
-                    m.failures_in_a_row += 1;
-                    if m.failures_in_a_row >= MAX_FAILURES_IN_A_ROW {
-                        m.report.stop(
-                            &mut m.io,
-                            now,
-                            teleop_core::arm_io::StopReason::NoMasterState,
-                        );
-                    }
+                    m.failures.fail(
+                        &mut m.report,
+                        &mut m.io,
+                        now,
+                        teleop_core::arm_io::StopReason::NoMasterState,
+                    );
                     return None;
                 }
                 probe.update_kinematics(&m.state.q, &m.state.qd);
@@ -268,21 +265,17 @@ impl<A: ArmIo, D: HapticDevice> MasterIo<A, D> {
         match self {
             MasterIo::Arm(m) => match m.io.write_torques(&probe.tau) {
                 Ok(()) => {
-                    m.failures_in_a_row = 0;
+                    m.failures.ok();
                     true
                 }
                 Err(_) => {
                     m.report.write_failures += 1;
-                    m.failures_in_a_row += 1;
-                    if m.failures_in_a_row >= MAX_FAILURES_IN_A_ROW {
-                        m.report.stop(
-                            &mut m.io,
-                            now,
-                            teleop_core::arm_io::StopReason::MasterTorquesRefused,
-                        );
-                        return false;
-                    }
-                    true
+                    !m.failures.fail(
+                        &mut m.report,
+                        &mut m.io,
+                        now,
+                        teleop_core::arm_io::StopReason::MasterTorquesRefused,
+                    )
                 }
             },
             MasterIo::Device(m) => {

@@ -16,20 +16,32 @@
 //! | `stiffness` | τ = Jᵀ(K e + D ė) + (I − J⁺J)Γ₀ + g (4.10) | Λ ẍ + D ė̃ + K ẽ = F_s, constant stiffness, coupled by Λ (4.11–4.12) |
 //! | `impedance` | τ = Jᵀ(Λ a* − F_s) − JᵀΛJ̇q̇ + C q̇ + g + N Γ₀, a* = ẍ_m + M_d⁻¹(K e + D ė + F_s) (4.14, errata 2–3) | M_d ë + D ė + K e = −F_s, i.e. the report's 4.15 with F_ext = −F_s |
 //! | `roic` | τ = M̃ z + g + Γ₀ − Jᵀ F_s, z = J̄_M̃ (a* − J M̃⁻¹ Γ₀) (4.17–4.22, errata 5–6) | ≈ impedance, M̃ = diag(M) |
+//!
+//! The checks on each reference and the joint-limit hold are in `safety.rs`,
+//! the tool below the wrist sensor in `tool.rs`, the pseudo-inverse and the
+//! null-space projector in `nullspace.rs`.
 
 pub mod hybrid;
 pub mod impedance;
+mod nullspace;
 pub mod position_position;
 pub mod roic;
+mod safety;
 pub mod stiffness;
+mod tool;
+
+pub(crate) use nullspace::pseudo_inverse;
+use nullspace::self_motion_inertia;
+pub use safety::{FOLLOW_TOLERANCE, LIMIT_ZONE, REFERENCE_TIME_SLACK};
+use tool::ToolBody;
 
 use std::sync::Arc;
 
-use nalgebra::{DMatrix, DVector, IsometryMatrix3, Matrix6, MatrixXx6, Vector3, Vector6};
+use nalgebra::{DMatrix, DVector, IsometryMatrix3, MatrixXx6, Vector3, Vector6};
 use teleop_core::arm_io::WristWrench;
 use teleop_core::crba::crba_pass;
 use teleop_core::jacobian::compute_tip_jacobian;
-use teleop_core::kinematics::{forward_kinematics, frame_pose, update_body_inertias};
+use teleop_core::kinematics::{forward_kinematics, update_body_inertias};
 use teleop_core::opspace::{operational_space, OpSpaceSettings};
 use teleop_core::rnea::rnea_pass;
 use teleop_core::spatial::Inertia;
@@ -54,14 +66,6 @@ pub struct SlaveReference {
     pub time: f64,
     pub received: f64,
 }
-
-/// How far beyond its follow radius a target may lie (m): the operator's
-/// boundary puts targets on that sphere, to within round-off and a tick's step.
-pub const FOLLOW_TOLERANCE: f64 = 0.01;
-
-/// How near a joint limit the limit hold acts (rad or m; at most a tenth of
-/// the joint's range): [`SlaveController::hold_limits`].
-pub const LIMIT_ZONE: f64 = 0.1;
 
 /// Why the controller is holding. Small and `Copy` for the control loop;
 /// the discriminant is the slave state's wire fault code (0: none).
@@ -190,74 +194,6 @@ pub struct SlaveController {
 }
 
 pub(crate) use teleop_core::jacobian::{jacobian_times, jacobian_transpose_times};
-
-/// How far a command's send time may run ahead of its arrival's progress
-/// (s): the stream filter's future bound (`StreamFilter::max_future`).
-pub const REFERENCE_TIME_SLACK: f64 = 0.02;
-
-/// Damped least-squares pseudo-inverse J⁺ = Jᵀ (J Jᵀ + λ² I)⁻¹ into `out` (n×6).
-pub(crate) fn pseudo_inverse(j: &nalgebra::Matrix6xX<f64>, damping: f64, out: &mut MatrixXx6<f64>) {
-    let mut jjt: Matrix6<f64> = teleop_core::manipulability::jjt(j);
-    for i in 0..6 {
-        jjt[(i, i)] += damping * damping;
-    }
-    let inv = teleop_core::ldlt::inverse6(&jjt).unwrap_or_else(Matrix6::zeros);
-    let n = j.ncols();
-    for r in 0..n {
-        for c in 0..6 {
-            let mut s = 0.0;
-            for k in 0..6 {
-                s += j[(k, r)] * inv[(k, c)];
-            }
-            out[(r, c)] = s;
-        }
-    }
-}
-
-/// The largest inertia of self-motion at `q`: λ_max of P M P with
-/// P = I − J⁺J (the joint inertia seen moving along the null space of J),
-/// so that −k_v q̇ with k_v = k × it damps self-motion at rate k there as
-/// −k M q̇ would. The mean joint inertia tr M/n for an arm without self-motion.
-fn self_motion_inertia(model: &Model, data: &mut Data, q: &DVector<f64>, damping: f64) -> f64 {
-    let n = model.nv();
-    let m = teleop_core::crba::crba(model, data, q).clone();
-    if n <= 6 {
-        return m.trace() / n as f64;
-    }
-    teleop_core::jacobian::tip_jacobian(model, data, q);
-    let mut pinv = MatrixXx6::zeros(n);
-    pseudo_inverse(&data.jacobian, damping, &mut pinv);
-    let p = DMatrix::identity(n, n) - &pinv * &data.jacobian;
-    let pmp = &p * &m * &p;
-    let pmp = (&pmp + pmp.transpose()) * 0.5;
-    pmp.symmetric_eigenvalues().max()
-}
-
-/// The tool below the wrist sensor: the body it rides on, and its mass
-/// properties in that body's frame about its centre of mass.
-#[derive(Clone, Copy, Debug, PartialEq)]
-struct ToolBody {
-    body: usize,
-    mass: f64,
-    com: Vector3<f64>,
-    about_com: nalgebra::Matrix3<f64>,
-}
-
-impl ToolBody {
-    /// The links after the sensor frame on its body (`Model::distal_inertia`);
-    /// nothing without a sensor.
-    fn new(model: &Model, sensor_frame: Option<usize>) -> Self {
-        let inertia = sensor_frame
-            .map(|f| model.distal_inertia(f))
-            .unwrap_or(Inertia::ZERO);
-        Self {
-            body: sensor_frame.and_then(|f| model.frames[f].body).unwrap_or(0),
-            mass: inertia.mass,
-            com: inertia.com(),
-            about_com: inertia.rotational_about_com(),
-        }
-    }
-}
 
 impl SlaveController {
     /// Builds the controller for `model` at the start configuration `q0`.
@@ -620,293 +556,5 @@ impl SlaveController {
             }
         }
         &self.tau
-    }
-
-    /// The joint-limit hold: within [`LIMIT_ZONE`] of a limit, no more torque
-    /// towards it than gravity's, less a spring that reaches the joint's
-    /// effort at the limit and a damper that reaches it at the joint's speed
-    /// limit (towards the limit only). The law's torques cannot drive a
-    /// joint into its limit; the null-space potential (eq. 2.16) keeps it
-    /// away first where the task allows.
-    ///
-    /// ```text
-    /// upper: τ_i ≤ g_i − k_i (q_i − (u_i − δ_i)) − c_i max(q̇_i, 0)     while q_i > u_i − δ_i
-    /// lower: τ_i ≥ g_i + k_i ((l_i + δ_i) − q_i) − c_i min(q̇_i, 0)     while q_i < l_i + δ_i
-    /// δ_i = min(LIMIT_ZONE, range_i / 10),  k_i = effort_i / δ_i,  c_i = effort_i / speed_i
-    /// ```
-    fn hold_limits(&mut self, model: &Model, q: &DVector<f64>, qd: &DVector<f64>) {
-        for (i, joint) in model.joints.iter().enumerate() {
-            let (lo, hi) = (joint.limits.lower, joint.limits.upper);
-            if !(lo.is_finite() && hi.is_finite()) {
-                continue;
-            }
-            let zone = LIMIT_ZONE.min(0.1 * (hi - lo));
-            let (effort, g) = (self.effort[i], self.data.gravity_torque[i]);
-            let k = effort / zone;
-            let c = effort / self.velocity_limit[i].max(1e-3);
-            let t = &mut self.tau[i];
-            if q[i] > hi - zone {
-                let cap = g - k * (q[i] - (hi - zone)) - c * qd[i].max(0.0);
-                if *t > cap {
-                    *t = cap;
-                    self.status.at_limit = true;
-                }
-            } else if q[i] < lo + zone {
-                let floor = g + k * ((lo + zone) - q[i]) - c * qd[i].min(0.0);
-                if *t < floor {
-                    *t = floor;
-                    self.status.at_limit = true;
-                }
-            }
-        }
-    }
-
-    /// A tick without a valid state: the last good gravity torque while the
-    /// grace lasts, then a stop (the loop calls `ArmIo::stop`).
-    pub fn invalid_state(&mut self, dt: f64) -> &DVector<f64> {
-        let since = self.invalid_since.get_or_insert(0.0);
-        *since += dt;
-        let expired = *since > self.config.safety.invalid_state_grace;
-        self.tau.copy_from(&self.last_gravity);
-        self.status.fault = Some(Fault::InvalidState);
-        self.status.holding = true;
-        self.status.saturated = false;
-        self.status.stop |= expired;
-        self.hold_pose = None;
-        self.previous_reference = None;
-        &self.tau
-    }
-
-    fn check_reference(
-        &self,
-        r: &SlaveReference,
-        x_s: &IsometryMatrix3<f64>,
-        dt: f64,
-    ) -> Result<(), Fault> {
-        let finite = r.pose.translation.vector.iter().all(|x| x.is_finite())
-            && r.pose.rotation.matrix().iter().all(|x| x.is_finite())
-            && r.twist.is_finite()
-            && r.elbow.is_none_or(|e| e.iter().all(|x| x.is_finite()));
-        if !finite {
-            return Err(Fault::NonFiniteReference);
-        }
-        let s = &self.config.safety;
-        let p = r.pose.translation.vector;
-        if (0..3).any(|i| p[i] < s.workspace_min[i] || p[i] > s.workspace_max[i])
-            || (p - self.setup.follow_center).norm() > self.setup.follow_radius + FOLLOW_TOLERANCE
-        {
-            return Err(Fault::TargetOutsideWorkspace);
-        }
-        if (p - x_s.translation.vector).norm() > s.max_target_distance {
-            return Err(Fault::TargetTooFar);
-        }
-        if r.twist.linear.norm() > s.max_reference_speed
-            || r.twist.angular.norm() > s.max_reference_angular_speed
-        {
-            return Err(Fault::ReferenceTooFast);
-        }
-        let angle = |a: &IsometryMatrix3<f64>, b: &IsometryMatrix3<f64>| {
-            teleop_core::pose::rotation_angle_between(&a.rotation, &b.rotation)
-        };
-        if angle(&r.pose, x_s) > s.max_target_angle {
-            return Err(Fault::TargetAngleTooFar);
-        }
-        if !self.reference_rate_checks {
-            return Ok(());
-        }
-        match self.previous_reference {
-            // Following: the step since the previous reference, at most what
-            // the speed limits cover over the time between their commands:
-            // the sender's, no faster than ours plus the future bound, one
-            // tick at least and `max_reference_gap` at most; and never more
-            // than the per-tick caps.
-            Some((prev, sent, received)) => {
-                let t = (r.time - sent)
-                    .min(r.received - received + REFERENCE_TIME_SLACK)
-                    .clamp(dt, s.max_reference_gap.max(dt));
-                let dp = (r.pose.translation.vector - prev.translation.vector).norm();
-                let limit = (s.max_reference_speed * t + 1e-3).min(s.max_reference_step);
-                let limit_angle =
-                    (s.max_reference_angular_speed * t + 1e-3).min(s.max_reference_step_angle);
-                if dp > limit || angle(&r.pose, &prev) > limit_angle {
-                    return Err(Fault::ReferenceJump);
-                }
-            }
-            // Leaving a hold: the reference must start where the tool is.
-            None => {
-                if (p - x_s.translation.vector).norm() > s.max_engage_distance
-                    || angle(&r.pose, x_s) > s.max_engage_angle
-                {
-                    return Err(Fault::EngageTooFar);
-                }
-            }
-        }
-        Ok(())
-    }
-
-    /// F_s in the base frame about the tool centre, from a sensor reading,
-    /// with the static weight of the tool below the sensor removed:
-    /// the sensor sees W_env plus the tool's weight (sim::ft_sensor), so
-    /// W_env = W_sensor − W_weight. None if the reading is unusable.
-    fn environment_wrench(
-        &self,
-        model: &Model,
-        frame: usize,
-        w: &WristWrench,
-    ) -> Option<Vector6<f64>> {
-        let ws = w.wrench_in_sensor;
-        let safety = &self.config.safety;
-        if !ws.is_finite()
-            || ws.force.norm() > safety.max_wrench_force
-            || ws.torque.norm() > safety.max_wrench_torque
-        {
-            return None;
-        }
-        let base_from_sensor = frame_pose(model, &self.data, frame);
-        let r = base_from_sensor.rotation;
-        let s = base_from_sensor.translation.vector;
-        let f = r * ws.force;
-        let tau_s = r * ws.torque; // about the sensor origin
-                                   // Tool weight: force m g at the tool's centre of mass c (base frame).
-        let x_body = &self.data.base_from_body[self.tool.body];
-        let c = x_body * nalgebra::Point3::from(self.tool.com);
-        let weight = model.gravity * self.tool.mass;
-        let f_env = f - weight;
-        let tau_env_about_s = tau_s - (c.coords - s).cross(&weight);
-        // Moment about the tool centre.
-        let p = self.data.base_from_tip.translation.vector;
-        let tau_env = tau_env_about_s - (p - s).cross(&f_env);
-        Some(Vector6::new(
-            f_env.x, f_env.y, f_env.z, tau_env.x, tau_env.y, tau_env.z,
-        ))
-    }
-
-    /// The tool's spatial inertia about the tool point and its velocity
-    /// terms, so that the inertial wrench the sensor sees is
-    /// I_t ẍ + b (ẍ the tool's classical acceleration, task order), into
-    /// `tool_about_tip` and `tool_bias`.
-    ///
-    /// With R, t the pose of the tool's body, c = R c_b + t its centre of
-    /// mass, r = c − p its offset from the tool point p and I_c = R I_c,b Rᵀ:
-    /// ```text
-    /// I_t = [ m 1     −[m r]× ]      b = I_p (−ω × v, 0) + V ×* I_p V,   V = (ω, v)
-    ///       [ [m r]×   I_p    ]      I_p = I_c + m (|r|² 1 − r rᵀ)
-    /// ```
-    /// (task order, linear rows first; b in the spatial algebra's (angular,
-    /// linear) order, returned in task order).
-    fn update_tool_inertia(&mut self, xd: &Vector6<f64>) {
-        let tool = &self.tool;
-        let x = &self.data.base_from_body[tool.body];
-        let r = x.rotation.matrix();
-        let offset =
-            r * tool.com + x.translation.vector - self.data.base_from_tip.translation.vector;
-        let about_p = r * tool.about_com * r.transpose()
-            + teleop_core::spatial::parallel_axis(tool.mass, &offset);
-        let ip = Inertia {
-            mass: tool.mass,
-            first_moment: offset * tool.mass,
-            rotational: about_p,
-        };
-        self.tool_about_tip = ip;
-        let twist = teleop_core::spatial::Motion::from_task_vector(xd);
-        let mut b = ip.mul_motion(&teleop_core::spatial::Motion::new(
-            Vector3::zeros(),
-            -twist.angular.cross(&twist.linear),
-        ));
-        b.add_assign(&twist.cross_force(&ip.mul_motion(&twist)));
-        self.tool_bias = b.to_task_vector();
-    }
-
-    /// The velocity-space projector I − J⁺J into `self.projector`, after `pinv`.
-    pub(crate) fn velocity_projector(&mut self) {
-        let n = self.model.nv();
-        for r in 0..n {
-            for c in 0..n {
-                let mut s = if r == c { 1.0 } else { 0.0 };
-                for k in 0..6 {
-                    s -= self.pinv[(r, k)] * self.data.jacobian[(k, c)];
-                }
-                self.projector[(r, c)] = s;
-            }
-        }
-    }
-
-    /// τ += P Γ₀ with P the projector of the report for pp/hybrid/stiffness
-    /// (I − J⁺J), or N when `dynamically_consistent_everywhere` is set.
-    pub(crate) fn add_report_nullspace_torque(&mut self) {
-        if self.config.redundancy.dynamically_consistent_everywhere {
-            // N needs Λ and J̄: compute them now.
-            self.projector.copy_from(&self.data.nullspace);
-        } else {
-            pseudo_inverse(
-                &self.data.jacobian,
-                self.config.controller.pinv_damping,
-                &mut self.pinv,
-            );
-            self.velocity_projector();
-        }
-        self.projector
-            .mul_to(&self.redundancy.gamma, &mut self.vec_a);
-        self.tau += &self.vec_a;
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    /// The tool's inertia about the tool point and its velocity wrench
-    /// against the spatial algebra's parametric transforms
-    /// (`Inertia::transformed`, `from_com`, `to_matrix`, `mul_motion`),
-    /// at several configurations and speeds.
-    #[test]
-    fn tool_inertia_matches_the_spatial_algebra() {
-        let model = crate::lockstep::default_slave();
-        let q0 = crate::lockstep::slave_home();
-        let mut ctl = SlaveController::new(model.clone(), RemoteConfig::default(), &q0).unwrap();
-        let frame = ctl
-            .sensor_frame
-            .expect("the default slave has a wrist sensor");
-        let inertia = model.distal_inertia(frame);
-        for k in 0..6 {
-            let q = &q0 + DVector::from_fn(7, |i, _| 0.4 * ((i + 3 * k) as f64).sin());
-            let qd = DVector::from_fn(7, |i, _| 0.8 * ((i * k + 1) as f64).cos());
-            ctl.step(&q, &qd, None, None, 0.001);
-            let x = ctl.data.base_from_body[model.frames[frame].body.unwrap()];
-            let ib = inertia.transformed(x.rotation.matrix(), &x.translation.vector);
-            let p = ctl.data.base_from_tip.translation.vector;
-            let ip = Inertia::from_com(ib.mass, &(ib.com() - p), &ib.rotational_about_com());
-            let m = ip.to_matrix();
-            let task_order =
-                |m: Matrix6<f64>| Matrix6::from_fn(|r, c| m[((r + 3) % 6, (c + 3) % 6)]);
-            let expected = task_order(m);
-            let got = task_order(ctl.tool_about_tip.to_matrix());
-            let xd = jacobian_times(&ctl.data.jacobian, &qd);
-            let twist = teleop_core::spatial::Motion::new(
-                xd.fixed_rows::<3>(3).into(),
-                xd.fixed_rows::<3>(0).into(),
-            );
-            let centripetal = teleop_core::spatial::Motion::new(
-                Vector3::zeros(),
-                -twist.angular.cross(&twist.linear),
-            );
-            let b = ip.mul_motion(&centripetal).to_vector()
-                + twist.cross_force(&ip.mul_motion(&twist)).to_vector();
-            let expected_bias = Vector6::from_fn(|r, _| b[(r + 3) % 6]);
-            assert!(
-                m.fixed_view::<3, 3>(0, 3).amax() > 1e-3,
-                "the tool's centre of mass is off the tool point"
-            );
-            assert!(
-                expected_bias.amax() > 1e-4,
-                "the tool moves: {expected_bias}"
-            );
-            assert!((got - expected).amax() < 1e-12, "{}", got - expected);
-            assert!(
-                (ctl.tool_bias - expected_bias).amax() < 1e-12,
-                "{}",
-                ctl.tool_bias - expected_bias
-            );
-        }
     }
 }
