@@ -11,6 +11,7 @@ use std::time::{Duration, Instant};
 use teleop_link::messages::{GainRequest, MasterCommand};
 use teleop_link::transport;
 use teleop_link::wire::{decode_info, decode_master, encode_master, MASTER_LEN};
+use teleop_tests::ros2_peer::session;
 use teleop_tests::{args, loopback_endpoint, SiteProcess};
 use zenoh::Wait;
 
@@ -25,21 +26,6 @@ fn rest_scenario(tag: &str, seconds: f64) -> std::path::PathBuf {
     )
     .unwrap();
     p
-}
-
-/// A Zenoh peer connected to `endpoints`, as an attacker on the path.
-fn peer(endpoints: &[&str]) -> zenoh::Session {
-    let mut c = zenoh::Config::default();
-    c.insert_json5("mode", r#""peer""#).unwrap();
-    c.insert_json5("scouting/multicast/enabled", "false")
-        .unwrap();
-    c.insert_json5("listen/endpoints", "[]").unwrap();
-    c.insert_json5(
-        "connect/endpoints",
-        &serde_json::to_string(endpoints).unwrap(),
-    )
-    .unwrap();
-    zenoh::open(c).wait().unwrap()
 }
 
 /// A command as the attacker heard it: when, and its bytes.
@@ -105,22 +91,13 @@ fn forged_gains_steps_clock_walks_and_replays_move_nothing() {
     let (remote_ep, operator_ep) = (loopback_endpoint(), loopback_endpoint());
     let prefix = format!("teleop/attacks-{}", std::process::id());
     let scenario = rest_scenario("attacks", 8.0);
-    let remote = SiteProcess::start(
-        "remote-site",
-        &args(&[
-            "run",
-            "--listen",
-            &remote_ep,
-            "--prefix",
-            &prefix,
-            "--duration",
-            "14",
-            "--rerun",
-            "off",
-        ]),
+    let remote = SiteProcess::remote(
+        &remote_ep,
+        &prefix,
+        &["--duration", "14", "--rerun", "off"],
         "attacks",
     );
-    let attacker = peer(&[&remote_ep, &operator_ep]);
+    let attacker = session(&[&remote_ep, &operator_ep], &[]); // an attacker on the path
     let info = transport::fetch(
         &attacker,
         &format!("{prefix}/info"),
@@ -128,21 +105,11 @@ fn forged_gains_steps_clock_walks_and_replays_move_nothing() {
         decode_info,
     )
     .expect("the remote's info");
-    let operator = SiteProcess::start(
-        "operator-site",
-        &args(&[
-            "run",
-            "--connect",
-            &remote_ep,
-            "--listen",
-            &operator_ep,
-            "--prefix",
-            &prefix,
-            "--scenario",
-            scenario.to_str().unwrap(),
-            "--rerun",
-            "off",
-        ]),
+    let operator = SiteProcess::operator(
+        &remote_ep,
+        &operator_ep,
+        &prefix,
+        &["--scenario", scenario.to_str().unwrap(), "--rerun", "off"],
         "attacks",
     );
     let (capture, _sub) = Capture::start(&attacker, &prefix);
@@ -262,38 +229,16 @@ fn forged_gains_steps_clock_walks_and_replays_move_nothing() {
 /// the handle 1 mm and the slave follows that (×s), and no further.
 #[test]
 fn a_devices_silent_dead_man_glitch_and_intruder_move_nothing() {
-    use teleop_tests::ros2_peer::{now_s, session, DeviceDriver};
+    use teleop_tests::ros2_peer::{now_s, DeviceDriver};
     let _serial = teleop_tests::serial();
     let (remote_ep, operator_ep) = (loopback_endpoint(), loopback_endpoint());
     let prefix = format!("teleop/device-attacks-{}", std::process::id());
-    let remote = SiteProcess::start(
-        "remote-site",
-        &args(&[
-            "run",
-            "--listen",
-            &remote_ep,
-            "--prefix",
-            &prefix,
-            "--duration",
-            "13",
-        ]),
-        "device-attacks",
-    );
-    let operator = SiteProcess::start(
-        "operator-site",
-        &args(&[
-            "run",
-            "--connect",
-            &remote_ep,
-            "--listen",
-            &operator_ep,
-            "--prefix",
-            &prefix,
-            "--driver",
-            "haptic-ros2",
-            "--duration",
-            "11",
-        ]),
+    let remote = SiteProcess::remote(&remote_ep, &prefix, &["--duration", "13"], "device-attacks");
+    let operator = SiteProcess::operator(
+        &remote_ep,
+        &operator_ep,
+        &prefix,
+        &["--driver", "haptic-ros2", "--duration", "11"],
         "device-attacks",
     );
     let s = session(&[&operator_ep], &[]);
@@ -365,38 +310,16 @@ fn a_devices_silent_dead_man_glitch_and_intruder_move_nothing() {
 /// the run goes on to its summary, and the slave never hurries.
 #[test]
 fn non_finite_and_absurd_twists_are_refused_not_fatal() {
-    use teleop_tests::ros2_peer::{session, TwistStream};
+    use teleop_tests::ros2_peer::TwistStream;
     let _serial = teleop_tests::serial();
     let (remote_ep, operator_ep) = (loopback_endpoint(), loopback_endpoint());
     let prefix = format!("teleop/twist-attacks-{}", std::process::id());
-    let remote = SiteProcess::start(
-        "remote-site",
-        &args(&[
-            "run",
-            "--listen",
-            &remote_ep,
-            "--prefix",
-            &prefix,
-            "--duration",
-            "9",
-        ]),
-        "twist-attacks",
-    );
-    let operator = SiteProcess::start(
-        "operator-site",
-        &args(&[
-            "run",
-            "--connect",
-            &remote_ep,
-            "--listen",
-            &operator_ep,
-            "--prefix",
-            &prefix,
-            "--hand",
-            "ros2-twist",
-            "--duration",
-            "7",
-        ]),
+    let remote = SiteProcess::remote(&remote_ep, &prefix, &["--duration", "9"], "twist-attacks");
+    let operator = SiteProcess::operator(
+        &remote_ep,
+        &operator_ep,
+        &prefix,
+        &["--hand", "ros2-twist", "--duration", "7"],
         "twist-attacks",
     );
     let s = session(&[&operator_ep], &[]);
@@ -436,21 +359,7 @@ fn a_second_remote_on_the_prefix_is_refused_and_never_driven() {
     let _serial = teleop_tests::serial();
     let (a_ep, b_ep) = (loopback_endpoint(), loopback_endpoint());
     let prefix = format!("teleop/two-remotes-{}", std::process::id());
-    let remote = |ep: &str, tag: &str| {
-        SiteProcess::start(
-            "remote-site",
-            &args(&[
-                "run",
-                "--listen",
-                ep,
-                "--prefix",
-                &prefix,
-                "--duration",
-                "10",
-            ]),
-            tag,
-        )
-    };
+    let remote = |ep: &str, tag: &str| SiteProcess::remote(ep, &prefix, &["--duration", "10"], tag);
     let (a, b) = (remote(&a_ep, "twin-a"), remote(&b_ep, "twin-b"));
     let operator = SiteProcess::start(
         "operator-site",
@@ -504,35 +413,27 @@ fn without_authentication_a_plausible_forgery_moves_the_slave() {
     let (remote_ep, operator_ep) = (loopback_endpoint(), loopback_endpoint());
     let prefix = format!("teleop/plausible-{}", std::process::id());
     let scenario = rest_scenario("plausible", 5.0);
-    let remote = SiteProcess::start(
-        "remote-site",
-        &args(&[
-            "run",
-            "--listen",
-            &remote_ep,
-            "--prefix",
-            &prefix,
-            "--duration",
-            "8",
-        ]),
+    let remote = SiteProcess::remote(&remote_ep, &prefix, &["--duration", "8"], "plausible");
+    remote.wait_running();
+    let operator = SiteProcess::operator(
+        &remote_ep,
+        &operator_ep,
+        &prefix,
+        &["--scenario", scenario.to_str().unwrap()],
         "plausible",
     );
-    let attacker = peer(&[&remote_ep, &operator_ep]);
-    let operator = SiteProcess::start(
-        "operator-site",
-        &args(&[
-            "run",
-            "--connect",
-            &remote_ep,
-            "--listen",
-            &operator_ep,
-            "--prefix",
-            &prefix,
-            "--scenario",
-            scenario.to_str().unwrap(),
-        ]),
-        "plausible",
-    );
+    operator.wait_running();
+    // An attacker on the path, linked to both sites before it forges (a
+    // forgery sent before its link to the remote is up reaches nobody).
+    let attacker = session(&[&remote_ep, &operator_ep], &[]);
+    let linked = Instant::now();
+    while attacker.info().peers_zid().wait().count() < 2 {
+        assert!(
+            linked.elapsed() < Duration::from_secs(10),
+            "the attacker never linked to both sites"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
     let (capture, _sub) = Capture::start(&attacker, &prefix);
     let tx = attacker
         .declare_publisher(format!("{prefix}/master"))
@@ -559,5 +460,10 @@ fn without_authentication_a_plausible_forgery_moves_the_slave() {
     let _ = std::fs::remove_file(&scenario);
     let moved = r.displacement_max_m;
     println!("a plausible forgery moved the slave {moved} m");
-    assert!(moved > 0.03, "the forgery moved the slave only {moved} m");
+    assert!(
+        moved > 0.03,
+        "the forgery moved the slave only {moved} m; faults {:?}, rejected {:?}",
+        r.faults,
+        r.rejected
+    );
 }

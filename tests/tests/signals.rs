@@ -6,34 +6,25 @@ use std::time::Duration;
 
 use nix::sys::signal::Signal;
 use teleop_site::site_loop::RunEnd;
-use teleop_tests::{args, loopback_endpoint, SiteProcess};
+use teleop_tests::{loopback_endpoint, SiteProcess};
 
 /// The remote (no duration: until a signal) and an operator following the
 /// circle (for longer than the test lets it), both running.
 fn sites(tag: &str) -> (SiteProcess, SiteProcess) {
     let (remote_ep, operator_ep) = (loopback_endpoint(), loopback_endpoint());
     let prefix = format!("teleop/signal-{tag}-{}", std::process::id());
-    let remote = SiteProcess::start(
-        "remote-site",
-        &args(&["run", "--listen", &remote_ep, "--prefix", &prefix]),
-        &format!("{tag}-r"),
-    );
+    let remote = SiteProcess::remote(&remote_ep, &prefix, &[], &format!("{tag}-r"));
     remote.wait_running();
-    let operator = SiteProcess::start(
-        "operator-site",
-        &args(&[
-            "run",
-            "--connect",
-            &remote_ep,
-            "--listen",
-            &operator_ep,
-            "--prefix",
-            &prefix,
+    let operator = SiteProcess::operator(
+        &remote_ep,
+        &operator_ep,
+        &prefix,
+        &[
             "--scenario",
             "config/scenarios/circle.toml",
             "--duration",
             "60",
-        ]),
+        ],
         &format!("{tag}-o"),
     );
     operator.wait_running();
@@ -112,4 +103,24 @@ fn sigint_ends_the_remote_while_its_slave_moves_and_sigterm_the_operator() {
     operator.signal(Signal::SIGTERM);
     let o = operator.finish_operator();
     assert_eq!(o.run.ended_by, RunEnd::Signal, "{:?}", o.run);
+}
+
+/// A second signal while the first winds the run down ends the program at
+/// once: exit status 1 and no summary (SIGINT then SIGTERM, two signals
+/// that cannot merge while pending, the second seen after the first set
+/// the flag).
+#[test]
+fn a_second_signal_ends_the_program_at_once() {
+    let _serial = teleop_tests::serial();
+    let (remote, operator) = sites("twice");
+    assert!(operator.wait_for("slave gains from", Duration::from_secs(30)));
+    operator.signal(Signal::SIGINT);
+    operator.signal(Signal::SIGTERM);
+    let summary = operator.summary_path().to_path_buf();
+    let (status, err) = operator.exit();
+    assert_eq!(status.code(), Some(1), "{status}:\n{err}");
+    assert!(!summary.exists(), "a summary was written: {err}");
+    remote.signal(Signal::SIGTERM);
+    let r = remote.finish_remote();
+    assert_eq!(r.run.ended_by, RunEnd::Signal, "{:?}", r.run);
 }

@@ -722,8 +722,17 @@ fn collect_visuals(
                 urdf_rs::Geometry::Mesh { filename, scale } => {
                     let resolved = resolve_mesh(filename, mesh_root);
                     if resolved.is_none() {
+                        let hint = match filename
+                            .strip_prefix("package://")
+                            .and_then(|rest| rest.split('/').next())
+                        {
+                            Some(package) => format!(
+                                "; searched for `{package}/` beside the URDF and in its parent folders, then in ROS_PACKAGE_PATH's folders"
+                            ),
+                            None => "; relative paths are taken from the URDF's folder".into(),
+                        };
                         warnings.push(format!(
-                            "link `{}`: mesh `{}` not found (it will not be drawn)",
+                            "link `{}`: mesh `{}` not found (it will not be drawn){hint}",
                             link.name, filename
                         ));
                     }

@@ -248,7 +248,9 @@ fn unresolved_package_mesh_is_a_warning_not_an_error() {
     )
     .unwrap();
     assert!(
-        m.warnings.iter().any(|w| w.contains("missing_pkg")),
+        m.warnings
+            .iter()
+            .any(|w| w.contains("missing_pkg") && w.contains("ROS_PACKAGE_PATH")),
         "{:?}",
         m.warnings
     );
