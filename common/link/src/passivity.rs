@@ -277,7 +277,6 @@ impl PortEnergy {
     /// (linear m/s, angular rad/s) bounds the yielding reference: γ is cut
     /// so that |v_r| stays within it (what the slave accepts as a reference;
     /// a deficit not worked off in one tick stays in the books for the next).
-    #[allow(clippy::too_many_arguments)]
     pub fn limit_velocity(
         &mut self,
         force: &[f64; 6],
