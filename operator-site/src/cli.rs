@@ -158,6 +158,10 @@ pub struct RunArgs {
     /// move a target the intent walks to at this speed.
     #[arg(long, default_value_t = teleop_sim::operator::DEFAULT_INTENT_SPEED, value_name = "M/S")]
     pub intent_speed: f64,
+    /// No status line while the run runs (on a terminal rewritten twice a
+    /// second, otherwise one line every 2 s on standard error).
+    #[arg(long)]
+    pub no_progress: bool,
     /// The options both sites share (last, so that `--help` lists this
     /// site's own first, under Options).
     #[command(flatten)]
@@ -266,6 +270,7 @@ impl RunArgs {
             twist_scale: self.twist_scale,
             key_step: self.key_step,
             intent_speed: self.intent_speed,
+            progress: !self.no_progress,
         })
     }
 }

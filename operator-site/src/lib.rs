@@ -17,6 +17,7 @@ pub mod demo;
 pub mod io;
 pub mod master;
 pub mod node;
+pub mod progress;
 #[cfg(feature = "site")]
 pub mod run;
 #[cfg(feature = "site")]

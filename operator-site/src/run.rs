@@ -31,6 +31,7 @@ use crate::io::hand::{DeviceStatus, Hand};
 use crate::io::master_io::{self, HandOptions, MasterIo};
 use crate::node::remote_session::info_worker;
 use crate::node::OperatorNode;
+use crate::progress::{Progress, Status};
 use crate::telemetry::{OperatorPlots, RunSummary, Telemetry, LIAPUNOV_TOTAL, MASTER_KINETIC};
 use teleop_core::arm_defaults::Workspace;
 
@@ -66,6 +67,8 @@ pub struct RunOptions {
     pub key_step: f64,
     /// How fast a device moves the hand's intent (m/s).
     pub intent_speed: f64,
+    /// The status line while the run runs ([`crate::progress`]).
+    pub progress: bool,
 }
 
 /// What the remote said at session start (or the file's gains).
@@ -92,12 +95,17 @@ fn slave_side(o: &RunOptions, session: &transport::Session) -> Result<SlaveSide>
         });
     }
     let key = format!("{}/info", o.prefix);
+    tracing::info!(
+        "operator site: waiting up to {} s for the remote site's answer on `{key}`",
+        o.info_timeout
+    );
     let info = transport::fetch(
         session,
         &key,
         std::time::Duration::from_secs_f64(o.info_timeout),
         decode_info,
-    )?;
+    )
+    .map_err(|e| transport::explain(e, &o.session))?;
     tracing::info!(
         "operator site: slave gains from `{key}` (remote session {:08x}): K_ps {}, K_vs {}",
         info.session,
@@ -265,8 +273,10 @@ pub fn run(mut o: RunOptions) -> Result<RunSummary> {
             .map(|s| s.hand_stiffness_phases())
             .unwrap_or_default(),
     );
-    // The status line's 10 Hz, and the last tick a slave state arrived.
+    // The status lines' 10 Hz, and the last tick a slave state arrived.
     let (mut shown, mut last_state) = (f64::NEG_INFINITY, f64::NEG_INFINITY);
+    let (mut last_tracking, mut refused) = (f64::NAN, 0);
+    let progress = Progress::start(keyboard.is_none() && o.progress)?;
     // SIGINT/SIGTERM: the slave is told to hold for STOP_TICKS commands, then the run ends.
     let mut stop_ticks = 0;
     while let Some(tick) = site.wait_tick() {
@@ -330,24 +340,45 @@ pub fn run(mut o: RunOptions) -> Result<RunSummary> {
         if let Some(e) = tracking {
             site.track(e);
         }
-        if let Some(k) = &keyboard {
-            if k.quit() {
-                site.end(RunEnd::Quit, None);
-                break;
-            }
-            if arrival.is_some() {
-                last_state = tick.t;
-            }
-            if tick.t - shown >= 0.1 {
-                shown = tick.t;
+        if let Some(e) = tracking {
+            last_tracking = e;
+        }
+        if keyboard.as_ref().is_some_and(|k| k.quit()) {
+            site.end(RunEnd::Quit, None);
+            break;
+        }
+        if arrival.is_some() {
+            last_state = tick.t;
+        }
+        if tick.t - shown >= 0.1 {
+            shown = tick.t;
+            let (felt_n, linked) = (
+                node.master.status.felt.force.norm(),
+                tick.t - last_state < 0.1,
+            );
+            let engaged = out.command.as_ref().is_some_and(|c| c.engaged);
+            if let Some(k) = &keyboard {
                 k.show(&DeviceStatus {
                     t: tick.t,
-                    felt_n: node.master.status.felt.force.norm(),
-                    linked: tick.t - last_state < 0.1,
-                    engaged: out.command.as_ref().is_some_and(|c| c.engaged),
+                    felt_n,
+                    linked,
+                    engaged,
                     clutch_open: master.clutch_open(),
                 });
             }
+            if let Some(c) = rx.try_counts() {
+                refused = c.rejected();
+            }
+            progress.show(Status {
+                t: tick.t,
+                duration,
+                linked,
+                engaged,
+                tracking_mm: 1e3 * last_tracking,
+                felt_n,
+                holding_ticks: telemetry.holding_ticks,
+                refused,
+            });
         }
         if ros2.wants(tick.t) {
             let m = &node.master;
@@ -364,6 +395,7 @@ pub fn run(mut o: RunOptions) -> Result<RunSummary> {
         }
         site.observed(tick.t, telemetry.holding_ticks, || rx.try_counts());
     }
+    progress.finish();
     telemetry.finish();
     let holding_ticks = telemetry.holding_ticks;
     let mut summary = telemetry.summary;
@@ -417,6 +449,7 @@ fn scene(o: &RunOptions, model: &Arc<Model>, haptic: bool) -> teleop_site::viz::
         rgba: [90, 140, 230, 200],
         scalar_names: OperatorPlots::names(),
         arrow_names: vec!["reflected_force", "felt_force"],
+        extent: teleop_site::viz::scene_extent(model, o.config.mapping.scale(), &[]),
         boxes: Vec::new(),
         elbow_frame: None,
         kinetic_energy: OperatorPlots::index(MASTER_KINETIC)

@@ -124,6 +124,10 @@ pub struct OperatorPlots {
     pub liapunov_total_j: f64,
 }
 
+/// How far above the hand (m, task frame) the viewer draws the felt force,
+/// beside the reflected force drawn at the hand.
+pub const FELT_ARROW_LIFT: f64 = 0.1;
+
 /// The plot the logger fills with the master's kinetic energy, and the one it adds it to.
 pub const MASTER_KINETIC: &str = "liapunov/master_kinetic_j";
 pub const LIAPUNOV_TOTAL: &str = "liapunov/total_j";
@@ -301,8 +305,11 @@ impl Telemetry {
             vector: to_task(&st.reflected.force),
             shown: st.reflected.force.norm() > 0.05,
         };
+        // The felt force is drawn FELT_ARROW_LIFT above the hand: it and the
+        // reflected force are nearly equal, and drawn at one point they (and
+        // their labels) would lie on one another.
         sample.arrows[1] = Arrow {
-            origin: at,
+            origin: [at[0], at[1], at[2] + FELT_ARROW_LIFT],
             vector: to_task(&st.felt.force),
             shown: st.felt.force.norm() > 0.05,
         };

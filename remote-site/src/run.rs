@@ -368,6 +368,7 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
             rgba: [230, 230, 235, 255],
             scalar_names: RemotePlots::names(),
             arrow_names: vec!["contact_force", "contact_torque"],
+            extent: teleop_site::viz::scene_extent(&model, 1.0, &boxes),
             boxes,
             elbow_frame: Some(node.controller.redundancy.elbow_frame),
             kinetic_energy: None,

@@ -118,6 +118,11 @@ impl SiteProcess {
     /// `--summary` file of its own, standard output discarded and standard
     /// error kept; `tag` names the files.
     pub fn start(program: &str, args: &[String], tag: &str) -> Self {
+        Self::start_with_env(program, args, tag, &[])
+    }
+
+    /// [`SiteProcess::start`] with the environment variables `env` set.
+    pub fn start_with_env(program: &str, args: &[String], tag: &str, env: &[(&str, &str)]) -> Self {
         let dir = std::env::temp_dir();
         let stem = format!("{program}-{tag}-{}", std::process::id());
         let summary = dir.join(format!("{stem}.json"));
@@ -128,6 +133,7 @@ impl SiteProcess {
             .args(args)
             .arg("--summary")
             .arg(&summary)
+            .envs(env.iter().copied())
             .stdout(std::process::Stdio::null())
             .stderr(std::fs::File::create(&stderr).expect("stderr file"))
             .spawn()
@@ -251,6 +257,29 @@ impl Drop for SiteProcess {
     fn drop(&mut self) {
         self.kill();
     }
+}
+
+/// The command-line flags of security settings `s` (`--tls-ca FILE`, …).
+pub fn security_args(s: &teleop_link::security::SecuritySettings) -> Vec<String> {
+    let mut a = Vec::new();
+    let mut path = |flag: &str, p: &Option<PathBuf>| {
+        if let Some(p) = p {
+            a.push(flag.to_string());
+            a.push(p.display().to_string());
+        }
+    };
+    path("--tls-ca", &s.tls_ca);
+    path("--tls-cert", &s.tls_cert);
+    path("--tls-key", &s.tls_key);
+    path("--password-file", &s.password_file);
+    path("--credentials", &s.credentials_file);
+    if let Some(u) = &s.user {
+        a.extend(["--user".into(), u.clone()]);
+    }
+    if let Some(id) = &s.peer_identity {
+        a.extend(["--peer-identity".into(), id.clone()]);
+    }
+    a
 }
 
 /// Arguments as owned strings.

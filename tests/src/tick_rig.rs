@@ -78,6 +78,7 @@ impl Rig {
             rgba: [230, 230, 235, 255],
             scalar_names: (0..13).map(|_| "value").collect(),
             arrow_names: vec!["contact_force"],
+            extent: 1.0,
             boxes: Vec::new(),
             elbow_frame: None,
             kinetic_energy: None,

@@ -2,7 +2,7 @@
 
 use std::process::Command;
 
-use teleop_tests::bin;
+use teleop_tests::{bin, SiteProcess};
 
 #[test]
 fn demo_runs_both_sites_as_separate_processes() {
@@ -359,56 +359,35 @@ fn the_operator_takes_the_slave_gains_from_the_remote_site_at_session_start() {
 #[test]
 fn killed_operator_leaves_the_slave_holding_and_a_restart_resumes_without_a_jump() {
     let _serial = teleop_tests::serial();
-    let repo = teleop_tests::repo();
-    let port = teleop_link::transport::free_port().unwrap();
-    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let endpoint = teleop_tests::loopback_endpoint();
     let prefix = format!("teleop/kill-{}", std::process::id());
-    let rs = std::env::temp_dir().join(format!("kill-remote-{}.json", std::process::id()));
-    let mut remote = Command::new(bin("remote-site"))
-        .current_dir(&repo)
-        .args([
-            "run",
-            "--listen",
+    let remote = SiteProcess::remote(&endpoint, &prefix, &["--duration", "9"], "kill-r");
+    remote.wait_running();
+    let operator = |duration: &str, tag: &str| {
+        SiteProcess::operator(
             &endpoint,
-            "--duration",
-            "9",
-            "--prefix",
+            &teleop_tests::loopback_endpoint(),
             &prefix,
-            "--summary",
-        ])
-        .arg(&rs)
-        .stdout(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
-    let operator = |duration: &str| {
-        Command::new(bin("operator-site"))
-            .current_dir(&repo)
-            .args([
-                "run",
-                "--connect",
-                &endpoint,
-                "--prefix",
-                &prefix,
+            &[
                 "--scenario",
                 "config/scenarios/circle.toml",
                 "--duration",
                 duration,
-            ])
-            .stdout(std::process::Stdio::null())
-            .stderr(std::process::Stdio::null())
-            .spawn()
-            .unwrap()
+            ],
+            tag,
+        )
     };
-    // The first operator is killed mid-circle, the second one runs to the end.
-    let mut first = operator("20");
-    std::thread::sleep(std::time::Duration::from_millis(3500));
-    first.kill().unwrap();
-    first.wait().unwrap();
+    // The first operator is killed mid-circle (2 s into its loop), the second
+    // one, started once the remote has held for over its takeover silence
+    // (0.5 s), runs to the end.
+    let mut first = operator("20", "kill-first");
+    first.wait_running();
+    std::thread::sleep(std::time::Duration::from_millis(2000));
+    first.kill();
     std::thread::sleep(std::time::Duration::from_millis(1500));
-    let mut second = operator("3");
-    second.wait().unwrap();
-    assert!(remote.wait().unwrap().success());
-    let r: teleop_tests::RemoteSummary = teleop_tests::read_summary(&rs);
+    let second = operator("3", "kill-second");
+    let _ = second.finish_operator();
+    let r = remote.finish_remote();
     println!("{r:?}");
     let drift = r.hold_drift_max_m;
     let reaction = r.hold_reaction_max_s;
@@ -441,7 +420,6 @@ fn killed_operator_leaves_the_slave_holding_and_a_restart_resumes_without_a_jump
         r.tool_speed_max < 0.3,
         "no jump toward the new operator's pose"
     );
-    let _ = std::fs::remove_file(rs);
 }
 
 /// The demo's remote site killed mid-run (SIGKILL, as a crash would end
@@ -544,7 +522,6 @@ fn a_remote_killed_mid_run_fails_the_demo_after_its_summary() {
 fn circle_run(bad: usize) -> (teleop_tests::OperatorSummary, teleop_tests::RemoteSummary) {
     use rand::{Rng, SeedableRng};
     use teleop_link::wire::{decode_master, encode_master, MASTER_LEN};
-    use teleop_tests::SiteProcess;
     let port = teleop_link::transport::free_port().unwrap();
     let endpoint = format!("tcp/127.0.0.1:{port}");
     let op_listen = format!(
@@ -599,7 +576,15 @@ fn circle_run(bad: usize) -> (teleop_tests::OperatorSummary, teleop_tests::Remot
             .wait()
             .unwrap();
         let mut rng = rand::rngs::StdRng::seed_from_u64(9);
-        std::thread::sleep(std::time::Duration::from_millis(1500));
+        // The attack forges on the live stream: it starts once that is heard.
+        let heard = std::time::Instant::now();
+        while live.lock().unwrap().is_none() {
+            assert!(
+                heard.elapsed() < std::time::Duration::from_secs(30),
+                "the operator's stream was never heard"
+            );
+            std::thread::sleep(std::time::Duration::from_millis(10));
+        }
         for k in 0..bad {
             let mut valid = live.lock().unwrap().expect("the operator's stream");
             valid.seq += 1;
@@ -682,61 +667,28 @@ fn ten_thousand_bad_messages_through_zenoh_are_rejected_and_change_nothing() {
 #[test]
 fn a_second_operator_does_not_take_over_a_running_session() {
     let _serial = teleop_tests::serial();
-    let repo = teleop_tests::repo();
-    let port = teleop_link::transport::free_port().unwrap();
-    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let endpoint = teleop_tests::loopback_endpoint();
     let prefix = format!("teleop/second-{}", std::process::id());
-    let tmp = std::env::temp_dir();
-    let (rs, oa) = (
-        tmp.join(format!("second-r-{}.json", std::process::id())),
-        tmp.join(format!("second-a-{}.json", std::process::id())),
-    );
-    let mut remote = Command::new(bin("remote-site"))
-        .current_dir(&repo)
-        .args([
-            "run",
-            "--listen",
+    let remote = SiteProcess::remote(&endpoint, &prefix, &["--duration", "8"], "second-r");
+    remote.wait_running();
+    let operator = |scenario: &str, duration: &str, tag: &str| {
+        SiteProcess::operator(
             &endpoint,
-            "--duration",
-            "8",
-            "--prefix",
+            &teleop_tests::loopback_endpoint(),
             &prefix,
-            "--summary",
-        ])
-        .arg(&rs)
-        .stdout(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
-    let operator = |scenario: &str, duration: &str, summary: Option<&std::path::Path>| {
-        let mut c = Command::new(bin("operator-site"));
-        c.current_dir(&repo)
-            .args([
-                "run",
-                "--connect",
-                &endpoint,
-                "--prefix",
-                &prefix,
-                "--scenario",
-                scenario,
-                "--duration",
-                duration,
-            ])
-            .stdout(std::process::Stdio::null())
-            .stderr(std::process::Stdio::null());
-        if let Some(s) = summary {
-            c.arg("--summary").arg(s);
-        }
-        c.spawn().unwrap()
+            &["--scenario", scenario, "--duration", duration],
+            tag,
+        )
     };
-    let mut a = operator("config/scenarios/circle.toml", "7", Some(&oa));
-    std::thread::sleep(std::time::Duration::from_millis(2500));
-    // A second operator pushing somewhere else on the same keys.
-    let mut b = operator("config/scenarios/joint_limit.toml", "3", None);
-    b.wait().unwrap();
-    a.wait().unwrap();
-    remote.wait().unwrap();
-    let r: teleop_tests::RemoteSummary = teleop_tests::read_summary(&rs);
-    let o: teleop_tests::OperatorSummary = teleop_tests::read_summary(&oa);
+    let a = operator("config/scenarios/circle.toml", "7", "second-a");
+    a.wait_running();
+    // A second operator pushing somewhere else on the same keys, once the
+    // remote follows the first (its commands arrive within a tick or two of its loop's start).
+    std::thread::sleep(std::time::Duration::from_millis(500));
+    let b = operator("config/scenarios/joint_limit.toml", "3", "second-b");
+    let _ = b.exit();
+    let o = a.finish_operator();
+    let r = remote.finish_remote();
     println!("remote {r:?}\noperator A {o:?}");
     assert!(
         r.rejected.other_sender > 1000,
@@ -747,8 +699,6 @@ fn a_second_operator_does_not_take_over_a_running_session() {
         "the first operator keeps the slave: {}",
         o.tracking_rms_m
     );
-    let _ = std::fs::remove_file(rs);
-    let _ = std::fs::remove_file(oa);
 }
 
 /// Scheduling policy and real-time priority of every thread of a process
@@ -810,9 +760,19 @@ fn only_the_control_thread_runs_real_time() {
     }
     let mut child = site("require").spawn().unwrap();
     let pid = child.id();
-    // Zenoh's runtime, the Rerun logger and its writer are running by now.
-    std::thread::sleep(std::time::Duration::from_millis(2500));
-    let threads = thread_policies(pid);
+    // Read once Zenoh's runtime, the Rerun logger and its writer are running.
+    let started = std::time::Instant::now();
+    let threads = loop {
+        let t = thread_policies(pid);
+        if t.iter().any(|t| t.1.starts_with("rerun-")) && t.len() >= 5 {
+            break t;
+        }
+        assert!(
+            started.elapsed() < std::time::Duration::from_secs(30),
+            "the remote site's threads never all started: {t:?}"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    };
     let status = child.wait().unwrap();
     assert!(status.success());
     for t in &threads {
@@ -843,4 +803,67 @@ fn only_the_control_thread_runs_real_time() {
     let summary: teleop_tests::RemoteSummary = teleop_tests::read_summary(&dir.join("off.json"));
     assert_eq!(summary.run.scheduling, "normal");
     let _ = std::fs::remove_dir_all(dir);
+}
+
+/// `RUST_LOG=debug` shows the sites' own debug lines — the sender session a
+/// receiver follows, each message it refuses — with Zenoh's kept at `info`
+/// (the filter names no Zenoh crate).
+#[test]
+fn rust_log_debug_shows_the_sites_own_lines_with_zenoh_at_info() {
+    use zenoh::Wait;
+    let _serial = teleop_tests::serial();
+    let endpoint = teleop_tests::loopback_endpoint();
+    let prefix = format!("teleop/debug-{}", std::process::id());
+    let a = teleop_tests::args(&[
+        "run",
+        "--listen",
+        &endpoint,
+        "--prefix",
+        &prefix,
+        "--duration",
+        "4",
+    ]);
+    let remote =
+        SiteProcess::start_with_env("remote-site", &a, "debug-r", &[("RUST_LOG", "debug")]);
+    remote.wait_running();
+    let operator = SiteProcess::operator(
+        &endpoint,
+        &teleop_tests::loopback_endpoint(),
+        &prefix,
+        &["--duration", "2"],
+        "debug-o",
+    );
+    operator.wait_running();
+    // Three malformed commands, from a session of the test's.
+    let session = teleop_link::transport::open(&teleop_link::transport::SessionSettings {
+        connect: vec![endpoint.clone()],
+        ..Default::default()
+    })
+    .unwrap();
+    assert!(remote.wait_for(
+        "following sender session",
+        std::time::Duration::from_secs(30)
+    ));
+    for _ in 0..3 {
+        session
+            .put(format!("{prefix}/master"), vec![0u8; 17])
+            .wait()
+            .unwrap();
+    }
+    assert!(remote.wait_for(
+        "refused a message: wrong length",
+        std::time::Duration::from_secs(10)
+    ));
+    drop(session);
+    let _ = operator.finish_operator();
+    let (status, err) = remote.exit();
+    assert!(status.success(), "{err}");
+    let ours = err.lines().filter(|l| l.starts_with("debug: `")).count();
+    let zenoh_debug = err
+        .lines()
+        .filter(|l| l.starts_with("debug: [zenoh"))
+        .count();
+    println!("{ours} debug lines of the site's, {zenoh_debug} of Zenoh's");
+    assert!(ours >= 4, "{err}");
+    assert_eq!(zenoh_debug, 0, "Zenoh's debug lines shown:\n{err}");
 }

@@ -11,7 +11,7 @@ use teleop_link::messages::MasterCommand;
 use teleop_link::security::{certs, SecuritySettings};
 use teleop_link::transport::{self, SessionSettings};
 use teleop_link::wire::{encode_master, MASTER_LEN};
-use teleop_tests::bin;
+use teleop_tests::{bin, security_args};
 use zenoh::Wait;
 
 /// A folder of certificates: our CA with `remote`, `operator` and `watcher`,
@@ -71,28 +71,6 @@ impl Drop for Pki {
     fn drop(&mut self) {
         let _ = std::fs::remove_dir_all(&self.dir);
     }
-}
-
-fn security_args(s: &SecuritySettings) -> Vec<String> {
-    let mut a = Vec::new();
-    let mut path = |flag: &str, p: &Option<PathBuf>| {
-        if let Some(p) = p {
-            a.push(flag.to_string());
-            a.push(p.display().to_string());
-        }
-    };
-    path("--tls-ca", &s.tls_ca);
-    path("--tls-cert", &s.tls_cert);
-    path("--tls-key", &s.tls_key);
-    path("--password-file", &s.password_file);
-    path("--credentials", &s.credentials_file);
-    if let Some(u) = &s.user {
-        a.extend(["--user".into(), u.clone()]);
-    }
-    if let Some(id) = &s.peer_identity {
-        a.extend(["--peer-identity".into(), id.clone()]);
-    }
-    a
 }
 
 /// Runs the remote site (8.5 s) and the operator site (circle, 7 s) as processes; `attack`

@@ -13,7 +13,9 @@
 //!   [`clock_sync`]: the other site's clock offset and both one-way delays
 //!   from echoed timestamps (NTP's four-timestamp exchange).
 //! - [`security`]: TLS, login and access control of the link; with the
-//!   `zenoh` feature, [`transport`] opens the sessions and carries the bytes.
+//!   `zenoh` feature, [`transport`] opens the sessions and carries the bytes,
+//!   and [`tls_check`] names what is wrong with a site's certificates or a
+//!   refused TLS handshake.
 //!
 //! Needs no Zenoh without its `zenoh` feature: the lock-step harness and the
 //! fuzz targets use the link in memory.
@@ -26,6 +28,8 @@ pub mod ros2;
 pub mod security;
 pub mod site_clock;
 pub mod stream_filter;
+#[cfg(feature = "zenoh")]
+pub mod tls_check;
 #[cfg(feature = "zenoh")]
 pub mod transport;
 pub mod wire;

@@ -164,6 +164,15 @@ impl SecuritySettings {
                 }
             }
         }
+        #[cfg(feature = "zenoh")]
+        if let (Some(ca), Some(cert)) = (&self.tls_ca, &self.tls_cert) {
+            crate::tls_check::check_own(ca, cert, std::time::SystemTime::now()).map_err(
+                |(field, why)| {
+                    let p = if field == "tls_ca" { ca } else { cert };
+                    err(field, show(p), &why)
+                },
+            )?;
+        }
         match (&self.user, &self.password_file) {
             (Some(u), _) if u.trim().is_empty() || u.contains(':') => {
                 return Err(err(
@@ -560,7 +569,7 @@ pub mod certs {
     }
 
     impl Authority {
-        /// A new self-signed CA named `name`, valid for ten years.
+        /// A new self-signed CA named `name`, valid from yesterday for ten years.
         pub fn new(name: &str) -> Result<Self, rcgen::Error> {
             let mut params = CertificateParams::new(Vec::<String>::new())?;
             params.distinguished_name.push(DnType::CommonName, name);
@@ -570,9 +579,9 @@ pub mod certs {
                 KeyUsagePurpose::CrlSign,
                 KeyUsagePurpose::DigitalSignature,
             ];
-            let now = rcgen::date_time_ymd(2026, 1, 1);
-            params.not_before = now;
-            params.not_after = rcgen::date_time_ymd(2036, 1, 1);
+            let now = time::OffsetDateTime::now_utc();
+            params.not_before = now - time::Duration::days(1);
+            params.not_after = now + time::Duration::days(10 * 365);
             let key = KeyPair::generate()?;
             let cert = params.self_signed(&key)?;
             let key_pem = key.serialize_pem();
@@ -584,8 +593,26 @@ pub mod certs {
         }
 
         /// A certificate for `common_name` (the identity access control sees),
-        /// valid for the host names and addresses in `hosts`.
+        /// valid for the host names and addresses in `hosts`, from yesterday
+        /// for five years.
         pub fn issue(&self, common_name: &str, hosts: &[String]) -> Result<Leaf, rcgen::Error> {
+            let now = time::OffsetDateTime::now_utc();
+            self.issue_valid(
+                common_name,
+                hosts,
+                now - time::Duration::days(1),
+                now + time::Duration::days(5 * 365),
+            )
+        }
+
+        /// [`Authority::issue`] valid from `not_before` to `not_after`.
+        pub fn issue_valid(
+            &self,
+            common_name: &str,
+            hosts: &[String],
+            not_before: time::OffsetDateTime,
+            not_after: time::OffsetDateTime,
+        ) -> Result<Leaf, rcgen::Error> {
             let mut params = CertificateParams::new(hosts.to_vec())?;
             params
                 .distinguished_name
@@ -598,8 +625,8 @@ pub mod certs {
                 ExtendedKeyUsagePurpose::ServerAuth,
                 ExtendedKeyUsagePurpose::ClientAuth,
             ];
-            params.not_before = rcgen::date_time_ymd(2026, 1, 1);
-            params.not_after = rcgen::date_time_ymd(2031, 1, 1);
+            params.not_before = not_before;
+            params.not_after = not_after;
             let key = KeyPair::generate()?;
             let cert = params.signed_by(&key, &self.issuer)?;
             Ok(Leaf {

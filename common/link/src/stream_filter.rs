@@ -221,6 +221,11 @@ impl StreamFilter {
         }
     }
 
+    /// The sender session followed now (None before the first message).
+    pub fn followed(&self) -> Option<u32> {
+        self.session
+    }
+
     /// Accepts or rejects a decoded message of sender `session` with `seq`,
     /// sent at `sent` (sender clock), received at `now` (our clock); counts
     /// either way. Accepted: the message's age beyond the fastest delivery (s).

@@ -77,6 +77,12 @@ pub enum TransportError {
     },
     #[error("no answer on `{key}` within {seconds} s: is the other site running and reachable?")]
     NoAnswer { key: String, seconds: f64 },
+    #[error("no answer on `{key}` within {seconds} s: the TLS link to the other site fails:\n  {}", findings.join("\n  "))]
+    TlsRefused {
+        key: String,
+        seconds: f64,
+        findings: Vec<String>,
+    },
     #[error("Zenoh: {0}")]
     Zenoh(#[source] zenoh::Error),
     #[error("starting a sender's thread: {0}")]
@@ -453,6 +459,7 @@ impl<T: Copy + Send + 'static> Receiver<T> {
         let m = mailbox.clone();
         let clock = path.clock;
         let cut_after = path.cut_after;
+        let key_name = key.to_string();
         let subscriber = session
             .declare_subscriber(key.to_string())
             .callback(move |sample| {
@@ -471,16 +478,28 @@ impl<T: Copy + Send + 'static> Receiver<T> {
                     // Decode outside the lock: the control loop's try_lock rarely finds it held.
                     decode(&payload.to_bytes())
                 };
-                let Ok(mut state) = m.lock() else { return };
-                match decoded {
-                    Ok(msg) => state.delay.push(now, msg),
-                    Err(r) => state.counts.count(r),
-                }
-                deliver(&mut state, now);
-                if state.latest.is_some() {
-                    if let Some(t) = &wake {
-                        t.unpark();
+                // At `debug`, what the filter did is said after the lock is let go.
+                let mut notes = tracing::enabled!(tracing::Level::DEBUG).then(Vec::new);
+                {
+                    let Ok(mut state) = m.lock() else { return };
+                    match decoded {
+                        Ok(msg) => state.delay.push(now, msg),
+                        Err(r) => {
+                            state.counts.count(r);
+                            if let Some(n) = &mut notes {
+                                n.push(format!("refused a message: {r}"));
+                            }
+                        }
                     }
+                    deliver_noting(&mut state, now, notes.as_mut());
+                    if state.latest.is_some() {
+                        if let Some(t) = &wake {
+                            t.unpark();
+                        }
+                    }
+                }
+                for n in notes.iter().flatten() {
+                    tracing::debug!("`{key_name}`: {n}");
                 }
             })
             .wait()
@@ -549,6 +568,16 @@ fn sum_counts<T>(s: &MailboxState<T>) -> RejectCounts {
 }
 
 fn deliver<T: Copy>(state: &mut MailboxState<T>, now: f64) {
+    deliver_noting(state, now, None);
+}
+
+/// [`deliver`], noting in `notes` (when given: Zenoh's thread at `debug`,
+/// never the control loop) each refusal and each sender session followed.
+fn deliver_noting<T: Copy>(
+    state: &mut MailboxState<T>,
+    now: f64,
+    mut notes: Option<&mut Vec<String>>,
+) {
     let MailboxState {
         filter,
         delay,
@@ -560,8 +589,24 @@ fn deliver<T: Copy>(state: &mut MailboxState<T>, now: f64) {
     // next looked), so the remote's phase lock sees arrivals as a link with
     // that delay would give them.
     delay.drain_due(now, |at, (msg, session, seq, sent)| {
-        if let Ok(age) = filter.check(session, seq, sent, at) {
-            *latest = Some(Arrival { msg, at, age });
+        let followed = filter.followed();
+        match filter.check(session, seq, sent, at) {
+            Ok(age) => {
+                *latest = Some(Arrival { msg, at, age });
+                if let (Some(n), true) = (notes.as_deref_mut(), followed != Some(session)) {
+                    n.push(match followed {
+                        None => format!("following sender session {session:08x}"),
+                        Some(old) => format!(
+                            "following sender session {session:08x} (session {old:08x} went silent: a restarted site)"
+                        ),
+                    });
+                }
+            }
+            Err(r) => {
+                if let Some(n) = notes.as_deref_mut() {
+                    n.push(format!("refused a message of session {session:08x}, seq {seq}: {r}"));
+                }
+            }
         }
     });
 }
@@ -623,6 +668,26 @@ pub fn fetch<T>(
             seconds: timeout.as_secs_f64(),
         },
     })
+}
+
+/// `e`, or for an answer that did not come over `tls/` endpoints, what a
+/// TLS handshake to each says ([`crate::tls_check::explain_silence`]).
+pub fn explain(e: TransportError, settings: &SessionSettings) -> TransportError {
+    match e {
+        TransportError::NoAnswer { key, seconds } => {
+            let findings = crate::tls_check::explain_silence(&settings.security, &settings.connect);
+            if findings.is_empty() {
+                TransportError::NoAnswer { key, seconds }
+            } else {
+                TransportError::TlsRefused {
+                    key,
+                    seconds,
+                    findings,
+                }
+            }
+        }
+        other => other,
+    }
 }
 
 /// A liveliness token marking this site's presence under `key`.

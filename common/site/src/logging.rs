@@ -1,6 +1,8 @@
 //! Diagnostics of the site programs through `tracing`, which Zenoh logs
 //! through too: `RUST_LOG` filters (default: this stack's `info`, Zenoh's
-//! `warn`), and the format is short, one line per event on standard error:
+//! `warn`; a `RUST_LOG` that does not name Zenoh, the TLS stack or Rerun
+//! keeps them at `info`), and the format is short, one line per event on
+//! standard error:
 //!
 //! ```text
 //! remote site: control thread fifo 80
@@ -64,11 +66,37 @@ where
     }
 }
 
+/// The libraries that log through `tracing` beside the stack (Zenoh, the
+/// TLS stack, Rerun's SDK): kept at `info` under a `RUST_LOG` that does not
+/// name them, so `RUST_LOG=debug` shows the sites' own debug lines rather
+/// than Zenoh's internals.
+const QUIET_UNLESS_NAMED: [&str; 4] = ["zenoh", "rustls", "re_", "rerun"];
+
+/// The filter for `RUST_LOG` = `env`: `env`, with each of
+/// [`QUIET_UNLESS_NAMED`] it does not name at `info`; [`DEFAULT_FILTER`]
+/// when it is unset or empty.
+pub fn filter_directives(env: Option<&str>) -> String {
+    let Some(env) = env.map(str::trim).filter(|e| !e.is_empty()) else {
+        return DEFAULT_FILTER.to_string();
+    };
+    let mut out = env.to_string();
+    for lib in QUIET_UNLESS_NAMED {
+        let named = env
+            .split(',')
+            .any(|d| d.trim().starts_with(lib.trim_end_matches('_')));
+        if !named {
+            out.push_str(&format!(",{lib}=info"));
+        }
+    }
+    out
+}
+
 /// Installs the subscriber once, writing to standard error (the summary goes
 /// to standard output).
 pub fn init() {
-    let filter =
-        EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new(DEFAULT_FILTER));
+    let env = std::env::var(EnvFilter::DEFAULT_ENV).ok();
+    let filter = EnvFilter::try_new(filter_directives(env.as_deref()))
+        .unwrap_or_else(|_| EnvFilter::new(DEFAULT_FILTER));
     tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
@@ -81,6 +109,26 @@ pub fn init() {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn rust_log_keeps_the_libraries_at_info_unless_it_names_them() {
+        assert_eq!(filter_directives(None), DEFAULT_FILTER);
+        assert_eq!(filter_directives(Some(" ")), DEFAULT_FILTER);
+        assert_eq!(
+            filter_directives(Some("debug")),
+            "debug,zenoh=info,rustls=info,re_=info,rerun=info"
+        );
+        // Named (a crate of its, too): left as asked.
+        let f = filter_directives(Some("debug,zenoh_transport=trace"));
+        assert!(!f.contains("zenoh=info"), "{f}");
+        assert!(f.contains("rustls=info"), "{f}");
+        for d in ["debug", "remote_site=debug,zenoh=info", "trace,re_sdk=warn"] {
+            assert!(
+                EnvFilter::try_new(filter_directives(Some(d))).is_ok(),
+                "{d}"
+            );
+        }
+    }
 
     #[test]
     fn the_default_filter_parses() {

@@ -61,21 +61,36 @@ pub enum RunEnd {
 }
 
 /// The flag SIGINT and SIGTERM set, registered once per process: the
-/// first signal sets it, a second one (the flag already set) exits at
-/// once with status 1.
+/// first signal sets it, a second one exits at once with status 1. One
+/// thread of its own takes the signals in turn (signal-hook's iterator), so
+/// of two signals handled at the same instant exactly one is the second (a
+/// flag tested and then set in the handler, signal-hook's conditional
+/// shutdown, lets both through when two threads take them at once).
 fn stop_flag() -> &'static Arc<AtomicBool> {
     static FLAG: OnceLock<Arc<AtomicBool>> = OnceLock::new();
     FLAG.get_or_init(|| {
         let flag = Arc::new(AtomicBool::new(false));
-        for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-            let registered =
-                signal_hook::flag::register_conditional_shutdown(signal, 1, flag.clone())
-                    .and_then(|_| signal_hook::flag::register(signal, flag.clone()));
-            if let Err(e) = registered {
-                tracing::warn!(
-                    "signal {signal} not handled ({e}): it will end the run without a summary"
-                );
-            }
+        let f = flag.clone();
+        let registered = signal_hook::iterator::Signals::new([
+            signal_hook::consts::SIGINT,
+            signal_hook::consts::SIGTERM,
+        ])
+        .and_then(|mut signals| {
+            std::thread::Builder::new()
+                .name("signals".into())
+                .spawn(move || {
+                    for _ in signals.forever() {
+                        if f.swap(true, Ordering::SeqCst) {
+                            std::process::exit(1);
+                        }
+                    }
+                })
+                .map(|_| ())
+        });
+        if let Err(e) = registered {
+            tracing::warn!(
+                "SIGINT and SIGTERM not handled ({e}): they will end the run without a summary"
+            );
         }
         flag
     })

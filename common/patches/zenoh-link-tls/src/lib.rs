@@ -32,6 +32,7 @@ use zenoh_protocol::{
 use zenoh_result::ZResult;
 
 mod admission;
+mod diagnosis;
 mod unicast;
 mod utils;
 pub use admission::{MAX_OTHERS_KEY, RESERVE_KEY};

@@ -591,6 +591,16 @@ async fn accept_task(
                             tracing::error!("{}-{}: {}", file!(), line!(), e)
                         }
                     }
+                    // PATCHED (teleop): a failed handshake is named (crate::diagnosis).
+                    Err(tls_listener::Error::TlsAcceptError { error, peer_addr, .. }) => {
+                        let line = crate::diagnosis::handshake_failed(&error, peer_addr);
+                        if crate::diagnosis::fresh(&line) {
+                            tracing::warn!("{line}");
+                        }
+                    }
+                    Err(tls_listener::Error::HandshakeTimeout { peer_addr, .. }) => {
+                        tracing::warn!("refused a TLS link from {peer_addr}: its handshake did not finish in time");
+                    }
                     Err(e) => {
                         tracing::warn!("{}. Hint: increase the system open file limit.", e);
                         // Throttle the accept loop upon an error

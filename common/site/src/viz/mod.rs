@@ -26,6 +26,8 @@ use std::sync::Arc;
 
 use crate::handover::Handover;
 
+mod blueprint;
+
 use nalgebra::{DVector, IsometryMatrix3, UnitQuaternion, Vector3};
 use rerun::{RecordingStream, RecordingStreamBuilder};
 
@@ -40,6 +42,13 @@ pub const MAX_DOF: usize = 12;
 pub const MAX_SCALARS: usize = 24;
 /// Most arrows per site.
 pub const MAX_ARROWS: usize = 4;
+/// The arrows' colours, by slot: orange, cyan, magenta, yellow.
+const ARROW_COLORS: [[u8; 3]; 4] = [
+    [240, 140, 30],
+    [30, 190, 230],
+    [220, 60, 200],
+    [230, 220, 40],
+];
 /// Most moving scene bodies per site (a pushed box).
 pub const MAX_BODIES: usize = 8;
 
@@ -203,9 +212,25 @@ pub struct SiteScene {
     pub boxes: Vec<SceneBox>,
     /// A frame drawn as a point (the slave's elbow), with its target when the sample has one.
     pub elbow_frame: Option<usize>,
+    /// Radius (m) about the world origin the drawn scene fills (the arm's
+    /// reach as drawn, the scene's boxes): the viewer's camera frames it.
+    pub extent: f64,
     /// Plots the logger fills with the arm's kinetic energy ½ q̇ᵀ M(q) q̇
     /// (a CRBA, kept off the control thread).
     pub kinetic_energy: Option<KineticEnergyPlot>,
+}
+
+/// The radius (m) about the world origin that an arm drawn at `scale`
+/// about its base can fill: the shoulder's distance plus the chain's length
+/// ([`teleop_core::arm_defaults::workspace`]), and every box's far corner.
+pub fn scene_extent(model: &Model, scale: f64, boxes: &[SceneBox]) -> f64 {
+    let mut data = Data::new(model);
+    let w = teleop_core::arm_defaults::workspace(model, &mut data, &DVector::zeros(model.nv()));
+    let arm = scale * (w.shoulder.norm() + w.reach);
+    boxes.iter().fold(arm, |r, b| {
+        let c = Vector3::from(b.center).norm() + Vector3::from(b.half_size).norm();
+        r.max(c)
+    })
 }
 
 /// Where the logger puts the arm's kinetic energy among the plots.
@@ -485,49 +510,6 @@ fn log_static_scene(rec: &RecordingStream, scene: &SiteScene) -> anyhow::Result<
     Ok(())
 }
 
-/// Plot groups of both sites (`<site>/plots/<group>/<name>`), one view each.
-const PLOT_GROUPS: [&str; 9] = [
-    "remote/plots/forces",
-    "remote/plots/tracking",
-    "remote/plots/link",
-    "remote/plots/passivity",
-    "remote/plots/redundancy",
-    "operator/plots/forces",
-    "operator/plots/tracking",
-    "operator/plots/link",
-    "operator/plots/passivity",
-];
-
-/// The layout both sites send: the 3-D scene on the left, a grid of plots
-/// (one per site and group, so each has one scale) on the right, the
-/// simulated-time timeline selected.
-fn send_blueprint(rec: &RecordingStream) -> anyhow::Result<()> {
-    use rerun::blueprint::{
-        Blueprint, BlueprintActivation, ContainerLike, Grid, Horizontal, Spatial3DView, TimePanel,
-        TimeSeriesView,
-    };
-    let plots: Vec<ContainerLike> = PLOT_GROUPS
-        .iter()
-        .map(|g| {
-            let title = g.replace("/plots/", ": ");
-            TimeSeriesView::new(title).with_origin(*g).into()
-        })
-        .collect();
-    Blueprint::new(Horizontal::new([
-        Spatial3DView::new("both arms").with_origin("/").into(),
-        Grid::new(plots).into(),
-    ]))
-    .with_time_panel(TimePanel::new().with_timeline("sim_time"))
-    .send(
-        rec,
-        BlueprintActivation {
-            make_active: true,
-            make_default: true,
-        },
-    )?;
-    Ok(())
-}
-
 /// Plot points are sent in columns this often (s of simulated time): one
 /// call per series and batch instead of one per point.
 const PLOT_BATCH_S: f64 = 0.1;
@@ -575,7 +557,7 @@ fn logger(
     let run = || -> anyhow::Result<u64> {
         let root = format!("{}/{}", scene.site, scene.arm);
         rec.log_static("/", &rerun::ViewCoordinates::RIGHT_HAND_Z_UP())?;
-        send_blueprint(&rec)?;
+        blueprint::send(&rec, blueprint::Eye::framing(scene.extent))?;
         log_static_arm(&rec, &scene, &root)?;
         log_static_scene(&rec, &scene)?;
         let model = scene.model.clone();
@@ -732,6 +714,10 @@ fn logger(
                                     a.origin[1] as f32,
                                     a.origin[2] as f32,
                                 ]])
+                                .with_colors([{
+                                    let [r, g, b] = ARROW_COLORS[k % ARROW_COLORS.len()];
+                                    rerun::Color::from_rgb(r, g, b)
+                                }])
                                 .with_labels([*name]),
                             )?;
                         } else {
