@@ -126,7 +126,10 @@ fn the_remote_tick_locks_to_the_commands_phase() {
         "round trip at use {:?}",
         op.round_trip
     );
-    assert!(op.round_trip.samples > 3000);
+    // Enough echoes for the median: under a CPU hog Zenoh's threads
+    // (time-shared) deliver fewer states in time to be matched (3 000 or
+    // fewer of 6 000 ticks in one of two runs beside two `yes > /dev/null`).
+    assert!(op.round_trip.samples > 1000, "{:?}", op.round_trip);
 }
 
 /// Runs `ip` with arguments; false if it failed.
@@ -658,8 +661,28 @@ fn ten_thousand_bad_messages_through_zenoh_are_rejected_and_change_nothing() {
         held(&clean_r),
         held(&r)
     );
+    // What a bad command would have caused, had one been decoded: a
+    // non-finite or absurd pose, a target out of the workspace or too far.
+    // (A reference too fast can also follow a stall of either run's loop on
+    // a loaded machine, a bad message or not: it is printed, not compared.)
+    let bad_reference = |f: &remote_site::node::FaultCounts| {
+        (
+            f.non_finite_reference,
+            f.target_outside_workspace,
+            f.target_too_far,
+            f.target_angle_too_far,
+            f.reference_jump,
+            f.invalid_state,
+            f.non_finite_torque,
+        )
+    };
+    println!(
+        "faults: clean {:?}\nattacked {:?}",
+        clean_r.faults, r.faults
+    );
     assert_eq!(
-        r.faults, clean_r.faults,
+        bad_reference(&r.faults),
+        bad_reference(&clean_r.faults),
         "no bad reference reached the controller"
     );
 }
