@@ -399,7 +399,8 @@ def device(a):
     del tokens_own, node
     session.close()
     with lock:
-        out = {"marks": marks, "wrenches": wrenches, "slave_wrench": slave_wrench, "slave_pose": slave_pose,
+        out = {"marks": marks, "t0_wall_ns": t0_wall, "wrenches": wrenches, "slave_wrench": slave_wrench,
+               "slave_pose": slave_pose,
                "poses_published": published["pose"], "enable": published["enable"], "tokens": tokens,
                "hashes": {t: TYPESTORE.hash_rihs01(n) for t, n in types.items()}}
     json.dump(out, sys.stdout)

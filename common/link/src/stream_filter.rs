@@ -294,9 +294,18 @@ impl StreamFilter {
             self.anchor.is_finite() && lag < self.anchor - self.max_age
         } else {
             // Below the estimate, or send times advancing faster than our
-            // clock (plus max_future) since the last accepted message.
+            // clock (plus max_future) since the last accepted message. That
+            // message's lag counts at most max_future above the estimate:
+            // one held up at its sender (accepted, within max_age) would
+            // otherwise make every prompt one after it look early, and the
+            // stream would be refused until restart_after.
+            let reference = if self.offset.is_finite() {
+                self.last_lag.min(self.offset + self.max_future)
+            } else {
+                self.last_lag
+            };
             (self.offset.is_finite() && lag < self.offset - self.max_future)
-                || lag < self.last_lag - self.max_future
+                || lag < reference - self.max_future
         };
         if future {
             let since = *self.future_since.get_or_insert(now);

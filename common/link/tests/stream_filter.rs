@@ -294,6 +294,23 @@ fn send_times_may_not_advance_faster_than_the_receivers_clock() {
 }
 
 #[test]
+fn a_message_held_up_at_its_sender_does_not_black_out_the_prompt_ones_after_it() {
+    // A device's driver (a Python process) holds one message 30 ms before
+    // sending it: it arrives late but within max_age and is accepted. The
+    // prompt ones after it advance the send time by 30 ms more than the
+    // arrival time: not early, and all accepted (the step bound used to
+    // refuse them as future for restart_after, 0.5 s).
+    let mut f = live();
+    let (seq, sent, at) = next(1);
+    assert!(f.check(7, seq, sent, at + 0.03).is_ok(), "{:?}", f.counts);
+    for k in 2..=600u64 {
+        let (seq, sent, at) = next(k);
+        assert!(f.check(7, seq, sent, at).is_ok(), "{k}: {:?}", f.counts);
+    }
+    assert_eq!(f.counts.future, 0);
+}
+
+#[test]
 fn a_young_stream_follows_a_first_slow_delivery_at_once() {
     // A link just set up: the first messages take 30 ms, then 2 ms.
     let mut f = StreamFilter::new(0.05);
