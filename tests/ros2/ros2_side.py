@@ -371,6 +371,16 @@ def device(a):
             vy = 0.0
         return (x, y), (vx, vy)
 
+    # rosbags builds each type's serializer on its first use (132 ms for a PoseStamped):
+    # built here, a sample stamped in the loop is not sent that much later
+    # than its stamp (the operator's filter would take the first slow one as
+    # the stream's pace and refuse the prompt ones after it for 0.5 s).
+    for topic, msg in (("pose", T["geometry_msgs/msg/PoseStamped"](header=header(), pose=Pose(
+            position=Point(x=0.0, y=0.0, z=0.0), orientation=Quat(x=0.0, y=0.0, z=0.0, w=1.0)))),
+                       ("twist", T["geometry_msgs/msg/TwistStamped"](header=header(), twist=Twist(
+                           linear=Vector3(x=0.0, y=0.0, z=0.0), angular=Vector3(x=0.0, y=0.0, z=0.0)))),
+                       ("enable", T["std_msgs/msg/Bool"](data=False))):
+        TYPESTORE.serialize_cdr(msg, types[topic])
     period, n, last_enable = 1.0 / a.rate, 0, -1.0
     published = {"pose": 0, "enable": []}
     while True:

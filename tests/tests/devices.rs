@@ -143,7 +143,6 @@ fn force(r: &[f64]) -> f64 {
 }
 
 #[test]
-#[ignore = "open: the operator refuses ~290 of the device's 3 600 poses as `future` in 3 runs of 4 (docs/TESTING.md); run with --ignored"]
 fn a_haptic_device_through_ros2_feels_the_wall_and_nothing_when_let_go() {
     let _serial = teleop_tests::serial();
     if !python_has("rosbags, zenoh") {

@@ -113,11 +113,12 @@ impl TopicGuard {
         }
         let session = u32::from_le_bytes([a.gid[0], a.gid[1], a.gid[2], a.gid[3]]);
         let seq = a.sequence.max(0) as u64;
-        if self
-            .filter
-            .check(session, seq, stamp, since(origin, at))
-            .is_err()
-        {
+        if let Err(r) = self.filter.check(session, seq, stamp, since(origin, at)) {
+            // Zenoh's thread, never the control loop's.
+            tracing::debug!(
+                "operator site: refused a device sample (seq {seq}, {:.3} s into the run): {r}",
+                since(origin, at)
+            );
             counts.bad_stamp += 1;
             return false;
         }
