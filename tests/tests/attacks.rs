@@ -435,7 +435,18 @@ fn without_authentication_a_plausible_forgery_moves_the_slave() {
         std::thread::sleep(Duration::from_millis(20));
     }
     let (capture, _sub) = Capture::start(&attacker, &prefix);
-    let tx = attacker
+    // The forgeries go out from a session of their own: the capturing
+    // session would hear its own puts, and the newest command it heard
+    // would be its own forgery.
+    let forger = session(&[&remote_ep, &operator_ep], &[]);
+    while forger.info().peers_zid().wait().count() < 2 {
+        assert!(
+            linked.elapsed() < Duration::from_secs(20),
+            "the forger never linked to both sites"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let tx = forger
         .declare_publisher(format!("{prefix}/master"))
         .wait()
         .unwrap();
@@ -443,11 +454,19 @@ fn without_authentication_a_plausible_forgery_moves_the_slave() {
     std::thread::sleep(Duration::from_millis(500));
     let base = capture.latest().unwrap_or(live);
     let t0 = Instant::now();
-    for k in 1..=800u64 {
+    let (mut forged_seq, mut forged_time) = (base.seq + 99, base.time);
+    for _ in 1..=800u64 {
         let dt = t0.elapsed().as_secs_f64();
+        // 100 ahead of the newest live command heard and sent just after
+        // it, whatever the loop's pace and however late the capture: ahead
+        // of a number fixed at the start, a run on a loaded machine fell
+        // behind the live stream and every forgery was refused as out of order.
+        let now_live = capture.latest().unwrap_or(base);
+        forged_seq = (forged_seq + 1).max(now_live.seq + 100);
+        forged_time = (forged_time + 1e-3).max(now_live.time + 1e-3);
         let mut c = MasterCommand {
-            seq: base.seq + 100 + k,
-            time: base.time + dt,
+            seq: forged_seq,
+            time: forged_time,
             ..base
         };
         c.pose.translation.vector.y += 0.15 * dt;
