@@ -11,12 +11,14 @@
 //! - [`process`]: [`SiteProcess`], the demo runner, skips, free endpoints;
 //! - [`latency_proxy`]: the [`LatencyStepProxy`];
 //! - [`pairs`], [`ros2_peer`], [`tick_rig`]: the pair matrix, a ROS 2
-//!   driver peer, the remote tick's benchmark rig.
+//!   driver peer, the remote tick's benchmark rig;
+//! - [`pki`]: certificates made at test time.
 
 pub mod delay_study;
 pub mod harness;
 pub mod latency_proxy;
 pub mod pairs;
+pub mod pki;
 pub mod process;
 pub mod ros2_peer;
 pub mod tick_rig;

@@ -148,9 +148,20 @@ impl SiteProcess {
 
     /// `remote-site run` listening on `endpoint`, keys under `prefix`, then `extra`.
     pub fn remote(endpoint: &str, prefix: &str, extra: &[&str], tag: &str) -> Self {
+        Self::remote_with_env(endpoint, prefix, extra, tag, &[])
+    }
+
+    /// [`SiteProcess::remote`] with the environment variables `env` set.
+    pub fn remote_with_env(
+        endpoint: &str,
+        prefix: &str,
+        extra: &[&str],
+        tag: &str,
+        env: &[(&str, &str)],
+    ) -> Self {
         let mut a = args(&["run", "--listen", endpoint, "--prefix", prefix]);
         a.extend(args(extra));
-        Self::start("remote-site", &a, tag)
+        Self::start_with_env("remote-site", &a, tag, env)
     }
 
     /// `operator-site run` connecting to `remote` and listening on `listen`,

@@ -837,17 +837,13 @@ fn rust_log_debug_shows_the_sites_own_lines_with_zenoh_at_info() {
     let _serial = teleop_tests::serial();
     let endpoint = teleop_tests::loopback_endpoint();
     let prefix = format!("teleop/debug-{}", std::process::id());
-    let a = teleop_tests::args(&[
-        "run",
-        "--listen",
+    let remote = SiteProcess::remote_with_env(
         &endpoint,
-        "--prefix",
         &prefix,
-        "--duration",
-        "4",
-    ]);
-    let remote =
-        SiteProcess::start_with_env("remote-site", &a, "debug-r", &[("RUST_LOG", "debug")]);
+        &["--duration", "4"],
+        "debug-r",
+        &[("RUST_LOG", "debug")],
+    );
     remote.wait_running();
     let operator = SiteProcess::operator(
         &endpoint,

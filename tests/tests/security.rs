@@ -3,7 +3,7 @@
 //! loopback. The sites run as separate processes where a run is checked; the
 //! refused peers are sessions of this test opened as an attacker would.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -11,66 +11,34 @@ use teleop_link::messages::MasterCommand;
 use teleop_link::security::{certs, SecuritySettings};
 use teleop_link::transport::{self, SessionSettings};
 use teleop_link::wire::{encode_master, MASTER_LEN};
+use teleop_tests::pki::Pki;
 use teleop_tests::{bin, security_args};
 use zenoh::Wait;
 
 /// A folder of certificates: our CA with `remote`, `operator` and `watcher`,
-/// and a second CA that also issued an `operator` certificate.
-struct Pki {
-    dir: PathBuf,
-}
-
-impl Pki {
-    fn new(tag: &str) -> Pki {
-        let dir = std::env::temp_dir().join(format!("teleop-pki-{}-{tag}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        let hosts = ["localhost".to_string(), "127.0.0.1".to_string()];
-        certs::first_setup(
-            &dir,
-            "teleop test CA",
-            &[
-                ("remote", "remote"),
-                ("operator", "operator"),
-                ("watcher", "watcher"),
-                ("driver", "driver"),
-            ],
-            &hosts,
-        )
-        .unwrap();
-        let other = certs::first_setup(
-            &dir.join("other"),
-            "another CA",
-            &[("operator", "operator")],
-            &hosts,
-        );
-        other.unwrap();
-        Pki { dir }
-    }
-
-    /// Mutual-TLS settings of `who` (a stem in our folder, or `other/operator`).
-    fn tls(&self, who: &str) -> SecuritySettings {
-        let ca = if who.starts_with("other/") {
-            self.dir.join("other/ca.pem")
-        } else {
-            self.dir.join("ca.pem")
-        };
-        SecuritySettings {
-            tls_ca: Some(ca),
-            tls_cert: Some(self.dir.join(format!("{who}.pem"))),
-            tls_key: Some(self.dir.join(format!("{who}-key.pem"))),
-            ..Default::default()
-        }
-    }
-
-    fn path(&self, f: &str) -> PathBuf {
-        self.dir.join(f)
-    }
-}
-
-impl Drop for Pki {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.dir);
-    }
+/// and a second CA (`other/`) that also issued an `operator` certificate.
+fn pki(tag: &str) -> Pki {
+    let hosts = ["localhost", "127.0.0.1"];
+    let pki = Pki::new(
+        tag,
+        "teleop test CA",
+        &[
+            ("remote", "remote"),
+            ("operator", "operator"),
+            ("watcher", "watcher"),
+            ("driver", "driver"),
+        ],
+        &hosts,
+    );
+    let hosts: Vec<String> = hosts.iter().map(|h| h.to_string()).collect();
+    certs::first_setup(
+        &pki.path("other"),
+        "another CA",
+        &[("operator", "operator")],
+        &hosts,
+    )
+    .unwrap();
+    pki
 }
 
 /// Runs the remote site (8.5 s) and the operator site (circle, 7 s) as processes; `attack`
@@ -262,7 +230,7 @@ fn assert_slave_followed_the_operator(
 #[test]
 fn the_sites_run_over_mutual_tls_and_a_watcher_sees_but_cannot_move_the_slave() {
     let _s = teleop_tests::serial();
-    let pki = Pki::new("acl");
+    let pki = pki("acl");
     let remote = SecuritySettings {
         peer_identity: Some("operator".into()),
         ..pki.tls("remote")
@@ -296,7 +264,7 @@ fn the_sites_run_over_mutual_tls_and_a_watcher_sees_but_cannot_move_the_slave() 
 #[test]
 fn without_access_control_forged_commands_reach_the_remote_and_are_refused_there() {
     let _s = teleop_tests::serial();
-    let pki = Pki::new("open");
+    let pki = pki("open");
     let (o, r, w) = run_sites("open", &pki.tls("remote"), &pki.tls("operator"), |e, p| {
         watcher(&pki, e, p)
     });
@@ -421,7 +389,7 @@ fn tls_client(ca: &Path, cert_key: Option<(&Path, &Path)>) -> zenoh::Config {
 #[test]
 fn a_peer_without_a_certificate_or_with_another_cas_cannot_connect() {
     let _s = teleop_tests::serial();
-    let pki = Pki::new("refuse");
+    let pki = pki("refuse");
     let l = listener(
         SecuritySettings {
             peer_identity: Some("operator".into()),
@@ -473,7 +441,7 @@ fn a_peer_without_a_certificate_or_with_another_cas_cannot_connect() {
 #[test]
 fn a_wrong_password_is_refused() {
     let _s = teleop_tests::serial();
-    let pki = Pki::new("pw");
+    let pki = pki("pw");
     std::fs::write(pki.path("credentials.txt"), "operator:correct horse\n").unwrap();
     std::fs::write(pki.path("wrong.password"), "battery staple\n").unwrap();
     std::fs::write(pki.path("right.password"), "correct horse\n").unwrap();
@@ -532,7 +500,7 @@ fn bad_security_settings_are_refused_at_start_naming_the_field() {
         err.contains("security.tls_ca") && err.contains("PEM"),
         "{err}"
     );
-    let pki = Pki::new("cli");
+    let pki = pki("cli");
     let mut args = vec!["run".to_string(), "--duration".into(), "1".into()];
     args.extend(security_args(&pki.tls("remote")));
     let out = Command::new(bin("remote-site"))
@@ -709,7 +677,7 @@ fn impostor_run(
 #[test]
 fn with_identities_the_operator_takes_gains_and_states_only_from_the_remote() {
     let _s = teleop_tests::serial();
-    let pki = Pki::new("impostor");
+    let pki = pki("impostor");
     let trusting = SecuritySettings {
         peer_identity: Some("remote".into()),
         ..pki.tls("operator")
@@ -747,7 +715,7 @@ fn with_identities_the_operator_takes_gains_and_states_only_from_the_remote() {
 fn idle_observer_sessions_do_not_lock_the_operator_out() {
     use teleop_tests::ros2_peer::{session, tls};
     let _s = teleop_tests::serial();
-    let pki = Pki::new("crowd");
+    let pki = pki("crowd");
     let port = transport::free_port().unwrap();
     let listen = format!("tls/localhost:{port}");
     let prefix = format!("teleop/crowd-{}", std::process::id());
@@ -826,7 +794,7 @@ fn idle_observer_sessions_do_not_lock_the_operator_out() {
 fn a_secured_cell_takes_its_device_and_refuses_a_foreign_publisher() {
     use teleop_tests::ros2_peer::{now_s, session, tls, DeviceDriver};
     let _s = teleop_tests::serial();
-    let pki = Pki::new("device");
+    let pki = pki("device");
     let (rp, op) = (
         transport::free_port().unwrap(),
         transport::free_port().unwrap(),

@@ -5,83 +5,23 @@
 //! made at test time; the other side of the expired-certificate case is
 //! OpenSSL (Python's `ssl`), since neither site starts with one.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::Duration;
 
-use teleop_link::security::{certs, SecuritySettings};
+use teleop_link::security::SecuritySettings;
 use teleop_link::tls_check;
 use teleop_link::transport::free_port;
+use teleop_tests::pki::Pki;
 use teleop_tests::{security_args, SiteProcess};
 
-/// A folder of certificates (a CA, `remote` and `operator`) for `hosts`;
-/// removed when dropped.
-struct Pki {
-    dir: PathBuf,
-}
-
-impl Pki {
-    fn new(tag: &str, hosts: &[&str]) -> Pki {
-        let dir = std::env::temp_dir().join(format!("teleop-tls-{}-{tag}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        let hosts: Vec<String> = hosts.iter().map(|h| h.to_string()).collect();
-        certs::first_setup(
-            &dir,
-            &format!("{tag} CA"),
-            &[("remote", "remote"), ("operator", "operator")],
-            &hosts,
-        )
-        .unwrap();
-        Pki { dir }
-    }
-
-    /// A folder with one CA and a certificate for each `(name, valid)`
-    /// (localhost and 127.0.0.1): valid for a year, or expired yesterday.
-    fn issued(tag: &str, leaves: &[(&str, bool)]) -> Pki {
-        let dir = std::env::temp_dir().join(format!("teleop-tls-{}-{tag}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
-        let ca = certs::Authority::new(&format!("{tag} CA")).unwrap();
-        certs::write(&dir.join("ca.pem"), &ca.cert_pem, false).unwrap();
-        let now = time::OffsetDateTime::now_utc();
-        for (who, valid) in leaves {
-            let (from, to) = if *valid {
-                (
-                    now - time::Duration::days(1),
-                    now + time::Duration::days(365),
-                )
-            } else {
-                (
-                    now - time::Duration::days(30),
-                    now - time::Duration::days(1),
-                )
-            };
-            let leaf = ca
-                .issue_valid(who, &["localhost".into(), "127.0.0.1".into()], from, to)
-                .unwrap();
-            certs::write(&dir.join(format!("{who}.pem")), &leaf.cert_pem, false).unwrap();
-            certs::write(&dir.join(format!("{who}-key.pem")), &leaf.key_pem, true).unwrap();
-        }
-        Pki { dir }
-    }
-
-    fn tls(&self, who: &str) -> SecuritySettings {
-        SecuritySettings {
-            tls_ca: Some(self.dir.join("ca.pem")),
-            tls_cert: Some(self.dir.join(format!("{who}.pem"))),
-            tls_key: Some(self.dir.join(format!("{who}-key.pem"))),
-            ..Default::default()
-        }
-    }
-
-    fn path(&self, f: &str) -> PathBuf {
-        self.dir.join(f)
-    }
-}
-
-impl Drop for Pki {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.dir);
-    }
+/// A CA and `remote` and `operator` certificates for `hosts`.
+fn sites_pki(tag: &str, hosts: &[&str]) -> Pki {
+    Pki::new(
+        tag,
+        &format!("{tag} CA"),
+        &[("remote", "remote"), ("operator", "operator")],
+        hosts,
+    )
 }
 
 /// Yesterday's date (UTC), as the messages write it: the expired certificates' end.
@@ -138,7 +78,7 @@ fn remote_says(r: &SiteProcess, text: &str) -> String {
 #[test]
 fn a_name_mismatch_is_named_at_both_sites() {
     // The README's rehearsal: certificates for remote.lab.example, dialled at 127.0.0.1.
-    let pki = Pki::new("name", &["remote.lab.example"]);
+    let pki = sites_pki("name", &["remote.lab.example"]);
     let (r, endpoint) = remote("name", &pki.tls("remote"));
     let err = operator_fails("name", &endpoint, &pki.tls("operator"));
     println!("operator:\n{err}");
@@ -161,8 +101,8 @@ fn a_name_mismatch_is_named_at_both_sites() {
 
 #[test]
 fn a_certificate_of_another_ca_is_named_at_both_sites() {
-    let ours = Pki::new("ca-ours", &["localhost", "127.0.0.1"]);
-    let theirs = Pki::new("ca-theirs", &["localhost", "127.0.0.1"]);
+    let ours = sites_pki("ca-ours", &["localhost", "127.0.0.1"]);
+    let theirs = sites_pki("ca-theirs", &["localhost", "127.0.0.1"]);
     let (r, endpoint) = remote("ca", &ours.tls("remote"));
     let err = operator_fails("ca", &endpoint, &theirs.tls("operator"));
     println!("operator:\n{err}");

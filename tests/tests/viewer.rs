@@ -3,9 +3,9 @@
 //! Mesa's software renderer, a screenshot taken, and the picture read back.
 //! The 3-D view (the left two fifths of the window, the layout the sites
 //! send) must show both arms from outside them: the slave's light grey and
-//! the master's blue each cover part of the view, neither fills it (a camera
-//! inside the arms fills it with one colour), and the plots beside it are
-//! drawn.
+//! the master's blue each cover part of the view and lie clear of its edges
+//! (from a camera inside the arms they run to the edge), and the plots
+//! beside it are drawn.
 
 use std::path::Path;
 use std::process::Command;
@@ -60,6 +60,41 @@ impl Picture {
         }
         out
     }
+}
+
+/// The part of the view `x0..x1`, `y0..y1` (fractions of the picture) that
+/// the pixels `pred` holds for span, as fractions of that view: (x min, x
+/// max, y min, y max); None when there are none.
+fn span(
+    p: &Picture,
+    (x0, x1, y0, y1): (f64, f64, f64, f64),
+    pred: impl Fn(i32, i32, i32) -> bool,
+) -> Option<(f64, f64, f64, f64)> {
+    let (xa, xb) = ((x0 * p.w as f64) as usize, (x1 * p.w as f64) as usize);
+    let (ya, yb) = ((y0 * p.h as f64) as usize, (y1 * p.h as f64) as usize);
+    let mut out: Option<(f64, f64, f64, f64)> = None;
+    for y in ya..yb {
+        for x in xa..xb {
+            let i = 3 * (y * p.w + x);
+            let (r, g, b) = (p.rgb[i] as i32, p.rgb[i + 1] as i32, p.rgb[i + 2] as i32);
+            if pred(r, g, b) {
+                let fx = (x - xa) as f64 / (xb - xa) as f64;
+                let fy = (y - ya) as f64 / (yb - ya) as f64;
+                let o = out.get_or_insert((fx, fx, fy, fy));
+                *o = (o.0.min(fx), o.1.max(fx), o.2.min(fy), o.3.max(fy));
+            }
+        }
+    }
+    out
+}
+
+/// The slave's light grey and the master's blue.
+fn slave_colour(r: i32, g: i32, b: i32) -> bool {
+    r > 150 && g > 150 && b > 150 && (r - b).abs() < 25
+}
+
+fn master_colour(r: i32, g: i32, b: i32) -> bool {
+    b > r + 50 && b > g + 25
 }
 
 /// Share of `px` that `pred` holds for.
@@ -148,10 +183,26 @@ fn the_viewer_opens_on_both_arms_framed_and_the_plots() {
     );
     let scene = p.region(0.02, 0.38, 0.10, 0.70);
     let plots = p.region(0.45, 0.98, 0.10, 0.70);
-    let slave = share(&scene, |r, g, b| {
-        r > 150 && g > 150 && b > 150 && (r - b).abs() < 25
-    });
-    let master = share(&scene, |r, g, b| b > r + 50 && b > g + 25);
+    let slave = share(&scene, slave_colour);
+    let master = share(&scene, master_colour);
+    // The whole 3-D view (left two fifths, between the top bar and the time
+    // panel): the arms lie inside it, clear of its edges. From a camera
+    // inside the arms (the layout before this test) they ran to the view's
+    // edge (x up to 0.999 of it); framed, they span about 0.3–0.6.
+    let view = (0.0, 0.40, 0.055, 0.75);
+    let arms = span(&p, view, |r, g, b| {
+        slave_colour(r, g, b) || master_colour(r, g, b)
+    })
+    .expect("no arm in the 3-D view");
+    println!(
+        "arms span x {:.2}–{:.2}, y {:.2}–{:.2} of the 3-D view",
+        arms.0, arms.1, arms.2, arms.3
+    );
+    assert!(
+        arms.0 > 0.05 && arms.1 < 0.95 && arms.2 > 0.05 && arms.3 < 0.95,
+        "the arms run to the 3-D view's edge: the camera is inside or too close ({arms:?})"
+    );
+    assert!(arms.1 - arms.0 > 0.1, "the arms are a speck: {arms:?}");
     let (scene_colours, plot_colours) = (colours(&scene), colours(&plots));
     println!(
         "3-D view: slave {:.1} %, master {:.1} %, {scene_colours} colours; plots: {plot_colours} colours",
