@@ -31,21 +31,51 @@ fn rest_scenario(tag: &str, seconds: f64) -> std::path::PathBuf {
 /// A command as the attacker heard it: when, and its bytes.
 type Heard = (Instant, [u8; MASTER_LEN]);
 
-/// Every command the operator sends, as the attacker hears it.
-#[derive(Clone, Default)]
-struct Capture(Arc<Mutex<Vec<Heard>>>);
+/// Every command the operator sends, as the attacker hears it, and what
+/// the attacker forged itself (a session hears its own puts, and a
+/// forger's session may be routed to the capturing one).
+#[derive(Default)]
+struct Hearing {
+    live: Vec<Heard>,
+    forged: std::collections::HashSet<[u8; MASTER_LEN]>,
+    /// The fastest delivery seen: min(arrival − send time), our clock
+    /// since `epoch` against the operator's.
+    offset: f64,
+}
+
+#[derive(Clone)]
+struct Capture {
+    heard: Arc<Mutex<Hearing>>,
+    epoch: Instant,
+}
 
 impl Capture {
     fn start(s: &zenoh::Session, prefix: &str) -> (Self, zenoh::pubsub::Subscriber<()>) {
-        let c = Self::default();
-        let log = c.0.clone();
+        let c = Self {
+            heard: Arc::new(Mutex::new(Hearing {
+                offset: f64::INFINITY,
+                ..Default::default()
+            })),
+            epoch: Instant::now(),
+        };
+        let (log, epoch) = (c.heard.clone(), c.epoch);
         let sub = s
             .declare_subscriber(format!("{prefix}/master"))
             .callback(move |sample| {
                 let b = sample.payload().to_bytes();
-                if let Ok(bytes) = <[u8; MASTER_LEN]>::try_from(&b[..]) {
-                    log.lock().unwrap().push((Instant::now(), bytes));
+                let Ok(bytes) = <[u8; MASTER_LEN]>::try_from(&b[..]) else {
+                    return;
+                };
+                let Ok(cmd) = decode_master(&bytes) else {
+                    return;
+                };
+                let at = Instant::now();
+                let mut g = log.lock().unwrap();
+                if g.forged.contains(&bytes) {
+                    return;
                 }
+                g.offset = g.offset.min((at - epoch).as_secs_f64() - cmd.time);
+                g.live.push((at, bytes));
             })
             .wait()
             .unwrap();
@@ -53,8 +83,40 @@ impl Capture {
     }
 
     fn latest(&self) -> Option<MasterCommand> {
-        let g = self.0.lock().unwrap();
-        g.last().and_then(|(_, b)| decode_master(b).ok())
+        let g = self.heard.lock().unwrap();
+        g.live.last().and_then(|(_, b)| decode_master(b).ok())
+    }
+
+    /// The newest live command heard, brought to the present: its send
+    /// time the operator's clock now (by the fastest delivery seen) and
+    /// its number where the operator's count is now (at the rate heard).
+    /// On a loaded machine what this session hears lags the remote by
+    /// tens to hundreds of milliseconds; a command numbered from the
+    /// newest one heard would fall behind the remote's and be refused as
+    /// out of order before any check the attack is about.
+    fn present(&self) -> MasterCommand {
+        let g = self.heard.lock().unwrap();
+        let decode = |h: &Heard| decode_master(&h.1).unwrap();
+        let (first, last) = (decode(&g.live[0]), decode(g.live.last().unwrap()));
+        let now = self.epoch.elapsed().as_secs_f64() - g.offset;
+        let rate = if last.time > first.time {
+            (last.seq - first.seq) as f64 / (last.time - first.time)
+        } else {
+            1000.0
+        };
+        MasterCommand {
+            seq: last.seq + (rate * (now - last.time)).max(0.0).round() as u64,
+            time: now.max(last.time),
+            ..last
+        }
+    }
+
+    /// Sends `cmd`, kept out of what this capture counts as live.
+    fn forge(&self, tx: &zenoh::pubsub::Publisher<'_>, cmd: &MasterCommand) {
+        let mut b = [0u8; MASTER_LEN];
+        encode_master(cmd, &mut b);
+        self.heard.lock().unwrap().forged.insert(b);
+        tx.put(b.to_vec()).wait().unwrap();
     }
 
     /// Waits (up to `secs`) for an engaged command: the slave follows.
@@ -71,12 +133,6 @@ impl Capture {
             std::thread::sleep(Duration::from_millis(10));
         }
     }
-}
-
-fn send(tx: &zenoh::pubsub::Publisher<'_>, cmd: &MasterCommand) {
-    let mut b = [0u8; MASTER_LEN];
-    encode_master(cmd, &mut b);
-    tx.put(b.to_vec()).wait().unwrap();
 }
 
 /// The review's A3–A5, B and H against a slave held at rest by a live
@@ -119,8 +175,10 @@ fn forged_gains_steps_clock_walks_and_replays_move_nothing() {
         .unwrap();
     let live = capture.engaged(15.0);
     std::thread::sleep(Duration::from_millis(500));
+    // Each forgery numbered a little ahead of where the live stream is now
+    // (the remote takes a step of up to 100 numbers, plus its rate).
     let ahead = |k: u64| {
-        let c = capture.latest().unwrap();
+        let c = capture.present();
         MasterCommand {
             seq: c.seq + k,
             ..c
@@ -128,7 +186,7 @@ fn forged_gains_steps_clock_walks_and_replays_move_nothing() {
     };
     // A5: K = K₀ with no damping (then an epoch that would lock requests out).
     let k0 = info.stiffness;
-    send(
+    capture.forge(
         &tx,
         &MasterCommand {
             gains: Some(GainRequest {
@@ -136,11 +194,11 @@ fn forged_gains_steps_clock_walks_and_replays_move_nothing() {
                 stiffness: k0,
                 damping: nalgebra::Vector6::zeros(),
             }),
-            ..ahead(2)
+            ..ahead(40)
         },
     );
     std::thread::sleep(Duration::from_millis(300));
-    send(
+    capture.forge(
         &tx,
         &MasterCommand {
             gains: Some(GainRequest {
@@ -148,12 +206,12 @@ fn forged_gains_steps_clock_walks_and_replays_move_nothing() {
                 stiffness: k0,
                 damping: info.damping,
             }),
-            ..ahead(2)
+            ..ahead(40)
         },
     );
     std::thread::sleep(Duration::from_millis(300));
     // A3: six 4 cm steps 1 ms apart, each stamped 19 ms further ahead.
-    let base = ahead(2);
+    let base = ahead(40);
     for i in 1..=6u64 {
         let mut c = MasterCommand {
             seq: base.seq + i,
@@ -161,14 +219,14 @@ fn forged_gains_steps_clock_walks_and_replays_move_nothing() {
             ..base
         };
         c.pose.translation.vector.y += 0.04 * i as f64;
-        send(&tx, &c);
+        capture.forge(&tx, &c);
         std::thread::sleep(Duration::from_millis(1));
     }
     std::thread::sleep(Duration::from_millis(300));
     // A4: five copies 1 ms apart, each stamped 15 ms further ahead.
-    let base = ahead(2);
+    let base = ahead(40);
     for i in 1..=5u64 {
-        send(
+        capture.forge(
             &tx,
             &MasterCommand {
                 seq: base.seq + i,
@@ -183,8 +241,9 @@ fn forged_gains_steps_clock_walks_and_replays_move_nothing() {
     // the start of the hold replayed byte for byte at 1 kHz.
     std::thread::sleep(Duration::from_millis(800));
     let replay: Vec<[u8; MASTER_LEN]> = {
-        let g = capture.0.lock().unwrap();
-        g.iter()
+        let g = capture.heard.lock().unwrap();
+        g.live
+            .iter()
             .filter(|(_, b)| decode_master(b).is_ok_and(|c| c.seq >= live.seq))
             .take(1500)
             .map(|(_, b)| *b)
@@ -198,8 +257,8 @@ fn forged_gains_steps_clock_walks_and_replays_move_nothing() {
     let _ = std::fs::remove_file(&scenario);
     let (faults, rejected) = (&r.faults, &r.rejected);
     println!(
-        "remote: faults {faults:?}\nrejected {rejected:?}\ndisplacement {} m, holding {} ticks; operator linked {}",
-        r.displacement_max_m, r.holding_ticks, op.linked_ticks
+        "remote: faults {faults:?}\nrejected {rejected:?}\ndisplacement {} m, holding {} ticks; operator linked {}; {} replayed",
+        r.displacement_max_m, r.holding_ticks, op.linked_ticks, replay.len()
     );
     let refused = &faults.gains_refused;
     assert_eq!(refused.underdamped, 1, "{refused:?}");
@@ -209,7 +268,10 @@ fn forged_gains_steps_clock_walks_and_replays_move_nothing() {
     assert!(faults.reference_jump >= 1, "{faults:?}");
     assert!(rejected.future >= 5 + 4, "{rejected:?}");
     // B: the replay is older than the session's last command.
-    assert!(replay.len() >= 1000, "{} captured", replay.len());
+    // (What the attacker hears is lossy on a loaded machine: the operator
+    // drops what a slow peer cannot take. 300 heard commands replayed are
+    // 0.3 s of the operator's stream.)
+    assert!(replay.len() >= 300, "{} captured", replay.len());
     assert!(
         rejected.out_of_order + rejected.duplicate >= replay.len() as u64,
         "{rejected:?}"
@@ -408,13 +470,20 @@ fn a_second_remote_on_the_prefix_is_refused_and_never_driven() {
 /// small steps) and the slave follows them, within the `[safety]` limits.
 /// Only mutual TLS with access control stops this (tests/security.rs).
 #[test]
-#[ignore = "open: in 2 of 3 full `.ci/run`s all 800 forgeries were refused as out of order (12 of 12 passed run alone or with its binary; docs/TESTING.md); run with --ignored"]
 fn without_authentication_a_plausible_forgery_moves_the_slave() {
     let _serial = teleop_tests::serial();
     let (remote_ep, operator_ep) = (loopback_endpoint(), loopback_endpoint());
     let prefix = format!("teleop/plausible-{}", std::process::id());
     let scenario = rest_scenario("plausible", 5.0);
     let remote = SiteProcess::remote(&remote_ep, &prefix, &["--duration", "8"], "plausible");
+    // An attacker on the path, its sessions open (and hearing) before the
+    // operator starts: on a loaded machine, sessions opened after it had
+    // heard nothing of its 5 s. They link to the operator when it listens.
+    let attacker = session(&[&remote_ep, &operator_ep], &[]);
+    let (capture, _sub) = Capture::start(&attacker, &prefix);
+    // The forgeries go out from a session of their own, as the other
+    // attacks' from the capturing one: either way the capture leaves them out.
+    let forger = session(&[&remote_ep, &operator_ep], &[]);
     remote.wait_running();
     let operator = SiteProcess::operator(
         &remote_ep,
@@ -424,62 +493,51 @@ fn without_authentication_a_plausible_forgery_moves_the_slave() {
         "plausible",
     );
     operator.wait_running();
-    // An attacker on the path, linked to both sites before it forges (a
-    // forgery sent before its link to the remote is up reaches nobody).
-    let attacker = session(&[&remote_ep, &operator_ep], &[]);
+    // Linked to both sites before it forges (a forgery sent before its
+    // link to the remote is up reaches nobody).
     let linked = Instant::now();
-    while attacker.info().peers_zid().wait().count() < 2 {
-        assert!(
-            linked.elapsed() < Duration::from_secs(10),
-            "the attacker never linked to both sites"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    let (capture, _sub) = Capture::start(&attacker, &prefix);
-    // The forgeries go out from a session of their own: the capturing
-    // session would hear its own puts, and the newest command it heard
-    // would be its own forgery.
-    let forger = session(&[&remote_ep, &operator_ep], &[]);
-    while forger.info().peers_zid().wait().count() < 2 {
-        assert!(
-            linked.elapsed() < Duration::from_secs(20),
-            "the forger never linked to both sites"
-        );
-        std::thread::sleep(Duration::from_millis(20));
+    for s in [&attacker, &forger] {
+        while s.info().peers_zid().wait().count() < 2 {
+            assert!(
+                linked.elapsed() < Duration::from_secs(20),
+                "the attacker never linked to both sites"
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
     }
     let tx = forger
         .declare_publisher(format!("{prefix}/master"))
         .wait()
         .unwrap();
-    let live = capture.engaged(15.0);
+    capture.engaged(15.0);
     std::thread::sleep(Duration::from_millis(500));
-    let base = capture.latest().unwrap_or(live);
     let t0 = Instant::now();
-    let (mut forged_seq, mut forged_time) = (base.seq + 99, base.time);
+    let (mut forged_seq, mut forged_time) = (0, f64::NEG_INFINITY);
     for _ in 1..=800u64 {
         let dt = t0.elapsed().as_secs_f64();
-        // 100 ahead of the newest live command heard and sent just after
-        // it, whatever the loop's pace and however late the capture: ahead
-        // of a number fixed at the start, a run on a loaded machine fell
-        // behind the live stream and every forgery was refused as out of order.
-        let now_live = capture.latest().unwrap_or(base);
-        forged_seq = (forged_seq + 1).max(now_live.seq + 100);
-        forged_time = (forged_time + 1e-3).max(now_live.time + 1e-3);
+        // 50 ahead of where the live stream is now, sent now: numbered from
+        // the newest command heard, a forger whose hearing lags (a loaded
+        // machine: all 800 refused as out of order in 2 of 3 full runs)
+        // falls behind the stream it means to overtake.
+        let now_live = capture.present();
+        forged_seq = (forged_seq + 1).max(now_live.seq + 50);
+        forged_time = (forged_time + 1e-6).max(now_live.time);
         let mut c = MasterCommand {
             seq: forged_seq,
             time: forged_time,
-            ..base
+            ..now_live
         };
         c.pose.translation.vector.y += 0.15 * dt;
         c.twist.linear.y = 0.15;
-        send(&tx, &c);
+        capture.forge(&tx, &c);
         std::thread::sleep(Duration::from_millis(1));
     }
     let _ = operator.finish_operator();
     let r = remote.finish_remote();
     let _ = std::fs::remove_file(&scenario);
     let moved = r.displacement_max_m;
-    println!("a plausible forgery moved the slave {moved} m");
+    let heard = capture.heard.lock().unwrap().live.len();
+    println!("a plausible forgery moved the slave {moved} m ({heard} live commands heard)");
     assert!(
         moved > 0.03,
         "the forgery moved the slave only {moved} m; faults {:?}, rejected {:?}",
