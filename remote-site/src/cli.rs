@@ -92,11 +92,16 @@ pub struct RunArgs {
     /// Lock the tick to the phase of the operator's commands [the config's `phase_lock.enabled`, on].
     #[arg(long, value_enum)]
     pub phase_lock: Option<OnOff>,
-    /// The slave's driver: sim (the project's simulator) or mujoco
-    /// (MuJoCo 3.17; a build with the `mujoco` feature) [the config's
-    /// `arm.driver`, sim]. (`--plant` is the same option.)
+    /// The slave's driver: sim (the project's simulator), mujoco (MuJoCo
+    /// 3.17; a build with the `mujoco` feature) or franka (an FR3 over FCI,
+    /// at `--robot`) [the config's `arm.driver`, sim]. (`--plant` is the
+    /// same option.)
     #[arg(long, value_enum, value_name = "DRIVER", alias = "plant")]
     pub driver: Option<ArmDriver>,
+    /// The Franka robot's address for `--driver franka`: its FCI command
+    /// port, HOST[:PORT] (1337 without one) [the config's `arm.robot`].
+    #[arg(long, value_name = "HOST[:PORT]")]
+    pub robot: Option<String>,
     /// The options both sites share (last, so that `--help` lists this
     /// site's own first, under Options).
     #[command(flatten)]
@@ -124,6 +129,9 @@ impl RunArgs {
         }
         if let Some(d) = self.driver {
             config.arm.driver = d;
+        }
+        if let Some(r) = &self.robot {
+            config.arm.robot = Some(r.clone());
         }
         config
             .arm

@@ -7,6 +7,8 @@ pub mod cli;
 pub mod config;
 pub mod controller;
 mod faults;
+#[cfg(feature = "site")]
+pub mod franka;
 pub mod lockstep;
 pub mod node;
 pub mod redundancy;

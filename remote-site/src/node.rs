@@ -68,6 +68,11 @@ pub struct RemoteNode {
     /// Ticks per fault.
     pub faults: FaultCounts,
     write_failures: FailureStreak,
+    /// The torque written to an arm that adds its own gravity: the
+    /// controller's less g(q) (a buffer: no allocation in the tick).
+    tau_sent: DVector<f64>,
+    /// The arm holds itself this tick (a reflex): the slave holds.
+    arm_holds: bool,
     /// The slave port's passivity observer and controller.
     pub passivity: PortEnergy,
     /// The reference offset δ the passivity controller accumulated (task frame: m, rad).
@@ -151,6 +156,8 @@ impl RemoteNode {
             arm: ArmReport::default(),
             faults: FaultCounts::default(),
             write_failures: FailureStreak::default(),
+            tau_sent: DVector::zeros(q0.len()),
+            arm_holds: false,
             passivity: PortEnergy::new(1.0),
             passivity_offset: [0.0; 6],
             passivity_active: false,
@@ -406,6 +413,10 @@ impl RemoteNode {
             self.arm.read_failures += 1;
         }
         // Stopped (the brakes hold) or no state: nothing to control with.
+        self.arm_holds = arm.holds_itself().is_some();
+        if self.arm_holds {
+            self.arm.held_by_arm_ticks += 1;
+        }
         let s = if self.arm.stopped_at.is_some() || read.is_err() {
             self.controller.invalid_state(period);
             self.report(now, false)
@@ -437,7 +448,16 @@ impl RemoteNode {
                 self.arm
                     .stop(arm, now, teleop_core::arm_io::StopReason::NoValidState);
             } else {
-                match arm.write_torques(&self.controller.tau) {
+                let tau = if arm.adds_gravity() {
+                    // The arm adds g(q) itself: sent twice, it would lift
+                    // the slave by its own weight.
+                    self.tau_sent.copy_from(&self.controller.tau);
+                    self.tau_sent -= &self.controller.data.gravity_torque;
+                    &self.tau_sent
+                } else {
+                    &self.controller.tau
+                };
+                match arm.write_torques(tau) {
                     Ok(()) => self.write_failures.ok(),
                     Err(_) => {
                         self.arm.write_failures += 1;
@@ -470,6 +490,7 @@ impl RemoteNode {
                 && c.enabled
                 && c.remote == self.session
                 && self.winding_down.is_none()
+                && !self.arm_holds
         });
         if let Some(g) = follow.and_then(|c| c.gains) {
             self.take_gains(&g, now);

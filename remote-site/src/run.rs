@@ -29,6 +29,7 @@ use teleop_site::site_loop::{LoopSummary, RunEnd, SiteLoop};
 
 use crate::arm_setup::SlaveSetup;
 use crate::config::{ArmDriver, RemoteConfig};
+use crate::franka::{FrankaArm, FrankaSettings};
 use crate::node::RemoteNode;
 use crate::telemetry::{RemotePlots, Telemetry};
 
@@ -125,14 +126,32 @@ fn scene_boxes(env: &Environment, moving: bool) -> Vec<teleop_site::viz::SceneBo
         .collect()
 }
 
+/// A slave's driver, and what it is (the summary asks a Franka for its report).
+trait SlaveIo: ArmIo + std::any::Any {}
+impl<T: ArmIo + std::any::Any> SlaveIo for T {}
+
 /// The slave arm the configuration names, and what the viewer draws around it.
 struct SlaveArm {
-    io: Box<dyn ArmIo + Send>,
+    io: Box<dyn SlaveIo>,
     tool_pose: nalgebra::IsometryMatrix3<f64>,
     boxes: Vec<teleop_site::viz::SceneBox>,
 }
 
-fn open_arm(o: &RunOptions, model: &Arc<Model>, setup: &SlaveSetup) -> Result<SlaveArm> {
+fn open_arm(
+    o: &RunOptions,
+    model: &Arc<Model>,
+    setup: &SlaveSetup,
+    franka: Option<FrankaArm>,
+) -> Result<SlaveArm> {
+    if let Some(arm) = franka {
+        let mut data = teleop_core::Data::new(model);
+        teleop_core::kinematics::forward_kinematics(model, &mut data, &setup.start);
+        return Ok(SlaveArm {
+            tool_pose: data.base_from_tip,
+            boxes: Vec::new(),
+            io: Box::new(arm),
+        });
+    }
     match o.config.arm.driver {
         ArmDriver::Sim => {
             let settings = SimArmSettings {
@@ -324,6 +343,9 @@ pub struct RunSummary {
     pub passivity_mode: String,
     /// The largest reference offset the passivity controller accumulated (m).
     pub passivity_offset_max_m: f64,
+    /// A Franka robot's side of the run (`--driver franka`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub robot: Option<crate::franka::FrankaReport>,
 }
 
 /// What the remote publishes on ROS 2 (`slave/…`) from one tick's results.
@@ -339,12 +361,79 @@ pub fn ros2_sample_of(
     r.set(t, &state.q, &state.qd, &node.controller.tau, &s.pose, &w);
 }
 
+/// A Franka robot (`--driver franka`): connected, its model (the URDF it
+/// serves) and where it stands, the start.
+fn connect_franka(o: &RunOptions) -> Result<(FrankaArm, Model, DVector<f64>)> {
+    let arm = &o.config.arm;
+    let address = arm.robot.clone().ok_or_else(|| {
+        anyhow::anyhow!(
+            "arm.driver = \"franka\" needs the robot's address: `--robot HOST[:PORT]` or `[arm] robot = \"HOST[:PORT]\"`"
+        )
+    })?;
+    let fixed = |v: &Option<Vec<f64>>, field: &str, default: &[f64]| -> Result<Vec<f64>> {
+        let v = v.clone().unwrap_or_else(|| default.to_vec());
+        anyhow::ensure!(
+            v.len() == default.len() && v.iter().all(|x| x.is_finite() && *x > 0.0),
+            "arm.{field} = {v:?}: {} positive numbers",
+            default.len()
+        );
+        Ok(v)
+    };
+    let torque = fixed(
+        &arm.collision_torque,
+        "collision_torque",
+        &FrankaSettings::COLLISION_TORQUE,
+    )?;
+    let wrench = fixed(
+        &arm.collision_wrench,
+        "collision_wrench",
+        &FrankaSettings::COLLISION_WRENCH,
+    )?;
+    let settings = FrankaSettings {
+        address: address.clone(),
+        error_recovery: arm.error_recovery,
+        collision_torque: torque.try_into().expect("checked length"),
+        collision_wrench: wrench.try_into().expect("checked length"),
+        enforce_realtime: o.realtime.realtime == teleop_site::realtime::RealtimeMode::Require,
+    };
+    tracing::info!("remote site: connecting to the Franka robot at {address}");
+    let (robot, urdf, q) = FrankaArm::connect(&settings)?;
+    // The FR3's URDF has sensor links beside the chain: its flange is the tip.
+    let chain = match &o.chain.tip {
+        None if urdf.contains("\"link8\"") => {
+            ChainSpec::new(o.chain.base.as_deref(), Some("link8"))
+        }
+        _ => o.chain.clone(),
+    };
+    let model = Model::from_urdf_str(&urdf, &chain, None)
+        .map_err(|e| anyhow::anyhow!("the URDF the Franka robot at {address} serves: {e}"))?;
+    tracing::info!(
+        "remote site: Franka robot at {address}, FCI {}: its model `{}` ({} joints), standing at q = {:.3?}",
+        robot.report.fci_version,
+        model.name,
+        model.nv(),
+        q
+    );
+    Ok((robot, model, DVector::from_row_slice(&q)))
+}
+
 /// Runs the site until the duration ends.
 pub fn run(o: RunOptions) -> Result<RunSummary> {
-    let model = Arc::new(teleop_site::shipped::load_model(&o.urdf, &o.chain)?);
-    let setup = SlaveSetup::resolve(&model, &o.config, o.start.as_ref())
+    let (model, start, franka) = if o.config.arm.driver == ArmDriver::Franka {
+        let (arm, model, q) = connect_franka(&o)?;
+        (model, Some(q), Some(arm))
+    } else {
+        let model = teleop_site::shipped::load_model(&o.urdf, &o.chain)?;
+        (model, o.start.clone(), None)
+    };
+    let model = Arc::new(model);
+    let origin = match &franka {
+        Some(f) => format!("the model the Franka robot at {} serves", f.report.address),
+        None => o.urdf.display().to_string(),
+    };
+    let setup = SlaveSetup::resolve(&model, &o.config, start.as_ref())
         .and_then(|s| s.check_start(&model, &o.config).map(|()| s))
-        .map_err(|e| anyhow::anyhow!("{}: {e}", o.urdf.display()))?;
+        .map_err(|e| anyhow::anyhow!("{origin}: {e}"))?;
     tracing::info!(
         "remote site: slave `{}`, {} joints from {} to {}:\n{setup}",
         model.name,
@@ -357,7 +446,7 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
         io: mut arm,
         tool_pose,
         boxes,
-    } = open_arm(&o, &model, &setup)?;
+    } = open_arm(&o, &model, &setup, franka)?;
     let viz = teleop_site::viz::Viz::start(
         &o.viz,
         teleop_site::viz::SiteScene {
@@ -431,7 +520,20 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
     let period = o.config.controller.period;
     let mut lock = PhaseLock::new(o.config.phase_lock, period);
     let mut site = SiteLoop::start("remote", period, clock, o.duration, &o.stats, &o.realtime)?;
-    while let Some(tick) = site.wait_tick() {
+    // A robot that clocks the loop (a Franka): its states pace the ticks,
+    // and the phase lock only reports (it cannot move the robot's clock).
+    let clocked = arm.clocks_the_loop();
+    if clocked {
+        site.rate.clocked_outside();
+        tracing::info!("remote site: the robot clocks the loop (its state each cycle)");
+    }
+    loop {
+        if clocked {
+            arm.wait_cycle();
+        }
+        let Some(tick) = site.wait_tick() else {
+            break;
+        };
         if site.stop_requested() && !node.wound_down() {
             if node.arm.stopped_at.is_none() {
                 tracing::info!(
@@ -456,8 +558,10 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
             break;
         }
         // The next deadline follows the commands' phase.
-        site.rate
-            .shift(lock.observe(tick.now, command.map(|a| a.at)));
+        let shift = lock.observe(tick.now, command.map(|a| a.at));
+        if !clocked {
+            site.rate.shift(shift);
+        }
         // The bookkeeping.
         telemetry.observe(
             tick,
@@ -502,5 +606,7 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
     summary.passivity = node.passivity;
     summary.passivity_mode = node.controller.config.passivity.mode.name().into();
     summary.phase_lock = lock.report();
+    let io: &dyn std::any::Any = arm.as_ref();
+    summary.robot = io.downcast_ref::<FrankaArm>().map(|f| f.report.clone());
     Ok(summary)
 }

@@ -728,3 +728,97 @@ fn a_target_beyond_the_arms_stretch_is_refused() {
         "{farthest} m out"
     );
 }
+
+/// The simulated slave as a Franka takes torques: it adds its own gravity
+/// compensation g(q) to what it is sent, and (`says_so`) tells the node.
+struct GravityAddingArm {
+    arm: SimArm,
+    data: teleop_core::Data,
+    says_so: bool,
+    q: DVector<f64>,
+}
+
+impl ArmIo for GravityAddingArm {
+    fn dof(&self) -> usize {
+        self.arm.dof()
+    }
+    fn read_state(&mut self, state: &mut JointState) -> Result<(), ArmFault> {
+        self.arm.read_state(state)?;
+        self.q.copy_from(&state.q);
+        Ok(())
+    }
+    fn read_wrist_wrench(&mut self) -> Option<WristWrench> {
+        self.arm.read_wrist_wrench()
+    }
+    fn write_torques(&mut self, tau: &DVector<f64>) -> Result<(), ArmFault> {
+        let g = teleop_core::rnea::gravity_torque(&self.arm.model, &mut self.data, &self.q);
+        self.arm.write_torques(&(tau + g))
+    }
+    fn stop(&mut self) -> Result<(), ArmFault> {
+        self.arm.stop()
+    }
+    fn adds_gravity(&self) -> bool {
+        self.says_so
+    }
+}
+
+/// The node's hold (`ticks` of a fresh command at home) on an arm that adds
+/// its own gravity; the tool's largest displacement.
+fn hold_on_gravity_adding_arm(says_so: bool, ticks: usize) -> f64 {
+    let m = default_slave();
+    let mut arm = GravityAddingArm {
+        arm: SimArm::new(
+            m.clone(),
+            Default::default(),
+            Environment::default(),
+            &slave_home(),
+        )
+        .unwrap(),
+        data: teleop_core::Data::new(&m),
+        says_so,
+        q: slave_home(),
+    };
+    let q0 = slave_home();
+    let mut node = RemoteNode::new(m, RemoteConfig::default(), &q0).unwrap();
+    let home = arm.arm.tool_pose();
+    let mut state = JointState::zeros(7);
+    let mut moved = 0.0f64;
+    for k in 0..ticks {
+        let now = k as f64 * 1e-3;
+        let cmd = MasterCommand {
+            seq: k as u64 + 1,
+            time: now,
+            pose: home,
+            twist: Twist::default(),
+            elbow: None,
+            engaged: true,
+            enabled: true,
+            session: 3,
+            energy_in: 0.0,
+            passivity: false,
+            gains: None,
+            remote: node.session,
+        };
+        let arrival = Arrival {
+            msg: cmd,
+            at: now,
+            age: 0.0,
+        };
+        node.tick(now, Some(&arrival), &mut arm, &mut state);
+        arm.arm.step(1e-3);
+        let p = arm.arm.tool_pose().translation.vector;
+        moved = moved.max((p - home.translation.vector).norm());
+    }
+    moved
+}
+
+#[test]
+fn an_arm_that_adds_its_own_gravity_is_sent_none() {
+    // Told, the node leaves g(q) out and the slave holds as on any arm;
+    // untold (the gravity sent twice), the arm's own weight lifts it away.
+    let told = hold_on_gravity_adding_arm(true, 1000);
+    let twice = hold_on_gravity_adding_arm(false, 1000);
+    println!("an arm adding its own gravity: moved {told} m told, {twice} m untold");
+    assert!(told < 1e-5, "moved {told} m");
+    assert!(twice > 1e-3, "moved only {twice} m with gravity sent twice");
+}

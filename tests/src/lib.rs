@@ -15,6 +15,7 @@
 //! - [`pki`]: certificates made at test time.
 
 pub mod delay_study;
+pub mod franka_sim;
 pub mod harness;
 pub mod latency_proxy;
 pub mod pairs;

@@ -337,6 +337,17 @@ impl ProcessGroup {
         cmd.process_group(0).spawn().map(|c| Self(Some(c)))
     }
 
+    /// Kills every process of the group at once (SIGKILL) and reaps the leader.
+    pub fn kill_now(&mut self) {
+        let Some(mut c) = self.0.take() else { return };
+        let _ = std::process::Command::new("kill")
+            .args(["-KILL", "--", &format!("-{}", c.id())])
+            .stderr(std::process::Stdio::null())
+            .status();
+        let _ = c.kill();
+        let _ = c.wait();
+    }
+
     /// Stops every process of the group: SIGINT (a server flushes what it
     /// writes), then SIGKILL for whatever is left after 5 s; reaps the leader.
     pub fn kill(&mut self) {

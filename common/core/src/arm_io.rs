@@ -98,6 +98,8 @@ pub struct ArmReport {
     pub stop_reason: Option<StopReason>,
     /// The driver refused the stop itself.
     pub stop_refused: bool,
+    /// Ticks the arm held itself (a reflex it recovers from) and the site held its slave.
+    pub held_by_arm_ticks: u64,
 }
 
 impl ArmReport {
@@ -206,6 +208,27 @@ pub trait ArmIo {
     fn failure(&self) -> Option<&str> {
         None
     }
+    /// Whether the arm clocks the loop (a real robot that sends its state
+    /// each cycle and waits for the answer): the site keeps no timer of its
+    /// own and calls [`ArmIo::wait_cycle`] before each tick [false].
+    fn clocks_the_loop(&self) -> bool {
+        false
+    }
+    /// Blocks until the arm's next state (what the next
+    /// [`ArmIo::read_state`] returns), for an arm that clocks the loop
+    /// [returns at once].
+    fn wait_cycle(&mut self) {}
+    /// Whether the arm compensates its own gravity (a Franka): the torques
+    /// written leave g(q) out [false: the controller's torque is the whole
+    /// torque].
+    fn adds_gravity(&self) -> bool {
+        false
+    }
+    /// The reason the arm holds itself and ignores torques for now (a
+    /// reflex it recovers from): the site holds its slave [none].
+    fn holds_itself(&self) -> Option<&str> {
+        None
+    }
 }
 
 /// The handle of a Cartesian haptic device: its pose and twist in the
@@ -280,6 +303,18 @@ impl<T: ArmIo + ?Sized> ArmIo for Box<T> {
     }
     fn failure(&self) -> Option<&str> {
         (**self).failure()
+    }
+    fn clocks_the_loop(&self) -> bool {
+        (**self).clocks_the_loop()
+    }
+    fn wait_cycle(&mut self) {
+        (**self).wait_cycle()
+    }
+    fn adds_gravity(&self) -> bool {
+        (**self).adds_gravity()
+    }
+    fn holds_itself(&self) -> Option<&str> {
+        (**self).holds_itself()
     }
 }
 

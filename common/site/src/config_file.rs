@@ -65,6 +65,9 @@ pub enum ArmDriver {
     /// site: `device/pose`, `twist`, `enable` in, `device/wrench_command` out).
     #[value(name = "haptic-ros2")]
     HapticRos2,
+    /// A Franka FR3 over the Franka Control Interface (remote site: torque
+    /// control at the robot's 1 kHz, `[arm] robot` its address).
+    Franka,
 }
 
 /// Which site a driver is for.
@@ -83,6 +86,7 @@ impl ArmDriver {
             ArmDriver::Sim => "sim",
             ArmDriver::Mujoco => "mujoco",
             ArmDriver::HapticRos2 => "haptic_ros2",
+            ArmDriver::Franka => "franka",
         }
     }
 
@@ -92,6 +96,7 @@ impl ArmDriver {
             ArmDriver::Sim => "sim",
             ArmDriver::Mujoco => "mujoco",
             ArmDriver::HapticRos2 => "haptic-ros2",
+            ArmDriver::Franka => "franka",
         }
     }
 
@@ -99,7 +104,7 @@ impl ArmDriver {
     pub fn check_for(self, role: Role) -> Result<(), teleop_core::Invalid> {
         match (role, self) {
             (_, ArmDriver::Sim)
-            | (Role::Slave, ArmDriver::Mujoco)
+            | (Role::Slave, ArmDriver::Mujoco | ArmDriver::Franka)
             | (Role::Master, ArmDriver::HapticRos2) => Ok(()),
             (Role::Master, d) => Err(teleop_core::Invalid::new(
                 "arm.driver",
@@ -109,7 +114,7 @@ impl ArmDriver {
             (Role::Slave, d) => Err(teleop_core::Invalid::new(
                 "arm.driver",
                 format!("\"{}\"", d.name()),
-                "a master's (the operator site's); the slave is `sim` or `mujoco`",
+                "a master's (the operator site's); the slave is `sim`, `mujoco` or `franka`",
             )),
         }
     }
@@ -120,8 +125,26 @@ impl ArmDriver {
 #[serde(deny_unknown_fields, default)]
 pub struct ArmSection {
     /// The arm's driver: sim; mujoco (the remote site's slave in MuJoCo);
-    /// haptic_ros2 (the operator site's master, a Cartesian device) [sim].
+    /// franka (the remote site's slave, an FR3 over FCI); haptic_ros2 (the
+    /// operator site's master, a Cartesian device) [sim].
     pub driver: ArmDriver,
+    /// The robot's address, `HOST[:PORT]`, for `driver = "franka"` (the FCI
+    /// command port; 1337 without one) [none: `--robot` gives it].
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub robot: Option<String>,
+    /// `driver = "franka"`: after a reflex (a limit, a collision, a torque
+    /// discontinuity, lost packets) run the robot's automatic error recovery
+    /// and go on in hold, once per second at most [false: the run ends].
+    pub error_recovery: bool,
+    /// `driver = "franka"`: the robot's collision thresholds, set at start:
+    /// joint torques (N·m, 7) and the Cartesian wrench (N, N·m; 6) above
+    /// which it stops with a reflex, the same as lower and upper bounds
+    /// [libfranka's examples: 20, 20, 18, 18, 16, 14, 12 N·m and 20, 20,
+    /// 20, 25, 25, 25].
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub collision_torque: Option<Vec<f64>>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub collision_wrench: Option<Vec<f64>>,
     /// Start configuration, one entry per joint (rad or m) [empty: chosen
     /// from the arm, well-conditioned and inside its limits with margin].
     pub start: Vec<f64>,

@@ -9,6 +9,9 @@ pub struct RateLoop {
     tick: u64,
     /// Added to every deadline from now on (s): the phase lock's shifts.
     offset: f64,
+    /// Clocked from outside (a robot's states): no sleep; a tick is late
+    /// when it starts more than a period after the last one's deadline.
+    outside: Option<std::time::Instant>,
     consecutive: u64,
     pub late_ticks: u64,
     pub max_consecutive_late: u64,
@@ -27,6 +30,7 @@ impl RateLoop {
             period,
             tick: 0,
             offset: 0.0,
+            outside: None,
             consecutive: 0,
             late_ticks: 0,
             max_consecutive_late: 0,
@@ -56,11 +60,28 @@ impl RateLoop {
         }
     }
 
+    /// From now on something else clocks the loop (a robot whose states
+    /// pace it, waited for before each tick): [`RateLoop::wait_next`]
+    /// returns at once, and a tick is late when it comes more than a period
+    /// after the one before was due (one period after it).
+    pub fn clocked_outside(&mut self) {
+        self.outside = Some(std::time::Instant::now());
+    }
+
     /// Waits for the next tick; returns its time since the epoch (s).
     pub fn wait_next(&mut self) -> f64 {
-        let at = (self.tick as f64 * self.period + self.offset).max(0.0);
-        let deadline = self.epoch + std::time::Duration::from_secs_f64(at);
         let now = std::time::Instant::now();
+        let (at, deadline) = match &mut self.outside {
+            Some(last) => {
+                let deadline = *last + std::time::Duration::from_secs_f64(self.period);
+                *last = now;
+                ((deadline - self.epoch).as_secs_f64(), deadline.min(now))
+            }
+            None => {
+                let at = (self.tick as f64 * self.period + self.offset).max(0.0);
+                (at, self.epoch + std::time::Duration::from_secs_f64(at))
+            }
+        };
         if now < deadline {
             std::thread::sleep(deadline - now);
             self.consecutive = 0;
