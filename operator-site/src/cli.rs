@@ -106,11 +106,15 @@ pub struct DemoArgs {
     /// The remote's tick locked to the phase of the commands (`remote-site run --phase-lock`) [on].
     #[arg(long, value_enum)]
     pub phase_lock: Option<OnOff>,
-    /// The slave's driver (`remote-site run --driver`): sim or mujoco (a
-    /// remote-site built with `--features mujoco`) [sim]. (`--plant` is the
-    /// same option.)
+    /// The slave's driver (`remote-site run --driver`): sim, mujoco (a
+    /// remote-site built with `--features mujoco`) or franka (an FR3 over
+    /// FCI at `--robot`) [sim]. (`--plant` is the same option.)
     #[arg(long, value_enum, value_name = "DRIVER", alias = "plant")]
     pub slave: Option<ArmDriver>,
+    /// The Franka robot's address for `--slave franka` (`remote-site run
+    /// --robot`), HOST[:PORT].
+    #[arg(long, value_name = "HOST[:PORT]")]
+    pub robot: Option<String>,
     /// A run with faults (or an unstable channel) still exits 0: for runs
     /// that provoke them on purpose. The verdict is printed either way.
     #[arg(long)]

@@ -22,6 +22,31 @@ pub fn slave_home() -> DVector<f64> {
     DVector::from_vec(vec![0.0, -0.3, 0.0, -2.2, 0.0, 1.9, 0.785])
 }
 
+/// An engaged, enabled operator command holding `pose` still: number
+/// `seq`, sent at `time`, for the remote session `remote` (what a test's
+/// operator sends a node each tick).
+pub fn still_command(
+    seq: u64,
+    time: f64,
+    pose: IsometryMatrix3<f64>,
+    remote: u32,
+) -> teleop_link::messages::MasterCommand {
+    teleop_link::messages::MasterCommand {
+        seq,
+        time,
+        pose,
+        twist: Twist::default(),
+        elbow: None,
+        engaged: true,
+        enabled: true,
+        session: 3,
+        energy_in: 0.0,
+        passivity: false,
+        gains: None,
+        remote,
+    }
+}
+
 /// One sample of a run.
 #[derive(Clone, Debug)]
 pub struct Sample {

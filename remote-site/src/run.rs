@@ -23,7 +23,7 @@ use teleop_link::wire::{
     decode_master, encode_info, encode_slave, RejectCounts, INFO_LEN, SLAVE_LEN,
 };
 use teleop_sim::{Environment, FtSensorSettings, Scenario, SimArm, SimArmSettings};
-use teleop_site::phase_lock::PhaseLock;
+use teleop_site::phase_lock::{PhaseLock, PhaseLockReport};
 use teleop_site::ros2::{Ros2, Ros2Sample, Ros2Topics};
 use teleop_site::site_loop::{LoopSummary, RunEnd, SiteLoop};
 
@@ -605,7 +605,10 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
     summary.operator_restarts = summary.link.restarts;
     summary.passivity = node.passivity;
     summary.passivity_mode = node.controller.config.passivity.mode.name().into();
-    summary.phase_lock = lock.report();
+    summary.phase_lock = PhaseLockReport {
+        clocked_by_arm: clocked,
+        ..lock.report()
+    };
     let io: &dyn std::any::Any = arm.as_ref();
     summary.robot = io.downcast_ref::<FrankaArm>().map(|f| f.report.clone());
     Ok(summary)

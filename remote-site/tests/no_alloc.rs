@@ -108,7 +108,6 @@ fn remote_node_tick_with_the_passivity_controller_does_not_allocate() {
 #[test]
 fn the_remote_tick_over_arm_io_does_not_allocate() {
     use teleop_core::arm_io::{ArmFault, ArmIo, JointState};
-    use teleop_link::messages::MasterCommand;
     /// A fixed state, with NaN readings on some ticks.
     struct Still {
         q: DVector<f64>,
@@ -146,20 +145,7 @@ fn the_remote_tick_over_arm_io_does_not_allocate() {
     };
     let mut state = JointState::zeros(7);
     let start = node.tick(0.0, None, &mut arm, &mut state);
-    let mut cmd = MasterCommand {
-        seq: 0,
-        time: 0.0,
-        pose: start.pose,
-        twist: Twist::default(),
-        elbow: None,
-        engaged: true,
-        enabled: true,
-        session: 3,
-        energy_in: 0.0,
-        passivity: false,
-        gains: None,
-        remote: node.session,
-    };
+    let mut cmd = remote_site::lockstep::still_command(0, 0.0, start.pose, node.session);
     let info = allocation_counter::measure(|| {
         for k in 1..5_000u64 {
             let now = k as f64 * 0.001;

@@ -4,7 +4,7 @@
 //! arm that refuses commands. The simulated slave stands in for the robot.
 
 use nalgebra::{DVector, IsometryMatrix3, Rotation3, Translation3, Vector3};
-use remote_site::lockstep::{default_slave, fixed, slave_home, SlaveRig};
+use remote_site::lockstep::{default_slave, fixed, slave_home, still_command, SlaveRig};
 use remote_site::node::RemoteNode;
 use remote_site::{ControllerKind, Fault, RemoteConfig, SlaveReference};
 use teleop_core::arm_io::{ArmFault, ArmIo, JointState, WristWrench};
@@ -290,20 +290,7 @@ fn closed_loop(mut arm: FaultyArm, ticks: usize) -> (f64, RemoteNode, FaultyArm)
     let mut moved = 0.0f64;
     for k in 0..ticks {
         let now = k as f64 * 1e-3;
-        let cmd = MasterCommand {
-            seq: k as u64 + 1,
-            time: now,
-            pose: home,
-            twist: Twist::default(),
-            elbow: None,
-            engaged: true,
-            enabled: true,
-            session: 3,
-            energy_in: 0.0,
-            passivity: false,
-            gains: None,
-            remote: node.session,
-        };
+        let cmd = still_command(k as u64 + 1, now, home, node.session);
         node.tick(
             now,
             Some(&Arrival {
@@ -785,20 +772,7 @@ fn hold_on_gravity_adding_arm(says_so: bool, ticks: usize) -> f64 {
     let mut moved = 0.0f64;
     for k in 0..ticks {
         let now = k as f64 * 1e-3;
-        let cmd = MasterCommand {
-            seq: k as u64 + 1,
-            time: now,
-            pose: home,
-            twist: Twist::default(),
-            elbow: None,
-            engaged: true,
-            enabled: true,
-            session: 3,
-            energy_in: 0.0,
-            passivity: false,
-            gains: None,
-            remote: node.session,
-        };
+        let cmd = still_command(k as u64 + 1, now, home, node.session);
         let arrival = Arrival {
             msg: cmd,
             at: now,

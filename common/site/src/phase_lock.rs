@@ -235,6 +235,7 @@ impl PhaseLock {
             missed_ticks: self.missed_ticks,
             command_wait: self.waits.report(),
             phase_error: self.errors.report(),
+            clocked_by_arm: false,
         }
     }
 }
@@ -243,6 +244,9 @@ impl PhaseLock {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct PhaseLockReport {
     pub enabled: bool,
+    /// The arm clocked the tick (a robot's states): the lock only measured.
+    #[serde(default)]
+    pub clocked_by_arm: bool,
     pub margin_ms: f64,
     pub locked_ticks: u64,
     pub free_ticks: u64,

@@ -41,6 +41,7 @@ pub fn run(d: DemoArgs) -> Result<()> {
         slave_tip,
         phase_lock,
         slave,
+        robot,
         expect_faults,
         run: mut a,
     } = d;
@@ -110,6 +111,9 @@ pub fn run(d: DemoArgs) -> Result<()> {
     }
     if let Some(d) = slave {
         cmd.args(["--driver", d.cli_name()]);
+    }
+    if let Some(r) = &robot {
+        cmd.args(["--robot", r]);
     }
     let mut child = cmd
         .spawn()

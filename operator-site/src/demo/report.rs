@@ -197,7 +197,13 @@ pub fn print(s: &RunSummary, remote: Option<&RemoteView>, created: f64, verdict:
             let p = &r.phase_lock;
             println!(
                 "  remote tick phase       lock {}, margin {:.2} ms: commands waited p50 {:.2} ms, p99 {:.2} ms; {} of {} ticks locked, {} missed",
-                if p.enabled { "on" } else { "off" },
+                if p.clocked_by_arm {
+                    "off (the robot clocks the tick)"
+                } else if p.enabled {
+                    "on"
+                } else {
+                    "off"
+                },
                 p.margin_ms,
                 p.command_wait.p50_ms,
                 p.command_wait.p99_ms,
