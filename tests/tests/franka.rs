@@ -79,7 +79,7 @@ fn an_fr3_follows_the_circle_from_the_operator() {
     };
     let (ep, op_ep) = (loopback_endpoint(), loopback_endpoint());
     let prefix = format!("teleop/fr3-circle-{}", std::process::id());
-    let rem = remote(&sim, &ep, &prefix, &["--duration", "11"], "fr3-circle");
+    let rem = remote(&sim, &ep, &prefix, &["--duration", "10"], "fr3-circle");
     rem.wait_running();
     let op = SiteProcess::operator(
         &ep,
@@ -169,11 +169,11 @@ fn a_reflex_is_named_and_recovered_from() {
         &sim,
         &ep,
         &prefix,
-        &["--duration", "6", "--config", config.to_str().unwrap()],
+        &["--duration", "4.5", "--config", config.to_str().unwrap()],
         "fr3-reflex",
     );
     rem.wait_running();
-    std::thread::sleep(Duration::from_secs(2));
+    std::thread::sleep(Duration::from_millis(1500));
     rem.signal(nix::sys::signal::Signal::SIGSTOP);
     std::thread::sleep(Duration::from_millis(60));
     rem.signal(nix::sys::signal::Signal::SIGCONT);
@@ -197,7 +197,7 @@ fn a_reflex_is_named_and_recovered_from() {
     assert!(r.run.failure.is_none(), "{:?}", r.run.failure);
     // Under torque control again after the recovery: the run went on to
     // its end, the slave where it was.
-    assert!(r.run.ended_at_s > 5.9, "ended at {} s", r.run.ended_at_s);
+    assert!(r.run.ended_at_s > 4.4, "ended at {} s", r.run.ended_at_s);
     assert!(
         r.displacement_max_m <= 1e-3,
         "the slave moved {} m",
@@ -220,7 +220,7 @@ fn a_cut_link_holds_the_fr3() {
         &sim,
         &ep,
         &prefix,
-        &["--duration", "9", "--cut-after", "3"],
+        &["--duration", "6.5", "--cut-after", "3"],
         "fr3-cut",
     );
     rem.wait_running();
@@ -228,7 +228,12 @@ fn a_cut_link_holds_the_fr3() {
         &ep,
         &op_ep,
         &prefix,
-        &["--scenario", "config/scenarios/circle.toml"],
+        &[
+            "--scenario",
+            "config/scenarios/circle.toml",
+            "--duration",
+            "5.5",
+        ],
         "fr3-cut",
     )
     .exit();
