@@ -32,6 +32,7 @@ use std::time::{Duration, Instant};
 use nalgebra::{DVector, Vector3};
 use serde::{Deserialize, Serialize};
 use teleop_core::arm_io::{ArmFault, ArmIo, JointState, WristWrench};
+use teleop_core::{ChainSpec, Model};
 
 /// The FR3's joints.
 pub const JOINTS: usize = 7;
@@ -401,4 +402,61 @@ impl ArmIo for FrankaArm {
     fn failure(&self) -> Option<&str> {
         self.failure.as_deref()
     }
+}
+
+/// The slave for `driver = "franka"`: the robot at `arm.robot` connected, its model (the URDF it
+/// serves) and where it stands, the start.
+pub fn connect_slave(
+    arm: &teleop_site::config_file::ArmSection,
+    chain: &ChainSpec,
+    enforce_realtime: bool,
+) -> anyhow::Result<(FrankaArm, Model, DVector<f64>)> {
+    let address = arm.robot.clone().ok_or_else(|| {
+        anyhow::anyhow!(
+            "arm.driver = \"franka\" needs the robot's address: `--robot HOST[:PORT]` or `[arm] robot = \"HOST[:PORT]\"`"
+        )
+    })?;
+    let fixed = |v: &Option<Vec<f64>>, field: &str, default: &[f64]| -> anyhow::Result<Vec<f64>> {
+        let v = v.clone().unwrap_or_else(|| default.to_vec());
+        anyhow::ensure!(
+            v.len() == default.len() && v.iter().all(|x| x.is_finite() && *x > 0.0),
+            "arm.{field} = {v:?}: {} positive numbers",
+            default.len()
+        );
+        Ok(v)
+    };
+    let torque = fixed(
+        &arm.collision_torque,
+        "collision_torque",
+        &FrankaSettings::COLLISION_TORQUE,
+    )?;
+    let wrench = fixed(
+        &arm.collision_wrench,
+        "collision_wrench",
+        &FrankaSettings::COLLISION_WRENCH,
+    )?;
+    let settings = FrankaSettings {
+        address: address.clone(),
+        error_recovery: arm.error_recovery,
+        collision_torque: torque.try_into().expect("checked length"),
+        collision_wrench: wrench.try_into().expect("checked length"),
+        enforce_realtime,
+    };
+    tracing::info!("remote site: connecting to the Franka robot at {address}");
+    let (robot, urdf, q) = FrankaArm::connect(&settings)?;
+    // The FR3's URDF has sensor links beside the chain: its flange is the tip.
+    let chain = match &chain.tip {
+        None if urdf.contains("\"link8\"") => ChainSpec::new(chain.base.as_deref(), Some("link8")),
+        _ => chain.clone(),
+    };
+    let model = Model::from_urdf_str(&urdf, &chain, None)
+        .map_err(|e| anyhow::anyhow!("the URDF the Franka robot at {address} serves: {e}"))?;
+    tracing::info!(
+        "remote site: Franka robot at {address}, FCI {}: its model `{}` ({} joints), standing at q = {:.3?}",
+        robot.report.fci_version,
+        model.name,
+        model.nv(),
+        q
+    );
+    Ok((robot, model, DVector::from_row_slice(&q)))
 }

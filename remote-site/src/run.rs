@@ -29,7 +29,7 @@ use teleop_site::site_loop::{LoopSummary, RunEnd, SiteLoop};
 
 use crate::arm_setup::SlaveSetup;
 use crate::config::{ArmDriver, RemoteConfig};
-use crate::franka::{FrankaArm, FrankaSettings};
+use crate::franka::FrankaArm;
 use crate::node::RemoteNode;
 use crate::telemetry::{RemotePlots, Telemetry};
 
@@ -361,66 +361,14 @@ pub fn ros2_sample_of(
     r.set(t, &state.q, &state.qd, &node.controller.tau, &s.pose, &w);
 }
 
-/// A Franka robot (`--driver franka`): connected, its model (the URDF it
-/// serves) and where it stands, the start.
-fn connect_franka(o: &RunOptions) -> Result<(FrankaArm, Model, DVector<f64>)> {
-    let arm = &o.config.arm;
-    let address = arm.robot.clone().ok_or_else(|| {
-        anyhow::anyhow!(
-            "arm.driver = \"franka\" needs the robot's address: `--robot HOST[:PORT]` or `[arm] robot = \"HOST[:PORT]\"`"
-        )
-    })?;
-    let fixed = |v: &Option<Vec<f64>>, field: &str, default: &[f64]| -> Result<Vec<f64>> {
-        let v = v.clone().unwrap_or_else(|| default.to_vec());
-        anyhow::ensure!(
-            v.len() == default.len() && v.iter().all(|x| x.is_finite() && *x > 0.0),
-            "arm.{field} = {v:?}: {} positive numbers",
-            default.len()
-        );
-        Ok(v)
-    };
-    let torque = fixed(
-        &arm.collision_torque,
-        "collision_torque",
-        &FrankaSettings::COLLISION_TORQUE,
-    )?;
-    let wrench = fixed(
-        &arm.collision_wrench,
-        "collision_wrench",
-        &FrankaSettings::COLLISION_WRENCH,
-    )?;
-    let settings = FrankaSettings {
-        address: address.clone(),
-        error_recovery: arm.error_recovery,
-        collision_torque: torque.try_into().expect("checked length"),
-        collision_wrench: wrench.try_into().expect("checked length"),
-        enforce_realtime: o.realtime.realtime == teleop_site::realtime::RealtimeMode::Require,
-    };
-    tracing::info!("remote site: connecting to the Franka robot at {address}");
-    let (robot, urdf, q) = FrankaArm::connect(&settings)?;
-    // The FR3's URDF has sensor links beside the chain: its flange is the tip.
-    let chain = match &o.chain.tip {
-        None if urdf.contains("\"link8\"") => {
-            ChainSpec::new(o.chain.base.as_deref(), Some("link8"))
-        }
-        _ => o.chain.clone(),
-    };
-    let model = Model::from_urdf_str(&urdf, &chain, None)
-        .map_err(|e| anyhow::anyhow!("the URDF the Franka robot at {address} serves: {e}"))?;
-    tracing::info!(
-        "remote site: Franka robot at {address}, FCI {}: its model `{}` ({} joints), standing at q = {:.3?}",
-        robot.report.fci_version,
-        model.name,
-        model.nv(),
-        q
-    );
-    Ok((robot, model, DVector::from_row_slice(&q)))
-}
-
 /// Runs the site until the duration ends.
 pub fn run(o: RunOptions) -> Result<RunSummary> {
     let (model, start, franka) = if o.config.arm.driver == ArmDriver::Franka {
-        let (arm, model, q) = connect_franka(&o)?;
+        let (arm, model, q) = crate::franka::connect_slave(
+            &o.config.arm,
+            &o.chain,
+            o.realtime.realtime == teleop_site::realtime::RealtimeMode::Require,
+        )?;
         (model, Some(q), Some(arm))
     } else {
         let model = teleop_site::shipped::load_model(&o.urdf, &o.chain)?;

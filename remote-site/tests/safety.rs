@@ -279,33 +279,45 @@ impl ArmIo for FaultyArm {
     }
 }
 
-/// A remote node holding the slave's home pose (a fresh command each tick)
-/// over `ticks` with the arm behind `arm`; returns the tool's largest
-/// displacement and the node.
+/// [`hold_home`] on a faulty arm, the arm handed back.
 fn closed_loop(mut arm: FaultyArm, ticks: usize) -> (f64, RemoteNode, FaultyArm) {
+    let (moved, node) = hold_home(&mut arm, ticks);
+    (moved, node, arm)
+}
+
+/// A wrapper of the simulated slave behind `ArmIo`: the simulator under it.
+trait OnSim: ArmIo {
+    fn sim(&mut self) -> &mut SimArm;
+}
+
+impl OnSim for FaultyArm {
+    fn sim(&mut self) -> &mut SimArm {
+        &mut self.arm
+    }
+}
+
+/// A remote node holding the slave's home pose (a fresh command each tick)
+/// over `ticks` with the arm behind `arm`; the tool's largest displacement
+/// and the node.
+fn hold_home(arm: &mut impl OnSim, ticks: usize) -> (f64, RemoteNode) {
     let q0 = slave_home();
-    let mut node = RemoteNode::new(default_slave(), RemoteConfig::default(), &q0).unwrap();
-    let home = arm.arm.tool_pose();
+    let mut node = RemoteNode::new(arm.sim().model.clone(), RemoteConfig::default(), &q0).unwrap();
+    let home = arm.sim().tool_pose();
     let mut state = JointState::zeros(7);
     let mut moved = 0.0f64;
     for k in 0..ticks {
         let now = k as f64 * 1e-3;
-        let cmd = still_command(k as u64 + 1, now, home, node.session);
-        node.tick(
-            now,
-            Some(&Arrival {
-                msg: cmd,
-                at: now,
-                age: 0.0,
-            }),
-            &mut arm,
-            &mut state,
-        );
-        arm.arm.step(1e-3);
-        let p = arm.arm.tool_pose().translation.vector;
+        let arrival = Arrival {
+            msg: still_command(k as u64 + 1, now, home, node.session),
+            at: now,
+            age: 0.0,
+        };
+        node.tick(now, Some(&arrival), arm, &mut state);
+        arm.sim().step(1e-3);
+        let p = arm.sim().tool_pose().translation.vector;
         moved = moved.max((p - home.translation.vector).norm());
     }
-    (moved, node, arm)
+    (moved, node)
 }
 
 fn faulty(nan_from: usize, nan_for: usize, refuse_writes: bool) -> FaultyArm {
@@ -765,25 +777,13 @@ fn hold_on_gravity_adding_arm(says_so: bool, ticks: usize) -> f64 {
         says_so,
         q: slave_home(),
     };
-    let q0 = slave_home();
-    let mut node = RemoteNode::new(m, RemoteConfig::default(), &q0).unwrap();
-    let home = arm.arm.tool_pose();
-    let mut state = JointState::zeros(7);
-    let mut moved = 0.0f64;
-    for k in 0..ticks {
-        let now = k as f64 * 1e-3;
-        let cmd = still_command(k as u64 + 1, now, home, node.session);
-        let arrival = Arrival {
-            msg: cmd,
-            at: now,
-            age: 0.0,
-        };
-        node.tick(now, Some(&arrival), &mut arm, &mut state);
-        arm.arm.step(1e-3);
-        let p = arm.arm.tool_pose().translation.vector;
-        moved = moved.max((p - home.translation.vector).norm());
+    hold_home(&mut arm, ticks).0
+}
+
+impl OnSim for GravityAddingArm {
+    fn sim(&mut self) -> &mut SimArm {
+        &mut self.arm
     }
-    moved
 }
 
 #[test]
