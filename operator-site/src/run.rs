@@ -307,7 +307,7 @@ pub fn run(mut o: RunOptions) -> Result<RunSummary> {
             }
         }
         if let Some(a) = &node.adaptive {
-            phases.record(tick.t, a.estimator.stiffness(), a.acknowledged);
+            phases.record(tick.t, a);
         }
         // A new remote session: its gains are fetched and checked off this thread.
         match (node.needs_info(), o.slave_gains) {

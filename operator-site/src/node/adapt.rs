@@ -7,7 +7,7 @@ use teleop_link::messages::{GainBounds, MasterCommand};
 
 use super::OperatorNode;
 use crate::config::gains_from_alpha;
-use crate::master::adaptive::{AdaptiveState, CouplingNow};
+use crate::master::adaptive::{AdaptiveState, CouplingNow, HandleNow};
 use crate::master::coupling::in_master_axes;
 
 impl OperatorNode {
@@ -48,9 +48,10 @@ impl OperatorNode {
 
     /// The adaptive layer's tick ([`crate::master::adaptive`]): the hand's
     /// wrench on the handle into the estimator, the dither onto the
-    /// torques (τ += J_vᵀ f_d), and in `apply` mode the request put in the
-    /// command (the master's gains follow the remote's echo; an unanswered
-    /// request falls back).
+    /// torques (τ += J_vᵀ f_d), the dither's tones notched out of the
+    /// command and the slave's motion at them measured, and in `apply` mode
+    /// the request put in the command (the master's gains follow the
+    /// remote's echo; an unanswered request falls back).
     pub(super) fn adapt(
         &mut self,
         now: f64,
@@ -70,6 +71,10 @@ impl OperatorNode {
             }
             return;
         };
+        a.notch_command(self.reindexes, command);
+        if let Some(s) = &self.last_slave {
+            a.hear_slave(&s.pose.translation.vector);
+        }
         let force = st.handle_pose.rotation * w.wrench_in_sensor.force; // the hand's force on the handle (base frame)
         let coupling = CouplingNow {
             error: st.coupling_error,
@@ -83,8 +88,11 @@ impl OperatorNode {
             &self.config.adaptive,
             self.config.period.0,
             now,
-            &st.handle_pose.translation.vector,
-            &force,
+            &HandleNow {
+                position: st.handle_pose.translation.vector,
+                velocity: st.handle_twist.linear,
+                force,
+            },
             &coupling,
             self.gain_bounds.accepts,
         );

@@ -64,6 +64,8 @@ pub struct CoupledRun {
     slave_data: Data,
     pub summary: Summary,
     last_l: Option<f64>,
+    /// The adaptive layer's dither work at the first L sample after the release (J).
+    dither_work_at_release: Option<f64>,
     track_sq: f64,
     track_n: f64,
     felt_acc: (f64, f64, f64),
@@ -195,6 +197,7 @@ impl CoupledRun {
             slave_state: JointState::zeros(n_s),
             alpha,
             last_l: None,
+            dither_work_at_release: None,
             track_sq: 0.0,
             track_n: 0.0,
             felt_acc: (0.0, 0.0, 0.0),
@@ -288,7 +291,7 @@ impl CoupledRun {
                     &self.scenario.hand_stiffness_phases(),
                 )
             });
-            log.record(t, a.estimator.stiffness(), a.acknowledged);
+            log.record(t, a);
         }
         use teleop_core::arm_io::ArmIo;
         if self.summary.failure.is_none() {
@@ -353,6 +356,9 @@ impl CoupledRun {
             self.track_sq += e * e;
             self.track_n += 1.0;
             self.summary.tracking_max = self.summary.tracking_max.max(e);
+            if !contact.active {
+                self.summary.tracking_max_free = self.summary.tracking_max_free.max(e);
+            }
         }
         // Transparency over the scenario's window (default: the last 0.5 s), in contact.
         let [w0, w1] = self
@@ -367,14 +373,25 @@ impl CoupledRun {
             self.felt_acc.2 += 1.0;
         }
         if self.tick.is_multiple_of(10) {
-            let l = self.liapunov(cmd, state);
-            self.summary.liapunov.push((t, l));
-            if self
+            let released = self
                 .sim_master()
                 .operator
                 .released_at
-                .is_some_and(|r| t > r + 0.05)
-            {
+                .is_some_and(|r| t > r + 0.05);
+            // With adaptive impedance, its tank less the dither's work since
+            // the release joins L: what pays gain rises, and what the
+            // dither put in.
+            let adaptive = match &self.operator.adaptive {
+                Some(a) if released => {
+                    let from = *self.dither_work_at_release.get_or_insert(a.dither_work);
+                    a.scheduler.tank - (a.dither_work - from)
+                }
+                Some(a) => a.scheduler.tank,
+                None => 0.0,
+            };
+            let l = self.liapunov(cmd, state) + adaptive;
+            self.summary.liapunov.push((t, l));
+            if released {
                 if let Some(prev) = self.last_l {
                     self.summary.liapunov_max_increase =
                         self.summary.liapunov_max_increase.max(l - prev);

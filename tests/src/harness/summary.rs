@@ -9,6 +9,8 @@ pub struct Summary {
     /// Position tracking error |x_m − x_s| in the task frame while engaged (m).
     pub tracking_rms: f64,
     pub tracking_max: f64,
+    /// The same maximum over the ticks the slave tool touches nothing (m).
+    pub tracking_max_free: f64,
     /// Peak contact force on the slave tool (N).
     pub contact_peak: f64,
     /// Mean over the scenario's measuring window, in contact: force felt at the
@@ -23,7 +25,9 @@ pub struct Summary {
     pub adaptive: Option<operator_site::master::adaptive::AdaptiveSummary>,
     /// The remote's translational stiffness at the end (N/m).
     pub slave_stiffness_end: f64,
-    /// The Liapunov function of eq. 3.12 over time (every 10 ticks).
+    /// The Liapunov function of eq. 3.12 over time (every 10 ticks); with
+    /// adaptive impedance, plus its tank and less the dither's work
+    /// (`AdaptiveState::dither_work`).
     pub liapunov: Vec<(f64, f64)>,
     /// The largest increase of L between samples after the hand's release (J).
     pub liapunov_max_increase: f64,
