@@ -48,9 +48,10 @@ fn table2_reproduces_the_reports_ranking() {
         assert!(r.converged, "{r:?}");
         let far = r.large_perturbation_converged_fraction;
         assert!((0.0..=1.0).contains(&far), "{r:?}");
-        let failed = r.large_perturbation_diverged
+        let failed = r.large_perturbation_speed_guard
             + r.large_perturbation_singular_stalls
-            + r.large_perturbation_other_failures;
+            + r.large_perturbation_other_failures
+            + r.large_perturbation_left_domain;
         assert_eq!(((1.0 - far) * 8.0).round() as usize, failed, "{r:?}");
     }
     // The impedance law's slowest mode is the null damping k = 5 1/s of the
@@ -160,26 +161,45 @@ fn table2_command_writes_json_with_exactly_the_fields() {
             "stiffness"
         ]
     );
-    for row in obj.values() {
+    for (name, row) in obj {
         let mut fields: Vec<_> = row.as_object().unwrap().keys().cloned().collect();
         fields.sort();
-        assert_eq!(
-            fields,
-            [
-                "converged",
-                "coupling",
-                "large_perturbation_converged_fraction",
-                "large_perturbation_diverged",
-                "large_perturbation_other_failures",
-                "large_perturbation_singular_stalls",
-                "local_stable",
-                "max_eigenvalue_real",
-                "mean_eigenvalue_spread",
-                "settle_s",
-                "stiffness_cv",
-                "tick_ns"
-            ]
-        );
+        let mut want = vec![
+            "converged",
+            "coupling",
+            "large_perturbation_converged_fraction",
+            "large_perturbation_left_domain",
+            "large_perturbation_other_failures",
+            "large_perturbation_singular_stalls",
+            "large_perturbation_speed_guard",
+            "local_stable",
+            "max_eigenvalue_real",
+            "mean_eigenvalue_spread",
+            "settle_s",
+            "stiffness_cv",
+            "tick_ns",
+        ];
+        if name == "position_position" {
+            // The printed law's runs beside the project's, counted alike.
+            want.insert(3, "large_perturbation_fixed_joint_target");
+            let f = row["large_perturbation_fixed_joint_target"]
+                .as_object()
+                .unwrap();
+            let mut counted: Vec<_> = f.keys().cloned().collect();
+            counted.sort();
+            assert_eq!(
+                counted,
+                [
+                    "converged",
+                    "left_domain",
+                    "other",
+                    "runs",
+                    "singular_stalls",
+                    "speed_guard"
+                ]
+            );
+        }
+        assert_eq!(fields, want, "{name}");
     }
     let _ = std::fs::remove_file(path);
 }
@@ -242,4 +262,48 @@ fn broken_verdicts_names_each_verdict_the_numbers_break() {
     let mut rows = good;
     rows[4].1 = 0.1; // ROIC's stiffness not constant
     assert_eq!(broken_verdicts(&rows).len(), 1);
+}
+
+/// The global proxy's far runs against the report's domain, on the first
+/// start of each of the table's 20 configurations (the seeds
+/// `remote-site table2` uses): the printed position-position law (q_D held
+/// at the configuration; Takegaki–Arimoto) converges from every start; the
+/// stiffness law fails only where the run passed a singular configuration
+/// or started near a half turn; every impedance failure that stayed inside
+/// the domain was stopped by the speed guard (none stalled or still moving).
+#[test]
+fn far_runs_fail_only_outside_the_reports_domain_where_the_report_says_global() {
+    use remote_site::table2::far::{converges_from_far, FarCounts, JointTarget};
+    let model = default_slave();
+    let cfg = config_for(&model);
+    let configs = spread_configurations(&model, 20, 2);
+    let count = |kind, law| {
+        let mut c = FarCounts::default();
+        for (i, q) in configs.iter().enumerate() {
+            c.add(&converges_from_far(
+                &model,
+                &cfg,
+                kind,
+                q,
+                2000 + 4 * i as u64,
+                law,
+            ));
+        }
+        println!("{kind:?} {law:?}: {c:?}");
+        c
+    };
+    let printed = count(ControllerKind::PositionPosition, JointTarget::Fixed);
+    assert_eq!(printed.converged, printed.runs, "{printed:?}");
+    let stiffness = count(ControllerKind::Stiffness, JointTarget::FollowsTask);
+    assert_eq!(stiffness.failed_inside_domain(), 0, "{stiffness:?}");
+    assert!(
+        stiffness.converged >= stiffness.runs * 3 / 4,
+        "{stiffness:?}"
+    );
+    let impedance = count(ControllerKind::Impedance, JointTarget::FollowsTask);
+    assert_eq!(
+        impedance.singular_stalls + impedance.other,
+        0,
+        "{impedance:?}"
+    );
 }

@@ -185,6 +185,8 @@ pub struct SlaveController {
     qd_desired: DVector<f64>,
     desired_data: Data,
     q_desired_ready: bool,
+    /// q_D held where [`SlaveController::hold_joint_target`] put it (analysis).
+    joint_target_held: bool,
     // Scratch.
     pinv: MatrixXx6<f64>,
     projector: DMatrix<f64>,
@@ -324,6 +326,7 @@ impl SlaveController {
             q_desired: q0.clone(),
             qd_desired: DVector::zeros(n),
             q_desired_ready: false,
+            joint_target_held: false,
             pinv: MatrixXx6::zeros(n),
             projector: DMatrix::zeros(n, n),
             mass_diag: DMatrix::zeros(n, n),
@@ -343,6 +346,16 @@ impl SlaveController {
     pub fn hold(&mut self) {
         self.hold_pose = None;
         self.status.holding = true;
+    }
+
+    /// Position-position with q_D = `q`, held (the report's eq. 4.2 for a
+    /// fixed target, without the inverse-kinematics term of 4.3): Table 2's
+    /// far runs of the printed law.
+    pub fn hold_joint_target(&mut self, q: &DVector<f64>) {
+        self.q_desired.copy_from(q);
+        self.qd_desired.fill(0.0);
+        self.q_desired_ready = true;
+        self.joint_target_held = true;
     }
 
     /// Position-position's desired joint trajectory (q_D, q̇_D).

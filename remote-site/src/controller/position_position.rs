@@ -38,7 +38,7 @@ impl SlaveController {
             self.qd_desired.fill(0.0);
             self.q_desired_ready = true;
         }
-        if !self.status.holding {
+        if !self.status.holding && !self.joint_target_held {
             tip_jacobian(model, &mut self.desired_data, &self.q_desired);
             let e_d = pose_error(&reference.pose, &self.desired_data.base_from_tip); // e_D = x_m ⊖ x(q_D)
             let v = reference.twist.to_vector() + e_d * self.config.joint.clik_gain; // ẋ_m + k_clik e_D

@@ -27,9 +27,12 @@
 //!   limits; several seeds per configuration), the fraction of runs whose
 //!   tool reaches 1 mm / 0.01 rad of the fixed target and rests there for
 //!   the last second of 10 s, on the arm as the report's analysis has it:
-//!   no joint stops, no torque or speed limits (see [`converges_from_far`]),
-//!   the loop at 4 kHz, the controller's safety limits off. The runs that
-//!   fail are counted: diverged, stopped at a singular configuration, other;
+//!   no joint stops, no torque or speed limits ([`far`]), the loop at
+//!   4 kHz, the controller's safety limits off. The runs that fail are
+//!   classified: left the report's domain (a singular configuration along
+//!   the way, or a start near a half turn), or failed inside it (stopped
+//!   by the speed guard, stalled at a singular configuration, other);
+//!   position-position also runs the printed law with q_D held;
 //! - `converged` / `settle_s`: from a start perturbed by up to 0.08 rad per
 //!   joint with the reference fixed, whether every configuration reaches
 //!   1 mm and 0.01 rad within a 5 s run (and stays, at rest, for its last
@@ -41,6 +44,8 @@
 //! start (task gains, the joint gains of position-position and hybrid, and
 //! their null damping), so that the spread of σ is eq. 4.6's M(q) effect
 //! alone.
+
+pub mod far;
 
 use std::sync::Arc;
 use std::time::Instant;
@@ -94,12 +99,21 @@ pub struct Row {
     pub local_stable: bool,
     pub max_eigenvalue_real: f64,
     pub large_perturbation_converged_fraction: f64,
-    /// Runs from far that diverged (a joint past 100 rad/s), stopped away
-    /// from the target at a singular configuration (σ_min(J) < 0.02), or
-    /// otherwise failed (stopped elsewhere, or still moving after 10 s).
-    pub large_perturbation_diverged: usize,
+    /// Runs from far that failed after leaving the report's domain
+    /// ([`far`]: σ_min(J) < 0.02 along the way, or a start rotated more
+    /// than 0.9π from the target).
+    pub large_perturbation_left_domain: usize,
+    /// Runs from far that failed inside it: stopped by the simulator's speed
+    /// guard (a joint past 100 rad/s), stopped away from the target at a
+    /// singular configuration (σ_min(J) < 0.02), or otherwise (stopped
+    /// elsewhere, or still moving after 10 s).
+    pub large_perturbation_speed_guard: usize,
     pub large_perturbation_singular_stalls: usize,
     pub large_perturbation_other_failures: usize,
+    /// Position-position only: the same far starts under the report's law
+    /// for a fixed target, q_D held at the configuration.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub large_perturbation_fixed_joint_target: Option<far::FarCounts>,
     pub converged: bool,
     pub settle_s: f64,
     pub tick_ns: f64,
@@ -525,129 +539,6 @@ pub fn mean_eigenvalue_closed_form(
     report_local_matrix(model, cfg, kind, q).trace() / (2.0 * model.nv() as f64)
 }
 
-/// How a run from far ended.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub enum FarOutcome {
-    /// At the target (1 mm, 0.01 rad), at rest, for the last second.
-    Converged,
-    /// At rest away from the target, the smallest singular value of J there
-    /// (a stall at a singular configuration has σ_min ≈ 0).
-    Stalled { error_m: f64, sigma_min: f64 },
-    /// Still moving at the end (the error and the fastest joint speed, rad/s).
-    Moving {
-        error_m: f64,
-        error_rad: f64,
-        speed: f64,
-    },
-    /// The simulation diverged (a joint past 100 rad/s) at `time`, σ_min(J) then.
-    Diverged { time: f64, sigma_min: f64 },
-}
-
-/// A run from a start perturbed by 0.5–1 rad on every joint, reference
-/// fixed at the configuration's tool pose, over [`LARGE_WINDOW`]: converged
-/// when the tool is within 1 mm / 0.01 rad and at rest (q̇ < 0.05 rad/s)
-/// for the last second.
-pub fn converges_from_far(
-    model: &Arc<Model>,
-    cfg: &RemoteConfig,
-    kind: ControllerKind,
-    q: &DVector<f64>,
-    seed: u64,
-) -> FarOutcome {
-    let mut cfg = cfg.clone();
-    let s = &mut cfg.safety;
-    s.workspace_min = [-1e3; 3];
-    s.workspace_max = [1e3; 3];
-    s.max_target_distance = 1e3;
-    s.max_target_angle = 4.0;
-    s.max_reference_speed = 1e3;
-    s.max_reference_angular_speed = 1e3;
-    s.joint_velocity_scale = 1e3;
-    // The law's basin, as the report's "Global" means it (§4.7, §5: rigid
-    // bodies, ideal actuators, no joint limits), not the hardware's: with
-    // the URDF's limits nearly every far start ends braked by the
-    // simulator's speed guard (torque-saturated wrist joints pass 10× their
-    // speed limit within 10 ms) or pressed against a joint stop, whatever
-    // the law. So the arm here has no position, speed or torque limits, and
-    // the loop samples at 4 kHz; a joint past 100 rad/s is a divergence.
-    cfg.controller.period = FAR_PERIOD;
-    let mut ideal = (**model).clone();
-    for j in &mut ideal.joints {
-        j.limits = teleop_core::model::JointLimits {
-            lower: f64::NEG_INFINITY,
-            upper: f64::INFINITY,
-            velocity: f64::INFINITY,
-            effort: f64::INFINITY,
-        };
-    }
-    let mut r = rig(&Arc::new(ideal), &cfg, kind, q);
-    let target = r.arm.tool_pose();
-    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
-    let perturbed = DVector::from_fn(q.len(), |i, _| {
-        let (lo, hi) =
-            teleop_core::model::finite_range(&model.joints[i].limits, std::f64::consts::PI);
-        let sign = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
-        let d = sign * rng.random_range(0.5..=1.0);
-        let margin = 0.05f64.min(0.25 * (hi - lo));
-        // Kept inside the limits: reflected off the near one when it would pass it.
-        let x = if q[i] + d > hi - margin || q[i] + d < lo + margin {
-            q[i] - d
-        } else {
-            q[i] + d
-        };
-        x.clamp(lo + margin, hi - margin)
-    });
-    r.arm.reset(&perturbed, &DVector::zeros(q.len()));
-    let steps = (LARGE_WINDOW / r.period).round() as usize;
-    let mut inside_since = None;
-    for k in 0..steps {
-        r.tick(Some(&fixed(target)));
-        if let Some(f) = teleop_core::arm_io::ArmIo::failure(&r.arm) {
-            tracing::debug!("far run failed: {f}");
-            let mut data = Data::new(model);
-            tip_jacobian(model, &mut data, &r.arm.state.q);
-            return FarOutcome::Diverged {
-                time: r.arm.time,
-                sigma_min: sigma_min_from_transpose(&data.jacobian.transpose()),
-            };
-        }
-        let e = pose_error(&target, &r.arm.tool_pose());
-        let inside = e.fixed_rows::<3>(0).norm() <= 1e-3
-            && e.fixed_rows::<3>(3).norm() <= 1e-2
-            && r.arm.state.qd.amax() < 0.05;
-        inside_since = match (inside, inside_since) {
-            (true, None) => Some(k),
-            (true, s) => s,
-            (false, _) => None,
-        };
-    }
-    if inside_since.is_some_and(|k| (steps - k) as f64 * r.period >= 1.0) {
-        return FarOutcome::Converged;
-    }
-    let e = pose_error(&target, &r.arm.tool_pose());
-    if r.arm.state.qd.amax() >= 0.05 {
-        return FarOutcome::Moving {
-            error_m: e.fixed_rows::<3>(0).norm(),
-            error_rad: e.fixed_rows::<3>(3).norm(),
-            speed: r.arm.state.qd.amax(),
-        };
-    }
-    let mut data = Data::new(model);
-    tip_jacobian(model, &mut data, &r.arm.state.q);
-    FarOutcome::Stalled {
-        error_m: pose_error(&target, &r.arm.tool_pose())
-            .fixed_rows::<3>(0)
-            .norm(),
-        sigma_min: sigma_min_from_transpose(&data.jacobian.transpose()),
-    }
-}
-
-/// Control period of a large-perturbation run (s).
-pub const FAR_PERIOD: f64 = 0.00025;
-
-/// Length of a large-perturbation run (s).
-pub const LARGE_WINDOW: f64 = 10.0;
-
 /// Length of the settling run (s).
 pub const SETTLE_WINDOW: f64 = 5.0;
 
@@ -750,19 +641,21 @@ pub fn run(
             kind.name(),
             configs.len() * options.large_perturbations
         ));
-        let (mut far, mut diverged, mut singular, mut other) = (0usize, 0usize, 0usize, 0usize);
-        for (i, q) in configs.iter().enumerate() {
-            for j in 0..options.large_perturbations {
-                let seed = options.seed * 1000 + (i * options.large_perturbations + j) as u64;
-                match converges_from_far(model, &cfg, kind, q, seed) {
-                    FarOutcome::Converged => far += 1,
-                    FarOutcome::Diverged { .. } => diverged += 1,
-                    FarOutcome::Stalled { sigma_min, .. } if sigma_min < 0.02 => singular += 1,
-                    _ => other += 1,
+        let laws: &[far::JointTarget] = if kind == ControllerKind::PositionPosition {
+            &[far::JointTarget::FollowsTask, far::JointTarget::Fixed]
+        } else {
+            &[far::JointTarget::FollowsTask]
+        };
+        let mut counts = [far::FarCounts::default(); 2];
+        for (law, count) in laws.iter().zip(&mut counts) {
+            for (i, q) in configs.iter().enumerate() {
+                for j in 0..options.large_perturbations {
+                    let seed = options.seed * 1000 + (i * options.large_perturbations + j) as u64;
+                    count.add(&far::converges_from_far(model, &cfg, kind, q, seed, *law));
                 }
             }
         }
-        let runs = (configs.len() * options.large_perturbations).max(1);
+        let far = counts[0];
         ticks.sort_by(|a, b| a.total_cmp(b));
         out.push((
             kind,
@@ -772,10 +665,12 @@ pub fn run(
                 mean_eigenvalue_spread: (hi - lo) / mean.abs(),
                 local_stable: max_eigenvalue_real < 0.0,
                 max_eigenvalue_real,
-                large_perturbation_converged_fraction: far as f64 / runs as f64,
-                large_perturbation_diverged: diverged,
-                large_perturbation_singular_stalls: singular,
-                large_perturbation_other_failures: other,
+                large_perturbation_converged_fraction: far.converged_fraction(),
+                large_perturbation_left_domain: far.left_domain,
+                large_perturbation_speed_guard: far.speed_guard,
+                large_perturbation_singular_stalls: far.singular_stalls,
+                large_perturbation_other_failures: far.other,
+                large_perturbation_fixed_joint_target: (laws.len() > 1).then_some(counts[1]),
                 converged,
                 settle_s,
                 tick_ns: ticks[ticks.len() / 2],
@@ -808,12 +703,12 @@ pub fn print_report(
     let start = Instant::now();
     let rows = run(model, options, |msg| tracing::info!("  {msg}"))?;
     println!();
-    println!("{:<18} {:>12} {:>9} {:>14} {:>6} {:>11} {:>8} {:>9} {:>9} {:>9}   report: decoupled / stability / constant stiffness / complexity",
-        "controller", "stiffness_cv", "coupling", "mean_eig_sprd", "local", "max_re_eig", "far_conv", "converged", "settle_s", "tick_ns");
+    println!("{:<18} {:>12} {:>9} {:>14} {:>6} {:>11} {:>8} {:>8} {:>9} {:>9} {:>9}   report: decoupled / stability / constant stiffness / complexity",
+        "controller", "stiffness_cv", "coupling", "mean_eig_sprd", "local", "max_re_eig", "far_conv", "far_in", "converged", "settle_s", "tick_ns");
     for (kind, r) in &rows {
         let rep = report_row(*kind);
         println!(
-            "{:<18} {:>12.4} {:>9.4} {:>14.4} {:>6} {:>11.3e} {:>8.3} {:>9} {:>9.3} {:>9.0}   {} / {} / {} / {}",
+            "{:<18} {:>12.4} {:>9.4} {:>14.4} {:>6} {:>11.3e} {:>8.3} {:>8} {:>9} {:>9.3} {:>9.0}   {} / {} / {} / {}",
             kind.name(),
             r.stiffness_cv,
             r.coupling,
@@ -821,6 +716,13 @@ pub fn print_report(
             r.local_stable,
             r.max_eigenvalue_real,
             r.large_perturbation_converged_fraction,
+            format!(
+                "{}/{}",
+                r.large_perturbation_speed_guard
+                    + r.large_perturbation_singular_stalls
+                    + r.large_perturbation_other_failures,
+                r.large_perturbation_left_domain
+            ),
             r.converged,
             r.settle_s,
             r.tick_ns,
@@ -855,6 +757,18 @@ pub fn print_report(
     println!("mean_eig_sprd: (max − min)/|mean| of the mean eigenvalue trace(A)/2n of the closed loop linearised at rest (eq. 4.6 / 4.13)");
     println!("local, max_re_eig: every eigenvalue of the closed loop linearised at rest (2n × 2n, by central differences) in the left half-plane at every configuration, self-motion zeros of a redundant arm aside; the largest real part (1/s)");
     println!("far_conv: fraction of runs from starts perturbed 0.5–1 rad per joint that reach 1 mm / 0.01 rad and rest there for the last 1 s of 10 s (global proxy)");
+    println!("far_in: of the runs that did not converge, those that stayed inside the report's domain / those that left it (σ_min(J) < {} along the way, or a start more than 0.9π from the target's rotation)", far::DOMAIN_SIGMA_MIN);
+    for (kind, r) in &rows {
+        if let Some(f) = &r.large_perturbation_fixed_joint_target {
+            println!(
+                "{}, the report's law (q_D held at the configuration): far_conv {:.3}, far_in {}/{}",
+                kind.name(),
+                f.converged_fraction(),
+                f.failed_inside_domain(),
+                f.left_domain
+            );
+        }
+    }
     println!("converged, settle_s: from a start perturbed ≤ 0.08 rad per joint, every configuration inside 1 mm / 0.01 rad and at rest for the last 0.5 s of 5 s, and the latest time the error left that band");
     println!("tick_ns: median wall time of one controller step on this machine");
     tracing::info!("done in {:.1} s", start.elapsed().as_secs_f64());
