@@ -194,6 +194,15 @@ pub struct Table2Args {
         alias = "plant"
     )]
     pub driver: ArmDriver,
+    /// Also run the stiffness, coupling and stability columns on a plant
+    /// off the controllers' model (comma-separated): inertia (links ±20 %),
+    /// payload (0.5 kg at the tool, unmodelled), tilt (gravity 2° off).
+    #[arg(long, value_enum, value_name = "ERROR", value_delimiter = ',')]
+    pub model_error: Vec<crate::table2::model_error::ModelError>,
+    /// The impedance and ROIC laws as printed: no wrist wrench fed back
+    /// (the project feeds it back, errata 3, for their constant stiffness).
+    #[arg(long)]
+    pub no_wrench_feedback: bool,
 }
 
 /// Options of `remote-site certs`.

@@ -58,6 +58,8 @@ fn main() -> Result<()> {
                 seed: t.seed,
                 large_perturbations: t.large_perturbations,
                 mujoco,
+                model_errors: t.model_error.clone(),
+                wrench_feedback: !t.no_wrench_feedback,
             };
             let model = std::sync::Arc::new(model);
             remote_site::table2::print_report(&model, &options, t.json.as_deref())?;

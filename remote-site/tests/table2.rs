@@ -18,6 +18,8 @@ fn table2_reproduces_the_reports_ranking() {
             seed: 2,
             large_perturbations: 2,
             mujoco: None,
+            model_errors: Vec::new(),
+            wrench_feedback: true,
         },
         |_| {},
     )
@@ -63,7 +65,9 @@ fn table2_reproduces_the_reports_ranking() {
 /// report's local matrices built from M, J⁺ and the joint gains: eq. 5.32
 /// (position-position) and 5.37 (hybrid, with δq̇ in the damping term of
 /// 5.35 and the null damping of 5.33), entry by entry and in eigenvalues;
-/// its mean eigenvalue equals −tr(M⁻¹ K_v)/2n of eqs. 4.6 / 4.13; and the
+/// its mean eigenvalue equals −tr(M⁻¹ K_v)/2n (eq. 4.6; hybrid: the trace
+/// of 5.37's matrix); the stiffness law's equals eq. 4.13's
+/// −tr(M⁻¹ Jᵀ K_vs J)/2n plus its null damping's −k_v tr(M⁻¹ P)/2n; and the
 /// impedance law's is the closed form −(Σ D_i/M_d,i + k (n − 6))/2n,
 /// constant over configurations.
 #[test]
@@ -110,6 +114,19 @@ fn linearised_loop_matches_the_reports_local_matrices_and_closed_forms() {
                 "{kind:?}: σ = {sigma} against −tr(M⁻¹K_v)/2n = {closed}"
             );
         }
+        // Eq. 4.13 (stiffness control) leaves out the null damping the law
+        // runs; with it the closed form is the linearised loop's σ.
+        let (_, _, sigma) = local_analysis(&model, &cfg, ControllerKind::Stiffness, &q);
+        let (printed, with_null) = remote_site::table2::stiffness_mean_eigenvalue(&model, &cfg, &q);
+        println!("stiffness σ {sigma}: eq. 4.13 {printed}, with the null damping {with_null}");
+        assert!(
+            (sigma - with_null).abs() < 1e-6 * with_null.abs(),
+            "stiffness σ {sigma} vs {with_null}"
+        );
+        assert!(
+            (sigma - printed).abs() > 1e-3 * printed.abs(),
+            "{sigma} {printed}"
+        );
         let (_, zeros, sigma) = local_analysis(&model, &cfg, ControllerKind::Impedance, &q);
         let g = cfg.impedance.clone();
         let (d, m) = (g.damping.unwrap(), g.inertia.unwrap());
@@ -230,6 +247,22 @@ fn hybrid_local_stability_fails_for_some_positive_gains() {
     assert!(ev[0].re > 2.0, "{}", ev[0]);
     let (re_fd, _, _) = local_analysis(&model, &cfg, ControllerKind::Hybrid, &q);
     assert!((re_fd - ev[0].re).abs() < 1e-3, "{re_fd} vs {}", ev[0].re);
+    // The damping half of 5.37 fails too: δq̇ᵀ(K_vs J⁺J + k_v P)δq̇ is not
+    // positive for this non-uniform K_vs (the symmetric part has a
+    // negative eigenvalue), so the step needs uniform gains on both sides.
+    let mut data = teleop_core::Data::new(&model);
+    teleop_core::jacobian::tip_jacobian(&model, &mut data, &q);
+    let j = nalgebra::DMatrix::from_fn(6, 7, |r, c| data.jacobian[(r, c)]);
+    let jjt = (&j * j.transpose()).try_inverse().unwrap();
+    let projector = j.transpose() * jjt * &j; // J⁺J
+    let p = nalgebra::DMatrix::<f64>::identity(7, 7) - &projector;
+    let kv =
+        nalgebra::DMatrix::from_diagonal(&nalgebra::DVector::from_vec(cfg.joint.damping.clone()));
+    let damping = &kv * &projector + p * 0.1755;
+    let sym = (&damping + damping.transpose()) * 0.5;
+    let lowest = sym.symmetric_eigenvalues().min();
+    println!("min eigenvalue of sym(K_vs J⁺J + k_v P): {lowest}");
+    assert!(lowest < -0.05, "{lowest}");
     // The same configuration with the one gain set of the table is stable.
     let (re, _, _) = local_analysis(&model, &config_for(&model), ControllerKind::Hybrid, &q);
     assert!(re < 0.0, "{re}");
@@ -306,4 +339,97 @@ fn far_runs_fail_only_outside_the_reports_domain_where_the_report_says_global() 
         0,
         "{impedance:?}"
     );
+}
+
+/// Table 2 under model error (`--model-error`): the plants are what they
+/// say (the payload adds 0.5 kg to the moving mass, the inertia error
+/// scales every body by 1.2 or 0.8, the tilt turns gravity by 2°), and the
+/// stiffness law on the payload plant sags by m g / K_s (its task
+/// stiffness holds an unmodelled weight as it holds a probe), to 1 %; so
+/// does the impedance law, which weighs it at the wrist sensor; impedance
+/// loses its decoupling to the inertia error; position-position rests
+/// under every error.
+#[test]
+fn model_errors_are_the_plants_they_say_and_a_payload_sags_by_mg_over_k() {
+    use remote_site::table2::model_error::{error_row, ModelError};
+    let model = default_slave();
+    let payload = ModelError::Payload.plant(&model);
+    assert!((payload.moving_mass() - model.moving_mass() - 0.5).abs() < 1e-9);
+    let inertia = ModelError::Inertia.plant(&model);
+    for (i, (b, b0)) in inertia.bodies.iter().zip(&model.bodies).enumerate() {
+        let f = if i.is_multiple_of(2) { 1.2 } else { 0.8 };
+        assert!((b.inertia.mass - f * b0.inertia.mass).abs() < 1e-12);
+        assert!((b.com - b0.com).norm() < 1e-12);
+    }
+    let tilt = ModelError::Tilt.plant(&model);
+    let angle = tilt.gravity.angle(&model.gravity);
+    assert!((angle - 2f64.to_radians()).abs() < 1e-12, "{angle}");
+
+    let cfg = config_for(&model);
+    let configs = spread_configurations(&model, 2, 2);
+    let row = error_row(
+        &model,
+        &cfg,
+        ControllerKind::Stiffness,
+        &configs,
+        ModelError::Payload,
+        2,
+    );
+    let k = cfg
+        .stiffness
+        .stiffness
+        .or(cfg.impedance.stiffness)
+        .expect("config_for pins the gains")[2];
+    let sag = 0.5 * 9.81 / k;
+    println!("stiffness on the payload plant: {row:?}; m g / K = {sag}");
+    assert_eq!(row.failed_runs, 0, "{row:?}");
+    assert!(
+        (row.static_error_m - sag).abs() < 0.01 * sag,
+        "{row:?} against {sag}"
+    );
+    assert!(row.rests, "{row:?}");
+    // The impedance law weighs the payload at its wrist sensor, as a real
+    // sensor beyond which it hangs would, and holds it as a load: the same
+    // sag (K is the impedance's, the same 1000 N/m here).
+    let k = cfg.impedance.stiffness.expect("config_for pins the gains")[2];
+    let row = error_row(
+        &model,
+        &cfg,
+        ControllerKind::Impedance,
+        &configs,
+        ModelError::Payload,
+        2,
+    );
+    let sag = 0.5 * 9.81 / k;
+    println!("impedance on the payload plant: {row:?}; m g / K = {sag}");
+    assert_eq!(row.failed_runs, 0, "{row:?}");
+    assert!(
+        (row.static_error_m - sag).abs() < 0.01 * sag,
+        "{row:?} against {sag}"
+    );
+    // The README's reading: impedance's decoupling (< 0.05 on the exact
+    // model, the ranking test) does not survive a ±20 % inertia error, and
+    // position-position comes to rest under every error.
+    let row = error_row(
+        &model,
+        &cfg,
+        ControllerKind::Impedance,
+        &configs,
+        ModelError::Inertia,
+        2,
+    );
+    println!("impedance on the inertia plant: {row:?}");
+    assert!(row.coupling > 0.1, "{row:?}");
+    for e in ModelError::ALL {
+        let row = error_row(
+            &model,
+            &cfg,
+            ControllerKind::PositionPosition,
+            &configs,
+            e,
+            2,
+        );
+        println!("position-position, {}: {row:?}", e.name());
+        assert!(row.rests && row.failed_runs == 0, "{}: {row:?}", e.name());
+    }
 }

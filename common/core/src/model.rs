@@ -138,6 +138,25 @@ pub struct Body {
     pub payload_mass: f64,
 }
 
+impl Body {
+    /// Replaces the body's inertia and its derived fields (centre of mass,
+    /// inertia about it, its Cholesky factor). None when the new inertia
+    /// has no mass or no Cholesky factor (not physical): the body is then
+    /// left as it was.
+    pub fn set_inertia(&mut self, inertia: Inertia) -> Option<()> {
+        let about_com = inertia.rotational_about_com();
+        let factor = about_com.cholesky()?.l();
+        if inertia.mass <= 0.0 {
+            return None;
+        }
+        self.inertia = inertia;
+        self.com = inertia.com();
+        self.inertia_about_com = about_com;
+        self.inertia_factor = factor;
+        Some(())
+    }
+}
+
 /// Where a named frame sits: fixed in a body (or in the base).
 #[derive(Clone, Debug)]
 pub struct Frame {

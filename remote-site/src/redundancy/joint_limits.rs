@@ -1,7 +1,7 @@
-//! Joint-limit avoidance (report eq. 2.16–2.17, with errata 7).
+//! Joint-limit avoidance (report eq. 2.16–2.17, the potential made continuous).
 //!
 //! The printed potential 0.5 η / (q_i − q_iᵈ)² jumps at the threshold; this
-//! uses the continuous form (errata 7 of docs/REPORT.md)
+//! uses the continuous form (a design change; docs/REPORT.md, errata 7)
 //! ```text
 //! U_i = 0.5 η (1/d_i − 1/t)²   for d_i ≤ t,  0 otherwise
 //! d_i = q_i − lower_i (near the lower limit) or upper_i − q_i (near the upper)

@@ -113,7 +113,7 @@ impl Redundancy {
             ..Default::default()
         };
         if c.joint_limit_weight > 0.0 {
-            // Γ₀ += −w_jl ∂U_q/∂q (2.16–2.17, errata 7)
+            // Γ₀ += −w_jl ∂U_q/∂q (2.16–2.17, made continuous)
             self.values.joint_limit_potential = joint_limits::add_gradient(
                 model,
                 q,

@@ -46,6 +46,7 @@
 //! alone.
 
 pub mod far;
+pub mod model_error;
 
 use std::sync::Arc;
 use std::time::Instant;
@@ -121,6 +122,10 @@ pub struct Row {
     /// configurations (`--driver mujoco`); absent from the JSON otherwise.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub mujoco: Option<PlantRow>,
+    /// The columns on plants off the controllers' model (`--model-error`),
+    /// by error; absent from the JSON otherwise.
+    #[serde(skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    pub model_error: std::collections::BTreeMap<&'static str, model_error::ErrorRow>,
 }
 
 /// What the report's Table 2 says, for comparison.
@@ -176,6 +181,11 @@ pub struct Options {
     pub large_perturbations: usize,
     /// Also measure stiffness and coupling on MuJoCo, compiling this URDF.
     pub mujoco: Option<UrdfText>,
+    /// Also measure stiffness, coupling and stability on plants off the model.
+    pub model_errors: Vec<model_error::ModelError>,
+    /// Feed the wrist wrench back in impedance and ROIC (the project's
+    /// amended laws, errata 3) [true]; false: the laws as printed.
+    pub wrench_feedback: bool,
 }
 
 impl Default for Options {
@@ -185,6 +195,8 @@ impl Default for Options {
             seed: 2,
             large_perturbations: 4,
             mujoco: None,
+            model_errors: Vec::new(),
+            wrench_feedback: true,
         }
     }
 }
@@ -267,24 +279,7 @@ pub fn stiffness_on<A: Plant>(mut r: SlaveRig<A>, axis: usize) -> f64 {
 /// step `step` (0–2: 1 cm along x, y, z; 3–5: 0.05 rad about them), 1 s.
 pub fn coupling_on<A: Plant>(mut r: SlaveRig<A>, step: usize) -> f64 {
     let start = r.arm.tool_pose();
-    let (amount, target) = if step < 3 {
-        let mut d = Vector3::zeros();
-        d[step] = 0.01;
-        (
-            0.01,
-            IsometryMatrix3::from_parts(
-                Translation3::from(start.translation.vector + d),
-                start.rotation,
-            ),
-        )
-    } else {
-        let mut w = Vector3::zeros();
-        w[step - 3] = 0.05;
-        (
-            0.05,
-            IsometryMatrix3::from_parts(start.translation, Rotation3::new(w) * start.rotation),
-        )
-    };
+    let (amount, target) = step_target(&start, step);
     let trace = r.run(1.0, |_| Some(fixed(target)));
     let kind_offset = if step < 3 { 0 } else { 3 };
     let mut peak: f64 = 0.0;
@@ -299,6 +294,22 @@ pub fn coupling_on<A: Plant>(mut r: SlaveRig<A>, step: usize) -> f64 {
         peak = peak.max(cross.sqrt());
     }
     peak / amount
+}
+
+/// Step `step` from `start` (0–2: 1 cm along x, y, z; 3–5: 0.05 rad
+/// about them): its size and the target.
+fn step_target(start: &IsometryMatrix3<f64>, step: usize) -> (f64, IsometryMatrix3<f64>) {
+    if step < 3 {
+        let mut d = Vector3::zeros();
+        d[step] = 0.01;
+        let at = Translation3::from(start.translation.vector + d);
+        (0.01, IsometryMatrix3::from_parts(at, start.rotation))
+    } else {
+        let mut w = Vector3::zeros();
+        w[step - 3] = 0.05;
+        let turned = Rotation3::new(w) * start.rotation;
+        (0.05, IsometryMatrix3::from_parts(start.translation, turned))
+    }
 }
 
 /// The arm's URDF as MuJoCo reads it, for Table 2 on MuJoCo.
@@ -529,7 +540,7 @@ pub fn report_local_matrix(
 
 /// The closed forms of the mean eigenvalue: σ = −tr(M⁻¹ K_v)/2n with K_v the
 /// joint damping (position-position, eq. 4.6) or D J⁺J + k_v (I − J⁺J)
-/// (hybrid, eq. 4.13 with the null damping of 5.33).
+/// (hybrid: the trace of eq. 5.37's matrix, with the null damping of 5.33).
 pub fn mean_eigenvalue_closed_form(
     model: &Arc<Model>,
     cfg: &RemoteConfig,
@@ -537,6 +548,38 @@ pub fn mean_eigenvalue_closed_form(
     q: &DVector<f64>,
 ) -> f64 {
     report_local_matrix(model, cfg, kind, q).trace() / (2.0 * model.nv() as f64)
+}
+
+/// The stiffness law's mean eigenvalue at rest at `q`: eq. 4.13,
+/// σ = −tr(M⁻¹ Jᵀ K_vs J)/2n, and the same with the null damping the law
+/// runs, −tr(M⁻¹ (Jᵀ K_vs J + k_v (I − J⁺J)))/2n, which 4.13 omits:
+/// (as printed, with the null damping).
+pub fn stiffness_mean_eigenvalue(
+    model: &Arc<Model>,
+    cfg: &RemoteConfig,
+    q: &DVector<f64>,
+) -> (f64, f64) {
+    let n = model.nv();
+    let r = rig(model, cfg, ControllerKind::Stiffness, q);
+    let kv = r.controller.null_joint_damping();
+    let d = DMatrix::from_diagonal(&DVector::from_row_slice(
+        &r.controller.setup.gains.task_damping,
+    ));
+    let mut data = Data::new(model);
+    let m_inv = teleop_core::crba::crba(model, &mut data, q)
+        .clone()
+        .cholesky()
+        .expect("M is positive definite")
+        .inverse();
+    tip_jacobian(model, &mut data, q);
+    let j = DMatrix::from_fn(6, n, |r, c| data.jacobian[(r, c)]);
+    let mut pinv = nalgebra::MatrixXx6::zeros(n);
+    crate::controller::pseudo_inverse(&data.jacobian, cfg.controller.pinv_damping, &mut pinv);
+    let null = DMatrix::identity(n, n) - &pinv * &data.jacobian; // I − J⁺J
+    let task = j.transpose() * d * &j; // Jᵀ K_vs J
+    let printed = -(&m_inv * &task).trace() / (2.0 * n as f64); // (4.13)
+    let with_null = -(&m_inv * (task + null * kv)).trace() / (2.0 * n as f64);
+    (printed, with_null)
 }
 
 /// Length of the settling run (s).
@@ -552,9 +595,7 @@ pub fn settle(
 ) -> (bool, f64, Vec<f64>) {
     let mut r = rig(model, cfg, kind, q);
     let target = r.arm.tool_pose();
-    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
-    let perturbed = DVector::from_fn(q.len(), |i, _| q[i] + rng.random_range(-0.08..0.08));
-    r.arm.reset(&perturbed, &DVector::zeros(q.len()));
+    r.arm.reset(&small_start(q, seed), &DVector::zeros(q.len()));
     let mut last_outside = 0.0;
     let mut ticks = Vec::new();
     let period = r.period;
@@ -584,6 +625,29 @@ pub fn settle(
     (converged, last_outside, ticks)
 }
 
+/// A start perturbed by up to 0.08 rad per joint from `q` (seeded).
+fn small_start(q: &DVector<f64>, seed: u64) -> DVector<f64> {
+    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+    DVector::from_fn(q.len(), |i, _| q[i] + rng.random_range(-0.08..0.08))
+}
+
+/// From [`small_start`], the start pose held as target: the fastest joint
+/// speed over the last 0.5 s of [`SETTLE_WINDOW`] (rad/s; at rest below
+/// 0.05), wherever the arm rests (a plant off its model rests off the
+/// target).
+fn speed_after_small_perturbation(mut r: SlaveRig, q: &DVector<f64>, seed: u64) -> f64 {
+    let target = r.arm.tool_pose();
+    r.arm.reset(&small_start(q, seed), &DVector::zeros(q.len()));
+    let trace = r.run(SETTLE_WINDOW, |_| Some(fixed(target)));
+    let tail = (0.5 / r.period).round() as usize;
+    trace
+        .iter()
+        .rev()
+        .take(tail)
+        .map(|s| s.qd.amax())
+        .fold(0.0, f64::max)
+}
+
 fn cv(values: &[f64]) -> f64 {
     let mean = values.iter().sum::<f64>() / values.len() as f64;
     let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / values.len() as f64;
@@ -597,7 +661,9 @@ pub fn run(
     mut progress: impl FnMut(&str),
 ) -> anyhow::Result<Vec<(ControllerKind, Row)>> {
     let configs = spread_configurations(model, options.configurations, options.seed);
-    let cfg = config_for(model);
+    let mut cfg = config_for(model);
+    // The printed laws (no wrist wrench fed back, errata 3) on request.
+    cfg.impedance.wrench_feedback &= options.wrench_feedback;
     let mut out = Vec::new();
     for kind in ControllerKind::ALL {
         progress(&format!("{}: stiffness and coupling", kind.name()));
@@ -656,6 +722,16 @@ pub fn run(
             }
         }
         let far = counts[0];
+        let mut model_error = std::collections::BTreeMap::new();
+        for e in &options.model_errors {
+            progress(&format!(
+                "{}: stiffness, coupling and rest with the plant off the model ({})",
+                kind.name(),
+                e.name()
+            ));
+            let row = model_error::error_row(model, &cfg, kind, &configs, *e, options.seed);
+            model_error.insert(e.name(), row);
+        }
         ticks.sort_by(|a, b| a.total_cmp(b));
         out.push((
             kind,
@@ -675,6 +751,7 @@ pub fn run(
                 settle_s,
                 tick_ns: ticks[ticks.len() / 2],
                 mujoco,
+                model_error,
             },
         ));
     }
@@ -750,6 +827,38 @@ pub fn print_report(
                 );
             }
         }
+    }
+    for e in &options.model_errors {
+        println!();
+        println!(
+            "{:<18} {:>12} {:>9} {:>11} {:>11} {:>7}   exact model: stiffness_cv coupling",
+            format!("plant: {}", e.name()),
+            "stiffness_cv",
+            "coupling",
+            "static_mm",
+            "end_rad_s",
+            "failed"
+        );
+        for (kind, r) in &rows {
+            if let Some(m) = r.model_error.get(e.name()) {
+                println!(
+                    "{:<18} {:>12.4} {:>9.4} {:>11.2} {:>11.4} {:>7}   {:.4} {:.4}",
+                    kind.name(),
+                    m.stiffness_cv,
+                    m.coupling,
+                    1e3 * m.static_error_m,
+                    m.final_speed,
+                    m.failed_runs,
+                    r.stiffness_cv,
+                    r.coupling
+                );
+            }
+        }
+    }
+    if !options.model_errors.is_empty() {
+        println!();
+        println!("plant: inertia: every link's mass and inertia ×1.2 / ×0.8 alternately; payload: 0.5 kg at the tool, unmodelled; tilt: gravity 2° off the model's (the controllers keep the nominal model)");
+        println!("static_mm: the largest rest offset of the tool from its target, unloaded; end_rad_s: from ≤ 0.08 rad per joint, the fastest joint over the last 0.5 s of 5 s (at rest below 0.05); failed: runs (of 10 per configuration) the simulator's speed guard stopped, left out; stiffness and coupling measured from the rest");
     }
     println!();
     println!("stiffness_cv: coefficient of variation across configurations of the tip stiffness along x, y, z (5 N probe, steady state), mean of the axes");

@@ -287,7 +287,7 @@ pub fn measured_closed_loop(p: &JointParams, omega: f64, amplitude: f64) -> Comp
     Complex64::new(re, im) * (2.0 / count) / amplitude
 }
 
-/// E = −[1 + G⁻¹ (1 − H⁻¹)⁻¹] (report eq. 6.86, errata 10 of docs/REPORT.md) for the
+/// E = −[1 + G⁻¹ (1 − H⁻¹)⁻¹] (report eq. 6.86, evaluated as printed) for the
 /// nominal loop G with H_nom = G/(1 + G), i.e. G = H_nom/(1 − H_nom), and the
 /// robustness margin |1 + G⁻¹| of eq. 6.87.
 pub fn unmodeled(h_nominal: Complex64, h_measured: Complex64) -> (Complex64, f64) {
