@@ -241,17 +241,8 @@ pub fn rig(
     kind: ControllerKind,
     q: &DVector<f64>,
 ) -> SlaveRig {
-    let n = model.nv();
     let config = config.clone();
-    let settings = SimArmSettings {
-        viscous_friction: vec![0.0; n],
-        coulomb_friction: vec![0.0; n],
-        sensor: config.impedance.wrench_feedback.then(|| FtSensorSettings {
-            frame: config.arm.sensor_frame.clone().unwrap_or_default(),
-            ..Default::default()
-        }),
-        ..Default::default()
-    };
+    let settings = ideal_arm(model.nv(), &config);
     SlaveRig::with_arm_settings(
         model.clone(),
         config,
@@ -261,6 +252,20 @@ pub fn rig(
         settings,
     )
     .expect("a rig for a validated model")
+}
+
+/// The simulated arm of Table 2's rigs: `n` joints without friction, a
+/// wrist sensor at the configured frame when the wrench is fed back.
+fn ideal_arm(n: usize, config: &RemoteConfig) -> SimArmSettings {
+    SimArmSettings {
+        viscous_friction: vec![0.0; n],
+        coulomb_friction: vec![0.0; n],
+        sensor: config.impedance.wrench_feedback.then(|| FtSensorSettings {
+            frame: config.arm.sensor_frame.clone().unwrap_or_default(),
+            ..Default::default()
+        }),
+        ..Default::default()
+    }
 }
 
 /// The steady-state tip stiffness along `axis` of the rig's controller

@@ -16,7 +16,7 @@ use std::sync::Arc;
 use nalgebra::{DVector, Rotation3, Vector3};
 use serde::Serialize;
 use teleop_core::{pose_error, spatial::Inertia, Model};
-use teleop_sim::{Environment, FtSensorSettings, SimArmSettings};
+use teleop_sim::Environment;
 
 use super::{cv, Plant, SlaveRig};
 use crate::config::{ControllerKind, RemoteConfig};
@@ -104,16 +104,8 @@ pub fn rig_with_error(
     error: ModelError,
 ) -> SlaveRig {
     let n = nominal.nv();
-    let settings = SimArmSettings {
-        viscous_friction: vec![0.0; n],
-        coulomb_friction: vec![0.0; n],
-        sensor: config.impedance.wrench_feedback.then(|| FtSensorSettings {
-            frame: config.arm.sensor_frame.clone().unwrap_or_default(),
-            ..Default::default()
-        }),
-        ..Default::default()
-    };
     let plant = Arc::new(error.plant(nominal));
+    let settings = super::ideal_arm(n, config);
     let arm = teleop_sim::SimArm::new(plant, settings, Environment::default(), q)
         .expect("a plant for a validated model");
     let zeros = vec![0.0; n];
