@@ -224,7 +224,7 @@ def twist(a):
     key = f"{a.domain}/cmd_vel/geometry_msgs::msg::dds_::Twist_/{h}"
     zid = str(session.zid())
     token = session.liveliness().declare_token(
-        f"@ros2_lv/{a.domain}/{zid}/0/10/MP/%/%/teleop_twist_keyboard/%cmd_vel/geometry_msgs::msg::dds_::Twist_/{h}/::,:,:,:,,")
+        f"@ros2_lv/{a.domain}/{zid}/0/10/MP/%/%/teleop_twist_keyboard/%cmd_vel/geometry_msgs::msg::dds_::Twist_/{h}/::,10:,:,:,,")
     node = session.liveliness().declare_token(f"@ros2_lv/{a.domain}/{zid}/0/0/NN/%/%/teleop_twist_keyboard")
     pub = session.declare_publisher(key)
     Twist, Vector3 = TYPESTORE.types[name], TYPESTORE.types["geometry_msgs/msg/Vector3"]
@@ -297,7 +297,7 @@ def device(a):
 
     node = session.liveliness().declare_token(f"@ros2_lv/{a.domain}/{zid}/0/0/NN/%/%/haptic_driver")
     tokens_own = [session.liveliness().declare_token(
-        f"@ros2_lv/{a.domain}/{zid}/0/{i + 1}/MP/%/%/haptic_driver/%{ns}%{t}/{dds(types[t])}/{TYPESTORE.hash_rihs01(types[t])}/::,:,:,:,,")
+        f"@ros2_lv/{a.domain}/{zid}/0/{i + 1}/MP/%/%/haptic_driver/%{ns}%{t}/{dds(types[t])}/{TYPESTORE.hash_rihs01(types[t])}/::,10:,:,:,,")
         for i, t in enumerate(("pose", "twist", "enable"))]
     pubs = {t: session.declare_publisher(key(t)) for t in ("pose", "twist", "enable")}
     T = TYPESTORE.types

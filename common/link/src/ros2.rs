@@ -366,10 +366,20 @@ pub enum Role {
     Subscriber,
 }
 
-/// The QoS a site's endpoints declare, in the liveliness key's form: reliable,
-/// volatile, keep last; only what differs from ROS 2's default (depth 10) is written.
+/// rmw_zenoh's own default depth (`RMW_ZENOH_DEFAULT_HISTORY_DEPTH`,
+/// `src/detail/qos.cpp` in Jazzy 0.2.10, Kilted and Rolling): what an empty
+/// depth field in a token means.
+pub const RMW_ZENOH_DEFAULT_DEPTH: usize = 42;
+
+/// The QoS a site's endpoints declare, in the liveliness key's form
+/// (`qos_to_keyexpr`, `src/detail/liveliness_utils.cpp`): reliable,
+/// volatile, keep last with `depth`, default deadline, lifespan and
+/// liveliness. Each field equal to rmw_zenoh's default is left empty, as
+/// rmw_zenoh writes it; its default depth is 42, so ROS 2's usual depth 10
+/// is written (`::,10:,:,:,,`). An empty depth would claim 42, and a strict
+/// reader (hiroz) refuses a token whose depth it cannot read.
 pub fn qos_key(depth: usize) -> String {
-    let depth = if depth == 10 {
+    let depth = if depth == RMW_ZENOH_DEFAULT_DEPTH {
         String::new()
     } else {
         depth.to_string()
@@ -495,8 +505,13 @@ mod tests {
         assert_eq!(node.node_token(), "@ros2_lv/0/abc/0/0/NN/%/%/teleop_remote");
         assert_eq!(
             node.endpoint_token(3, Role::Publisher, &topic, &BOOL),
-            "@ros2_lv/0/abc/0/3/MP/%/%/teleop_remote/%slave%joint_states/std_msgs::msg::dds_::Bool_/RIHS01_feb91e995ff9ebd09c0cb3d2aed18b11077585839fb5db80193b62d74528f6c9/::,:,:,:,,"
+            "@ros2_lv/0/abc/0/3/MP/%/%/teleop_remote/%slave%joint_states/std_msgs::msg::dds_::Bool_/RIHS01_feb91e995ff9ebd09c0cb3d2aed18b11077585839fb5db80193b62d74528f6c9/::,10:,:,:,,"
         );
+        // As rmw_zenoh's qos_to_keyexpr writes them: only rmw_zenoh's own
+        // defaults (depth 42) empty.
+        assert_eq!(qos_key(10), "::,10:,:,:,,");
+        assert_eq!(qos_key(1), "::,1:,:,:,,");
+        assert_eq!(qos_key(RMW_ZENOH_DEFAULT_DEPTH), "::,:,:,:,,");
         let ns = Node {
             namespace: "/cell1".into(),
             ..node
