@@ -131,6 +131,15 @@ impl RunArgs {
             config.arm.driver = d;
         }
         if let Some(r) = &self.robot {
+            // An address for another driver is a mistake the user should
+            // hear about, not an option silently unused.
+            anyhow::ensure!(
+                config.arm.driver == ArmDriver::Franka,
+                "--robot {r}: only `--driver franka` talks to a robot; the driver is `{}` \
+                 (from {} or the command line)",
+                config.arm.driver.name(),
+                config_path.display()
+            );
             config.arm.robot = Some(r.clone());
         }
         config

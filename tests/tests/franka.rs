@@ -259,3 +259,22 @@ fn a_cut_link_holds_the_fr3() {
         r.hold_drift_max_m
     );
 }
+
+/// `--robot` names a robot only the Franka driver talks to: given with
+/// another driver the remote refuses to start and says why, instead of
+/// running the simulator while the user believes the robot is driven.
+#[test]
+fn a_robot_address_without_the_franka_driver_is_refused() {
+    let out = std::process::Command::new(teleop_tests::process::bin("remote-site"))
+        .current_dir(teleop_tests::repo())
+        .args(["run", "--driver", "sim", "--robot", "127.0.0.1:1337"])
+        .args(["--duration", "1"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{err}");
+    assert!(
+        err.contains("--robot 127.0.0.1:1337") && err.contains("`--driver franka`"),
+        "{err}"
+    );
+}
