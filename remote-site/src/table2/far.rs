@@ -144,6 +144,42 @@ pub fn far_start(model: &Model, q: &DVector<f64>, seed: u64) -> DVector<f64> {
     })
 }
 
+/// The rig of a far run: the law's basin, as the report's "Global" means
+/// it (§4.7, §5: rigid bodies, ideal actuators, no joint limits), not the
+/// hardware's. With the URDF's limits nearly every far start ends braked
+/// by the simulator's speed guard (torque-saturated wrist joints pass 10×
+/// their speed limit within 10 ms) or pressed against a joint stop,
+/// whatever the law. So the arm here has no position, speed or torque
+/// limits, the controller's safety limits are off, and the loop samples at
+/// 4 kHz; a joint past 100 rad/s is a divergence.
+pub fn ideal_rig(
+    model: &Arc<Model>,
+    cfg: &RemoteConfig,
+    kind: ControllerKind,
+    q: &DVector<f64>,
+) -> crate::lockstep::SlaveRig {
+    let mut cfg = cfg.clone();
+    let s = &mut cfg.safety;
+    s.workspace_min = [-1e3; 3];
+    s.workspace_max = [1e3; 3];
+    s.max_target_distance = 1e3;
+    s.max_target_angle = 4.0;
+    s.max_reference_speed = 1e3;
+    s.max_reference_angular_speed = 1e3;
+    s.joint_velocity_scale = 1e3;
+    cfg.controller.period = FAR_PERIOD;
+    let mut ideal = (**model).clone();
+    for j in &mut ideal.joints {
+        j.limits = teleop_core::model::JointLimits {
+            lower: f64::NEG_INFINITY,
+            upper: f64::INFINITY,
+            velocity: f64::INFINITY,
+            effort: f64::INFINITY,
+        };
+    }
+    rig(&Arc::new(ideal), &cfg, kind, q)
+}
+
 /// A run from [`far_start`], reference fixed at the configuration's tool
 /// pose, over [`LARGE_WINDOW`]: converged when the tool is within 1 mm /
 /// 0.01 rad and at rest (q̇ < 0.05 rad/s) for the last second.
@@ -155,33 +191,7 @@ pub fn converges_from_far(
     seed: u64,
     target: JointTarget,
 ) -> FarRun {
-    let mut cfg = cfg.clone();
-    let s = &mut cfg.safety;
-    s.workspace_min = [-1e3; 3];
-    s.workspace_max = [1e3; 3];
-    s.max_target_distance = 1e3;
-    s.max_target_angle = 4.0;
-    s.max_reference_speed = 1e3;
-    s.max_reference_angular_speed = 1e3;
-    s.joint_velocity_scale = 1e3;
-    // The law's basin, as the report's "Global" means it (§4.7, §5: rigid
-    // bodies, ideal actuators, no joint limits), not the hardware's: with
-    // the URDF's limits nearly every far start ends braked by the
-    // simulator's speed guard (torque-saturated wrist joints pass 10× their
-    // speed limit within 10 ms) or pressed against a joint stop, whatever
-    // the law. So the arm here has no position, speed or torque limits, and
-    // the loop samples at 4 kHz; a joint past 100 rad/s is a divergence.
-    cfg.controller.period = FAR_PERIOD;
-    let mut ideal = (**model).clone();
-    for j in &mut ideal.joints {
-        j.limits = teleop_core::model::JointLimits {
-            lower: f64::NEG_INFINITY,
-            upper: f64::INFINITY,
-            velocity: f64::INFINITY,
-            effort: f64::INFINITY,
-        };
-    }
-    let mut r = rig(&Arc::new(ideal), &cfg, kind, q);
+    let mut r = ideal_rig(model, cfg, kind, q);
     let goal = r.arm.tool_pose();
     let start = far_start(model, q, seed);
     r.arm.reset(&start, &DVector::zeros(q.len()));
