@@ -399,6 +399,8 @@ pub fn body_paths(model: &Model, root: &str) -> (String, Vec<String>) {
 fn log_static_arm(rec: &RecordingStream, scene: &SiteScene, root: &str) -> anyhow::Result<()> {
     let model = &scene.model;
     let (base, bodies) = body_paths(model, root);
+    // Links whose mesh is missing, said once for the arm.
+    let mut unseen: Vec<&str> = Vec::new();
     for (k, v) in model.visuals.iter().enumerate() {
         let frame = &model.frames[v.frame];
         let (parent, body_from_frame) = match frame.body {
@@ -456,13 +458,20 @@ fn log_static_arm(rec: &RecordingStream, scene: &SiteScene, root: &str) -> anyho
                         tracing::warn!("rerun: mesh {} of {}: {e}", file.display(), frame.name)
                     }
                 },
-                None => tracing::warn!(
-                    "rerun: mesh `{}` of {} not found; link drawn without it",
-                    mesh,
-                    frame.name
-                ),
+                None => {
+                    tracing::debug!("rerun: mesh `{mesh}` of {} not found", frame.name);
+                    unseen.push(&frame.name);
+                }
             },
         }
+    }
+    if !unseen.is_empty() {
+        tracing::warn!(
+            "rerun: {} mesh(es) of {} not found on this machine (links {}); drawn without them",
+            unseen.len(),
+            model.name,
+            unseen.join(", ")
+        );
     }
     Ok(())
 }
