@@ -97,42 +97,48 @@ def listen(a):
                                   "sequences": [], "gids": set(), "type": None, "last": None})
     by_seq = defaultdict(dict)  # (arm, seq) -> {topic: msg}
 
+    raw = []  # (key, payload, attachment) as they came: decoded after the window
+
     def on_sample(s):
-        key = str(s.key_expr)
+        # Only copied here: decoding in the callback (rosbags, ~1 ms a sample)
+        # fell behind both sites' 2 000 samples/s on a loaded machine.
+        att = None if s.attachment is None else bytes(s.attachment.to_bytes())
+        raw.append((str(s.key_expr), bytes(s.payload.to_bytes()), att))
+
+    def decode(key, payload, att):
         parts = key.split("/")
         if len(parts) < 4 or parts[0] != str(a.domain):
             return
         topic = "/" + "/".join(parts[1:-2])
         dds, hash_ = parts[-2], parts[-1]
-        with lock:
-            t = topics[topic]
-            t["count"] += 1
-            try:
-                typename = ros_type(dds)
-                t["type"] = typename
-                if TYPESTORE.hash_rihs01(typename) != hash_:
-                    t["bad_hash"] += 1
-                    return
-                msg = TYPESTORE.deserialize_cdr(bytes(s.payload.to_bytes()), typename)
-            except Exception as e:  # noqa: BLE001 - counted and reported
-                t["undecodable"] += 1
-                t["error"] = str(e)
+        t = topics[topic]
+        t["count"] += 1
+        try:
+            typename = ros_type(dds)
+            t["type"] = typename
+            if TYPESTORE.hash_rihs01(typename) != hash_:
+                t["bad_hash"] += 1
                 return
-            try:
-                seq, _, gid = attachment(None if s.attachment is None else s.attachment.to_bytes())
-            except ValueError as e:
-                t["bad_attachment"] += 1
-                t["error"] = str(e)
-                return
-            t["sequences"].append(seq)
-            t["gids"].add(gid)
-            t["last"] = msg
-            arm = topic.strip("/").split("/")[0]
-            if topic == "/tf":
-                arm = msg.transforms[0].child_frame_id.split("/")[0] if msg.transforms else "?"
-            elif arm == "operator":
-                arm = "master"
-            by_seq[(arm, seq)][topic] = msg
+            msg = TYPESTORE.deserialize_cdr(payload, typename)
+        except Exception as e:  # noqa: BLE001 - counted and reported
+            t["undecodable"] += 1
+            t["error"] = str(e)
+            return
+        try:
+            seq, _, gid = attachment(att)
+        except ValueError as e:
+            t["bad_attachment"] += 1
+            t["error"] = str(e)
+            return
+        t["sequences"].append(seq)
+        t["gids"].add(gid)
+        t["last"] = msg
+        arm = topic.strip("/").split("/")[0]
+        if topic == "/tf":
+            arm = msg.transforms[0].child_frame_id.split("/")[0] if msg.transforms else "?"
+        elif arm == "operator":
+            arm = "master"
+        by_seq[(arm, seq)][topic] = msg
 
     seen, gone = set(), set()
 
@@ -147,6 +153,8 @@ def listen(a):
     tokens_sub.undeclare()
     tokens = sorted(seen)
     session.close()
+    for key, payload, att in raw:
+        decode(key, payload, att)
 
     arms = {"slave": Arm(a.urdf[0]), "master": Arm(a.urdf[1])}
     pose_topic = {"slave": "/slave/tool_pose", "master": "/master/handle_pose"}
