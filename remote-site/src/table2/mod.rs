@@ -501,6 +501,28 @@ pub fn local_analysis(
     (ev[0].re, zeros, a.trace() / (2.0 * n as f64))
 }
 
+/// M⁻¹, J and J⁺J at `q` (the damped J⁺ the laws use): the terms of the
+/// local matrices and mean eigenvalues at rest.
+fn rest_terms(
+    model: &Arc<Model>,
+    cfg: &RemoteConfig,
+    q: &DVector<f64>,
+) -> (DMatrix<f64>, DMatrix<f64>, DMatrix<f64>) {
+    let n = model.nv();
+    let mut data = Data::new(model);
+    let m_inv = teleop_core::crba::crba(model, &mut data, q)
+        .clone()
+        .cholesky()
+        .expect("M is positive definite")
+        .inverse();
+    tip_jacobian(model, &mut data, q);
+    let mut pinv = nalgebra::MatrixXx6::zeros(n);
+    crate::controller::pseudo_inverse(&data.jacobian, cfg.controller.pinv_damping, &mut pinv);
+    let j = DMatrix::from_fn(6, n, |r, c| data.jacobian[(r, c)]);
+    let jpj = &pinv * &j; // J⁺J
+    (m_inv, j, jpj)
+}
+
 /// The local matrix of report eq. 5.32 (position-position, M δq̈ = −K δq − D δq̇)
 /// and of eq. 5.37 (hybrid, M δq̈ = −K J⁺J δq − (D J⁺J + k_v (I − J⁺J)) δq̇,
 /// the report's 5.35 with δq̇ in its damping term and the null damping of
@@ -514,16 +536,7 @@ pub fn report_local_matrix(
     let n = model.nv();
     let r = rig(model, cfg, kind, q);
     let (k, d) = r.controller.joint_gains();
-    let mut data = Data::new(model);
-    let m_inv = teleop_core::crba::crba(model, &mut data, q)
-        .clone()
-        .cholesky()
-        .expect("M is positive definite")
-        .inverse();
-    tip_jacobian(model, &mut data, q);
-    let mut pinv = nalgebra::MatrixXx6::zeros(n);
-    crate::controller::pseudo_inverse(&data.jacobian, cfg.controller.pinv_damping, &mut pinv);
-    let jpj = &pinv * &data.jacobian; // J⁺J
+    let (m_inv, _, jpj) = rest_terms(model, cfg, q);
     let (kq, dq) = match kind {
         ControllerKind::PositionPosition => (DMatrix::from_diagonal(k), DMatrix::from_diagonal(d)),
         ControllerKind::Hybrid => {
@@ -570,17 +583,8 @@ pub fn stiffness_mean_eigenvalue(
     let d = DMatrix::from_diagonal(&DVector::from_row_slice(
         &r.controller.setup.gains.task_damping,
     ));
-    let mut data = Data::new(model);
-    let m_inv = teleop_core::crba::crba(model, &mut data, q)
-        .clone()
-        .cholesky()
-        .expect("M is positive definite")
-        .inverse();
-    tip_jacobian(model, &mut data, q);
-    let j = DMatrix::from_fn(6, n, |r, c| data.jacobian[(r, c)]);
-    let mut pinv = nalgebra::MatrixXx6::zeros(n);
-    crate::controller::pseudo_inverse(&data.jacobian, cfg.controller.pinv_damping, &mut pinv);
-    let null = DMatrix::identity(n, n) - &pinv * &data.jacobian; // I − J⁺J
+    let (m_inv, j, jpj) = rest_terms(model, cfg, q);
+    let null = DMatrix::identity(n, n) - jpj; // I − J⁺J
     let task = j.transpose() * d * &j; // Jᵀ K_vs J
     let printed = -(&m_inv * &task).trace() / (2.0 * n as f64); // (4.13)
     let with_null = -(&m_inv * (task + null * kv)).trace() / (2.0 * n as f64);
