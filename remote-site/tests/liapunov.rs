@@ -250,14 +250,9 @@ fn liapunov_identities_hold_tick_by_tick_from_half_a_radian() {
                 let potential = 0.5 * (0..6).map(|i| k[i] * e[i] * e[i]).sum::<f64>();
                 let task = (0..6).map(|i| d[i] * xd[i] * xd[i]).sum::<f64>(); // ẋᵀ D ẋ
                 let (kinetic, p) = if kind == ControllerKind::Stiffness {
-                    // P = J⁺J with the damped pseudo-inverse the law uses.
-                    let j = nalgebra::DMatrix::from_fn(6, 7, |a, b| data.jacobian[(a, b)]);
-                    let mut jjt = &j * j.transpose();
-                    for i in 0..6 {
-                        jjt[(i, i)] += cfg.controller.pinv_damping.powi(2);
-                    }
-                    let null = nalgebra::DMatrix::<f64>::identity(7, 7)
-                        - j.transpose() * jjt.try_inverse().unwrap() * &j;
+                    // I − J⁺J with the damped pseudo-inverse the law uses.
+                    let (_, _, jpj) = remote_site::table2::rest_terms(&model, &cfg, &q);
+                    let null = nalgebra::DMatrix::<f64>::identity(7, 7) - jpj;
                     let ke = kinetic_energy(&model, &mut data, &q, &qd);
                     null_share += k_v * qd.dot(&(&null * &qd)) * dt;
                     (ke, task + k_v * qd.dot(&(&null * &qd)))

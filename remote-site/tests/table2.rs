@@ -250,11 +250,7 @@ fn hybrid_local_stability_fails_for_some_positive_gains() {
     // The damping half of 5.37 fails too: δq̇ᵀ(K_vs J⁺J + k_v P)δq̇ is not
     // positive for this non-uniform K_vs (the symmetric part has a
     // negative eigenvalue), so the step needs uniform gains on both sides.
-    let mut data = teleop_core::Data::new(&model);
-    teleop_core::jacobian::tip_jacobian(&model, &mut data, &q);
-    let j = nalgebra::DMatrix::from_fn(6, 7, |r, c| data.jacobian[(r, c)]);
-    let jjt = (&j * j.transpose()).try_inverse().unwrap();
-    let projector = j.transpose() * jjt * &j; // J⁺J
+    let (_, _, projector) = remote_site::table2::rest_terms(&model, &cfg, &q); // J⁺J
     let p = nalgebra::DMatrix::<f64>::identity(7, 7) - &projector;
     let kv =
         nalgebra::DMatrix::from_diagonal(&nalgebra::DVector::from_vec(cfg.joint.damping.clone()));
@@ -367,69 +363,38 @@ fn model_errors_are_the_plants_they_say_and_a_payload_sags_by_mg_over_k() {
 
     let cfg = config_for(&model);
     let configs = spread_configurations(&model, 2, 2);
-    let row = error_row(
-        &model,
-        &cfg,
-        ControllerKind::Stiffness,
-        &configs,
-        ModelError::Payload,
-        2,
-    );
-    let k = cfg
-        .stiffness
-        .stiffness
-        .or(cfg.impedance.stiffness)
-        .expect("config_for pins the gains")[2];
-    let sag = 0.5 * 9.81 / k;
-    println!("stiffness on the payload plant: {row:?}; m g / K = {sag}");
-    assert_eq!(row.failed_runs, 0, "{row:?}");
-    assert!(
-        (row.static_error_m - sag).abs() < 0.01 * sag,
-        "{row:?} against {sag}"
-    );
-    assert!(row.rests, "{row:?}");
-    // The impedance law weighs the payload at its wrist sensor, as a real
-    // sensor beyond which it hangs would, and holds it as a load: the same
-    // sag (K is the impedance's, the same 1000 N/m here).
-    let k = cfg.impedance.stiffness.expect("config_for pins the gains")[2];
-    let row = error_row(
-        &model,
-        &cfg,
-        ControllerKind::Impedance,
-        &configs,
-        ModelError::Payload,
-        2,
-    );
-    let sag = 0.5 * 9.81 / k;
-    println!("impedance on the payload plant: {row:?}; m g / K = {sag}");
-    assert_eq!(row.failed_runs, 0, "{row:?}");
-    assert!(
-        (row.static_error_m - sag).abs() < 0.01 * sag,
-        "{row:?} against {sag}"
-    );
+    let row = |kind, error| error_row(&model, &cfg, kind, &configs, error, 2);
+    // A payload of m held by the task stiffness K sags by m g / K, with no
+    // run failing; the stiffness law's K is its own, the impedance law's
+    // (which weighs the payload at its wrist sensor, as a real sensor
+    // beyond which it hangs would, and holds it as a load) the impedance K.
+    let pinned = |k: Option<[f64; 6]>| k.expect("config_for pins the gains")[2];
+    for (kind, k) in [
+        (
+            ControllerKind::Stiffness,
+            pinned(cfg.stiffness.stiffness.or(cfg.impedance.stiffness)),
+        ),
+        (ControllerKind::Impedance, pinned(cfg.impedance.stiffness)),
+    ] {
+        let r = row(kind, ModelError::Payload);
+        let sag = 0.5 * 9.81 / k;
+        println!("{kind:?} on the payload plant: {r:?}; m g / K = {sag}");
+        assert_eq!(r.failed_runs, 0, "{kind:?}: {r:?}");
+        assert!(
+            (r.static_error_m - sag).abs() < 0.01 * sag,
+            "{kind:?}: {r:?} against {sag}"
+        );
+        assert!(r.rests(), "{kind:?}: {r:?}");
+    }
     // The README's reading: impedance's decoupling (< 0.05 on the exact
     // model, the ranking test) does not survive a ±20 % inertia error, and
     // position-position comes to rest under every error.
-    let row = error_row(
-        &model,
-        &cfg,
-        ControllerKind::Impedance,
-        &configs,
-        ModelError::Inertia,
-        2,
-    );
-    println!("impedance on the inertia plant: {row:?}");
-    assert!(row.coupling > 0.1, "{row:?}");
+    let r = row(ControllerKind::Impedance, ModelError::Inertia);
+    println!("impedance on the inertia plant: {r:?}");
+    assert!(r.coupling > 0.1, "{r:?}");
     for e in ModelError::ALL {
-        let row = error_row(
-            &model,
-            &cfg,
-            ControllerKind::PositionPosition,
-            &configs,
-            e,
-            2,
-        );
-        println!("position-position, {}: {row:?}", e.name());
-        assert!(row.rests && row.failed_runs == 0, "{}: {row:?}", e.name());
+        let r = row(ControllerKind::PositionPosition, e);
+        println!("position-position, {}: {r:?}", e.name());
+        assert!(r.rests() && r.failed_runs == 0, "{}: {r:?}", e.name());
     }
 }

@@ -46,17 +46,23 @@
 //! alone.
 
 pub mod far;
+mod local;
 pub mod model_error;
+mod report;
+
+pub use local::{
+    linearisation, local_analysis, mean_eigenvalue_closed_form, report_local_matrix, rest_terms,
+    settle, spectrum, stiffness_mean_eigenvalue, SETTLE_WINDOW,
+};
+pub use report::print_report;
 
 use std::sync::Arc;
-use std::time::Instant;
 
-use nalgebra::{Complex, DMatrix, DVector, IsometryMatrix3, Rotation3, Translation3, Vector3};
+use nalgebra::{DVector, IsometryMatrix3, Rotation3, Translation3, Vector3};
 use rand::{Rng, SeedableRng};
 use serde::Serialize;
 use teleop_core::{
-    aba::aba, jacobian::tip_jacobian, opspace::sigma_min_from_transpose, pose_error, Data, Model,
-    Wrench,
+    jacobian::tip_jacobian, opspace::sigma_min_from_transpose, pose_error, Data, Model, Wrench,
 };
 use teleop_sim::{Environment, FtSensorSettings, SimArmSettings};
 
@@ -270,26 +276,56 @@ fn ideal_arm(n: usize, config: &RemoteConfig) -> SimArmSettings {
 
 /// The steady-state tip stiffness along `axis` of the rig's controller
 /// on its plant: a 5 N probe on the tool, 2 s to settle.
-pub fn stiffness_on<A: Plant>(mut r: SlaveRig<A>, axis: usize) -> f64 {
-    let target = r.arm.tool_pose();
-    let mut f = Vector3::zeros();
-    f[axis] = 5.0;
-    r.arm.set_probe(Wrench::new(f, Vector3::zeros()));
-    r.run(2.0, |_| Some(fixed(target)));
-    let dx = r.arm.tool_pose().translation.vector - target.translation.vector;
-    5.0 / dx[axis]
+pub fn stiffness_on<A: Plant>(r: SlaveRig<A>, axis: usize) -> f64 {
+    stiffness_after(r, axis, 0.0)
 }
 
 /// Peak motion along the other axes of the same kind over the commanded
 /// step `step` (0–2: 1 cm along x, y, z; 3–5: 0.05 rad about them), 1 s.
-pub fn coupling_on<A: Plant>(mut r: SlaveRig<A>, step: usize) -> f64 {
+pub fn coupling_on<A: Plant>(r: SlaveRig<A>, step: usize) -> f64 {
+    coupling_after(r, step, 0.0)
+}
+
+/// The tool's pose after `settle` s holding its start pose as target (the
+/// start itself when `settle` is 0): where a plant off its model rests.
+fn settled<A: Plant>(r: &mut SlaveRig<A>, settle: f64) -> IsometryMatrix3<f64> {
+    let target = r.arm.tool_pose();
+    if settle > 0.0 {
+        r.run(settle, |_| Some(fixed(target)));
+    }
+    r.arm.tool_pose()
+}
+
+/// [`stiffness_on`] measured from the rest after `settle` s: 5 N over the
+/// displacement from there. NaN when the simulation failed.
+fn stiffness_after<A: Plant>(mut r: SlaveRig<A>, axis: usize, settle: f64) -> f64 {
+    let target = r.arm.tool_pose();
+    let rest = settled(&mut r, settle);
+    let mut f = Vector3::zeros();
+    f[axis] = 5.0;
+    r.arm.set_probe(Wrench::new(f, Vector3::zeros()));
+    r.run(2.0, |_| Some(fixed(target)));
+    if r.arm.failure().is_some() {
+        return f64::NAN;
+    }
+    let dx = r.arm.tool_pose().translation.vector - rest.translation.vector;
+    5.0 / dx[axis]
+}
+
+/// [`coupling_on`] after `settle` s: the step commanded from the target,
+/// the motion measured from the rest. NaN when the simulation failed.
+fn coupling_after<A: Plant>(mut r: SlaveRig<A>, step: usize, settle: f64) -> f64 {
     let start = r.arm.tool_pose();
+    let rest = settled(&mut r, settle);
     let (amount, target) = step_target(&start, step);
     let trace = r.run(1.0, |_| Some(fixed(target)));
+    if r.arm.failure().is_some() {
+        return f64::NAN;
+    }
     let kind_offset = if step < 3 { 0 } else { 3 };
     let mut peak: f64 = 0.0;
     for s in &trace {
-        let d = pose_error(&s.tool_pose, &start); // motion from the start
+        let d = pose_error(&s.tool_pose, &rest); // motion from the rest
         let mut cross = 0.0;
         for k in 0..3 {
             if kind_offset + k != step {
@@ -418,245 +454,6 @@ pub struct PlantRow {
     pub coupling: f64,
 }
 
-/// The closed loop linearised at rest at `q` (reference: the tool's pose
-/// there, held): A = [[0, I], [∂q̈/∂q, ∂q̈/∂q̇]] (2n × 2n) by central
-/// differences (step 1e-6) of controller + forward dynamics (ABA). The
-/// controller first enters its hold at `q` (so position-position's q_D and
-/// every law's target are x(q)), then sees the perturbed state. In free
-/// space the impedance law's wrench estimate F̂_s is zero in closed loop
-/// (the sensor sees −(I_t ẍ + b), removed exactly); with no sensor reading
-/// here the feedback is switched off to match. Continuous time: the
-/// sampling at the control period is not in A (the runs have it).
-pub fn linearisation(
-    model: &Arc<Model>,
-    cfg: &RemoteConfig,
-    kind: ControllerKind,
-    q: &DVector<f64>,
-) -> DMatrix<f64> {
-    let n = model.nv();
-    let mut data = Data::new(model);
-    let h = 1e-6;
-    let mut a = DMatrix::zeros(2 * n, 2 * n);
-    for i in 0..n {
-        a[(i, n + i)] = 1.0;
-    }
-    let mut cfg = cfg.clone();
-    cfg.impedance.wrench_feedback = false;
-    let mut rest = rig(model, &cfg, kind, q);
-    let zero = DVector::zeros(n);
-    rest.controller.step(q, &zero, None, None, rest.period);
-    for col in 0..2 * n {
-        let mut acc = [DVector::zeros(n), DVector::zeros(n)];
-        for (slot, sign) in [(0, 1.0), (1, -1.0)] {
-            let mut c = rest.controller.clone();
-            let (mut qp, mut qdp) = (q.clone(), zero.clone());
-            if col < n {
-                qp[col] += sign * h;
-            } else {
-                qdp[col - n] += sign * h;
-            }
-            let tau = c.step(&qp, &qdp, None, None, rest.period).clone();
-            acc[slot] = aba(model, &mut data, &qp, &qdp, &tau).clone();
-        }
-        for r in 0..n {
-            a[(n + r, col)] = (acc[0][r] - acc[1][r]) / (2.0 * h);
-        }
-    }
-    a
-}
-
-/// The eigenvalues of `a` sorted by real part, largest first, and how many
-/// of them are the self-motion zeros (at most `zeros_allowed`, each of
-/// modulus below 1e-6 of the largest).
-pub fn spectrum(a: &DMatrix<f64>, zeros_allowed: usize) -> (Vec<Complex<f64>>, usize) {
-    let mut ev: Vec<Complex<f64>> = a.complex_eigenvalues().iter().copied().collect();
-    let scale = ev.iter().map(|e| e.norm()).fold(0.0, f64::max);
-    ev.sort_by(|x, y| x.norm().total_cmp(&y.norm()));
-    let zeros = ev
-        .iter()
-        .take(zeros_allowed)
-        .take_while(|e| e.norm() < 1e-6 * scale)
-        .count();
-    let mut rest = ev.split_off(zeros);
-    rest.sort_by(|x, y| y.re.total_cmp(&x.re));
-    (rest, zeros)
-}
-
-/// The local verdict at one configuration: the largest real part of an
-/// eigenvalue of A other than the self-motion zeros, the number of those,
-/// and σ = trace(A)/2n (eq. 4.6 / 4.13).
-pub fn local_analysis(
-    model: &Arc<Model>,
-    cfg: &RemoteConfig,
-    kind: ControllerKind,
-    q: &DVector<f64>,
-) -> (f64, usize, f64) {
-    let n = model.nv();
-    let a = linearisation(model, cfg, kind, q);
-    let zeros_allowed = match kind {
-        ControllerKind::PositionPosition => 0,
-        _ => n.saturating_sub(6),
-    };
-    let (ev, zeros) = spectrum(&a, zeros_allowed);
-    (ev[0].re, zeros, a.trace() / (2.0 * n as f64))
-}
-
-/// M⁻¹, J and J⁺J at `q` (the damped J⁺ the laws use): the terms of the
-/// local matrices and mean eigenvalues at rest.
-fn rest_terms(
-    model: &Arc<Model>,
-    cfg: &RemoteConfig,
-    q: &DVector<f64>,
-) -> (DMatrix<f64>, DMatrix<f64>, DMatrix<f64>) {
-    let n = model.nv();
-    let mut data = Data::new(model);
-    let m_inv = teleop_core::crba::crba(model, &mut data, q)
-        .clone()
-        .cholesky()
-        .expect("M is positive definite")
-        .inverse();
-    tip_jacobian(model, &mut data, q);
-    let mut pinv = nalgebra::MatrixXx6::zeros(n);
-    crate::controller::pseudo_inverse(&data.jacobian, cfg.controller.pinv_damping, &mut pinv);
-    let j = DMatrix::from_fn(6, n, |r, c| data.jacobian[(r, c)]);
-    let jpj = &pinv * &j; // J⁺J
-    (m_inv, j, jpj)
-}
-
-/// The local matrix of report eq. 5.32 (position-position, M δq̈ = −K δq − D δq̇)
-/// and of eq. 5.37 (hybrid, M δq̈ = −K J⁺J δq − (D J⁺J + k_v (I − J⁺J)) δq̇,
-/// the report's 5.35 with δq̇ in its damping term and the null damping of
-/// 5.33), from M(q), J(q), the damped J⁺ and the controller's joint gains.
-pub fn report_local_matrix(
-    model: &Arc<Model>,
-    cfg: &RemoteConfig,
-    kind: ControllerKind,
-    q: &DVector<f64>,
-) -> DMatrix<f64> {
-    let n = model.nv();
-    let r = rig(model, cfg, kind, q);
-    let (k, d) = r.controller.joint_gains();
-    let (m_inv, _, jpj) = rest_terms(model, cfg, q);
-    let (kq, dq) = match kind {
-        ControllerKind::PositionPosition => (DMatrix::from_diagonal(k), DMatrix::from_diagonal(d)),
-        ControllerKind::Hybrid => {
-            let kv = r.controller.null_joint_damping();
-            let p = DMatrix::identity(n, n) - &jpj;
-            (
-                DMatrix::from_diagonal(k) * &jpj,
-                DMatrix::from_diagonal(d) * &jpj + p * kv,
-            )
-        }
-        _ => panic!("eq. 5.32 and 5.37 are position-position's and hybrid's"),
-    };
-    let mut a = DMatrix::zeros(2 * n, 2 * n);
-    a.view_mut((0, n), (n, n)).fill_with_identity();
-    a.view_mut((n, 0), (n, n)).copy_from(&(-&m_inv * kq));
-    a.view_mut((n, n), (n, n)).copy_from(&(-&m_inv * dq));
-    a
-}
-
-/// The closed forms of the mean eigenvalue: σ = −tr(M⁻¹ K_v)/2n with K_v the
-/// joint damping (position-position, eq. 4.6) or D J⁺J + k_v (I − J⁺J)
-/// (hybrid: the trace of eq. 5.37's matrix, with the null damping of 5.33).
-pub fn mean_eigenvalue_closed_form(
-    model: &Arc<Model>,
-    cfg: &RemoteConfig,
-    kind: ControllerKind,
-    q: &DVector<f64>,
-) -> f64 {
-    report_local_matrix(model, cfg, kind, q).trace() / (2.0 * model.nv() as f64)
-}
-
-/// The stiffness law's mean eigenvalue at rest at `q`: eq. 4.13,
-/// σ = −tr(M⁻¹ Jᵀ K_vs J)/2n, and the same with the null damping the law
-/// runs, −tr(M⁻¹ (Jᵀ K_vs J + k_v (I − J⁺J)))/2n, which 4.13 omits:
-/// (as printed, with the null damping).
-pub fn stiffness_mean_eigenvalue(
-    model: &Arc<Model>,
-    cfg: &RemoteConfig,
-    q: &DVector<f64>,
-) -> (f64, f64) {
-    let n = model.nv();
-    let r = rig(model, cfg, ControllerKind::Stiffness, q);
-    let kv = r.controller.null_joint_damping();
-    let d = DMatrix::from_diagonal(&DVector::from_row_slice(
-        &r.controller.setup.gains.task_damping,
-    ));
-    let (m_inv, j, jpj) = rest_terms(model, cfg, q);
-    let null = DMatrix::identity(n, n) - jpj; // I − J⁺J
-    let task = j.transpose() * d * &j; // Jᵀ K_vs J
-    let printed = -(&m_inv * &task).trace() / (2.0 * n as f64); // (4.13)
-    let with_null = -(&m_inv * (task + null * kv)).trace() / (2.0 * n as f64);
-    (printed, with_null)
-}
-
-/// Length of the settling run (s).
-pub const SETTLE_WINDOW: f64 = 5.0;
-
-/// (converged, settle time, controller tick times in ns) from a perturbed start.
-pub fn settle(
-    model: &Arc<Model>,
-    cfg: &RemoteConfig,
-    kind: ControllerKind,
-    q: &DVector<f64>,
-    seed: u64,
-) -> (bool, f64, Vec<f64>) {
-    let mut r = rig(model, cfg, kind, q);
-    let target = r.arm.tool_pose();
-    r.arm.reset(&small_start(q, seed), &DVector::zeros(q.len()));
-    let mut last_outside = 0.0;
-    let mut ticks = Vec::new();
-    let period = r.period;
-    let mut state = teleop_core::arm_io::JointState::zeros(q.len());
-    let steps = (SETTLE_WINDOW / period) as usize;
-    for _ in 0..steps {
-        use teleop_core::arm_io::ArmIo;
-        let _ = r.arm.read_state(&mut state);
-        let w = r.arm.read_wrist_wrench();
-        let start = Instant::now();
-        let tau = r.controller.step(
-            &state.q,
-            &state.qd,
-            w.as_ref(),
-            Some(&fixed(target)),
-            period,
-        );
-        ticks.push(start.elapsed().as_nanos() as f64);
-        let _ = r.arm.write_torques(tau);
-        r.arm.step(period);
-        let e = pose_error(&target, &r.arm.tool_pose());
-        if e.fixed_rows::<3>(0).norm() > 1e-3 || e.fixed_rows::<3>(3).norm() > 1e-2 {
-            last_outside = r.arm.time;
-        }
-    }
-    let converged = last_outside < SETTLE_WINDOW - 0.5 && r.arm.state.qd.amax() < 0.05;
-    (converged, last_outside, ticks)
-}
-
-/// A start perturbed by up to 0.08 rad per joint from `q` (seeded).
-fn small_start(q: &DVector<f64>, seed: u64) -> DVector<f64> {
-    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
-    DVector::from_fn(q.len(), |i, _| q[i] + rng.random_range(-0.08..0.08))
-}
-
-/// From [`small_start`], the start pose held as target: the fastest joint
-/// speed over the last 0.5 s of [`SETTLE_WINDOW`] (rad/s; at rest below
-/// 0.05), wherever the arm rests (a plant off its model rests off the
-/// target).
-fn speed_after_small_perturbation(mut r: SlaveRig, q: &DVector<f64>, seed: u64) -> f64 {
-    let target = r.arm.tool_pose();
-    r.arm.reset(&small_start(q, seed), &DVector::zeros(q.len()));
-    let trace = r.run(SETTLE_WINDOW, |_| Some(fixed(target)));
-    let tail = (0.5 / r.period).round() as usize;
-    trace
-        .iter()
-        .rev()
-        .take(tail)
-        .map(|s| s.qd.amax())
-        .fold(0.0, f64::max)
-}
-
 fn cv(values: &[f64]) -> f64 {
     let mean = values.iter().sum::<f64>() / values.len() as f64;
     let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / values.len() as f64;
@@ -765,143 +562,4 @@ pub fn run(
         ));
     }
     Ok(out)
-}
-
-/// `remote-site table2`: measures the table on `model` and prints it with
-/// its legend (progress on standard error); writes it as JSON to `json` too.
-pub fn print_report(
-    model: &Arc<Model>,
-    options: &Options,
-    json: Option<&std::path::Path>,
-) -> anyhow::Result<()> {
-    use anyhow::Context;
-    anyhow::ensure!(
-        options.configurations >= 2,
-        "--configs must be at least 2 (got {})",
-        options.configurations
-    );
-    tracing::info!(
-        "measuring Table 2 on {} ({} joints), {} configurations…",
-        model.name,
-        model.nv(),
-        options.configurations
-    );
-    let start = Instant::now();
-    let rows = run(model, options, |msg| tracing::info!("  {msg}"))?;
-    println!();
-    println!("{:<18} {:>12} {:>9} {:>14} {:>6} {:>11} {:>8} {:>8} {:>9} {:>9} {:>9}   report: decoupled / stability / constant stiffness / complexity",
-        "controller", "stiffness_cv", "coupling", "mean_eig_sprd", "local", "max_re_eig", "far_conv", "far_in", "converged", "settle_s", "tick_ns");
-    for (kind, r) in &rows {
-        let rep = report_row(*kind);
-        println!(
-            "{:<18} {:>12.4} {:>9.4} {:>14.4} {:>6} {:>11.3e} {:>8.3} {:>8} {:>9} {:>9.3} {:>9.0}   {} / {} / {} / {}",
-            kind.name(),
-            r.stiffness_cv,
-            r.coupling,
-            r.mean_eigenvalue_spread,
-            r.local_stable,
-            r.max_eigenvalue_real,
-            r.large_perturbation_converged_fraction,
-            format!(
-                "{}/{}",
-                r.large_perturbation_speed_guard
-                    + r.large_perturbation_singular_stalls
-                    + r.large_perturbation_other_failures,
-                r.large_perturbation_left_domain
-            ),
-            r.converged,
-            r.settle_s,
-            r.tick_ns,
-            rep[0],
-            rep[1],
-            rep[2],
-            rep[3]
-        );
-    }
-    if rows.iter().any(|(_, r)| r.mujoco.is_some()) {
-        println!();
-        println!(
-            "{:<18} {:>12} {:>9} {:>14} {:>9}   (same configurations, gains and probes)",
-            "on MuJoCo", "stiffness_cv", "coupling", "simulator_cv", "sim_coupl"
-        );
-        for (kind, r) in &rows {
-            if let Some(m) = &r.mujoco {
-                println!(
-                    "{:<18} {:>12.4} {:>9.4} {:>14.4} {:>9.4}",
-                    kind.name(),
-                    m.stiffness_cv,
-                    m.coupling,
-                    r.stiffness_cv,
-                    r.coupling
-                );
-            }
-        }
-    }
-    for e in &options.model_errors {
-        println!();
-        println!(
-            "{:<18} {:>12} {:>9} {:>11} {:>11} {:>7}   exact model: stiffness_cv coupling",
-            format!("plant: {}", e.name()),
-            "stiffness_cv",
-            "coupling",
-            "static_mm",
-            "end_rad_s",
-            "failed"
-        );
-        for (kind, r) in &rows {
-            if let Some(m) = r.model_error.get(e.name()) {
-                println!(
-                    "{:<18} {:>12.4} {:>9.4} {:>11.2} {:>11.4} {:>7}   {:.4} {:.4}",
-                    kind.name(),
-                    m.stiffness_cv,
-                    m.coupling,
-                    1e3 * m.static_error_m,
-                    m.final_speed,
-                    m.failed_runs,
-                    r.stiffness_cv,
-                    r.coupling
-                );
-            }
-        }
-    }
-    if !options.model_errors.is_empty() {
-        println!();
-        println!("plant: inertia: every link's mass and inertia ×1.2 / ×0.8 alternately; payload: 0.5 kg at the tool, unmodelled; tilt: gravity 2° off the model's (the controllers keep the nominal model)");
-        println!("static_mm: the largest rest offset of the tool from its target, unloaded; end_rad_s: from ≤ 0.08 rad per joint, the fastest joint over the last 0.5 s of 5 s (at rest below 0.05); failed: runs (of 10 per configuration) the simulator's speed guard stopped, left out; stiffness and coupling measured from the rest");
-    }
-    println!();
-    println!("stiffness_cv: coefficient of variation across configurations of the tip stiffness along x, y, z (5 N probe, steady state), mean of the axes");
-    println!("coupling: peak motion along the other axes / commanded step (1 cm along x, y, z; 0.05 rad about x, y, z), largest over steps and configurations");
-    println!("mean_eig_sprd: (max − min)/|mean| of the mean eigenvalue trace(A)/2n of the closed loop linearised at rest (eq. 4.6 / 4.13)");
-    println!("local, max_re_eig: every eigenvalue of the closed loop linearised at rest (2n × 2n, by central differences) in the left half-plane at every configuration, self-motion zeros of a redundant arm aside; the largest real part (1/s)");
-    println!("far_conv: fraction of runs from starts perturbed 0.5–1 rad per joint that reach 1 mm / 0.01 rad and rest there for the last 1 s of 10 s (global proxy)");
-    println!("far_in: of the runs that did not converge, those that stayed inside the report's domain / those that left it (σ_min(J) < {} along the way, or a start more than 0.9π from the target's rotation)", far::DOMAIN_SIGMA_MIN);
-    for (kind, r) in &rows {
-        if let Some(f) = &r.large_perturbation_fixed_joint_target {
-            println!(
-                "{}, the report's law (q_D held at the configuration): far_conv {:.3}, far_in {}/{}",
-                kind.name(),
-                f.converged_fraction(),
-                f.failed_inside_domain(),
-                f.left_domain
-            );
-        }
-    }
-    println!("converged, settle_s: from a start perturbed ≤ 0.08 rad per joint, every configuration inside 1 mm / 0.01 rad and at rest for the last 0.5 s of 5 s, and the latest time the error left that band");
-    println!("tick_ns: median wall time of one controller step on this machine");
-    tracing::info!("done in {:.1} s", start.elapsed().as_secs_f64());
-    if let Some(path) = json {
-        let map: serde_json::Map<String, serde_json::Value> = rows
-            .iter()
-            .map(|(k, r)| {
-                (
-                    k.name().to_string(),
-                    serde_json::to_value(r).expect("rows serialise"),
-                )
-            })
-            .collect();
-        std::fs::write(path, serde_json::to_string_pretty(&map)?)
-            .with_context(|| format!("writing {}", path.display()))?;
-    }
-    Ok(())
 }

@@ -18,7 +18,7 @@ use serde::Serialize;
 use teleop_core::{pose_error, spatial::Inertia, Model};
 use teleop_sim::Environment;
 
-use super::{cv, Plant, SlaveRig};
+use super::{cv, SlaveRig};
 use crate::config::{ControllerKind, RemoteConfig};
 use crate::lockstep::fixed;
 use teleop_core::arm_io::ArmIo;
@@ -135,59 +135,35 @@ pub struct ErrorRow {
     pub static_error_m: f64,
     /// From a start perturbed by up to 0.08 rad per joint, the fastest
     /// joint over the last 0.5 s of 5 s, largest over the configurations
-    /// (rad/s), and whether every configuration was at rest (< 0.05 rad/s)
-    /// there: the local stability the error leaves.
+    /// (rad/s): the local stability the error leaves.
     pub final_speed: f64,
-    pub rests: bool,
 }
 
-/// The tool's rest pose after `settle` s holding its start pose as target,
-/// and the rig there.
-fn settled<A: Plant>(r: &mut SlaveRig<A>, settle: f64) -> nalgebra::IsometryMatrix3<f64> {
-    let target = r.arm.tool_pose();
-    r.run(settle, |_| Some(fixed(target)));
-    r.arm.tool_pose()
+impl ErrorRow {
+    /// Every configuration came to rest (< 0.05 rad/s) there.
+    pub fn rests(&self) -> bool {
+        self.final_speed < 0.05
+    }
 }
 
-/// Stiffness along `axis` from the rest the error leaves: the rig settles
-/// 1 s, then a 5 N probe for 2 s; 5 N over the displacement from the rest.
-/// NaN when the simulation failed (a joint past its speed guard).
-pub fn stiffness_from_rest<A: Plant>(mut r: SlaveRig<A>, axis: usize) -> f64 {
+/// From [`super::local::small_start`], the start pose held as target: the fastest joint
+/// speed over the last 0.5 s of [`super::SETTLE_WINDOW`] (rad/s; at rest below
+/// 0.05), wherever the arm rests (a plant off its model rests off the
+/// target).
+fn speed_after_small_perturbation(mut r: SlaveRig, q: &DVector<f64>, seed: u64) -> f64 {
     let target = r.arm.tool_pose();
-    let rest = settled(&mut r, 1.0);
-    let mut f = Vector3::zeros();
-    f[axis] = 5.0;
-    r.arm
-        .set_probe(teleop_core::Wrench::new(f, Vector3::zeros()));
-    r.run(2.0, |_| Some(fixed(target)));
-    if r.arm.failure().is_some() {
-        return f64::NAN;
-    }
-    5.0 / (r.arm.tool_pose().translation.vector - rest.translation.vector)[axis]
-}
-
-/// [`super::coupling_on`] from the rest the error leaves: settled 1 s, the
-/// step commanded from the target, the motion measured from the rest (NaN
-/// when the simulation failed).
-pub fn coupling_from_rest<A: Plant>(mut r: SlaveRig<A>, step: usize) -> f64 {
-    let target = r.arm.tool_pose();
-    let rest = settled(&mut r, 1.0);
-    let (amount, goal) = super::step_target(&target, step);
-    let trace = r.run(1.0, |_| Some(fixed(goal)));
-    if r.arm.failure().is_some() {
-        return f64::NAN;
-    }
-    let offset = if step < 3 { 0 } else { 3 };
-    let mut peak: f64 = 0.0;
-    for s in &trace {
-        let d = pose_error(&s.tool_pose, &rest);
-        let cross: f64 = (0..3)
-            .filter(|k| offset + k != step)
-            .map(|k| d[offset + k].powi(2))
-            .sum();
-        peak = peak.max(cross.sqrt());
-    }
-    peak / amount
+    r.arm.reset(
+        &super::local::small_start(q, seed),
+        &DVector::zeros(q.len()),
+    );
+    let trace = r.run(super::SETTLE_WINDOW, |_| Some(fixed(target)));
+    let tail = (0.5 / r.period).round() as usize;
+    trace
+        .iter()
+        .rev()
+        .take(tail)
+        .map(|s| s.qd.amax())
+        .fold(0.0, f64::max)
 }
 
 /// The row for `kind` on a plant with `error`, over `configs`.
@@ -205,30 +181,26 @@ pub fn error_row(
     let mut failed = 0;
     for (i, q) in configs.iter().enumerate() {
         for (axis, values) in per_axis.iter_mut().enumerate() {
-            match stiffness_from_rest(at(q), axis) {
+            match super::stiffness_after(at(q), axis, 1.0) {
                 k if k.is_nan() => failed += 1,
                 k => values.push(k),
             }
         }
         for step in 0..6 {
-            match coupling_from_rest(at(q), step) {
+            match super::coupling_after(at(q), step, 1.0) {
                 c if c.is_nan() => failed += 1,
                 c => coupling = coupling.max(c),
             }
         }
         let mut r = at(q);
         let target = r.arm.tool_pose();
-        let rest = settled(&mut r, 2.0);
+        let rest = super::settled(&mut r, 2.0);
         if r.arm.failure().is_some() {
             failed += 1;
             continue;
         }
         static_error = static_error.max(pose_error(&target, &rest).fixed_rows::<3>(0).norm());
-        speed = speed.max(super::speed_after_small_perturbation(
-            at(q),
-            q,
-            seed + i as u64,
-        ));
+        speed = speed.max(speed_after_small_perturbation(at(q), q, seed + i as u64));
     }
     ErrorRow {
         stiffness_cv: per_axis.iter().map(|v| cv(v)).sum::<f64>() / 3.0,
@@ -236,6 +208,5 @@ pub fn error_row(
         failed_runs: failed,
         static_error_m: static_error,
         final_speed: speed,
-        rests: speed < 0.05,
     }
 }

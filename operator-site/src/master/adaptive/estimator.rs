@@ -226,7 +226,8 @@ impl HandEstimator {
 pub struct CommandNotch {
     position: [[DirectForm2Transposed<f64>; 2]; 3],
     velocity: [[DirectForm2Transposed<f64>; 2]; 3],
-    fresh: [[DirectForm2Transposed<f64>; 2]; 3],
+    /// The two notches at rest, what a reset starts every axis from.
+    pristine: [DirectForm2Transposed<f64>; 2],
     origin: Option<Vector3<f64>>,
 }
 
@@ -247,15 +248,15 @@ impl CommandNotch {
         Self {
             position: [pair; 3],
             velocity: [pair; 3],
-            fresh: [pair; 3],
+            pristine: pair,
             origin: None,
         }
     }
 
     /// Starts again at the next sample (a re-index: the target jumped).
     pub fn reset(&mut self) {
-        self.position = self.fresh;
-        self.velocity = self.fresh;
+        self.position = [self.pristine; 3];
+        self.velocity = [self.pristine; 3];
         self.origin = None;
     }
 
