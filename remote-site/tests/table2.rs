@@ -192,9 +192,11 @@ fn table2_command_writes_json_with_exactly_the_fields() {
             "local_stable",
             "max_eigenvalue_real",
             "mean_eigenvalue_spread",
+            "sampled_max_rate",
             "settle_s",
             "stiffness_cv",
             "tick_ns",
+            "unbalanced_load",
         ];
         if name == "position_position" {
             // The printed law's runs beside the project's, counted alike.
@@ -219,6 +221,134 @@ fn table2_command_writes_json_with_exactly_the_fields() {
         assert_eq!(fields, want, "{name}");
     }
     let _ = std::fs::remove_file(path);
+}
+
+/// The sampled loop's linearisation (state q, q̇ and the sensor reading,
+/// which the arm gives a tick late) predicts the run: from 1e-4 rad off
+/// rest, 300 ticks of the rig with the wrench fed back follow Φᵏ δz to
+/// 1 % of the start's size (so no state of the loop is left out, and the
+/// delay is where the arm has it); without the feedback the sampled rates
+/// are the continuous loop's to 0.15 1/s (sampling at 1 kHz); and the
+/// ROIC and impedance loops with their feedback are stable at every
+/// configuration the table uses.
+#[test]
+fn sampled_loop_with_the_sensors_delay_predicts_the_run() {
+    use remote_site::table2::{rig, sampled_linearisation, sampled_local_analysis};
+    let model = default_slave();
+    let cfg = config_for(&model);
+    assert!(
+        cfg.impedance.wrench_feedback,
+        "the shipped slave has a sensor link"
+    );
+    let configs = spread_configurations(&model, 4, 2);
+    // The configuration where the ROIC's feedback moves its slowest rate
+    // most (−2.37 → −3.21 1/s): the prediction without the delayed
+    // feedback's columns misses the run there.
+    let q = &configs[1];
+    let mut plain = cfg.clone();
+    plain.impedance.wrench_feedback = false;
+    for kind in [ControllerKind::Roic, ControllerKind::Impedance] {
+        let phi = sampled_linearisation(&model, &cfg, kind, q);
+        let mut phi_plain = sampled_linearisation(&model, &plain, kind, q);
+        phi_plain
+            .view_mut((0, 0), (14, 14))
+            .copy_from(&phi.view((0, 0), (14, 14)));
+        phi_plain.view_mut((0, 14), (20, 6)).fill(0.0); // the reading ignored
+        let mut r = rig(&model, &cfg, kind, q);
+        r.tick(None); // the hold begins; the sensor reads the rest
+        let rest = r.sample();
+        let mut start = q.clone();
+        for (i, v) in start.iter_mut().enumerate() {
+            *v += 1e-4 * if i % 2 == 0 { 1.0 } else { -1.0 };
+        }
+        r.arm.reset(&start, &nalgebra::DVector::zeros(7));
+        let mut dz = nalgebra::DVector::zeros(20);
+        dz.rows_mut(0, 7).copy_from(&(&start - &rest.q));
+        let size = dz.norm();
+        let mut dz_plain = dz.clone();
+        let (mut worst, mut worst_plain): (f64, f64) = (0.0, 0.0);
+        for _ in 0..300 {
+            r.tick(None);
+            dz = &phi * dz;
+            dz_plain = &phi_plain * dz_plain;
+            let s = r.sample();
+            let actual = nalgebra::DVector::from_iterator(
+                14,
+                (&s.q - &rest.q).iter().chain(s.qd.iter()).copied(),
+            );
+            worst = worst.max((&actual - dz.rows(0, 14)).norm());
+            worst_plain = worst_plain.max((&actual - dz_plain.rows(0, 14)).norm());
+        }
+        println!(
+            "{kind:?}: the run off Φᵏ δz by at most {:.2e} of the start ({:.2e} with the reading's columns left out)",
+            worst / size,
+            worst_plain / size
+        );
+        assert!(worst < 0.01 * size, "{kind:?}: {worst} against {size}");
+        assert!(
+            worst_plain > 0.05 * size,
+            "{kind:?}: {worst_plain} against {size}"
+        );
+    }
+    for q in &configs {
+        for kind in ControllerKind::ALL {
+            let (cont, _, _) = local_analysis(&model, &plain, kind, q);
+            let sampled = sampled_local_analysis(&model, &plain, kind, q);
+            let fed = sampled_local_analysis(&model, &cfg, kind, q);
+            println!("{kind:?}: continuous {cont:.3}, sampled {sampled:.3}, sampled with the feedback {fed:.3} 1/s");
+            assert!(
+                (cont - sampled).abs() < 0.15,
+                "{kind:?}: {cont} vs {sampled}"
+            );
+            assert!(fed < 0.0, "{kind:?}: {fed}");
+        }
+    }
+}
+
+/// Erratum 16: hybrid's τ = K_q J⁺ e at rest balances only loads in the
+/// range of K_q Jᵀ, which for a non-uniform diagonal K_q is not J's row
+/// space, so a general tip load has no rest. The finite-difference measure
+/// ([`unbalanced_load`]: the loop's static stiffness −M ∂q̈/∂q) equals that
+/// closed form for hybrid at every configuration, is 0 for the other four
+/// laws (their static torque spans Jᵀ), and is 0 for hybrid too when the
+/// joint stiffness is uniform (k I maps range(Jᵀ) onto itself).
+#[test]
+fn hybrid_alone_leaves_a_general_tip_load_unbalanced() {
+    use remote_site::table2::{rest_terms, unbalanced_load};
+    let model = default_slave();
+    let cfg = config_for(&model);
+    let configs = spread_configurations(&model, 4, 2);
+    for q in &configs {
+        let hybrid = unbalanced_load(&model, &cfg, ControllerKind::Hybrid, q);
+        // Closed form: the part of Jᵀ e_axis outside range(K_q Jᵀ).
+        let (_, j, _) = rest_terms(&model, &cfg, q);
+        let k = nalgebra::DMatrix::from_diagonal(&nalgebra::DVector::from_vec(
+            cfg.joint.stiffness.clone(),
+        ));
+        let basis = (&k * j.transpose()).qr().q(); // orthonormal, n × 6
+        let closed = (0..6)
+            .map(|axis| {
+                let tau = j.row(axis).transpose();
+                (&tau - &basis * (basis.transpose() * &tau)).norm() / tau.norm()
+            })
+            .fold(0.0, f64::max);
+        println!("hybrid: {hybrid:.4} of a tip load unbalanced (closed form {closed:.4})");
+        assert!(hybrid > 0.05, "{hybrid}");
+        assert!((hybrid - closed).abs() < 1e-4, "{hybrid} vs {closed}");
+        for kind in [
+            ControllerKind::PositionPosition,
+            ControllerKind::Stiffness,
+            ControllerKind::Impedance,
+            ControllerKind::Roic,
+        ] {
+            let u = unbalanced_load(&model, &cfg, kind, q);
+            assert!(u < 1e-5, "{kind:?}: {u}");
+        }
+        let mut uniform = cfg.clone();
+        uniform.joint.stiffness = vec![200.0; 7];
+        let u = unbalanced_load(&model, &uniform, ControllerKind::Hybrid, q);
+        assert!(u < 1e-5, "uniform K_q: {u}");
+    }
 }
 
 /// Report §5.5 claims hybrid control is locally stable for every positive

@@ -61,6 +61,100 @@ pub fn linearisation(
     a
 }
 
+/// The sampled loop linearised at rest at `q`, as the runs have it: one
+/// controller tick (the period of `cfg`) and one period of the simulator's
+/// physics, with the wrist wrench fed back where the law takes it
+/// (impedance, ROIC) and read, as on the arm, from the previous tick's
+/// physics (the one-tick delay). State z = (q, q̇, w), w the sensor reading
+/// (6); Φ = ∂z_{k+1}/∂z_k ((2n + 6)², central differences, steps 1e-6).
+/// Locally stable when every eigenvalue but the self-motion ones at 1 is
+/// inside the unit circle.
+pub fn sampled_linearisation(
+    model: &Arc<Model>,
+    cfg: &RemoteConfig,
+    kind: ControllerKind,
+    q: &DVector<f64>,
+) -> DMatrix<f64> {
+    use teleop_core::arm_io::{ArmIo, WristWrench};
+    let n = model.nv();
+    let dim = 2 * n + 6;
+    let zero = DVector::zeros(n);
+    let mut rest = rig(model, cfg, kind, q);
+    let period = rest.period;
+    // One tick at rest: the hold begins and the sensor reads the rest.
+    rest.controller.step(q, &zero, None, None, period);
+    let _ = rest.arm.write_torques(&rest.controller.tau.clone());
+    rest.arm.finish_tick(period);
+    let w0 = rest
+        .arm
+        .read_wrist_wrench()
+        .map_or(nalgebra::Vector6::zeros(), |w| {
+            w.wrench_in_sensor.to_vector()
+        });
+    let h = 1e-6;
+    let mut phi = DMatrix::zeros(dim, dim);
+    let mut out = [DVector::zeros(dim), DVector::zeros(dim)];
+    for col in 0..dim {
+        for (slot, sign) in [(0, 1.0), (1, -1.0)] {
+            let (mut qp, mut qdp, mut w) = (q.clone(), zero.clone(), w0);
+            match col {
+                c if c < n => qp[c] += sign * h,
+                c if c < 2 * n => qdp[c - n] += sign * h,
+                c => w[c - 2 * n] += sign * h,
+            }
+            let mut c = rest.controller.clone();
+            let reading = WristWrench {
+                wrench_in_sensor: teleop_core::Wrench::from_vector(&w),
+            };
+            let tau = c.step(&qp, &qdp, Some(&reading), None, period).clone();
+            rest.arm.reset(&qp, &qdp);
+            let _ = rest.arm.write_torques(&tau);
+            rest.arm.finish_tick(period);
+            let next = rest
+                .arm
+                .read_wrist_wrench()
+                .map_or(nalgebra::Vector6::zeros(), |w| {
+                    w.wrench_in_sensor.to_vector()
+                });
+            let z = &mut out[slot];
+            z.rows_mut(0, n).copy_from(&rest.arm.state.q);
+            z.rows_mut(n, n).copy_from(&rest.arm.state.qd);
+            z.rows_mut(2 * n, 6).copy_from(&next);
+        }
+        phi.set_column(col, &((&out[0] - &out[1]) / (2.0 * h)));
+    }
+    phi
+}
+
+/// The sampled loop's verdict at `q` ([`sampled_linearisation`]): the
+/// largest ln|λ|/T over its eigenvalues (1/s, comparable with the
+/// continuous real parts), the self-motion ones at 1 aside (at most
+/// n − 6, each within 1e-6 of 1).
+pub fn sampled_local_analysis(
+    model: &Arc<Model>,
+    cfg: &RemoteConfig,
+    kind: ControllerKind,
+    q: &DVector<f64>,
+) -> f64 {
+    let n = model.nv();
+    let phi = sampled_linearisation(model, cfg, kind, q);
+    let mut ev: Vec<Complex<f64>> = phi.complex_eigenvalues().iter().copied().collect();
+    ev.sort_by(|x, y| (x - 1.0).norm().total_cmp(&(y - 1.0).norm()));
+    let allowed = match kind {
+        ControllerKind::PositionPosition => 0,
+        _ => n.saturating_sub(6),
+    };
+    let ones = ev
+        .iter()
+        .take(allowed)
+        .take_while(|e| (*e - 1.0).norm() < 1e-6)
+        .count();
+    ev[ones..]
+        .iter()
+        .map(|e| e.norm().max(f64::MIN_POSITIVE).ln() / cfg.controller.period)
+        .fold(f64::MIN, f64::max)
+}
+
 /// The eigenvalues of `a` sorted by real part, largest first, and how many
 /// of them are the self-motion zeros (at most `zeros_allowed`, each of
 /// modulus below 1e-6 of the largest).
@@ -95,6 +189,43 @@ pub fn local_analysis(
     };
     let (ev, zeros) = spectrum(&a, zeros_allowed);
     (ev[0].re, zeros, a.trace() / (2.0 * n as f64))
+}
+
+/// The largest share of a tip load's joint torque that no rest
+/// displacement balances, at rest at `q` (linearised): the loop's static
+/// stiffness K = −M ∂q̈/∂q (from [`linearisation`], gravity compensated
+/// exactly), and for each unit force and torque at the tool the torque
+/// τ = Jᵀ w, the part of τ outside K's range over |τ| (the range by SVD,
+/// singular values below 1e-6 of the largest dropped). 0 when a rest
+/// exists for every load (K's range holds J's row space); hybrid with a
+/// non-uniform diagonal K_q leaves part of every load unbalanced and
+/// creeps (errata 16).
+pub fn unbalanced_load(
+    model: &Arc<Model>,
+    cfg: &RemoteConfig,
+    kind: ControllerKind,
+    q: &DVector<f64>,
+) -> f64 {
+    let n = model.nv();
+    let a = linearisation(model, cfg, kind, q);
+    let mut data = Data::new(model);
+    let m = teleop_core::crba::crba(model, &mut data, q).clone();
+    let k = -(m * a.view((n, 0), (n, n))); // K = −M ∂q̈/∂q
+    let svd = k.svd(true, false);
+    let u = svd.u.expect("U requested");
+    let largest = svd.singular_values.max();
+    let range: Vec<usize> = (0..n)
+        .filter(|&i| svd.singular_values[i] > 1e-6 * largest)
+        .collect();
+    let basis = u.select_columns(&range); // orthonormal basis of K's range
+    let (_, j, _) = rest_terms(model, cfg, q);
+    (0..6)
+        .map(|axis| {
+            let tau = j.row(axis).transpose(); // Jᵀ e_axis
+            let outside = &tau - &basis * (basis.transpose() * &tau);
+            outside.norm() / tau.norm()
+        })
+        .fold(0.0, f64::max)
 }
 
 /// M⁻¹, J and J⁺J at `q` (the damped J⁺ the laws use): the terms of the

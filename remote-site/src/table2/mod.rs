@@ -52,7 +52,8 @@ mod report;
 
 pub use local::{
     linearisation, local_analysis, mean_eigenvalue_closed_form, report_local_matrix, rest_terms,
-    settle, spectrum, stiffness_mean_eigenvalue, SETTLE_WINDOW,
+    sampled_linearisation, sampled_local_analysis, settle, spectrum, stiffness_mean_eigenvalue,
+    unbalanced_load, SETTLE_WINDOW,
 };
 pub use report::print_report;
 
@@ -105,6 +106,16 @@ pub struct Row {
     pub mean_eigenvalue_spread: f64,
     pub local_stable: bool,
     pub max_eigenvalue_real: f64,
+    /// The sampled loop's worst rate ln|λ|/T (1/s) over configurations,
+    /// with the wrist wrench fed back a tick late as the runs have it
+    /// ([`sampled_local_analysis`]); `local_stable` needs it below 0 too.
+    pub sampled_max_rate: f64,
+    /// The largest share of a unit tip load's joint torque that no rest
+    /// balances, over configurations ([`unbalanced_load`]): above
+    /// [`NO_EQUILIBRIUM_ABOVE`] the
+    /// law has no equilibrium under a general load (hybrid, errata 16) and
+    /// `stiffness_cv` is read while the arm creeps.
+    pub unbalanced_load: f64,
     pub large_perturbation_converged_fraction: f64,
     /// Runs from far that failed after leaving the report's domain
     /// ([`far`]: σ_min(J) < 0.02 along the way, or a start rotated more
@@ -132,6 +143,18 @@ pub struct Row {
     /// by error; absent from the JSON otherwise.
     #[serde(skip_serializing_if = "std::collections::BTreeMap::is_empty")]
     pub model_error: std::collections::BTreeMap<&'static str, model_error::ErrorRow>,
+}
+
+/// Above this [`Row::unbalanced_load`] a law has no rest under a general
+/// tip load.
+pub const NO_EQUILIBRIUM_ABOVE: f64 = 1e-3;
+
+impl Row {
+    /// Whether every tip load has a rest (to first order) at every
+    /// configuration: the stiffness column is then a steady state's.
+    pub fn has_equilibrium(&self) -> bool {
+        self.unbalanced_load <= NO_EQUILIBRIUM_ABOVE
+    }
 }
 
 /// What the report's Table 2 says, for comparison.
@@ -489,6 +512,14 @@ pub fn run(
             .iter()
             .map(|q| local_analysis(model, &cfg, kind, q))
             .collect();
+        let sampled_max_rate = configs
+            .iter()
+            .map(|q| sampled_local_analysis(model, &cfg, kind, q))
+            .fold(f64::MIN, f64::max);
+        let unbalanced = configs
+            .iter()
+            .map(|q| unbalanced_load(model, &cfg, kind, q))
+            .fold(0.0, f64::max);
         let sigmas: Vec<f64> = local.iter().map(|l| l.2).collect();
         let max_eigenvalue_real = local.iter().map(|l| l.0).fold(f64::MIN, f64::max);
         let mean = sigmas.iter().sum::<f64>() / sigmas.len() as f64;
@@ -545,8 +576,10 @@ pub fn run(
                 stiffness_cv: sim.stiffness_cv,
                 coupling: sim.coupling,
                 mean_eigenvalue_spread: (hi - lo) / mean.abs(),
-                local_stable: max_eigenvalue_real < 0.0,
+                local_stable: max_eigenvalue_real < 0.0 && sampled_max_rate < 0.0,
                 max_eigenvalue_real,
+                sampled_max_rate,
+                unbalanced_load: unbalanced,
                 large_perturbation_converged_fraction: far.converged_fraction(),
                 large_perturbation_left_domain: far.left_domain,
                 large_perturbation_speed_guard: far.speed_guard,

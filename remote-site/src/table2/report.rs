@@ -5,7 +5,7 @@ use std::time::Instant;
 
 use teleop_core::Model;
 
-use super::{far, report_row, run, Options};
+use super::{far, report_row, run, Options, NO_EQUILIBRIUM_ABOVE};
 
 /// `remote-site table2`: measures the table on `model` and prints it with
 /// its legend (progress on standard error); writes it as JSON to `json` too.
@@ -29,18 +29,20 @@ pub fn print_report(
     let start = Instant::now();
     let rows = run(model, options, |msg| tracing::info!("  {msg}"))?;
     println!();
-    println!("{:<18} {:>12} {:>9} {:>14} {:>6} {:>11} {:>8} {:>8} {:>9} {:>9} {:>9}   report: decoupled / stability / constant stiffness / complexity",
-        "controller", "stiffness_cv", "coupling", "mean_eig_sprd", "local", "max_re_eig", "far_conv", "far_in", "converged", "settle_s", "tick_ns");
+    println!("{:<18} {:>12} {:>9} {:>14} {:>6} {:>11} {:>11} {:>7} {:>8} {:>8} {:>9} {:>9} {:>9}   report: decoupled / stability / constant stiffness / complexity",
+        "controller", "stiffness_cv", "coupling", "mean_eig_sprd", "local", "max_re_eig", "sampled_re", "unbal", "far_conv", "far_in", "converged", "settle_s", "tick_ns");
     for (kind, r) in &rows {
         let rep = report_row(*kind);
         println!(
-            "{:<18} {:>12.4} {:>9.4} {:>14.4} {:>6} {:>11.3e} {:>8.3} {:>8} {:>9} {:>9.3} {:>9.0}   {} / {} / {} / {}",
+            "{:<18} {:>12.4} {:>9.4} {:>14.4} {:>6} {:>11.3e} {:>11.3e} {:>7.3} {:>8.3} {:>8} {:>9} {:>9.3} {:>9.0}   {} / {} / {} / {}",
             kind.name(),
             r.stiffness_cv,
             r.coupling,
             r.mean_eigenvalue_spread,
             r.local_stable,
             r.max_eigenvalue_real,
+            r.sampled_max_rate,
+            r.unbalanced_load,
             r.large_perturbation_converged_fraction,
             format!(
                 "{}/{}",
@@ -114,6 +116,17 @@ pub fn print_report(
     println!("coupling: peak motion along the other axes / commanded step (1 cm along x, y, z; 0.05 rad about x, y, z), largest over steps and configurations");
     println!("mean_eig_sprd: (max − min)/|mean| of the mean eigenvalue trace(A)/2n of the closed loop linearised at rest (eq. 4.6 / 4.13)");
     println!("local, max_re_eig: every eigenvalue of the closed loop linearised at rest (2n × 2n, by central differences) in the left half-plane at every configuration, self-motion zeros of a redundant arm aside; the largest real part (1/s)");
+    println!("sampled_re: the sampled loop as the runs have it (one controller period, the wrist wrench fed back a tick late in impedance and ROIC), linearised at rest: the largest ln|λ|/T (1/s), self-motion aside; local needs it below 0 too");
+    println!("unbal: the largest share of a unit tip load's joint torque no rest displacement balances (linearised at rest, over configurations and the six load axes); above {NO_EQUILIBRIUM_ABOVE} the law has no equilibrium under a general load and its stiffness_cv is read while the arm creeps");
+    for (kind, r) in &rows {
+        if !r.has_equilibrium() {
+            println!(
+                "{}: no equilibrium under a general tip load ({:.0} % of it unbalanced): its stiffness is not a steady state's",
+                kind.name(),
+                100.0 * r.unbalanced_load
+            );
+        }
+    }
     println!("far_conv: fraction of runs from starts perturbed 0.5–1 rad per joint that reach 1 mm / 0.01 rad and rest there for the last 1 s of 10 s (global proxy)");
     println!("far_in: of the runs that did not converge, those that stayed inside the report's domain / those that left it (σ_min(J) < {} along the way, or a start more than 0.9π from the target's rotation)", far::DOMAIN_SIGMA_MIN);
     for (kind, r) in &rows {
