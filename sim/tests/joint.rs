@@ -391,13 +391,22 @@ fn case_2_in_contact_has_a_k_tor_stability_limit_that_simulation_confirms() {
 /// cycle); the simulated cycle is nearly sinusoidal (third harmonic of
 /// θ_m/n below 5 % of the fundamental); the saturation's describing function
 /// measured in the cycle (fundamental out over fundamental in) is within 3 %
-/// of its sinusoidal value; what sets the point apart is that the motor
-/// torque is saturated over most of the cycle (none of it at K_tor = 2).
+/// of its sinusoidal value in magnitude; the motor torque is saturated over
+/// most of the cycle (none of it at K_tor = 2). And the gap closes with the
+/// cycle's own complex describing functions: each block's fundamental out
+/// over fundamental in, divided by its sinusoidal DF at the same input
+/// amplitude, is a factor; the harmonic balance with the four factors
+/// predicts the simulated cycle to 3 % in amplitude and 2 % in frequency
+/// (as the sinusoidal DFs do at K_tor ≤ 2), and with each factor alone
+/// says which block's departure from the sinusoidal hypothesis makes the gap.
 #[test]
-fn k_tor_3_discrepancy_is_deep_saturation_not_a_branch_or_harmonic() {
+fn k_tor_3_gap_closes_with_the_cycles_own_describing_functions() {
+    use num_complex::Complex64;
     use teleop_sim::joint::analysis::{simulate_limit_cycle, DT};
-    use teleop_sim::joint::limit_cycle::predict;
-    let fourier = |xs: &[f64], f: f64, k: f64| {
+    use teleop_sim::joint::limit_cycle::{predict, predict_with, DfFactors};
+    use teleop_sim::joint::model::{friction, gearbox};
+    // The phasor of the DFs' convention: x ≈ Re-part b₁ sin + a₁ cos ↦ b₁ + j a₁.
+    let phasor = |xs: &[f64], f: f64, k: f64| {
         let m = xs.len();
         let (mut c, mut s) = (0.0, 0.0);
         for (i, x) in xs.iter().enumerate() {
@@ -405,21 +414,24 @@ fn k_tor_3_discrepancy_is_deep_saturation_not_a_branch_or_harmonic() {
             c += x * ph.cos();
             s += x * ph.sin();
         }
-        num_complex::Complex64::new(2.0 * c / m as f64, 2.0 * s / m as f64)
+        Complex64::new(2.0 * s / m as f64, 2.0 * c / m as f64)
     };
     let mut saturated = Vec::new();
     for ktor in [2.0, 3.0] {
         let mut p = example();
         p.ktor = ktor;
+        let n = p.gear_ratio;
         let cycles = predict(&p, (5.0, 5000.0), 1e-8, None);
         assert_eq!(cycles.len(), 2, "K_tor {ktor}: {cycles:?}");
         let amp = cycles
             .iter()
             .map(|c| c.gear_angle_amplitude)
             .fold(0.0, f64::max);
-        let (_, f) = simulate_limit_cycle(&p, 1.5 * amp, None).unwrap();
+        let (sim_amp, f) = simulate_limit_cycle(&p, 1.5 * amp, None).unwrap();
         let start = teleop_sim::joint::analysis::cycle_start(&p, 1.5 * amp);
-        let (mut angle, mut command, mut torque, mut sat) = (vec![], vec![], vec![], 0usize);
+        // θ_m/n, gear output, θ̇_m, friction, T_s/n, gearbox torque, K_T i, τ_e.
+        let mut sig: [Vec<f64>; 8] = Default::default();
+        let mut sat = 0usize;
         run(
             &p,
             start,
@@ -427,26 +439,91 @@ fn k_tor_3_discrepancy_is_deep_saturation_not_a_branch_or_harmonic() {
             |_| (0.0, 0.0),
             3.0,
             DT,
-            |t, s, sig| {
+            |t, s, g| {
                 if t >= 1.5 {
-                    angle.push(s.motor_angle / p.gear_ratio);
-                    command.push(sig.current * p.torque_constant);
-                    torque.push(sig.motor_torque);
-                    sat += (sig.motor_torque.abs() >= 0.999 * p.saturation.t_max) as usize;
+                    let ts = g.spring_torque / n;
+                    let row = [
+                        s.motor_angle / n,
+                        s.gear_output,
+                        s.motor_speed,
+                        friction(s.motor_speed, &p.motor_friction),
+                        ts,
+                        gearbox(ts, s.motor_speed, &p.gearbox),
+                        g.current * p.torque_constant,
+                        g.motor_torque,
+                    ];
+                    for (v, x) in sig.iter_mut().zip(row) {
+                        v.push(x);
+                    }
+                    sat += (g.motor_torque.abs() >= 0.999 * p.saturation.t_max) as usize;
                 }
             },
         );
-        let whole = (angle.len() as f64 * DT * f).floor() / f / DT;
-        let m = whole as usize;
-        let third = fourier(&angle[..m], f, 3.0).norm() / fourier(&angle[..m], f, 1.0).norm();
-        let cmd = fourier(&command[..m], f, 1.0);
-        let measured = (fourier(&torque[..m], f, 1.0) / cmd).norm();
-        let sinusoidal = saturation_df(cmd.norm(), &p.saturation).norm();
-        let duty = sat as f64 / angle.len() as f64;
-        println!("K_tor {ktor}: third harmonic {third:.3}, N_sat measured {measured:.4} vs {sinusoidal:.4}, saturated {:.0} % of the cycle", 100.0 * duty);
+        let m = ((sig[0].len() as f64 * DT * f).floor() / f / DT) as usize;
+        let ph: Vec<Complex64> = sig.iter().map(|v| phasor(&v[..m], f, 1.0)).collect();
+        let third = phasor(&sig[0][..m], f, 3.0).norm() / ph[0].norm();
+        let measured_sat = ph[7] / ph[6];
+        let factors = DfFactors {
+            saturation: measured_sat / saturation_df(ph[6].norm(), &p.saturation),
+            backlash: (ph[1] / ph[0]) / backlash_closed_form(p.backlash.width / ph[0].norm()),
+            friction: (ph[3] / ph[2]) / friction_df(ph[2].norm(), &p.motor_friction),
+            gearbox: (ph[5] / ph[4]) / gearbox_df(ph[4].norm(), (ph[4] / ph[2]).arg(), &p.gearbox),
+        };
+        let duty = sat as f64 / sig[0].len() as f64;
+        println!(
+            "K_tor {ktor}: simulated {sim_amp:.4e} rad, {f:.2} Hz; third harmonic {third:.3}; saturated {:.0} % of the cycle; in-cycle factors: {factors:?}",
+            100.0 * duty
+        );
         assert!(third < 0.05, "K_tor {ktor}: third harmonic {third}");
-        assert!((measured - sinusoidal).abs() < 0.03 * sinusoidal);
+        assert!(
+            (factors.saturation.norm() - 1.0).abs() < 0.03,
+            "{factors:?}"
+        );
         saturated.push(duty);
+        // The prediction nearest the simulated cycle, with the given factors.
+        let nearest = |fs: &DfFactors| {
+            predict_with(&p, (5.0, 5000.0), 1e-8, None, fs)
+                .into_iter()
+                .map(|c| {
+                    (
+                        c.gear_angle_amplitude / sim_amp - 1.0,
+                        c.frequency_hz / f - 1.0,
+                    )
+                })
+                .min_by(|a, b| a.0.abs().total_cmp(&b.0.abs()))
+                .expect("a cycle predicted")
+        };
+        let alone = |pick: &str| {
+            let mut fs = DfFactors::default();
+            match pick {
+                "saturation" => fs.saturation = factors.saturation,
+                "backlash" => fs.backlash = factors.backlash,
+                "friction" => fs.friction = factors.friction,
+                _ => fs.gearbox = factors.gearbox,
+            }
+            fs
+        };
+        let sinusoidal = nearest(&DfFactors::default());
+        let all = nearest(&factors);
+        println!(
+            "  sinusoidal DFs: amplitude {:+.1} %, frequency {:+.1} %; the cycle's own: {:+.1} %, {:+.1} %",
+            100.0 * sinusoidal.0,
+            100.0 * sinusoidal.1,
+            100.0 * all.0,
+            100.0 * all.1
+        );
+        for pick in ["saturation", "backlash", "friction", "gearbox"] {
+            let e = nearest(&alone(pick));
+            println!(
+                "  {pick}'s factor alone: amplitude {:+.1} %, frequency {:+.1} %",
+                100.0 * e.0,
+                100.0 * e.1
+            );
+        }
+        assert!(
+            all.0.abs() < 0.03 && all.1.abs() < 0.02,
+            "K_tor {ktor}: {all:?}"
+        );
     }
     assert!(saturated[0] == 0.0 && saturated[1] > 0.5, "{saturated:?}");
 }

@@ -37,6 +37,31 @@ pub struct LimitCycle {
     pub residual: f64,
 }
 
+/// Complex factors on each describing function: 1 is the sinusoidal DF;
+/// a factor measured in a simulated cycle (its block's fundamental out over
+/// fundamental in, over the sinusoidal DF at the same input amplitude)
+/// asks what the harmonic balance predicts with that block as the cycle
+/// has it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DfFactors {
+    pub saturation: Complex64,
+    pub backlash: Complex64,
+    pub friction: Complex64,
+    pub gearbox: Complex64,
+}
+
+impl Default for DfFactors {
+    fn default() -> Self {
+        let one = Complex64::new(1.0, 0.0);
+        Self {
+            saturation: one,
+            backlash: one,
+            friction: one,
+            gearbox: one,
+        }
+    }
+}
+
 fn g1(p: &JointParams, s: Complex64) -> Complex64 {
     s * p.stiffness * (s * p.load_inertia + p.load_damping)
         / (s * s * p.load_inertia + s * p.load_damping + p.stiffness)
@@ -54,13 +79,14 @@ fn loop_terms(
     alpha: f64,
     omega: f64,
     compensator: Option<&dyn Fn(Complex64) -> Complex64>,
+    factors: &DfFactors,
 ) -> (Complex64, Complex64, Complex64) {
     let one = Complex64::new(1.0, 0.0);
     let s = Complex64::new(0.0, omega);
     let n = p.gear_ratio;
     let a1 = p.backlash.width * n * omega / alpha;
     let nb = if p.backlash.enabled {
-        backlash_closed_form(alpha)
+        backlash_closed_form(alpha) * factors.backlash
     } else {
         one
     };
@@ -73,18 +99,18 @@ fn loop_terms(
     };
     let control = p.kv + ktor * c * g1s * nb / (s * n) + p.kp * nb / (s * n);
     let nsat = if p.saturation.enabled {
-        saturation_df(p.torque_constant * control.norm() * a1, &p.saturation)
+        saturation_df(p.torque_constant * control.norm() * a1, &p.saturation) * factors.saturation
     } else {
         one
     };
     let nf = if p.motor_friction.enabled {
-        friction_df(a1, &p.motor_friction)
+        friction_df(a1, &p.motor_friction) * factors.friction
     } else {
         Complex64::new(0.0, 0.0)
     };
     let ts_over_n = g1s * nb / (s * n * n); // T_s/n per unit motor-speed phasor
     let ngb = if p.gearbox.enabled {
-        gearbox_df(ts_over_n.norm() * a1, ts_over_n.arg(), &p.gearbox)
+        gearbox_df(ts_over_n.norm() * a1, ts_over_n.arg(), &p.gearbox) * factors.gearbox
     } else {
         one
     };
@@ -102,7 +128,18 @@ pub fn harmonic_balance(
     omega: f64,
     compensator: Option<&dyn Fn(Complex64) -> Complex64>,
 ) -> Complex64 {
-    let (d, u, nb) = loop_terms(p, alpha, omega, compensator);
+    harmonic_balance_with(p, alpha, omega, compensator, &DfFactors::default())
+}
+
+/// [`harmonic_balance`] with each describing function times its factor.
+pub fn harmonic_balance_with(
+    p: &JointParams,
+    alpha: f64,
+    omega: f64,
+    compensator: Option<&dyn Fn(Complex64) -> Complex64>,
+    factors: &DfFactors,
+) -> Complex64 {
+    let (d, u, nb) = loop_terms(p, alpha, omega, compensator, factors);
     d + nb * u
 }
 
@@ -114,7 +151,7 @@ pub fn g3(
     omega: f64,
     compensator: Option<&dyn Fn(Complex64) -> Complex64>,
 ) -> Complex64 {
-    let (d, u, _) = loop_terms(p, alpha, omega, compensator);
+    let (d, u, _) = loop_terms(p, alpha, omega, compensator, &DfFactors::default());
     u / d
 }
 
@@ -122,6 +159,7 @@ struct Residual<'a> {
     p: &'a JointParams,
     band: (f64, f64),
     compensator: Option<&'a dyn Fn(Complex64) -> Complex64>,
+    factors: &'a DfFactors,
 }
 
 impl CostFunction for Residual<'_> {
@@ -133,7 +171,7 @@ impl CostFunction for Residual<'_> {
         if !(alpha > 1e-4 && alpha < 1.999 && omega >= self.band.0 && omega <= self.band.1) {
             return Ok(1e6);
         }
-        Ok(harmonic_balance(self.p, alpha, omega, self.compensator).norm_sqr())
+        Ok(harmonic_balance_with(self.p, alpha, omega, self.compensator, self.factors).norm_sqr())
     }
 }
 
@@ -143,6 +181,17 @@ pub fn predict(
     band: (f64, f64),
     tol: f64,
     compensator: Option<&dyn Fn(Complex64) -> Complex64>,
+) -> Vec<LimitCycle> {
+    predict_with(p, band, tol, compensator, &DfFactors::default())
+}
+
+/// [`predict`] with each describing function times its factor.
+pub fn predict_with(
+    p: &JointParams,
+    band: (f64, f64),
+    tol: f64,
+    compensator: Option<&dyn Fn(Complex64) -> Complex64>,
+    factors: &DfFactors,
 ) -> Vec<LimitCycle> {
     let mut out: Vec<LimitCycle> = Vec::new();
     if !p.backlash.enabled || p.backlash.width <= 0.0 {
@@ -161,6 +210,7 @@ pub fn predict(
                 p,
                 band,
                 compensator,
+                factors,
             };
             let Ok(res) = Executor::new(problem, solver)
                 .configure(|s| s.max_iters(400))
