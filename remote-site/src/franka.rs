@@ -21,12 +21,16 @@
 //! - **The model is the one the robot serves** (v10's robot-model command),
 //!   and the start is where the arm is.
 //! - **Faults**: a lost connection ends the run with an error naming the
-//!   robot's address; a reflex (the robot aborts the motion: a limit, a
+//!   robot's address, within [`STATE_TIMEOUT`] of the last state (the
+//!   robot is read on a thread of its own: franka-rs waits a whole second,
+//!   libfranka's UDP timeout, before it reports a silent robot); a reflex
+//!   (the robot aborts the motion: a limit, a
 //!   collision, a torque discontinuity, lost commands) too, unless `[arm]
 //!   error_recovery` is on: then the robot's automatic error recovery runs
 //!   (at most once a second), the slave holds, and torque control starts
 //!   again.
 
+use std::sync::mpsc::{sync_channel, Receiver, RecvTimeoutError, SyncSender, TrySendError};
 use std::time::{Duration, Instant};
 
 use nalgebra::{DVector, Vector3};
@@ -40,6 +44,12 @@ pub const JOINTS: usize = 7;
 const BIAS_STATES: u32 = 100;
 /// The least time between two automatic error recoveries (s).
 const RECOVERY_INTERVAL: f64 = 1.0;
+/// The longest wait for the robot's next state while it streams: past it
+/// the robot is gone (it sends one every millisecond).
+pub const STATE_TIMEOUT: Duration = Duration::from_millis(100);
+/// The longest wait for a state when none is due yet: a motion starting,
+/// an error recovery running (commands over TCP, not the 1 kHz stream).
+const SLOW_TIMEOUT: Duration = Duration::from_secs(5);
 
 /// What the robot did over a run (the remote's summary, `robot`).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -66,19 +76,23 @@ pub struct FrankaReport {
     pub wrench_bias: [f64; 6],
 }
 
-/// A Franka arm under torque control.
+/// A Franka arm under torque control. The robot is read and written on a
+/// thread of its own ([`RobotLink`]); the control loop waits for its
+/// states at most [`STATE_TIMEOUT`], whatever franka-rs waits.
 pub struct FrankaArm {
     address: String,
-    /// The connection lives as long as the program: torque control
-    /// borrows it, and the driver holds both.
-    robot: &'static franka::Robot,
-    control: Option<franka::ActiveTorqueControl<'static>>,
+    to_robot: SyncSender<ToRobot>,
+    from_robot: Receiver<FromRobot>,
     state: Box<franka::RobotState>,
     /// A state read this cycle and not yet answered.
     fresh: bool,
+    /// The robot is in a torque-control motion (the state asks for torques).
+    in_motion: bool,
+    /// The cycle of the last state, which the torques answer.
+    cycle: u64,
+    /// The next state is not due on the 1 kHz stream (start, recovery).
+    slow: bool,
     last_read: Option<Instant>,
-    error_recovery: bool,
-    last_recovery: Option<Instant>,
     /// The reflex the slave holds for, until torque control runs again.
     reflex: Option<String>,
     bias_sum: [f64; 6],
@@ -86,6 +100,39 @@ pub struct FrankaArm {
     failure: Option<String>,
     stopped: bool,
     pub report: FrankaReport,
+}
+
+/// What the control loop tells the robot's thread.
+enum ToRobot {
+    /// The answer to the state of that cycle.
+    Torques(u64, [f64; JOINTS]),
+    /// End the motion (the robot's own controller holds the arm); answered
+    /// with [`FromRobot::Stopped`].
+    Stop,
+}
+
+/// What the robot's thread tells the control loop. (A state is sent by
+/// value: a copy, where a box would allocate every cycle.)
+#[allow(clippy::large_enum_variant)]
+enum FromRobot {
+    /// The state of a cycle (numbered); `in_motion`: under torque control,
+    /// the robot waits for that cycle's torques.
+    State {
+        state: franka::RobotState,
+        cycle: u64,
+        in_motion: bool,
+    },
+    /// The robot aborted the motion (a reflex), named; `recovering`: the
+    /// thread runs the robot's error recovery.
+    Reflex {
+        named: String,
+        recovering: bool,
+    },
+    Recovered,
+    RecoveryRefused(String),
+    /// The connection failed: franka-rs's error.
+    Lost(String),
+    Stopped,
 }
 
 impl std::fmt::Debug for FrankaArm {
@@ -127,46 +174,40 @@ impl FrankaSettings {
 }
 
 impl FrankaArm {
-    /// Connects, sets the collision thresholds and reads where the arm is.
-    /// Returns the driver, the URDF the robot serves and its joint positions.
+    /// Connects (on the robot's thread), sets the collision thresholds and
+    /// reads where the arm is. Returns the driver, the URDF the robot
+    /// serves and its joint positions.
     pub fn connect(s: &FrankaSettings) -> Result<(Self, String, [f64; JOINTS]), FrankaError> {
-        let err = |what| {
-            let address = s.address.clone();
-            move |source| FrankaError {
-                address,
-                what,
-                source: Box::new(source),
-            }
+        let (ready_tx, ready_rx) = sync_channel(1);
+        let (to_robot, commands) = sync_channel(1);
+        let (states, from_robot) = sync_channel(1);
+        let settings = s.clone();
+        let started = std::thread::Builder::new()
+            .name("franka".into())
+            .spawn(move || robot_thread(&settings, &ready_tx, &commands, &states));
+        let lost = |what: &'static str, why: String| FrankaError {
+            address: s.address.clone(),
+            what,
+            source: Box::new(franka::FrankaError::Network(why)),
         };
-        let realtime = if s.enforce_realtime {
-            franka::RealtimeConfig::Enforce
-        } else {
-            franka::RealtimeConfig::Ignore
-        };
-        let robot = franka::Robot::new(&s.address, realtime).map_err(err("no connection"))?;
-        let urdf = robot.robot_model().map_err(err("its model"))?;
-        robot
-            .set_collision_behavior_simple(
-                s.collision_torque,
-                s.collision_torque,
-                s.collision_wrench,
-                s.collision_wrench,
-            )
-            .map_err(err("collision thresholds refused"))?;
-        let state = robot.read_once().map_err(err("no state"))?;
-        let version = format!("{:?}", robot.fci_version());
+        if let Err(e) = started {
+            return Err(lost("no thread for it", e.to_string()));
+        }
+        let (urdf, version, state) = ready_rx
+            .recv()
+            .map_err(|_| lost("no connection", "its thread ended".into()))??;
         let q = state.q;
-        let robot: &'static franka::Robot = Box::leak(Box::new(robot));
         Ok((
             Self {
                 address: s.address.clone(),
-                robot,
-                control: None,
+                to_robot,
+                from_robot,
                 state: Box::new(state),
                 fresh: false,
+                in_motion: false,
+                cycle: 0,
+                slow: true,
                 last_read: None,
-                error_recovery: s.error_recovery,
-                last_recovery: None,
                 reflex: None,
                 bias_sum: [0.0; 6],
                 bias_n: 0,
@@ -184,69 +225,66 @@ impl FrankaArm {
         ))
     }
 
-    /// A failed read or write: a reflex holds (and recovers, if allowed),
-    /// anything else ends the run.
-    fn fault(&mut self, e: franka::FrankaError) {
-        self.control = None;
-        self.fresh = false;
-        match e {
-            franka::FrankaError::Control(x) => {
-                // Errors print as `["name", …]`: the names, comma-separated.
-                let errors = x
-                    .last_motion_errors
-                    .to_string()
-                    .replace(['[', ']', '"'], "");
-                let named = if errors.trim().is_empty() {
-                    x.message.clone()
-                } else {
-                    errors
-                };
+    /// One message of the robot's thread; true when it ends the wait (a
+    /// state, a reflex the node should see, or the end of the run).
+    fn hear(&mut self, message: FromRobot) -> bool {
+        match message {
+            FromRobot::State {
+                state,
+                cycle,
+                in_motion,
+            } => {
+                self.in_motion = in_motion;
+                self.cycle = cycle;
+                self.slow = false;
+                self.took(state);
+                true
+            }
+            FromRobot::Reflex { named, recovering } => {
                 tracing::error!(
                     "remote site: the Franka robot at {} aborted the motion (a reflex): {named}",
                     self.address
                 );
                 self.report.reflexes.push(named.clone());
-                if self.error_recovery {
+                self.in_motion = false;
+                self.slow = true;
+                if recovering {
+                    // A tick without a state: the node sees the slave held.
                     self.reflex = Some(named);
+                    true
                 } else {
                     self.failure = Some(format!(
                         "the Franka robot at {} stopped with a reflex: {named} (`[arm] error_recovery = true` recovers and holds)",
                         self.address
                     ));
+                    true
                 }
             }
-            other => {
-                self.failure = Some(format!(
-                    "the Franka robot at {}: {other} (the connection is lost)",
-                    self.address
-                ));
-            }
-        }
-    }
-
-    /// After a reflex: the robot's automatic error recovery, at most once
-    /// per [`RECOVERY_INTERVAL`].
-    fn recover(&mut self) {
-        if self
-            .last_recovery
-            .is_some_and(|t| t.elapsed().as_secs_f64() < RECOVERY_INTERVAL)
-        {
-            return;
-        }
-        self.last_recovery = Some(Instant::now());
-        match self.robot.automatic_error_recovery() {
-            Ok(()) => {
+            FromRobot::Recovered => {
                 self.report.recoveries += 1;
                 tracing::warn!(
                     "remote site: the Franka robot at {} recovered; torque control starts again (the slave holds)",
                     self.address
                 );
                 self.reflex = None;
+                self.slow = true;
+                false
             }
-            Err(e) => tracing::warn!(
-                "remote site: the Franka robot at {}: error recovery refused: {e}",
-                self.address
-            ),
+            FromRobot::RecoveryRefused(e) => {
+                tracing::warn!(
+                    "remote site: the Franka robot at {}: error recovery refused: {e}",
+                    self.address
+                );
+                false
+            }
+            FromRobot::Lost(e) => {
+                self.failure = Some(format!(
+                    "the Franka robot at {}: {e} (the connection is lost)",
+                    self.address
+                ));
+                true
+            }
+            FromRobot::Stopped => false,
         }
     }
 
@@ -257,7 +295,7 @@ impl FrankaArm {
         }
         self.last_read = Some(now);
         self.report.states += 1;
-        if self.control.is_some() {
+        if self.in_motion {
             self.report.min_success_rate = self
                 .report
                 .min_success_rate
@@ -277,6 +315,181 @@ impl FrankaArm {
     }
 }
 
+/// The robot's own thread: connects, then reads a state, hands it to the
+/// control loop and, in a motion, writes the torques it answers; runs the
+/// error recovery after a reflex when allowed. Ends when the connection
+/// fails, the motion is stopped or the control loop is gone.
+fn robot_thread(
+    s: &FrankaSettings,
+    ready: &SyncSender<Result<(String, String, franka::RobotState), FrankaError>>,
+    commands: &Receiver<ToRobot>,
+    states: &SyncSender<FromRobot>,
+) {
+    let err = |what| {
+        let address = s.address.clone();
+        move |source| FrankaError {
+            address,
+            what,
+            source: Box::new(source),
+        }
+    };
+    let realtime = if s.enforce_realtime {
+        franka::RealtimeConfig::Enforce
+    } else {
+        franka::RealtimeConfig::Ignore
+    };
+    let connected = (|| {
+        let robot = franka::Robot::new(&s.address, realtime).map_err(err("no connection"))?;
+        let urdf = robot.robot_model().map_err(err("its model"))?;
+        robot
+            .set_collision_behavior_simple(
+                s.collision_torque,
+                s.collision_torque,
+                s.collision_wrench,
+                s.collision_wrench,
+            )
+            .map_err(err("collision thresholds refused"))?;
+        let state = robot.read_once().map_err(err("no state"))?;
+        Ok((robot, urdf, state))
+    })();
+    let robot = match connected {
+        Ok((robot, urdf, state)) => {
+            let version = format!("{:?}", robot.fci_version());
+            if ready.send(Ok((urdf, version, state))).is_err() {
+                return;
+            }
+            robot
+        }
+        Err(e) => {
+            let _ = ready.send(Err(e));
+            return;
+        }
+    };
+    let mut control: Option<franka::ActiveTorqueControl<'_>> = None;
+    let mut reflex = false;
+    let mut last_recovery: Option<Instant> = None;
+    let mut cycle = 0u64;
+    // A failed call: a reflex holds (and recovers, if allowed), anything
+    // else ends the thread (false).
+    let failed = |e: franka::FrankaError, reflex: &mut bool| -> bool {
+        match e {
+            franka::FrankaError::Control(x) => {
+                // Errors print as `["name", …]`: the names, comma-separated.
+                let errors = x
+                    .last_motion_errors
+                    .to_string()
+                    .replace(['[', ']', '"'], "");
+                let named = if errors.trim().is_empty() {
+                    x.message.clone()
+                } else {
+                    errors
+                };
+                *reflex = s.error_recovery;
+                let _ = states.send(FromRobot::Reflex {
+                    named,
+                    recovering: s.error_recovery,
+                });
+                s.error_recovery
+            }
+            other => {
+                let _ = states.send(FromRobot::Lost(other.to_string()));
+                false
+            }
+        }
+    };
+    loop {
+        if reflex && !last_recovery.is_some_and(|t| t.elapsed().as_secs_f64() < RECOVERY_INTERVAL) {
+            last_recovery = Some(Instant::now());
+            let heard = match robot.automatic_error_recovery() {
+                Ok(()) => {
+                    reflex = false;
+                    states.send(FromRobot::Recovered)
+                }
+                Err(e) => states.send(FromRobot::RecoveryRefused(e.to_string())),
+            };
+            if heard.is_err() {
+                return;
+            }
+        }
+        if control.is_none() && !reflex {
+            match robot.start_torque_control() {
+                Ok(c) => control = Some(c),
+                Err(e) => {
+                    if failed(e, &mut reflex) {
+                        continue;
+                    }
+                    return;
+                }
+            }
+        }
+        let read = match &mut control {
+            Some(c) => c.read_once().map(|(s, _)| s),
+            // Holding for a reflex: the robot's state, outside a motion.
+            None => robot.read_once(),
+        };
+        let state = match read {
+            Ok(state) => state,
+            Err(e) => {
+                control = None;
+                if failed(e, &mut reflex) {
+                    continue;
+                }
+                return;
+            }
+        };
+        let in_motion = control.is_some();
+        cycle += 1;
+        let sent = FromRobot::State {
+            state,
+            cycle,
+            in_motion,
+        };
+        if states.send(sent).is_err() {
+            return;
+        }
+        let answer = if in_motion {
+            // The control loop answers within the cycle; a late answer is
+            // the robot's to count: after 20 ms the next state is read, and
+            // an answer to an older state is dropped, never applied late.
+            let until = Instant::now() + Duration::from_millis(20);
+            loop {
+                let left = until.saturating_duration_since(Instant::now());
+                match commands.recv_timeout(left) {
+                    Ok(ToRobot::Torques(c, _)) if c != cycle => continue,
+                    Ok(a) => break Some(a),
+                    Err(RecvTimeoutError::Timeout) => break None,
+                    Err(RecvTimeoutError::Disconnected) => return,
+                }
+            }
+        } else {
+            commands.try_recv().ok()
+        };
+        match answer {
+            Some(ToRobot::Torques(_, t)) => {
+                if let Some(c) = &mut control {
+                    if let Err(e) = c.write_once(&franka::Torques::new(t)) {
+                        control = None;
+                        if !failed(e, &mut reflex) {
+                            return;
+                        }
+                    }
+                }
+            }
+            Some(ToRobot::Stop) => {
+                if let Some(mut c) = control.take() {
+                    // The motion ends; the robot's own controller holds the arm.
+                    let _ = c.write_once(&franka::motion_finished(franka::Torques::new(
+                        [0.0; JOINTS],
+                    )));
+                }
+                let _ = states.send(FromRobot::Stopped);
+                return;
+            }
+            None => {}
+        }
+    }
+}
+
 impl ArmIo for FrankaArm {
     fn dof(&self) -> usize {
         JOINTS
@@ -291,30 +504,43 @@ impl ArmIo for FrankaArm {
     }
 
     fn wait_cycle(&mut self) {
+        self.fresh = false;
         if self.stopped || self.failure.is_some() {
-            self.fresh = false;
             // Nothing to wait for: the loop paces itself on the robot's
             // period until it ends.
             std::thread::sleep(Duration::from_millis(1));
             return;
         }
-        if self.reflex.is_some() {
-            self.recover();
-        }
-        if self.control.is_none() && self.reflex.is_none() {
-            match self.robot.start_torque_control() {
-                Ok(c) => self.control = Some(c),
-                Err(e) => return self.fault(e),
+        loop {
+            let timeout = if self.slow {
+                SLOW_TIMEOUT
+            } else {
+                STATE_TIMEOUT
+            };
+            match self.from_robot.recv_timeout(timeout) {
+                Ok(message) => {
+                    if self.hear(message) {
+                        return;
+                    }
+                }
+                Err(RecvTimeoutError::Timeout) => {
+                    self.failure = Some(format!(
+                        "the Franka robot at {}: no state for {} ms (the connection is lost)",
+                        self.address,
+                        timeout.as_millis()
+                    ));
+                    return;
+                }
+                Err(RecvTimeoutError::Disconnected) => {
+                    if self.failure.is_none() {
+                        self.failure = Some(format!(
+                            "the Franka robot at {}: its connection ended (the connection is lost)",
+                            self.address
+                        ));
+                    }
+                    return;
+                }
             }
-        }
-        let read = match &mut self.control {
-            Some(c) => c.read_once().map(|(s, _)| s),
-            // Holding for a reflex: the robot's state, outside a motion.
-            None => self.robot.read_once(),
-        };
-        match read {
-            Ok(s) => self.took(s),
-            Err(e) => self.fault(e),
         }
     }
 
@@ -360,9 +586,9 @@ impl ArmIo for FrankaArm {
             // The robot holds itself until it recovers.
             return Ok(());
         }
-        let (Some(c), true) = (&mut self.control, self.fresh) else {
+        if !(self.in_motion && self.fresh) {
             return Err(ArmFault::NoState);
-        };
+        }
         self.fresh = false;
         let mut wanted = [0.0; JOINTS];
         for (w, t) in wanted.iter_mut().zip(tau.iter()) {
@@ -374,23 +600,33 @@ impl ArmIo for FrankaArm {
         if limited != wanted {
             self.report.rate_limited += 1;
         }
-        match c.write_once(&franka::Torques::new(limited)) {
+        match self
+            .to_robot
+            .try_send(ToRobot::Torques(self.cycle, limited))
+        {
             Ok(()) => Ok(()),
-            Err(e) => {
-                self.fault(e);
-                Err(ArmFault::NoState)
-            }
+            // The robot's thread has not taken the last answer: it is
+            // between cycles (its next state says so), not gone.
+            Err(TrySendError::Full(_)) => Err(ArmFault::NoState),
+            Err(TrySendError::Disconnected(_)) => Err(ArmFault::Stopped),
         }
     }
 
     fn stop(&mut self) -> Result<(), ArmFault> {
+        if self.stopped {
+            return Ok(());
+        }
         self.stopped = true;
-        if let Some(mut c) = self.control.take() {
-            // The motion ends; the robot's own controller holds the arm.
-            c.write_once(&franka::motion_finished(franka::Torques::new(
-                [0.0; JOINTS],
-            )))
-            .map_err(|_| ArmFault::Stopped)?;
+        if self.failure.is_some() || self.to_robot.try_send(ToRobot::Stop).is_err() {
+            return Ok(()); // the robot is gone, or its thread is ending
+        }
+        // The motion ends on the robot's thread at its next state.
+        let until = Instant::now() + STATE_TIMEOUT;
+        while let Some(left) = until.checked_duration_since(Instant::now()) {
+            match self.from_robot.recv_timeout(left) {
+                Ok(FromRobot::Stopped) | Err(_) => break,
+                Ok(_) => {}
+            }
         }
         Ok(())
     }

@@ -114,7 +114,9 @@ fn an_fr3_follows_the_circle_from_the_operator() {
 }
 
 /// franka-sim killed mid-run: the remote ends with an error that names the
-/// robot's address, and writes its summary.
+/// robot's address and the 100 ms it waited for a state (the robot's
+/// thread, not franka-rs's one-second UDP timeout, decides), and writes its
+/// summary.
 #[test]
 fn a_robot_that_disappears_ends_the_remote_naming_it() {
     let _serial = teleop_tests::serial();
@@ -141,9 +143,11 @@ fn a_robot_that_disappears_ends_the_remote_naming_it() {
     let r: RemoteSummary = teleop_tests::read_summary(&summary);
     let failure = r.run.failure.clone().unwrap_or_default();
     assert!(failure.contains(&address), "{failure}");
+    assert!(failure.contains("no state for 100 ms"), "{failure}");
     assert!(robot(&r).states > 1000);
-    // franka-rs waits up to its UDP timeout (1 s, libfranka's) for a state.
-    assert!(took < Duration::from_secs(3), "{took:?}");
+    // The exit itself (the summary, the session closed) on top, and this
+    // VM's stalls: well under franka-rs's own 1 s before it would say.
+    assert!(took < Duration::from_millis(900), "{took:?}");
 }
 
 /// franka-sim enforcing the FCI's communication constraints (a motion
