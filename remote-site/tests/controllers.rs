@@ -391,3 +391,55 @@ fn holding_resists_a_load() {
         );
     }
 }
+
+/// The wrench the operator is sent is the environment's, not the tool's
+/// swing: the tool shaken in free space (3 cm at 3 Hz along y, every law)
+/// swings the sensor's reading by newtons, while the wrench reported
+/// (reading less the tool's weight and I_t ẍ + b at its measured
+/// acceleration) stays under 5 % of that swing; pushed 2 cm into a wall and
+/// at rest, the wrench reported is the contact's to 1 %, so contact is
+/// still felt whole.
+#[test]
+fn the_wrench_sent_is_the_environments_not_the_tools_swing() {
+    use std::f64::consts::TAU;
+    use teleop_core::arm_io::ArmIo;
+    let (a, w) = (0.03, TAU * 3.0);
+    for kind in ControllerKind::ALL {
+        let mut r = rig(kind, Environment::default());
+        let start = r.arm.tool_pose();
+        let (mut first, mut swing, mut sent): (Option<Vector3<f64>>, f64, f64) = (None, 0.0, 0.0);
+        for i in 0..2000 {
+            let t = i as f64 * r.period;
+            let mut reference = fixed(shifted(&start, Vector3::new(0.0, a * (w * t).sin(), 0.0)));
+            reference.twist.linear = Vector3::new(0.0, a * w * (w * t).cos(), 0.0);
+            r.tick(Some(&reference));
+            if i >= 10 {
+                sent = sent.max(r.controller.status.wrench.force.norm());
+            }
+            if let Some(f) = r.arm.read_wrist_wrench().map(|w| w.wrench_in_sensor.force) {
+                swing = swing.max((f - *first.get_or_insert(f)).norm());
+            }
+        }
+        println!("{kind:?}: the reading swings {swing:.2} N, the wrench sent at most {sent:.3} N");
+        assert!(swing > 1.0, "{kind:?}: the tool did not swing ({swing} N)");
+        assert!(
+            sent < 0.05 * swing,
+            "{kind:?}: {sent} N sent against a {swing} N swing"
+        );
+        // At rest against a wall.
+        let mut r = rig(kind, Environment::default());
+        let home = r.arm.tool_pose();
+        let x_wall = home.translation.x + 0.005;
+        r.arm.environment = Environment::wall([x_wall, 0.0, 0.0], [-1.0, 0.0, 0.0], 5000.0, 20.0);
+        let target = shifted(&home, Vector3::new(0.025, 0.0, 0.0));
+        let trace = r.run(3.0, |_| Some(fixed(target)));
+        let last = trace.last().unwrap();
+        let (felt, contact) = (last.wrench_estimate.force, last.contact.force);
+        println!("{kind:?}: at the wall {felt:?} N sent, contact {contact:?} N");
+        assert!(contact.norm() > 1.0, "{kind:?}: no contact");
+        assert!(
+            (felt - contact).norm() < 0.01 * contact.norm(),
+            "{kind:?}: {felt} vs {contact}"
+        );
+    }
+}

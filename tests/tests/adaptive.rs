@@ -232,11 +232,13 @@ fn released_at_12_s() -> teleop_sim::scenario::Scenario {
 /// the operator's schedule used to overrun: a position-position slave
 /// (takes no request: none is sent, the master's gains stay) and an
 /// impedance slave at 3 000 N/m (refuses below 2 % of it: the schedule
-/// asks no lower, so nothing is refused and its gains follow). After the
-/// hand lets go the dither stops and, for the impedance slave, L + tank −
-/// the dither's work since never grows (eq. 3.12's L is not a Liapunov
-/// function of the position-position law: it rises by 3 mJ with adaptive
-/// impedance off too, so there it is reported only).
+/// asks no lower, so nothing is refused and its gains follow). With the
+/// command notched the slave moves at most 1 mm at the tones, and after
+/// the hand lets go the dither stops and L + tank − the dither's work
+/// since never grows by more than 1e-3 of its value at release, for both.
+/// (The position-position slave broke both until the wrench sent to the
+/// operator left out the tool's swing: the free master chattered on the
+/// tool's inertial wrench, 0.8 mm at the tones and L rising 3 mJ.)
 #[test]
 fn the_remotes_bounds_hold_and_energy_never_grows_after_release() {
     for case in ["position_position", "stiff impedance"] {
@@ -284,16 +286,12 @@ fn the_remotes_bounds_hold_and_energy_never_grows_after_release() {
         // The first phase (the run ends inside the second).
         let m = s.adaptive.as_ref().unwrap().phases[0].slave_motion_at_tones_mm;
         println!("{case}: the slave at the tones {m:?} mm");
-        if case != "position_position" {
-            // (A position-position slave still moves 0.8 and 3.5 mm at
-            // the tones with the command notched: reported, open.)
-            assert!(m[0] <= 1.0 && m[1] <= 1.0, "{case}: {m:?} mm");
-            assert!(
-                s.liapunov_max_increase <= 1e-3 * l0,
-                "{case}: L + tank − W_d rose by {} J (at release {l0} J)",
-                s.liapunov_max_increase
-            );
-        }
+        assert!(m[0] <= 1.0 && m[1] <= 1.0, "{case}: {m:?} mm");
+        assert!(
+            s.liapunov_max_increase <= 1e-3 * l0,
+            "{case}: L + tank − W_d rose by {} J (at release {l0} J)",
+            s.liapunov_max_increase
+        );
     }
 }
 

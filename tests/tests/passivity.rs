@@ -45,14 +45,16 @@ fn assert_passive_and_bounded(r: &DelayRun) {
 fn without_the_layer_a_delayed_wall_goes_unstable_and_the_channel_creates_energy() {
     let (bound, _) = teleop_tests::colgate_brown_round_trip();
     println!("Colgate–Brown round-trip bound {:.1} ms", bound * 1e3);
-    for rt in [0.0, 4.0] {
+    for rt in [0.0, 2.0] {
         let r = delay_run("wall", PassivityMode::Off, delayed(rt));
         println!("{}", serde_json::to_string(&r).unwrap());
         assert!(r.stable, "{rt} ms, below the bound, is stable");
     }
-    // The sweep finds the threshold between 4 and 8 ms; the bound says 3.5 ms.
+    // The sweep finds the threshold between 2 and 3 ms inserted (at 3 and
+    // 4 ms a 0.3 N limit cycle, at the edge of the verdict; from 5 ms
+    // 10 N); the bound says 3.5 ms.
     assert!((0.002..0.008).contains(&bound), "{bound}");
-    for rt in [8.0, 20.0, 100.0, 350.0, 700.0] {
+    for rt in [5.0, 8.0, 20.0, 100.0, 350.0, 700.0] {
         let r = delay_run("wall", PassivityMode::Off, delayed(rt));
         println!("{}", serde_json::to_string(&r).unwrap());
         assert!(!r.stable, "{rt} ms without the layer should oscillate");

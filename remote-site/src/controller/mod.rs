@@ -115,7 +115,11 @@ pub struct ControllerStatus {
     pub at_limit: bool,
     /// Pose error e = x_m − x_s used this step.
     pub pose_error: Vector6<f64>,
-    /// F_s: the environment's wrench on the tool, base frame, about the tool centre.
+    /// The environment's wrench on the tool, base frame, about the tool
+    /// centre, as the operator is sent it: the sensor's reading less the
+    /// tool's weight and its inertial wrench I_t ẍ + b at the tool's
+    /// measured acceleration (the laws' own F_s is the reading less the
+    /// weight; a tool's swing is not contact).
     pub wrench: Wrench,
     /// Tool pose x_s.
     pub tool_pose: IsometryMatrix3<f64>,
@@ -173,10 +177,12 @@ pub struct SlaveController {
     /// base frame (mass m, first moment m r, rotational inertia I_p about
     /// the tool point); and its velocity-product wrench, task order (force,
     /// moment). See [`impedance`] for why the feedback needs them; updated
-    /// only on the ticks of the impedance law with wrench feedback, the one
-    /// reader.
+    /// every tick with a sensor (the reported wrench reads them too).
     pub(crate) tool_about_tip: Inertia,
     pub(crate) tool_bias: Vector6<f64>,
+    /// The tool's twist on the last tick (task order), for its measured
+    /// acceleration.
+    last_tool_twist: Option<Vector6<f64>>,
     // Joint gains (position-position, hybrid).
     joint_stiffness: DVector<f64>,
     joint_damping: DVector<f64>,
@@ -321,6 +327,7 @@ impl SlaveController {
             tool,
             tool_about_tip: Inertia::ZERO,
             tool_bias: Vector6::zeros(),
+            last_tool_twist: None,
             joint_stiffness,
             joint_damping,
             q_desired: q0.clone(),
@@ -438,13 +445,23 @@ impl SlaveController {
                 None => self.status.fault = Some(Fault::BadWrench),
             }
         }
-        self.status.wrench = Wrench::from_vector(&f_s);
-        // Only the impedance law's wrench feedback reads the tool's inertia.
-        let compensates_tool =
-            matches!(self.kind, ControllerKind::Impedance) && self.config.impedance.wrench_feedback;
-        if self.sensor_frame.is_some() && compensates_tool {
+        // What the operator feels: F_s + I_t ẍ + b, ẍ the tool's
+        // acceleration over the last tick, the one the reading is from.
+        if self.sensor_frame.is_some() {
             self.update_tool_inertia(&xd_s);
+            let accel = match self.last_tool_twist {
+                Some(last) if dt > 0.0 => (xd_s - last) / dt,
+                _ => Vector6::zeros(),
+            };
+            let inertial = self
+                .tool_about_tip
+                .mul_motion(&teleop_core::spatial::Motion::from_task_vector(&accel))
+                .to_task_vector();
+            self.status.wrench = Wrench::from_vector(&(f_s + inertial + self.tool_bias));
+        } else {
+            self.status.wrench = Wrench::from_vector(&f_s);
         }
+        self.last_tool_twist = Some(xd_s);
 
         // Joint speeds within the URDF's limits, whatever the reference.
         let limits = self.velocity_limit.as_slice().iter();

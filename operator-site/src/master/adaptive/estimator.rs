@@ -2,7 +2,8 @@
 //! lock-in, and the fit of K, B, M from two tones.
 
 use biquad::{Biquad, Coefficients, DirectForm2Transposed, ToHertz, Type, Q_BUTTERWORTH_F64};
-use nalgebra::Vector3;
+use nalgebra::{IsometryMatrix3, Rotation3, Vector3};
+use teleop_core::Twist;
 
 use super::{AdaptiveConfig, AdaptiveMode};
 
@@ -226,9 +227,13 @@ impl HandEstimator {
 pub struct CommandNotch {
     position: [[DirectForm2Transposed<f64>; 2]; 3],
     velocity: [[DirectForm2Transposed<f64>; 2]; 3],
+    rotation: [[DirectForm2Transposed<f64>; 2]; 3],
+    angular: [[DirectForm2Transposed<f64>; 2]; 3],
     /// The two notches at rest, what a reset starts every axis from.
     pristine: [DirectForm2Transposed<f64>; 2],
-    origin: Option<Vector3<f64>>,
+    origin: Option<(Vector3<f64>, Rotation3<f64>)>,
+    /// The last rotation vector, to keep it continuous past a half turn.
+    last_rho: Vector3<f64>,
 }
 
 /// The notches' quality factor: −3 dB over f/Q around each tone
@@ -248,8 +253,11 @@ impl CommandNotch {
         Self {
             position: [pair; 3],
             velocity: [pair; 3],
+            rotation: [pair; 3],
+            angular: [pair; 3],
             pristine: pair,
             origin: None,
+            last_rho: Vector3::zeros(),
         }
     }
 
@@ -257,19 +265,54 @@ impl CommandNotch {
     pub fn reset(&mut self) {
         self.position = [self.pristine; 3];
         self.velocity = [self.pristine; 3];
+        self.rotation = [self.pristine; 3];
+        self.angular = [self.pristine; 3];
         self.origin = None;
+        self.last_rho = Vector3::zeros();
     }
 
-    /// Filters the position `x` and velocity `v` in place.
-    pub fn run(&mut self, x: &mut Vector3<f64>, v: &mut Vector3<f64>) {
-        let x0 = *self.origin.get_or_insert(*x);
-        for axis in 0..3 {
-            let [a, b] = &mut self.position[axis];
-            x[axis] = x0[axis] + b.run(a.run(x[axis] - x0[axis]));
-            let [a, b] = &mut self.velocity[axis];
-            v[axis] = b.run(a.run(v[axis]));
+    /// Filters the pose and twist in place: the translation and the
+    /// rotation (as the rotation vector from the first pose: the hand's
+    /// dither turns the handle too) and both velocities, axis by axis.
+    pub fn run(&mut self, pose: &mut IsometryMatrix3<f64>, twist: &mut Twist) {
+        let (x0, r0) = *self
+            .origin
+            .get_or_insert((pose.translation.vector, pose.rotation));
+        let x = &mut pose.translation.vector;
+        // From the first pose, by the quaternion (the matrix's own axis is
+        // lost near a half turn).
+        let mut rho =
+            nalgebra::UnitQuaternion::from_rotation_matrix(&(r0.inverse() * pose.rotation))
+                .scaled_axis();
+        // The same rotation is ρ̂ (|ρ| + 2πk) for every integer k: the one
+        // nearest the last keeps the filtered signal continuous past a
+        // half turn.
+        // (At a whole turn ρ is 0 and any axis will do: the last one's.)
+        let angle = rho.norm();
+        let axis = if angle > 1e-9 {
+            rho / angle
+        } else {
+            self.last_rho.normalize()
+        };
+        if axis.iter().all(|a| a.is_finite()) {
+            let k = ((axis.dot(&self.last_rho) - angle) / std::f64::consts::TAU).round();
+            rho = axis * (angle + std::f64::consts::TAU * k);
         }
+        self.last_rho = rho;
+        for axis in 0..3 {
+            notch(&mut self.position[axis], &mut x[axis], x0[axis]);
+            notch(&mut self.velocity[axis], &mut twist.linear[axis], 0.0);
+            notch(&mut self.rotation[axis], &mut rho[axis], 0.0);
+            notch(&mut self.angular[axis], &mut twist.angular[axis], 0.0);
+        }
+        pose.rotation = r0 * Rotation3::new(rho);
     }
+}
+
+/// One axis through its two notches, about `offset`.
+fn notch(pair: &mut [DirectForm2Transposed<f64>; 2], value: &mut f64, offset: f64) {
+    let [a, b] = pair;
+    *value = offset + b.run(a.run(*value - offset));
 }
 
 #[cfg(test)]
@@ -324,23 +367,40 @@ mod tests {
 mod notch_tests {
     use super::*;
 
-    /// The command's notches at 1 kHz: each tone on a 0.5 m offset is gone
-    /// to 0.1 % after 10 s, motion at 0.2 Hz (the operator's) passes at
-    /// ≥ 95 % of its amplitude, and a step lands where it was sent.
+    /// The command's notches at 1 kHz: each tone on a 0.5 m offset and on
+    /// a turn of 0.05 rad about a tilted axis from a rotated pose is gone to
+    /// 0.1 % after 10 s (position, rotation, both velocities), motion at
+    /// 0.2 Hz (the operator's) passes at ≥ 95 % of its amplitude, and a
+    /// step lands where it was sent.
     #[test]
     fn the_notches_take_the_tones_and_pass_the_operators_motion() {
+        use nalgebra::{Translation3, Unit};
         let tau = std::f64::consts::TAU;
+        let base = Rotation3::from_euler_angles(0.4, -0.3, 1.2);
+        let axis = Unit::new_normalize(Vector3::new(0.3, -0.5, 0.8));
         let amplitude_out = |hz: f64| {
             let mut n = CommandNotch::new(&[0.9, 2.1], 0.001);
             let mut peak: f64 = 0.0;
             for i in 0..20000 {
                 let t = i as f64 * 0.001;
-                let mut x = Vector3::repeat(0.5 + 0.005 * (tau * hz * t).sin());
-                let mut v = Vector3::repeat(0.005 * tau * hz * (tau * hz * t).cos());
-                n.run(&mut x, &mut v);
+                let (s, c) = (tau * hz * t).sin_cos();
+                let turn = Rotation3::from_axis_angle(&axis, 0.05 * s);
+                let mut pose = IsometryMatrix3::from_parts(
+                    Translation3::from(Vector3::repeat(0.5 + 0.005 * s)),
+                    base * turn,
+                );
+                let mut twist = Twist {
+                    linear: Vector3::repeat(0.005 * tau * hz * c),
+                    angular: base * axis.into_inner() * (0.05 * tau * hz * c),
+                };
+                n.run(&mut pose, &mut twist);
                 if i >= 10000 {
-                    peak = peak.max((x[1] - 0.5).abs() / 0.005);
-                    peak = peak.max(v[2].abs() / (0.005 * tau * hz));
+                    let turned = (base.inverse() * pose.rotation).angle();
+                    peak = peak
+                        .max((pose.translation.vector[1] - 0.5).abs() / 0.005)
+                        .max(twist.linear[2].abs() / (0.005 * tau * hz))
+                        .max(turned / 0.05)
+                        .max(twist.angular.norm() / (0.05 * tau * hz));
                 }
             }
             peak
@@ -351,12 +411,29 @@ mod notch_tests {
         }
         let slow = amplitude_out(0.2);
         assert!(slow > 0.95, "0.2 Hz passes at {slow}");
+        // The handle turned slowly through two whole turns: the notched
+        // rotation follows it (no jump at the half turns).
         let mut n = CommandNotch::new(&[0.9, 2.1], 0.001);
-        let mut x = Vector3::zeros();
-        for i in 0..10000 {
-            x = Vector3::repeat(if i < 10 { 0.0 } else { 0.01 });
-            n.run(&mut x, &mut Vector3::zeros());
+        let mut worst: f64 = 0.0;
+        for i in 0..40000 {
+            let angle = 2.0 * tau * i as f64 / 40000.0;
+            let sent = base * Rotation3::from_axis_angle(&axis, angle);
+            let mut pose = IsometryMatrix3::from_parts(Translation3::identity(), sent);
+            n.run(&mut pose, &mut Twist::default());
+            if i > 2000 {
+                worst = worst.max((sent.inverse() * pose.rotation).angle());
+            }
         }
-        assert!((x[0] - 0.01).abs() < 1e-6, "the step landed at {}", x[0]);
+        // (A ramp through two notches lags by its rate × Σ 1/(Q ω₀):
+        // 0.31 rad/s × 0.126 s = 0.04 rad.)
+        assert!(worst < 0.05, "the turn left by {worst} rad");
+        let mut n = CommandNotch::new(&[0.9, 2.1], 0.001);
+        let mut pose = IsometryMatrix3::identity();
+        for i in 0..10000 {
+            pose = IsometryMatrix3::translation(0.0, 0.0, if i < 10 { 0.0 } else { 0.01 });
+            n.run(&mut pose, &mut Twist::default());
+        }
+        let x = pose.translation.vector;
+        assert!((x[2] - 0.01).abs() < 1e-6, "the step landed at {}", x[2]);
     }
 }

@@ -421,7 +421,7 @@ impl AdaptiveState {
         [self.slave_tones.amplitude(0), self.slave_tones.amplitude(1)]
     }
 
-    /// Notches the command's translation and linear velocity at the tones
+    /// Notches the command's pose and twist at the tones
     /// (with `notch`), starting again after the map's re-index `index`.
     pub fn notch_command(
         &mut self,
@@ -435,9 +435,6 @@ impl AdaptiveState {
             n.reset();
             self.notch_index = index;
         }
-        n.run(
-            &mut command.pose.translation.vector,
-            &mut command.twist.linear,
-        );
+        n.run(&mut command.pose, &mut command.twist);
     }
 }
