@@ -20,7 +20,7 @@ pub const DEFAULTS: SiteDefaults = SiteDefaults {
     config: "config/operator.toml",
     urdf: "robots/master6.urdf",
     listen: &[],
-    connect: &["tcp/127.0.0.1:7447"],
+    connect: &["tcp/127.0.0.1:7450"],
 };
 
 #[derive(Parser, Debug)]

@@ -2,7 +2,7 @@
 //!
 //! Usage:
 //!   operator-site demo                          # both sites over loopback TCP, the wall scenario
-//!   operator-site run --connect tcp/HOST:7447   # the operator site alone
+//!   operator-site run --connect tcp/HOST:7450   # the operator site alone
 //!   operator-site check-config config/operator.toml [--urdf FILE --tip LINK]
 
 use anyhow::{Context, Result};

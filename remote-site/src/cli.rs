@@ -16,7 +16,7 @@ pub const DEFAULTS: SiteDefaults = SiteDefaults {
     site: "remote",
     config: "config/remote.toml",
     urdf: "robots/slave7.urdf",
-    listen: &["tcp/127.0.0.1:7447"],
+    listen: &["tcp/127.0.0.1:7450"],
     connect: &[],
 };
 
@@ -258,8 +258,8 @@ impl CertsArgs {
         let d = self.out.display();
         let (operator, remote) = (&self.operator, &self.remote);
         println!(
-            "\nremote site: --tls-ca {d}/ca.pem --tls-cert {d}/remote.pem --tls-key {d}/remote-key.pem \\\n    --listen tls/0.0.0.0:7447 --peer-identity {operator}\n\
-             operator site: --tls-ca {d}/ca.pem --tls-cert {d}/operator.pem --tls-key {d}/operator-key.pem \\\n    --connect tls/{}:7447 --peer-identity {remote}\n\
+            "\nremote site: --tls-ca {d}/ca.pem --tls-cert {d}/remote.pem --tls-key {d}/remote-key.pem \\\n    --listen tls/0.0.0.0:7450 --peer-identity {operator}\n\
+             operator site: --tls-ca {d}/ca.pem --tls-cert {d}/operator.pem --tls-key {d}/operator-key.pem \\\n    --connect tls/{}:7450 --peer-identity {remote}\n\
              Copy ca.pem and operator*.pem to the operator's machine; keep ca-key.pem offline (it signs new certificates).",
             self.hosts.first().map(String::as_str).unwrap_or("localhost")
         );

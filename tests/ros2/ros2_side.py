@@ -4,7 +4,8 @@ of the format that is not the project's: `rosbags` (the Jazzy message
 definitions, their CDR serialisers and RIHS01 type hashes) over
 `eclipse-zenoh`, with Pinocchio for the arms' kinematics.
 
-    ros2_side.py listen --connect EP --seconds S --urdf SLAVE --urdf MASTER [--domain D]
+    ros2_side.py listen --connect EP --seconds S --urdf SLAVE --urdf MASTER [--domain D] [--mode client]
+    ros2_side.py router --listen EP [--seconds S]
     ros2_side.py twist --connect EP [--linear VX VY VZ] [--seconds S]
     ros2_side.py device --connect EP [--push M] [--rate HZ]
 
@@ -86,9 +87,24 @@ def pose_error(se3, p, quat_xyzw):
     return dp, dr
 
 
+def router(a):
+    """A Zenoh router, as rmw_zenohd is one (its defaults: router mode, no
+    multicast scouting), for the time given: the ROS 2 host's router."""
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"router"')
+    conf.insert_json5("listen/endpoints", json.dumps(a.listen))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    session = zenoh.open(conf)
+    print(json.dumps({"router": str(session.info.zid())}), flush=True)
+    time.sleep(a.seconds)
+    session.close()
+
+
 def listen(a):
     conf = zenoh.Config()
-    conf.insert_json5("mode", '"peer"')
+    # A client reaches the sites only through what it connects to: with
+    # --mode client and a router's endpoint, the router's routing is tested.
+    conf.insert_json5("mode", json.dumps(a.mode))
     conf.insert_json5("connect/endpoints", json.dumps(a.connect))
     conf.insert_json5("scouting/multicast/enabled", "false")
     session = zenoh.open(conf)
@@ -433,6 +449,10 @@ def main():
     li.add_argument("--domain", type=int, default=0)
     li.add_argument("--seconds", type=float, default=3.0)
     li.add_argument("--urdf", action="append", required=True, help="the slave's, then the master's URDF")
+    li.add_argument("--mode", choices=["peer", "client"], default="peer")
+    ro = sub.add_parser("router", help="run a Zenoh router (rmw_zenohd's role)")
+    ro.add_argument("--listen", action="append", required=True)
+    ro.add_argument("--seconds", type=float, default=20.0)
     tw = sub.add_parser("twist", help="publish Twist on cmd_vel, report the slave's move")
     tw.add_argument("--connect", action="append", required=True)
     tw.add_argument("--domain", type=int, default=0)
@@ -448,6 +468,8 @@ def main():
     a = p.parse_args()
     if a.command == "listen":
         listen(a)
+    elif a.command == "router":
+        router(a)
     elif a.command == "twist":
         twist(a)
     elif a.command == "device":

@@ -2,6 +2,9 @@
 //! format: `tests/ros2/ros2_side.py` (rosbags' Jazzy messages and type
 //! hashes over eclipse-zenoh, Pinocchio for the kinematics) decodes every
 //! sample, and its numbers are checked here against the sites' summaries.
+//! As a ROS 2 user runs it: the ROS side reaches the sites only through a
+//! Zenoh router (eclipse-zenoh's, in rmw_zenohd's place), as a client of
+//! it; the sites keep their own link and connect to the router too.
 
 use teleop_tests::{args, bin, python_has, repo, skip, SiteProcess};
 
@@ -12,7 +15,30 @@ fn a_ros2_side_decodes_every_topic_of_both_sites() {
     }
     assert!(bin("remote-site").exists(), "build the site programs first");
     let endpoint = teleop_tests::loopback_endpoint();
+    let router_endpoint = teleop_tests::loopback_endpoint();
     let prefix = format!("teleop/ros2-{}", std::process::id());
+    let mut router = std::process::Command::new("python3")
+        .current_dir(repo())
+        .args([
+            "tests/ros2/ros2_side.py",
+            "router",
+            "--listen",
+            &router_endpoint,
+            "--seconds",
+            "30",
+        ])
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .expect("python3");
+    {
+        // Its first line says it is up.
+        use std::io::BufRead;
+        let mut line = String::new();
+        std::io::BufReader::new(router.stdout.as_mut().unwrap())
+            .read_line(&mut line)
+            .unwrap();
+        assert!(line.contains("router"), "the router: {line}");
+    }
     let remote = SiteProcess::remote(
         &endpoint,
         &prefix,
@@ -20,6 +46,8 @@ fn a_ros2_side_decodes_every_topic_of_both_sites() {
             "--duration",
             "14",
             "--ros2",
+            "--connect",
+            &router_endpoint,
             "--scenario",
             "config/scenarios/wall.toml",
         ],
@@ -32,7 +60,9 @@ fn a_ros2_side_decodes_every_topic_of_both_sites() {
             "tests/ros2/ros2_side.py",
             "listen",
             "--connect",
-            &endpoint,
+            &router_endpoint,
+            "--mode",
+            "client",
             "--seconds",
             "9",
         ])
@@ -53,6 +83,8 @@ fn a_ros2_side_decodes_every_topic_of_both_sites() {
             "run",
             "--connect",
             &endpoint,
+            "--connect",
+            &router_endpoint,
             "--prefix",
             &prefix,
             "--scenario",
@@ -64,6 +96,8 @@ fn a_ros2_side_decodes_every_topic_of_both_sites() {
     let out = listener.wait_with_output().unwrap();
     let op = operator.finish_operator();
     let rem = remote.finish_remote();
+    let _ = router.kill();
+    let _ = router.wait();
     assert!(
         out.status.success(),
         "ros2_side.py: {}",

@@ -511,7 +511,7 @@ fn bad_security_settings_are_refused_at_start_naming_the_field() {
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
-        err.contains("tcp/127.0.0.1:7447") && err.contains("tls/"),
+        err.contains("tcp/127.0.0.1:7450") && err.contains("tls/"),
         "{err}"
     );
 }

@@ -128,14 +128,15 @@ impl ArmArgs {
 #[derive(Args, Clone, Debug, Default)]
 #[command(next_help_heading = "Link")]
 pub struct LinkArgs {
-    /// Zenoh endpoints to listen on [remote: tcp/127.0.0.1:7447, this machine
+    /// Zenoh endpoints to listen on [remote: tcp/127.0.0.1:7450, this machine
     /// only; operator: none]. For an operator on another machine listen on
-    /// e.g. tls/0.0.0.0:7447 with --tls-ca/--tls-cert/--tls-key and
-    /// --peer-identity (or pass --insecure).
+    /// e.g. tls/0.0.0.0:7450 with --tls-ca/--tls-cert/--tls-key and
+    /// --peer-identity (or pass --insecure). (7447 is left to a Zenoh
+    /// router: rmw_zenoh's, docs/ROS2.md.)
     #[arg(long, value_name = "ENDPOINT")]
     pub listen: Vec<String>,
     /// Zenoh endpoints to connect to: the other site or a router [operator:
-    /// tcp/127.0.0.1:7447; remote: none].
+    /// tcp/127.0.0.1:7450; remote: none].
     #[arg(long, value_name = "ENDPOINT")]
     pub connect: Vec<String>,
     /// Zenoh JSON5 configuration read first (routers, anything the options
