@@ -87,7 +87,10 @@ impl PassivityMode {
 pub struct PassivitySettings {
     /// auto | on | off [auto].
     pub mode: PassivityMode,
-    /// In auto mode, the round trip (ms) above which the controllers act [10].
+    /// In auto mode, the round trip (ms) above which the controllers act
+    /// [1.5: above one tick; the plain probe method against a 5 000 N/m
+    /// wall is stable at 1 ms of round trip and not at 2 ms, over Zenoh,
+    /// docs/MEASUREMENTS.md].
     pub auto_threshold_ms: f64,
     /// Largest gain of one step: damping β (N·s/m of the port's own frame)
     /// at the master, compliance γ (m/(N·s)) at the slave [master 60, slave 0.05].
@@ -113,7 +116,7 @@ impl PassivitySettings {
     pub fn master() -> Self {
         Self {
             mode: PassivityMode::Auto,
-            auto_threshold_ms: 10.0,
+            auto_threshold_ms: 1.5,
             max_gain: 60.0,
             weights: [1.0, 1.0, 1.0, 0.05, 0.05, 0.05],
             drift_rate: 0.5,
