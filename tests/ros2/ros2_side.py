@@ -6,7 +6,7 @@ definitions, their CDR serialisers and RIHS01 type hashes) over
 
     ros2_side.py listen --connect EP --seconds S --urdf SLAVE --urdf MASTER [--domain D] [--mode client]
     ros2_side.py router --listen EP [--seconds S]
-    ros2_side.py twist --connect EP [--linear VX VY VZ] [--seconds S]
+    ros2_side.py twist --connect EP [--linear VX VY VZ] [--seconds S] [--mode client]
     ros2_side.py device --connect EP [--push M] [--rate HZ]
 
 listens to every ROS 2 topic in the domain, decodes each sample with the
@@ -239,7 +239,7 @@ def twist(a):
     (rosbags' serialiser, rmw_zenoh's key, attachment and token), and reports
     the slave's tool positions before, and after, from /slave/tool_pose."""
     conf = zenoh.Config()
-    conf.insert_json5("mode", '"peer"')
+    conf.insert_json5("mode", json.dumps(a.mode))
     conf.insert_json5("connect/endpoints", json.dumps(a.connect))
     conf.insert_json5("scouting/multicast/enabled", "false")
     session = zenoh.open(conf)
@@ -459,6 +459,7 @@ def main():
     tw.add_argument("--seconds", type=float, default=2.5, help="how long to publish")
     tw.add_argument("--settle", type=float, default=1.5, help="wait before and after (s)")
     tw.add_argument("--linear", type=float, nargs=3, default=[0.1, 0.0, 0.0], help="m/s")
+    tw.add_argument("--mode", choices=["peer", "client"], default="peer")
     de = sub.add_parser("device", help="play a haptic device's ROS 2 driver, record its wrench commands")
     de.add_argument("--connect", action="append", required=True)
     de.add_argument("--domain", type=int, default=0)

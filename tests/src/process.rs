@@ -324,6 +324,29 @@ pub fn python_has(modules: &str) -> bool {
         .is_ok_and(|o| o.status.success())
 }
 
+/// A Zenoh router in rmw_zenohd's place (eclipse-zenoh's Python binding in
+/// router mode, `tests/ros2/ros2_side.py router`) listening on `endpoint`,
+/// up when this returns; killed when dropped.
+pub fn zenoh_router(endpoint: &str) -> ProcessGroup {
+    use std::io::BufRead;
+    let mut cmd = std::process::Command::new("python3");
+    cmd.current_dir(repo())
+        .args(["tests/ros2/ros2_side.py", "router", "--listen", endpoint])
+        .args(["--seconds", "120"])
+        .stdout(std::process::Stdio::piped());
+    let mut group = ProcessGroup::spawn(&mut cmd).expect("python3");
+    let child = group.0.as_mut().expect("just spawned");
+    let mut line = String::new();
+    std::io::BufReader::new(child.stdout.as_mut().expect("piped"))
+        .read_line(&mut line)
+        .expect("the router's first line");
+    assert!(
+        line.contains("router"),
+        "the router did not start: {line:?}"
+    );
+    group
+}
+
 /// A helper program started by a test in its own process group, killed as
 /// a group when dropped (panics included). A launcher such as pyenv's
 /// `rerun` shim starts the real program as its child: killing the launcher

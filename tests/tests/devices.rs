@@ -24,11 +24,15 @@ fn a_ros2_twist_stream_moves_the_hand_and_the_slave_that_way() {
         );
     }
     let (remote_ep, operator_ep) = (loopback_endpoint(), loopback_endpoint());
+    // As a ROS 2 user runs it: the Twist publisher reaches the operator
+    // (and reads the slave's pose) only through the host's router.
+    let router_ep = loopback_endpoint();
+    let _router = teleop_tests::zenoh_router(&router_ep);
     let prefix = format!("teleop/twist-{}", std::process::id());
     let remote = SiteProcess::remote(
         &remote_ep,
         &prefix,
-        &["--duration", "14", "--ros2"],
+        &["--duration", "14", "--ros2", "--connect", &router_ep],
         "twist",
     );
     remote.wait_running();
@@ -36,7 +40,15 @@ fn a_ros2_twist_stream_moves_the_hand_and_the_slave_that_way() {
         &remote_ep,
         &operator_ep,
         &prefix,
-        &["--hand", "ros2-twist", "--ros2", "--duration", "11"],
+        &[
+            "--hand",
+            "ros2-twist",
+            "--ros2",
+            "--duration",
+            "11",
+            "--connect",
+            &router_ep,
+        ],
         "twist",
     );
     operator.wait_running();
@@ -47,9 +59,9 @@ fn a_ros2_twist_stream_moves_the_hand_and_the_slave_that_way() {
             "tests/ros2/ros2_side.py",
             "twist",
             "--connect",
-            &operator_ep,
-            "--connect",
-            &remote_ep,
+            &router_ep,
+            "--mode",
+            "client",
         ])
         .args([
             "--linear",

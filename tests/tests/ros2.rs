@@ -17,28 +17,7 @@ fn a_ros2_side_decodes_every_topic_of_both_sites() {
     let endpoint = teleop_tests::loopback_endpoint();
     let router_endpoint = teleop_tests::loopback_endpoint();
     let prefix = format!("teleop/ros2-{}", std::process::id());
-    let mut router = std::process::Command::new("python3")
-        .current_dir(repo())
-        .args([
-            "tests/ros2/ros2_side.py",
-            "router",
-            "--listen",
-            &router_endpoint,
-            "--seconds",
-            "30",
-        ])
-        .stdout(std::process::Stdio::piped())
-        .spawn()
-        .expect("python3");
-    {
-        // Its first line says it is up.
-        use std::io::BufRead;
-        let mut line = String::new();
-        std::io::BufReader::new(router.stdout.as_mut().unwrap())
-            .read_line(&mut line)
-            .unwrap();
-        assert!(line.contains("router"), "the router: {line}");
-    }
+    let _router = teleop_tests::zenoh_router(&router_endpoint);
     let remote = SiteProcess::remote(
         &endpoint,
         &prefix,
@@ -96,8 +75,6 @@ fn a_ros2_side_decodes_every_topic_of_both_sites() {
     let out = listener.wait_with_output().unwrap();
     let op = operator.finish_operator();
     let rem = remote.finish_remote();
-    let _ = router.kill();
-    let _ = router.wait();
     assert!(
         out.status.success(),
         "ros2_side.py: {}",
