@@ -95,6 +95,12 @@ fn auto_mode_leaves_an_undelayed_run_alone_and_acts_under_delay() {
         plain.contact_peak, auto.contact_peak,
         "bit for bit the same run"
     );
+    // Above one tick of round trip (the 1.5 ms threshold): 1 ms inserted,
+    // 2 ms at use, where the plain method over Zenoh already creates energy.
+    let small = delay_run("wall", PassivityMode::Auto, delayed(1.0));
+    println!("auto at 2 ms: {}", serde_json::to_string(&small).unwrap());
+    assert!(small.slave_books.active_steps > 0 || small.dissipated_master > 0.0);
+    assert_passive_and_bounded(&small);
     let delayed_auto = delay_run("wall", PassivityMode::Auto, delayed(100.0));
     assert!(delayed_auto.dissipated_master > 0.0);
     assert!(delayed_auto.slave_books.active_steps > 0);
