@@ -85,12 +85,13 @@ pub fn sampled_linearisation(
     rest.controller.step(q, &zero, None, None, period);
     let _ = rest.arm.write_torques(&rest.controller.tau.clone());
     rest.arm.finish_tick(period);
-    let w0 = rest
-        .arm
-        .read_wrist_wrench()
-        .map_or(nalgebra::Vector6::zeros(), |w| {
-            w.wrench_in_sensor.to_vector()
-        });
+    let reading_of = |arm: &mut teleop_sim::SimArm| {
+        arm.read_wrist_wrench()
+            .map_or(nalgebra::Vector6::zeros(), |w| {
+                w.wrench_in_sensor.to_vector()
+            })
+    };
+    let w0 = reading_of(&mut rest.arm);
     let h = 1e-6;
     let mut phi = DMatrix::zeros(dim, dim);
     let mut out = [DVector::zeros(dim), DVector::zeros(dim)];
@@ -110,12 +111,7 @@ pub fn sampled_linearisation(
             rest.arm.reset(&qp, &qdp);
             let _ = rest.arm.write_torques(&tau);
             rest.arm.finish_tick(period);
-            let next = rest
-                .arm
-                .read_wrist_wrench()
-                .map_or(nalgebra::Vector6::zeros(), |w| {
-                    w.wrench_in_sensor.to_vector()
-                });
+            let next = reading_of(&mut rest.arm);
             let z = &mut out[slot];
             z.rows_mut(0, n).copy_from(&rest.arm.state.q);
             z.rows_mut(n, n).copy_from(&rest.arm.state.qd);
@@ -140,10 +136,7 @@ pub fn sampled_local_analysis(
     let phi = sampled_linearisation(model, cfg, kind, q);
     let mut ev: Vec<Complex<f64>> = phi.complex_eigenvalues().iter().copied().collect();
     ev.sort_by(|x, y| (x - 1.0).norm().total_cmp(&(y - 1.0).norm()));
-    let allowed = match kind {
-        ControllerKind::PositionPosition => 0,
-        _ => n.saturating_sub(6),
-    };
+    let allowed = self_motion_modes(kind, n);
     let ones = ev
         .iter()
         .take(allowed)
@@ -153,6 +146,16 @@ pub fn sampled_local_analysis(
         .iter()
         .map(|e| e.norm().max(f64::MIN_POSITIVE).ln() / cfg.controller.period)
         .fold(f64::MIN, f64::max)
+}
+
+/// How many of a linearised loop's modes may be the self-motion's (a
+/// manifold of equilibria, left undriven): n − 6 of a redundant arm, none
+/// for position-position, whose joint PD holds every joint.
+fn self_motion_modes(kind: ControllerKind, n: usize) -> usize {
+    match kind {
+        ControllerKind::PositionPosition => 0,
+        _ => n.saturating_sub(6),
+    }
 }
 
 /// The eigenvalues of `a` sorted by real part, largest first, and how many
@@ -183,10 +186,7 @@ pub fn local_analysis(
 ) -> (f64, usize, f64) {
     let n = model.nv();
     let a = linearisation(model, cfg, kind, q);
-    let zeros_allowed = match kind {
-        ControllerKind::PositionPosition => 0,
-        _ => n.saturating_sub(6),
-    };
+    let zeros_allowed = self_motion_modes(kind, n);
     let (ev, zeros) = spectrum(&a, zeros_allowed);
     (ev[0].re, zeros, a.trace() / (2.0 * n as f64))
 }
