@@ -191,7 +191,13 @@ pub struct DeviceConfig {
     pub rotational_inertia: f64,
     /// How often the wrench is sent (Hz), at most the control rate [1000].
     pub rate_hz: f64,
-    /// The dead-man is a heartbeat: `<topics>/enable` must have said `true`
+    /// What `<topics>/enable` is ["heartbeat"]: `heartbeat`, it must have
+    /// said `true` within `enable_timeout`; `latched`, it holds the last
+    /// value said (a driver that publishes it transient local, on change),
+    /// while the pose and twist streams are live (`timeout`) and from the
+    /// driver whose poses are taken (see docs/ROS2.md).
+    pub enable: EnableMode,
+    /// The heartbeat's window: `<topics>/enable` must have said `true`
     /// within this (s), else the device counts as released [0.2]. A driver
     /// republishes it at 20 Hz or more.
     pub enable_timeout: f64,
@@ -220,6 +226,17 @@ pub struct DeviceConfig {
     pub identity: Option<String>,
 }
 
+/// `[device] enable`: how the dead-man topic is read.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum EnableMode {
+    /// `true` must be repeated within `enable_timeout`.
+    #[default]
+    Heartbeat,
+    /// The last value holds (a transient-local topic, said on change).
+    Latched,
+}
+
 /// Longest `header.frame_id` a device may send (bytes).
 pub const MAX_FRAME_ID: usize = 64;
 
@@ -235,6 +252,7 @@ impl Default for DeviceConfig {
             mass: 0.05,
             rotational_inertia: 1e-4,
             rate_hz: 1000.0,
+            enable: EnableMode::Heartbeat,
             enable_timeout: 0.2,
             max_clock_offset: 1.0,
             max_speed: 2.0,

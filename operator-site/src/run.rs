@@ -239,6 +239,10 @@ pub fn run(mut o: RunOptions) -> Result<RunSummary> {
             pose_topic: "master/handle_pose".into(),
             wrench_topic: "operator/felt_wrench".into(),
             joints: !haptic,
+            description: match haptic {
+                true => None,
+                false => Some(teleop_site::shipped::read(&o.urdf)?.text.into_owned()),
+            },
         },
     )?;
     let mut ros2_sample = Ros2Sample::default();

@@ -122,6 +122,7 @@ fn bench(c: &mut Criterion) {
             pose_topic: "slave/tool_pose".into(),
             wrench_topic: "slave/wrench".into(),
             joints: true,
+            description: None,
         },
     )
     .unwrap();

@@ -363,16 +363,17 @@ pub fn ros2_sample_of(
 
 /// Runs the site until the duration ends.
 pub fn run(o: RunOptions) -> Result<RunSummary> {
-    let (model, start, franka) = if o.config.arm.driver == ArmDriver::Franka {
-        let (arm, model, q) = crate::franka::connect_slave(
+    let (model, start, franka, urdf) = if o.config.arm.driver == ArmDriver::Franka {
+        let (arm, model, q, urdf) = crate::franka::connect_slave(
             &o.config.arm,
             &o.chain,
             o.realtime.realtime == teleop_site::realtime::RealtimeMode::Require,
         )?;
-        (model, Some(q), Some(arm))
+        (model, Some(q), Some(arm), urdf)
     } else {
         let model = teleop_site::shipped::load_model(&o.urdf, &o.chain)?;
-        (model, o.start.clone(), None)
+        let urdf = teleop_site::shipped::read(&o.urdf)?.text.into_owned();
+        (model, o.start.clone(), None, urdf)
     };
     let model = Arc::new(model);
     let origin = match &franka {
@@ -453,6 +454,7 @@ pub fn run(o: RunOptions) -> Result<RunSummary> {
             pose_topic: "slave/tool_pose".into(),
             wrench_topic: "slave/wrench".into(),
             joints: true,
+            description: Some(urdf),
         },
     )?;
     let mut ros2_sample = Ros2Sample::default();

@@ -192,6 +192,7 @@ fn ros2_offers_do_not_allocate() {
         pose_topic: "slave/tool_pose".into(),
         wrench_topic: "slave/wrench".into(),
         joints: true,
+        description: None,
     };
     let ros2 = Ros2::start(&session, &settings, topics).unwrap();
     let mut node = remote_site::node::RemoteNode::new(model, RemoteConfig::default(), &q0).unwrap();

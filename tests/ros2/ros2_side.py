@@ -35,6 +35,7 @@ from collections import defaultdict
 import numpy as np
 import pinocchio as pin
 import zenoh
+import zenoh.ext
 from rosbags.typesys import Stores, get_typestore
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
@@ -164,14 +165,46 @@ def listen(a):
 
     tokens_sub = session.liveliness().declare_subscriber(f"@ros2_lv/{a.domain}/**", on_token, history=True)
     sub = session.declare_subscriber(f"{a.domain}/**", on_sample)
+    # The latched topics (/tf_static, robot_description) published before
+    # this session joined: from the publishers' caches, as a transient-local
+    # ROS 2 subscriber gets them (zenoh-ext's advanced subscriber).
+    latched = defaultdict(list)  # topic -> [(payload, attachment)]
+
+    def on_latched(s):
+        att = None if s.attachment is None else bytes(s.attachment.to_bytes())
+        with lock:
+            latched[str(s.key_expr)].append((bytes(s.payload.to_bytes()), att))
+
+    latched_subs = [zenoh.ext.declare_advanced_subscriber(
+        session, key, on_latched,
+        history=zenoh.ext.HistoryConfig(detect_late_publishers=True, max_samples=1))
+        for key in (f"{a.domain}/tf_static/**", f"{a.domain}/*/robot_description/**")]
     time.sleep(a.seconds)
     sub.undeclare()
     tokens_sub.undeclare()
+    for ls in latched_subs:
+        ls.undeclare()
     tokens = sorted(seen)
     session.close()
     for key, payload, att in raw:
         decode(key, payload, att)
 
+    # The fixed links, per arm: child -> (parent, translation, rotation xyzw).
+    fixed = {"slave": {}, "master": {}}
+    descriptions = {}
+    for key, got in latched.items():
+        parts = key.split("/")
+        typename = ros_type(parts[-2])
+        for payload, _ in got:
+            msg = TYPESTORE.deserialize_cdr(payload, typename)
+            if parts[1] == "tf_static":
+                for ts in msg.transforms:
+                    arm, child = ts.child_frame_id.split("/", 1)
+                    tr, ro = ts.transform.translation, ts.transform.rotation
+                    fixed.setdefault(arm, {})[child] = (ts.header.frame_id.split("/", 1)[1],
+                                                        (tr.x, tr.y, tr.z), (ro.x, ro.y, ro.z, ro.w))
+            else:
+                descriptions[parts[1]] = msg.data
     arms = {"slave": Arm(a.urdf[0]), "master": Arm(a.urdf[1])}
     pose_topic = {"slave": "/slave/tool_pose", "master": "/master/handle_pose"}
     checks = {arm: {"samples": 0, "pose_err_m": 0.0, "pose_err_rad": 0.0, "tf_err_m": 0.0,
@@ -189,12 +222,30 @@ def listen(a):
         p, o = pose.pose.position, pose.pose.orientation
         dp, dr = pose_error(frames[m.tip], (p.x, p.y, p.z), (o.x, o.y, o.z, o.w))
         c["pose_err_m"], c["pose_err_rad"] = max(c["pose_err_m"], dp), max(c["pose_err_rad"], dr)
+        # The tree, /tf's joints and /tf_static's fixed links, composed from
+        # the base: each link's pose against Pinocchio's.
+        edges = dict(fixed.get(arm, {}))
         for ts in tf.transforms:
-            name = ts.child_frame_id.split("/", 1)[1]
             tr, ro = ts.transform.translation, ts.transform.rotation
-            dp, dr = pose_error(frames[name], (tr.x, tr.y, tr.z), (ro.x, ro.y, ro.z, ro.w))
+            edges[ts.child_frame_id.split("/", 1)[1]] = (ts.header.frame_id.split("/", 1)[1],
+                                                         (tr.x, tr.y, tr.z), (ro.x, ro.y, ro.z, ro.w))
+
+        def in_base(name, depth=0):
+            if name not in edges or depth > 64:
+                return pin.SE3.Identity()
+            parent, t, q = edges[name]
+            x, y, z, w = q
+            local = pin.SE3(pin.Quaternion(w, x, y, z).matrix(), np.array(t))
+            return in_base(parent, depth + 1) * local
+
+        for name in edges:
+            x = in_base(name)
+            q = pin.Quaternion(x.rotation)
+            dp, dr = pose_error(frames[name], tuple(x.translation), (q.x, q.y, q.z, q.w))
             c["tf_err_m"], c["tf_err_rad"] = max(c["tf_err_m"], dp), max(c["tf_err_rad"], dr)
-        c["tf_frames"] = max(c["tf_frames"], len(tf.transforms))
+        c["tf_frames"] = max(c["tf_frames"], len(edges))
+        c["tf_static_frames"] = len(fixed.get(arm, {}))
+        c["description_has_links"] = all(f'name="{l}"' in descriptions.get(arm, "") for l in edges)
 
     # Each endpoint token's type hash must be rosbags' hash for the type it names.
     token_hash_errors = []

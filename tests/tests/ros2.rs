@@ -182,7 +182,10 @@ fn a_ros2_side_decodes_every_topic_of_both_sites() {
     );
 
     // Each sample's pose and /tf are the forward kinematics of its joint state (Pinocchio).
-    for (arm, joints, frames) in [("slave", 7, 10), ("master", 6, 7)] {
+    // The joints on /tf, the links fixed to them on /tf_static (latched:
+    // this listener joined after the remote published it), and the URDF
+    // latched on <arm>/robot_description naming every link of the tree.
+    for (arm, joints, frames, fixed) in [("slave", 7, 10, 3), ("master", 6, 7, 1)] {
         let c = &py["checks"][arm];
         assert!(c["samples"].as_u64().unwrap() >= 300, "{arm}: {c}");
         assert_eq!(c["names_match"], true, "{arm}: joint names as the URDF's");
@@ -197,6 +200,8 @@ fn a_ros2_side_decodes_every_topic_of_both_sites() {
             c["tf_frames"], frames,
             "{arm}: every URDF link but the base"
         );
+        assert_eq!(c["tf_static_frames"], fixed, "{arm}: the fixed links");
+        assert_eq!(c["description_has_links"], true, "{arm}: robot_description");
         for k in ["pose_err_m", "pose_err_rad", "tf_err_m", "tf_err_rad"] {
             assert!(c[k].as_f64().unwrap() < 1e-9, "{arm}: {k} = {}", c[k]);
         }

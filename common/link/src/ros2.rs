@@ -81,6 +81,13 @@ message_type!(
     "feb91e995ff9ebd09c0cb3d2aed18b11077585839fb5db80193b62d74528f6c9"
 );
 
+message_type!(
+    STRING,
+    "std_msgs",
+    "String",
+    "df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18"
+);
+
 /// `builtin_interfaces/msg/Time`.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Time {
@@ -215,6 +222,12 @@ pub struct TransformStamped {
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct TfMessage {
     pub transforms: Vec<TransformStamped>,
+}
+
+/// `std_msgs/msg/String` (`robot_description`: the URDF).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct StringMsg {
+    pub data: String,
 }
 
 /// `std_msgs/msg/Bool`.
@@ -371,20 +384,56 @@ pub enum Role {
 /// depth field in a token means.
 pub const RMW_ZENOH_DEFAULT_DEPTH: usize = 42;
 
-/// The QoS a site's endpoints declare, in the liveliness key's form
-/// (`qos_to_keyexpr`, `src/detail/liveliness_utils.cpp`): reliable,
-/// volatile, keep last with `depth`, default deadline, lifespan and
-/// liveliness. Each field equal to rmw_zenoh's default is left empty, as
-/// rmw_zenoh writes it; its default depth is 42, so ROS 2's usual depth 10
-/// is written (`::,10:,:,:,,`). An empty depth would claim 42, and a strict
-/// reader (hiroz) refuses a token whose depth it cannot read.
-pub fn qos_key(depth: usize) -> String {
-    let depth = if depth == RMW_ZENOH_DEFAULT_DEPTH {
+/// A topic's durability: volatile (a stream), or transient local (latched:
+/// the publisher keeps its last `depth` samples for subscribers that join
+/// later, in Zenoh's advanced publisher cache, as rmw_zenoh does).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Durability {
+    Volatile,
+    TransientLocal,
+}
+
+/// An endpoint's QoS as its token declares it: reliable, keep last `depth`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Qos {
+    pub durability: Durability,
+    pub depth: usize,
+}
+
+impl Qos {
+    /// ROS 2's usual stream QoS: volatile, depth 10.
+    pub const STREAM: Qos = Qos {
+        durability: Durability::Volatile,
+        depth: 10,
+    };
+    /// A latched topic (`/tf_static`, `robot_description`, a latched
+    /// dead-man): transient local, depth 1.
+    pub const LATCHED: Qos = Qos {
+        durability: Durability::TransientLocal,
+        depth: 1,
+    };
+}
+
+/// The QoS in the liveliness key's form (`qos_to_keyexpr`,
+/// `src/detail/liveliness_utils.cpp`): reliable, `durability`, keep last
+/// with `depth`, default deadline, lifespan and liveliness. Each field equal
+/// to rmw_zenoh's default (reliable, volatile, keep last 42) is left empty,
+/// as rmw_zenoh writes it; transient local is rmw's enum value 1. Its
+/// default depth is 42, so ROS 2's usual depth 10 is written
+/// (`::,10:,:,:,,`). An empty depth would claim 42, and a strict reader
+/// (hiroz) refuses a token whose depth it cannot read.
+pub fn qos_key(qos: Qos) -> String {
+    let depth = if qos.depth == RMW_ZENOH_DEFAULT_DEPTH {
         String::new()
     } else {
-        depth.to_string()
+        qos.depth.to_string()
     };
-    format!("::,{depth}:,:,:,,")
+    // RMW_QOS_POLICY_DURABILITY_TRANSIENT_LOCAL = 1 (rmw/types.h).
+    let durability = match qos.durability {
+        Durability::Volatile => "",
+        Durability::TransientLocal => "1",
+    };
+    format!(":{durability}:,{depth}:,:,:,,")
 }
 
 /// A node and its endpoints' liveliness keys (`@ros2_lv/…`).
@@ -418,8 +467,21 @@ impl Node {
         self.prefix(0, "NN")
     }
 
-    /// A publisher's or subscriber's token; `entity` ≥ 1, unique in the node.
+    /// A publisher's or subscriber's token with ROS 2's stream QoS;
+    /// `entity` ≥ 1, unique in the node.
     pub fn endpoint_token(&self, entity: u32, role: Role, topic: &str, ty: &MessageType) -> String {
+        self.endpoint_token_with(entity, role, topic, ty, Qos::STREAM)
+    }
+
+    /// An endpoint's token with `qos`.
+    pub fn endpoint_token_with(
+        &self,
+        entity: u32,
+        role: Role,
+        topic: &str,
+        ty: &MessageType,
+        qos: Qos,
+    ) -> String {
         let kind = match role {
             Role::Publisher => "MP",
             Role::Subscriber => "MS",
@@ -430,7 +492,7 @@ impl Node {
             mangle(topic),
             ty.dds,
             ty.hash,
-            qos_key(10)
+            qos_key(qos)
         )
     }
 }
@@ -509,9 +571,16 @@ mod tests {
         );
         // As rmw_zenoh's qos_to_keyexpr writes them: only rmw_zenoh's own
         // defaults (depth 42) empty.
-        assert_eq!(qos_key(10), "::,10:,:,:,,");
-        assert_eq!(qos_key(1), "::,1:,:,:,,");
-        assert_eq!(qos_key(RMW_ZENOH_DEFAULT_DEPTH), "::,:,:,:,,");
+        let q = |durability, depth| qos_key(Qos { durability, depth });
+        assert_eq!(q(Durability::Volatile, 10), "::,10:,:,:,,");
+        assert_eq!(q(Durability::Volatile, 1), "::,1:,:,:,,");
+        assert_eq!(
+            q(Durability::Volatile, RMW_ZENOH_DEFAULT_DEPTH),
+            "::,:,:,:,,"
+        );
+        // Transient local, depth 1: durability 1, the depth written.
+        assert_eq!(q(Durability::TransientLocal, 1), ":1:,1:,:,:,,");
+        assert_eq!(qos_key(Qos::LATCHED), ":1:,1:,:,:,,");
         let ns = Node {
             namespace: "/cell1".into(),
             ..node

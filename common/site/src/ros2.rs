@@ -77,6 +77,10 @@ impl Ros2Settings {
             identity: None,
             keys: vec![
                 format!("{}/**", self.domain),
+                // Transient-local topics' caches and detection
+                // (`<topic key>/@adv/…`: a verbatim chunk, which `**` does
+                // not match).
+                format!("{}/**/@adv/**", self.domain),
                 format!("@ros2_lv/{}/**", self.domain),
             ],
         }
@@ -88,9 +92,12 @@ impl Ros2Settings {
     pub fn input_grant(&self, identity: &str, topics: &[&str]) -> teleop_link::security::Grant {
         let mut keys: Vec<String> = topics
             .iter()
-            .map(|t| {
+            .flat_map(|t| {
                 let q = teleop_link::ros2::qualified(&self.namespace, t);
-                format!("{}/{}/**", self.domain, q.trim_matches('/'))
+                let key = format!("{}/{}", self.domain, q.trim_matches('/'));
+                // The topic, and its advanced publisher's and subscriber's
+                // keys (a latched topic's cache, `…/@adv/…`).
+                [format!("{key}/**"), format!("{key}/**/@adv/**")]
             })
             .collect();
         keys.push(format!("@ros2_lv/{}/**", self.domain));
@@ -140,7 +147,7 @@ mod publisher {
 
     use nalgebra::{DVector, IsometryMatrix3};
     use serde::Serialize;
-    use teleop_core::kinematics::{forward_kinematics, frame_pose};
+    use teleop_core::kinematics::forward_kinematics;
     use teleop_core::{Data, Model};
     use teleop_link::ros2::{self as wire, MessageType, Node, Role};
     use zenoh::Wait;
@@ -163,9 +170,12 @@ mod publisher {
         pub pose_topic: String,
         /// `slave/wrench`, `operator/felt_wrench`.
         pub wrench_topic: String,
-        /// Whether the arm has joints to publish (`joint_states`, `/tf`):
-        /// a Cartesian haptic device has none.
+        /// Whether the arm has joints to publish (`joint_states`, `/tf`,
+        /// `/tf_static`): a Cartesian haptic device has none.
         pub joints: bool,
+        /// The URDF the model was read from, published latched on
+        /// `<arm>/robot_description` (None: not published).
+        pub description: Option<String>,
     }
 
     /// One sample of the site's state (fixed size: crosses the queue without allocating).
@@ -356,8 +366,18 @@ mod publisher {
         _token: zenoh::liveliness::LivelinessToken,
     }
 
+    /// A latched topic: its one sample kept in the publisher's cache for
+    /// subscribers that join later.
+    struct Latched {
+        topic: String,
+        _publisher: zenoh_ext::AdvancedPublisher<'static>,
+        _token: zenoh::liveliness::LivelinessToken,
+    }
+
     struct Endpoints {
         _node: zenoh::liveliness::LivelinessToken,
+        /// `/tf_static` and `<arm>/robot_description`.
+        latched: Vec<Latched>,
         /// `joint_states` and `/tf`, when the arm has joints.
         joints: Option<(Endpoint, Endpoint)>,
         pose: Endpoint,
@@ -403,8 +423,37 @@ mod publisher {
                 Some(j) => Some((j, endpoint("tf", &wire::TF_MESSAGE)?)),
                 None => None,
             };
+            let mut latched = Vec::new();
+            if t.joints {
+                let msg = wire::TfMessage {
+                    transforms: static_transforms(t),
+                };
+                entity += 1;
+                latched.push(publish_latched(
+                    session,
+                    s,
+                    &node,
+                    entity,
+                    "tf_static",
+                    &wire::TF_MESSAGE,
+                    &msg,
+                )?);
+            }
+            if let Some(urdf) = &t.description {
+                entity += 1;
+                latched.push(publish_latched(
+                    session,
+                    s,
+                    &node,
+                    entity,
+                    &format!("{}/robot_description", t.arm),
+                    &wire::STRING,
+                    &wire::StringMsg { data: urdf.clone() },
+                )?);
+            }
             Ok(Self {
                 joints,
+                latched,
                 pose,
                 wrench,
                 _node: node_token,
@@ -417,8 +466,101 @@ mod publisher {
                 all.insert(0, j);
                 all.push(tf);
             }
-            all.iter().map(|e| e.topic.clone()).collect()
+            let mut names: Vec<String> = all.iter().map(|e| e.topic.clone()).collect();
+            names.extend(
+                self.latched
+                    .iter()
+                    .map(|l| format!("{} (latched)", l.topic)),
+            );
+            names
         }
+    }
+
+    /// How long a latched publisher's sample-miss heartbeat waits
+    /// (rmw_zenoh's `SAMPLE_MISS_DETECTION_HEARTBEAT_PERIOD`, 500 ms, for a
+    /// reliable transient-local publisher: `src/detail/rmw_publisher_data.cpp`).
+    const LATCHED_HEARTBEAT: std::time::Duration = std::time::Duration::from_millis(500);
+
+    /// Declares a latched (transient local, depth 1) publisher as rmw_zenoh
+    /// does, Zenoh's advanced publisher with a one-sample cache, publisher
+    /// detection and sporadic sample-miss heartbeats, and its token, and
+    /// puts `msg` once: a subscriber with history (`ros2 topic echo
+    /// --qos-durability transient_local`, a late tf listener) gets it
+    /// whenever it joins.
+    fn publish_latched<T: Serialize>(
+        session: &zenoh::Session,
+        s: &Ros2Settings,
+        node: &Node,
+        entity: u32,
+        topic: &str,
+        ty: &MessageType,
+        msg: &T,
+    ) -> anyhow::Result<Latched> {
+        use zenoh_ext::{AdvancedPublisherBuilderExt, CacheConfig, MissDetectionConfig};
+        let topic = wire::qualified(&s.namespace, topic);
+        let key = wire::topic_key(s.domain, &topic, ty);
+        let publisher = session
+            .declare_publisher(key.clone())
+            .advanced()
+            .cache(CacheConfig::default().max_samples(wire::Qos::LATCHED.depth))
+            .publisher_detection()
+            .sample_miss_detection(
+                MissDetectionConfig::default().sporadic_heartbeat(LATCHED_HEARTBEAT),
+            )
+            .wait()
+            .map_err(|e| anyhow::anyhow!("ROS 2 latched publisher `{key}`: {e}"))?;
+        let lv = node.endpoint_token_with(entity, Role::Publisher, &topic, ty, wire::Qos::LATCHED);
+        let attachment = wire::Attachment {
+            sequence: 1,
+            source_time_ns: now_ns(),
+            gid: wire::gid(&lv),
+        };
+        let mut buf = Vec::new();
+        wire::encode(msg, &mut buf).map_err(|e| anyhow::anyhow!("encoding `{topic}`: {e}"))?;
+        publisher
+            .put(buf)
+            .attachment(attachment.to_bytes())
+            .wait()
+            .map_err(|e| anyhow::anyhow!("publishing `{key}`: {e}"))?;
+        Ok(Latched {
+            topic,
+            _publisher: publisher,
+            _token: declare_token(session, lv)?,
+        })
+    }
+
+    /// The link each body is: the child link of its joint.
+    fn body_link(model: &Model, body: Option<usize>) -> &str {
+        match body {
+            Some(b) => &model.joints[b].child_link,
+            None => &model.base_link,
+        }
+    }
+
+    /// `/tf_static`: every link that is not a body's own, from the link of
+    /// the body carrying it (the base's for links fixed to it), as
+    /// robot_state_publisher sends fixed joints.
+    fn static_transforms(t: &Ros2Topics) -> Vec<wire::TransformStamped> {
+        let m = &t.model;
+        let stamp = wire::Time::from_nanos(now_ns());
+        m.frames
+            .iter()
+            .filter(|f| f.name != m.base_link && !m.joints.iter().any(|j| j.child_link == f.name))
+            .map(|f| {
+                let p: wire::Pose = (&f.body_from_frame).into();
+                wire::TransformStamped {
+                    header: wire::Header {
+                        stamp,
+                        frame_id: format!("{}/{}", t.arm, body_link(m, f.body)),
+                    },
+                    child_frame_id: format!("{}/{}", t.arm, f.name),
+                    transform: wire::Transform {
+                        translation: p.position,
+                        rotation: p.orientation,
+                    },
+                }
+            })
+            .collect()
     }
 
     /// Wall-clock time since the epoch (ns), for stamps and attachments.
@@ -522,24 +664,31 @@ mod publisher {
                 report.put_errors += !ok as u64;
                 continue;
             };
-            // Every URDF link the model keeps, in the arm's base frame.
+            // Each body's link from its parent's (the base's for the
+            // first): the joints; the links fixed to them are on /tf_static.
             for i in 0..n {
                 q[i] = s.q[i];
             }
             forward_kinematics(model, &mut data, &q);
-            let transforms = (0..model.frames.len())
-                .map(|k| {
-                    let p: wire::Pose = (&frame_pose(model, &data, k)).into();
+            let transforms = (0..n)
+                .map(|b| {
+                    let (parent, x) = match b {
+                        0 => (None, data.base_from_body[0]),
+                        _ => (
+                            Some(b - 1),
+                            data.base_from_body[b - 1].inverse() * data.base_from_body[b],
+                        ),
+                    };
+                    let p: wire::Pose = (&x).into();
                     wire::TransformStamped {
-                        header: header(&base),
-                        child_frame_id: format!("{}/{}", t.arm, model.frames[k].name),
+                        header: header(&format!("{}/{}", t.arm, body_link(model, parent))),
+                        child_frame_id: format!("{}/{}", t.arm, body_link(model, Some(b))),
                         transform: wire::Transform {
                             translation: p.position,
                             rotation: p.orientation,
                         },
                     }
                 })
-                .filter(|tf| tf.child_frame_id != base)
                 .collect();
             ok &= tf.writer.write(&wire::TfMessage { transforms });
             if ok {

@@ -442,7 +442,7 @@ pub fn connect_slave(
     arm: &teleop_site::config_file::ArmSection,
     chain: &ChainSpec,
     enforce_realtime: bool,
-) -> anyhow::Result<(FrankaArm, Model, DVector<f64>)> {
+) -> anyhow::Result<(FrankaArm, Model, DVector<f64>, String)> {
     let address = arm.robot.clone().ok_or_else(|| {
         anyhow::anyhow!(
             "arm.driver = \"franka\" needs the robot's address: `--robot HOST[:PORT]` or `[arm] robot = \"HOST[:PORT]\"`"
@@ -490,5 +490,5 @@ pub fn connect_slave(
         model.nv(),
         q
     );
-    Ok((robot, model, DVector::from_row_slice(&q)))
+    Ok((robot, model, DVector::from_row_slice(&q), urdf))
 }

@@ -10,7 +10,7 @@ use teleop_core::Twist;
 use teleop_link::ros2::{self as wire, Attachment};
 use teleop_link::stream_filter::{RejectCounts, StreamFilter};
 
-use crate::config::{DeviceConfig, MAX_FRAME_ID};
+use crate::config::{DeviceConfig, EnableMode, MAX_FRAME_ID};
 
 /// How far a quaternion's norm may be from 1 before the pose is refused.
 pub const QUATERNION_TOLERANCE: f64 = 1e-2;
@@ -26,6 +26,8 @@ pub(super) struct Inbox {
     pub(super) frame: Option<String>,
     guards: [TopicGuard; 3],
     limits: Limits,
+    /// `[device] enable = "latched"`.
+    latched: bool,
     pub(super) counts: DeviceCounts,
 }
 
@@ -45,6 +47,8 @@ struct TopicGuard {
     heard: Option<Instant>,
     /// The stamp of the last sample taken (s since the epoch).
     last_stamp: f64,
+    /// Its sequence number (the attachment's).
+    last_seq: i64,
     filter: StreamFilter,
 }
 
@@ -67,6 +71,7 @@ impl TopicGuard {
             publisher: None,
             heard: None,
             last_stamp: f64::NEG_INFINITY,
+            last_seq: i64::MIN,
             filter: StreamFilter::new(limits.timeout),
         }
     }
@@ -122,10 +127,58 @@ impl TopicGuard {
             counts.bad_stamp += 1;
             return false;
         }
+        self.take(&a, stamp, at);
+        true
+    }
+
+    fn take(&mut self, a: &Attachment, stamp: f64, at: Instant) {
         self.publisher = Some(a.gid);
         self.heard = Some(at);
         self.last_stamp = stamp;
+        self.last_seq = a.sequence;
+    }
+
+    /// Whether to take a latched topic's sample (the dead-man said on
+    /// change and kept by its publisher for subscribers that join later):
+    /// from the bound publisher only (bound anew only when the driver's
+    /// poses are: [`Inbox::take_pose`]), later in sequence and stamp than
+    /// the last taken, not stamped ahead of this machine's clock. Its age is
+    /// not held against it: a latched value is as old as its last change.
+    fn admit_latched(
+        &mut self,
+        attachment: Option<Attachment>,
+        stamp: f64,
+        at: Instant,
+        limits: &Limits,
+        counts: &mut DeviceCounts,
+    ) -> bool {
+        let Some(a) = attachment else {
+            counts.refused += 1;
+            return false;
+        };
+        if self.publisher.is_some_and(|p| p != a.gid) {
+            counts.other_publisher += 1;
+            return false;
+        }
+        if !stamp.is_finite() || stamp - system_time() > limits.max_clock_offset {
+            counts.clock_offset += 1;
+            return false;
+        }
+        if a.sequence <= self.last_seq || stamp < self.last_stamp {
+            counts.bad_stamp += 1;
+            return false;
+        }
+        self.take(&a, stamp, at);
         true
+    }
+
+    /// Unbinds the topic (its publisher's driver was replaced).
+    fn unbind(&mut self) {
+        self.publisher = None;
+        self.heard = None;
+        self.last_stamp = f64::NEG_INFINITY;
+        self.last_seq = i64::MIN;
+        self.filter.reset();
     }
 }
 
@@ -148,6 +201,7 @@ impl Inbox {
                 TopicGuard::new(&limits),
             ],
             limits,
+            latched: device.enable == EnableMode::Latched,
             counts: DeviceCounts::default(),
         }
     }
@@ -173,10 +227,17 @@ impl Inbox {
         };
         let stamp = m.header.stamp.as_secs();
         let limits = self.limits;
+        let bound = self.guards[POSE].publisher;
         if !self.guards[POSE].admit(attachment(s), stamp, at, origin, &limits, &mut self.counts)
             || !self.in_frame(&m.header.frame_id)
         {
             return;
+        }
+        // Another driver's poses: a latched dead-man said by the one
+        // before no longer holds; the new one's is bound when it says it.
+        if self.latched && bound.is_some() && bound != self.guards[POSE].publisher {
+            self.enabled = None;
+            self.guards[ENABLE].unbind();
         }
         // A glitch: further than the handle moves between the stamps
         // (while the stream is live; after a silence it starts over).
@@ -221,7 +282,11 @@ impl Inbox {
         let a = attachment(s);
         let stamp = a.map_or(f64::NAN, |a| a.source_time_ns as f64 * 1e-9);
         let limits = self.limits;
-        if !self.guards[ENABLE].admit(a, stamp, at, origin, &limits, &mut self.counts) {
+        let taken = match self.latched {
+            true => self.guards[ENABLE].admit_latched(a, stamp, at, &limits, &mut self.counts),
+            false => self.guards[ENABLE].admit(a, stamp, at, origin, &limits, &mut self.counts),
+        };
+        if !taken {
             return;
         }
         self.enabled = Some((b.data, at));

@@ -32,7 +32,12 @@
 //!   over the time between their stamps is refused; the handle then falls
 //!   silent and the map is re-indexed when it speaks steadily again.
 //! - **The dead-man is a heartbeat**: released unless `enable` said true
-//!   within `enable_timeout`.
+//!   within `enable_timeout`; or, with `[device] enable = "latched"`, the
+//!   last value said (a transient-local topic, published on change: its
+//!   subscriber is Zenoh's advanced subscriber with history, as rmw_zenoh
+//!   declares a transient-local one, so a value said before this site
+//!   started is heard), from the driver whose poses are taken, and
+//!   released when another driver's poses are.
 //!
 //! The tick never waits: the subscribers' callbacks leave the latest
 //! messages behind a mutex the tick only `try_lock`s, and the wrench goes to
@@ -93,6 +98,7 @@ pub struct Ros2Device {
     inbox: Arc<Mutex<Inbox>>,
     timeout: Duration,
     enable_timeout: Duration,
+    latched: bool,
     /// The last values the tick took (kept when the inbox is busy).
     handle: Option<(HandleState, Instant, Instant)>,
     enabled: Option<(bool, Instant)>,
@@ -102,8 +108,14 @@ pub struct Ros2Device {
     queue: Handover<WrenchSample>,
     thread: Option<JoinHandle<(u64, u64)>>,
     _subscribers: Vec<zenoh::pubsub::Subscriber<()>>,
+    _enable: zenoh_ext::AdvancedSubscriber<()>,
     _tokens: Vec<zenoh::liveliness::LivelinessToken>,
 }
+
+/// A transient-local subscriber's history query never times out
+/// (rmw_zenoh's `query_timeout_ms = u64::max()`,
+/// `src/detail/rmw_subscription_data.cpp`).
+const HISTORY_QUERY_TIMEOUT: Duration = Duration::from_millis(u64::MAX);
 
 /// The entity ids of the device's endpoints in node `teleop_operator`
 /// (the site's own ROS 2 publishers are 1–4, `cmd_vel` 100).
@@ -164,12 +176,41 @@ impl Ros2Device {
             &wire::TWIST_STAMPED,
             Box::new(move |s, g| g.take_twist(s, Instant::now(), origin)),
         )?;
-        subscribe(
-            ENTITIES[2],
-            "enable",
-            &wire::BOOL,
-            Box::new(move |s, g| g.take_enable(s, Instant::now(), origin)),
-        )?;
+        // The dead-man, as rmw_zenoh subscribes to a transient-local,
+        // reliable, depth-1 topic: history from publishers that joined
+        // before (and later ones), recovery of a missed last sample.
+        let enable = {
+            use zenoh_ext::{AdvancedSubscriberBuilderExt, HistoryConfig, RecoveryConfig};
+            let t = topic("enable");
+            let key = wire::topic_key(ros2.domain, &t, &wire::BOOL);
+            let slot = inbox.clone();
+            let qos = wire::Qos::LATCHED;
+            let subscriber = session
+                .declare_subscriber(key.clone())
+                .callback(move |s| {
+                    let mut g = slot.lock().unwrap_or_else(|e| e.into_inner());
+                    g.take_enable(&s, Instant::now(), origin);
+                })
+                .advanced()
+                .history(
+                    HistoryConfig::default()
+                        .detect_late_publishers()
+                        .max_samples(qos.depth),
+                )
+                .query_timeout(HISTORY_QUERY_TIMEOUT)
+                .subscriber_detection()
+                .recovery(RecoveryConfig::default().heartbeat())
+                .wait()
+                .map_err(|e| anyhow::anyhow!("subscribing to `{key}`: {e}"))?;
+            tokens.push(token(node.endpoint_token_with(
+                ENTITIES[2],
+                Role::Subscriber,
+                &t,
+                &wire::BOOL,
+                qos,
+            ))?);
+            subscriber
+        };
         let wrench_topic = topic("wrench_command");
         let key = wire::topic_key(ros2.domain, &wrench_topic, &wire::WRENCH_STAMPED);
         let publisher = session
@@ -201,12 +242,14 @@ impl Ros2Device {
             inbox,
             timeout: Duration::from_secs_f64(device.timeout),
             enable_timeout: Duration::from_secs_f64(device.enable_timeout),
+            latched: device.enable == crate::config::EnableMode::Latched,
             handle: None,
             enabled: None,
             t: 0.0,
             queue,
             thread: Some(thread),
             _subscribers: subscribers,
+            _enable: enable,
             _tokens: tokens,
         })
     }
@@ -260,10 +303,12 @@ impl HapticDevice for Ros2Device {
     }
 
     fn read_switches(&mut self) -> Option<Switches> {
-        // A heartbeat: true only while it was said recently.
+        // A heartbeat: true only while it was said recently; latched: the
+        // last value said (the handle's watchdog still disengages a silent
+        // driver).
         let enabled = self
             .enabled
-            .is_some_and(|(on, at)| on && at.elapsed() <= self.enable_timeout);
+            .is_some_and(|(on, at)| on && (self.latched || at.elapsed() <= self.enable_timeout));
         Some(Switches {
             clutch_closed: true,
             enabled,
