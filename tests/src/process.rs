@@ -347,6 +347,27 @@ pub fn zenoh_router(endpoint: &str) -> ProcessGroup {
     group
 }
 
+/// The hiroz ROS 2 peer (`tests/hiroz`, its own workspace: `.ci/run`
+/// builds it into the same target folder), or None after [`skip`].
+pub fn hiroz_peer() -> Option<PathBuf> {
+    let exe = std::env::current_exe().unwrap();
+    let built = exe
+        .parent()
+        .unwrap()
+        .parent()
+        .unwrap()
+        .join("teleop-hiroz-peer");
+    let p = std::env::var_os("TELEOP_HIROZ_PEER").map_or(built, PathBuf::from);
+    if p.is_file() {
+        return Some(p);
+    }
+    skip(&format!(
+        "the hiroz peer {} is not built (cargo build --manifest-path tests/hiroz/Cargo.toml)",
+        p.display()
+    ));
+    None
+}
+
 /// A helper program started by a test in its own process group, killed as
 /// a group when dropped (panics included). A launcher such as pyenv's
 /// `rerun` shim starts the real program as its child: killing the launcher

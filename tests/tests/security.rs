@@ -900,3 +900,120 @@ fn a_secured_cell_takes_its_device_and_refuses_a_foreign_publisher() {
     assert!(r.displacement_max_m < 1e-3);
     assert!(o.linked_ticks > 2000, "{o:?}");
 }
+
+/// ROS 2 under mutual TLS and access control, with a late joiner: a hiroz
+/// driver (the device's identity) says its dead-man once, transient local,
+/// before the operator starts; the secured operator, connecting to it,
+/// gets it from the driver's cache (its history query and the reply on
+/// `…/@adv/…` keys allowed to that identity only) and the slave follows.
+#[test]
+fn a_secured_cell_hears_a_latched_dead_man_said_before_it_started() {
+    let _s = teleop_tests::serial();
+    let Some(peer) = teleop_tests::hiroz_peer() else {
+        return;
+    };
+    let pki = pki("latched");
+    let [rp, op, dp] = [(); 3].map(|_| transport::free_port().unwrap());
+    let (remote_ep, operator_ep, driver_ep) = (
+        format!("tls/localhost:{rp}"),
+        format!("tls/localhost:{op}"),
+        format!("tls/localhost:{dp}"),
+    );
+    let prefix = format!("teleop/secured-latched-{}", std::process::id());
+    let config = std::env::temp_dir().join(format!("secured-latched-{}.toml", std::process::id()));
+    std::fs::write(
+        &config,
+        "[device]\nidentity = \"driver\"\nenable = \"latched\"\n",
+    )
+    .unwrap();
+    let remote = teleop_tests::SiteProcess::start(
+        "remote-site",
+        &[
+            teleop_tests::args(&["run", "--listen", &remote_ep, "--duration", "16"]),
+            vec!["--prefix".into(), prefix.clone()],
+            security_args(&SecuritySettings {
+                peer_identity: Some("operator".into()),
+                ..pki.tls("remote")
+            }),
+        ]
+        .concat(),
+        "secured-latched",
+    );
+    remote.wait_running();
+    let travel = 0.004;
+    let mut driver = Command::new(&peer)
+        .args(["device", "--mode", "peer", "--listen", &driver_ep, "--tls"])
+        .args([
+            pki.path("ca.pem"),
+            pki.path("driver.pem"),
+            pki.path("driver-key.pem"),
+        ])
+        .args([
+            "--enable-first",
+            "4",
+            "--seconds",
+            "4",
+            "--travel",
+            &travel.to_string(),
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("the hiroz peer");
+    let err = driver.stderr.take().unwrap();
+    let (said, heard) = std::sync::mpsc::channel();
+    let forward = std::thread::spawn(move || {
+        use std::io::BufRead;
+        for line in std::io::BufReader::new(err).lines().map_while(Result::ok) {
+            eprintln!("{line}");
+            if line.contains("enable published") {
+                let _ = said.send(());
+            }
+        }
+    });
+    heard
+        .recv_timeout(Duration::from_secs(20))
+        .expect("the driver's enable");
+    let mut args = teleop_tests::args(&[
+        "run",
+        "--config",
+        config.to_str().unwrap(),
+        "--connect",
+        &remote_ep,
+        "--connect",
+        &driver_ep,
+        "--listen",
+        &operator_ep,
+        "--prefix",
+        &prefix,
+        "--driver",
+        "haptic-ros2",
+        "--duration",
+        "10",
+    ]);
+    args.extend(security_args(&SecuritySettings {
+        peer_identity: Some("remote".into()),
+        ..pki.tls("operator")
+    }));
+    let operator = teleop_tests::SiteProcess::start("operator-site", &args, "secured-latched");
+    let out = driver.wait_with_output().unwrap();
+    let _ = forward.join();
+    let o = operator.finish_operator();
+    let r = remote.finish_remote();
+    let _ = std::fs::remove_file(&config);
+    assert!(out.status.success(), "the hiroz driver failed");
+    let dev = o.device.as_ref().expect("the device's report");
+    println!(
+        "latched dead-man under mTLS: {dev:?}; remote displacement {}",
+        r.displacement_max_m
+    );
+    assert_eq!(dev.counts.enables, 1, "the cached enable, once: {dev:?}");
+    assert!(dev.counts.poses > 400, "the driver was heard: {dev:?}");
+    assert!(dev.ticks.released_ticks < 50, "{dev:?}");
+    let want = travel * o.position_scale;
+    assert!(
+        r.displacement_max_m > 0.6 * want,
+        "the slave followed: {} m of {want} m",
+        r.displacement_max_m
+    );
+}
