@@ -52,6 +52,7 @@ fn bench(c: &mut Criterion) {
         passivity: false,
         session: 5,
         gains_epoch: 0,
+        wave: None,
     };
     let mut now = 0.0;
     // The passivity layer off, then on with no credit from the slave (its

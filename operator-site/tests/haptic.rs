@@ -89,6 +89,7 @@ fn state(seq: u64, pose: IsometryMatrix3<f64>, wrench: Wrench) -> Arrival<SlaveS
             passivity: false,
             session: 5,
             gains_epoch: 0,
+            wave: None,
         },
         at: now,
         age: 0.0,

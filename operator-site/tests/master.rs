@@ -52,6 +52,7 @@ fn slave_state(seq: u64, pose: IsometryMatrix3<f64>, wrench: Wrench) -> SlaveSta
         passivity: false,
         session: 5,
         gains_epoch: 0,
+        wave: None,
     }
 }
 

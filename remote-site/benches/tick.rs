@@ -82,6 +82,7 @@ fn bench(c: &mut Criterion) {
             passivity: true,
             gains: None,
             remote: node.session,
+            wave: None,
         };
         let mut k = 0u64;
         g.bench_function(

@@ -44,6 +44,7 @@ pub fn still_command(
         passivity: false,
         gains: None,
         remote,
+        wave: None,
     }
 }
 

@@ -87,6 +87,7 @@ fn remote_node_tick_with_the_passivity_controller_does_not_allocate() {
         passivity: true,
         gains: None,
         remote: node.session,
+        wave: None,
     };
     let info = allocation_counter::measure(|| {
         for k in 1..10_000u64 {

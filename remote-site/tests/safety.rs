@@ -432,6 +432,7 @@ impl Rig {
             passivity: false,
             gains,
             remote: self.node.session,
+            wave: None,
         };
         let s = self.node.tick(
             now,

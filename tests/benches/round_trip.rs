@@ -278,6 +278,7 @@ fn rig(v: Variant) -> Rig {
             passivity: false,
             gains: None,
             remote: s0.session,
+            wave: None,
         };
         let t = Instant::now();
         encode_master(&cmd, &mut bytes);

@@ -31,6 +31,7 @@ fn main() -> std::io::Result<()> {
         passivity: true,
         gains: None,
         remote: 0,
+        wave: None,
     };
     let mut b = [0u8; MASTER_LEN];
     encode_master(&m, &mut b);
@@ -50,6 +51,7 @@ fn main() -> std::io::Result<()> {
         passivity: false,
         session: 5,
         gains_epoch: 0,
+        wave: None,
     };
     let mut b = [0u8; SLAVE_LEN];
     encode_slave(&s, &mut b);

@@ -55,6 +55,7 @@ impl Rig {
                 passivity: false,
                 gains: None,
                 remote,
+                wave: None,
             },
             arm: StillArm {
                 qd: DVector::from_element(7, 0.02),

@@ -106,3 +106,99 @@ fn auto_mode_leaves_an_undelayed_run_alone_and_acts_under_delay() {
     assert!(delayed_auto.slave_books.active_steps > 0);
     assert_passive_and_bounded(&delayed_auto);
 }
+
+#[test]
+fn the_wave_channel_holds_the_wall_from_0_to_700_ms() {
+    for rt in [0.0, 20.0, 100.0, 350.0, 700.0] {
+        let r = delay_run("wall", PassivityMode::Wave, delayed(rt));
+        assert_passive_and_bounded(&r);
+    }
+}
+
+/// Over Zenoh (both sites' programs, `operator-site demo`), 350 ms of round
+/// trip inserted, the wave channel keeps the wall within the bounds the
+/// layer is held to above; the plain method there is not (its run below).
+#[test]
+fn over_zenoh_at_350_ms_the_wave_channel_holds_the_wall() {
+    let _serial = teleop_tests::serial();
+    let demo = |mode: &str| {
+        let run = teleop_tests::run_demo(&[
+            "--scenario",
+            "config/scenarios/wall.toml",
+            "--rerun",
+            "off",
+            "--delay-ms",
+            "175",
+            "--passivity",
+            mode,
+            "--expect-faults",
+        ]);
+        assert_eq!(run.summary.remote_exit, Some(0), "{}", run.stderr);
+        println!(
+            "{mode}: contact peak {:.2} N, channel created {:.4} J, round trip p50 {:.1} ms",
+            run.summary.remote.contact_peak_n,
+            run.summary.channel_created_j,
+            run.summary.operator.round_trip.p50_ms
+        );
+        run.summary
+    };
+    let wave = demo("wave");
+    assert_eq!(wave.operator.passivity_mode, "wave");
+    assert!(
+        (340.0..370.0).contains(&wave.operator.round_trip.p50_ms),
+        "the round trip at use: {} ms",
+        wave.operator.round_trip.p50_ms
+    );
+    assert!(
+        wave.remote.contact_peak_n < CONTACT_BOUND,
+        "contact peak {} N",
+        wave.remote.contact_peak_n
+    );
+    assert!(
+        wave.channel_created_j <= teleop_tests::CREATED_LIMIT,
+        "the channel created {} J",
+        wave.channel_created_j
+    );
+    let off = demo("off");
+    assert!(
+        off.remote.contact_peak_n > CONTACT_BOUND
+            || off.channel_created_j > teleop_tests::CREATED_LIMIT,
+        "the plain method at 350 ms: peak {} N, created {} J",
+        off.remote.contact_peak_n,
+        off.channel_created_j
+    );
+}
+
+/// The wave channel's side effect, position drift, and its correction: a
+/// free-motion excursion (4 cm out, 3 cm across, back) at 350 ms of round
+/// trip, then 5 s of rest. The slave's reference integrates the waves and
+/// drifts from the master's mapped pose; the correction brings it back.
+#[test]
+fn the_wave_channels_drift_is_bounded_by_its_correction() {
+    let drift_at_rest = |rate: f64| {
+        let mut setup = teleop_tests::Setup::default_pair();
+        setup.delay = delayed(350.0);
+        setup.operator.passivity.mode = PassivityMode::Wave;
+        setup.remote.passivity.mode = PassivityMode::Wave;
+        setup.remote.passivity.drift_rate = rate;
+        let mut sc = teleop_tests::scenario("free_motion");
+        sc.duration = 8.0;
+        let mut run = teleop_tests::CoupledRun::new(setup, sc).expect("shipped setup");
+        while run.time() < 8.0 {
+            run.step();
+        }
+        let (c, s) = (run.last_command.unwrap(), run.last_state.unwrap());
+        (c.pose.translation.vector - s.pose.translation.vector).norm()
+    };
+    let (corrected, uncorrected) = (drift_at_rest(0.5), drift_at_rest(1e-9));
+    println!(
+        "drift at rest: {:.1} mm corrected, {:.1} mm without",
+        corrected * 1e3,
+        uncorrected * 1e3
+    );
+    assert!(corrected < 0.005, "{} m after 5 s at rest", corrected);
+    assert!(
+        uncorrected > 4.0 * corrected,
+        "the correction is what closes it"
+    );
+}

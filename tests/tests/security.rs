@@ -357,6 +357,7 @@ fn try_peer_at(l: &Listener, mut config: zenoh::Config, endpoint: &str) -> (usiz
         passivity: false,
         gains: None,
         remote: 0,
+        wave: None,
     };
     for k in 0..100 {
         let cmd = MasterCommand { seq: k + 1, ..any };
@@ -645,6 +646,7 @@ fn impostor_run(
                 passivity: false,
                 session: 0xBAD,
                 gains_epoch: 0,
+                wave: None,
             };
             let mut b = [0u8; SLAVE_LEN];
             encode_slave(&s, &mut b);

@@ -32,6 +32,7 @@ pub mod stream_filter;
 pub mod tls_check;
 #[cfg(feature = "zenoh")]
 pub mod transport;
+pub mod wave;
 pub mod wire;
 
 pub use teleop_core::Invalid;

@@ -42,6 +42,11 @@ pub struct MasterCommand {
     /// of another session on the same prefix refuses it, so an operator
     /// drives only the remote whose gains it checked.
     pub remote: u32,
+    /// The wave-variable channel's forward wave u_m and its impedance
+    /// ([`crate::wave`]), when the operator runs it (`--passivity wave`)
+    /// and the slave follows: the slave then takes its translational
+    /// reference from this wave, not from `pose` and `twist`.
+    pub wave: Option<crate::wave::ForwardWave>,
 }
 
 /// Slave task gains asked for by the operator: a new `epoch` per change; the
@@ -89,6 +94,9 @@ pub struct SlaveState {
     pub session: u32,
     /// The epoch of the last operator gain request applied (0: none).
     pub gains_epoch: u32,
+    /// The wave channel's returning wave v_s (task frame, √W), on ticks the
+    /// slave followed a command's wave.
+    pub wave: Option<[f64; 6]>,
 }
 
 /// What the remote site tells the operator at session start.

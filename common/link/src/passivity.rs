@@ -60,6 +60,10 @@ pub enum PassivityMode {
     Auto,
     On,
     Off,
+    /// The wave-variable channel ([`crate::wave`]) instead of these
+    /// controllers: the operator sends waves, the slave follows them; the
+    /// observers still book both ports' energy.
+    Wave,
 }
 
 impl PassivityMode {
@@ -68,6 +72,7 @@ impl PassivityMode {
             Self::Auto => "auto",
             Self::On => "on",
             Self::Off => "off",
+            Self::Wave => "wave",
         }
     }
 
@@ -76,7 +81,10 @@ impl PassivityMode {
             "auto" => Ok(Self::Auto),
             "on" => Ok(Self::On),
             "off" => Ok(Self::Off),
-            _ => Err(format!("passivity mode `{s}`: must be auto, on or off")),
+            "wave" => Ok(Self::Wave),
+            _ => Err(format!(
+                "passivity mode `{s}`: must be auto, on, off or wave"
+            )),
         }
     }
 }
@@ -85,7 +93,7 @@ impl PassivityMode {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PassivitySettings {
-    /// auto | on | off [auto].
+    /// auto | on | off | wave [auto].
     pub mode: PassivityMode,
     /// In auto mode, the round trip (ms) above which the controllers act
     /// [1.5: above one tick; the plain probe method against a 5 000 N/m

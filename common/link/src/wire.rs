@@ -6,9 +6,9 @@
 //! ```text
 //! offset size field
 //!  0     2    magic "TP" (0x54 0x50)
-//!  2     1    format version (7)
+//!  2     1    format version (8)
 //!  3     1    kind: 1 master command, 2 slave state, 3 slave info
-//!  4     4    u32 total length in bytes (272, 224 or 320)
+//!  4     4    u32 total length in bytes (368, 272 or 320)
 //!  8     8    u64 sequence number (+1 per message, per sender)
 //! 16     8    f64 send time on the sender's clock (s)
 //! ```
@@ -24,18 +24,20 @@
 //! for laws without one; version 6 the remote session a command is for (a
 //! second remote on the prefix refuses it) and the remote's bounds on gain
 //! requests to the info; version 7 the sphere the slave follows targets in
-//! (inside its stretch) to the info. Older messages are refused
+//! (inside its stretch) to the info; version 8 the wave-variable channel's
+//! waves to the command and the state ([`crate::wave`]). Older messages are refused
 //! (counted as `version`).
 //! docs/WIRE.md has the same tables.
 //!
-//! Master command (kind 1, 272 bytes), task frame:
+//! Master command (kind 1, 368 bytes), task frame:
 //! ```text
 //! 24    24    position x, y, z (m)
 //! 48    32    orientation quaternion w, x, y, z (unit)
 //! 80    48    twist v (m/s) ×3, ω (rad/s) ×3
 //! 128   24    elbow position x, y, z (m) (zeros when absent)
 //! 152   1     flags: bit 0 engaged, bit 1 enabled, bit 2 elbow present,
-//!             bit 3 passivity controllers requested, bit 4 gain request present
+//!             bit 3 passivity controllers requested, bit 4 gain request present,
+//!             bit 5 wave present
 //! 153   3     zero
 //! 156   4     u32 operator session identity (random per operator start)
 //! 160   8     f64 E_in of the master port so far (J, task frame; ≥ 0)
@@ -44,14 +46,17 @@
 //! 176   48    requested task stiffness: N/m ×3, N·m/rad ×3 (0 ≤ · ≤ 1e7)
 //! 224   48    requested task damping: N·s/m ×3, N·m·s/rad ×3
 //!             (168–172 and 176–272 all zero without a request)
+//! 272   48    the forward wave u_m, 6 × f64 (√W)
+//! 320   48    its impedance b, 6 × f64 (N·s/m ×3, > 0; N·m·s/rad ×3, 0)
+//!             (272–368 all zero without a wave)
 //! ```
-//! Slave state (kind 2, 224 bytes), task frame:
+//! Slave state (kind 2, 272 bytes), task frame:
 //! ```text
 //! 24    24    tool position (m)
 //! 48    32    tool orientation quaternion w, x, y, z
 //! 80    48    tool twist
 //! 128   48    wrench on the tool: f (N) ×3, τ (N·m) ×3, about the tool centre
-//! 176   1     flags: bit 0 holding, bit 1 passivity controller on
+//! 176   1     flags: bit 0 holding, bit 1 passivity controller on, bit 2 wave present
 //! 177   1     fault code (0 none)
 //! 178   2     zero
 //! 180   4     u32 remote session identity (random per remote start)
@@ -61,6 +66,7 @@
 //! 208   8     f64 receive time of that command (remote clock; 0 when none)
 //! 216   4     u32 epoch of the last gain request applied (0: none)
 //! 220   4     zero
+//! 224   48    the returning wave v_s, 6 × f64 (√W; all zero without one)
 //! ```
 //! Slave info (kind 3, 320 bytes), the reply of the remote site's queryable
 //! `<prefix>/info` at session start (sequence number 0):
@@ -89,12 +95,12 @@ use teleop_core::{Twist, Wrench};
 pub use crate::stream_filter::{ClockEstimate, RejectCounts, StreamFilter};
 
 pub const MAGIC: [u8; 2] = *b"TP";
-pub const VERSION: u8 = 7;
+pub const VERSION: u8 = 8;
 pub const KIND_MASTER: u8 = 1;
 pub const KIND_SLAVE: u8 = 2;
 pub const KIND_INFO: u8 = 3;
-pub const MASTER_LEN: usize = 272;
-pub const SLAVE_LEN: usize = 224;
+pub const MASTER_LEN: usize = 368;
+pub const SLAVE_LEN: usize = 272;
 pub const INFO_LEN: usize = 320;
 /// Largest gain an info message may carry (N/m, N·s/m, kg and their rotational kin).
 pub const MAX_GAIN: f64 = 1e7;
@@ -108,6 +114,7 @@ pub const MAX_POSITION: f64 = 100.0; // m
 pub const MAX_SPEED: f64 = 100.0; // m/s and rad/s
 pub const MAX_FORCE: f64 = 1e5; // N and N·m
 pub const MAX_ENERGY: f64 = 1e12; // J
+pub const MAX_WAVE: f64 = 1e7; // √W: √(2b) ẋ with b ≤ MAX_GAIN, ẋ ≤ MAX_SPEED, and more
 
 /// Why a message was refused.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -199,7 +206,8 @@ pub fn encode_master(m: &MasterCommand, buf: &mut [u8; MASTER_LEN]) {
         | ((m.enabled as u8) << 1)
         | ((m.elbow.is_some() as u8) << 2)
         | ((m.passivity as u8) << 3)
-        | ((m.gains.is_some() as u8) << 4);
+        | ((m.gains.is_some() as u8) << 4)
+        | ((m.wave.is_some() as u8) << 5);
     buf[156..160].copy_from_slice(&m.session.to_le_bytes());
     buf[160..168].copy_from_slice(&m.energy_in.to_le_bytes());
     buf[172..176].copy_from_slice(&m.remote.to_le_bytes());
@@ -207,6 +215,12 @@ pub fn encode_master(m: &MasterCommand, buf: &mut [u8; MASTER_LEN]) {
         buf[168..172].copy_from_slice(&g.epoch.to_le_bytes());
         let mut w = Writer { buf, at: 176 };
         for x in g.stiffness.iter().chain(g.damping.iter()) {
+            w.f64(*x);
+        }
+    }
+    if let Some(wave) = &m.wave {
+        let mut w = Writer { buf, at: 272 };
+        for x in wave.u.iter().chain(&wave.impedance) {
             w.f64(*x);
         }
     }
@@ -227,10 +241,16 @@ pub fn encode_slave(s: &SlaveState, buf: &mut [u8; SLAVE_LEN]) {
     w.f64(s.last_master_time);
     w.f64(s.energy_in);
     w.f64(s.last_master_received);
-    buf[176] = (s.holding as u8) | ((s.passivity as u8) << 1);
+    buf[176] = (s.holding as u8) | ((s.passivity as u8) << 1) | ((s.wave.is_some() as u8) << 2);
     buf[177] = s.fault;
     buf[180..184].copy_from_slice(&s.session.to_le_bytes());
     buf[216..220].copy_from_slice(&s.gains_epoch.to_le_bytes());
+    if let Some(v) = &s.wave {
+        let mut w = Writer { buf, at: 224 };
+        for x in v {
+            w.f64(*x);
+        }
+    }
 }
 
 /// Encodes the slave's session-start information into `buf`.
@@ -420,7 +440,7 @@ pub fn decode_master(buf: &[u8]) -> Result<MasterCommand, Reject> {
     bounded(&w, MAX_SPEED)?;
     bounded(&e, MAX_POSITION)?;
     let flags = buf[152];
-    if flags & !0b1_1111 != 0 || buf[153..156].iter().any(|b| *b != 0) {
+    if flags & !0b11_1111 != 0 || buf[153..156].iter().any(|b| *b != 0) {
         return Err(Reject::Absurd);
     }
     let energy_in = energy_at(buf, 160)?;
@@ -458,7 +478,47 @@ pub fn decode_master(buf: &[u8]) -> Result<MasterCommand, Reject> {
         passivity: flags & 8 != 0,
         gains,
         remote: u32::from_le_bytes(buf[172..176].try_into().expect("4 bytes")),
+        wave: forward_wave_at(buf, flags & 32 != 0)?,
     })
+}
+
+/// The command's wave and its impedance when `present` (b within
+/// (0, MAX_GAIN] on the translational axes, 0 on the rotational ones);
+/// all-zero bytes otherwise.
+fn forward_wave_at(buf: &[u8], present: bool) -> Result<Option<crate::wave::ForwardWave>, Reject> {
+    let Some(u) = wave_at(buf, 272, present)? else {
+        return match buf[320..368].iter().all(|b| *b == 0) {
+            true => Ok(None),
+            false => Err(Reject::Absurd),
+        };
+    };
+    let b: [f64; 6] = std::array::from_fn(|i| f64_at(buf, 320 + 8 * i));
+    if !b.iter().all(|x| x.is_finite()) {
+        return Err(Reject::NonFinite);
+    }
+    let carried = b[..3].iter().all(|x| *x > 0.0 && *x <= MAX_GAIN);
+    if !carried || b[3..].iter().any(|x| *x != 0.0) {
+        return Err(Reject::Absurd);
+    }
+    Ok(Some(crate::wave::ForwardWave { u, impedance: b }))
+}
+
+/// The six waves at `at` when `present`; all-zero bytes otherwise.
+fn wave_at(buf: &[u8], at: usize, present: bool) -> Result<Option<[f64; 6]>, Reject> {
+    if !present {
+        return match buf[at..at + 48].iter().all(|b| *b == 0) {
+            true => Ok(None),
+            false => Err(Reject::Absurd),
+        };
+    }
+    let w: [f64; 6] = std::array::from_fn(|i| f64_at(buf, at + 8 * i));
+    if !w.iter().all(|x| x.is_finite()) {
+        return Err(Reject::NonFinite);
+    }
+    if w.iter().any(|x| x.abs() > MAX_WAVE) {
+        return Err(Reject::Absurd);
+    }
+    Ok(Some(w))
 }
 
 /// Decodes and checks a slave state.
@@ -476,7 +536,7 @@ pub fn decode_slave(buf: &[u8]) -> Result<SlaveState, Reject> {
     if !(last_master_time.is_finite() && last_master_received.is_finite()) {
         return Err(Reject::NonFinite);
     }
-    if buf[176] > 0b11
+    if buf[176] > 0b111
         || buf[178..180].iter().any(|b| *b != 0)
         || buf[220..224].iter().any(|b| *b != 0)
     {
@@ -498,5 +558,6 @@ pub fn decode_slave(buf: &[u8]) -> Result<SlaveState, Reject> {
         passivity: buf[176] & 2 != 0,
         session: u32::from_le_bytes(buf[180..184].try_into().expect("4 bytes")),
         gains_epoch: u32::from_le_bytes(buf[216..220].try_into().expect("4 bytes")),
+        wave: wave_at(buf, 224, buf[176] & 4 != 0)?,
     })
 }

@@ -192,6 +192,22 @@ impl ProbeMaster {
         ramp: f64,
         boundary: &Vector6<f64>,
     ) -> Vector6<f64> {
+        self.wave_wrench(slave, None, ramp, boundary)
+    }
+
+    /// [`ProbeMaster::task_wrench`] with, when `wave` is given, the wave
+    /// channel's force (master frame, [`teleop_link::wave`]) in place of the
+    /// probe method's coupling on the translational axes; the rotational
+    /// ones keep the coupling (the wave channel carries translation only).
+    /// The passivity layer's controller is idle with the wave channel (the
+    /// channel is its own); its observer books the port either way.
+    pub fn wave_wrench(
+        &mut self,
+        slave: Option<&MappedSlave>,
+        wave: Option<&nalgebra::Vector3<f64>>,
+        ramp: f64,
+        boundary: &Vector6<f64>,
+    ) -> Vector6<f64> {
         let xd_m = self.status.handle_twist.to_vector();
         let mut f = *boundary; // F = F_b + …
         let mut f_r = Vector6::zeros();
@@ -209,13 +225,23 @@ impl ProbeMaster {
                     // F_r + K_pm e + K_vm ė: what the channel puts on the handle (3.1), (3.4)
                     channel[i] = f_r[i] + self.stiffness[i] * e[i] + self.damping[i] * ed[i];
                 }
+                let act = match wave {
+                    Some(w) => {
+                        for i in 0..3 {
+                            channel[i] = ramp.clamp(0.0, 1.0) * w[i];
+                            f_r[i] = channel[i];
+                        }
+                        false
+                    }
+                    None => self.passivity_active,
+                };
                 let v: [f64; 6] = xd_m.into();
                 self.passivity.limit_force(
                     &mut channel,
                     &v,
                     self.period,
                     &self.passivity_settings,
-                    self.passivity_active,
+                    act,
                 );
                 for i in 0..6 {
                     // F = F_b + F_r + F_c, with the handle's damping −D_h ẋ_m in F_c (3.4)
@@ -231,6 +257,13 @@ impl ProbeMaster {
                 }
             }
         }
+        self.finish_wrench(f, f_r)
+    }
+
+    /// The limits on the wrench `f` (per axis, then the force's norm; a
+    /// non-finite one becomes zero) and the status it leaves (`f_r` what
+    /// was reflected).
+    fn finish_wrench(&mut self, mut f: Vector6<f64>, f_r: Vector6<f64>) -> Vector6<f64> {
         // Force limits: per axis, then the norm of the force part.
         let mut limited = false;
         for i in 0..6 {

@@ -52,7 +52,7 @@ use std::sync::Arc;
 
 use nalgebra::{DVector, Vector3, Vector6};
 use teleop_core::arm_io::{ArmIo, HapticDevice};
-use teleop_core::{Model, Twist};
+use teleop_core::{Model, Twist, Wrench};
 use teleop_link::clock_sync::ClockSync;
 use teleop_link::messages::{GainBounds, MasterCommand, SlaveState};
 use teleop_link::passivity::{PassivityMode, PortEnergy};
@@ -146,6 +146,9 @@ pub struct OperatorNode {
     gain_bounds: GainBounds,
     /// The run is ending: every command disengages the slave.
     pub stopping: bool,
+    /// The state whose wave was last taken (each wave is taken once: a
+    /// tick without a new state takes none, v_m = 0).
+    wave_seq: u64,
 }
 
 impl OperatorNode {
@@ -198,6 +201,7 @@ impl OperatorNode {
             adaptive: None,
             gain_bounds: GainBounds::default(),
             stopping: false,
+            wave_seq: 0,
             config,
         }
     }
@@ -356,7 +360,7 @@ impl OperatorNode {
         let p = &self.config.passivity;
         self.master.passivity_active = match p.mode {
             PassivityMode::On => true,
-            PassivityMode::Off => false,
+            PassivityMode::Off | PassivityMode::Wave => false,
             PassivityMode::Auto => {
                 self.round_trip.max(self.expected_round_trip) * 1e3 > p.auto_threshold_ms
             }
@@ -418,7 +422,38 @@ impl OperatorNode {
             }),
             _ => None,
         };
+        let b = teleop_link::wave::impedance(
+            &self.master.damping,
+            self.map.position_scale,
+            self.map.force_scale,
+        );
+        let waves = p.mode == PassivityMode::Wave && teleop_link::wave::valid_impedance(&b);
+        let mut wave = None;
         let fade = match (slave, fading) {
+            (Some(s), _) if waves => {
+                // The wave channel's master port (task frame, translation):
+                // the force on the handle from the slave's last wave (none
+                // yet: the channel's own damping b), and the wave to send.
+                let v_m = match self.last_slave {
+                    Some(s) if s.seq != self.wave_seq => {
+                        self.wave_seq = s.seq;
+                        s.wave.unwrap_or([0.0; 6])
+                    }
+                    _ => [0.0; 6],
+                };
+                let xd: [f64; 6] = twist.to_vector().into();
+                // What the handle can be given, in task units (σ F).
+                let sigma = self.config.mapping.force_scale;
+                let limit = (self.config.master.force_limit / sigma, 0.0);
+                let (f, u) = teleop_link::wave::master_port(&b, &v_m, &xd, limit);
+                let f = self
+                    .map
+                    .wrench_to_master(&Wrench::from_vector(&Vector6::from(f)));
+                self.master
+                    .wave_wrench(Some(&s), Some(&f.force), self.ramp, &boundary);
+                wave = Some(teleop_link::wave::ForwardWave { u, impedance: b });
+                None
+            }
             (Some(s), _) => {
                 self.master.task_wrench(Some(&s), self.ramp, &boundary);
                 None
@@ -457,6 +492,7 @@ impl OperatorNode {
             passivity: self.master.passivity_active,
             gains: None,
             remote: self.remote.checked.unwrap_or(0),
+            wave,
         };
         (command, fade)
     }
