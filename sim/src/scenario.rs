@@ -32,6 +32,17 @@ pub struct Circle {
     pub end: f64,
 }
 
+/// A sum of sines added to the waypoints from `start` (the excitation of a
+/// transparency measurement): along `axis` (master frame, unit), each line
+/// `[hz, amplitude (m), phase (rad)]`, eased in over its first 0.5 s.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Multisine {
+    pub start: f64,
+    pub axis: [f64; 3],
+    pub lines: Vec<[f64; 3]>,
+}
+
 /// What happens at a time.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
@@ -122,6 +133,8 @@ pub struct Scenario {
     #[serde(default)]
     pub circle: Option<Circle>,
     #[serde(default)]
+    pub multisine: Option<Multisine>,
+    #[serde(default)]
     pub events: Vec<Event>,
     /// Time intervals [start, end] during which the clutch is held open.
     #[serde(default)]
@@ -205,6 +218,22 @@ impl Scenario {
                 ));
             }
             last = w.t;
+        }
+        if let Some(m) = &self.multisine {
+            let axis = Vector3::from(m.axis);
+            let line_ok = |[hz, a, phi]: &[f64; 3]| {
+                hz.is_finite() && *hz > 0.0 && a.is_finite() && a.abs() <= 0.1 && phi.is_finite()
+            };
+            if !(m.start.is_finite()
+                && (axis.norm() - 1.0).abs() < 1e-6
+                && m.lines.iter().all(line_ok))
+            {
+                return Err(bad(
+                    "multisine".into(),
+                    format!("start {}, axis {:?}, lines {:?}", m.start, m.axis, m.lines),
+                    "start finite, axis a unit vector, each line [hz > 0, |amplitude| ≤ 0.1 m, phase] finite",
+                ));
+            }
         }
         for (i, w) in self.walls.iter().enumerate() {
             let n = Vector3::from(w.direction);
@@ -316,6 +345,16 @@ impl Scenario {
                     0.0,
                 );
             }
+        }
+        if let Some(m) = self.multisine.as_ref().filter(|m| t > m.start) {
+            let tt = t - m.start;
+            let ramp = (tt / 0.5).min(1.0);
+            let x: f64 = m
+                .lines
+                .iter()
+                .map(|[hz, a, phi]| a * (2.0 * std::f64::consts::PI * hz * tt + phi).sin())
+                .sum();
+            p += Vector3::from(m.axis) * (ramp * x);
         }
         p
     }

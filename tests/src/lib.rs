@@ -8,6 +8,7 @@
 //! - [`harness`]: [`CoupledRun`], its [`Setup`], the in-memory [`Link`] and
 //!   the run's [`Summary`];
 //! - [`delay_study`]: the wall held against delay ([`delay_run`], [`loop_run`]);
+//! - [`transparency`]: what the operator feels (Z_t against Z_e, side effects);
 //! - [`process`]: [`SiteProcess`], the demo runner, skips, free endpoints;
 //! - [`latency_proxy`]: the [`LatencyStepProxy`];
 //! - [`pairs`], [`ros2_peer`], [`tick_rig`]: the pair matrix, a ROS 2
@@ -23,6 +24,7 @@ pub mod pki;
 pub mod process;
 pub mod ros2_peer;
 pub mod tick_rig;
+pub mod transparency;
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;

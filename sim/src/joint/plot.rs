@@ -13,7 +13,8 @@ use super::limit_cycle::g3;
 use super::model::JointParams;
 use super::simulate::{run, LeadLag};
 
-fn font() -> Result<(), String> {
+/// Registers a sans-serif font for plotters (DejaVu Sans from the system).
+pub fn font() -> Result<(), String> {
     static ONCE: std::sync::OnceLock<Result<(), String>> = std::sync::OnceLock::new();
     ONCE.get_or_init(|| {
         let candidates = [
