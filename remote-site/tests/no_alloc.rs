@@ -101,6 +101,24 @@ fn remote_node_tick_with_the_passivity_controller_does_not_allocate() {
     });
     assert!(node.passivity.active_steps > 0, "the controller acted");
     assert_eq!(info.count_total, 0);
+    // The wave channel's slave port, on the same node and contact.
+    cmd.wave = Some(teleop_link::wave::ForwardWave {
+        u: [0.2, -0.1, 0.05, 0.0, 0.0, 0.0],
+        impedance: [1.3, 1.3, 1.3, 0.0, 0.0, 0.0],
+    });
+    let mut waves = 0u64;
+    let info = allocation_counter::measure(|| {
+        for k in 10_000..20_000u64 {
+            let now = k as f64 * 0.001;
+            cmd.seq = k;
+            cmd.time = now;
+            node.receive(&cmd, now, now);
+            let w = &wrenches[(k % 2) as usize];
+            waves += node.step(now, &q0, &qd, Some(w)).wave.is_some() as u64;
+        }
+    });
+    assert!(waves > 9_000, "the wave port ran ({waves} ticks)");
+    assert_eq!(info.count_total, 0);
 }
 
 /// The remote's whole tick over the arm interface (read, step, write, the
