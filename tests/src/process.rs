@@ -368,6 +368,39 @@ pub fn hiroz_peer() -> Option<PathBuf> {
     None
 }
 
+/// The hiroz peer's device driver (`teleop-hiroz-peer device ARGS`),
+/// returned once it has said its dead-man (its progress passed on to this
+/// test's standard error by the returned thread, which ends with it): a
+/// site started after this is a late joiner. Its standard output (the
+/// JSON report) is piped.
+pub fn hiroz_driver(
+    peer: &std::path::Path,
+    args: &[&dyn AsRef<std::ffi::OsStr>],
+) -> (std::process::Child, std::thread::JoinHandle<()>) {
+    let mut driver = std::process::Command::new(peer)
+        .arg("device")
+        .args(args.iter().map(|a| a.as_ref()))
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("the hiroz peer");
+    let err = driver.stderr.take().expect("piped");
+    let (said, heard) = std::sync::mpsc::channel();
+    let forward = std::thread::spawn(move || {
+        use std::io::BufRead;
+        for line in std::io::BufReader::new(err).lines().map_while(Result::ok) {
+            eprintln!("{line}");
+            if line.contains("enable published") {
+                let _ = said.send(());
+            }
+        }
+    });
+    heard
+        .recv_timeout(std::time::Duration::from_secs(20))
+        .expect("the driver's enable");
+    (driver, forward)
+}
+
 /// A helper program started by a test in its own process group, killed as
 /// a group when dropped (panics included). A launcher such as pyenv's
 /// `rerun` shim starts the real program as its child: killing the launcher

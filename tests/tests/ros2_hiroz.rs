@@ -240,39 +240,22 @@ fn hiroz_drives_the_operator_as_a_device_with_a_latched_dead_man() {
     // The driver first: its dead-man said once, transient local, 3 s
     // before its pose and twist start; the operator starts after it was said.
     let travel = 0.004;
-    let mut driver = Command::new(&peer)
-        .args([
-            "device",
-            "--connect",
+    let travel_arg = travel.to_string();
+    let (driver, forward) = teleop_tests::hiroz_driver(
+        &peer,
+        &[
+            &"--connect",
             &router,
-            "--enable-first",
-            "4",
-            "--seconds",
-            "5",
-            "--travel",
-            &travel.to_string(),
-            "--watch",
-            "slave/tool_pose",
-        ])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("the hiroz peer");
-    // Its progress passed on; the operator started once the enable is out.
-    let (said, heard) = std::sync::mpsc::channel();
-    let err = driver.stderr.take().unwrap();
-    let forward = std::thread::spawn(move || {
-        use std::io::BufRead;
-        for line in std::io::BufReader::new(err).lines().map_while(Result::ok) {
-            eprintln!("{line}");
-            if line.contains("enable published") {
-                let _ = said.send(());
-            }
-        }
-    });
-    heard
-        .recv_timeout(std::time::Duration::from_secs(20))
-        .expect("the driver's enable");
+            &"--enable-first",
+            &"4",
+            &"--seconds",
+            &"5",
+            &"--travel",
+            &travel_arg,
+            &"--watch",
+            &"slave/tool_pose",
+        ],
+    );
     let operator = SiteProcess::start(
         "operator-site",
         &args(&[

@@ -943,39 +943,31 @@ fn a_secured_cell_hears_a_latched_dead_man_said_before_it_started() {
     );
     remote.wait_running();
     let travel = 0.004;
-    let mut driver = Command::new(&peer)
-        .args(["device", "--mode", "peer", "--listen", &driver_ep, "--tls"])
-        .args([
-            pki.path("ca.pem"),
-            pki.path("driver.pem"),
-            pki.path("driver-key.pem"),
-        ])
-        .args([
-            "--enable-first",
-            "4",
-            "--seconds",
-            "4",
-            "--travel",
-            &travel.to_string(),
-        ])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("the hiroz peer");
-    let err = driver.stderr.take().unwrap();
-    let (said, heard) = std::sync::mpsc::channel();
-    let forward = std::thread::spawn(move || {
-        use std::io::BufRead;
-        for line in std::io::BufReader::new(err).lines().map_while(Result::ok) {
-            eprintln!("{line}");
-            if line.contains("enable published") {
-                let _ = said.send(());
-            }
-        }
-    });
-    heard
-        .recv_timeout(Duration::from_secs(20))
-        .expect("the driver's enable");
+    let travel_arg = travel.to_string();
+    let (ca, cert, key) = (
+        pki.path("ca.pem"),
+        pki.path("driver.pem"),
+        pki.path("driver-key.pem"),
+    );
+    let (driver, forward) = teleop_tests::hiroz_driver(
+        &peer,
+        &[
+            &"--mode",
+            &"peer",
+            &"--listen",
+            &driver_ep,
+            &"--tls",
+            &ca,
+            &cert,
+            &key,
+            &"--enable-first",
+            &"4",
+            &"--seconds",
+            &"4",
+            &"--travel",
+            &travel_arg,
+        ],
+    );
     let mut args = teleop_tests::args(&[
         "run",
         "--config",
