@@ -588,6 +588,33 @@ mod tests {
         assert!(ns.node_token().ends_with("/NN/%/%cell1/teleop_remote"));
     }
 
+    /// Tokens a running rmw_zenoh declared (captured on domain 87: a
+    /// static_transform_publisher's transient-local /tf_static publisher,
+    /// and a talker's node), made byte for byte from their parts.
+    #[test]
+    fn tokens_are_the_ones_rmw_zenoh_declares() {
+        let tf = Node {
+            domain: 87,
+            zid: "35014fbe89d585c32f08f47d73e62323".into(),
+            namespace: "".into(),
+            name: "static_transform_publisher_QjRTOJWJVsBx8onc".into(),
+        };
+        assert_eq!(
+            tf.endpoint_token_with(11, Role::Publisher, "/tf_static", &TF_MESSAGE, Qos::LATCHED),
+            "@ros2_lv/87/35014fbe89d585c32f08f47d73e62323/0/11/MP/%/%/static_transform_publisher_QjRTOJWJVsBx8onc/%tf_static/tf2_msgs::msg::dds_::TFMessage_/RIHS01_e369d0f05a23ae52508854b66f6aa0437f3449d652e8cbf22d5abe85d020f087/:1:,1:,:,:,,"
+        );
+        let talker = Node {
+            domain: 87,
+            zid: "78cf7f7f723020cd89f943acf3eb2710".into(),
+            namespace: "/".into(),
+            name: "talker".into(),
+        };
+        assert_eq!(
+            talker.node_token(),
+            "@ros2_lv/87/78cf7f7f723020cd89f943acf3eb2710/0/0/NN/%/%/talker"
+        );
+    }
+
     #[test]
     fn a_message_survives_the_round_trip_and_has_the_cdr_header() {
         let msg = JointState {
