@@ -62,20 +62,8 @@ fn name(mode: PassivityMode) -> &'static str {
 }
 
 fn drift(mode: PassivityMode, up: u32, down: u32) -> f64 {
-    let mut setup = teleop_tests::Setup::default_pair();
-    setup.operator.passivity.mode = mode;
-    setup.remote.passivity.mode = mode;
-    let mut sc = teleop_tests::scenario("free_motion");
-    sc.duration = 8.0;
-    let mut run = teleop_tests::CoupledRun::new(setup, sc).expect("shipped setup");
-    let ticks = |n: u32| (n as f64 - 1e-3).max(0.0);
-    run.to_remote.line.settings.delay_ms = ticks(up);
-    run.to_operator.line.settings.delay_ms = ticks(down);
-    while run.time() < 8.0 {
-        run.step();
-    }
-    let (c, s) = (run.last_command.unwrap(), run.last_state.unwrap());
-    (c.pose.translation.vector - s.pose.translation.vector).norm() * 1e3
+    let ticks = |n: u32| (n as f64 - 1e-3).max(0.0); // 1 ms ticks, a microsecond less
+    transparency::drift_at_rest(mode, (ticks(up), ticks(down)), None) * 1e3
 }
 
 fn plot(runs: &[TransparencyRun], path: &std::path::Path) -> Result<(), String> {

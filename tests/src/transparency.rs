@@ -118,6 +118,30 @@ fn estimate(f: &[Vec<Complex64>], v: &[Vec<Complex64>], scale: f64) -> Vec<(Comp
         .collect()
 }
 
+/// The wave channel's side effect, position drift: a free-motion excursion
+/// (the `free_motion` scenario: 4 cm out, 3 cm across, back by 3 s), then
+/// rest to 8 s; the master-to-slave position error at the end (m), with
+/// `delay_ms` inserted (to the remote, to the operator) and, when given,
+/// the slave's `[passivity] drift_rate`.
+pub fn drift_at_rest(mode: PassivityMode, delay_ms: (f64, f64), drift_rate: Option<f64>) -> f64 {
+    let mut setup = Setup::default_pair();
+    setup.operator.passivity.mode = mode;
+    setup.remote.passivity.mode = mode;
+    if let Some(rate) = drift_rate {
+        setup.remote.passivity.drift_rate = rate;
+    }
+    let mut sc = scenario("free_motion");
+    sc.duration = 8.0;
+    let mut run = CoupledRun::new(setup, sc).expect("shipped setup");
+    run.to_remote.line.settings.delay_ms = delay_ms.0;
+    run.to_operator.line.settings.delay_ms = delay_ms.1;
+    while run.time() < 8.0 {
+        run.step();
+    }
+    let (c, s) = (run.last_command.unwrap(), run.last_state.unwrap());
+    (c.pose.translation.vector - s.pose.translation.vector).norm()
+}
+
 /// Measures one channel (`mode`), round trip (`up` + `down` ticks of
 /// inserted delay, plus the loop's own tick, as [`crate::loop_run`]) and
 /// wall (N/m; 0: free space), over `periods` periods after one to settle.

@@ -176,19 +176,7 @@ fn over_zenoh_at_350_ms_the_wave_channel_holds_the_wall() {
 #[test]
 fn the_wave_channels_drift_is_bounded_by_its_correction() {
     let drift_at_rest = |rate: f64| {
-        let mut setup = teleop_tests::Setup::default_pair();
-        setup.delay = delayed(350.0);
-        setup.operator.passivity.mode = PassivityMode::Wave;
-        setup.remote.passivity.mode = PassivityMode::Wave;
-        setup.remote.passivity.drift_rate = rate;
-        let mut sc = teleop_tests::scenario("free_motion");
-        sc.duration = 8.0;
-        let mut run = teleop_tests::CoupledRun::new(setup, sc).expect("shipped setup");
-        while run.time() < 8.0 {
-            run.step();
-        }
-        let (c, s) = (run.last_command.unwrap(), run.last_state.unwrap());
-        (c.pose.translation.vector - s.pose.translation.vector).norm()
+        teleop_tests::transparency::drift_at_rest(PassivityMode::Wave, (175.0, 175.0), Some(rate))
     };
     let (corrected, uncorrected) = (drift_at_rest(0.5), drift_at_rest(1e-9));
     println!(

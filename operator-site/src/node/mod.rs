@@ -332,6 +332,39 @@ impl OperatorNode {
         command
     }
 
+    /// The wave channel's master port (task frame, translation,
+    /// [`teleop_link::wave`]): the force on the handle from the slave's
+    /// newest wave (none new this tick: v = 0, the channel's own damping b),
+    /// rendered with the probe coupling's rotation, and the wave to send.
+    fn wave_port(
+        &mut self,
+        s: &MappedSlave,
+        twist: &Twist,
+        b: &[f64; 6],
+        boundary: &Vector6<f64>,
+    ) -> teleop_link::wave::ForwardWave {
+        let v_m = match self.last_slave {
+            Some(st) if st.seq != self.wave_seq => {
+                self.wave_seq = st.seq;
+                st.wave.unwrap_or([0.0; 6])
+            }
+            _ => [0.0; 6],
+        };
+        let xd: [f64; 6] = twist.to_vector().into();
+        // What the handle can be given, in task units (σ F).
+        let limit = (
+            self.config.master.force_limit / self.config.mapping.force_scale,
+            0.0,
+        );
+        let (f, u) = teleop_link::wave::master_port(b, &v_m, &xd, limit);
+        let f = self
+            .map
+            .wrench_to_master(&Wrench::from_vector(&Vector6::from(f)));
+        self.master
+            .wave_wrench(Some(s), Some(&f.force), self.ramp, boundary);
+        teleop_link::wave::ForwardWave { u, impedance: *b }
+    }
+
     /// Takes the slave state that arrived, if one did; the echo it carried.
     fn echo(&mut self, now: f64, slave: Option<&Arrival<SlaveState>>) -> Option<Echo> {
         slave.and_then(|a| {
@@ -422,36 +455,20 @@ impl OperatorNode {
             }),
             _ => None,
         };
-        let b = teleop_link::wave::impedance(
-            &self.master.damping,
-            self.map.position_scale,
-            self.map.force_scale,
-        );
-        let waves = p.mode == PassivityMode::Wave && teleop_link::wave::valid_impedance(&b);
+        let waves = (p.mode == PassivityMode::Wave)
+            .then(|| {
+                teleop_link::wave::impedance(
+                    &self.master.damping,
+                    self.map.position_scale,
+                    self.map.force_scale,
+                )
+            })
+            .filter(teleop_link::wave::valid_impedance);
         let mut wave = None;
         let fade = match (slave, fading) {
-            (Some(s), _) if waves => {
-                // The wave channel's master port (task frame, translation):
-                // the force on the handle from the slave's last wave (none
-                // yet: the channel's own damping b), and the wave to send.
-                let v_m = match self.last_slave {
-                    Some(s) if s.seq != self.wave_seq => {
-                        self.wave_seq = s.seq;
-                        s.wave.unwrap_or([0.0; 6])
-                    }
-                    _ => [0.0; 6],
-                };
-                let xd: [f64; 6] = twist.to_vector().into();
-                // What the handle can be given, in task units (σ F).
-                let sigma = self.config.mapping.force_scale;
-                let limit = (self.config.master.force_limit / sigma, 0.0);
-                let (f, u) = teleop_link::wave::master_port(&b, &v_m, &xd, limit);
-                let f = self
-                    .map
-                    .wrench_to_master(&Wrench::from_vector(&Vector6::from(f)));
-                self.master
-                    .wave_wrench(Some(&s), Some(&f.force), self.ramp, &boundary);
-                wave = Some(teleop_link::wave::ForwardWave { u, impedance: b });
+            (Some(s), _) if waves.is_some() => {
+                let b = waves.unwrap_or_default();
+                wave = Some(self.wave_port(&s, &twist, &b, &boundary));
                 None
             }
             (Some(s), _) => {
