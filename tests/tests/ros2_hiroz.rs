@@ -297,7 +297,18 @@ fn hiroz_drives_the_operator_as_a_device_with_a_latched_dead_man() {
         "released for {} ticks",
         dev.ticks.released_ticks
     );
-    assert!(d["wrenches_received"].as_u64().unwrap() > 1000, "{d:#}");
+    // Every wrench command from the first one heard to the stream's end
+    // (4 + 5 s after the enable), at the operator's 1 kHz less a VM stall's
+    // worth: a session that stops receiving fails this, a slow operator
+    // start (it was started before, on the wall clock) does not.
+    let first = d["first_wrench_s"]
+        .as_f64()
+        .expect("a wrench command heard");
+    let rate = d["wrenches_received"].as_f64().unwrap() / (9.0 - first);
+    assert!(
+        first < 8.0 && rate > 700.0,
+        "{rate:.0} wrench commands/s: {d:#}"
+    );
     assert_eq!(d["wrench_frames"], serde_json::json!(["device_base"]));
     // And the slave followed the handle: the handle's travel, scaled.
     let p = |k: &str| -> [f64; 3] { serde_json::from_value(d[k].clone()).unwrap() };
